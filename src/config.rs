@@ -1,0 +1,578 @@
+//! Rig configuration: what a rig is made of, as a TOML file beside its DBC.
+//!
+//! Every error names the file, the key (as a dotted path), the line and column
+//! when the parser knows them, and what was expected.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::bearing::BearingCalibration;
+use crate::model::{ChainGeometry, ModelOptions};
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}:{column}: key `{key}`: {message}")]
+    Parse {
+        file: String,
+        line: usize,
+        column: usize,
+        key: String,
+        message: String,
+    },
+    #[error("{file}: key `{key}`: {message}")]
+    Invalid {
+        file: String,
+        key: String,
+        message: String,
+    },
+}
+
+/// A whole rig configuration, as read from `rig-configs/<rig>.toml`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    pub rig: RigSection,
+    pub can: CanSection,
+    pub signals: SignalRoles,
+    pub transducers: Transducers,
+    pub chain: ChainGeometry,
+    #[serde(default)]
+    pub model: ModelOptions,
+    #[serde(default)]
+    pub steady: SteadyBands,
+    #[serde(default)]
+    pub validity: ValidityLimits,
+    #[serde(default)]
+    pub grouping: Grouping,
+    #[serde(default)]
+    pub tare: TareConfig,
+    pub limits: Limits,
+    pub plan: TestPlan,
+    #[serde(default)]
+    pub bearings: BearingsSection,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RigSection {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CanSection {
+    pub interfaces: Vec<String>,
+    /// Path of the DBC, relative to the config file.
+    pub dbc: String,
+    /// Nominal transducer frame rate. Used to design filters and size buffers;
+    /// integration always uses the frames' own timestamps.
+    pub transducer_rate_hz: f64,
+}
+
+/// Which DBC signal plays which role. Signals are named `Message.Signal`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SignalRoles {
+    pub torque_in: Channel,
+    pub torque_out: Channel,
+    pub speed_in: Channel,
+    pub speed_out: Channel,
+    pub angle_in: Channel,
+    pub angle_out: Channel,
+    /// Bit numbers inside a status signal that invalidate data.
+    #[serde(default = "default_status_bits")]
+    pub status_bits: StatusBits,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Channel {
+    pub signal: String,
+    #[serde(default)]
+    pub counter: Option<String>,
+    #[serde(default)]
+    pub status: Option<String>,
+    /// Multiplier from the DBC's physical unit to the role's unit
+    /// (N·m, rpm, degrees): a rig with kgf·m transducers sets 9.80665.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Sign convention of the transducer relative to the rig's (rig config, not code).
+    #[serde(default = "one")]
+    pub sign: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StatusBits {
+    pub overload: u8,
+    pub fault: u8,
+}
+
+fn default_status_bits() -> StatusBits {
+    StatusBits {
+        overload: 0,
+        fault: 1,
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AccuracyOf {
+    FullScale,
+    Reading,
+}
+
+/// A transducer's data sheet, as far as uncertainty needs it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DataSheet {
+    pub model: String,
+    /// Rated capacity in the role's unit (N·m for torque, rpm for speed).
+    pub rated_capacity: f64,
+    /// Accuracy class in percent, a ± limit.
+    pub accuracy_percent: f64,
+    pub accuracy_of: AccuracyOf,
+}
+
+impl DataSheet {
+    /// Standard uncertainty of one reading: the data sheet's ± limit read as
+    /// a rectangular distribution (GUM 4.3.7), hence the √3.
+    pub fn standard_uncertainty(&self, reading: f64) -> f64 {
+        let basis = match self.accuracy_of {
+            AccuracyOf::FullScale => self.rated_capacity,
+            AccuracyOf::Reading => reading.abs(),
+        };
+        basis * self.accuracy_percent / 100.0 / 3f64.sqrt()
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Transducers {
+    pub torque_in: DataSheet,
+    pub torque_out: DataSheet,
+    pub speed_in: DataSheet,
+    pub speed_out: DataSheet,
+}
+
+/// When an operating point counts as steady, and what "in band" means.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SteadyBands {
+    /// Speed band: the larger of the absolute and the relative band.
+    pub speed_band_rpm: f64,
+    pub speed_band_percent: f64,
+    pub torque_band_nm: f64,
+    pub torque_band_percent: f64,
+    /// Time in band before a steady window may start.
+    pub settle_s: f64,
+    /// Granularity of the band checks; run lengths are whole blocks.
+    pub block_s: f64,
+    /// Below this speed a shaft counts as standing still.
+    pub standstill_rpm: f64,
+}
+
+impl Default for SteadyBands {
+    fn default() -> Self {
+        SteadyBands {
+            speed_band_rpm: 0.5,
+            speed_band_percent: 1.0,
+            torque_band_nm: 0.05,
+            torque_band_percent: 2.0,
+            settle_s: 2.0,
+            block_s: 0.5,
+            standstill_rpm: 0.5,
+        }
+    }
+}
+
+impl SteadyBands {
+    pub fn speed_band(&self, speed_rpm: f64) -> f64 {
+        self.speed_band_rpm
+            .max(speed_rpm.abs() * self.speed_band_percent / 100.0)
+    }
+    pub fn torque_band(&self, torque_nm: f64) -> f64 {
+        self.torque_band_nm
+            .max(torque_nm.abs() * self.torque_band_percent / 100.0)
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidityLimits {
+    /// Lost frames (from rolling counters) above this share invalidate a run.
+    pub max_lost_frames_percent: f64,
+    /// A role with no frame for this long makes its data stale.
+    pub stale_timeout_ms: f64,
+    /// Allowed departure of ω_out/ω_in from N_s1/N_s2, per block.
+    pub ratio_tolerance_percent: f64,
+}
+
+impl Default for ValidityLimits {
+    fn default() -> Self {
+        ValidityLimits {
+            max_lost_frames_percent: 1.0,
+            stale_timeout_ms: 50.0,
+            ratio_tolerance_percent: 1.0,
+        }
+    }
+}
+
+/// How repeats found by steady-state detection are grouped into conditions.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Grouping {
+    pub speed_round_rpm: f64,
+    pub torque_round_nm: f64,
+}
+
+impl Default for Grouping {
+    fn default() -> Self {
+        Grouping {
+            speed_round_rpm: 5.0,
+            torque_round_nm: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TareConfig {
+    pub enabled: bool,
+    /// Longest standstill at the start of a recording that is averaged.
+    pub duration_s: f64,
+    /// Shortest standstill that still gives a usable zero.
+    pub min_duration_s: f64,
+    /// A zero beyond this is a sensor problem, not an offset to subtract.
+    pub max_zero_nm: f64,
+}
+
+impl Default for TareConfig {
+    fn default() -> Self {
+        TareConfig {
+            enabled: true,
+            duration_s: 2.0,
+            min_duration_s: 0.2,
+            max_zero_nm: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    pub max_speed_rpm: f64,
+    pub max_torque_nm: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TestPlan {
+    pub speeds_rpm: Vec<f64>,
+    pub torques_nm: Vec<f64>,
+    pub offsets_deg: Vec<f64>,
+    #[serde(default = "default_repeats")]
+    pub repeats: u32,
+    #[serde(default = "default_run_length")]
+    pub run_length_s: f64,
+    /// Time the sequencer waits after a setpoint change before acquiring.
+    #[serde(default = "default_plan_settle")]
+    pub settle_s: f64,
+}
+
+fn default_repeats() -> u32 {
+    7
+}
+fn default_run_length() -> f64 {
+    20.0
+}
+fn default_plan_settle() -> f64 {
+    4.0
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct BearingsSection {
+    /// Calibration file, relative to the config file. None: no correction,
+    /// which every result then says.
+    #[serde(default)]
+    pub calibration: Option<String>,
+}
+
+/// A loaded configuration together with the files it refers to, as they
+/// were read (so they can be attached to a recording byte for byte).
+#[derive(Debug, Clone)]
+pub struct LoadedConfig {
+    pub config: RigConfig,
+    pub source: String,
+    pub text: String,
+    pub dbc_name: String,
+    pub dbc_text: String,
+    pub bearings: Option<LoadedCalibration>,
+}
+
+#[derive(Debug, Clone)]
+pub struct LoadedCalibration {
+    pub name: String,
+    pub text: String,
+    pub calibration: BearingCalibration,
+}
+
+fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        file: path.display().to_string(),
+        source,
+    })
+}
+
+/// Line and column (1-based) of a byte offset.
+pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(offset, |nl| offset - nl - 1) + 1;
+    (line, column)
+}
+
+/// Deserialize TOML with the failing key's dotted path in the error.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &str,
+) -> Result<T, ConfigError> {
+    let de =
+        toml::Deserializer::parse(text).map_err(|e| toml_error(text, file, String::new(), &e))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." { String::new() } else { key };
+        toml_error(text, file, key, e.inner())
+    })
+}
+
+fn toml_error(text: &str, file: &str, key: String, e: &toml::de::Error) -> ConfigError {
+    let (line, column) = e.span().map_or((0, 0), |s| line_col(text, s.start));
+    ConfigError::Parse {
+        file: file.to_string(),
+        line,
+        column,
+        key: if key.is_empty() {
+            "(top level)".into()
+        } else {
+            key
+        },
+        message: e.message().to_string(),
+    }
+}
+
+impl RigConfig {
+    /// Parse and validate a config from text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<RigConfig, ConfigError> {
+        let config: RigConfig = parse_toml(text, file)?;
+        config.validate(file)?;
+        Ok(config)
+    }
+
+    fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Invalid {
+                file: file.into(),
+                key: key.into(),
+                message,
+            })
+        };
+        let positive = |key: &str, v: f64| -> Result<(), ConfigError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                bad(key, format!("expected a positive number, found {v}"))
+            }
+        };
+        if self.can.interfaces.is_empty() {
+            return bad(
+                "can.interfaces",
+                "expected at least one interface name".into(),
+            );
+        }
+        positive("can.transducer_rate_hz", self.can.transducer_rate_hz)?;
+        for (key, sheet) in [
+            ("transducers.torque_in", &self.transducers.torque_in),
+            ("transducers.torque_out", &self.transducers.torque_out),
+            ("transducers.speed_in", &self.transducers.speed_in),
+            ("transducers.speed_out", &self.transducers.speed_out),
+        ] {
+            positive(&format!("{key}.rated_capacity"), sheet.rated_capacity)?;
+            if !(sheet.accuracy_percent.is_finite() && sheet.accuracy_percent >= 0.0) {
+                return bad(
+                    &format!("{key}.accuracy_percent"),
+                    format!(
+                        "expected a percentage >= 0, found {}",
+                        sheet.accuracy_percent
+                    ),
+                );
+            }
+        }
+        let s = &self.steady;
+        positive("steady.block_s", s.block_s)?;
+        positive("steady.settle_s", s.settle_s)?;
+        positive("steady.standstill_rpm", s.standstill_rpm)?;
+        positive("validity.stale_timeout_ms", self.validity.stale_timeout_ms)?;
+        positive(
+            "validity.ratio_tolerance_percent",
+            self.validity.ratio_tolerance_percent,
+        )?;
+        positive("grouping.speed_round_rpm", self.grouping.speed_round_rpm)?;
+        positive("grouping.torque_round_nm", self.grouping.torque_round_nm)?;
+        positive("limits.max_speed_rpm", self.limits.max_speed_rpm)?;
+        positive("limits.max_torque_nm", self.limits.max_torque_nm)?;
+        let p = &self.plan;
+        if p.repeats == 0 {
+            return bad("plan.repeats", "expected at least 1 repeat, found 0".into());
+        }
+        positive("plan.run_length_s", p.run_length_s)?;
+        positive("plan.settle_s", p.settle_s)?;
+        for (key, list) in [
+            ("plan.speeds_rpm", &p.speeds_rpm),
+            ("plan.torques_nm", &p.torques_nm),
+            ("plan.offsets_deg", &p.offsets_deg),
+        ] {
+            if list.is_empty() {
+                return bad(key, "expected a non-empty list".into());
+            }
+            if let Some(v) = list.iter().find(|v| !v.is_finite()) {
+                return bad(key, format!("expected finite numbers, found {v}"));
+            }
+        }
+        for (i, &v) in p.speeds_rpm.iter().enumerate() {
+            if v <= 0.0 || v > self.limits.max_speed_rpm {
+                return bad(
+                    &format!("plan.speeds_rpm[{i}]"),
+                    format!(
+                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
+                        self.limits.max_speed_rpm
+                    ),
+                );
+            }
+        }
+        for (i, &v) in p.torques_nm.iter().enumerate() {
+            if v <= 0.0 || v > self.limits.max_torque_nm {
+                return bad(
+                    &format!("plan.torques_nm[{i}]"),
+                    format!(
+                        "expected 0 < torque <= limits.max_torque_nm ({}), found {v}",
+                        self.limits.max_torque_nm
+                    ),
+                );
+            }
+        }
+        if self.chain.n_s1 == 0 || self.chain.n_s2 == 0 {
+            return bad("chain.n_s1", "expected tooth counts of at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// Tooth ratio ω_out/ω_in the chain enforces.
+    pub fn speed_ratio(&self) -> f64 {
+        self.chain.n_s1 as f64 / self.chain.n_s2 as f64
+    }
+}
+
+impl LoadedConfig {
+    /// Load a config file and the DBC and calibration it names.
+    pub fn load(path: &Path) -> Result<LoadedConfig, ConfigError> {
+        let text = read(path)?;
+        let source = path.display().to_string();
+        let config = RigConfig::from_toml_str(&text, &source)?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let dbc_path = dir.join(&config.can.dbc);
+        let dbc_text = read(&dbc_path).map_err(|e| match e {
+            ConfigError::Read { file, source } => ConfigError::Invalid {
+                file: path.display().to_string(),
+                key: "can.dbc".into(),
+                message: format!("cannot read the DBC {file}: {source}"),
+            },
+            other => other,
+        })?;
+        let bearings = match &config.bearings.calibration {
+            None => None,
+            Some(name) => Some(load_calibration_file(&dir.join(name), &source)?),
+        };
+        Ok(LoadedConfig {
+            dbc_name: file_name(&dbc_path),
+            config,
+            source: file_name(path),
+            text,
+            dbc_text,
+            bearings,
+        })
+    }
+
+    /// Rebuild a config from a recording's attachments.
+    pub fn from_parts(
+        source: String,
+        text: String,
+        dbc_name: String,
+        dbc_text: String,
+        bearings: Option<(String, String)>,
+    ) -> Result<LoadedConfig, ConfigError> {
+        let config = RigConfig::from_toml_str(&text, &source)?;
+        let bearings = match bearings {
+            None => None,
+            Some((name, text)) => Some(LoadedCalibration {
+                calibration: BearingCalibration::from_toml_str(&text, &name)?,
+                name,
+                text,
+            }),
+        };
+        Ok(LoadedConfig {
+            config,
+            source,
+            text,
+            dbc_name,
+            dbc_text,
+            bearings,
+        })
+    }
+}
+
+/// Load a bearing calibration; `referrer` names the config that pointed at it.
+pub fn load_calibration_file(
+    path: &Path,
+    referrer: &str,
+) -> Result<LoadedCalibration, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Invalid {
+        file: referrer.into(),
+        key: "bearings.calibration".into(),
+        message: format!("cannot read the calibration {}: {source}", path.display()),
+    })?;
+    let name = file_name(path);
+    let calibration = BearingCalibration::from_toml_str(&text, &path.display().to_string())?;
+    Ok(LoadedCalibration {
+        name,
+        text,
+        calibration,
+    })
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
+}
+
+/// The reference rig's directory inside this repository, for defaults.
+pub fn reference_config_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml")
+}

@@ -1,0 +1,70 @@
+//! What happens on the rig, as carried on `/rig/events`: the plan sequencer
+//! writes these, segmentation reads them back in replay.
+
+use serde::{Deserialize, Serialize};
+
+/// A test condition: one nominal operating point of the plan.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Condition {
+    /// Position in the plan; conditions found by steady-state detection are
+    /// numbered in order of first appearance.
+    pub index: u32,
+    pub speed_rpm: f64,
+    pub torque_nm: f64,
+    /// The lateral offset is set by hand; a recording without events does
+    /// not know it.
+    pub offset_deg: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum RigEvent {
+    PlanStart {
+        rig: String,
+        conditions: u32,
+        repeats: u32,
+        run_length_s: f64,
+    },
+    ConditionStart {
+        condition: Condition,
+    },
+    /// The operator must do something by hand (the offset angle) and confirm.
+    Prompt {
+        message: String,
+    },
+    SteadyReached {
+        condition: Condition,
+    },
+    RunStart {
+        condition: Condition,
+        repeat: u32,
+    },
+    RunEnd {
+        condition: Condition,
+        repeat: u32,
+    },
+    RunAbort {
+        condition: Condition,
+        repeat: u32,
+        reason: String,
+    },
+    Fault {
+        source: String,
+        message: String,
+    },
+    PlanEnd {
+        completed: bool,
+    },
+}
+
+/// An event with the time it happened (nanoseconds, the frames' clock).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TimedEvent {
+    pub t_ns: u64,
+    #[serde(flatten)]
+    pub event: RigEvent,
+}
+
+pub const EVENTS_TOPIC: &str = "/rig/events";
+pub const RESULTS_TOPIC: &str = "/rig/results";
+pub const SIGNALS_TOPIC: &str = "/rig/signals";

@@ -1,0 +1,23 @@
+//! Unit conversions. Quantities carry their unit in their names
+//! (`torque_in_nm`, `speed_in_rpm`, `speed_in_rad_s`, `t_ns`); these are the
+//! only places the factors between them are written.
+
+use std::f64::consts::PI;
+
+pub const NS_PER_S: f64 = 1e9;
+
+pub fn rpm_to_rad_s(speed_rpm: f64) -> f64 {
+    speed_rpm * (2.0 * PI / 60.0)
+}
+
+pub fn rad_s_to_rpm(speed_rad_s: f64) -> f64 {
+    speed_rad_s * (60.0 / (2.0 * PI))
+}
+
+pub fn ns_to_s(t_ns: u64) -> f64 {
+    t_ns as f64 / NS_PER_S
+}
+
+pub fn s_to_ns(t_s: f64) -> u64 {
+    (t_s * NS_PER_S).round() as u64
+}
