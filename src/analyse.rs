@@ -212,7 +212,7 @@ pub struct RunAccumulator {
     stale: bool,
     out_of_band: bool,
     ratio_bad: bool,
-    lost_at_start: (u64, u64),
+    lost_at_start: crate::decode::LostCounts,
     /// (t s, P_in,s W, P_out,s W) for the filtered series.
     powers: Vec<(f64, f64, f64)>,
 }
@@ -241,7 +241,7 @@ impl Default for RunAccumulator {
             stale: false,
             out_of_band: false,
             ratio_bad: false,
-            lost_at_start: (0, 0),
+            lost_at_start: [(0, 0); crate::decode::MAX_BINDINGS],
             powers: Vec::new(),
         }
     }
@@ -268,7 +268,7 @@ impl RunAccumulator {
         repeat: u32,
         segmentation: Segmentation,
         reference: (f64, f64),
-        lost: (u64, u64),
+        lost: crate::decode::LostCounts,
         expected_samples: usize,
     ) {
         let powers = std::mem::take(&mut self.powers);
@@ -402,7 +402,7 @@ impl RunAccumulator {
     /// Close the run. `extra_flags` come from the pipeline (tare, bearings).
     pub fn finish(
         &mut self,
-        lost: (u64, u64),
+        lost: crate::decode::LostCounts,
         aborted: bool,
         settings: &RunSettings,
         budget: &dyn Fn(&RunResult) -> (f64, f64, Vec<Flag>),
@@ -422,10 +422,15 @@ impl RunAccumulator {
         if self.status & crate::decode::OVERLOAD != 0 {
             flags.push(Flag::Overload);
         }
-        let lost_frames = lost.0 - self.lost_at_start.0;
-        let frames = lost.1 - self.lost_at_start.1;
-        if lost_frames as f64 > settings.max_lost_fraction * (frames + lost_frames) as f64 {
-            flags.push(Flag::LostFrames);
+        // Per message: one transducer losing frames is not diluted by the others.
+        let (mut lost_frames, mut frames) = (0, 0);
+        for (now, then) in lost.iter().zip(&self.lost_at_start) {
+            let (l, f) = (now.0 - then.0, now.1 - then.1);
+            lost_frames += l;
+            frames += f;
+            if l as f64 > settings.max_lost_fraction * (l + f) as f64 {
+                flags.push(Flag::LostFrames);
+            }
         }
         if self.stale {
             flags.push(Flag::Stale);

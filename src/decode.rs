@@ -108,6 +108,12 @@ pub struct FrameStats {
 
 const NO_COUNTER: usize = usize::MAX;
 
+/// Six roles live in at most six messages.
+pub const MAX_BINDINGS: usize = 6;
+
+/// (lost, received) per bound message.
+pub type LostCounts = [(u64, u64); MAX_BINDINGS];
+
 #[derive(Debug, Clone)]
 struct Binding {
     /// The DBC slot this message occupies.
@@ -298,11 +304,13 @@ impl Decoder {
         }
     }
 
-    /// Lost frames so far over all bound messages, and frames received.
-    pub fn lost_and_received(&self) -> (u64, u64) {
-        self.bindings
-            .iter()
-            .fold((0, 0), |(l, r), b| (l + b.stats.lost, r + b.stats.frames))
+    /// Lost and received frames so far, per bound message (unused slots zero).
+    pub fn lost_and_received(&self) -> LostCounts {
+        let mut c = [(0, 0); MAX_BINDINGS];
+        for (slot, b) in c.iter_mut().zip(&self.bindings) {
+            *slot = (b.stats.lost, b.stats.frames);
+        }
+        c
     }
 
     pub fn stats(&self) -> FrameStats {

@@ -1,0 +1,215 @@
+//! Replay of MCAP recordings end to end: determinism, agreement with what
+//! was computed live, lost frames, sensor faults, steady-state segmentation.
+
+mod common;
+
+use std::path::Path;
+
+use chainrig::analyse::Flag;
+use chainrig::events::RESULTS_TOPIC;
+use chainrig::pipeline::SegmentMode;
+use chainrig::record::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
+use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::sim::Truth;
+use chainrig::simulate::{exact_calibration, simulate_to_mcap};
+use common::{Plan, reference, scratch, with_calibration, with_plan};
+
+fn small_plan() -> Plan<'static> {
+    Plan {
+        speeds: &[40.0, 60.0, 80.0],
+        torques: &[5.0],
+        offsets: &[0.0, 2.0],
+        repeats: 3,
+        run_length_s: 4.0,
+        rate_hz: 200.0,
+    }
+}
+
+fn record(dir: &Path, truth: Truth) -> std::path::PathBuf {
+    let loaded = with_calibration(
+        with_plan(reference(), &small_plan()),
+        Some(exact_calibration(&truth, "reference-rig")),
+    );
+    let path = dir.join("campaign.mcap");
+    simulate_to_mcap(&loaded, truth, &path, WriterOptions::default(), "test").unwrap();
+    path
+}
+
+fn replay(path: &Path, mode: SegmentMode) -> chainrig::results::CampaignReport {
+    replay_file(
+        path,
+        ReplayOptions {
+            mode,
+            threads: 2,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
+#[test]
+fn replay_is_byte_identical_and_equals_the_live_results() {
+    let dir = scratch("replay-determinism");
+    let path = record(&dir, Truth::realistic(11, 200.0));
+    let a = replay(&path, SegmentMode::Auto);
+    a.write_dir(&dir.join("a")).unwrap();
+    let b = replay_file(
+        &path,
+        ReplayOptions {
+            threads: 1,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    b.write_dir(&dir.join("b")).unwrap();
+    for f in ["results.json", "runs.csv", "conditions.csv", "series.csv"] {
+        let x = std::fs::read(dir.join("a").join(f)).unwrap();
+        let y = std::fs::read(dir.join("b").join(f)).unwrap();
+        assert!(!x.is_empty());
+        assert_eq!(x, y, "{f} differs between two replays");
+    }
+    assert_eq!(a.runs.len(), 18);
+    // What the recorder computed live, message for message.
+    let mut live = Vec::new();
+    RecordingReader::open(&path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Json { topic, data, .. } = item
+                && topic == RESULTS_TOPIC
+            {
+                live.push(String::from_utf8(data.to_vec()).unwrap());
+            }
+            Ok(())
+        })
+        .unwrap();
+    let replayed: Vec<String> = a.runs.iter().map(|r| serde_json::to_string(r).unwrap()).collect();
+    assert_eq!(live, replayed);
+}
+
+/// Copy a recording, dropping the frames `drop` picks.
+fn copy_without(src: &Path, dst: &Path, mut drop: impl FnMut(&chainrig::frame::Frame) -> bool) -> u64 {
+    let mut w = RecordingWriter::create(dst, WriterOptions::default()).unwrap();
+    let mut registered = Vec::<String>::new();
+    let mut dropped = 0;
+    RecordingReader::open(src)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            match item {
+                Item::Frame { iface, dir, frame } => {
+                    if drop(&frame) {
+                        dropped += 1;
+                    } else {
+                        w.write_frame(iface, dir, &frame)?;
+                    }
+                }
+                Item::Json {
+                    topic,
+                    log_time_ns,
+                    data,
+                } => {
+                    if !registered.iter().any(|t| t == topic) {
+                        registered.push(topic.to_string());
+                        let _ = w.register_json_topic(topic, "chainrig.Json", "{}");
+                    }
+                    w.write_json(topic, log_time_ns, data)?;
+                }
+                Item::Attachment {
+                    name,
+                    media_type,
+                    log_time_ns,
+                    data,
+                } => w.attach(name, media_type, log_time_ns, data)?,
+                _ => {}
+            }
+            Ok(())
+        })
+        .unwrap();
+    w.finish().unwrap();
+    dropped
+}
+
+#[test]
+fn removed_frames_are_counted_and_flag_only_their_run() {
+    let dir = scratch("replay-lost");
+    let path = record(&dir, Truth::noise_free(12, 200.0));
+    let full = replay(&path, SegmentMode::Auto);
+    assert!(full.runs.iter().all(|r| r.valid && r.lost_frames == 0));
+    // Remove 3 % of TorqueIn frames inside the fifth run only.
+    let r = &full.runs[4];
+    let origin = full.summary.origin_ns.unwrap();
+    let (t0, t1) = (
+        origin + (r.t_start_s * 1e9) as u64 + 500_000_000,
+        origin + (r.t_start_s * 1e9) as u64 + 3_500_000_000,
+    );
+    let mut k = 0;
+    let cut = dir.join("cut.mcap");
+    let dropped = copy_without(&path, &cut, |f| {
+        if f.id == 0x101 && f.timestamp_ns >= t0 && f.timestamp_ns < t1 {
+            k += 1;
+            k % 33 == 0
+        } else {
+            false
+        }
+    });
+    assert!(dropped >= 15, "dropped {dropped}");
+    let rep = replay(&cut, SegmentMode::Auto);
+    let by_id = &rep.summary.frames.by_id["0x101"];
+    assert_eq!(by_id.lost, dropped, "lost frames by counter");
+    assert_eq!(rep.runs[4].lost_frames, dropped);
+    assert!(rep.runs[4].flags.contains(&Flag::LostFrames));
+    for (i, r) in rep.runs.iter().enumerate() {
+        assert_eq!(r.valid, i != 4, "run {i}: {:?}", r.flags);
+    }
+}
+
+#[test]
+fn sensor_fault_invalidates_exactly_the_affected_run() {
+    let dir = scratch("replay-fault");
+    let mut truth = Truth::noise_free(13, 200.0);
+    truth.fault_run = Some((4, 1));
+    let path = record(&dir, truth);
+    let rep = replay(&path, SegmentMode::Auto);
+    assert_eq!(rep.runs.len(), 18);
+    for r in &rep.runs {
+        let hit = r.condition.index == 4 && r.repeat == 1;
+        assert_eq!(r.flags.contains(&Flag::SensorFault), hit, "{:?} #{}", r.condition, r.repeat);
+        assert_eq!(r.valid, !hit);
+    }
+    let c = &rep.conditions[4];
+    assert_eq!((c.runs_valid, c.runs_total), (2, 3));
+}
+
+#[test]
+fn recording_without_events_is_segmented_by_steady_state() {
+    let dir = scratch("replay-steady");
+    let truth = Truth::noise_free(14, 200.0);
+    let path = record(&dir, truth.clone());
+    let events = replay(&path, SegmentMode::Auto);
+    let steady = replay(&path, SegmentMode::SteadyState);
+    assert_eq!(
+        steady.summary.segmentation,
+        Some(chainrig::analyse::Segmentation::SteadyState)
+    );
+    // Offsets are set by hand and not in the frames: both offsets' plateaus
+    // at one speed and torque fall into one condition.
+    assert_eq!(steady.conditions.len(), 3);
+    for c in &steady.conditions {
+        assert!(c.runs_valid >= 5, "{:?}: {}/{}", c.condition, c.runs_valid, c.runs_total);
+        // Same speed and torque: compare with the event-driven means at both offsets.
+        let at: Vec<f64> = events
+            .conditions
+            .iter()
+            .filter(|e| e.condition.speed_rpm == c.condition.speed_rpm)
+            .map(|e| e.efficiency_mean)
+            .collect();
+        let (lo, hi) = (at.iter().cloned().fold(1.0, f64::min), at.iter().cloned().fold(0.0, f64::max));
+        assert!(
+            c.efficiency_mean > lo - 2e-4 && c.efficiency_mean < hi + 2e-4,
+            "{:?}: steady-state mean {} outside the event-driven range {lo}..{hi}",
+            c.condition,
+            c.efficiency_mean
+        );
+    }
+}
