@@ -348,15 +348,18 @@ impl Pipeline {
             let f_out = self.live_out.step(p_out);
             if c.t_ns >= self.next_signal_ns {
                 self.next_signal_ns = c.t_ns - c.t_ns % SIGNAL_PERIOD_NS + SIGNAL_PERIOD_NS;
+                // A display channel: rounded to what a plot can show, which
+                // also keeps it from dominating the recording's size.
+                let r = |v: f64, step: f64| (v / step).round() * step;
                 out.push(Output::Signal(SignalPoint {
-                    t_s: ns_to_s(c.t_ns),
-                    torque_in_nm: c.torque_in_meas_nm,
-                    torque_out_nm: c.torque_out_meas_nm,
-                    speed_in_rpm: c.speed_in_rpm,
-                    speed_out_rpm: c.speed_out_rpm,
-                    power_in_w: p_in,
-                    power_out_w: p_out,
-                    efficiency: if f_in.abs() > 1e-9 { f_out / f_in } else { 0.0 },
+                    t_s: r(ns_to_s(c.t_ns - self.origin_ns.unwrap_or(0)), 1e-4),
+                    torque_in_nm: r(c.torque_in_meas_nm, 1e-4),
+                    torque_out_nm: r(c.torque_out_meas_nm, 1e-4),
+                    speed_in_rpm: r(c.speed_in_rpm, 1e-3),
+                    speed_out_rpm: r(c.speed_out_rpm, 1e-3),
+                    power_in_w: r(p_in, 1e-3),
+                    power_out_w: r(p_out, 1e-3),
+                    efficiency: r(if f_in.abs() > 1e-9 { f_out / f_in } else { 0.0 }, 1e-5),
                 }));
             }
         }

@@ -84,12 +84,20 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
             Ok(())
         })
         .unwrap();
-    let replayed: Vec<String> = a.runs.iter().map(|r| serde_json::to_string(r).unwrap()).collect();
+    let replayed: Vec<String> = a
+        .runs
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap())
+        .collect();
     assert_eq!(live, replayed);
 }
 
 /// Copy a recording, dropping the frames `drop` picks.
-fn copy_without(src: &Path, dst: &Path, mut drop: impl FnMut(&chainrig::frame::Frame) -> bool) -> u64 {
+fn copy_without(
+    src: &Path,
+    dst: &Path,
+    mut drop: impl FnMut(&chainrig::frame::Frame) -> bool,
+) -> u64 {
     let mut w = RecordingWriter::create(dst, WriterOptions::default()).unwrap();
     let mut registered = Vec::<String>::new();
     let mut dropped = 0;
@@ -174,7 +182,13 @@ fn sensor_fault_invalidates_exactly_the_affected_run() {
     assert_eq!(rep.runs.len(), 18);
     for r in &rep.runs {
         let hit = r.condition.index == 4 && r.repeat == 1;
-        assert_eq!(r.flags.contains(&Flag::SensorFault), hit, "{:?} #{}", r.condition, r.repeat);
+        assert_eq!(
+            r.flags.contains(&Flag::SensorFault),
+            hit,
+            "{:?} #{}",
+            r.condition,
+            r.repeat
+        );
         assert_eq!(r.valid, !hit);
     }
     let c = &rep.conditions[4];
@@ -196,7 +210,13 @@ fn recording_without_events_is_segmented_by_steady_state() {
     // at one speed and torque fall into one condition.
     assert_eq!(steady.conditions.len(), 3);
     for c in &steady.conditions {
-        assert!(c.runs_valid >= 5, "{:?}: {}/{}", c.condition, c.runs_valid, c.runs_total);
+        assert!(
+            c.runs_valid >= 5,
+            "{:?}: {}/{}",
+            c.condition,
+            c.runs_valid,
+            c.runs_total
+        );
         // Same speed and torque: compare with the event-driven means at both offsets.
         let at: Vec<f64> = events
             .conditions
@@ -204,7 +224,10 @@ fn recording_without_events_is_segmented_by_steady_state() {
             .filter(|e| e.condition.speed_rpm == c.condition.speed_rpm)
             .map(|e| e.efficiency_mean)
             .collect();
-        let (lo, hi) = (at.iter().cloned().fold(1.0, f64::min), at.iter().cloned().fold(0.0, f64::max));
+        let (lo, hi) = (
+            at.iter().cloned().fold(1.0, f64::min),
+            at.iter().cloned().fold(0.0, f64::max),
+        );
         assert!(
             c.efficiency_mean > lo - 2e-4 && c.efficiency_mean < hi + 2e-4,
             "{:?}: steady-state mean {} outside the event-driven range {lo}..{hi}",
