@@ -299,3 +299,104 @@ impl BearingCalibration {
         toml::to_string(self).expect("a calibration always serialises")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::units::rad_s_to_rpm;
+
+    #[test]
+    fn fit_matches_a_hand_calculation() {
+        // Speeds chosen at ω = 1, 2, 3 rad/s with drag 1, 2, 4 mN·m: by hand,
+        // x̄ = 2, ȳ = 7/3, Sxy = 3/1·… → slope = Σ(x−x̄)(y−ȳ)/Σ(x−x̄)² = 3/2,
+        // intercept = ȳ − 1.5·x̄ = −2/3 (mN·m); residuals (1/6, −1/3, 1/6),
+        // s² = (1/36 + 1/9 + 1/36)/1 = 1/6.
+        let pts: Vec<(f64, f64, f64)> = [(1.0, 1e-3), (2.0, 2e-3), (3.0, 4e-3)]
+            .iter()
+            .map(|&(w, t)| (rad_s_to_rpm(w), t, 1.0))
+            .collect();
+        let f = BearingFit::fit(&pts, FitForm::Polynomial, 1).unwrap();
+        assert!((f.coefficients[0] - (-2.0 / 3.0) * 1e-3).abs() < 1e-15);
+        assert!((f.coefficients[1] - 1.5e-3).abs() < 1e-15);
+        let s2: f64 = 1.0 / 6.0 * 1e-6;
+        assert!((f.residual_sd_nm - s2.sqrt()).abs() < 1e-12);
+        // Var(slope) = s²/Σ(x−x̄)² = s²/2; Var(intercept) = s²·Σx²/(n·Sxx) = s²·14/6.
+        assert!((f.covariance[1][1] - s2 / 2.0).abs() < 1e-18);
+        assert!((f.covariance[0][0] - s2 * 14.0 / 6.0).abs() < 1e-18);
+        // u(T_b) at ω = x̄ is s/√n: the mean is best known.
+        assert!((f.u_torque_nm(2.0) - (s2 / 3.0).sqrt()).abs() < 1e-12);
+        assert!(f.covers_rpm(rad_s_to_rpm(2.0)) && !f.covers_rpm(rad_s_to_rpm(0.5)));
+        assert!((f.torque_nm(4.0) - (-2.0 / 3.0 + 6.0) * 1e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn exact_points_give_exact_coefficients_and_zero_covariance() {
+        let pts: Vec<(f64, f64, f64)> = (0..10)
+            .map(|i| {
+                let rpm = 50.0 + 25.0 * i as f64;
+                (rpm, 0.03 + 0.0015 * crate::units::rpm_to_rad_s(rpm), 1.0)
+            })
+            .collect();
+        let f = BearingFit::fit(&pts, FitForm::Polynomial, 1).unwrap();
+        assert!((f.coefficients[0] - 0.03).abs() < 1e-12);
+        assert!((f.coefficients[1] - 0.0015).abs() < 1e-12);
+        assert!(f.residual_sd_nm < 1e-12);
+        assert_eq!((f.speed_min_rpm, f.speed_max_rpm), (50.0, 275.0));
+    }
+
+    #[test]
+    fn degenerate_inputs_are_refused_with_the_field() {
+        let same = vec![(100.0, 0.05, 1.0); 5];
+        assert!(
+            BearingFit::fit(&same, FitForm::Polynomial, 1)
+                .unwrap_err()
+                .starts_with("points:")
+        );
+        let few = vec![(100.0, 0.05, 1.0), (200.0, 0.06, 1.0)];
+        assert!(
+            BearingFit::fit(&few, FitForm::Polynomial, 1)
+                .unwrap_err()
+                .contains("more than 2 points")
+        );
+        assert!(
+            BearingFit::fit(&few, FitForm::Polynomial, 3)
+                .unwrap_err()
+                .starts_with("order:")
+        );
+    }
+
+    #[test]
+    fn calibration_files_are_checked_field_by_field() {
+        let good = include_str!("../rig-configs/reference-rig-bearings.toml");
+        BearingCalibration::from_toml_str(good, "cal.toml").unwrap();
+        let cases = [
+            (
+                good.replace("chainrig-bearings/1", "other/2"),
+                "key `format`: expected \"chainrig-bearings/1\"",
+            ),
+            (
+                good.replacen("coefficients = [", "coefficients = [1.0, ", 1),
+                "key `input.covariance`: expected a 3×3 matrix",
+            ),
+            (
+                good.replacen("coefficients = [", "coefficients = [1.0, 2.0, ", 1),
+                "key `input.coefficients`: expected 2 or 3 coefficients",
+            ),
+            (
+                good.replacen("speed_max_rpm = 280.0", "speed_max_rpm = 10.0", 1),
+                "key `input.speed_max_rpm`",
+            ),
+            (
+                good.replacen("r_squared", "r_squard", 1),
+                "unknown field `r_squard`",
+            ),
+        ];
+        for (text, want) in cases {
+            let e = BearingCalibration::from_toml_str(&text, "cal.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("cal.toml"), "{e}");
+            assert!(e.contains(want), "{e} lacks {want}");
+        }
+    }
+}

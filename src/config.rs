@@ -576,3 +576,95 @@ fn file_name(path: &Path) -> String {
 pub fn reference_config_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const REFERENCE: &str = include_str!("../rig-configs/reference-rig.toml");
+
+    #[test]
+    fn reference_config_loads_with_its_dbc_and_calibration() {
+        let l = LoadedConfig::load(&reference_config_path()).unwrap();
+        assert_eq!(l.config.rig.name, "reference-rig");
+        assert_eq!(l.config.plan.repeats, 7);
+        assert_eq!(l.config.plan.run_length_s, 20.0);
+        assert!(l.bearings.is_some());
+        assert_eq!(l.dbc_name, "reference-rig.dbc");
+    }
+
+    #[test]
+    fn errors_name_file_key_line_and_what_was_expected() {
+        let cases = [
+            (
+                REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+                "rig.toml:",
+                "key `plan.repeats`",
+            ),
+            (
+                REFERENCE.replace("repeats = 7", "repeats = 0"),
+                "rig.toml:",
+                "key `plan.repeats`: expected at least 1",
+            ),
+            (
+                REFERENCE.replace("mu1 = 0.11", "mu_1 = 0.11"),
+                "rig.toml:",
+                "unknown field `mu_1`",
+            ),
+            (
+                REFERENCE.replace("speeds_rpm = [40.0,", "speeds_rpm = [4000.0,"),
+                "rig.toml:",
+                "key `plan.speeds_rpm[0]`: expected 0 < speed <= limits.max_speed_rpm (1700)",
+            ),
+            (
+                REFERENCE.replace("accuracy_of = \"full_scale\"", "accuracy_of = \"fs\""),
+                "rig.toml:",
+                "unknown variant `fs`",
+            ),
+            (
+                REFERENCE.replace("[plan]", "[plan\n"),
+                "rig.toml:",
+                "rig.toml:",
+            ),
+        ];
+        for (text, file, want) in cases {
+            let e = RigConfig::from_toml_str(&text, "rig.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(file), "{e}");
+            assert!(e.contains(want), "{e} lacks {want}");
+        }
+        // Parse errors carry the line of the offending key.
+        let e = RigConfig::from_toml_str(
+            &REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+            "rig.toml",
+        )
+        .unwrap_err();
+        let line = REFERENCE
+            .lines()
+            .position(|l| l.starts_with("repeats = 7"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.to_string().starts_with(&format!("rig.toml:{line}:")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn accuracy_is_read_as_a_rectangular_limit() {
+        let s = DataSheet {
+            model: String::new(),
+            rated_capacity: 20.0,
+            accuracy_percent: 0.1,
+            accuracy_of: AccuracyOf::FullScale,
+        };
+        // 0.1 % of 20 N·m = 0.02 N·m, /√3.
+        assert!((s.standard_uncertainty(5.0) - 0.02 / 3f64.sqrt()).abs() < 1e-15);
+        let r = DataSheet {
+            accuracy_of: AccuracyOf::Reading,
+            ..s
+        };
+        assert!((r.standard_uncertainty(-5.0) - 0.005 / 3f64.sqrt()).abs() < 1e-15);
+    }
+}
