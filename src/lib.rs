@@ -4,6 +4,7 @@
 pub mod analyse;
 pub mod bearing;
 pub mod campaign;
+pub mod candump;
 pub mod cdr;
 pub mod config;
 pub mod dbc;

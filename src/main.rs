@@ -67,6 +67,20 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Turn a can-utils `candump -l` log into a chainrig recording.
+    Import {
+        log: PathBuf,
+        #[arg(long, default_value = "rig-configs/reference-rig.toml")]
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a recording's frames as a can-utils `candump -l` log.
+    Export {
+        file: PathBuf,
+        #[arg(long)]
+        candump: PathBuf,
+    },
     /// Run the test plan on the virtual rig and record it to MCAP.
     Simulate {
         #[arg(long, default_value = "rig-configs/reference-rig.toml")]
@@ -123,6 +137,17 @@ fn main() -> Result<()> {
             threads: t,
             quiet,
         } => replay(&file, config, bearings, out, segment, threads(t), quiet),
+        Command::Import { log, config, out } => {
+            let loaded = LoadedConfig::load(&config)?;
+            let n = chainrig::candump::files::import(&log, &loaded, &out)?;
+            eprintln!("wrote {}: {n} frames", out.display());
+            Ok(())
+        }
+        Command::Export { file, candump } => {
+            let n = chainrig::candump::files::export(&file, &candump)?;
+            eprintln!("wrote {}: {n} frames", candump.display());
+            Ok(())
+        }
         Command::Simulate {
             config,
             out,

@@ -1,0 +1,99 @@
+//! candump interoperability: a recording exported to a `candump -l` log and
+//! imported back keeps every frame, and measures the same.
+
+mod common;
+
+use chainrig::candump::files::{export, import};
+use chainrig::pipeline::SegmentMode;
+use chainrig::record::WriterOptions;
+use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::sim::Truth;
+use chainrig::simulate::{exact_calibration, simulate_to_mcap};
+use common::{Plan, reference, scratch, with_calibration, with_plan};
+
+#[test]
+fn candump_round_trip_keeps_frames_and_results() {
+    let dir = scratch("candump-roundtrip");
+    let truth = Truth::realistic(21, 200.0);
+    let loaded = with_calibration(
+        with_plan(
+            reference(),
+            &Plan {
+                speeds: &[40.0, 70.0],
+                torques: &[6.0],
+                offsets: &[0.0],
+                repeats: 3,
+                run_length_s: 4.0,
+                rate_hz: 200.0,
+            },
+        ),
+        Some(exact_calibration(&truth, "reference-rig")),
+    );
+    let rec = dir.join("rec.mcap");
+    simulate_to_mcap(&loaded, truth, &rec, WriterOptions::default(), "test").unwrap();
+    let log = dir.join("rec.log");
+    let n = export(&rec, &log).unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(text.lines().count() as u64, n);
+    assert!(
+        text.lines()
+            .all(|l| l.starts_with('(') && l.contains(" can0 "))
+    );
+
+    let back = dir.join("back.mcap");
+    assert_eq!(import(&log, &loaded, &back).unwrap(), n);
+    let log2 = dir.join("back.log");
+    assert_eq!(export(&back, &log2).unwrap(), n);
+    assert_eq!(
+        text,
+        std::fs::read_to_string(&log2).unwrap(),
+        "export ∘ import is the identity on logs"
+    );
+
+    // The log has no run events: both sides are cut by steady-state detection.
+    let opts = |mode| ReplayOptions {
+        mode,
+        threads: 1,
+        ..ReplayOptions::default()
+    };
+    let a = replay_file(&rec, opts(SegmentMode::SteadyState), &mut |_| {}).unwrap();
+    let b = replay_file(&back, opts(SegmentMode::Auto), &mut |_| {}).unwrap();
+    // candump has no direction: our commands come back as received frames
+    // of IDs that carry no role, and are counted as such.
+    assert_eq!(b.summary.frames.frames, n);
+    assert_eq!(
+        b.summary.frames.unbound - a.summary.frames.unbound,
+        n - a.summary.frames.frames
+    );
+    assert_eq!(a.runs.len(), b.runs.len());
+    assert!(a.runs.len() >= 4);
+    for (x, y) in a.runs.iter().zip(&b.runs) {
+        // candump keeps microseconds; the recording had nanoseconds.
+        assert!(
+            (x.efficiency - y.efficiency).abs() < 1e-6,
+            "{} vs {}",
+            x.efficiency,
+            y.efficiency
+        );
+    }
+}
+
+#[test]
+fn import_refuses_bad_logs_with_file_and_line() {
+    let dir = scratch("candump-bad");
+    let loaded = reference();
+    let log = dir.join("bad.log");
+    std::fs::write(&log, "(1.000000) can0 101#00\n(0.500000) can0 101#00\n").unwrap();
+    let e = import(&log, &loaded, &dir.join("x.mcap"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad.log:2: timestamp goes back by 500000 µs"),
+        "{e}"
+    );
+    std::fs::write(&log, "(1.000000) can0 101#00\n(1.000001) can0 101##1aa\n").unwrap();
+    let e = import(&log, &loaded, &dir.join("y.mcap"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.log:2: CAN FD"), "{e}");
+}
