@@ -1,6 +1,10 @@
 //! chainrig: data acquisition and comparison for a roller-chain efficiency
 //! test stand. See ARCHITECTURE.md for the map.
 
+// Errors here are on cold paths and carry the file, key and text a user
+// needs; boxing them all to shave bytes off `Result` would buy nothing.
+#![allow(clippy::result_large_err)]
+
 pub mod analyse;
 pub mod bearing;
 pub mod campaign;
