@@ -5,10 +5,16 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 
+use chainrig::compare::{CompareOptions, compare};
 use chainrig::config::{LoadedConfig, load_calibration_file};
+use chainrig::fit::{FitOptions, FitParameter, FitResult, fit_reports};
+use chainrig::grid::{GridSpec, parse_axis};
+use chainrig::inputs::{LoadedCampaign, load_campaign};
+use chainrig::model::{EfficiencyMap, EfficiencyModel, ModelOptions, Preset, ZhangTak};
 use chainrig::pipeline::SegmentMode;
 use chainrig::record::{Compression, WriterOptions};
 use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::report::{CampaignInput, ReportOptions, fmt_sig};
 use chainrig::sim::Truth;
 use chainrig::simulate::{simulate_to_mcap, simulated_calibration};
 
@@ -101,6 +107,152 @@ enum Command {
         #[arg(long)]
         write_bearings: Option<PathBuf>,
     },
+    /// Model predictions over a grid (default: the paper's grid).
+    Model {
+        #[arg(long, default_value = "rig-configs/reference-rig.toml")]
+        config: PathBuf,
+        #[command(flatten)]
+        reading: Reading,
+        /// Input speeds: a list (40,60,80) or start:stop:step [default: 40:80:10].
+        #[arg(long)]
+        speeds: Option<String>,
+        /// Output torques, or input torques with --tension-from input [default: 5:9:1].
+        #[arg(long)]
+        torques: Option<String>,
+        /// Lateral offset angles in degrees [default: 0,1,2,3].
+        #[arg(long)]
+        offsets: Option<String>,
+        /// D_chain values in N·s/m [default: 40,60,80].
+        #[arg(long)]
+        damping: Option<String>,
+        /// μ1 (pin–bush) instead of the config's.
+        #[arg(long)]
+        mu1: Option<f64>,
+        /// μ2 (bush–roller) instead of the config's.
+        #[arg(long)]
+        mu2: Option<f64>,
+        /// Use an efficiency map (CSV: speed_rpm,torque_nm,efficiency_percent)
+        /// instead of Zhang–Tak.
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// Write the grid here: .csv or .json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No table on stdout.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Compare campaigns with the model: report.html, report.md, comparison.csv.
+    Report {
+        /// results.json files (from `replay --out`) or .mcap recordings.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Rig config: geometry for results.json inputs; for recordings it
+        /// replaces the attached one, as in `replay --config`.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Campaign names in plots and tables, one per input.
+        #[arg(long, value_delimiter = ',')]
+        labels: Option<Vec<String>>,
+        /// Model preset instead of the config's.
+        #[arg(long)]
+        preset: Option<String>,
+        /// Also fit the model to each campaign and draw the fitted model.
+        #[arg(long)]
+        fit: bool,
+        /// Parameters to fit with --fit.
+        #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
+        free: Vec<String>,
+        /// Offset to assume for conditions whose recording does not know it.
+        #[arg(long)]
+        offset_deg: Option<f64>,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Least-squares fit of μ and D_chain to measured conditions (pooled).
+    Fit {
+        /// results.json files or .mcap recordings of one chain.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Rig config (geometry, model reading); default: the recordings' own.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        preset: Option<String>,
+        /// Parameters to fit: mu (μ1 = μ2), mu1, mu2, damping.
+        #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
+        free: Vec<String>,
+        /// Write the fit as JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        offset_deg: Option<f64>,
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+}
+
+/// The reading of the Zhang–Tak model, overriding the config's [model].
+#[derive(clap::Args)]
+struct Reading {
+    /// zhang-tak-2020 | literal-si | per-revolution
+    #[arg(long)]
+    preset: Option<String>,
+    /// sqrt | square
+    #[arg(long)]
+    contact_factor: Option<String>,
+    /// alpha_m | two_pi_over_n
+    #[arg(long)]
+    theta_from: Option<String>,
+    /// max_pressure_angle | a pressure angle in degrees
+    #[arg(long)]
+    beta: Option<String>,
+    /// output | input
+    #[arg(long)]
+    tension_from: Option<String>,
+}
+
+/// A config-file enum from a command-line string, with the option named.
+fn parse_enum<T: serde::de::DeserializeOwned>(
+    value: &str,
+    option: &str,
+    expected: &str,
+) -> Result<T> {
+    use serde::de::IntoDeserializer;
+    let de: serde::de::value::StrDeserializer<'_, serde::de::value::Error> =
+        value.into_deserializer();
+    T::deserialize(de)
+        .map_err(|_| anyhow::anyhow!("{option}: unknown value '{value}', expected {expected}"))
+}
+
+impl Reading {
+    fn apply(&self, o: &mut ModelOptions) -> Result<()> {
+        if let Some(p) = &self.preset {
+            o.preset = p.parse::<Preset>().context("--preset")?;
+        }
+        if let Some(v) = &self.contact_factor {
+            o.contact_factor = parse_enum(v, "--contact-factor", "sqrt or square")?;
+        }
+        if let Some(v) = &self.theta_from {
+            o.theta_from = parse_enum(v, "--theta-from", "alpha_m or two_pi_over_n")?;
+        }
+        if let Some(v) = &self.beta {
+            o.beta = match v.as_str() {
+                "max_pressure_angle" => chainrig::model::Beta::MaxPressureAngle,
+                d => chainrig::model::Beta::Degrees(d.parse().map_err(|_| {
+                    anyhow::anyhow!(
+                        "--beta: '{d}' is neither max_pressure_angle nor a number of degrees"
+                    )
+                })?),
+            };
+        }
+        if let Some(v) = &self.tension_from {
+            o.tension_from = parse_enum(v, "--tension-from", "output or input")?;
+        }
+        Ok(())
+    }
 }
 
 fn threads(n: Option<usize>) -> usize {
@@ -114,6 +266,64 @@ fn threads(n: Option<usize>) -> usize {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Model {
+            config,
+            reading,
+            speeds,
+            torques,
+            offsets,
+            damping,
+            mu1,
+            mu2,
+            map,
+            out,
+            quiet,
+        } => model_cmd(
+            &config,
+            &reading,
+            [speeds, torques, offsets, damping],
+            (mu1, mu2),
+            map.as_deref(),
+            out.as_deref(),
+            quiet,
+        ),
+        Command::Report {
+            inputs,
+            out,
+            config,
+            labels,
+            preset,
+            fit,
+            free,
+            offset_deg,
+            threads: t,
+        } => report_cmd(
+            &inputs,
+            &out,
+            config.as_deref(),
+            labels,
+            preset.as_deref(),
+            fit.then_some(free),
+            offset_deg,
+            threads(t),
+        ),
+        Command::Fit {
+            inputs,
+            config,
+            preset,
+            free,
+            out,
+            offset_deg,
+            threads: t,
+        } => fit_cmd(
+            &inputs,
+            config.as_deref(),
+            preset.as_deref(),
+            &free,
+            out.as_deref(),
+            offset_deg,
+            threads(t),
+        ),
         Command::Replay {
             file,
             config,
@@ -301,4 +511,371 @@ fn replay(
         }
     }
     Ok(())
+}
+
+fn model_cmd(
+    config: &Path,
+    reading: &Reading,
+    [speeds, torques, offsets, damping]: [Option<String>; 4],
+    (mu1, mu2): (Option<f64>, Option<f64>),
+    map: Option<&Path>,
+    out: Option<&Path>,
+    quiet: bool,
+) -> Result<()> {
+    let loaded = LoadedConfig::load(config)?;
+    let mut options = loaded.config.model;
+    reading.apply(&mut options)?;
+    let mut geometry = loaded.config.chain.clone();
+    if let Some(m) = mu1 {
+        geometry.mu1 = m;
+    }
+    if let Some(m) = mu2 {
+        geometry.mu2 = m;
+    }
+    let paper = GridSpec::paper();
+    let axis = |spec: Option<String>, option: &str, default: Vec<f64>| -> Result<Vec<f64>> {
+        match spec {
+            Some(s) => Ok(parse_axis(&s, option)?),
+            None => Ok(default),
+        }
+    };
+    let spec = GridSpec {
+        speeds_rpm: axis(speeds, "--speeds", paper.speeds_rpm)?,
+        torques_nm: axis(torques, "--torques", paper.torques_nm)?,
+        offsets_deg: axis(offsets, "--offsets", paper.offsets_deg)?,
+        dampings_ns_per_m: axis(damping, "--damping", paper.dampings_ns_per_m)?,
+        torque_is_input: options.tension_from == chainrig::model::TensionFrom::Input,
+    };
+    let model: Box<dyn EfficiencyModel> = match map {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
+            let name = p.file_name().map_or_else(
+                || p.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            Box::new(EfficiencyMap::from_csv_str(&text, &name)?)
+        }
+        None => Box::new(
+            ZhangTak::new(geometry, options).with_context(|| format!("{}", config.display()))?,
+        ),
+    };
+    let rows = chainrig::grid::evaluate(model.as_ref(), &spec)?;
+    if !quiet {
+        println!(
+            "model {}{} over {} points",
+            model.name(),
+            if map.is_none() {
+                format!(", preset {}", options.preset)
+            } else {
+                String::new()
+            },
+            rows.len()
+        );
+        print!("{}", chainrig::grid::to_table(&rows));
+    }
+    if let Some(p) = out {
+        let text = match p.extension().and_then(|e| e.to_str()) {
+            Some("csv") => chainrig::grid::to_csv(&rows),
+            Some("json") => chainrig::grid::to_json(&spec, &rows),
+            _ => bail!(
+                "--out {}: expected a file ending in .csv or .json",
+                p.display()
+            ),
+        };
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn parse_free(free: &[String]) -> Result<Vec<FitParameter>> {
+    free.iter()
+        .map(|s| s.trim().parse::<FitParameter>().context("--free"))
+        .collect()
+}
+
+/// Default campaign labels: the file stem, or for `…/NAME/results.json` the
+/// directory name; repeats get a suffix.
+fn default_labels(inputs: &[PathBuf]) -> Vec<String> {
+    let mut labels: Vec<String> = Vec::new();
+    for p in inputs {
+        let stem = p
+            .file_stem()
+            .map_or_else(|| "campaign".into(), |s| s.to_string_lossy().into_owned());
+        let base = if stem == "results" {
+            p.canonicalize()
+                .ok()
+                .and_then(|c| {
+                    c.parent()
+                        .and_then(|d| d.file_name())
+                        .map(|n| n.to_string_lossy().into_owned())
+                })
+                .unwrap_or(stem)
+        } else {
+            stem
+        };
+        let mut label = base.clone();
+        let mut k = 2;
+        while labels.contains(&label) {
+            label = format!("{base}#{k}");
+            k += 1;
+        }
+        labels.push(label);
+    }
+    labels
+}
+
+fn load_all(
+    inputs: &[PathBuf],
+    config: Option<&Path>,
+    threads: usize,
+) -> Result<(Vec<LoadedCampaign>, Option<LoadedConfig>)> {
+    let config = config.map(LoadedConfig::load).transpose()?;
+    let mut out = Vec::new();
+    for p in inputs {
+        if !p.exists() {
+            bail!("{}: no such file", p.display());
+        }
+        out.push(load_campaign(p, config.as_ref(), threads)?);
+    }
+    Ok((out, config))
+}
+
+fn model_of(c: &LoadedCampaign, preset: Option<&str>) -> Result<ZhangTak> {
+    let Some(cfg) = &c.config else {
+        bail!(
+            "{}: a results.json carries no chain geometry; pass --config rig.toml",
+            c.source
+        );
+    };
+    let mut options = cfg.model;
+    if let Some(p) = preset {
+        options.preset = p.parse::<Preset>().context("--preset")?;
+    }
+    ZhangTak::new(cfg.chain.clone(), options).with_context(|| {
+        format!(
+            "{}: [chain] / [model]",
+            c.config_name.as_deref().unwrap_or(&c.source)
+        )
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn report_cmd(
+    inputs: &[PathBuf],
+    out: &Path,
+    config: Option<&Path>,
+    labels: Option<Vec<String>>,
+    preset: Option<&str>,
+    fit: Option<Vec<String>>,
+    offset_deg: Option<f64>,
+    threads: usize,
+) -> Result<()> {
+    let labels = match labels {
+        Some(l) if l.len() != inputs.len() => bail!(
+            "--labels: {} labels for {} inputs, expected one per input",
+            l.len(),
+            inputs.len()
+        ),
+        Some(l) => l,
+        None => default_labels(inputs),
+    };
+    let free = fit.as_deref().map(parse_free).transpose()?;
+    let (loaded, _) = load_all(inputs, config, threads)?;
+    let mut campaigns = Vec::new();
+    for (c, label) in loaded.into_iter().zip(labels) {
+        let model = model_of(&c, preset)?;
+        let fit = match &free {
+            Some(params) => match fit_reports(
+                &model,
+                &[&c.results],
+                &FitOptions {
+                    parameters: params.clone(),
+                    assume_offset_deg: offset_deg,
+                    ..FitOptions::default()
+                },
+            ) {
+                Ok(f) => Some(f),
+                Err(e) => {
+                    eprintln!("warning: {label}: no fit drawn: {e}");
+                    None
+                }
+            },
+            None => None,
+        };
+        campaigns.push(CampaignInput {
+            label,
+            source: c.source,
+            config_name: c.config_name,
+            transducers: c.config.as_ref().map(|x| x.transducers.clone()),
+            results: c.results,
+            model,
+            calibration: c.calibration,
+            fit,
+        });
+    }
+    let report = chainrig::report::build(
+        &campaigns,
+        &ReportOptions {
+            assume_offset_deg: offset_deg,
+        },
+    )?;
+    report.write_dir(out)?;
+    eprintln!(
+        "wrote {}/{{report.html,report.md,comparison.csv}}: {} campaign(s), {} plots",
+        out.display(),
+        campaigns.len(),
+        report.plot_ids.len()
+    );
+    Ok(())
+}
+
+fn fit_cmd(
+    inputs: &[PathBuf],
+    config: Option<&Path>,
+    preset: Option<&str>,
+    free: &[String],
+    out: Option<&Path>,
+    offset_deg: Option<f64>,
+    threads: usize,
+) -> Result<()> {
+    let params = parse_free(free)?;
+    let (loaded, _) = load_all(inputs, config, threads)?;
+    let base = model_of(&loaded[0], preset)?;
+    for c in &loaded[1..] {
+        if model_of(c, preset)? != base {
+            bail!(
+                "{}: its chain geometry or model reading differs from {}'s; a pooled fit needs one chain, fit them one at a time",
+                c.source,
+                loaded[0].source
+            );
+        }
+    }
+    let reports: Vec<_> = loaded.iter().map(|c| &c.results).collect();
+    let opts = FitOptions {
+        parameters: params,
+        assume_offset_deg: offset_deg,
+        ..FitOptions::default()
+    };
+    let fit = fit_reports(&base, &reports, &opts)?;
+    print_fit(&fit, &base, &reports, offset_deg);
+    if let Some(p) = out {
+        std::fs::write(p, fit.to_json()).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn print_fit(
+    fit: &FitResult,
+    base: &ZhangTak,
+    reports: &[&chainrig::results::CampaignReport],
+    offset_deg: Option<f64>,
+) {
+    println!(
+        "fit of {} (preset {}) to {} conditions{}, weighting: {}",
+        fit.model,
+        fit.preset,
+        fit.points,
+        if fit.skipped.is_empty() {
+            String::new()
+        } else {
+            format!(" ({} skipped)", fit.skipped.len())
+        },
+        match fit.weighting {
+            chainrig::fit::Weighting::CombinedUncertainty => "1/u_combined²",
+            chainrig::fit::Weighting::Unweighted => "none (some condition has no uncertainty)",
+        }
+    );
+    println!(
+        "{:<18} {:>12} {:>12} {:>14}",
+        "parameter", "initial", "fitted", "standard error"
+    );
+    for p in &fit.parameters {
+        let name = if p.unit.is_empty() {
+            p.name.to_string()
+        } else {
+            format!("{} [{}]", p.name, p.unit)
+        };
+        println!(
+            "{:<18} {:>12} {:>12} {:>14}{}",
+            name,
+            fmt_sig(p.initial),
+            fmt_sig(p.value),
+            fmt_sig(p.standard_error),
+            if p.at_bound { "  (at bound 0)" } else { "" }
+        );
+    }
+    for i in 0..fit.parameters.len() {
+        for j in i + 1..fit.parameters.len() {
+            println!(
+                "correlation {}–{}: {:.3}",
+                fit.parameters[i].name, fit.parameters[j].name, fit.correlation[i][j]
+            );
+        }
+    }
+    println!(
+        "χ²/dof {:.3} ({} dof), residual RMS {:.4} → {:.4} points, {} iterations{}",
+        fit.chi2_per_dof,
+        fit.degrees_of_freedom,
+        fit.residual_rms_points_before,
+        fit.residual_rms_points_after,
+        fit.iterations,
+        if fit.converged {
+            ""
+        } else {
+            " (NOT converged)"
+        }
+    );
+    let range = |r: &Option<chainrig::compare::ErrorRange>| {
+        r.as_ref().map_or("–".into(), |r| {
+            format!(
+                "{:.2}–{:.2} % ({:.3}–{:.3} points, {} of {} significant)",
+                r.abs_delta_relative_percent_min,
+                r.abs_delta_relative_percent_max,
+                r.abs_delta_points_min,
+                r.abs_delta_points_max,
+                r.significant,
+                r.conditions
+            )
+        })
+    };
+    println!("error range before: {}", range(&fit.error_range_before));
+    println!("error range after:  {}", range(&fit.error_range_after));
+    let fitted = ZhangTak {
+        geometry: fit.geometry.clone(),
+        options: base.options,
+    };
+    for r in reports {
+        let opts = |m: &ZhangTak| CompareOptions {
+            damping_ns_per_m: m.geometry.damping_ns_per_m,
+            assume_offset_deg: offset_deg,
+        };
+        let before = compare(r, base, &opts(base));
+        let after = compare(r, &fitted, &opts(&fitted));
+        for s in &before.sweeps {
+            let a = after.sweeps.iter().find(|t| {
+                t.kind == s.kind
+                    && t.offset_deg == s.offset_deg
+                    && t.fixed_speed_rpm == s.fixed_speed_rpm
+                    && t.fixed_torque_nm == s.fixed_torque_nm
+            });
+            println!(
+                "  {} {} sweep, {}: {:.3}–{:.3} → {} points",
+                r.recording.as_deref().unwrap_or("campaign"),
+                s.kind.as_str(),
+                s.label(),
+                s.range.abs_delta_points_min,
+                s.range.abs_delta_points_max,
+                a.map_or("–".into(), |a| format!(
+                    "{:.3}–{:.3}",
+                    a.range.abs_delta_points_min, a.range.abs_delta_points_max
+                ))
+            );
+        }
+    }
+    for s in &fit.skipped {
+        println!("skipped: {s}");
+    }
 }
