@@ -219,9 +219,9 @@ pub fn offset_trend_note(t: &OffsetTrend) -> String {
 // Plots
 // ---------------------------------------------------------------------------
 
-const W: u32 = 800;
+const W: u32 = 900;
 const H: u32 = 440;
-const LEGEND_W: u32 = 240;
+const LEGEND_W: u32 = 290;
 
 /// Okabe–Ito: distinguishable with the common colour-vision deficiencies.
 const PALETTE: [RGBColor; 7] = [
@@ -296,6 +296,7 @@ struct Chart {
     lines: Vec<Line>,
     points: Vec<Points>,
     legend: Vec<(Sample, String)>,
+    dodge: bool,
 }
 
 impl Chart {
@@ -311,6 +312,7 @@ impl Chart {
             lines: vec![],
             points: vec![],
             legend: vec![],
+            dodge: false,
         }
     }
 }
@@ -368,6 +370,16 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
     )
     .ok_or_else(|| perr(&"nothing to draw"))?;
     let (x0, x1) = padded(xs, 0.04, 1.0);
+    // Series at the same x (two offsets, two campaigns) are drawn slightly
+    // apart so that one's bars do not hide the other's.
+    let m = chart.points.len();
+    let dodge = |i: usize| {
+        if chart.dodge && m > 1 {
+            (i as f64 - (m as f64 - 1.0) / 2.0) * 0.008 * (xs.1 - xs.0).max(1.0)
+        } else {
+            0.0
+        }
+    };
     let (y0, y1) = padded(ys, 0.08, 10f64.powi(-(chart.y_decimals as i32)) * 4.0);
 
     let mut buf = String::new();
@@ -376,7 +388,7 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
         root.fill(&WHITE).map_err(|e| perr(&e))?;
         let (area, legend) = root.split_horizontally(W - LEGEND_W);
         let mut c = ChartBuilder::on(&area)
-            .caption(&chart.title, ("sans-serif", 16))
+            .caption(&chart.title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(42)
             .y_label_area_size(62)
@@ -390,10 +402,11 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
             .y_desc(chart.y_desc.as_str())
             .x_label_formatter(&xfmt)
             .y_label_formatter(&yfmt)
+            .max_light_lines(2)
             .light_line_style(RGBColor(238, 238, 238))
             .bold_line_style(RGBColor(215, 215, 215))
-            .label_style(("sans-serif", 12))
-            .axis_desc_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
             .draw()
             .map_err(|e| perr(&e))?;
         for s in &chart.shades {
@@ -406,7 +419,7 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
                 c.draw_series(std::iter::once(Text::new(
                     label.clone(),
                     (s.x0.max(x0), y1),
-                    ("sans-serif", 11).into_font().color(&s.color),
+                    ("sans-serif", 14).into_font().color(&s.color),
                 )))
                 .map_err(|e| perr(&e))?;
             }
@@ -433,18 +446,19 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
             }
             .map_err(|e| perr(&e))?;
         }
-        for p in &chart.points {
+        for (i, p) in chart.points.iter().enumerate() {
+            let dx = dodge(i);
             c.draw_series(
                 p.pts
                     .iter()
                     .filter(|q| q.2.is_finite() && q.3.is_finite())
                     .map(|&(x, y, lo, hi)| {
-                        ErrorBar::new_vertical(x, lo, y, hi, p.color.stroke_width(1), 8)
+                        ErrorBar::new_vertical(x + dx, lo, y, hi, p.color.stroke_width(1), 8)
                     }),
             )
             .map_err(|e| perr(&e))?;
             for &(x, y, _, _) in &p.pts {
-                draw_marker(&mut c, p.marker, p.color, (x, y)).map_err(|e| perr(&e))?;
+                draw_marker(&mut c, p.marker, p.color, (x + dx, y)).map_err(|e| perr(&e))?;
             }
         }
 
@@ -487,8 +501,8 @@ fn render(chart: &Chart) -> Result<String, ReportError> {
             legend
                 .draw(&Text::new(
                     label.clone(),
-                    (b + 8, y - 6),
-                    ("sans-serif", 12).into_font(),
+                    (b + 8, y - 7),
+                    ("sans-serif", 16).into_font(),
                 ))
                 .map_err(|e| perr(&e))?;
             y += 20;
@@ -626,6 +640,8 @@ fn sweep_plots(campaigns: &[Campaign], kind: SweepKind) -> Result<Vec<Plot>, Rep
             2,
         );
         delta.zero_line = true;
+        eta.dodge = true;
+        delta.dodge = true;
         for (k, camp) in campaigns.iter().enumerate() {
             let marker = MARKERS[k % MARKERS.len()];
             let tag = if multi {
@@ -764,7 +780,8 @@ fn sweep_plots(campaigns: &[Campaign], kind: SweepKind) -> Result<Vec<Plot>, Rep
             caption: format!(
                 "Measured mean efficiency at the measured {sw_name} with its 95 % confidence \
                  interval (repeatability), and the model at the nominal {} {fx_unit} ({fig}). \
-                 Curves: solid = configured model, dotted = fitted model.",
+                 Curves: solid = configured model, dotted = fitted model. Series that share a \
+                 {sw_name} are drawn slightly apart along x.",
                 fmt_num(f)
             ),
             id: eta.id.clone(),
