@@ -288,14 +288,17 @@ fn solve(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
         .collect();
     for col in 0..k {
         let pivot = (col..k).max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs()))?;
-        if !(m[pivot][col].abs() > 0.0) {
+        // NaN pivots count as zero: a singular system either way.
+        if m[pivot][col].abs().partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         m.swap(col, pivot);
-        for r in col + 1..k {
-            let f = m[r][col] / m[col][col];
-            for j in col..=k {
-                m[r][j] -= f * m[col][j];
+        let (top, rest) = m.split_at_mut(col + 1);
+        let pivot_row = &top[col];
+        for row in rest.iter_mut() {
+            let f = row[col] / pivot_row[col];
+            for (x, p) in row.iter_mut().zip(pivot_row).skip(col) {
+                *x -= f * p;
             }
         }
     }
@@ -419,7 +422,7 @@ pub fn fit_points(
         // Scale to unit diagonal: the pivot then measures how much of a
         // parameter's effect the others cannot explain.
         let d: Vec<f64> = (0..k).map(|i| a[i][i].sqrt()).collect();
-        if d.iter().any(|&x| !(x > 0.0)) {
+        if d.iter().any(|&x| x.is_nan() || x <= 0.0) {
             return Err(FitError::NotIdentifiable(names()));
         }
         let s: Vec<Vec<f64>> = (0..k)

@@ -43,7 +43,7 @@ pub fn parse_axis(spec: &str, option: &str) -> Result<Vec<f64>, GridError> {
             [v] => out.push(num(v)?),
             [a, b, s] => {
                 let (start, stop, step) = (num(a)?, num(b)?, num(s)?);
-                if !(step > 0.0) {
+                if step.is_nan() || step <= 0.0 {
                     return Err(err(format!("step {step} in '{part}' must be > 0")));
                 }
                 if start > stop {

@@ -43,12 +43,31 @@ pub enum InputError {
     },
     #[error("{file}: expected a results.json or an .mcap recording, found extension '{extension}'")]
     Kind { file: String, extension: String },
+    // Boxed: the replay and record errors are large and rare.
     #[error(transparent)]
-    Replay(#[from] ReplayError),
+    Replay(Box<ReplayError>),
     #[error(transparent)]
-    Record(#[from] RecordError),
+    Record(Box<RecordError>),
     #[error(transparent)]
-    Config(#[from] ConfigError),
+    Config(Box<ConfigError>),
+}
+
+impl From<ReplayError> for InputError {
+    fn from(e: ReplayError) -> Self {
+        InputError::Replay(Box::new(e))
+    }
+}
+
+impl From<RecordError> for InputError {
+    fn from(e: RecordError) -> Self {
+        InputError::Record(Box::new(e))
+    }
+}
+
+impl From<ConfigError> for InputError {
+    fn from(e: ConfigError) -> Self {
+        InputError::Config(Box::new(e))
+    }
 }
 
 /// A campaign ready to compare.
@@ -335,7 +354,7 @@ mod tests {
         c.efficiency_sd = f64::NAN;
         c.ci95_low = f64::NAN;
         c.expanded_uncertainty = f64::NAN;
-        report.conditions.push(c);
+        report.conditions.push(c.clone());
         let json = report.to_json();
         assert!(json.contains("\"efficiency_sd\": null"), "{json}");
         // The plain parser refuses its own output; ours reads it.

@@ -601,13 +601,6 @@ fn sweep_plots(campaigns: &[Campaign], kind: SweepKind) -> Result<Vec<Plot>, Rep
         .collect();
     fixed.sort_by(f64::total_cmp);
     fixed.dedup();
-    let multi = campaigns.len() > 1;
-    // Campaigns with the same model reading share one curve.
-    let model_owner = |k: usize| {
-        (0..k)
-            .find(|&j| campaigns[j].input.model == campaigns[k].input.model)
-            .unwrap_or(k)
-    };
     let (sw_name, sw_unit, fx_unit, x_desc) = match kind {
         SweepKind::Speed => ("speed", "rpm", "N·m", "input speed [rpm]"),
         SweepKind::Torque => ("torque", "N·m", "rpm", "output sprocket torque [N·m]"),
@@ -622,6 +615,24 @@ fn sweep_plots(campaigns: &[Campaign], kind: SweepKind) -> Result<Vec<Plot>, Rep
     };
     let mut plots = Vec::new();
     for &f in &fixed {
+        let in_plot = |c: &Campaign| {
+            c.cmp
+                .sweeps
+                .iter()
+                .any(|s| s.kind == kind && fixed_of(s) == f)
+        };
+        // Name campaigns only where two of them share the plot.
+        let multi = campaigns.iter().filter(|c| in_plot(c)).count() > 1;
+        // Campaigns with the same model reading share one curve per offset;
+        // each further distinct model is drawn dashed.
+        let mut models: Vec<&ZhangTak> = Vec::new();
+        let mut drawn: Vec<(usize, f64)> = Vec::new();
+        let mut distinct: Vec<&ZhangTak> = Vec::new();
+        for c in campaigns.iter().filter(|c| in_plot(c)) {
+            if !distinct.contains(&&c.input.model) {
+                distinct.push(&c.input.model);
+            }
+        }
         let mut eta = Chart::new(
             format!("eta-{sw_name}-{}", slug(f)),
             format!("η over {sw_name} at {} {fx_unit}", fmt_num(f)),
@@ -743,16 +754,25 @@ fn sweep_plots(campaigns: &[Campaign], kind: SweepKind) -> Result<Vec<Plot>, Rep
                         })
                         .collect()
                 };
-                if model_owner(k) == k {
-                    let dash = if k == 0 { Dash::Solid } else { Dash::Dashed };
+                let mi = models
+                    .iter()
+                    .position(|m| **m == camp.input.model)
+                    .unwrap_or_else(|| {
+                        models.push(&camp.input.model);
+                        models.len() - 1
+                    });
+                if !drawn.contains(&(mi, s.offset_deg)) {
+                    drawn.push((mi, s.offset_deg));
+                    let dash = if mi == 0 { Dash::Solid } else { Dash::Dashed };
                     eta.lines.push(Line {
                         pts: curve(&camp.input.model),
                         color,
                         dash,
                         width: 2,
                     });
+                    let mtag = if distinct.len() > 1 { tag.as_str() } else { "" };
                     eta.legend
-                        .push((Sample::Line(color, dash), format!("{tag}model γ = {g}°")));
+                        .push((Sample::Line(color, dash), format!("{mtag}model γ = {g}°")));
                 }
                 if let Some((fm, _)) = &camp.fitted {
                     eta.lines.push(Line {
