@@ -20,7 +20,6 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
-use chainrig::sim::Truth;
 use report_support::*;
 use serde_json::{Value, json};
 
@@ -319,12 +318,17 @@ fn png_size(png: &[u8]) -> (u32, u32) {
 
 #[test]
 fn report_html_renders_in_chromium_without_errors_or_network() {
+    // The committed fixtures, side by side, with the fitted model drawn.
     let dir = scratch("report-browser");
-    let loaded = config(&SMALL, |_| {});
-    let rec = dir.join("campaign.mcap");
-    record(&loaded, Truth::realistic(41, RATE_HZ), &rec);
     let out = dir.join("out");
-    chainrig_ok(&["report", s(&rec), "--fit", "--out", s(&out)]);
+    chainrig_ok(&[
+        "report",
+        "fixtures/speed-sweep.mcap",
+        "fixtures/torque-sweep.mcap",
+        "--fit",
+        "--out",
+        s(&out),
+    ]);
     let page = out.join("report.html").canonicalize().unwrap();
     let url = format!("file://{}", page.display());
 
@@ -367,14 +371,8 @@ fn report_html_renders_in_chromium_without_errors_or_network() {
         [
             "eta-speed-5",
             "delta-speed-5",
-            "eta-speed-9",
-            "delta-speed-9",
-            "eta-torque-40",
-            "delta-torque-40",
             "eta-torque-60",
             "delta-torque-60",
-            "eta-torque-80",
-            "delta-torque-80",
             "bearing-1-input",
             "bearing-1-output",
         ]
@@ -384,8 +382,9 @@ fn report_html_renders_in_chromium_without_errors_or_network() {
         assert!(!title.is_empty(), "{id} has no title");
     }
     assert_eq!(svgs[0].1, "η over speed at 5 N·m");
+    assert_eq!(svgs[2].1, "η over torque at 60 rpm");
     assert_eq!(
-        svgs[10].1,
+        svgs[4].1,
         "Bearing loss, input shaft (reference-rig-bearings.toml)"
     );
     // The drawn content came through: text and polylines inside the SVG.

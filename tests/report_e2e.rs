@@ -507,3 +507,95 @@ fn bad_input_gets_a_clear_error() {
     let e = chainrig_err(&["report", s(&rec), "--labels", "a,b", "--out", s(&dir)]);
     assert!(e.contains("--labels: 2 labels for 1 inputs"), "{e}");
 }
+
+#[test]
+fn report_on_the_committed_fixtures_with_the_fitted_model() {
+    let dir = scratch("report-fixtures");
+    let (speed, torque) = ("fixtures/speed-sweep.mcap", "fixtures/torque-sweep.mcap");
+    let out = dir.join("out");
+    chainrig_ok(&["report", speed, torque, "--fit", "--out", s(&out)]);
+    let rows = read_csv(&out.join("comparison.csv"));
+    assert_eq!(
+        rows.len(),
+        20,
+        "5 speeds × 2 offsets + 5 torques × 2 offsets"
+    );
+    let reference =
+        chainrig::config::LoadedConfig::load(&chainrig::config::reference_config_path()).unwrap();
+    let model = model_of(&reference.config);
+
+    // `chainrig fit` on each fixture alone is what the report drew.
+    for (label, file) in [("speed-sweep", speed), ("torque-sweep", torque)] {
+        let fit_json = dir.join(format!("{label}.json"));
+        chainrig_ok(&["fit", file, "--out", s(&fit_json)]);
+        let fit: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&fit_json).unwrap()).unwrap();
+        let mut fitted = model.clone();
+        for p in fit["parameters"].as_array().unwrap() {
+            let v = p["value"].as_f64().unwrap();
+            match p["name"].as_str().unwrap() {
+                "mu" => {
+                    fitted.geometry.mu1 = v;
+                    fitted.geometry.mu2 = v;
+                }
+                "damping" => fitted.geometry.damping_ns_per_m = v,
+                other => panic!("unexpected parameter {other}"),
+            }
+        }
+        let mine: Vec<_> = rows.iter().filter(|r| r["campaign"] == label).collect();
+        assert_eq!(mine.len(), 10);
+        let mut sq_before = 0.0;
+        let mut sq_after = 0.0;
+        for r in mine {
+            let (n, t, g) = (
+                f(r, "speed_in_rpm"),
+                f(r, "torque_out_nm"),
+                f(r, "offset_deg"),
+            );
+            assert!((eta_pct(&model, n, t, g) - f(r, "efficiency_model_pct")).abs() < 2e-4);
+            let eta_fit = eta_pct(&fitted, n, t, g);
+            assert!(
+                (eta_fit - f(r, "efficiency_fitted_pct")).abs() < 2e-4,
+                "{label} condition {}: fitted {eta_fit} vs {}",
+                r["condition"],
+                r["efficiency_fitted_pct"]
+            );
+            sq_before += f(r, "delta_points").powi(2);
+            sq_after += f(r, "delta_fitted_points").powi(2);
+        }
+        let rms = |sq: f64| (sq / 10.0).sqrt();
+        assert!(
+            (rms(sq_before) - fit["residual_rms_points_before"].as_f64().unwrap()).abs() < 1e-3
+        );
+        assert!((rms(sq_after) - fit["residual_rms_points_after"].as_f64().unwrap()).abs() < 1e-3);
+        assert!(rms(sq_after) < rms(sq_before));
+    }
+
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for id in [
+        "eta-speed-5",
+        "delta-speed-5",
+        "eta-torque-60",
+        "delta-torque-60",
+        "bearing-1-input",
+        "bearing-1-output",
+    ] {
+        assert!(html.contains(&format!("<svg id=\"{id}\"")), "{id}");
+    }
+    assert_eq!(html.matches("<svg ").count(), 6);
+    assert!(md.contains("## Fitted parameters"));
+    assert!(md.contains("speed-sweep: over the speed sweeps the error range"));
+    assert!(md.contains("torque-sweep: over the torque sweeps the error range"));
+    assert!(md.contains("| speed-sweep | all speed sweeps |"));
+    assert!(md.contains("| torque-sweep | all torque sweeps |"));
+
+    let again = dir.join("again");
+    chainrig_ok(&["report", speed, torque, "--fit", "--out", s(&again)]);
+    for name in ["report.html", "report.md", "comparison.csv"] {
+        assert!(
+            std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(),
+            "{name} differs between two runs"
+        );
+    }
+}
