@@ -703,7 +703,7 @@ mod tests {
         let same: Vec<FitPoint> = pts
             .iter()
             .filter(|p| p.speed_in_rpm == 60.0 && p.torque_out_nm == 7.0 && p.offset_deg == 0.0)
-            .flat_map(|p| [*p, *p])
+            .flat_map(|p| [*p, *p, *p, *p])
             .collect();
         let e = fit_points(&base(), &same, &FitOptions::default()).unwrap_err();
         assert!(matches!(e, FitError::NotIdentifiable(_)), "{e}");

@@ -350,7 +350,7 @@ mod tests {
             [cells[2], cells[4], cells[5], cells[6]],
             ["60", "7", "0", "60"]
         );
-        assert!(cells[7].starts_with("91.76"), "{}", cells[7]);
+        assert_eq!(format!("{:.2}", cells[7].parse::<f64>().unwrap()), "91.76");
         assert_eq!(cells[9], "eq12");
         assert_eq!(format!("{:.2}", row.prediction.efficiency * 100.0), "91.76");
         let json: serde_json::Value =

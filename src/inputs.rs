@@ -220,6 +220,22 @@ pub fn results_from_json(text: &str, file: &str) -> Result<CampaignReport, Input
         column: e.column(),
         message: e.to_string().split(" at line").next().unwrap_or("").into(),
     })?;
+    if !value.is_object() {
+        return Err(InputError::Shape {
+            file: file.into(),
+            path: "(top level)".into(),
+            message: format!(
+                "expected an object with tool, summary, runs and conditions, found {}",
+                match value {
+                    Value::Array(_) => "an array",
+                    Value::String(_) => "a string",
+                    Value::Number(_) => "a number",
+                    Value::Bool(_) => "a boolean",
+                    _ => "null",
+                }
+            ),
+        });
+    }
     serde_path_to_error::deserialize(Lenient(&value)).map_err(|e| {
         let path = e.path().to_string();
         InputError::Shape {
@@ -381,7 +397,7 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "b.json: not a chainrig results.json (what `chainrig replay --out` writes): \
-             at `(top level)`: invalid type: sequence, expected struct CampaignReport"
+             at `(top level)`: expected an object with tool, summary, runs and conditions, found an array"
         );
         let mut v: Value = serde_json::from_str(&CampaignReport::default().to_json()).unwrap();
         v.as_object_mut().unwrap().remove("runs");
