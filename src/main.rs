@@ -686,6 +686,7 @@ fn report_cmd(
     let mut campaigns = Vec::new();
     for (c, label) in loaded.into_iter().zip(labels) {
         let model = model_of(&c, preset)?;
+        let mut fit_error = None;
         let fit = match &free {
             Some(params) => match fit_reports(
                 &model,
@@ -699,6 +700,7 @@ fn report_cmd(
                 Ok(f) => Some(f),
                 Err(e) => {
                     eprintln!("warning: {label}: no fit drawn: {e}");
+                    fit_error = Some(e.to_string());
                     None
                 }
             },
@@ -713,6 +715,7 @@ fn report_cmd(
             model,
             calibration: c.calibration,
             fit,
+            fit_error,
         });
     }
     let report = chainrig::report::build(

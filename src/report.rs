@@ -54,6 +54,8 @@ pub struct CampaignInput {
     pub transducers: Option<Transducers>,
     /// A fit to this campaign, drawn beside the configured model.
     pub fit: Option<FitResult>,
+    /// Why a requested fit could not be made (stated in the notes).
+    pub fit_error: Option<String>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -1080,6 +1082,11 @@ fn notes(campaigns: &[Campaign]) -> Notes {
     let mut model = Vec::new();
     for c in campaigns {
         model.push(format!("{}{}.", who(c), model_reading(&c.input.model)));
+    }
+    for c in campaigns {
+        if let Some(e) = &c.input.fit_error {
+            model.push(format!("{}no fitted model: {e}.", who(c)));
+        }
     }
     model.push(
         "Per condition the model is evaluated at the measured mean operating point (input speed, \

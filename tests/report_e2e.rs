@@ -473,6 +473,16 @@ fn bad_input_gets_a_clear_error() {
     // One condition cannot separate μ from D.
     let e = chainrig_err(&["fit", s(&results), "--config", reference]);
     assert!(e.contains("1 usable conditions for 2 parameters"), "{e}");
+    // The report still comes out, and says why it has no fitted model.
+    let out = dir.join("unfit");
+    let run = chainrig(&["report", s(&rec), "--fit", "--out", s(&out)]);
+    assert!(run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("warning: one: no fit drawn"));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("no fitted model: 1 usable conditions for 2 parameters"),
+        "{md}"
+    );
     let e = chainrig_err(&["fit", s(&rec), "--free", "friction"]);
     assert!(
         e.contains("unknown fit parameter 'friction', expected one of: mu, mu1, mu2, damping"),
