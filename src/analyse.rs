@@ -42,13 +42,21 @@ pub enum Flag {
     NoBearingCorrection,
     /// Kept valid: no standstill to take the torque zero from.
     NoTare,
+    /// Kept valid: the bearing calibration is older than the configured age.
+    CalibrationOld,
+    /// On the plan: the torque zero moved beyond its limit between start and end.
+    ZeroDrift,
 }
 
 impl Flag {
     pub fn invalidates(self) -> bool {
         !matches!(
             self,
-            Flag::Extrapolated | Flag::NoBearingCorrection | Flag::NoTare
+            Flag::Extrapolated
+                | Flag::NoBearingCorrection
+                | Flag::NoTare
+                | Flag::CalibrationOld
+                | Flag::ZeroDrift
         )
     }
     pub fn as_str(self) -> &'static str {
@@ -64,6 +72,8 @@ impl Flag {
             Flag::Extrapolated => "extrapolated",
             Flag::NoBearingCorrection => "no_bearing_correction",
             Flag::NoTare => "no_tare",
+            Flag::CalibrationOld => "calibration_old",
+            Flag::ZeroDrift => "zero_drift",
         }
     }
 }
@@ -109,6 +119,8 @@ pub struct RunResult {
     pub u_bearing: f64,
     pub lost_frames: u64,
     pub frames: u64,
+    /// The bearing calibration applied: `name sha256:<hex>`.
+    pub bearing_calibration: Option<String>,
     pub valid: bool,
     pub flags: Vec<Flag>,
     /// The zero-phase 10 Hz Butterworth efficiency series at 100 Hz, for plots.
@@ -481,6 +493,7 @@ impl RunAccumulator {
             u_bearing: 0.0,
             lost_frames,
             frames,
+            bearing_calibration: None,
             valid: true,
             flags: Vec::new(),
             series: Vec::new(),

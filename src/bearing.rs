@@ -230,6 +230,24 @@ fn invert(m: &[[f64; 3]; 3], n: usize) -> Option<[[f64; 3]; 3]> {
         .then_some(inv)
 }
 
+/// Days since 1970-01-01 of a `YYYY-MM-DD` date (proleptic Gregorian;
+/// H. Hinnant's days_from_civil).
+pub fn days_from_iso_date(date: &str) -> Option<i64> {
+    let mut it = date.splitn(3, '-');
+    let y: i64 = it.next()?.parse().ok()?;
+    let m: i64 = it.next()?.parse().ok()?;
+    let d: i64 = it.next()?.get(..2)?.parse().ok()?;
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
+        return None;
+    }
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Some(era * 146_097 + doe - 719_468)
+}
+
 impl BearingCalibration {
     pub fn from_toml_str(text: &str, file: &str) -> Result<BearingCalibration, ConfigError> {
         let cal: BearingCalibration = parse_toml(text, file)?;
@@ -238,6 +256,12 @@ impl BearingCalibration {
             key: key.into(),
             message,
         };
+        if days_from_iso_date(&cal.date).is_none() {
+            return Err(bad(
+                "date",
+                format!("expected a date YYYY-MM-DD, found \"{}\"", cal.date),
+            ));
+        }
         if cal.format != FORMAT {
             return Err(bad(
                 "format",
@@ -327,6 +351,19 @@ mod tests {
         assert!((f.u_torque_nm(2.0) - (s2 / 3.0).sqrt()).abs() < 1e-12);
         assert!(f.covers_rpm(rad_s_to_rpm(2.0)) && !f.covers_rpm(rad_s_to_rpm(0.5)));
         assert!((f.torque_nm(4.0) - (-2.0 / 3.0 + 6.0) * 1e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn dates_count_days_like_the_calendar() {
+        assert_eq!(days_from_iso_date("1970-01-01"), Some(0));
+        assert_eq!(days_from_iso_date("2000-03-01"), Some(11_017));
+        // 1 767 225 600 s = 2026-01-01T00:00:00Z.
+        assert_eq!(
+            days_from_iso_date("2026-01-01"),
+            Some(1_767_225_600 / 86_400)
+        );
+        assert_eq!(days_from_iso_date("2026-13-01"), None);
+        assert_eq!(days_from_iso_date("yesterday"), None);
     }
 
     #[test]

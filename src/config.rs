@@ -259,6 +259,8 @@ pub struct TareConfig {
     pub min_duration_s: f64,
     /// A zero beyond this is a sensor problem, not an offset to subtract.
     pub max_zero_nm: f64,
+    /// Largest change of the zero between the plan's start and end.
+    pub max_drift_nm: f64,
 }
 
 impl Default for TareConfig {
@@ -268,6 +270,7 @@ impl Default for TareConfig {
             duration_s: 2.0,
             min_duration_s: 0.2,
             max_zero_nm: 0.5,
+            max_drift_nm: 0.02,
         }
     }
 }
@@ -304,13 +307,29 @@ fn default_plan_settle() -> f64 {
     4.0
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingsSection {
     /// Calibration file, relative to the config file. None: no correction,
     /// which every result then says.
     #[serde(default)]
     pub calibration: Option<String>,
+    /// A calibration older than this (at the recording's date) is flagged.
+    #[serde(default = "default_max_age_days")]
+    pub max_age_days: f64,
+}
+
+fn default_max_age_days() -> f64 {
+    365.0
+}
+
+impl Default for BearingsSection {
+    fn default() -> Self {
+        BearingsSection {
+            calibration: None,
+            max_age_days: default_max_age_days(),
+        }
+    }
 }
 
 /// A loaded configuration together with the files it refers to, as they

@@ -16,6 +16,35 @@ use crate::frame::Frame;
 use crate::segment::{Boundary, SteadyDetector, from_event};
 use crate::units::{ns_to_s, rpm_to_rad_s};
 
+/// The bearing calibration in force, with what identifies it.
+#[derive(Debug, Clone)]
+pub struct AppliedCalibration {
+    pub name: String,
+    /// SHA-256 of the calibration file's bytes, hex.
+    pub sha256: String,
+    /// The calibration's date as days since 1970-01-01, if it parses.
+    pub date_days: Option<i64>,
+    pub calibration: BearingCalibration,
+}
+
+impl AppliedCalibration {
+    pub fn new(name: &str, text: &str, calibration: BearingCalibration) -> AppliedCalibration {
+        use sha2::Digest;
+        let digest = sha2::Sha256::digest(text.as_bytes());
+        AppliedCalibration {
+            name: name.to_string(),
+            sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
+            date_days: crate::bearing::days_from_iso_date(&calibration.date),
+            calibration,
+        }
+    }
+
+    /// `name sha256:<first 16 hex digits>`: what results cite.
+    pub fn id(&self) -> String {
+        format!("{} sha256:{}", self.name, &self.sha256[..16])
+    }
+}
+
 /// How runs are found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -48,6 +77,12 @@ struct TareSums {
     torque_out: f64,
 }
 
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ZeroDrift {
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+}
+
 /// A live value for display and for `/rig/signals`, about 100 Hz.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct SignalPoint {
@@ -73,6 +108,11 @@ pub enum Output {
 pub struct CoreSummary {
     pub segmentation: Option<Segmentation>,
     pub tare: Option<Tare>,
+    /// The zero re-checked at the last standstill after motion.
+    pub tare_end: Option<Tare>,
+    pub zero_drift_nm: Option<ZeroDrift>,
+    /// Flags on the whole plan: zero drift beyond its limit, no tare.
+    pub plan_flags: Vec<Flag>,
     pub bearing_calibration: Option<String>,
     /// Time of the first frame, ns since the Unix epoch: run times count from here.
     pub origin_ns: Option<u64>,
@@ -142,7 +182,7 @@ impl From<FrameStats> for FrameStatsOut {
 pub struct Pipeline {
     config: RigConfig,
     decoder: Decoder,
-    bearings: Option<(String, BearingCalibration)>,
+    bearings: Option<AppliedCalibration>,
     mode: SegmentMode,
     active_mode: Option<Segmentation>,
     detector: SteadyDetector,
@@ -151,6 +191,9 @@ pub struct Pipeline {
     boundaries: Vec<Boundary>,
     tare_sums: TareSums,
     tare: Option<Tare>,
+    /// The latest standstill after motion: the zero re-check at the plan's end.
+    end_sums: TareSums,
+    still_since_ns: Option<u64>,
     moved: bool,
     emit_signals: bool,
     live_in: CausalFilter,
@@ -178,7 +221,7 @@ impl Pipeline {
     pub fn new(
         config: RigConfig,
         decoder: Decoder,
-        bearings: Option<(String, BearingCalibration)>,
+        bearings: Option<AppliedCalibration>,
         mode: SegmentMode,
         emit_signals: bool,
     ) -> Result<Pipeline, crate::filter::FilterError> {
@@ -215,6 +258,8 @@ impl Pipeline {
             boundaries: Vec::with_capacity(4),
             tare_sums: TareSums::default(),
             tare: None,
+            end_sums: TareSums::default(),
+            still_since_ns: None,
             moved: false,
             emit_signals,
             live_in: CausalFilter::new(&sos),
@@ -386,6 +431,23 @@ impl Pipeline {
                 self.moved = true;
                 self.finish_tare();
             }
+        } else if s.speed_in_rpm.abs() < still && s.speed_out_rpm.abs() < still {
+            // A shaft coasting to a stop still drags: the zero counts only
+            // once it has stood still for the settle time.
+            let since = *self.still_since_ns.get_or_insert(s.t_ns);
+            if s.t_ns - since >= (self.config.steady.settle_s * 1e9) as u64 {
+                let t = &mut self.end_sums;
+                if t.n == 0 {
+                    t.first_ns = s.t_ns;
+                }
+                t.n += 1;
+                t.last_ns = s.t_ns;
+                t.torque_in += s.torque_in_nm;
+                t.torque_out += s.torque_out_nm;
+            }
+        } else if self.still_since_ns.is_some() {
+            self.still_since_ns = None;
+            self.end_sums = TareSums::default();
         }
         let (z_in, z_out) = self
             .tare
@@ -395,9 +457,9 @@ impl Pipeline {
         let speed_in_rad_s = rpm_to_rad_s(s.speed_in_rpm);
         let speed_out_rad_s = rpm_to_rad_s(s.speed_out_rpm);
         let (b_in, b_out) = match &self.bearings {
-            Some((_, cal)) => (
-                cal.input.torque_nm(speed_in_rad_s),
-                cal.output.torque_nm(speed_out_rad_s),
+            Some(a) => (
+                a.calibration.input.torque_nm(speed_in_rad_s),
+                a.calibration.output.torque_nm(speed_out_rad_s),
             ),
             None => (0.0, 0.0),
         };
@@ -417,21 +479,24 @@ impl Pipeline {
     }
 
     fn finish_tare(&mut self) {
-        let t = self.tare_sums;
+        self.tare = self.zero_from(&self.tare_sums);
+    }
+
+    fn zero_from(&self, t: &TareSums) -> Option<Tare> {
         let cfg = &self.config.tare;
         let duration_s = (t.last_ns - t.first_ns) as f64 * 1e-9;
         if !cfg.enabled || t.n == 0 || duration_s < cfg.min_duration_s {
-            return;
+            return None;
         }
         let zi = t.torque_in / t.n as f64;
         let zo = t.torque_out / t.n as f64;
-        self.tare = Some(Tare {
+        Some(Tare {
             torque_in_zero_nm: zi,
             torque_out_zero_nm: zo,
             duration_s,
             samples: t.n,
             out_of_limit: zi.abs() > cfg.max_zero_nm || zo.abs() > cfg.max_zero_nm,
-        });
+        })
     }
 
     fn finish_run(&mut self, aborted: bool) -> RunResult {
@@ -439,6 +504,7 @@ impl Pipeline {
         let cfg = &self.config;
         let bearings = &self.bearings;
         let tare = self.tare;
+        let origin_days = self.origin_ns.unwrap_or(0) as f64 / 86_400e9;
         let budget = |r: &RunResult| -> (f64, f64, Vec<Flag>) {
             let t = &cfg.transducers;
             let rel = |u: f64, v: f64| if v.abs() > 0.0 { u / v.abs() } else { 0.0 };
@@ -463,7 +529,13 @@ impl Pipeline {
                 eta * (rt_in * rt_in + rt_out * rt_out + rs_in * rs_in + rs_out * rs_out).sqrt();
             let mut flags = Vec::new();
             let u_b = match bearings {
-                Some((_, cal)) => {
+                Some(applied) => {
+                    let cal = &applied.calibration;
+                    if let Some(d) = applied.date_days
+                        && origin_days - d as f64 > cfg.bearings.max_age_days
+                    {
+                        flags.push(Flag::CalibrationOld);
+                    }
                     let wi = rpm_to_rad_s(r.speed_in_rpm);
                     let wo = rpm_to_rad_s(r.speed_out_rpm);
                     if !cal.input.covers_rpm(r.speed_in_rpm)
@@ -523,6 +595,7 @@ impl Pipeline {
         let mut r = self
             .run
             .finish(lost, aborted, &self.settings, &budget, &mut series);
+        r.bearing_calibration = self.bearings.as_ref().map(|a| a.id());
         let origin = ns_to_s(self.origin_ns.unwrap_or(0));
         r.t_start_s -= origin;
         r.t_end_s -= origin;
@@ -542,10 +615,38 @@ impl Pipeline {
         if !self.moved {
             self.finish_tare();
         }
+        let tare_end = if self.moved {
+            self.zero_from(&self.end_sums)
+        } else {
+            None
+        };
+        let mut plan_flags = Vec::new();
+        let drift = match (self.tare, tare_end) {
+            (Some(a), Some(b)) => {
+                let d = (
+                    b.torque_in_zero_nm - a.torque_in_zero_nm,
+                    b.torque_out_zero_nm - a.torque_out_zero_nm,
+                );
+                if d.0.abs().max(d.1.abs()) > self.config.tare.max_drift_nm {
+                    plan_flags.push(Flag::ZeroDrift);
+                }
+                Some(d)
+            }
+            _ => None,
+        };
+        if self.config.tare.enabled && self.tare.is_none() {
+            plan_flags.push(Flag::NoTare);
+        }
         CoreSummary {
+            tare_end,
+            zero_drift_nm: drift.map(|(i, o)| ZeroDrift {
+                torque_in_nm: i,
+                torque_out_nm: o,
+            }),
+            plan_flags,
             segmentation: self.active_mode,
             tare: self.tare,
-            bearing_calibration: self.bearings.as_ref().map(|(n, _)| n.clone()),
+            bearing_calibration: self.bearings.as_ref().map(|a| a.id()),
             origin_ns: self.origin_ns,
             frames: self.decoder.stats().into(),
             discarded_runs: self.discarded,

@@ -44,6 +44,9 @@ impl Default for CampaignReport {
             summary: CoreSummary {
                 segmentation: None,
                 tare: None,
+                tare_end: None,
+                zero_drift_nm: None,
+                plan_flags: Vec::new(),
                 bearing_calibration: None,
                 origin_ns: None,
                 frames: Default::default(),

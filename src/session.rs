@@ -36,10 +36,9 @@ impl Session {
     ) -> Result<Session, SessionError> {
         let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
         let decoder = Decoder::new(table, &loaded.config, &loaded.source)?;
-        let bearings = loaded
-            .bearings
-            .as_ref()
-            .map(|b| (b.name.clone(), b.calibration.clone()));
+        let bearings = loaded.bearings.as_ref().map(|b| {
+            crate::pipeline::AppliedCalibration::new(&b.name, &b.text, b.calibration.clone())
+        });
         Ok(Session {
             pipeline: Pipeline::new(loaded.config.clone(), decoder, bearings, mode, emit_signals)?,
             runs: Vec::new(),

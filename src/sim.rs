@@ -47,6 +47,9 @@ pub struct Noise {
     pub jitter_ns: u64,
     /// Probability that a transducer frame is lost on the bus.
     pub drop_probability: f64,
+    /// Zero drift of both torque transducers over the plan.
+    #[serde(default)]
+    pub zero_drift_nm_per_h: f64,
 }
 
 impl Noise {
@@ -60,6 +63,7 @@ impl Noise {
             torque_lsb_nm: 0.0,
             jitter_ns: 0,
             drop_probability: 0.0,
+            zero_drift_nm_per_h: 0.0,
         }
     }
     pub fn realistic() -> Noise {
@@ -72,6 +76,7 @@ impl Noise {
             torque_lsb_nm: 0.0005,
             jitter_ns: 20_000,
             drop_probability: 1e-4,
+            zero_drift_nm_per_h: 0.002,
         }
     }
 }
@@ -513,7 +518,8 @@ impl VirtualRig {
                 out.push(SimItem::Event(now, RigEvent::PlanEnd { completed: true }));
                 let ramp_s = (self.speed_set_rpm / self.truth.speed_ramp_rpm_per_s)
                     .max(self.torque_set_nm / self.truth.torque_ramp_nm_per_s);
-                self.phase_end_ns = now + ((ramp_s + 1.0) * 1e9) as u64;
+                // Then stand still, settled, as long as the tare did: the zero re-check.
+                self.phase_end_ns = now + ((ramp_s + 3.0 + self.truth.tare_s) * 1e9) as u64;
             }
         }
         Ok(())
@@ -660,9 +666,10 @@ impl VirtualRig {
                 v
             }
         };
+        let drift = n.zero_drift_nm_per_h * (now - self.truth.start_ns) as f64 / 3.6e12;
         let tq = [
-            quant(t_in_meas + n.zero_in_nm + n.torque_sd_nm * self.normal()),
-            quant(t_out_meas + n.zero_out_nm + n.torque_sd_nm * self.normal()),
+            quant(t_in_meas + n.zero_in_nm + drift + n.torque_sd_nm * self.normal()),
+            quant(t_out_meas + n.zero_out_nm + drift + n.torque_sd_nm * self.normal()),
         ];
         let sp = [
             speed_rpm + n.speed_sd_rpm * self.normal(),
