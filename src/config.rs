@@ -392,7 +392,33 @@ fn toml_error(text: &str, file: &str, key: String, e: &toml::de::Error) -> Confi
         } else {
             key
         },
-        message: e.message().to_string(),
+        message: with_suggestion(e.message()),
+    }
+}
+
+/// serde names the unknown key or variant and lists the known ones; say
+/// which known one the typo most likely meant.
+fn with_suggestion(message: &str) -> String {
+    let quoted = |s: &str| -> Vec<String> {
+        s.split('`')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    };
+    let Some(rest) = message
+        .strip_prefix("unknown field ")
+        .or_else(|| message.strip_prefix("unknown variant "))
+    else {
+        return message.to_string();
+    };
+    let names = quoted(rest);
+    let Some((wanted, known)) = names.split_first() else {
+        return message.to_string();
+    };
+    match crate::dbc::closest(wanted, known) {
+        Some(k) => format!("{message}; did you mean `{k}`?"),
+        None => message.to_string(),
     }
 }
 

@@ -829,7 +829,7 @@ fn compile_signal(
 /// The candidate a typo most likely meant: case-insensitive edit distance,
 /// accepted only when it is small relative to the name, so that a wild
 /// guess is not presented as a suggestion.
-fn closest(wanted: &str, candidates: &[String]) -> Option<String> {
+pub(crate) fn closest(wanted: &str, candidates: &[String]) -> Option<String> {
     let wanted_lower = wanted.to_lowercase();
     let limit = (wanted.chars().count() / 3).max(2);
     candidates
