@@ -501,10 +501,19 @@ fn replay(
         print!("{}", report.table());
         let c = &report.completeness;
         if c.truncated {
+            let s = &report.summary;
+            let missing = s
+                .planned_runs
+                .map(|p| {
+                    format!(
+                        "; {} of {p} planned runs are missing",
+                        p.saturating_sub(report.runs.len() as u32)
+                    )
+                })
+                .unwrap_or_default();
             eprintln!(
-                "warning: the recording is truncated{}: {}",
-                c.lost_after_s
-                    .map_or(String::new(), |t| format!(" after t = {t:.3} s")),
+                "warning: the recording is truncated: data ends at t = {:.3} s{missing} ({})",
+                s.last_frame_s.unwrap_or(0.0),
                 c.message.as_deref().unwrap_or("")
             );
         }

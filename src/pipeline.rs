@@ -118,6 +118,10 @@ pub struct CoreSummary {
     pub origin_ns: Option<u64>,
     pub frames: FrameStatsOut,
     pub discarded_runs: u32,
+    /// Runs the plan announced (conditions × repeats), when it did.
+    pub planned_runs: Option<u32>,
+    /// Time of the last frame, relative to the first.
+    pub last_frame_s: Option<f64>,
 }
 
 /// FrameStats as written (IDs as hex strings, so JSON keys read like candump).
@@ -208,6 +212,8 @@ pub struct Pipeline {
     last_sample_ns: Option<u64>,
     /// Time of the first frame: run times are reported relative to it.
     origin_ns: Option<u64>,
+    planned_runs: Option<u32>,
+    last_frame_ns: u64,
     discarded: u32,
     expected_samples: usize,
 }
@@ -273,6 +279,8 @@ impl Pipeline {
             series_f_out: Vec::new(),
             last_sample_ns: None,
             origin_ns: None,
+            planned_runs: None,
+            last_frame_ns: 0,
             discarded: 0,
             expected_samples,
             config,
@@ -289,6 +297,7 @@ impl Pipeline {
         if self.origin_ns.is_none() {
             self.origin_ns = Some(frame.timestamp_ns);
         }
+        self.last_frame_ns = self.last_frame_ns.max(frame.timestamp_ns);
         if let Some(last) = self.last_sample_ns
             && frame.timestamp_ns.saturating_sub(last) > self.settings.stale_ns
         {
@@ -302,6 +311,14 @@ impl Pipeline {
 
     /// Feed one event from `/rig/events` (or from the live sequencer).
     pub fn on_event(&mut self, _t_ns: u64, event: &RigEvent, out: &mut Vec<Output>) {
+        if let RigEvent::PlanStart {
+            conditions,
+            repeats,
+            ..
+        } = event
+        {
+            self.planned_runs = Some(conditions * repeats);
+        }
         if self.mode == SegmentMode::SteadyState {
             return;
         }
@@ -650,6 +667,10 @@ impl Pipeline {
             origin_ns: self.origin_ns,
             frames: self.decoder.stats().into(),
             discarded_runs: self.discarded,
+            planned_runs: self.planned_runs,
+            last_frame_s: self
+                .origin_ns
+                .map(|o| ns_to_s(self.last_frame_ns.saturating_sub(o))),
         }
     }
 }

@@ -17,7 +17,8 @@ use crate::pipeline::CoreSummary;
 pub struct Completeness {
     pub truncated: bool,
     pub message: Option<String>,
-    /// Recording time after the last whole chunk that is lost, when known.
+    /// Time (from the first frame) of the last whole chunk's data: what
+    /// comes after it is lost.
     pub lost_after_s: Option<f64>,
     pub chunks_skipped: Vec<String>,
 }
@@ -51,6 +52,8 @@ impl Default for CampaignReport {
                 origin_ns: None,
                 frames: Default::default(),
                 discarded_runs: 0,
+                planned_runs: None,
+                last_frame_s: None,
             },
             events_ignored: 0,
             runs: Vec::new(),
