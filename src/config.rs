@@ -58,6 +58,10 @@ pub struct RigConfig {
     pub plan: TestPlan,
     #[serde(default)]
     pub bearings: BearingsSection,
+    #[serde(default)]
+    pub safety: Safety,
+    #[serde(default)]
+    pub daemon: DaemonSection,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -279,6 +283,74 @@ pub struct Limits {
     pub max_torque_nm: f64,
 }
 
+/// How the live sequencer drives the rig and when it stops it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// No complete transducer cycle for this long aborts the plan. Longer than
+    /// `validity.stale_timeout_ms`: that one flags a run, this one stops the rig.
+    pub stale_abort_ms: f64,
+    /// A block mean of ω_out/ω_in this far from the tooth ratio aborts
+    /// (chain skip or snap); smaller departures only flag the run.
+    pub ratio_abort_percent: f64,
+    pub ratio_block_ms: f64,
+    /// Below this input speed the ratio says nothing.
+    pub ratio_min_speed_rpm: f64,
+    /// Setpoint ramps while the plan runs.
+    pub speed_ramp_rpm_per_s: f64,
+    pub torque_ramp_nm_per_s: f64,
+    /// Drive ramp of a safe stop (the brake goes to zero at once).
+    pub stop_speed_ramp_rpm_per_s: f64,
+    /// After a stop ramp, how long to wait for standstill before disabling anyway.
+    pub stop_timeout_s: f64,
+    /// A condition not steady after this long aborts the plan.
+    pub steady_timeout_s: f64,
+    /// DriveCommand/BrakeCommand rate; the drive and brake watchdogs trip
+    /// after 200 ms without one.
+    pub command_rate_hz: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            stale_abort_ms: 100.0,
+            ratio_abort_percent: 5.0,
+            ratio_block_ms: 50.0,
+            ratio_min_speed_rpm: 5.0,
+            speed_ramp_rpm_per_s: 60.0,
+            torque_ramp_nm_per_s: 5.0,
+            stop_speed_ramp_rpm_per_s: 600.0,
+            stop_timeout_s: 5.0,
+            steady_timeout_s: 60.0,
+            command_rate_hz: 50.0,
+        }
+    }
+}
+
+/// Settings of `chainrig daemon` (the command line overrides them).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonSection {
+    /// File holding the bearer token for the control endpoints, relative
+    /// to the config file. Without one, the control endpoints refuse everything.
+    pub token_file: Option<String>,
+    pub data_dir: String,
+    pub listen: String,
+    /// Nominal bus bit rate, for the bus-load estimate.
+    pub bitrate_bit_s: f64,
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        DaemonSection {
+            token_file: None,
+            data_dir: "/var/lib/chainrig".into(),
+            listen: "127.0.0.1:8080".into(),
+            bitrate_bit_s: 1_000_000.0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TestPlan {
@@ -476,6 +548,41 @@ impl RigConfig {
                     ),
                 );
             }
+        }
+        let sf = &self.safety;
+        for (key, v) in [
+            ("safety.stale_abort_ms", sf.stale_abort_ms),
+            ("safety.ratio_abort_percent", sf.ratio_abort_percent),
+            ("safety.ratio_block_ms", sf.ratio_block_ms),
+            ("safety.ratio_min_speed_rpm", sf.ratio_min_speed_rpm),
+            ("safety.speed_ramp_rpm_per_s", sf.speed_ramp_rpm_per_s),
+            ("safety.torque_ramp_nm_per_s", sf.torque_ramp_nm_per_s),
+            ("safety.stop_speed_ramp_rpm_per_s", sf.stop_speed_ramp_rpm_per_s),
+            ("safety.stop_timeout_s", sf.stop_timeout_s),
+            ("safety.steady_timeout_s", sf.steady_timeout_s),
+            ("daemon.bitrate_bit_s", self.daemon.bitrate_bit_s),
+        ] {
+            positive(key, v)?;
+        }
+        // The drive and brake stop after 200 ms without a command: one lost
+        // frame must not trip them.
+        if !(sf.command_rate_hz.is_finite() && sf.command_rate_hz >= 10.0) {
+            return bad(
+                "safety.command_rate_hz",
+                format!(
+                    "expected at least 10 Hz (the watchdogs trip after 200 ms), found {}",
+                    sf.command_rate_hz
+                ),
+            );
+        }
+        if self.daemon.listen.parse::<std::net::SocketAddr>().is_err() {
+            return bad(
+                "daemon.listen",
+                format!(
+                    "expected an address and port such as 127.0.0.1:8080, found \"{}\"",
+                    self.daemon.listen
+                ),
+            );
         }
         if self.chain.n_s1 == 0 || self.chain.n_s2 == 0 {
             return bad("chain.n_s1", "expected tooth counts of at least 1".into());

@@ -52,9 +52,68 @@ pub enum RigEvent {
         source: String,
         message: String,
     },
+    /// Torque zeros the sequencer measured at standstill before motion
+    /// (the core takes its own from the same frames; this is the record).
+    Tare {
+        torque_in_zero_nm: f64,
+        torque_out_zero_nm: f64,
+        duration_s: f64,
+    },
+    /// The operator (or `--auto-confirm`) answered a prompt.
+    OperatorConfirm {
+        by: String,
+    },
+    Paused,
+    Resumed,
+    /// Why the plan stopped early; a safe stop follows.
+    Abort {
+        cause: AbortCause,
+        message: String,
+    },
+    /// The rig reached its safe state: brake at zero, drive ramped down and disabled.
+    SafeState,
+    /// The CAN interface went down or came back.
+    Link {
+        up: bool,
+    },
     PlanEnd {
         completed: bool,
     },
+}
+
+/// Every reason the sequencer stops the rig.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AbortCause {
+    SensorFault,
+    Overload,
+    Stale,
+    SpeedRatio,
+    DriveFault,
+    BrakeFault,
+    BusOff,
+    Operator,
+    Signal,
+    Recording,
+    SteadyTimeout,
+}
+
+impl AbortCause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AbortCause::SensorFault => "sensor_fault",
+            AbortCause::Overload => "overload",
+            AbortCause::Stale => "stale",
+            AbortCause::SpeedRatio => "speed_ratio",
+            AbortCause::DriveFault => "drive_fault",
+            AbortCause::BrakeFault => "brake_fault",
+            AbortCause::BusOff => "bus_off",
+            AbortCause::Operator => "operator",
+            AbortCause::Signal => "signal",
+            AbortCause::Recording => "recording",
+            AbortCause::SteadyTimeout => "steady_timeout",
+        }
+    }
 }
 
 /// An event with the time it happened (nanoseconds, the frames' clock).

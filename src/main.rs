@@ -101,6 +101,58 @@ enum Command {
         #[arg(long)]
         write_bearings: Option<PathBuf>,
     },
+    /// The rig PC's service: live acquisition over SocketCAN, the test-plan
+    /// sequencer, safety, MCAP recording and the HTTP API.
+    Daemon {
+        #[arg(long)]
+        config: PathBuf,
+        /// Where recordings go (default: daemon.data_dir of the config).
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+        /// HTTP address (default: daemon.listen of the config, 127.0.0.1:8080).
+        #[arg(long)]
+        listen: Option<std::net::SocketAddr>,
+        /// CAN interface (default: the config's can.interfaces).
+        #[arg(long)]
+        iface: Option<String>,
+        /// Bearer token file (default: daemon.token_file of the config).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+        /// Start the plan at once instead of waiting for POST /plan/start.
+        #[arg(long)]
+        start: bool,
+        /// Confirm operator prompts automatically (unattended virtual-rig runs only).
+        #[arg(long)]
+        auto_confirm: bool,
+        /// Exit once a plan has ended.
+        #[arg(long)]
+        exit_after_plan: bool,
+    },
+    /// The virtual rig in real time on a CAN interface: follows DriveCommand
+    /// and BrakeCommand, stops on its 200 ms watchdogs, injects faults.
+    RigSim {
+        #[arg(long)]
+        iface: String,
+        #[arg(long, default_value = "rig-configs/reference-rig.toml")]
+        config: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, value_enum, default_value = "realistic")]
+        noise: NoiseLevel,
+        /// Transducer frame rate (default: can.transducer_rate_hz).
+        #[arg(long)]
+        rate_hz: Option<f64>,
+        /// KIND@SECONDS after the drive is first enabled; KIND: sensor,
+        /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops.
+        #[arg(long)]
+        fault: Vec<String>,
+        /// Lateral offset the rig is set to (moved by hand on a real rig).
+        #[arg(long, default_value_t = 0.0)]
+        offset_deg: f64,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
 }
 
 fn threads(n: Option<usize>) -> usize {
@@ -123,6 +175,61 @@ fn main() -> Result<()> {
             threads: t,
             quiet,
         } => replay(&file, config, bearings, out, segment, threads(t), quiet),
+        Command::Daemon {
+            config,
+            data_dir,
+            listen,
+            iface,
+            token_file,
+            start,
+            auto_confirm,
+            exit_after_plan,
+        } => daemon(chainrig::daemon::DaemonOptions {
+            config,
+            data_dir,
+            listen,
+            iface,
+            token_file,
+            start,
+            auto_confirm,
+            exit_after_plan,
+            command_line: std::env::args().skip(1).collect::<Vec<_>>().join(" "),
+        }),
+        Command::RigSim {
+            iface,
+            config,
+            seed,
+            noise,
+            rate_hz,
+            fault,
+            offset_deg,
+            duration_s,
+        } => {
+            let mut loaded = LoadedConfig::load(&config)?;
+            if let Some(r) = rate_hz {
+                loaded.config.can.transducer_rate_hz = r;
+            }
+            let rate = loaded.config.can.transducer_rate_hz;
+            let truth = match noise {
+                NoiseLevel::Realistic => Truth::realistic(seed, rate),
+                NoiseLevel::None => Truth::noise_free(seed, rate),
+            };
+            let faults = fault
+                .iter()
+                .map(|f| chainrig::rigsim::parse_fault(f))
+                .collect::<Result<Vec<_>, _>>()?;
+            chainrig::rigsim::run(
+                &loaded,
+                chainrig::rigsim::RigSimOptions {
+                    iface,
+                    truth,
+                    faults,
+                    offset_deg,
+                    duration_s,
+                },
+            )?;
+            Ok(())
+        }
         Command::Simulate {
             config,
             out,
@@ -212,6 +319,13 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn daemon(
+    opts: chainrig::daemon::DaemonOptions,
+) -> Result<()> {
+    chainrig::daemon::run(opts)?;
+    Ok(())
 }
 
 fn replay(

@@ -542,6 +542,11 @@ impl Pipeline {
         if !self.moved {
             self.finish_tare();
         }
+        self.summary()
+    }
+
+    /// What the session saw so far, without closing anything (live display).
+    pub fn summary(&self) -> CoreSummary {
         CoreSummary {
             segmentation: self.active_mode,
             tare: self.tare,

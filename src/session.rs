@@ -92,6 +92,17 @@ impl Session {
         &self.runs
     }
 
+    /// The report so far, for a live display: open runs stay open.
+    pub fn report_so_far(&self) -> CampaignReport {
+        CampaignReport {
+            summary: self.pipeline.summary(),
+            events_ignored: self.events_ignored,
+            runs: self.runs.clone(),
+            conditions: summarise(&self.runs),
+            ..CampaignReport::default()
+        }
+    }
+
     pub fn finish(mut self) -> CampaignReport {
         let summary = self.pipeline.finish();
         let conditions = summarise(&self.runs);

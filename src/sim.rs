@@ -206,6 +206,61 @@ enum Phase {
     Run { cond: usize, repeat: u32 },
     RampDown,
     Done,
+    /// Driven from outside (`chainrig rig-sim`): no schedule of its own.
+    Follow,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actuator {
+    Drive,
+    Brake,
+}
+
+/// The actuators' state when the rig follows DriveCommand and BrakeCommand
+/// (the real-time `rig-sim`), and the faults injected into it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowState {
+    pub drive_enable: bool,
+    pub speed_setpoint_rpm: f64,
+    pub brake_enable: bool,
+    pub torque_setpoint_nm: f64,
+    /// DriveStatus/BrakeStatus `State` as sent (see `rig-sim`'s codes).
+    pub drive_state: u8,
+    pub brake_state: u8,
+    pub drive_fault: u8,
+    pub brake_fault: u8,
+    /// TorqueIn status bit 1 (fault).
+    pub sensor_fault: bool,
+    /// TorqueIn status bit 0 (overload).
+    pub sensor_overload: bool,
+    /// SpeedIn frames stop.
+    pub stale_speed_in: bool,
+    /// ω_out/(ω_in·ratio): 1 normally; less when the chain skips or snaps.
+    pub output_speed_factor: f64,
+    pub offset_deg: f64,
+    /// Transducer frames lost on top of the truth's noise.
+    pub extra_drop_probability: f64,
+}
+
+impl Default for FollowState {
+    fn default() -> Self {
+        FollowState {
+            drive_enable: false,
+            speed_setpoint_rpm: 0.0,
+            brake_enable: false,
+            torque_setpoint_nm: 0.0,
+            drive_state: 0,
+            brake_state: 0,
+            drive_fault: 0,
+            brake_fault: 0,
+            sensor_fault: false,
+            sensor_overload: false,
+            stale_speed_in: false,
+            output_speed_factor: 1.0,
+            offset_deg: 0.0,
+            extra_drop_probability: 0.0,
+        }
+    }
 }
 
 struct Signals {
@@ -252,6 +307,7 @@ pub struct VirtualRig {
     report: TruthReport,
     fault_active: bool,
     rig_name: String,
+    follow: FollowState,
 }
 
 /// Index in `ids`/`counters`: the transducers, the commands, the statuses.
@@ -368,6 +424,7 @@ impl VirtualRig {
             report: TruthReport::default(),
             fault_active: false,
             rig_name: config.rig.name.clone(),
+            follow: FollowState::default(),
             geometry,
             options,
             conditions,
@@ -394,6 +451,53 @@ impl VirtualRig {
             });
         }
         Ok(rig)
+    }
+
+    /// A rig with no schedule: it follows `follow_mut()`'s setpoints and
+    /// emits transducer and status frames, but no commands and no events.
+    pub fn follower(
+        config: &RigConfig,
+        table: DecodeTable,
+        truth: Truth,
+    ) -> Result<VirtualRig, SimError> {
+        let mut rig = VirtualRig::new(config, table, truth)?;
+        rig.phase = Phase::Follow;
+        Ok(rig)
+    }
+
+    pub fn follow_mut(&mut self) -> &mut FollowState {
+        &mut self.follow
+    }
+
+    /// Apply a received DriveCommand or BrakeCommand to the follow state;
+    /// says which actuator it was for, so the caller can feed its watchdog.
+    pub fn on_command(&mut self, frame: &Frame) -> Option<Actuator> {
+        if frame.is_error || frame.is_rtr || frame.is_extended {
+            return None;
+        }
+        let d = &frame.data;
+        if frame.id == self.ids[DRIVE_CMD] {
+            let [sp, en, _] = self.sig.drive_cmd;
+            self.follow.speed_setpoint_rpm = self.table.decode(sp, d);
+            self.follow.drive_enable = self.table.decode_bits(en, d) != 0;
+            Some(Actuator::Drive)
+        } else if frame.id == self.ids[BRAKE_CMD] {
+            let [tq, en, _] = self.sig.brake_cmd;
+            self.follow.torque_setpoint_nm = self.table.decode(tq, d);
+            self.follow.brake_enable = self.table.decode_bits(en, d) != 0;
+            Some(Actuator::Brake)
+        } else {
+            None
+        }
+    }
+
+    pub fn follow(&self) -> &FollowState {
+        &self.follow
+    }
+
+    /// Input shaft speed as simulated (what the encoder would read without noise).
+    pub fn speed_in_rpm(&self) -> f64 {
+        rad_s_to_rpm(self.omega_in_rad_s)
     }
 
     pub fn truth(&self) -> &Truth {
@@ -450,7 +554,7 @@ impl VirtualRig {
         let now = self.now_ns();
         self.phase = phase;
         match phase {
-            Phase::Tare | Phase::Done => {}
+            Phase::Tare | Phase::Done | Phase::Follow => {}
             Phase::Settle { cond } => {
                 let c = self.conditions[cond];
                 let prev = self.target;
@@ -522,6 +626,13 @@ impl VirtualRig {
     /// Advance one transducer period. Returns false when the plan is done.
     pub fn step(&mut self, out: &mut Vec<SimItem>) -> Result<bool, SimError> {
         let now = self.now_ns();
+        if self.phase == Phase::Follow {
+            self.fault_active = self.follow.sensor_fault;
+            self.physics();
+            self.emit(now, out)?;
+            self.tick += 1;
+            return Ok(true);
+        }
         if self.tick == 0 {
             out.push(SimItem::Event(
                 now,
@@ -564,7 +675,7 @@ impl VirtualRig {
                     self.enter(Phase::Done, out)?;
                     return Ok(false);
                 }
-                Phase::Done => return Ok(false),
+                Phase::Done | Phase::Follow => return Ok(false),
             }
         }
         self.fault_active = match (self.phase, self.truth.fault_run) {
@@ -583,6 +694,20 @@ impl VirtualRig {
     fn physics(&mut self) {
         let dt = self.dt_ns as f64 * 1e-9;
         let t = &self.truth;
+        if self.phase == Phase::Follow {
+            // The commander ramps; the drive and brake only lag.
+            let f = &self.follow;
+            self.speed_set_rpm = if f.drive_enable {
+                f.speed_setpoint_rpm
+            } else {
+                0.0
+            };
+            self.torque_set_nm = if f.brake_enable {
+                f.torque_setpoint_nm
+            } else {
+                0.0
+            };
+        }
         let ramp = |set: &mut f64, target: f64, rate: f64| {
             let step = rate * dt;
             *set += (target - *set).clamp(-step, step);
@@ -619,7 +744,7 @@ impl VirtualRig {
         let w_in = self.omega_in_rad_s;
         let x = self.geometry.n_s1 as f64 * self.phi_in_rad;
         let rp = self.truth.ripple.clone();
-        let w_out_mean = w_in * self.ratio;
+        let w_out_mean = w_in * self.ratio * self.follow.output_speed_factor;
         let w_out = w_out_mean * (1.0 + rp.speed_out * x.sin());
         // True sprocket torques. The input torque is set so that the power
         // balance over a mesh period is exactly η: the mean of
@@ -639,6 +764,7 @@ impl VirtualRig {
             Phase::Settle { cond } | Phase::Run { cond, .. } => {
                 self.conditions[cond].offset_deg.unwrap_or(0.0)
             }
+            Phase::Follow => self.follow.offset_deg,
             _ => 0.0,
         };
         let t_out_s_mean = self.brake_nm + tb_out_mean;
@@ -672,7 +798,9 @@ impl VirtualRig {
             (self.phi_in_rad.to_degrees() + n.angle_sd_deg * self.normal()).rem_euclid(360.0),
             (self.phi_out_rad.to_degrees() + n.angle_sd_deg * self.normal()).rem_euclid(360.0),
         ];
-        let status = if self.fault_active { 2.0 } else { 0.0 };
+        let status = (if self.fault_active { 2.0 } else { 0.0 })
+            + (if self.follow.sensor_overload { 1.0 } else { 0.0 });
+        let following = self.phase == Phase::Follow;
         // Frames of one cycle are spread over the period, in ID order, with jitter.
         let slot_ns = self.dt_ns / 8;
         for k in 0..4 {
@@ -705,6 +833,13 @@ impl VirtualRig {
             if n.drop_probability > 0.0 && self.uniform() < n.drop_probability {
                 continue;
             }
+            if following
+                && ((k == 2 && self.follow.stale_speed_in)
+                    || (self.follow.extra_drop_probability > 0.0
+                        && self.uniform() < self.follow.extra_drop_probability))
+            {
+                continue;
+            }
             let id = [TORQUE_IN, TORQUE_OUT, SPEED_IN, SPEED_OUT][k];
             out.push(SimItem::Frame(Direction::Rx, self.frame(id, t, d)));
         }
@@ -717,10 +852,12 @@ impl VirtualRig {
             } else {
                 1.0
             };
-            for (k, sigs, value) in [
+            let commands = [
                 (DRIVE_CMD, self.sig.drive_cmd, self.speed_set_rpm),
                 (BRAKE_CMD, self.sig.brake_cmd, self.torque_set_nm),
-            ] {
+            ];
+            let commands = if following { &[][..] } else { &commands[..] };
+            for &(k, sigs, value) in commands {
                 self.counters[k] = self.counters[k].wrapping_add(1);
                 let mut d = [0u8; 8];
                 self.table.encode(sigs[0], value, &mut d);
@@ -728,6 +865,7 @@ impl VirtualRig {
                 self.table.encode(sigs[2], self.counters[k] as f64, &mut d);
                 out.push(SimItem::Frame(Direction::Tx, self.frame(k, t, d)));
             }
+            let f = self.follow;
             for (i, (k, sigs)) in [
                 (DRIVE_STATUS, self.sig.drive_status),
                 (BRAKE_STATUS, self.sig.brake_status),
@@ -736,9 +874,14 @@ impl VirtualRig {
             .enumerate()
             {
                 self.counters[k] = self.counters[k].wrapping_add(1);
+                let (state, fault) = match (following, k == DRIVE_STATUS) {
+                    (false, _) => (enable, 0.0),
+                    (true, true) => (f64::from(f.drive_state), f64::from(f.drive_fault)),
+                    (true, false) => (f64::from(f.brake_state), f64::from(f.brake_fault)),
+                };
                 let mut d = [0u8; 8];
-                self.table.encode(sigs[0], enable, &mut d);
-                self.table.encode(sigs[1], 0.0, &mut d);
+                self.table.encode(sigs[0], state, &mut d);
+                self.table.encode(sigs[1], fault, &mut d);
                 self.table.encode(sigs[2], self.counters[k] as f64, &mut d);
                 out.push(SimItem::Frame(
                     Direction::Rx,

@@ -1,0 +1,151 @@
+//! The daemon's HTTP API: read-only views for anyone who can reach the
+//! port (bound to 127.0.0.1 by default), control only with the bearer token.
+//! Handlers never touch the sequencer: they read the snapshot the loop
+//! refreshes, and send commands to the loop over a channel.
+
+use std::sync::{Arc, Mutex};
+
+use axum::Router;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::daemon::{ApiCommand, ApiRequest, Shared};
+
+pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
+
+#[derive(Clone)]
+pub struct AppState {
+    pub shared: Arc<Mutex<Shared>>,
+    pub api: mpsc::Sender<ApiRequest>,
+    pub token: Option<Arc<String>>,
+}
+
+pub fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(dashboard))
+        .route("/status", get(status))
+        .route("/results", get(results))
+        .route("/metrics", get(metrics))
+        .route("/plan/start", post(start))
+        .route("/plan/pause", post(pause))
+        .route("/plan/resume", post(resume))
+        .route("/plan/abort", post(abort))
+        .route("/prompt/confirm", post(confirm))
+        .with_state(state)
+}
+
+fn json(status: StatusCode, body: String) -> Response {
+    (
+        status,
+        [(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))],
+        body,
+    )
+        .into_response()
+}
+
+fn error(status: StatusCode, message: &str) -> Response {
+    json(status, serde_json::json!({ "error": message }).to_string())
+}
+
+async fn dashboard() -> Response {
+    (
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/html; charset=utf-8"),
+        )],
+        DASHBOARD_HTML,
+    )
+        .into_response()
+}
+
+async fn status(State(s): State<AppState>) -> Response {
+    let body = s.shared.lock().expect("shared state").status_json.clone();
+    json(StatusCode::OK, body)
+}
+
+async fn results(State(s): State<AppState>) -> Response {
+    let body = s.shared.lock().expect("shared state").results_json.clone();
+    if body.is_empty() {
+        return error(StatusCode::NOT_FOUND, "no plan has run yet");
+    }
+    json(StatusCode::OK, body)
+}
+
+async fn metrics(State(s): State<AppState>) -> Response {
+    let body = s.shared.lock().expect("shared state").metrics.clone();
+    (
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/plain; version=0.0.4"),
+        )],
+        body,
+    )
+        .into_response()
+}
+
+/// Compares without an early exit, so response time does not leak the token.
+fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
+    let refuse = |message: &str| {
+        let mut r = error(StatusCode::UNAUTHORIZED, message);
+        r.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            HeaderValue::from_static("Bearer realm=\"chainrig\""),
+        );
+        r
+    };
+    let Some(token) = &s.token else {
+        return Err(refuse(
+            "no token is configured (daemon.token_file): control is disabled",
+        ));
+    };
+    let given = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    match given {
+        Some(g) if same(g.trim().as_bytes(), token.as_bytes()) => Ok(()),
+        Some(_) => Err(refuse("wrong token")),
+        None => Err(refuse("expected an Authorization: Bearer <token> header")),
+    }
+}
+
+async fn control(s: AppState, headers: HeaderMap, command: ApiCommand) -> Response {
+    if let Err(r) = authorised(&s, &headers) {
+        return r;
+    }
+    let (reply, rx) = oneshot::channel();
+    if s.api.send(ApiRequest { command, reply }).await.is_err() {
+        return error(StatusCode::SERVICE_UNAVAILABLE, "the daemon is shutting down");
+    }
+    match rx.await {
+        Ok(Ok(state)) => json(
+            StatusCode::OK,
+            serde_json::json!({ "ok": true, "state": state }).to_string(),
+        ),
+        Ok(Err(message)) => error(StatusCode::CONFLICT, &message),
+        Err(_) => error(StatusCode::SERVICE_UNAVAILABLE, "the daemon is shutting down"),
+    }
+}
+
+async fn start(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::Start).await
+}
+async fn pause(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::Pause).await
+}
+async fn resume(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::Resume).await
+}
+async fn abort(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::Abort).await
+}
+async fn confirm(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::Confirm).await
+}

@@ -1,0 +1,527 @@
+//! The plan sequencer against the virtual rig in simulated time: a plan
+//! runs to the end, its recording replays to the same bytes, every abort
+//! cause brings the rig to a safe stop, the link can drop and come back.
+//! No sockets here: the same sequencer runs live in `tests/vcan.rs`.
+
+mod common;
+
+use chainrig::analyse::Flag;
+use chainrig::config::LoadedConfig;
+use chainrig::dbc::DecodeTable;
+use chainrig::events::{AbortCause, RigEvent};
+use chainrig::frame::Frame;
+use chainrig::record::{RecordingWriter, WriterOptions};
+use chainrig::recorder::write_output;
+use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::sequencer::{Command, CommandError, Output, Sequencer};
+use chainrig::sim::{SimItem, Truth, VirtualRig};
+use chainrig::simulate::write_attachments;
+use common::{Plan, reference, scratch, with_plan};
+
+const RATE_HZ: f64 = 200.0;
+
+fn short_plan() -> LoadedConfig {
+    let mut l = with_plan(
+        reference(),
+        &Plan {
+            speeds: &[40.0, 60.0],
+            torques: &[5.0],
+            offsets: &[0.0],
+            repeats: 2,
+            run_length_s: 2.0,
+            rate_hz: RATE_HZ,
+        },
+    );
+    let c = &mut l.config;
+    c.tare.duration_s = 1.0;
+    c.steady.settle_s = 1.0;
+    c.plan.settle_s = 0.5;
+    l.text = toml::to_string(&l.config).unwrap();
+    l
+}
+
+/// The virtual rig and the sequencer wired together with no delay; the
+/// rig's own watchdog is the bench's (commands lost while the link is down).
+struct Bench {
+    rig: VirtualRig,
+    seq: Sequencer,
+    table: DecodeTable,
+    recorded: Vec<Output>,
+    next_tick_ns: u64,
+    link_up: bool,
+    last_cmd_ns: u64,
+    outs: Vec<Output>,
+    items: Vec<SimItem>,
+    finished: bool,
+}
+
+impl Bench {
+    fn new(loaded: &LoadedConfig, seed: u64) -> Bench {
+        let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
+        let rig = VirtualRig::follower(
+            &loaded.config,
+            table.clone(),
+            Truth::realistic(seed, RATE_HZ),
+        )
+        .unwrap();
+        let t0 = rig.now_ns();
+        Bench {
+            rig,
+            seq: Sequencer::new(loaded, true).unwrap(),
+            table,
+            recorded: Vec::new(),
+            next_tick_ns: t0,
+            link_up: true,
+            last_cmd_ns: t0,
+            outs: Vec::new(),
+            items: Vec::new(),
+            finished: false,
+        }
+    }
+
+    fn now(&self) -> u64 {
+        self.rig.now_ns()
+    }
+
+    fn drain(&mut self) {
+        self.seq.take_outputs(&mut self.outs);
+        for o in self.outs.drain(..) {
+            match &o {
+                Output::Send(f) if self.link_up => {
+                    self.rig.on_command(f);
+                    self.last_cmd_ns = f.timestamp_ns;
+                }
+                Output::PlanFinished(_) => self.finished = true,
+                _ => {}
+            }
+            self.recorded.push(o);
+        }
+    }
+
+    /// One transducer period of the rig, then a tick if one is due.
+    fn step(&mut self) {
+        let now = self.now();
+        let f = self.rig.follow_mut();
+        let alive = now.saturating_sub(self.last_cmd_ns) <= 200_000_000;
+        if !alive {
+            f.drive_enable = false;
+            f.brake_enable = false;
+        }
+        f.drive_state = u8::from(f.drive_enable);
+        f.brake_state = u8::from(f.brake_enable);
+        self.items.clear();
+        self.rig.step(&mut self.items).unwrap();
+        for item in std::mem::take(&mut self.items) {
+            if let SimItem::Frame(_, frame) = item
+                && self.link_up
+            {
+                self.seq.on_frame(&frame);
+                self.drain();
+            }
+        }
+        if now >= self.next_tick_ns {
+            self.next_tick_ns += 20_000_000;
+            self.seq.on_tick(now);
+            self.drain();
+        }
+    }
+
+    fn command(&mut self, c: Command) -> Result<(), CommandError> {
+        let r = self.seq.command(self.now(), c);
+        self.drain();
+        r
+    }
+
+    fn run_until(&mut self, limit_s: f64, mut done: impl FnMut(&Bench) -> bool) {
+        let end = self.now() + (limit_s * 1e9) as u64;
+        while !done(self) {
+            assert!(self.now() < end, "not done after {limit_s} s of rig time");
+            self.step();
+        }
+    }
+
+    fn events(&self) -> Vec<(u64, RigEvent)> {
+        self.recorded
+            .iter()
+            .filter_map(|o| match o {
+                Output::Event(t, e) => Some((*t, e.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn runs(&self) -> Vec<chainrig::analyse::RunResult> {
+        self.recorded
+            .iter()
+            .filter_map(|o| match o {
+                Output::Run(_, r) => Some((**r).clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Brake commands sent: (time, torque N·m, enabled).
+    fn brake_commands(&self) -> Vec<(u64, f64, bool)> {
+        let sig = self.table.signal("BrakeCommand", "TorqueSetpoint").unwrap();
+        let en = self.table.signal("BrakeCommand", "Enable").unwrap();
+        self.sent(0x202)
+            .map(|f| {
+                (
+                    f.timestamp_ns,
+                    self.table.decode(sig, &f.data),
+                    self.table.decode_bits(en, &f.data) != 0,
+                )
+            })
+            .collect()
+    }
+
+    fn drive_commands(&self) -> Vec<(u64, f64, bool)> {
+        let sig = self.table.signal("DriveCommand", "SpeedSetpoint").unwrap();
+        let en = self.table.signal("DriveCommand", "Enable").unwrap();
+        self.sent(0x201)
+            .map(|f| {
+                (
+                    f.timestamp_ns,
+                    self.table.decode(sig, &f.data),
+                    self.table.decode_bits(en, &f.data) != 0,
+                )
+            })
+            .collect()
+    }
+
+    fn sent(&self, id: u32) -> impl Iterator<Item = &Frame> {
+        self.recorded.iter().filter_map(move |o| match o {
+            Output::Send(f) if f.id == id => Some(f),
+            _ => None,
+        })
+    }
+
+    fn start(&mut self) {
+        self.command(Command::Start {
+            recording: "plan.mcap".into(),
+        })
+        .unwrap();
+    }
+
+    /// Until the first run has gone for `into_s`.
+    fn into_first_run(&mut self, into_s: f64) -> u64 {
+        self.run_until(60.0, |b| {
+            b.events()
+                .iter()
+                .any(|(_, e)| matches!(e, RigEvent::RunStart { .. }))
+        });
+        let t = self.now() + (into_s * 1e9) as u64;
+        self.run_until(10.0, |b| b.now() >= t);
+        self.now()
+    }
+}
+
+fn record_to_file(loaded: &LoadedConfig, outputs: &[Output], path: &std::path::Path) {
+    let mut w = RecordingWriter::create(path, WriterOptions::default()).unwrap();
+    let t0 = outputs
+        .iter()
+        .find_map(|o| match o {
+            Output::PlanStarted { t_ns, .. } => Some(*t_ns),
+            _ => None,
+        })
+        .expect("a plan started");
+    write_attachments(&mut w, loaded, t0).unwrap();
+    let mut open = false;
+    for o in outputs {
+        match o {
+            Output::PlanStarted { .. } => open = true,
+            Output::PlanFinished(_) => open = false,
+            o if open => write_output(&mut w, "can0", o).unwrap(),
+            _ => {}
+        }
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
+    let loaded = short_plan();
+    let mut b = Bench::new(&loaded, 21);
+    b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
+    b.start();
+    assert_eq!(
+        b.command(Command::Start {
+            recording: "again.mcap".into()
+        }),
+        Err(CommandError::Busy("tare"))
+    );
+    b.run_until(120.0, |b| b.finished);
+    let runs = b.runs();
+    assert_eq!(runs.len(), 4);
+    for r in &runs {
+        assert!(r.valid, "{:?}", r.flags);
+        assert!(
+            r.efficiency > 0.9 && r.efficiency < 1.0,
+            "η {}",
+            r.efficiency
+        );
+        assert!((r.speed_in_rpm - r.condition.speed_rpm).abs() < 0.5);
+    }
+    let kinds: Vec<&'static str> = b
+        .events()
+        .iter()
+        .map(|(_, e)| match e {
+            RigEvent::PlanStart { .. } => "plan_start",
+            RigEvent::Tare { .. } => "tare",
+            RigEvent::Prompt { .. } => "prompt",
+            RigEvent::OperatorConfirm { .. } => "confirm",
+            RigEvent::ConditionStart { .. } => "condition",
+            RigEvent::SteadyReached { .. } => "steady",
+            RigEvent::RunStart { .. } => "run_start",
+            RigEvent::RunEnd { .. } => "run_end",
+            RigEvent::SafeState => "safe",
+            RigEvent::PlanEnd { completed: true } => "plan_end",
+            e => panic!("unexpected event {e:?}"),
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            "plan_start",
+            "tare",
+            "prompt",
+            "confirm",
+            "condition",
+            "steady",
+            "run_start",
+            "run_end",
+            "run_start",
+            "run_end",
+            "condition",
+            "steady",
+            "run_start",
+            "run_end",
+            "run_start",
+            "run_end",
+            "safe",
+            "plan_end"
+        ]
+    );
+    // The last command leaves the drive and brake disabled.
+    assert!(!b.drive_commands().last().unwrap().2);
+    assert!(!b.brake_commands().last().unwrap().2);
+    let live = b
+        .recorded
+        .iter()
+        .find_map(|o| match o {
+            Output::PlanFinished(r) => Some(r.to_json()),
+            _ => None,
+        })
+        .unwrap();
+    let dir = scratch("sequencer-replay");
+    let path = dir.join("plan.mcap");
+    record_to_file(&loaded, &b.recorded, &path);
+    let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert_eq!(replayed.to_json(), live);
+}
+
+#[test]
+fn setpoints_ramp_at_the_configured_rates_and_stay_within_the_limits() {
+    let mut loaded = short_plan();
+    // Below the plan's 60 rpm on purpose: the command must be clamped.
+    loaded.config.limits.max_speed_rpm = 50.0;
+    let mut b = Bench::new(&loaded, 22);
+    b.start();
+    b.run_until(120.0, |b| b.runs().len() >= 2);
+    let t = b.now() + 3_000_000_000;
+    b.run_until(5.0, |b| b.now() >= t);
+    let drive = b.drive_commands();
+    let brake = b.brake_commands();
+    let rate = loaded.config.safety.speed_ramp_rpm_per_s;
+    let torque_rate = loaded.config.safety.torque_ramp_nm_per_s;
+    for w in drive.windows(2) {
+        let dt = (w[1].0 - w[0].0) as f64 * 1e-9;
+        assert!(w[1].1 <= 50.0 + 1e-9, "speed {} over the limit", w[1].1);
+        assert!((w[1].1 - w[0].1).abs() <= rate * dt + 0.011, "{w:?}");
+    }
+    for w in brake.windows(2) {
+        let dt = (w[1].0 - w[0].0) as f64 * 1e-9;
+        assert!((w[1].1 - w[0].1).abs() <= torque_rate * dt + 0.0011, "{w:?}");
+    }
+    assert!(drive.iter().any(|d| (d.1 - 50.0).abs() < 1e-6));
+    // 50 Hz with rolling counters.
+    let counters: Vec<u8> = b.sent(0x201).map(|f| f.data[6]).collect();
+    for w in counters.windows(2) {
+        assert_eq!(w[1], w[0].wrapping_add(1));
+    }
+    let span_s = (drive.last().unwrap().0 - drive[0].0) as f64 * 1e-9;
+    let hz = (drive.len() - 1) as f64 / span_s;
+    assert!((hz - 50.0).abs() < 2.0, "{hz} Hz");
+}
+
+/// Injects a cause a second into the first run and checks the safe stop.
+fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
+    let loaded = short_plan();
+    let mut b = Bench::new(&loaded, 23);
+    b.start();
+    b.into_first_run(1.0);
+    let t_fault = b.now();
+    inject(&mut b);
+    b.run_until(30.0, |b| b.finished);
+    let events = b.events();
+    let (t_abort, _) = events
+        .iter()
+        .find(|(_, e)| matches!(e, RigEvent::Abort { cause: c, .. } if *c == cause))
+        .unwrap_or_else(|| panic!("no abort for {cause:?}: {events:?}"));
+    assert!(
+        events
+            .iter()
+            .any(|(_, e)| matches!(e, RigEvent::RunAbort { repeat: 0, .. })),
+        "{cause:?}: the run in progress is aborted"
+    );
+    assert!(matches!(
+        events.last().unwrap().1,
+        RigEvent::PlanEnd { completed: false }
+    ));
+    // Brake to zero in the first command after the abort, within 200 ms.
+    let brake = b.brake_commands();
+    let first = brake.iter().find(|c| c.0 >= *t_abort).unwrap();
+    assert_eq!((first.1, first.2), (0.0, false), "{cause:?}");
+    assert!(
+        first.0 - t_fault <= 200_000_000,
+        "{cause:?}: brake released {} ms after the fault",
+        (first.0 - t_fault) / 1_000_000
+    );
+    // Then the drive ramps down (never up) and ends disabled.
+    let drive: Vec<_> = b
+        .drive_commands()
+        .into_iter()
+        .filter(|c| c.0 >= *t_abort)
+        .collect();
+    for w in drive.windows(2) {
+        assert!(w[1].1 <= w[0].1, "{cause:?}: drive setpoint rose while stopping");
+    }
+    assert_eq!(drive.last().unwrap().1, 0.0);
+    assert!(!drive.last().unwrap().2);
+    let runs = b.runs();
+    assert_eq!(runs.len(), 1);
+    assert!(!runs[0].valid && runs[0].flags.contains(&Flag::Aborted));
+}
+
+#[test]
+fn a_transducer_fault_stops_the_rig() {
+    abort_case(AbortCause::SensorFault, |b| {
+        b.rig.follow_mut().sensor_fault = true
+    });
+}
+
+#[test]
+fn an_overload_stops_the_rig() {
+    abort_case(AbortCause::Overload, |b| {
+        b.rig.follow_mut().sensor_overload = true
+    });
+}
+
+#[test]
+fn stale_data_stops_the_rig() {
+    abort_case(AbortCause::Stale, |b| b.rig.follow_mut().stale_speed_in = true);
+}
+
+#[test]
+fn a_chain_skip_stops_the_rig() {
+    abort_case(AbortCause::SpeedRatio, |b| {
+        b.rig.follow_mut().output_speed_factor = 0.8
+    });
+}
+
+#[test]
+fn a_drive_fault_stops_the_rig() {
+    abort_case(AbortCause::DriveFault, |b| b.rig.follow_mut().drive_fault = 7);
+}
+
+#[test]
+fn a_bus_off_stops_the_rig() {
+    abort_case(AbortCause::BusOff, |b| {
+        let f = Frame {
+            timestamp_ns: b.now(),
+            id: chainrig::sequencer::CAN_ERR_BUSOFF,
+            is_error: true,
+            dlc: 8,
+            ..Frame::default()
+        };
+        b.seq.on_frame(&f);
+        b.drain();
+    });
+}
+
+#[test]
+fn an_operator_abort_stops_the_rig() {
+    abort_case(AbortCause::Operator, |b| b.command(Command::Abort).unwrap());
+}
+
+#[test]
+fn a_signal_stops_the_rig() {
+    abort_case(AbortCause::Signal, |b| {
+        let now = b.now();
+        b.seq.abort(now, AbortCause::Signal, "SIGTERM received".into());
+        b.drain();
+    });
+}
+
+#[test]
+fn a_failed_recording_stops_the_rig() {
+    abort_case(AbortCause::Recording, |b| {
+        let now = b.now();
+        b.seq
+            .abort(now, AbortCause::Recording, "No space left on device".into());
+        b.drain();
+    });
+}
+
+#[test]
+fn a_link_outage_flags_the_run_and_the_plan_recovers() {
+    let loaded = short_plan();
+    let mut b = Bench::new(&loaded, 24);
+    b.start();
+    b.into_first_run(0.8);
+    let now = b.now();
+    b.seq.link(now, false);
+    b.link_up = false;
+    let back = now + 600_000_000;
+    b.run_until(5.0, |b| b.now() >= back);
+    assert!(!b.rig.follow().drive_enable, "the rig's watchdog stopped it");
+    b.link_up = true;
+    b.run_until(120.0, |b| b.finished);
+    let runs = b.runs();
+    assert_eq!(runs.len(), 5, "the interrupted repeat is done again");
+    assert!(runs[0].flags.contains(&Flag::Aborted) && !runs[0].valid);
+    assert_eq!((runs[0].condition.index, runs[0].repeat), (0, 0));
+    assert_eq!((runs[1].condition.index, runs[1].repeat), (0, 0));
+    assert!(runs[1..].iter().all(|r| r.valid), "{runs:?}");
+    let events = b.events();
+    assert!(events.iter().any(|(_, e)| *e == RigEvent::Link { up: false }));
+    assert!(events.iter().any(|(_, e)| *e == RigEvent::Link { up: true }));
+    assert!(matches!(
+        events.last().unwrap().1,
+        RigEvent::PlanEnd { completed: true }
+    ));
+}
+
+#[test]
+fn pause_and_resume_redo_the_interrupted_repeat() {
+    let loaded = short_plan();
+    let mut b = Bench::new(&loaded, 25);
+    assert_eq!(b.command(Command::Pause), Err(CommandError::WrongState("pause", "idle")));
+    assert_eq!(b.command(Command::Abort), Err(CommandError::NotRunning));
+    b.start();
+    assert_eq!(
+        b.command(Command::Confirm),
+        Err(CommandError::WrongState("confirm", "tare"))
+    );
+    b.into_first_run(0.5);
+    b.command(Command::Pause).unwrap();
+    let t = b.now() + 3_000_000_000;
+    b.run_until(5.0, |b| b.now() >= t);
+    assert!(b.rig.speed_in_rpm() < 1.0, "paused means stopped");
+    b.command(Command::Resume).unwrap();
+    b.run_until(120.0, |b| b.finished);
+    let runs = b.runs();
+    assert_eq!(runs.len(), 5);
+    assert!(runs[0].flags.contains(&Flag::Aborted));
+    assert!(runs[1..].iter().all(|r| r.valid));
+}
