@@ -682,6 +682,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             outs: Vec::with_capacity(32),
             link_down: false,
         };
+        lp.refresh_shared();
         if opts.start
             && let Err(e) = lp.command(ApiCommand::Start)
         {
