@@ -920,6 +920,10 @@ impl<R: Read + Seek> RecordingReader<R> {
             offset,
             source,
         };
+        let file_len = self
+            .src
+            .seek(SeekFrom::End(0))
+            .map_err(|e| io_err(0, e))?;
         self.src
             .seek(SeekFrom::Start(0))
             .map_err(|e| io_err(0, e))?;
@@ -1017,6 +1021,8 @@ impl<R: Read + Seek> RecordingReader<R> {
                     }
                 }
                 Err(McapError::UnexpectedEof) => {
+                    // Chunks still in the decompression threads come first.
+                    engine.drain(ctx, visit)?;
                     // Short of the magic, nothing at all is readable.
                     let at = if ctx.report.bytes_read < mcap::MAGIC.len() as u64 {
                         0
@@ -1046,6 +1052,29 @@ impl<R: Read + Seek> RecordingReader<R> {
                         message: "not an MCAP file: bad magic bytes".into(),
                     }
                     .into());
+                }
+                // A record running past the end of the file is one a crash
+                // cut off; the writer's chunk in progress even declares
+                // u64::MAX until it is closed. Everything before it stands.
+                Err(McapError::RecordTooLarge { opcode, len })
+                    if pos.saturating_add(RECORD_PREFIX).saturating_add(len) > file_len =>
+                {
+                    engine.drain(ctx, visit)?;
+                    ctx.report.truncated = Some(Truncation {
+                        at_byte: pos,
+                        last_complete_log_time_ns: ctx.last_log_time,
+                        message: format!(
+                            "{}: the record at byte {pos} (opcode 0x{opcode:02x}{}) runs past \
+                             the end of the file at byte {file_len}; everything before it was read",
+                            self.path.display(),
+                            if len == u64::MAX {
+                                ", a chunk still being written"
+                            } else {
+                                ""
+                            }
+                        ),
+                    });
+                    return Ok(());
                 }
                 Err(McapError::RecordTooLarge { opcode, len }) => {
                     return Err(RecordError::Format {

@@ -236,3 +236,48 @@ fn recording_without_events_is_segmented_by_steady_state() {
         );
     }
 }
+
+#[test]
+fn a_chunk_cut_off_by_a_crash_reads_as_truncation_after_the_whole_chunks() {
+    let dir = scratch("replay-crash");
+    let path = record(&dir, Truth::noise_free(15, 200.0));
+    let bytes = std::fs::read(&path).unwrap();
+    // Keep the magic and records up to the end of the second chunk, then
+    // append what the writer leaves behind mid-chunk: a chunk record whose
+    // length is still the u64::MAX placeholder.
+    let mut pos = 8;
+    let mut chunks = 0;
+    while chunks < 2 {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        if bytes[pos] == 0x06 {
+            chunks += 1;
+        }
+        pos += 9 + len;
+    }
+    let mut cut = bytes[..pos].to_vec();
+    cut.push(0x06);
+    cut.extend_from_slice(&u64::MAX.to_le_bytes());
+    cut.extend_from_slice(&[0x5a; 300]);
+    let cut_path = dir.join("crashed.mcap");
+    std::fs::write(&cut_path, &cut).unwrap();
+    let mut frames = 0u64;
+    let report = RecordingReader::open(&cut_path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Frame { .. } = item {
+                frames += 1;
+            }
+            Ok(())
+        })
+        .unwrap();
+    let t = report.truncated.expect("reported as truncated");
+    assert_eq!(t.at_byte, pos as u64);
+    assert!(t.message.contains("a chunk still being written"), "{}", t.message);
+    assert!(frames > 0 && report.chunks_read == 2, "{frames} frames");
+    let rep = replay(&cut_path, SegmentMode::Auto);
+    assert!(
+        rep.completeness.truncated && rep.completeness.lost_after_s.is_some(),
+        "{:?}",
+        rep.completeness
+    );
+}

@@ -350,12 +350,19 @@ fn assert_safe_after(r: &Rig, cap: &[Frame], t_ns: u64, what: &str) {
         .last()
         .unwrap_or_else(|| panic!("{what}: no drive command after the fault"));
     assert_eq!(d.get(last, "DriveCommand", "Enable"), 0.0, "{what}");
+    // SpeedOut: a stale-data case silences SpeedIn.
     let speed = cap
         .iter()
         .rev()
-        .find(|f| f.id == 0x111)
-        .map_or(0.0, |f| d.get(f, "SpeedIn", "Speed"));
+        .find(|f| f.id == 0x112)
+        .map_or(0.0, |f| d.get(f, "SpeedOut", "Speed"));
     assert!(speed.abs() < 1.0, "{what}: still at {speed} rpm");
+    let drive = cap.iter().rev().find(|f| f.id == 0x181).unwrap();
+    assert_ne!(
+        d.get(drive, "DriveStatus", "State"),
+        f64::from(chainrig::rigsim::STATE_ENABLED),
+        "{what}: the drive ends disabled"
+    );
     eprintln!("{what}: brake released {ms:.1} ms after the fault");
 }
 
