@@ -557,7 +557,10 @@ impl RigConfig {
             ("safety.ratio_min_speed_rpm", sf.ratio_min_speed_rpm),
             ("safety.speed_ramp_rpm_per_s", sf.speed_ramp_rpm_per_s),
             ("safety.torque_ramp_nm_per_s", sf.torque_ramp_nm_per_s),
-            ("safety.stop_speed_ramp_rpm_per_s", sf.stop_speed_ramp_rpm_per_s),
+            (
+                "safety.stop_speed_ramp_rpm_per_s",
+                sf.stop_speed_ramp_rpm_per_s,
+            ),
             ("safety.stop_timeout_s", sf.stop_timeout_s),
             ("safety.steady_timeout_s", sf.steady_timeout_s),
             ("daemon.bitrate_bit_s", self.daemon.bitrate_bit_s),

@@ -45,7 +45,9 @@ pub enum DaemonError {
         origin: String,
         source: std::io::Error,
     },
-    #[error("{file}: key `can.interfaces`: the daemon drives one interface, found {found}; pass --iface to choose")]
+    #[error(
+        "{file}: key `can.interfaces`: the daemon drives one interface, found {found}; pass --iface to choose"
+    )]
     Interfaces { file: String, found: usize },
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
@@ -797,7 +799,10 @@ mod tests {
     fn utc_stamps_are_calendar_dates() {
         assert_eq!(utc_stamp(0), "19700101T000000Z");
         assert_eq!(utc_stamp(1_767_225_600_000_000_000), "20260101T000000Z");
-        assert_eq!(utc_stamp(951_782_400_000_000_000 + 3_723_000_000_000), "20000229T010203Z");
+        assert_eq!(
+            utc_stamp(951_782_400_000_000_000 + 3_723_000_000_000),
+            "20000229T010203Z"
+        );
     }
 
     #[test]
@@ -805,15 +810,27 @@ mod tests {
         let d = scratch("token");
         let missing = load_token(&d.join("nope"), "cfg.toml: daemon.token_file").unwrap_err();
         let m = missing.to_string();
-        assert!(m.contains("nope") && m.contains("daemon.token_file") && m.contains("cannot read"), "{m}");
+        assert!(
+            m.contains("nope") && m.contains("daemon.token_file") && m.contains("cannot read"),
+            "{m}"
+        );
         std::fs::write(d.join("empty"), "\n  \n").unwrap();
-        let m = load_token(&d.join("empty"), "--token-file").unwrap_err().to_string();
-        assert!(m.contains("empty") && m.contains("expected one line"), "{m}");
+        let m = load_token(&d.join("empty"), "--token-file")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("empty") && m.contains("expected one line"),
+            "{m}"
+        );
         std::fs::write(d.join("short"), "abc\n").unwrap();
-        let m = load_token(&d.join("short"), "--token-file").unwrap_err().to_string();
+        let m = load_token(&d.join("short"), "--token-file")
+            .unwrap_err()
+            .to_string();
         assert!(m.contains("at least 16"), "{m}");
         std::fs::write(d.join("two"), "0123456789abcdef\n0123456789abcdef\n").unwrap();
-        let m = load_token(&d.join("two"), "--token-file").unwrap_err().to_string();
+        let m = load_token(&d.join("two"), "--token-file")
+            .unwrap_err()
+            .to_string();
         assert!(m.contains("one line"), "{m}");
         std::fs::write(d.join("good"), "  0123456789abcdef0123\n").unwrap();
         assert_eq!(
@@ -830,7 +847,10 @@ mod tests {
         let m = prepare_data_dir(&file.join("sub"), "--data-dir")
             .unwrap_err()
             .to_string();
-        assert!(m.contains("a-file/sub") && m.contains("--data-dir") && m.contains("cannot create"), "{m}");
+        assert!(
+            m.contains("a-file/sub") && m.contains("--data-dir") && m.contains("cannot create"),
+            "{m}"
+        );
         prepare_data_dir(&d.join("fresh/dir"), "--data-dir").unwrap();
         assert!(d.join("fresh/dir").is_dir());
     }

@@ -40,7 +40,10 @@ pub fn router(state: AppState) -> Router {
 fn json(status: StatusCode, body: String) -> Response {
     (
         status,
-        [(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))],
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
         body,
     )
         .into_response()
@@ -122,7 +125,10 @@ async fn control(s: AppState, headers: HeaderMap, command: ApiCommand) -> Respon
     }
     let (reply, rx) = oneshot::channel();
     if s.api.send(ApiRequest { command, reply }).await.is_err() {
-        return error(StatusCode::SERVICE_UNAVAILABLE, "the daemon is shutting down");
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the daemon is shutting down",
+        );
     }
     match rx.await {
         Ok(Ok(state)) => json(
@@ -130,7 +136,10 @@ async fn control(s: AppState, headers: HeaderMap, command: ApiCommand) -> Respon
             serde_json::json!({ "ok": true, "state": state }).to_string(),
         ),
         Ok(Err(message)) => error(StatusCode::CONFLICT, &message),
-        Err(_) => error(StatusCode::SERVICE_UNAVAILABLE, "the daemon is shutting down"),
+        Err(_) => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the daemon is shutting down",
+        ),
     }
 }
 

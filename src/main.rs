@@ -321,9 +321,7 @@ fn main() -> Result<()> {
     }
 }
 
-fn daemon(
-    opts: chainrig::daemon::DaemonOptions,
-) -> Result<()> {
+fn daemon(opts: chainrig::daemon::DaemonOptions) -> Result<()> {
     chainrig::daemon::run(opts)?;
     Ok(())
 }

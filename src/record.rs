@@ -920,10 +920,7 @@ impl<R: Read + Seek> RecordingReader<R> {
             offset,
             source,
         };
-        let file_len = self
-            .src
-            .seek(SeekFrom::End(0))
-            .map_err(|e| io_err(0, e))?;
+        let file_len = self.src.seek(SeekFrom::End(0)).map_err(|e| io_err(0, e))?;
         self.src
             .seek(SeekFrom::Start(0))
             .map_err(|e| io_err(0, e))?;

@@ -46,7 +46,9 @@ pub enum FaultKind {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops (e.g. sensor@6.5)")]
+#[error(
+    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops (e.g. sensor@6.5)"
+)]
 pub struct FaultSpecError {
     pub found: String,
 }

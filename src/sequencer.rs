@@ -61,7 +61,9 @@ pub enum CommandError {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
     /// Start the plan; `recording` is the file name the caller records it to.
-    Start { recording: String },
+    Start {
+        recording: String,
+    },
     Pause,
     Resume,
     Abort,
@@ -408,7 +410,13 @@ impl Sequencer {
         if let Some(s) = &mut self.session {
             let outs = s.event(t_ns, &e);
             self.out.push(Output::Event(t_ns, e));
-            push_core(&mut self.out, &mut self.runs_done, &mut self.last_signal, t_ns, outs);
+            push_core(
+                &mut self.out,
+                &mut self.runs_done,
+                &mut self.last_signal,
+                t_ns,
+                outs,
+            );
         }
     }
 
@@ -639,7 +647,13 @@ impl Sequencer {
         if let Some(s) = &mut self.session {
             let outs = s.frame(Direction::Rx, frame);
             self.out.push(Output::RecordRx(*frame));
-            push_core(&mut self.out, &mut self.runs_done, &mut self.last_signal, t, outs);
+            push_core(
+                &mut self.out,
+                &mut self.runs_done,
+                &mut self.last_signal,
+                t,
+                outs,
+            );
         }
         if frame.is_error {
             self.on_error_frame(frame);
@@ -718,9 +732,17 @@ impl Sequencer {
         }
         let cfg = Arc::clone(&self.cfg);
         if s.status & FAULT != 0 {
-            self.abort(t, AbortCause::SensorFault, "transducer reports a fault".into());
+            self.abort(
+                t,
+                AbortCause::SensorFault,
+                "transducer reports a fault".into(),
+            );
         } else if s.status & OVERLOAD != 0 {
-            self.abort(t, AbortCause::Overload, "transducer reports overload".into());
+            self.abort(
+                t,
+                AbortCause::Overload,
+                "transducer reports overload".into(),
+            );
         }
         let sf = &cfg.safety;
         if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm

@@ -202,8 +202,13 @@ pub enum SimItem {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Tare,
-    Settle { cond: usize },
-    Run { cond: usize, repeat: u32 },
+    Settle {
+        cond: usize,
+    },
+    Run {
+        cond: usize,
+        repeat: u32,
+    },
     RampDown,
     Done,
     /// Driven from outside (`chainrig rig-sim`): no schedule of its own.
@@ -799,7 +804,11 @@ impl VirtualRig {
             (self.phi_out_rad.to_degrees() + n.angle_sd_deg * self.normal()).rem_euclid(360.0),
         ];
         let status = (if self.fault_active { 2.0 } else { 0.0 })
-            + (if self.follow.sensor_overload { 1.0 } else { 0.0 });
+            + (if self.follow.sensor_overload {
+                1.0
+            } else {
+                0.0
+            });
         let following = self.phase == Phase::Follow;
         // Frames of one cycle are spread over the period, in ID order, with jitter.
         let slot_ns = self.dt_ns / 8;

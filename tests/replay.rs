@@ -272,7 +272,11 @@ fn a_chunk_cut_off_by_a_crash_reads_as_truncation_after_the_whole_chunks() {
         .unwrap();
     let t = report.truncated.expect("reported as truncated");
     assert_eq!(t.at_byte, pos as u64);
-    assert!(t.message.contains("a chunk still being written"), "{}", t.message);
+    assert!(
+        t.message.contains("a chunk still being written"),
+        "{}",
+        t.message
+    );
     assert!(frames > 0 && report.chunks_read == 2, "{frames} frames");
     let rep = replay(&cut_path, SegmentMode::Auto);
     assert!(

@@ -341,7 +341,10 @@ fn setpoints_ramp_at_the_configured_rates_and_stay_within_the_limits() {
     }
     for w in brake.windows(2) {
         let dt = (w[1].0 - w[0].0) as f64 * 1e-9;
-        assert!((w[1].1 - w[0].1).abs() <= torque_rate * dt + 0.0011, "{w:?}");
+        assert!(
+            (w[1].1 - w[0].1).abs() <= torque_rate * dt + 0.0011,
+            "{w:?}"
+        );
     }
     assert!(drive.iter().any(|d| (d.1 - 50.0).abs() < 1e-6));
     // 50 Hz with rolling counters.
@@ -394,7 +397,10 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
         .filter(|c| c.0 >= *t_abort)
         .collect();
     for w in drive.windows(2) {
-        assert!(w[1].1 <= w[0].1, "{cause:?}: drive setpoint rose while stopping");
+        assert!(
+            w[1].1 <= w[0].1,
+            "{cause:?}: drive setpoint rose while stopping"
+        );
     }
     assert_eq!(drive.last().unwrap().1, 0.0);
     assert!(!drive.last().unwrap().2);
@@ -419,7 +425,9 @@ fn an_overload_stops_the_rig() {
 
 #[test]
 fn stale_data_stops_the_rig() {
-    abort_case(AbortCause::Stale, |b| b.rig.follow_mut().stale_speed_in = true);
+    abort_case(AbortCause::Stale, |b| {
+        b.rig.follow_mut().stale_speed_in = true
+    });
 }
 
 #[test]
@@ -431,7 +439,9 @@ fn a_chain_skip_stops_the_rig() {
 
 #[test]
 fn a_drive_fault_stops_the_rig() {
-    abort_case(AbortCause::DriveFault, |b| b.rig.follow_mut().drive_fault = 7);
+    abort_case(AbortCause::DriveFault, |b| {
+        b.rig.follow_mut().drive_fault = 7
+    });
 }
 
 #[test]
@@ -458,7 +468,8 @@ fn an_operator_abort_stops_the_rig() {
 fn a_signal_stops_the_rig() {
     abort_case(AbortCause::Signal, |b| {
         let now = b.now();
-        b.seq.abort(now, AbortCause::Signal, "SIGTERM received".into());
+        b.seq
+            .abort(now, AbortCause::Signal, "SIGTERM received".into());
         b.drain();
     });
 }
@@ -484,7 +495,10 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
     b.link_up = false;
     let back = now + 600_000_000;
     b.run_until(5.0, |b| b.now() >= back);
-    assert!(!b.rig.follow().drive_enable, "the rig's watchdog stopped it");
+    assert!(
+        !b.rig.follow().drive_enable,
+        "the rig's watchdog stopped it"
+    );
     b.link_up = true;
     b.run_until(120.0, |b| b.finished);
     let runs = b.runs();
@@ -494,8 +508,16 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
     assert_eq!((runs[1].condition.index, runs[1].repeat), (0, 0));
     assert!(runs[1..].iter().all(|r| r.valid), "{runs:?}");
     let events = b.events();
-    assert!(events.iter().any(|(_, e)| *e == RigEvent::Link { up: false }));
-    assert!(events.iter().any(|(_, e)| *e == RigEvent::Link { up: true }));
+    assert!(
+        events
+            .iter()
+            .any(|(_, e)| *e == RigEvent::Link { up: false })
+    );
+    assert!(
+        events
+            .iter()
+            .any(|(_, e)| *e == RigEvent::Link { up: true })
+    );
     assert!(matches!(
         events.last().unwrap().1,
         RigEvent::PlanEnd { completed: true }
@@ -506,7 +528,10 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
 fn pause_and_resume_redo_the_interrupted_repeat() {
     let loaded = short_plan();
     let mut b = Bench::new(&loaded, 25);
-    assert_eq!(b.command(Command::Pause), Err(CommandError::WrongState("pause", "idle")));
+    assert_eq!(
+        b.command(Command::Pause),
+        Err(CommandError::WrongState("pause", "idle"))
+    );
     assert_eq!(b.command(Command::Abort), Err(CommandError::NotRunning));
     b.start();
     assert_eq!(

@@ -50,8 +50,9 @@ impl Vcan {
             std::process::id() % 10_000,
             N.fetch_add(1, Ordering::SeqCst)
         );
-        let iface = CanInterface::create_vcan(&name, None)
-            .unwrap_or_else(|e| panic!("creating vcan {name} (needs root and the vcan module): {e}"));
+        let iface = CanInterface::create_vcan(&name, None).unwrap_or_else(|e| {
+            panic!("creating vcan {name} (needs root and the vcan module): {e}")
+        });
         iface.bring_up().expect("bringing the vcan up");
         Vcan {
             name,
@@ -334,7 +335,10 @@ fn assert_safe_after(r: &Rig, cap: &[Frame], t_ns: u64, what: &str) {
         .unwrap_or_else(|| panic!("{what}: no brake release after the fault"));
     assert_eq!(d.get(brake, "BrakeCommand", "Enable"), 0.0, "{what}");
     let ms = (brake.timestamp_ns - t_ns) as f64 * 1e-6;
-    assert!(ms <= 200.0, "{what}: brake released {ms:.1} ms after the fault");
+    assert!(
+        ms <= 200.0,
+        "{what}: brake released {ms:.1} ms after the fault"
+    );
     let drive: Vec<&Frame> = cap
         .iter()
         .filter(|f| f.id == 0x201 && f.timestamp_ns >= brake.timestamp_ns)
@@ -383,13 +387,19 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     }
     std::thread::sleep(Duration::from_millis(300));
     let s = status(port);
-    assert_eq!(s["plan"]["state"], "idle", "a refused start changed nothing");
+    assert_eq!(
+        s["plan"]["state"], "idle",
+        "a refused start changed nothing"
+    );
     assert!(!r.data.exists() || std::fs::read_dir(&r.data).unwrap().count() == 0);
     assert_eq!(http(port, "GET", "/results", None).0, 404);
     assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 200);
     assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 409);
     wait_status(&r, port, "the prompt", |s| !s["plan"]["prompt"].is_null());
-    assert_eq!(http(port, "POST", "/prompt/confirm", Some("nope-nope-nope-nope")).0, 401);
+    assert_eq!(
+        http(port, "POST", "/prompt/confirm", Some("nope-nope-nope-nope")).0,
+        401
+    );
     assert_eq!(http(port, "POST", "/prompt/confirm", Some(TOKEN)).0, 200);
     wait_status(&r, port, "the end of the plan", |s| {
         s["plan"]["state"] == "idle" && s["plan"]["runs_done"] == 4
@@ -398,7 +408,10 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     assert_eq!(code, 200);
     let (code, metrics) = http(port, "GET", "/metrics", None);
     assert_eq!(code, 200);
-    assert!(metrics.contains("chainrig_frames_received_total{iface="), "{metrics}");
+    assert!(
+        metrics.contains("chainrig_frames_received_total{iface="),
+        "{metrics}"
+    );
     assert!(metrics.contains("chainrig_runs_completed{iface=") && metrics.contains("} 4"));
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d, "daemon").success());
@@ -411,7 +424,11 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     assert_eq!(replayed.runs.len(), 4);
     assert!(replayed.runs.iter().all(|r| r.valid), "{:?}", replayed.runs);
     assert!(!replayed.completeness.truncated);
-    assert_eq!(replayed.to_json(), live, "live results = replayed results, byte for byte");
+    assert_eq!(
+        replayed.to_json(),
+        live,
+        "live results = replayed results, byte for byte"
+    );
     // The recording: every frame on the bus during the plan, with its kernel
     // timestamp; events, results and signals; the config and DBC attached.
     let mut rx = Vec::new();
@@ -442,20 +459,27 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     assert!(attachments.iter().any(|m| m == "text/x-dbc"));
     let (t0, t1) = (rx[0].timestamp_ns, rx.last().unwrap().timestamp_ns);
     let span_s = (t1 - t0) as f64 * 1e-9;
-    assert!(chunks as f64 >= span_s, "{chunks} chunks over {span_s:.1} s");
+    assert!(
+        chunks as f64 >= span_s,
+        "{chunks} chunks over {span_s:.1} s"
+    );
     let on_bus: Vec<&Frame> = frames
         .iter()
-        .filter(|f| {
-            f.timestamp_ns >= t0 && f.timestamp_ns <= t1 && f.id != 0x201 && f.id != 0x202
-        })
+        .filter(|f| f.timestamp_ns >= t0 && f.timestamp_ns <= t1 && f.id != 0x201 && f.id != 0x202)
         .collect();
-    assert_eq!(rx.len(), on_bus.len(), "the recording has every frame on the bus");
+    assert_eq!(
+        rx.len(),
+        on_bus.len(),
+        "the recording has every frame on the bus"
+    );
     for (a, b) in rx.iter().zip(&on_bus) {
         assert_eq!(a, *b, "same frames, same kernel timestamps");
     }
     let sent = frames
         .iter()
-        .filter(|f| (f.id == 0x201 || f.id == 0x202) && f.timestamp_ns >= t0 && f.timestamp_ns <= t1)
+        .filter(|f| {
+            (f.id == 0x201 || f.id == 0x202) && f.timestamp_ns >= t0 && f.timestamp_ns <= t1
+        })
         .count();
     assert!(tx >= sent, "{tx} commands recorded, {sent} seen on the bus");
     eprintln!(
@@ -478,12 +502,21 @@ fn abort_case(
     let cap = Capture::start(&bus.name);
     let mut sim = rig_sim(&r, &bus.name, faults);
     let port = free_port();
-    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm", "--exit-after-plan"]);
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
     wait_http(&r, port);
     wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
     let t_trigger = trigger(&r, port, &d);
     let status = wait_exit(&r, &mut d, "daemon");
-    assert!(status.success(), "{name}: daemon {status}\n{}", log(&r, "daemon.log"));
+    assert!(
+        status.success(),
+        "{name}: daemon {status}\n{}",
+        log(&r, "daemon.log")
+    );
     // Let the capture see the rig come to rest.
     std::thread::sleep(Duration::from_millis(800));
     sim.kill().unwrap();
@@ -559,39 +592,72 @@ const IN_FIRST_RUN: &str = "3.2";
 
 #[test]
 fn a_transducer_fault_leaves_the_rig_safe() {
-    abort_case("sensor", AbortCause::SensorFault, &[&format!("sensor@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "sensor",
+        AbortCause::SensorFault,
+        &[&format!("sensor@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn an_overload_leaves_the_rig_safe() {
-    abort_case("overload", AbortCause::Overload, &[&format!("overload@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "overload",
+        AbortCause::Overload,
+        &[&format!("overload@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn stale_data_leaves_the_rig_safe() {
-    abort_case("stale", AbortCause::Stale, &[&format!("stale@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "stale",
+        AbortCause::Stale,
+        &[&format!("stale@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn a_chain_skip_leaves_the_rig_safe() {
-    abort_case("chain", AbortCause::SpeedRatio, &[&format!("chain-skip@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "chain",
+        AbortCause::SpeedRatio,
+        &[&format!("chain-skip@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn a_drive_fault_leaves_the_rig_safe() {
-    abort_case("drive", AbortCause::DriveFault, &[&format!("drive-fault@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "drive",
+        AbortCause::DriveFault,
+        &[&format!("drive-fault@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn a_bus_off_leaves_the_rig_safe() {
-    abort_case("busoff", AbortCause::BusOff, &[&format!("bus-off@{IN_FIRST_RUN}")], |_, _, _| None);
+    abort_case(
+        "busoff",
+        AbortCause::BusOff,
+        &[&format!("bus-off@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
 }
 
 #[test]
 fn an_operator_abort_leaves_the_rig_safe() {
     abort_case("operator", AbortCause::Operator, &[], |_, port, _| {
         let t = chainrig::can::now_ns();
-        assert_eq!(http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0, 401);
+        assert_eq!(
+            http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0,
+            401
+        );
         assert_eq!(http(port, "POST", "/plan/abort", Some(TOKEN)).0, 200);
         Some(t)
     });
@@ -621,6 +687,8 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
     wait_status(&r, port, "the second run", |s| {
         s["plan"]["state"] == "run" && s["plan"]["repeat"] == 1
     });
+    // Past the recorder's next wall-clock chunk close: the first run's end is on disk.
+    std::thread::sleep(chainrig::recorder::FLUSH_EVERY * 2);
     d.kill().unwrap();
     let _ = d.wait();
     std::thread::sleep(Duration::from_millis(1500));
@@ -653,13 +721,24 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
         .find(|f| f.id == 0x111)
         .map(|f| dec.get(f, "SpeedIn", "Speed"))
         .unwrap();
-    assert!(speed.abs() < 1.0, "the drive coasted to a stop: {speed} rpm");
+    assert!(
+        speed.abs() < 1.0,
+        "the drive coasted to a stop: {speed} rpm"
+    );
     let path = recording(&r);
     let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
     assert!(rep.completeness.truncated, "no footer after SIGKILL");
-    assert!(rep.completeness.lost_after_s.is_some(), "{:?}", rep.completeness);
+    assert!(
+        rep.completeness.lost_after_s.is_some(),
+        "{:?}",
+        rep.completeness
+    );
     assert!(rep.summary.frames.frames > 1000);
-    assert!(!rep.runs.is_empty(), "the first run survived: {:?}", rep.completeness);
+    assert!(
+        !rep.runs.is_empty(),
+        "the first run survived: {:?}",
+        rep.completeness
+    );
     eprintln!(
         "sigkill: watchdog after {after_ms:.0} ms; replay: {} runs, {:?}",
         rep.runs.len(),
@@ -674,7 +753,12 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
     let r = rig("linkdown", |_| {});
     let mut sim = rig_sim(&r, &bus.name, &[]);
     let port = free_port();
-    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm", "--exit-after-plan"]);
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
     wait_http(&r, port);
     wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
     std::thread::sleep(Duration::from_millis(500));
@@ -690,10 +774,22 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
     let flagged: Vec<_> = rep.runs.iter().filter(|r| !r.valid).collect();
     assert_eq!(flagged.len(), 1, "{:?}", rep.runs);
     assert!(flagged[0].flags.contains(&chainrig::analyse::Flag::Aborted));
-    assert_eq!(rep.runs.iter().filter(|r| r.valid).count(), 4, "all repeats done after recovery");
+    assert_eq!(
+        rep.runs.iter().filter(|r| r.valid).count(),
+        4,
+        "all repeats done after recovery"
+    );
     let events = events_of(&path);
-    assert!(events.iter().any(|e| e.event == RigEvent::Link { up: false }));
-    assert!(events.iter().any(|e| e.event == RigEvent::Link { up: true }));
+    assert!(
+        events
+            .iter()
+            .any(|e| e.event == RigEvent::Link { up: false })
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.event == RigEvent::Link { up: true })
+    );
     assert!(matches!(
         events.last().unwrap().event,
         RigEvent::PlanEnd { completed: true }
@@ -717,11 +813,21 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
             c"size=96k".as_ptr().cast(),
         )
     };
-    assert_eq!(rc, 0, "mounting a small tmpfs: {}", std::io::Error::last_os_error());
+    assert_eq!(
+        rc,
+        0,
+        "mounting a small tmpfs: {}",
+        std::io::Error::last_os_error()
+    );
     let cap = Capture::start(&bus.name);
     let mut sim = rig_sim(&r, &bus.name, &[]);
     let port = free_port();
-    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm", "--exit-after-plan"]);
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
     let status = wait_exit(&r, &mut d, "daemon");
     std::thread::sleep(Duration::from_millis(800));
     sim.kill().unwrap();
@@ -732,7 +838,10 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
     assert!(dlog.contains("No space left on device"), "{dlog}");
     let path = recording(&r);
     let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
-    assert!(rep.summary.frames.frames > 0, "what was written is readable");
+    assert!(
+        rep.summary.frames.frames > 0,
+        "what was written is readable"
+    );
     // The abort is not in the full file; the bus shows the safe stop.
     let t_abort = dlog
         .lines()
