@@ -170,6 +170,11 @@ struct Block {
     torque_out_nm: f64,
 }
 
+/// The Type-B budget of a finished run: (u transducer, u bearing, flags).
+pub type BudgetFn<'a> = dyn Fn(&RunResult) -> (f64, f64, Vec<Flag>) + 'a;
+/// Fills the zero-phase efficiency series from (t, P_in, P_out) points.
+pub type SeriesFn<'a> = dyn FnMut(&[(f64, f64, f64)], &mut Vec<(f64, f64)>) + 'a;
+
 /// Settings a run needs, fixed for a campaign.
 #[derive(Debug, Clone)]
 pub struct RunSettings {
@@ -405,8 +410,8 @@ impl RunAccumulator {
         lost: crate::decode::LostCounts,
         aborted: bool,
         settings: &RunSettings,
-        budget: &dyn Fn(&RunResult) -> (f64, f64, Vec<Flag>),
-        series: &mut dyn FnMut(&[(f64, f64, f64)], &mut Vec<(f64, f64)>),
+        budget: &BudgetFn,
+        series: &mut SeriesFn,
     ) -> RunResult {
         self.active = false;
         let w = if self.revs > 0 {

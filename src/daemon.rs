@@ -755,10 +755,10 @@ async fn main_loop(
                 let now = can::now_ns();
                 lp.seq.on_tick(now);
                 n_tick += 1;
-                if n_tick % ticks_per_second == 0 {
+                if n_tick.is_multiple_of(ticks_per_second) {
                     lp.each_second(now);
                 }
-                if n_tick % ticks_per_refresh == 0 {
+                if n_tick.is_multiple_of(ticks_per_refresh) {
                     lp.refresh_shared();
                 }
             }

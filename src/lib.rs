@@ -1,6 +1,10 @@
 //! chainrig: data acquisition and comparison for a roller-chain efficiency
 //! test stand. See ARCHITECTURE.md for the map.
 
+// Errors here carry the file, key and expected value so every message is
+// actionable; they are returned on cold paths, so their size costs nothing.
+#![allow(clippy::result_large_err)]
+
 pub mod analyse;
 pub mod bearing;
 pub mod campaign;

@@ -1098,12 +1098,11 @@ impl<R: Read + Seek> RecordingReader<R> {
     }
 }
 
+type Definitions = (Vec<(u16, SchemaDef)>, Vec<ChannelDef>);
+
 /// Loads schema and channel records from the summary section, if the file
 /// has a footer pointing at one.
-fn read_summary_definitions<R: Read + Seek>(
-    src: &mut R,
-    limit: u64,
-) -> io::Result<(Vec<(u16, SchemaDef)>, Vec<ChannelDef>)> {
+fn read_summary_definitions<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Definitions> {
     const FOOTER_LEN: u64 = RECORD_PREFIX + 20;
     let magic_len = mcap::MAGIC.len() as u64;
     let file_len = src.seek(SeekFrom::End(0))?;

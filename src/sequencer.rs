@@ -1025,10 +1025,10 @@ impl Sequencer {
         c.drive_enable = drive;
         c.brake_enable = brake;
         match &mut self.state {
-            State::Settle { ramp_done_ns, .. } | State::Stopping { ramp_done_ns, .. } => {
-                if ramp_done && ramp_done_ns.is_none() {
-                    *ramp_done_ns = Some(now_ns);
-                }
+            State::Settle { ramp_done_ns, .. } | State::Stopping { ramp_done_ns, .. }
+                if ramp_done && ramp_done_ns.is_none() =>
+            {
+                *ramp_done_ns = Some(now_ns);
             }
             _ => {}
         }

@@ -404,7 +404,7 @@ impl VirtualRig {
         geometry.mu2 = truth.mu;
         let options = ModelOptions {
             preset: truth.preset,
-            ..config.model.clone()
+            ..config.model
         };
         let conditions = plan_conditions(config);
         let mut rig = VirtualRig {
@@ -531,7 +531,7 @@ impl VirtualRig {
         g.mu2 = mu;
         let model = ZhangTak {
             geometry: g,
-            options: self.options.clone(),
+            options: self.options,
         };
         let p = model.predict(&OperatingPoint {
             speed_in_rpm,
@@ -854,7 +854,7 @@ impl VirtualRig {
         }
         // 50 Hz: commands out, drive and brake status in.
         let every = ((self.truth.rate_hz / 50.0).round() as u64).max(1);
-        if self.tick % every == 0 {
+        if self.tick.is_multiple_of(every) {
             let t = now + 5 * slot_ns;
             let enable = if self.phase == Phase::Tare || self.phase == Phase::Done {
                 0.0

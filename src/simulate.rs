@@ -32,6 +32,8 @@ pub enum SimulateError {
     Dbc(#[from] crate::dbc::DbcLoadError),
 }
 
+type Sink<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a;
+
 /// Run the plan on the virtual rig, feeding `sink` with every item and
 /// every output of the live session.
 fn run(
@@ -39,7 +41,7 @@ fn run(
     truth: Truth,
     mode: SegmentMode,
     emit_signals: bool,
-    sink: &mut dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError>,
+    sink: &mut Sink,
 ) -> Result<(CampaignReport, TruthReport), SimulateError> {
     let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
     let mut rig = VirtualRig::new(&loaded.config, table, truth)?;

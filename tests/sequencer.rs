@@ -204,7 +204,7 @@ impl Bench {
     }
 
     /// Until the first run has gone for `into_s`.
-    fn into_first_run(&mut self, into_s: f64) -> u64 {
+    fn run_into_first_run(&mut self, into_s: f64) -> u64 {
         self.run_until(60.0, |b| {
             b.events()
                 .iter()
@@ -362,7 +362,7 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
     let loaded = short_plan();
     let mut b = Bench::new(&loaded, 23);
     b.start();
-    b.into_first_run(1.0);
+    b.run_into_first_run(1.0);
     let t_fault = b.now();
     inject(&mut b);
     b.run_until(30.0, |b| b.finished);
@@ -489,7 +489,7 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
     let loaded = short_plan();
     let mut b = Bench::new(&loaded, 24);
     b.start();
-    b.into_first_run(0.8);
+    b.run_into_first_run(0.8);
     let now = b.now();
     b.seq.link(now, false);
     b.link_up = false;
@@ -538,7 +538,7 @@ fn pause_and_resume_redo_the_interrupted_repeat() {
         b.command(Command::Confirm),
         Err(CommandError::WrongState("confirm", "tare"))
     );
-    b.into_first_run(0.5);
+    b.run_into_first_run(0.5);
     b.command(Command::Pause).unwrap();
     let t = b.now() + 3_000_000_000;
     b.run_until(5.0, |b| b.now() >= t);

@@ -444,8 +444,14 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
                         Direction::Tx => tx += 1,
                     }
                 }
-                Item::Json { topic, .. } if topic == "/rig/results" => results += 1,
-                Item::Json { topic, .. } if topic == "/rig/signals" => signals += 1,
+                Item::Json {
+                    topic: "/rig/results",
+                    ..
+                } => results += 1,
+                Item::Json {
+                    topic: "/rig/signals",
+                    ..
+                } => signals += 1,
                 Item::Attachment { media_type, .. } => attachments.push(media_type.to_string()),
                 _ => {}
             }
@@ -568,8 +574,7 @@ fn abort_case(
             // 200 ms of the detection.
             let last = frames
                 .iter()
-                .filter(|f| f.id == 0x111 && f.timestamp_ns < abort.2)
-                .next_back()
+                .rfind(|f| f.id == 0x111 && f.timestamp_ns < abort.2)
                 .map(|f| f.timestamp_ns);
             last.map(|t| t + 150_000_000)
         }
@@ -696,12 +701,7 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
     let _ = sim.wait();
     let frames = cap.finish();
     let dec = Decoded { table: &r.table };
-    let last_cmd = frames
-        .iter()
-        .filter(|f| f.id == 0x201)
-        .next_back()
-        .unwrap()
-        .timestamp_ns;
+    let last_cmd = frames.iter().rfind(|f| f.id == 0x201).unwrap().timestamp_ns;
     let tripped = frames
         .iter()
         .find(|f| {
