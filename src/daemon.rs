@@ -49,6 +49,8 @@ pub enum DaemonError {
         "{file}: key `can.interfaces`: the daemon drives one interface, found {found}; pass --iface to choose"
     )]
     Interfaces { file: String, found: usize },
+    #[error("virtual rig: {0}")]
+    Sim(crate::sim::SimError),
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
 }
@@ -65,7 +67,108 @@ pub struct DaemonOptions {
     pub auto_confirm: bool,
     /// Exit once a plan has ended (tests, one-shot campaigns).
     pub exit_after_plan: bool,
+    /// Drive the in-process virtual rig instead of a CAN interface (a demo
+    /// and the dashboard test; the vcan suite uses `rig-sim` on a real socket).
+    pub virtual_rig: bool,
     pub command_line: String,
+}
+
+/// Where frames come from and commands go.
+pub enum Bus {
+    Can(socketcan::tokio::CanSocket),
+    Virtual(Box<VirtualBus>),
+}
+
+impl Bus {
+    /// The next received frame with its receive timestamp.
+    async fn recv(&mut self) -> std::io::Result<crate::frame::Frame> {
+        match self {
+            Bus::Can(sock) => {
+                let (f, ts) = sock.read_frame_with_timestamp().await?;
+                Ok(can::from_socketcan(&f, can::system_time_ns(ts)))
+            }
+            Bus::Virtual(v) => Ok(v.recv().await),
+        }
+    }
+
+    fn send(&mut self, f: &crate::frame::Frame) -> std::io::Result<()> {
+        match self {
+            Bus::Can(sock) => sock.try_write_frame(can::to_socketcan(f)),
+            Bus::Virtual(v) => {
+                v.send(f);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The follower virtual rig stepped in real time inside the daemon, with
+/// the same watchdogs as `rig-sim`; frames are stamped with the wall clock
+/// as the kernel would stamp them.
+pub struct VirtualBus {
+    rig: crate::sim::VirtualRig,
+    watchdogs: crate::rigsim::Watchdogs,
+    queue: std::collections::VecDeque<crate::frame::Frame>,
+    items: Vec<crate::sim::SimItem>,
+    next: tokio::time::Instant,
+    dt: Duration,
+    last_ns: u64,
+}
+
+impl VirtualBus {
+    pub fn new(loaded: &LoadedConfig) -> Result<VirtualBus, crate::sim::SimError> {
+        let table = crate::dbc::DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
+        let rate = loaded.config.can.transducer_rate_hz;
+        let mut truth = crate::sim::Truth::realistic(1, rate);
+        truth.start_ns = can::now_ns();
+        Ok(VirtualBus {
+            rig: crate::sim::VirtualRig::follower(&loaded.config, table, truth)?,
+            watchdogs: Default::default(),
+            queue: Default::default(),
+            items: Vec::with_capacity(16),
+            next: tokio::time::Instant::now(),
+            dt: Duration::from_secs_f64(1.0 / rate),
+            last_ns: 0,
+        })
+    }
+
+    /// Cancel-safe: a step, once begun, completes before anything awaits.
+    async fn recv(&mut self) -> crate::frame::Frame {
+        loop {
+            if let Some(f) = self.queue.pop_front() {
+                return f;
+            }
+            tokio::time::sleep_until(self.next).await;
+            let now = tokio::time::Instant::now();
+            self.next = if self.next + Duration::from_millis(50) < now {
+                now + self.dt
+            } else {
+                self.next + self.dt
+            };
+            self.watchdogs
+                .apply(&mut self.rig, std::time::Instant::now());
+            self.items.clear();
+            let base = self.rig.now_ns();
+            if self.rig.step(&mut self.items).is_err() {
+                continue;
+            }
+            let wall = can::now_ns();
+            for item in &self.items {
+                if let crate::sim::SimItem::Frame(_, f) = item {
+                    let mut f = *f;
+                    f.timestamp_ns = (wall + (f.timestamp_ns - base)).max(self.last_ns);
+                    self.last_ns = f.timestamp_ns;
+                    self.queue.push_back(f);
+                }
+            }
+        }
+    }
+
+    fn send(&mut self, f: &crate::frame::Frame) {
+        if let Some(a) = self.rig.on_command(f) {
+            self.watchdogs.on_command(a, std::time::Instant::now());
+        }
+    }
 }
 
 /// Shortest token accepted: a guessable token is no token.
@@ -259,7 +362,7 @@ impl Loop {
     }
 
     /// Hand the sequencer's outputs to the socket and the recorder, in order.
-    fn process(&mut self, sock: &socketcan::tokio::CanSocket) {
+    fn process(&mut self, bus: &mut Bus) {
         loop {
             self.seq.take_outputs(&mut self.outs);
             if self.outs.is_empty() {
@@ -284,7 +387,7 @@ impl Loop {
                         self.recording = Some(path);
                     }
                     Output::Send(f) => {
-                        match sock.try_write_frame(can::to_socketcan(f)) {
+                        match bus.send(f) {
                             Ok(()) => {
                                 self.bus.frames_tx += 1;
                                 self.count_bits(f.dlc);
@@ -627,13 +730,21 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         ),
     };
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
+    let virtual_bus = if opts.virtual_rig {
+        Some(VirtualBus::new(&loaded).map_err(DaemonError::Sim)?)
+    } else {
+        None
+    };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_io()
         .enable_time()
         .build()
         .map_err(DaemonError::Runtime)?;
     rt.block_on(async move {
-        let sock = can::open_async(&iface, &iface_origin)?;
+        let mut bus = match virtual_bus {
+            Some(v) => Bus::Virtual(Box::new(v)),
+            None => Bus::Can(can::open_async(&iface, &iface_origin)?),
+        };
         let listener = tokio::net::TcpListener::bind(listen)
             .await
             .map_err(|source| DaemonError::Listen {
@@ -690,7 +801,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         {
             eprintln!("chainrig: cannot start the plan: {e}");
         }
-        let result = main_loop(&mut lp, &sock, api_rx, note_rx, opts.exit_after_plan).await;
+        let result = main_loop(&mut lp, &mut bus, api_rx, note_rx, opts.exit_after_plan).await;
         let Loop { recorder, .. } = lp;
         recorder.shutdown();
         result
@@ -699,7 +810,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
 
 async fn main_loop(
     lp: &mut Loop,
-    sock: &socketcan::tokio::CanSocket,
+    bus: &mut Bus,
     mut api_rx: mpsc::Receiver<ApiRequest>,
     mut note_rx: mpsc::UnboundedReceiver<RecNotice>,
     exit_after_plan: bool,
@@ -714,14 +825,13 @@ async fn main_loop(
     let ticks_per_second = rate.round().max(1.0) as u64;
     let mut n_tick: u64 = 0;
     let mut read_errors: u32 = 0;
-    lp.process(sock);
+    lp.process(bus);
     loop {
         tokio::select! {
             biased;
-            r = sock.read_frame_with_timestamp() => match r {
-                Ok((f, ts)) => {
+            r = bus.recv() => match r {
+                Ok(frame) => {
                     read_errors = 0;
-                    let frame = can::from_socketcan(&f, can::system_time_ns(ts));
                     if lp.link_down {
                         lp.link_down = false;
                     }
@@ -763,7 +873,7 @@ async fn main_loop(
                 }
             }
         }
-        lp.process(sock);
+        lp.process(bus);
         if lp.seq.is_idle() && (lp.shutting_down || (exit_after_plan && lp.plans_finished > 0)) {
             lp.refresh_shared();
             eprintln!("chainrig: rig safe, exiting");

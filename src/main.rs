@@ -127,6 +127,9 @@ enum Command {
         /// Exit once a plan has ended.
         #[arg(long)]
         exit_after_plan: bool,
+        /// Drive the in-process virtual rig instead of the CAN interface (demo, dashboard test).
+        #[arg(long)]
+        virtual_rig: bool,
     },
     /// The virtual rig in real time on a CAN interface: follows DriveCommand
     /// and BrakeCommand, stops on its 200 ms watchdogs, injects faults.
@@ -184,6 +187,7 @@ fn main() -> Result<()> {
             start,
             auto_confirm,
             exit_after_plan,
+            virtual_rig,
         } => daemon(chainrig::daemon::DaemonOptions {
             config,
             data_dir,
@@ -193,6 +197,7 @@ fn main() -> Result<()> {
             start,
             auto_confirm,
             exit_after_plan,
+            virtual_rig,
             command_line: std::env::args().skip(1).collect::<Vec<_>>().join(" "),
         }),
         Command::RigSim {

@@ -99,6 +99,48 @@ pub enum RigSimError {
     },
 }
 
+/// The drive's and brake's own watchdogs: each stops its actuator when its
+/// command has not come for more than 200 ms.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Watchdogs {
+    last: [Option<Instant>; 2],
+}
+
+impl Watchdogs {
+    pub fn on_command(&mut self, a: Actuator, now: Instant) {
+        self.last[a as usize] = Some(now);
+    }
+
+    /// Sets the actuators' enables and states from commands, faults and
+    /// watchdogs; returns (drive state, brake state).
+    pub fn apply(&self, rig: &mut VirtualRig, now: Instant) -> (u8, u8) {
+        let f = rig.follow_mut();
+        let state = |k: usize, fault: u8, enable: bool| {
+            let tripped = self.last[k].is_none_or(|l| now.duration_since(l) > WATCHDOG);
+            if fault != 0 {
+                STATE_FAULT
+            } else if tripped {
+                if self.last[k].is_some() {
+                    STATE_WATCHDOG
+                } else {
+                    STATE_DISABLED
+                }
+            } else if enable {
+                STATE_ENABLED
+            } else {
+                STATE_DISABLED
+            }
+        };
+        let d = state(0, f.drive_fault, f.drive_enable);
+        let b = state(1, f.brake_fault, f.brake_enable);
+        f.drive_enable &= d == STATE_ENABLED;
+        f.brake_enable &= b == STATE_ENABLED;
+        f.drive_state = d;
+        f.brake_state = b;
+        (d, b)
+    }
+}
+
 pub struct RigSimOptions {
     pub iface: String,
     pub truth: Truth,
@@ -146,7 +188,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     rig.follow_mut().offset_deg = opts.offset_deg;
     let start = Instant::now();
     let mut next = start;
-    let mut last_cmd: [Option<Instant>; 2] = [None, None];
+    let mut watchdogs = Watchdogs::default();
     let mut t0: Option<Instant> = None;
     let mut pending: Vec<(FaultKind, f64)> = opts.faults.clone();
     let mut items = Vec::with_capacity(16);
@@ -164,11 +206,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 Ok(f) => {
                     let frame = from_socketcan(&f, 0);
                     if let Some(a) = rig.on_command(&frame) {
-                        let k = match a {
-                            Actuator::Drive => 0,
-                            Actuator::Brake => 1,
-                        };
-                        last_cmd[k] = Some(now);
+                        watchdogs.on_command(a, now);
                         if a == Actuator::Drive && rig.follow().drive_enable && t0.is_none() {
                             t0 = Some(now);
                             eprintln!("rig-sim: drive enabled: fault clock starts");
@@ -195,42 +233,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 }
             }
         }
-        let tripped = |k: usize| last_cmd[k].is_none_or(|l| now.duration_since(l) > WATCHDOG);
-        let f = rig.follow_mut();
-        let drive_state = if f.drive_fault != 0 {
-            STATE_FAULT
-        } else if tripped(0) {
-            if last_cmd[0].is_some() {
-                STATE_WATCHDOG
-            } else {
-                STATE_DISABLED
-            }
-        } else if f.drive_enable {
-            STATE_ENABLED
-        } else {
-            STATE_DISABLED
-        };
-        let brake_state = if f.brake_fault != 0 {
-            STATE_FAULT
-        } else if tripped(1) {
-            if last_cmd[1].is_some() {
-                STATE_WATCHDOG
-            } else {
-                STATE_DISABLED
-            }
-        } else if f.brake_enable {
-            STATE_ENABLED
-        } else {
-            STATE_DISABLED
-        };
-        if drive_state != STATE_ENABLED {
-            f.drive_enable = false;
-        }
-        if brake_state != STATE_ENABLED {
-            f.brake_enable = false;
-        }
-        f.drive_state = drive_state;
-        f.brake_state = brake_state;
+        let (drive_state, brake_state) = watchdogs.apply(&mut rig, now);
         if (drive_state, brake_state) != states {
             states = (drive_state, brake_state);
             eprintln!(

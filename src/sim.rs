@@ -217,8 +217,8 @@ enum Phase {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Actuator {
-    Drive,
-    Brake,
+    Drive = 0,
+    Brake = 1,
 }
 
 /// The actuators' state when the rig follows DriveCommand and BrakeCommand
