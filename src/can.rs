@@ -34,13 +34,40 @@ fn open_error(iface: &str, origin: &str, e: &std::io::Error) -> CanOpenError {
     }
 }
 
-/// Applies what every chainrig socket needs: kernel receive timestamps and
-/// all error frames (bus-off, error-passive) delivered.
-fn configure<S: SocketOptions>(s: &S, iface: &str, origin: &str) -> Result<(), CanOpenError> {
+/// Receive buffer asked for. The default (~200 kB) holds only ~250 CAN
+/// frames, 30 ms of a full bus: one scheduling hiccup and frames are lost.
+pub const RECV_BUFFER_BYTES: libc::c_int = 8 << 20;
+
+/// Applies what every chainrig socket needs: kernel receive timestamps,
+/// all error frames (bus-off, error-passive) delivered, and a receive
+/// buffer that rides out a stalled process.
+fn configure<S: SocketOptions + std::os::fd::AsRawFd>(
+    s: &S,
+    iface: &str,
+    origin: &str,
+) -> Result<(), CanOpenError> {
     s.set_recv_timestamp(true)
         .map_err(|e| open_error(iface, origin, &e))?;
     s.set_error_filter_accept_all()
         .map_err(|e| open_error(iface, origin, &e))?;
+    let fd = s.as_raw_fd();
+    let size = RECV_BUFFER_BYTES;
+    for opt in [libc::SO_RCVBUFFORCE, libc::SO_RCVBUF] {
+        // SAFETY: setsockopt with a c_int value on a socket we own. FORCE
+        // needs CAP_NET_ADMIN and may fail; plain RCVBUF is capped by rmem_max.
+        let rc = unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                opt,
+                (&size as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if rc == 0 {
+            break;
+        }
+    }
     Ok(())
 }
 

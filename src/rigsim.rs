@@ -246,24 +246,31 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
         rig.step(&mut items)?;
         for item in &items {
             if let SimItem::Frame(_, f) = item {
-                match sock.write_frame(&to_socketcan(f)) {
-                    Ok(()) => {}
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => tx_full += 1,
-                    Err(_) => {}
+                let frame = to_socketcan(f);
+                // A full send queue is back-pressure, as on a real controller:
+                // wait a little rather than lose the frame.
+                for _ in 0..100 {
+                    match sock.write_frame(&frame) {
+                        Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                            tx_full += 1;
+                            std::thread::sleep(Duration::from_micros(100));
+                        }
+                        _ => break,
+                    }
                 }
             }
         }
         if let Some(d) = opts.duration_s
             && start.elapsed().as_secs_f64() >= d
         {
-            eprintln!("rig-sim: done ({tx_full} frames found the send queue full)");
+            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
             return Ok(());
         }
         next += dt;
         let now = Instant::now();
-        if next + Duration::from_millis(50) < now {
+        if next + Duration::from_millis(250) < now {
             // Far behind (a stopped process, an overloaded machine): do not
-            // replay the missed time in a burst.
+            // replay the missed time in one burst. Less than that is caught up.
             next = now;
         } else if next > now {
             std::thread::sleep(next - now);

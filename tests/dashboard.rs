@@ -129,6 +129,16 @@ impl Drop for Browser {
     }
 }
 
+/// The daemon must not outlive a failed test.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 struct Page<'a> {
     b: &'a mut Browser,
     session: String,
@@ -209,16 +219,18 @@ fn the_dashboard_starts_a_plan_shows_the_prompt_and_counts_runs() {
         .unwrap()
         .port();
     let log = std::fs::File::create(dir.join("daemon.log")).unwrap();
-    let mut daemon = Command::new(env!("CARGO_BIN_EXE_chainrig"))
-        .args(["daemon", "--virtual-rig", "--config"])
-        .arg(dir.join("rig.toml"))
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .args(["--listen", &format!("127.0.0.1:{port}")])
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .spawn()
-        .unwrap();
+    let daemon = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_chainrig"))
+            .args(["daemon", "--virtual-rig", "--config"])
+            .arg(dir.join("rig.toml"))
+            .arg("--data-dir")
+            .arg(dir.join("data"))
+            .args(["--listen", &format!("127.0.0.1:{port}")])
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap(),
+    );
     let end = Instant::now() + TIMEOUT;
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(Instant::now() < end, "daemon never listened");
@@ -293,8 +305,7 @@ fn the_dashboard_starts_a_plan_shows_the_prompt_and_counts_runs() {
     let events = std::mem::take(&mut page.b.events);
     drop(page);
     drop(browser);
-    let _ = daemon.kill();
-    let _ = daemon.wait();
+    drop(daemon);
 
     for e in &events {
         if e["method"] == "Network.requestWillBeSent" {

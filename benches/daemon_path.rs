@@ -1,0 +1,151 @@
+//! The daemon's per-frame work without the socket: the sequencer (its
+//! monitor decoder and the plan's session) and the recorder thread writing
+//! zstd MCAP, fed 60 s of a full bus (the virtual rig at 2 kHz per
+//! transducer, ~8,100 frames/s) as fast as they take it. Prints CPU time
+//! (both threads, getrusage) per frame and per 1,000 frames/s of real time.
+//! The syscall per received frame comes on top; `scripts/vcan-load` measures
+//! the whole daemon on a vcan bus. Run: `cargo bench --bench daemon_path`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use chainrig::config::{LoadedConfig, reference_config_path};
+use chainrig::dbc::DecodeTable;
+use chainrig::frame::{Direction, Frame};
+use chainrig::record::WriterOptions;
+use chainrig::recorder::{RecMsg, Recorder, json_of, recording_metadata};
+use chainrig::sequencer::{Command, Output, Sequencer};
+use chainrig::sim::{SimItem, Truth, VirtualRig};
+
+const RATE_HZ: f64 = 2000.0;
+
+enum Input {
+    Frame(Frame),
+    Tick(u64),
+}
+
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
+fn main() {
+    let mut loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+    let c = &mut loaded.config;
+    c.can.transducer_rate_hz = RATE_HZ;
+    c.plan.speeds_rpm = vec![60.0];
+    c.plan.offsets_deg = vec![0.0];
+    c.plan.repeats = 3;
+    c.plan.run_length_s = 20.0;
+    loaded.text = toml::to_string(&loaded.config).unwrap();
+
+    // Pass 1: the closed loop (rig ↔ sequencer), to get the frames a real
+    // plan produces and the ticks between them.
+    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
+    let mut rig =
+        VirtualRig::follower(&loaded.config, table, Truth::realistic(3, RATE_HZ)).unwrap();
+    let mut seq = Sequencer::new(&loaded, true).unwrap();
+    let t0 = rig.now_ns();
+    seq.command(
+        t0,
+        Command::Start {
+            recording: "bench.mcap".into(),
+        },
+    )
+    .unwrap();
+    let (mut inputs, mut outs, mut items) = (Vec::new(), Vec::new(), Vec::new());
+    let mut next_tick = t0;
+    let mut done = false;
+    while !done {
+        let now = rig.now_ns();
+        items.clear();
+        rig.step(&mut items).unwrap();
+        let f = rig.follow_mut();
+        f.drive_state = u8::from(f.drive_enable);
+        f.brake_state = u8::from(f.brake_enable);
+        for it in &items {
+            if let SimItem::Frame(_, fr) = it {
+                seq.on_frame(fr);
+                inputs.push(Input::Frame(*fr));
+            }
+        }
+        if now >= next_tick {
+            next_tick += 20_000_000;
+            seq.on_tick(now);
+            inputs.push(Input::Tick(now));
+        }
+        seq.take_outputs(&mut outs);
+        for o in &outs {
+            match o {
+                Output::Send(f) => {
+                    rig.on_command(f);
+                }
+                Output::PlanFinished(_) => done = true,
+                _ => {}
+            }
+        }
+    }
+    let frames = inputs
+        .iter()
+        .filter(|i| matches!(i, Input::Frame(_)))
+        .count();
+    let span_s = (rig.now_ns() - t0) as f64 * 1e-9;
+
+    // Pass 2, timed: what the daemon does with those inputs.
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let path = dir.join("daemon-path.mcap");
+    let mut rec = Recorder::spawn("can0".into(), 1 << 16, WriterOptions::default(), |_| {});
+    let mut seq = Sequencer::new(&loaded, true).unwrap();
+    let loaded = std::sync::Arc::new(loaded);
+    let (wall0, cpu0) = (Instant::now(), cpu_s());
+    seq.command(
+        t0,
+        Command::Start {
+            recording: "bench.mcap".into(),
+        },
+    )
+    .unwrap();
+    let record = |seq: &mut Sequencer, outs: &mut Vec<Output>, rec: &mut Recorder| {
+        seq.take_outputs(outs);
+        for o in outs.iter() {
+            match o {
+                Output::PlanStarted { t_ns, .. } => rec.send(RecMsg::Open {
+                    path: path.clone(),
+                    loaded: loaded.clone(),
+                    t_ns: *t_ns,
+                    metadata: recording_metadata("bench", "bench"),
+                }),
+                Output::Send(f) => rec.send(RecMsg::Frame(Direction::Tx, *f)),
+                Output::RecordRx(f) => rec.send(RecMsg::Frame(Direction::Rx, *f)),
+                Output::PlanFinished(_) => rec.send(RecMsg::Close),
+                o => {
+                    if let Some((topic, t, data)) = json_of(o) {
+                        rec.send(RecMsg::Json(topic, t, data));
+                    }
+                }
+            }
+        }
+    };
+    for i in &inputs {
+        match i {
+            Input::Frame(f) => seq.on_frame(f),
+            Input::Tick(t) => seq.on_tick(*t),
+        }
+        record(&mut seq, &mut outs, &mut rec);
+    }
+    rec.shutdown();
+    let (wall, cpu) = (wall0.elapsed().as_secs_f64(), cpu_s() - cpu0);
+    let per_frame_us = cpu / frames as f64 * 1e6;
+    let size = std::fs::metadata(&path).map_or(0, |m| m.len());
+    println!(
+        "daemon path: {frames} frames ({:.0} frames/s of rig time, {span_s:.1} s) in {wall:.2} s wall, \
+         {cpu:.2} s CPU = {per_frame_us:.2} µs/frame = {:.2} % of one core per 1,000 frames/s; \
+         {:.1} MB recorded",
+        frames as f64 / span_s,
+        per_frame_us * 1000.0 / 1e6 * 100.0,
+        size as f64 / 1e6
+    );
+}
