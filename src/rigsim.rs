@@ -251,7 +251,11 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 // wait a little rather than lose the frame.
                 for _ in 0..100 {
                     match sock.write_frame(&frame) {
-                        Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                        // ENOBUFS is how a full CAN queue usually says it.
+                        Err(e)
+                            if e.kind() == ErrorKind::WouldBlock
+                                || e.raw_os_error() == Some(libc::ENOBUFS) =>
+                        {
                             tx_full += 1;
                             std::thread::sleep(Duration::from_micros(100));
                         }

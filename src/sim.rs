@@ -313,6 +313,7 @@ pub struct VirtualRig {
     fault_active: bool,
     rig_name: String,
     follow: FollowState,
+    eta_cache: Option<((i64, i64, i64), f64)>,
 }
 
 /// Index in `ids`/`counters`: the transducers, the commands, the statuses.
@@ -430,6 +431,7 @@ impl VirtualRig {
             fault_active: false,
             rig_name: config.rig.name.clone(),
             follow: FollowState::default(),
+            eta_cache: None,
             geometry,
             options,
             conditions,
@@ -544,6 +546,30 @@ impl VirtualRig {
         let p_out = torque_out_s_nm * omega_in * self.ratio;
         let p_in = p_out / p.efficiency + self.truth.extra_drag_nm * omega_in;
         Ok((p_out / p_in, p.efficiency))
+    }
+
+    /// The real-time rig evaluates the model at most once per 0.01 rpm and
+    /// 0.1 mN·m of change: it must keep up with a full bus on a small machine.
+    fn follower_efficiency(
+        &mut self,
+        speed_in_rpm: f64,
+        torque_out_s_nm: f64,
+        offset_deg: f64,
+    ) -> Result<f64, SimError> {
+        let key = (
+            (speed_in_rpm * 100.0).round() as i64,
+            (torque_out_s_nm * 1e4).round() as i64,
+            (offset_deg * 1e3).round() as i64,
+        );
+        if let Some((k, eta)) = self.eta_cache
+            && k == key
+        {
+            return Ok(eta);
+        }
+        let (eta, _) =
+            self.true_efficiency(speed_in_rpm, torque_out_s_nm, offset_deg, self.mu_run)?;
+        self.eta_cache = Some((key, eta));
+        Ok(eta)
     }
 
     fn normal(&mut self) -> f64 {
@@ -745,6 +771,7 @@ impl VirtualRig {
     }
 
     fn emit(&mut self, now: u64, out: &mut Vec<SimItem>) -> Result<(), SimError> {
+        let following = self.phase == Phase::Follow;
         let dt = self.dt_ns as f64 * 1e-9;
         let w_in = self.omega_in_rad_s;
         let x = self.geometry.n_s1 as f64 * self.phi_in_rad;
@@ -774,7 +801,12 @@ impl VirtualRig {
         };
         let t_out_s_mean = self.brake_nm + tb_out_mean;
         let t_in_s = if t_out_s_mean > 1e-6 && speed_rpm > 1e-3 {
-            let (eta, _) = self.true_efficiency(speed_rpm, t_out_s_mean, offset, self.mu_run)?;
+            let eta = if following {
+                self.follower_efficiency(speed_rpm, t_out_s_mean, offset)?
+            } else {
+                self.true_efficiency(speed_rpm, t_out_s_mean, offset, self.mu_run)?
+                    .0
+            };
             p_out_s / (eta * w_in)
         } else {
             t_out_s_mean * self.ratio

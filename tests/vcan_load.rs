@@ -42,7 +42,20 @@ fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
         c.safety.stale_abort_ms = 300.0;
     });
     let cap = Capture::start(&bus.name);
-    let mut sim = rig_sim(&r, &bus.name, &[]);
+    // Noise-free: the realistic rig also drops 1e-4 of its frames on purpose.
+    let mut sim = spawn(
+        &r.dir,
+        "rig-sim.log",
+        &[
+            "rig-sim",
+            "--iface",
+            &bus.name,
+            "--config",
+            r.config.to_str().unwrap(),
+            "--noise",
+            "none",
+        ],
+    );
     let port = free_port();
     let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm"]);
     wait_http(&r, port);
@@ -107,10 +120,14 @@ fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
     let lost: u64 = rep.summary.frames.by_id.values().map(|s| s.lost).sum();
     assert_eq!(lost, 0, "rolling counters show no gap");
     assert_eq!(rep.runs.len(), 3);
-    if rate_hz >= 2000.0 {
-        assert!(
-            on_bus.len() as f64 / span_s > 7500.0,
-            "rig-sim could not fill the bus here"
-        );
-    }
+    // A full bus is ~8,100 frames/s. An emulated guest on a busy host may
+    // not generate that much; scripts/vcan-load says how much to demand.
+    let min_fps: f64 = std::env::var("CHAINRIG_LOAD_MIN_FPS")
+        .ok()
+        .map_or(7500.0, |v| v.parse().unwrap());
+    assert!(
+        on_bus.len() as f64 / span_s >= min_fps,
+        "the bus carried {:.0} frames/s, less than {min_fps}",
+        on_bus.len() as f64 / span_s
+    );
 }
