@@ -686,3 +686,49 @@ fn file_name(path: &Path) -> String {
 pub fn reference_config_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference_text() -> String {
+        std::fs::read_to_string(reference_config_path()).unwrap()
+    }
+
+    fn error_of(edit: impl Fn(String) -> String) -> String {
+        RigConfig::from_toml_str(&edit(reference_text()), "rig.toml")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn the_reference_config_has_the_daemon_and_safety_sections() {
+        let c = RigConfig::from_toml_str(&reference_text(), "rig.toml").unwrap();
+        assert_eq!(c.safety.command_rate_hz, 50.0);
+        assert_eq!(c.daemon.listen, "127.0.0.1:8080");
+        assert_eq!(c.daemon.token_file, None);
+    }
+
+    #[test]
+    fn bad_daemon_and_safety_settings_name_the_file_the_key_and_what_was_expected() {
+        let m = error_of(|t| t.replace("command_rate_hz = 50.0", "command_rate_hz = 4.0"));
+        assert!(
+            m.contains("rig.toml")
+                && m.contains("safety.command_rate_hz")
+                && m.contains("at least 10 Hz"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("listen = \"127.0.0.1:8080\"", "listen = \"localhost\""));
+        assert!(
+            m.contains("daemon.listen") && m.contains("expected an address and port"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("stale_abort_ms = 100.0", "stale_abort_ms = -1.0"));
+        assert!(
+            m.contains("safety.stale_abort_ms") && m.contains("positive"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("bitrate_bit_s = 1000000.0", "bitrate = 1000000.0"));
+        assert!(m.contains("rig.toml") && m.contains("bitrate"), "{m}");
+    }
+}

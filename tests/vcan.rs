@@ -232,6 +232,11 @@ fn abort_case(
     assert_safe_after(&r, &frames, t_fault, name);
     let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
     assert!(
+        !rep.completeness.truncated,
+        "{name}: the recording is finished properly: {:?}",
+        rep.completeness
+    );
+    assert!(
         rep.runs
             .iter()
             .any(|r| r.flags.contains(&chainrig::analyse::Flag::Aborted)),
