@@ -150,7 +150,8 @@ pub fn replay_file(
             .truncated
             .as_ref()
             .and_then(|t| t.last_complete_log_time_ns)
-            .map(|t| t as f64 * 1e-9),
+            // On the results' own clock (from the first frame), like run times.
+            .map(|t| t.saturating_sub(report.summary.origin_ns.unwrap_or(0)) as f64 * 1e-9),
         chunks_skipped: read
             .skipped
             .iter()

@@ -279,6 +279,9 @@ fn a_chunk_cut_off_by_a_crash_reads_as_truncation_after_the_whole_chunks() {
     );
     assert!(frames > 0 && report.chunks_read == 2, "{frames} frames");
     let rep = replay(&cut_path, SegmentMode::Auto);
+    // Relative to the first frame: two whole chunks are a few seconds.
+    let lost_after = rep.completeness.lost_after_s.unwrap();
+    assert!(lost_after > 0.0 && lost_after < 60.0, "{lost_after}");
     assert!(
         rep.completeness.truncated && rep.completeness.lost_after_s.is_some(),
         "{:?}",
