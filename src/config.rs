@@ -263,6 +263,8 @@ pub struct TareConfig {
     pub min_duration_s: f64,
     /// A zero beyond this is a sensor problem, not an offset to subtract.
     pub max_zero_nm: f64,
+    /// Largest change of the zero between the plan's start and end.
+    pub max_drift_nm: f64,
 }
 
 impl Default for TareConfig {
@@ -272,6 +274,7 @@ impl Default for TareConfig {
             duration_s: 2.0,
             min_duration_s: 0.2,
             max_zero_nm: 0.5,
+            max_drift_nm: 0.02,
         }
     }
 }
@@ -376,13 +379,29 @@ fn default_plan_settle() -> f64 {
     4.0
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingsSection {
     /// Calibration file, relative to the config file. None: no correction,
     /// which every result then says.
     #[serde(default)]
     pub calibration: Option<String>,
+    /// A calibration older than this (at the recording's date) is flagged.
+    #[serde(default = "default_max_age_days")]
+    pub max_age_days: f64,
+}
+
+fn default_max_age_days() -> f64 {
+    365.0
+}
+
+impl Default for BearingsSection {
+    fn default() -> Self {
+        BearingsSection {
+            calibration: None,
+            max_age_days: default_max_age_days(),
+        }
+    }
 }
 
 /// A loaded configuration together with the files it refers to, as they
@@ -445,7 +464,33 @@ fn toml_error(text: &str, file: &str, key: String, e: &toml::de::Error) -> Confi
         } else {
             key
         },
-        message: e.message().to_string(),
+        message: with_suggestion(e.message()),
+    }
+}
+
+/// serde names the unknown key or variant and lists the known ones; say
+/// which known one the typo most likely meant.
+fn with_suggestion(message: &str) -> String {
+    let quoted = |s: &str| -> Vec<String> {
+        s.split('`')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    };
+    let Some(rest) = message
+        .strip_prefix("unknown field ")
+        .or_else(|| message.strip_prefix("unknown variant "))
+    else {
+        return message.to_string();
+    };
+    let names = quoted(rest);
+    let Some((wanted, known)) = names.split_first() else {
+        return message.to_string();
+    };
+    match crate::dbc::closest(wanted, known) {
+        Some(k) => format!("{message}; did you mean `{k}`?"),
+        None => message.to_string(),
     }
 }
 
@@ -690,6 +735,93 @@ pub fn reference_config_path() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const REFERENCE: &str = include_str!("../rig-configs/reference-rig.toml");
+
+    #[test]
+    fn reference_config_loads_with_its_dbc_and_calibration() {
+        let l = LoadedConfig::load(&reference_config_path()).unwrap();
+        assert_eq!(l.config.rig.name, "reference-rig");
+        assert_eq!(l.config.plan.repeats, 7);
+        assert_eq!(l.config.plan.run_length_s, 20.0);
+        assert!(l.bearings.is_some());
+        assert_eq!(l.dbc_name, "reference-rig.dbc");
+    }
+
+    #[test]
+    fn errors_name_file_key_line_and_what_was_expected() {
+        let cases = [
+            (
+                REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+                "rig.toml:",
+                "key `plan.repeats`",
+            ),
+            (
+                REFERENCE.replace("repeats = 7", "repeats = 0"),
+                "rig.toml:",
+                "key `plan.repeats`: expected at least 1",
+            ),
+            (
+                REFERENCE.replace("mu1 = 0.11", "mu_1 = 0.11"),
+                "rig.toml:",
+                "unknown field `mu_1`",
+            ),
+            (
+                REFERENCE.replace("speeds_rpm = [40.0,", "speeds_rpm = [4000.0,"),
+                "rig.toml:",
+                "key `plan.speeds_rpm[0]`: expected 0 < speed <= limits.max_speed_rpm (1700)",
+            ),
+            (
+                REFERENCE.replace("accuracy_of = \"full_scale\"", "accuracy_of = \"fs\""),
+                "rig.toml:",
+                "unknown variant `fs`",
+            ),
+            (
+                REFERENCE.replace("[plan]", "[plan\n"),
+                "rig.toml:",
+                "rig.toml:",
+            ),
+        ];
+        for (text, file, want) in cases {
+            let e = RigConfig::from_toml_str(&text, "rig.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(file), "{e}");
+            assert!(e.contains(want), "{e} lacks {want}");
+        }
+        // Parse errors carry the line of the offending key.
+        let e = RigConfig::from_toml_str(
+            &REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+            "rig.toml",
+        )
+        .unwrap_err();
+        let line = REFERENCE
+            .lines()
+            .position(|l| l.starts_with("repeats = 7"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.to_string().starts_with(&format!("rig.toml:{line}:")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn accuracy_is_read_as_a_rectangular_limit() {
+        let s = DataSheet {
+            model: String::new(),
+            rated_capacity: 20.0,
+            accuracy_percent: 0.1,
+            accuracy_of: AccuracyOf::FullScale,
+        };
+        // 0.1 % of 20 N·m = 0.02 N·m, /√3.
+        assert!((s.standard_uncertainty(5.0) - 0.02 / 3f64.sqrt()).abs() < 1e-15);
+        let r = DataSheet {
+            accuracy_of: AccuracyOf::Reading,
+            ..s
+        };
+        assert!((r.standard_uncertainty(-5.0) - 0.005 / 3f64.sqrt()).abs() < 1e-15);
+    }
 
     fn reference_text() -> String {
         std::fs::read_to_string(reference_config_path()).unwrap()

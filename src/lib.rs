@@ -1,28 +1,34 @@
 //! chainrig: data acquisition and comparison for a roller-chain efficiency
 //! test stand. See ARCHITECTURE.md for the map.
 
-// Errors here carry the file, key and expected value so every message is
-// actionable; they are returned on cold paths, so their size costs nothing.
+// Errors here are on cold paths and carry the file, key and text a user
+// needs; boxing them all to shave bytes off `Result` would buy nothing.
 #![allow(clippy::result_large_err)]
 
 pub mod analyse;
 pub mod bearing;
 pub mod campaign;
 pub mod can;
+pub mod candump;
 pub mod cdr;
+pub mod compare;
 pub mod config;
 pub mod daemon;
 pub mod dbc;
 pub mod decode;
 pub mod events;
 pub mod filter;
+pub mod fit;
 pub mod frame;
+pub mod grid;
 pub mod http;
+pub mod inputs;
 pub mod model;
 pub mod pipeline;
 pub mod record;
 pub mod recorder;
 pub mod replay;
+pub mod report;
 pub mod results;
 pub mod rigsim;
 pub mod segment;

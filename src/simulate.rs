@@ -32,6 +32,7 @@ pub enum SimulateError {
     Dbc(#[from] crate::dbc::DbcLoadError),
 }
 
+/// Receives every item the virtual rig emits, with what the session made of it.
 type Sink<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a;
 
 /// Run the plan on the virtual rig, feeding `sink` with every item and
