@@ -445,6 +445,13 @@ fn a_drive_fault_stops_the_rig() {
 }
 
 #[test]
+fn a_brake_fault_stops_the_rig() {
+    abort_case(AbortCause::BrakeFault, |b| {
+        b.rig.follow_mut().brake_fault = 9
+    });
+}
+
+#[test]
 fn a_bus_off_stops_the_rig() {
     abort_case(AbortCause::BusOff, |b| {
         let f = Frame {
