@@ -97,6 +97,9 @@ pub struct SignalPoint {
     pub efficiency: f64,
 }
 
+// Outputs live in a Vec reused across frames, so the size costs a memcpy at
+// 100 Hz, while boxing the result would allocate for every run.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
     Run(RunResult),
@@ -632,6 +635,11 @@ impl Pipeline {
         if !self.moved {
             self.finish_tare();
         }
+        self.summary()
+    }
+
+    /// What the session saw so far, without closing anything (live display).
+    pub fn summary(&self) -> CoreSummary {
         let tare_end = if self.moved {
             self.zero_from(&self.end_sums)
         } else {

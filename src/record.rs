@@ -920,6 +920,7 @@ impl<R: Read + Seek> RecordingReader<R> {
             offset,
             source,
         };
+        let file_len = self.src.seek(SeekFrom::End(0)).map_err(|e| io_err(0, e))?;
         self.src
             .seek(SeekFrom::Start(0))
             .map_err(|e| io_err(0, e))?;
@@ -1017,6 +1018,8 @@ impl<R: Read + Seek> RecordingReader<R> {
                     }
                 }
                 Err(McapError::UnexpectedEof) => {
+                    // Chunks still in the decompression threads come first.
+                    engine.drain(ctx, visit)?;
                     // Short of the magic, nothing at all is readable.
                     let at = if ctx.report.bytes_read < mcap::MAGIC.len() as u64 {
                         0
@@ -1047,6 +1050,29 @@ impl<R: Read + Seek> RecordingReader<R> {
                     }
                     .into());
                 }
+                // A record running past the end of the file is one a crash
+                // cut off; the writer's chunk in progress even declares
+                // u64::MAX until it is closed. Everything before it stands.
+                Err(McapError::RecordTooLarge { opcode, len })
+                    if pos.saturating_add(RECORD_PREFIX).saturating_add(len) > file_len =>
+                {
+                    engine.drain(ctx, visit)?;
+                    ctx.report.truncated = Some(Truncation {
+                        at_byte: pos,
+                        last_complete_log_time_ns: ctx.last_log_time,
+                        message: format!(
+                            "{}: the record at byte {pos} (opcode 0x{opcode:02x}{}) runs past \
+                             the end of the file at byte {file_len}; everything before it was read",
+                            self.path.display(),
+                            if len == u64::MAX {
+                                ", a chunk still being written"
+                            } else {
+                                ""
+                            }
+                        ),
+                    });
+                    return Ok(());
+                }
                 Err(McapError::RecordTooLarge { opcode, len }) => {
                     return Err(RecordError::Format {
                         path: self.path.clone(),
@@ -1072,12 +1098,11 @@ impl<R: Read + Seek> RecordingReader<R> {
     }
 }
 
+type Definitions = (Vec<(u16, SchemaDef)>, Vec<ChannelDef>);
+
 /// Loads schema and channel records from the summary section, if the file
 /// has a footer pointing at one.
-fn read_summary_definitions<R: Read + Seek>(
-    src: &mut R,
-    limit: u64,
-) -> io::Result<(Vec<(u16, SchemaDef)>, Vec<ChannelDef>)> {
+fn read_summary_definitions<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Definitions> {
     const FOOTER_LEN: u64 = RECORD_PREFIX + 20;
     let magic_len = mcap::MAGIC.len() as u64;
     let file_len = src.seek(SeekFrom::End(0))?;

@@ -1,0 +1,523 @@
+//! The daemon and `rig-sim` as separate processes on real vcan interfaces:
+//! a plan end to end, replay equality, every abort cause, SIGKILL, the
+//! interface going down and up, a wrong token, a full disk.
+//!
+//! Needs a kernel with vcan (root): `scripts/vcan-tests` runs this natively
+//! or in a qemu guest. Safety is judged on kernel timestamps of a capture
+//! socket on the same bus (candump-like), not on the wall clock, because the
+//! guest may be several times slower than real hardware.
+
+mod vcan_support;
+
+use std::time::Duration;
+
+use chainrig::events::{AbortCause, RigEvent};
+use chainrig::frame::{Direction, Frame};
+use chainrig::record::{Item, RecordError, RecordingReader};
+use chainrig::replay::{ReplayOptions, replay_file};
+use std::process::Child;
+use vcan_support::*;
+
+#[test]
+fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_changes_nothing() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("plan", |_| {});
+    let cap = Capture::start(&bus.name);
+    let mut sim = rig_sim(&r, &bus.name, &[]);
+    let port = free_port();
+    let mut d = daemon(&r, &bus.name, port, &[]);
+    wait_http(&r, port);
+    wait_status(&r, port, "live values", |s| !s["live"].is_null());
+    for token in [None, Some("wrong-token-wrong-token")] {
+        let (code, body) = http(port, "POST", "/plan/start", token);
+        assert_eq!(code, 401, "{body}");
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let s = status(port);
+    assert_eq!(
+        s["plan"]["state"], "idle",
+        "a refused start changed nothing"
+    );
+    assert!(!r.data.exists() || std::fs::read_dir(&r.data).unwrap().count() == 0);
+    assert_eq!(http(port, "GET", "/results", None).0, 404);
+    assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 200);
+    assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 409);
+    wait_status(&r, port, "the prompt", |s| !s["plan"]["prompt"].is_null());
+    assert_eq!(
+        http(port, "POST", "/prompt/confirm", Some("nope-nope-nope-nope")).0,
+        401
+    );
+    assert_eq!(http(port, "POST", "/prompt/confirm", Some(TOKEN)).0, 200);
+    wait_status(&r, port, "the end of the plan", |s| {
+        s["plan"]["state"] == "idle" && s["plan"]["runs_done"] == 4
+    });
+    let (code, live) = http(port, "GET", "/results", None);
+    assert_eq!(code, 200);
+    let (code, metrics) = http(port, "GET", "/metrics", None);
+    assert_eq!(code, 200);
+    assert!(
+        metrics.contains("chainrig_frames_received_total{iface="),
+        "{metrics}"
+    );
+    assert!(metrics.contains("chainrig_runs_completed{iface=") && metrics.contains("} 4"));
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d, "daemon").success());
+    sim.kill().unwrap();
+    let _ = sim.wait();
+    let frames = cap.finish();
+
+    let path = recording(&r);
+    let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert_eq!(replayed.runs.len(), 4);
+    assert!(replayed.runs.iter().all(|r| r.valid), "{:?}", replayed.runs);
+    assert!(!replayed.completeness.truncated);
+    assert_eq!(
+        replayed.to_json(),
+        live,
+        "live results = replayed results, byte for byte"
+    );
+    // The recording: every frame on the bus during the plan, with its kernel
+    // timestamp; events, results and signals; the config and DBC attached.
+    let mut rx = Vec::new();
+    let (mut tx, mut results, mut signals, mut attachments) = (0, 0, 0, Vec::new());
+    let report = RecordingReader::open(&path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            match item {
+                Item::Frame { iface, dir, frame } => {
+                    assert_eq!(iface, bus.name);
+                    match dir {
+                        Direction::Rx => rx.push(frame),
+                        Direction::Tx => tx += 1,
+                    }
+                }
+                Item::Json {
+                    topic: "/rig/results",
+                    ..
+                } => results += 1,
+                Item::Json {
+                    topic: "/rig/signals",
+                    ..
+                } => signals += 1,
+                Item::Attachment { media_type, .. } => attachments.push(media_type.to_string()),
+                _ => {}
+            }
+            Ok(())
+        })
+        .unwrap();
+    let chunks = report.chunks_read;
+    assert_eq!(results, 4);
+    assert!(signals > 100);
+    assert!(attachments.iter().any(|m| m.contains("rig-config")));
+    assert!(attachments.iter().any(|m| m == "text/x-dbc"));
+    let (t0, t1) = (rx[0].timestamp_ns, rx.last().unwrap().timestamp_ns);
+    let span_s = (t1 - t0) as f64 * 1e-9;
+    assert!(
+        chunks as f64 >= span_s,
+        "{chunks} chunks over {span_s:.1} s"
+    );
+    let on_bus: Vec<&Frame> = frames
+        .iter()
+        .filter(|f| f.timestamp_ns >= t0 && f.timestamp_ns <= t1 && f.id != 0x201 && f.id != 0x202)
+        .collect();
+    assert_eq!(
+        rx.len(),
+        on_bus.len(),
+        "the recording has every frame on the bus"
+    );
+    for (a, b) in rx.iter().zip(&on_bus) {
+        assert_eq!(a, *b, "same frames, same kernel timestamps");
+    }
+    let sent = frames
+        .iter()
+        .filter(|f| {
+            (f.id == 0x201 || f.id == 0x202) && f.timestamp_ns >= t0 && f.timestamp_ns <= t1
+        })
+        .count();
+    assert!(tx >= sent, "{tx} commands recorded, {sent} seen on the bus");
+    eprintln!(
+        "plan: {} frames over {span_s:.1} s in {chunks} chunks",
+        rx.len()
+    );
+}
+
+/// One abort case: rig-sim with `faults`, the daemon started at once;
+/// `trigger` may act on the running daemon (HTTP, signals).
+fn abort_case(
+    name: &str,
+    cause: AbortCause,
+    faults: &[&str],
+    trigger: impl FnOnce(&Rig, u16, &Child) -> Option<u64>,
+) {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig(name, |_| {});
+    let cap = Capture::start(&bus.name);
+    let mut sim = rig_sim(&r, &bus.name, faults);
+    let port = free_port();
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
+    wait_http(&r, port);
+    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
+    let t_trigger = trigger(&r, port, &d);
+    let status = wait_exit(&r, &mut d, "daemon");
+    assert!(
+        status.success(),
+        "{name}: daemon {status}\n{}",
+        log(&r, "daemon.log")
+    );
+    // Let the capture see the rig come to rest.
+    std::thread::sleep(Duration::from_millis(800));
+    sim.kill().unwrap();
+    let _ = sim.wait();
+    let frames = cap.finish();
+    let path = recording(&r);
+    let events = events_of(&path);
+    let abort = events
+        .iter()
+        .find_map(|e| match &e.event {
+            RigEvent::Abort { cause: c, message } => Some((*c, message.clone(), e.t_ns)),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("{name}: no abort recorded: {events:?}"));
+    assert_eq!(abort.0, cause, "{name}: {}", abort.1);
+    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
+    assert!(matches!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: false }
+    ));
+    let d = Decoded { table: &r.table };
+    // The fault as the bus shows it, else the trigger's own time.
+    let t_fault = match cause {
+        AbortCause::SensorFault | AbortCause::Overload => frames
+            .iter()
+            .find(|f| f.id == 0x101 && d.get(f, "TorqueIn", "Status") != 0.0)
+            .map(|f| f.timestamp_ns),
+        AbortCause::DriveFault => frames
+            .iter()
+            .find(|f| f.id == 0x181 && d.get(f, "DriveStatus", "Fault") != 0.0)
+            .map(|f| f.timestamp_ns),
+        AbortCause::BusOff => frames.iter().find(|f| f.is_error).map(|f| f.timestamp_ns),
+        AbortCause::SpeedRatio => {
+            let mut speed_in = 0.0;
+            frames
+                .iter()
+                .find(|f| {
+                    if f.id == 0x111 {
+                        speed_in = d.get(f, "SpeedIn", "Speed");
+                    }
+                    f.id == 0x112
+                        && speed_in > 10.0
+                        && d.get(f, "SpeedOut", "Speed") < 0.9 * speed_in
+                })
+                .map(|f| f.timestamp_ns)
+        }
+        AbortCause::Stale => {
+            // Detection needs stale_abort_ms without data; safe within
+            // 200 ms of the detection.
+            let last = frames
+                .iter()
+                .rfind(|f| f.id == 0x111 && f.timestamp_ns < abort.2)
+                .map(|f| f.timestamp_ns);
+            last.map(|t| t + 150_000_000)
+        }
+        _ => t_trigger,
+    }
+    .unwrap_or_else(|| panic!("{name}: the fault is not on the bus"));
+    assert_safe_after(&r, &frames, t_fault, name);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(
+        !rep.completeness.truncated,
+        "{name}: the recording is finished properly: {:?}",
+        rep.completeness
+    );
+    assert!(
+        rep.runs
+            .iter()
+            .any(|r| r.flags.contains(&chainrig::analyse::Flag::Aborted)),
+        "{name}: the interrupted run is kept, flagged"
+    );
+}
+
+/// rig-sim faults are timed from the drive's first enable: 3 s is inside
+/// the first run of this plan.
+const IN_FIRST_RUN: &str = "3.2";
+
+#[test]
+fn a_transducer_fault_leaves_the_rig_safe() {
+    abort_case(
+        "sensor",
+        AbortCause::SensorFault,
+        &[&format!("sensor@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn an_overload_leaves_the_rig_safe() {
+    abort_case(
+        "overload",
+        AbortCause::Overload,
+        &[&format!("overload@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn stale_data_leaves_the_rig_safe() {
+    abort_case(
+        "stale",
+        AbortCause::Stale,
+        &[&format!("stale@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn a_chain_skip_leaves_the_rig_safe() {
+    abort_case(
+        "chain",
+        AbortCause::SpeedRatio,
+        &[&format!("chain-skip@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn a_drive_fault_leaves_the_rig_safe() {
+    abort_case(
+        "drive",
+        AbortCause::DriveFault,
+        &[&format!("drive-fault@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn a_bus_off_leaves_the_rig_safe() {
+    abort_case(
+        "busoff",
+        AbortCause::BusOff,
+        &[&format!("bus-off@{IN_FIRST_RUN}")],
+        |_, _, _| None,
+    );
+}
+
+#[test]
+fn an_operator_abort_leaves_the_rig_safe() {
+    abort_case("operator", AbortCause::Operator, &[], |_, port, _| {
+        let t = chainrig::can::now_ns();
+        assert_eq!(
+            http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0,
+            401
+        );
+        assert_eq!(http(port, "POST", "/plan/abort", Some(TOKEN)).0, 200);
+        Some(t)
+    });
+}
+
+#[test]
+fn sigterm_and_sigint_leave_the_rig_safe_and_the_recording_finished() {
+    for (name, sig) in [("sigterm", libc::SIGTERM), ("sigint", libc::SIGINT)] {
+        abort_case(name, AbortCause::Signal, &[], |_, _, d| {
+            let t = chainrig::can::now_ns();
+            signal(d, sig);
+            Some(t)
+        });
+    }
+}
+
+#[test]
+fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("sigkill", |_| {});
+    let cap = Capture::start(&bus.name);
+    let mut sim = rig_sim(&r, &bus.name, &[]);
+    let port = free_port();
+    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm"]);
+    wait_http(&r, port);
+    wait_status(&r, port, "the second run", |s| {
+        s["plan"]["state"] == "run" && s["plan"]["repeat"] == 1
+    });
+    // Past the recorder's next wall-clock chunk close: the first run's end is on disk.
+    std::thread::sleep(chainrig::recorder::FLUSH_EVERY * 2);
+    d.kill().unwrap();
+    let _ = d.wait();
+    std::thread::sleep(Duration::from_millis(1500));
+    sim.kill().unwrap();
+    let _ = sim.wait();
+    let frames = cap.finish();
+    let dec = Decoded { table: &r.table };
+    let last_cmd = frames.iter().rfind(|f| f.id == 0x201).unwrap().timestamp_ns;
+    let tripped = frames
+        .iter()
+        .find(|f| {
+            f.id == 0x181
+                && f.timestamp_ns > last_cmd
+                && dec.get(f, "DriveStatus", "State") == f64::from(chainrig::rigsim::STATE_WATCHDOG)
+        })
+        .expect("the drive's watchdog tripped");
+    let after_ms = (tripped.timestamp_ns - last_cmd) as f64 * 1e-6;
+    assert!(
+        (200.0..1000.0).contains(&after_ms),
+        "watchdog tripped {after_ms:.0} ms after the last command"
+    );
+    let speed = frames
+        .iter()
+        .rev()
+        .find(|f| f.id == 0x111)
+        .map(|f| dec.get(f, "SpeedIn", "Speed"))
+        .unwrap();
+    assert!(
+        speed.abs() < 1.0,
+        "the drive coasted to a stop: {speed} rpm"
+    );
+    let path = recording(&r);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(rep.completeness.truncated, "no footer after SIGKILL");
+    assert!(
+        rep.completeness.lost_after_s.is_some(),
+        "{:?}",
+        rep.completeness
+    );
+    assert!(rep.summary.frames.frames > 1000);
+    assert!(
+        !rep.runs.is_empty(),
+        "the first run survived: {:?}",
+        rep.completeness
+    );
+    eprintln!(
+        "sigkill: watchdog after {after_ms:.0} ms; replay: {} runs, {:?}",
+        rep.runs.len(),
+        rep.completeness
+    );
+}
+
+#[test]
+fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("linkdown", |_| {});
+    let mut sim = rig_sim(&r, &bus.name, &[]);
+    let port = free_port();
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
+    wait_http(&r, port);
+    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
+    std::thread::sleep(Duration::from_millis(500));
+    bus.down();
+    std::thread::sleep(Duration::from_millis(800));
+    bus.up();
+    let status = wait_exit(&r, &mut d, "daemon");
+    sim.kill().unwrap();
+    let _ = sim.wait();
+    assert!(status.success(), "{}", log(&r, "daemon.log"));
+    let path = recording(&r);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let flagged: Vec<_> = rep.runs.iter().filter(|r| !r.valid).collect();
+    assert_eq!(flagged.len(), 1, "{:?}", rep.runs);
+    assert!(flagged[0].flags.contains(&chainrig::analyse::Flag::Aborted));
+    assert_eq!(
+        rep.runs.iter().filter(|r| r.valid).count(),
+        4,
+        "all repeats done after recovery"
+    );
+    let events = events_of(&path);
+    assert!(
+        events
+            .iter()
+            .any(|e| e.event == RigEvent::Link { up: false })
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.event == RigEvent::Link { up: true })
+    );
+    assert!(matches!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: true }
+    ));
+}
+
+#[test]
+fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("diskfull", |_| {});
+    std::fs::create_dir_all(&r.data).unwrap();
+    let target = std::ffi::CString::new(r.data.to_str().unwrap()).unwrap();
+    // SAFETY: plain mount(2) of a tiny tmpfs on our own directory.
+    let rc = unsafe {
+        libc::mount(
+            c"tmpfs".as_ptr(),
+            target.as_ptr(),
+            c"tmpfs".as_ptr(),
+            0,
+            c"size=96k".as_ptr().cast(),
+        )
+    };
+    assert_eq!(
+        rc,
+        0,
+        "mounting a small tmpfs: {}",
+        std::io::Error::last_os_error()
+    );
+    let cap = Capture::start(&bus.name);
+    let mut sim = rig_sim(&r, &bus.name, &[]);
+    let port = free_port();
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--start", "--auto-confirm", "--exit-after-plan"],
+    );
+    let status = wait_exit(&r, &mut d, "daemon");
+    std::thread::sleep(Duration::from_millis(800));
+    sim.kill().unwrap();
+    let _ = sim.wait();
+    let frames = cap.finish();
+    let dlog = log(&r, "daemon.log");
+    assert!(status.success(), "{dlog}");
+    assert!(dlog.contains("No space left on device"), "{dlog}");
+    let path = recording(&r);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(
+        rep.summary.frames.frames > 0,
+        "what was written is readable"
+    );
+    // The abort is not in the full file; the bus shows the safe stop.
+    let t_abort = dlog
+        .lines()
+        .find(|l| l.contains("\"type\":\"abort\"") && l.contains("recording"))
+        .and_then(|l| l.split("t=").nth(1))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|t| t.parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no recording abort in the log:\n{dlog}"));
+    assert_safe_after(&r, &frames, t_abort, "full disk");
+    // SAFETY: unmounting what this test mounted.
+    unsafe { libc::umount(target.as_ptr()) };
+}
+
+#[test]
+fn an_unknown_interface_is_refused_naming_it() {
+    let _g = serial();
+    let r = rig("noiface", |_| {});
+    let mut d = daemon(&r, "nosuchcan7", free_port(), &[]);
+    let status = wait_exit(&r, &mut d, "daemon");
+    assert!(!status.success());
+    let l = log(&r, "daemon.log");
+    assert!(
+        l.contains("CAN interface `nosuchcan7` (from --iface)") && l.contains("no such interface"),
+        "{l}"
+    );
+}
