@@ -6,6 +6,12 @@
 //! short by a crash, so the reader takes raw chunk records from mcap's sans-IO
 //! [`LinearReader`], decompresses them itself (on worker threads if asked) and
 //! walks the records inside.
+//!
+//! Memory while reading is bounded by [`ReaderOptions`]: the largest
+//! allocation is one decompressed chunk (refused above
+//! `max_chunk_uncompressed_bytes`), and with `threads >= 2` at most
+//! `threads * chunks_in_flight_per_thread` chunks are in flight, their buffers
+//! recycled from chunk to chunk.
 
 use std::{
     borrow::Cow,
@@ -14,7 +20,10 @@ use std::{
     fs::File,
     io::{self, BufWriter, Read, Seek, SeekFrom, Write},
     path::{Path, PathBuf},
-    sync::mpsc::{self, Receiver, Sender},
+    sync::{
+        Arc, Condvar, Mutex, MutexGuard,
+        mpsc::{self, Receiver},
+    },
     thread::JoinHandle,
 };
 
@@ -117,18 +126,23 @@ const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
 
 #[derive(Debug, Error)]
 pub enum RecordError {
+    #[error("{}: {source}", path.display())]
+    Open { path: PathBuf, source: io::Error },
     #[error("{}: at byte {offset}: {source}", path.display())]
     Io {
         path: PathBuf,
         offset: u64,
         source: io::Error,
     },
-    #[error("{}: at byte {offset}: {source}", path.display())]
+    #[error("{}: at byte {offset}: {}", path.display(), mcap_detail(source))]
     Mcap {
         path: PathBuf,
         offset: u64,
         source: McapError,
     },
+    /// The mcap writer does not say where in the file it failed.
+    #[error("{}: writing the recording failed: {}", path.display(), mcap_detail(source))]
+    Write { path: PathBuf, source: McapError },
     #[error("{}: at byte {offset}: {message}", path.display())]
     Format {
         path: PathBuf,
@@ -166,8 +180,17 @@ pub enum RecordError {
         schema_name: String,
         source: serde_json::Error,
     },
-    #[error("{}: a decompression worker thread stopped unexpectedly", path.display())]
-    WorkerDied { path: PathBuf },
+    #[error("{}: decompression worker threads: {reason}", path.display())]
+    Workers { path: PathBuf, reason: String },
+}
+
+/// `McapError::Io` displays a fixed text; the I/O error under it is what an
+/// operator needs to see ("No space left on device").
+fn mcap_detail(e: &McapError) -> String {
+    match e {
+        McapError::Io(io) => io.to_string(),
+        e => e.to_string(),
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -193,9 +216,11 @@ pub struct WriterOptions {
     /// which bounds what a crash can lose.
     pub max_chunk_span_ns: u64,
     /// Per-chunk, per-channel (log_time, offset) tables. Replay reads chunk by
-    /// chunk and never uses them; they cost 16 B per message (see the crate
-    /// notes for the measurement), so they are off by default. The summary's
-    /// chunk indexes and statistics are always written, so tools can still seek.
+    /// chunk and never uses them, and they cost 16 B per message: measured on
+    /// reference-rig traffic (4 ids at 1 kHz, zstd-3), 32.7 B/frame with them
+    /// against 16.7 without, i.e. half the file. So they are off by default.
+    /// The summary's chunk indexes and statistics are always written, so tools
+    /// can still seek by time, and topic-filtered readers scan the chunks.
     pub emit_message_indexes: bool,
 }
 
@@ -253,14 +278,31 @@ pub struct RecordingWriter<W: Write + Seek = BufWriter<File>> {
     json: Vec<JsonChannel>,
     cdr_buf: Vec<u8>,
     chunk: Option<OpenChunk>,
+    /// Schema and channel bytes written while no chunk was open on our side
+    /// (mcap opens one for them); they count towards the next chunk's size.
+    pending_def_bytes: u64,
     stats: WriteStats,
+}
+
+/// Serialized size of a schema record, as the chunk size limit counts it.
+fn schema_record_len(name: &str, encoding: &str, data: &[u8]) -> u64 {
+    RECORD_PREFIX
+        + 2
+        + (4 + name.len() as u64)
+        + (4 + encoding.len() as u64)
+        + 4
+        + data.len() as u64
+}
+
+/// Serialized size of a channel record with empty metadata.
+fn channel_record_len(topic_len: usize, encoding: &str) -> u64 {
+    RECORD_PREFIX + 2 + 2 + (4 + topic_len as u64) + (4 + encoding.len() as u64) + 4
 }
 
 impl RecordingWriter<BufWriter<File>> {
     pub fn create(path: &Path, opts: WriterOptions) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(|source| RecordError::Io {
+        let file = File::create(path).map_err(|source| RecordError::Open {
             path: path.to_owned(),
-            offset: 0,
             source,
         })?;
         Self::with_name(BufWriter::with_capacity(1 << 16, file), path, opts)
@@ -289,9 +331,8 @@ impl<W: Write + Seek> RecordingWriter<W> {
             .emit_message_indexes(opts.emit_message_indexes)
             .library(concat!("chainrig/", env!("CARGO_PKG_VERSION")))
             .create(w)
-            .map_err(|source| RecordError::Mcap {
+            .map_err(|source| RecordError::Write {
                 path: path.to_owned(),
-                offset: 0,
                 source,
             })?;
         Ok(Self {
@@ -303,15 +344,14 @@ impl<W: Write + Seek> RecordingWriter<W> {
             json: Vec::new(),
             cdr_buf: Vec::with_capacity(64),
             chunk: None,
+            pending_def_bytes: 0,
             stats: WriteStats::default(),
         })
     }
 
     fn mcap_err(&self, source: McapError) -> RecordError {
-        RecordError::Mcap {
+        RecordError::Write {
             path: self.path.clone(),
-            // The mcap writer does not say where it failed.
-            offset: 0,
             source,
         }
     }
@@ -334,7 +374,6 @@ impl<W: Write + Seek> RecordingWriter<W> {
         let t = frame.timestamp_ns;
         self.cdr_buf.clear();
         cdr::encode_frame(frame, iface, &mut self.cdr_buf);
-        self.before_message(t, self.cdr_buf.len())?;
 
         // A linear scan over a handful of names beats hashing every frame.
         let idx = match self.ifaces.iter().position(|c| c.name == iface) {
@@ -348,6 +387,24 @@ impl<W: Write + Seek> RecordingWriter<W> {
             }
         };
         let d = dir as usize;
+        let new_defs = match (self.ifaces[idx].by_dir[d], self.frame_schema) {
+            (Some(_), _) => 0,
+            (None, schema) => {
+                let topic_len = "/can//rx".len() + iface.len();
+                let channel = channel_record_len(topic_len, FRAME_MESSAGE_ENCODING);
+                let schema_len = if schema.is_some() {
+                    0
+                } else {
+                    schema_record_len(
+                        FRAME_SCHEMA_NAME,
+                        FRAME_SCHEMA_ENCODING,
+                        FRAME_SCHEMA_TEXT.as_bytes(),
+                    )
+                };
+                channel + schema_len
+            }
+        };
+        self.before_message(t, self.cdr_buf.len(), new_defs)?;
         let slot = match self.ifaces[idx].by_dir[d] {
             Some(slot) => slot,
             None => {
@@ -390,6 +447,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
                     )
                     .map_err(|e| self.mcap_err(e))?;
                 self.frame_schema = Some(id);
+                self.note_defs(schema_record_len(
+                    FRAME_SCHEMA_NAME,
+                    FRAME_SCHEMA_ENCODING,
+                    FRAME_SCHEMA_TEXT.as_bytes(),
+                ));
                 id
             }
         };
@@ -398,6 +460,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             .mcap
             .add_channel(schema, &topic, FRAME_MESSAGE_ENCODING, &BTreeMap::new())
             .map_err(|e| self.mcap_err(e))?;
+        self.note_defs(channel_record_len(topic.len(), FRAME_MESSAGE_ENCODING));
         Ok(ChannelSlot { id, sequence: 0 })
     }
 
@@ -434,6 +497,10 @@ impl<W: Write + Seek> RecordingWriter<W> {
             .mcap
             .add_channel(schema, topic, JSON_MESSAGE_ENCODING, &BTreeMap::new())
             .map_err(|e| self.mcap_err(e))?;
+        self.note_defs(
+            schema_record_len(schema_name, JSON_SCHEMA_ENCODING, schema_json.as_bytes())
+                + channel_record_len(topic.len(), JSON_MESSAGE_ENCODING),
+        );
         self.json.push(JsonChannel {
             topic: topic.to_owned(),
             slot: ChannelSlot { id, sequence: 0 },
@@ -448,9 +515,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
         log_time_ns: u64,
         json: &[u8],
     ) -> Result<(), RecordError> {
-        self.before_message(log_time_ns, json.len())?;
         let idx = match self.json.iter().position(|c| c.topic == topic) {
-            Some(i) => i,
+            Some(i) => {
+                self.before_message(log_time_ns, json.len(), 0)?;
+                i
+            }
             None => {
                 let Some(&(_, name, schema)) = KNOWN_JSON_TOPICS.iter().find(|k| k.0 == topic)
                 else {
@@ -459,6 +528,10 @@ impl<W: Write + Seek> RecordingWriter<W> {
                         topic: topic.to_owned(),
                     });
                 };
+                let defs = schema_record_len(name, JSON_SCHEMA_ENCODING, schema.as_bytes())
+                    + channel_record_len(topic.len(), JSON_MESSAGE_ENCODING);
+                // Close first if need be, so the definitions travel with the message.
+                self.before_message(log_time_ns, json.len(), defs)?;
                 self.register_json_topic(topic, name, schema)?;
                 self.json.len() - 1
             }
@@ -495,6 +568,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             data: Cow::Borrowed(data),
         };
         self.chunk = None;
+        self.pending_def_bytes = 0;
         self.mcap
             .attach(&attachment)
             .map_err(|e| self.mcap_err(e))?;
@@ -513,6 +587,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             metadata: map,
         };
         self.chunk = None;
+        self.pending_def_bytes = 0;
         self.mcap
             .write_metadata(&metadata)
             .map_err(|e| self.mcap_err(e))?;
@@ -525,6 +600,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// when the bus goes quiet, since span-based closing needs a next frame.
     pub fn flush_chunk(&mut self) -> Result<(), RecordError> {
         self.chunk = None;
+        self.pending_def_bytes = 0;
         self.mcap.flush().map_err(|e| self.mcap_err(e))
     }
 
@@ -540,21 +616,29 @@ impl<W: Write + Seek> RecordingWriter<W> {
             self.stats.chunks = u64::from(s.chunk_count);
         }
         let mut w = self.mcap.into_inner();
-        w.flush().map_err(|source| RecordError::Io {
+        w.flush().map_err(|e| RecordError::Write {
             path: self.path.clone(),
-            offset: 0,
-            source,
+            source: McapError::Io(e),
         })?;
         Ok((w, self.stats))
     }
 
-    /// Closes the open chunk first if adding a message at `t` would make it
-    /// too big or make it span `max_chunk_span_ns`.
-    fn before_message(&mut self, t: u64, data_len: usize) -> Result<(), RecordError> {
+    /// Closes the open chunk first if adding a message at `t` (and `new_defs`
+    /// bytes of schema and channel records about to be added for it) would
+    /// make it too big or make it span `max_chunk_span_ns`. The definitions
+    /// are counted by [`Self::note_defs`] once written.
+    fn before_message(
+        &mut self,
+        t: u64,
+        data_len: usize,
+        new_defs: u64,
+    ) -> Result<(), RecordError> {
         let rec = RECORD_PREFIX + MESSAGE_HEADER_LEN as u64 + data_len as u64;
         if let Some(c) = &self.chunk {
             let span = c.max_ns.max(t) - c.min_ns.min(t);
-            if span >= self.opts.max_chunk_span_ns || c.bytes + rec > self.opts.chunk_size_bytes {
+            if span >= self.opts.max_chunk_span_ns
+                || c.bytes + new_defs + rec > self.opts.chunk_size_bytes
+            {
                 self.flush_chunk()?;
             }
         }
@@ -568,11 +652,18 @@ impl<W: Write + Seek> RecordingWriter<W> {
                 self.chunk = Some(OpenChunk {
                     min_ns: t,
                     max_ns: t,
-                    bytes: rec,
+                    bytes: rec + std::mem::take(&mut self.pending_def_bytes),
                 })
             }
         }
         Ok(())
+    }
+
+    fn note_defs(&mut self, bytes: u64) {
+        match &mut self.chunk {
+            Some(c) => c.bytes += bytes,
+            None => self.pending_def_bytes += bytes,
+        }
     }
 
     fn count_message(&mut self, t: u64) {
@@ -838,9 +929,8 @@ impl RecordingReader<File> {
     }
 
     pub fn open_with(path: &Path, opts: ReaderOptions) -> Result<Self, RecordError> {
-        let file = File::open(path).map_err(|source| RecordError::Io {
+        let file = File::open(path).map_err(|source| RecordError::Open {
             path: path.to_owned(),
-            offset: 0,
             source,
         })?;
         Ok(Self::with_name(file, path, opts))
@@ -1018,7 +1108,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                     }
                 }
                 Err(McapError::UnexpectedEof) => {
-                    // Chunks still in the decompression threads come first.
+                    // Chunks still in flight are whole and come before the cut.
                     engine.drain(ctx, visit)?;
                     // Short of the magic, nothing at all is readable.
                     let at = if ctx.report.bytes_read < mcap::MAGIC.len() as u64 {
@@ -1413,16 +1503,6 @@ fn lz4_decompress(
     result
 }
 
-enum Engine {
-    Inline(Inline),
-    Pipelined(Pipeline),
-}
-
-struct Inline {
-    decoders: Decoders,
-    out: Vec<u8>,
-}
-
 struct Job {
     codec: Codec,
     declared: usize,
@@ -1436,88 +1516,233 @@ struct Done {
     result: Result<bool, SkipReason>,
 }
 
-struct Worker {
-    jobs: Option<Sender<Job>>,
-    done: Receiver<Done>,
-    handle: Option<JoinHandle<()>>,
+impl Job {
+    fn unpack(mut self, decoders: &mut Decoders) -> Done {
+        // A panic in a decoder must not leave the reader waiting forever for
+        // this chunk: it becomes a skipped chunk, and the decoders start over.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            decoders.unpack(
+                self.codec,
+                &self.input,
+                self.declared,
+                self.crc,
+                &mut self.output,
+            )
+        }))
+        .unwrap_or_else(|_| {
+            *decoders = Decoders::default();
+            Err(SkipReason::Decompress("decoder panicked".into()))
+        });
+        Done { job: self, result }
+    }
 }
 
+/// Chunks waiting to be unpacked, oldest first, tagged with their sequence number.
+#[derive(Default)]
+struct JobQueue {
+    jobs: VecDeque<(u64, Job)>,
+    closed: bool,
+}
+
+#[derive(Default)]
+struct Shared {
+    queue: Mutex<JobQueue>,
+    wake: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, JobQueue> {
+        // Nothing panics while holding the lock, and the queue stays
+        // consistent even if something did.
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Workers and the calling thread take jobs from one queue in file order;
+/// the calling thread walks the results in file order and takes a job
+/// itself only when the oldest chunk is not ready, so the workers are never
+/// starved and a heavy `visit` keeps decompression off the calling thread.
 struct Pipeline {
-    workers: Vec<Worker>,
-    next: usize,
+    shared: Arc<Shared>,
+    workers: Vec<JoinHandle<()>>,
+    done: Receiver<(u64, Done)>,
+    /// Chunk offset and result per in-flight chunk; index 0 is `next_walk`.
+    ring: VecDeque<(u64, Option<Done>)>,
+    next_walk: u64,
     max_in_flight: usize,
-    /// (worker, chunk offset) in file order.
-    in_flight: VecDeque<(usize, u64)>,
     /// Spare buffers from walked chunks, so steady state allocates nothing.
     pool: Vec<Vec<u8>>,
+    local: Decoders,
     path: PathBuf,
 }
 
 impl Pipeline {
     fn new(n: usize, max_in_flight: usize, path: &Path) -> Result<Self, RecordError> {
+        let shared = Arc::new(Shared::default());
+        let (done_tx, done) = mpsc::channel::<(u64, Done)>();
         let mut workers = Vec::with_capacity(n);
         for i in 0..n {
-            let (jobs_tx, jobs_rx) = mpsc::channel::<Job>();
-            let (done_tx, done_rx) = mpsc::channel::<Done>();
+            let shared = Arc::clone(&shared);
+            let done_tx = done_tx.clone();
             let handle = std::thread::Builder::new()
                 .name(format!("mcap-unpack-{i}"))
                 .spawn(move || {
                     let mut decoders = Decoders::default();
-                    while let Ok(mut job) = jobs_rx.recv() {
-                        let result = decoders.unpack(
-                            job.codec,
-                            &job.input,
-                            job.declared,
-                            job.crc,
-                            &mut job.output,
-                        );
-                        if done_tx.send(Done { job, result }).is_err() {
-                            break;
+                    loop {
+                        let (seq, job) = {
+                            let mut q = shared.lock();
+                            loop {
+                                if let Some(j) = q.jobs.pop_front() {
+                                    break j;
+                                }
+                                if q.closed {
+                                    return;
+                                }
+                                q = shared.wake.wait(q).unwrap_or_else(|e| e.into_inner());
+                            }
+                        };
+                        if done_tx.send((seq, job.unpack(&mut decoders))).is_err() {
+                            return;
                         }
                     }
-                })
-                .map_err(|source| RecordError::Io {
-                    path: path.to_owned(),
-                    offset: 0,
-                    source,
-                })?;
-            workers.push(Worker {
-                jobs: Some(jobs_tx),
-                done: done_rx,
-                handle: Some(handle),
-            });
+                });
+            match handle {
+                Ok(h) => workers.push(h),
+                Err(source) => {
+                    return Err(RecordError::Workers {
+                        path: path.to_owned(),
+                        reason: format!("cannot start one: {source}"),
+                    });
+                }
+            }
         }
         Ok(Self {
+            shared,
             workers,
-            next: 0,
+            done,
+            ring: VecDeque::with_capacity(max_in_flight),
+            next_walk: 0,
             max_in_flight,
-            in_flight: VecDeque::with_capacity(max_in_flight),
             pool: Vec::new(),
+            local: Decoders::default(),
             path: path.to_owned(),
         })
     }
 
     fn died(&self) -> RecordError {
-        RecordError::WorkerDied {
+        RecordError::Workers {
             path: self.path.clone(),
+            reason: "all stopped with chunks unanswered".into(),
+        }
+    }
+
+    fn store(&mut self, seq: u64, done: Done) {
+        let i = usize::try_from(seq - self.next_walk).expect("in-flight index fits");
+        self.ring[i].1 = Some(done);
+    }
+
+    fn submit(&mut self, chunk: &RawChunk<'_>) {
+        let mut input = self.pool.pop().unwrap_or_default();
+        input.clear();
+        input.extend_from_slice(chunk.records);
+        let job = Job {
+            codec: chunk.codec,
+            declared: chunk.uncompressed_size,
+            crc: chunk.crc,
+            input,
+            output: self.pool.pop().unwrap_or_default(),
+        };
+        let seq = self.next_walk + self.ring.len() as u64;
+        self.ring.push_back((chunk.at, None));
+        self.shared.lock().jobs.push_back((seq, job));
+        self.shared.wake.notify_one();
+    }
+
+    /// Makes progress on the oldest chunk: walks it if it is ready, else
+    /// unpacks the oldest job nobody has started if the workers are
+    /// behind, else waits for a worker.
+    fn step<E, F>(&mut self, ctx: &mut WalkCtx, visit: &mut F) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        while let Ok((seq, done)) = self.done.try_recv() {
+            self.store(seq, done);
+        }
+        match self.ring.front_mut() {
+            None => return Ok(()),
+            Some((at, slot @ Some(_))) => {
+                let at = *at;
+                let Done { job, result } = slot.take().expect("matched Some");
+                self.ring.pop_front();
+                self.next_walk += 1;
+                let walked = match result {
+                    Ok(in_out) => {
+                        ctx.report.chunks_read += 1;
+                        let data = if in_out {
+                            &job.output[..]
+                        } else {
+                            &job.input[..]
+                        };
+                        ctx.walk_chunk(data, at, visit)
+                    }
+                    Err(reason) => {
+                        ctx.skip_chunk(at, reason);
+                        Ok(())
+                    }
+                };
+                self.pool.push(job.input);
+                self.pool.push(job.output);
+                return walked;
+            }
+            Some((_, None)) => {}
+        }
+        // Take a job only when the workers are saturated: if one of them is
+        // about to finish the oldest chunk, unpacking another here would
+        // delay walking it by a whole chunk while that worker sits idle.
+        let stolen = {
+            let mut q = self.shared.lock();
+            if q.jobs.len() > self.workers.len() {
+                q.jobs.pop_front()
+            } else {
+                None
+            }
+        };
+        if let Some((seq, job)) = stolen {
+            let done = job.unpack(&mut self.local);
+            self.store(seq, done);
+            return Ok(());
+        }
+        match self.done.recv() {
+            Ok((seq, done)) => {
+                self.store(seq, done);
+                Ok(())
+            }
+            Err(_) => Err(self.died().into()),
         }
     }
 }
 
 impl Drop for Pipeline {
-    /// Closing the job queues lets each worker finish its job and exit.
+    /// Closing the queue lets each worker finish its job and exit.
     fn drop(&mut self) {
-        for w in &mut self.workers {
-            w.jobs = None;
-        }
-        for w in &mut self.workers {
-            if let Some(h) = w.handle.take() {
-                // A worker panic has already surfaced as WorkerDied or the
-                // read finished without it.
-                let _ = h.join();
-            }
+        self.shared.lock().closed = true;
+        self.shared.wake.notify_all();
+        for h in self.workers.drain(..) {
+            // Worker bodies catch decoder panics; there is nothing else to report.
+            let _ = h.join();
         }
     }
+}
+
+enum Engine {
+    Inline(Inline),
+    Pipelined(Pipeline),
+}
+
+struct Inline {
+    decoders: Decoders,
+    out: Vec<u8>,
 }
 
 impl Engine {
@@ -1556,63 +1781,13 @@ impl Engine {
                 }
             }
             Engine::Pipelined(p) => {
-                if p.in_flight.len() >= p.max_in_flight {
-                    Self::walk_oldest(p, ctx, visit)?;
+                while p.ring.len() >= p.max_in_flight {
+                    p.step(ctx, visit)?;
                 }
-                let mut input = p.pool.pop().unwrap_or_default();
-                input.clear();
-                input.extend_from_slice(chunk.records);
-                let output = p.pool.pop().unwrap_or_default();
-                let w = p.next;
-                p.next = (p.next + 1) % p.workers.len();
-                let job = Job {
-                    codec: chunk.codec,
-                    declared: chunk.uncompressed_size,
-                    crc: chunk.crc,
-                    input,
-                    output,
-                };
-                let sent = p.workers[w].jobs.as_ref().map(|tx| tx.send(job).is_ok());
-                if sent != Some(true) {
-                    return Err(p.died().into());
-                }
-                p.in_flight.push_back((w, chunk.at));
+                p.submit(&chunk);
                 Ok(())
             }
         }
-    }
-
-    fn walk_oldest<E, F>(p: &mut Pipeline, ctx: &mut WalkCtx, visit: &mut F) -> Result<(), E>
-    where
-        E: From<RecordError>,
-        F: FnMut(Item<'_>) -> Result<(), E>,
-    {
-        let Some((w, at)) = p.in_flight.pop_front() else {
-            return Ok(());
-        };
-        // Jobs go round-robin and each worker answers in order, so the next
-        // answer from this worker is this chunk's.
-        let Ok(Done { job, result }) = p.workers[w].done.recv() else {
-            return Err(p.died().into());
-        };
-        let walked = match result {
-            Ok(in_out) => {
-                ctx.report.chunks_read += 1;
-                let data = if in_out {
-                    &job.output[..]
-                } else {
-                    &job.input[..]
-                };
-                ctx.walk_chunk(data, at, visit)
-            }
-            Err(reason) => {
-                ctx.skip_chunk(at, reason);
-                Ok(())
-            }
-        };
-        p.pool.push(job.input);
-        p.pool.push(job.output);
-        walked
     }
 
     /// Walks every chunk still in flight, so that what comes next in the file
@@ -1623,8 +1798,8 @@ impl Engine {
         F: FnMut(Item<'_>) -> Result<(), E>,
     {
         if let Engine::Pipelined(p) = self {
-            while !p.in_flight.is_empty() {
-                Self::walk_oldest(p, ctx, visit)?;
+            while !p.ring.is_empty() {
+                p.step(ctx, visit)?;
             }
         }
         Ok(())
@@ -1850,10 +2025,11 @@ impl WalkCtx {
     }
 }
 
-/// `/can/<iface>/rx|tx` → (iface, dir).
+/// `/can/<iface>/rx|tx` → (iface, dir). Split from the right so that an
+/// interface name with a `/` in it still keeps its direction.
 fn parse_can_topic(topic: &str) -> Option<(&str, Direction)> {
     let rest = topic.strip_prefix("/can/")?;
-    let (iface, dir) = rest.split_once('/')?;
+    let (iface, dir) = rest.rsplit_once('/')?;
     if iface.is_empty() {
         return None;
     }

@@ -1,0 +1,245 @@
+#!/usr/bin/env python3
+"""Interop between chainrig recordings and the official Python MCAP libraries.
+
+  interop.py check PATH [--expect-frames N] [--expect-json N] [--expect-attachments N]
+      Read a chainrig recording with mcap.reader.make_reader and decode every
+      /can/* message with mcap_ros2's DecoderFactory, the way ROS 2 tooling
+      would. Exit 1 on any problem.
+
+  interop.py write-foreign PATH [--frames N]
+      Write a recording as a ROS 2 socketcan driver would (mcap_ros2.writer,
+      topic /from_can_bus, frame_id can0), with the reference rig protocol,
+      so chainrig's reader can be tested against a producer it did not write.
+"""
+
+import argparse
+import json
+import re
+import struct
+import sys
+from collections import Counter
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer as Ros2Writer
+
+CAN_TOPIC = re.compile(r"^/can/([^/]+)/(rx|tx)$")
+RIG_IDS = (0x101, 0x102, 0x111, 0x112)
+
+# As rosbag2 stores it: the top-level type, then each dependency after 80 '='
+# and a MSG: line. Comments are kept on purpose: real recordings have them,
+# and readers must cope.
+FOREIGN_FRAME_MSGDEF = """\
+std_msgs/Header header
+uint32 id
+bool is_rtr
+bool is_extended
+bool is_error
+uint8 dlc
+uint8[8] data
+================================================================================
+MSG: std_msgs/Header
+# Standard metadata for higher-level stamped data types.
+
+# Two-integer timestamp that is expressed as seconds and nanoseconds.
+builtin_interfaces/Time stamp
+
+# Transform frame with which this data is associated.
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+# The seconds component, valid over all int32 values.
+int32 sec
+
+# The nanoseconds component, valid in the range [0, 1e9).
+uint32 nanosec
+"""
+
+# Keys each JSON topic must carry (the schemas' "required").
+JSON_REQUIRED = {"/rig/events": ("type",), "/rig/signals": ("t_s",), "/rig/results": ()}
+
+
+def check(path, expect_frames, expect_json, expect_attachments):
+    problems = []
+    frames_by_topic = Counter()
+    frames_by_id = Counter()
+    json_by_topic = Counter()
+    other = Counter()
+    factory = DecoderFactory()
+
+    def problem(msg):
+        if len(problems) < 20:
+            print(f"PROBLEM: {msg}", file=sys.stderr)
+        problems.append(msg)
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[factory])
+        summary = reader.get_summary()
+        if summary is None:
+            problem("no summary section")
+        elif not summary.chunk_indexes:
+            problem("summary has no chunk indexes")
+        elif summary.statistics is None:
+            problem("summary has no statistics")
+
+        # log_time_order=False: file order, which is how chainrig wrote it.
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            topic = channel.topic
+            m = CAN_TOPIC.match(topic)
+            is_frame = schema is not None and schema.name == "can_msgs/msg/Frame"
+            if m and not is_frame:
+                problem(f"{topic}: schema {schema and schema.name!r}")
+                continue
+            if is_frame:
+                # Our topics name the interface; a foreign producer's frame_id does.
+                iface = m.group(1) if m else None
+                if schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+                    problem(f"{topic}: encodings {schema.encoding}/{channel.message_encoding}")
+                    continue
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                try:
+                    msg = decode(message.data)
+                except Exception as e:  # noqa: BLE001 - any decode failure is the finding
+                    problem(f"{topic} seq {message.sequence}: decode failed: {e}")
+                    continue
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                limit = 1 << 29 if msg.is_extended else 1 << 11
+                if not 0 <= msg.id < limit:
+                    problem(f"{topic} seq {message.sequence}: id 0x{msg.id:x} out of range")
+                if not 0 <= msg.dlc <= 8:
+                    problem(f"{topic} seq {message.sequence}: dlc {msg.dlc}")
+                if len(msg.data) != 8:
+                    problem(f"{topic} seq {message.sequence}: data has {len(msg.data)} bytes")
+                if stamp != message.log_time or message.publish_time != message.log_time:
+                    problem(
+                        f"{topic} seq {message.sequence}: stamp {stamp}, "
+                        f"log_time {message.log_time}, publish_time {message.publish_time}"
+                    )
+                if iface is not None and msg.header.frame_id != iface:
+                    problem(f"{topic}: frame_id {msg.header.frame_id!r}, expected {iface!r}")
+                frames_by_topic[topic] += 1
+                frames_by_id[msg.id] += 1
+            elif channel.message_encoding == "json":
+                if schema is None or schema.encoding != "jsonschema":
+                    problem(f"{topic}: JSON channel without a jsonschema schema")
+                    continue
+                try:
+                    json.loads(schema.data)
+                    doc = json.loads(message.data)
+                except ValueError as e:
+                    problem(f"{topic} seq {message.sequence}: bad JSON: {e}")
+                    continue
+                if not isinstance(doc, dict):
+                    problem(f"{topic} seq {message.sequence}: not a JSON object")
+                    continue
+                for key in JSON_REQUIRED.get(topic, ()):
+                    if key not in doc:
+                        problem(f"{topic} seq {message.sequence}: missing {key!r}")
+                json_by_topic[topic] += 1
+            else:
+                other[topic] += 1
+
+        # A topic-filtered read goes through the chunk indexes; without
+        # message indexes every chunk must still be scanned, not skipped.
+        filtered = sum(
+            1 for _ in reader.iter_messages(topics=list(json_by_topic) or ["/rig/events"])
+        )
+        if filtered != sum(json_by_topic.values()):
+            problem(f"topic-filtered read found {filtered} JSON messages")
+
+        attachments = list(reader.iter_attachments())
+        metadata = list(reader.iter_metadata())
+
+    n_frames = sum(frames_by_topic.values())
+    n_json = sum(json_by_topic.values())
+    print(f"{path}: {n_frames} frames, {n_json} JSON, {sum(other.values())} other")
+    for topic, n in sorted(frames_by_topic.items()):
+        print(f"  {topic}: {n}")
+    for can_id, n in sorted(frames_by_id.items()):
+        print(f"  id 0x{can_id:03x}: {n}")
+    for topic, n in sorted(json_by_topic.items()):
+        print(f"  {topic}: {n}")
+    for a in attachments:
+        print(f"  attachment {a.name} ({a.media_type}, {len(a.data)} bytes)")
+    for m in metadata:
+        print(f"  metadata {m.name}: {len(m.metadata)} keys")
+
+    if expect_frames is not None and n_frames != expect_frames:
+        problem(f"expected {expect_frames} frames, found {n_frames}")
+    if expect_json is not None and n_json != expect_json:
+        problem(f"expected {expect_json} JSON messages, found {n_json}")
+    if expect_attachments is not None and len(attachments) != expect_attachments:
+        problem(f"expected {expect_attachments} attachments, found {len(attachments)}")
+    if problems:
+        print(f"{len(problems)} problem(s)", file=sys.stderr)
+        return 1
+    print("ok")
+    return 0
+
+
+def rig_payload(can_id, k):
+    """Reference protocol payload for the k-th frame of can_id (see DESIGN.md)."""
+    counter = k % 256
+    if can_id in (0x101, 0x102):
+        # Torque int32 @0 in 0.0001 N·m, Counter u8 @32, Status u8 @40.
+        torque = 250_000 + 3_000 * ((k * 37) % 17) - (0 if can_id == 0x101 else 6_000)
+        return struct.pack("<iBBxx", torque, counter, 0)
+    # Speed int32 @0 in 0.001 rpm, Angle u16 @32, Counter u8 @48, Status u8 @56.
+    speed = 120_000 if can_id == 0x111 else 60_000
+    angle = (k * 131) % 65536
+    return struct.pack("<iHBB", speed, angle, counter, 0)
+
+
+def write_foreign(path, n_frames):
+    t0 = 1_700_000_000_000_000_000
+    with open(path, "wb") as f:
+        writer = Ros2Writer(f)
+        schema = writer.register_msgdef("can_msgs/msg/Frame", FOREIGN_FRAME_MSGDEF)
+        for i in range(n_frames):
+            can_id = RIG_IDS[i % 4]
+            k = i // 4
+            # 1 kHz per id, the four ids a few microseconds apart.
+            t = t0 + k * 1_000_000 + (i % 4) * 5_000
+            writer.write_message(
+                topic="/from_can_bus",
+                schema=schema,
+                message={
+                    "header": {
+                        "stamp": {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000},
+                        "frame_id": "can0",
+                    },
+                    "id": can_id,
+                    "is_rtr": False,
+                    "is_extended": False,
+                    "is_error": False,
+                    "dlc": 8,
+                    "data": rig_payload(can_id, k),
+                },
+                log_time=t,
+                publish_time=t,
+                sequence=i,
+            )
+        writer.finish()
+    print(f"wrote {n_frames} frames to {path}")
+    return 0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="mode", required=True)
+    c = sub.add_parser("check")
+    c.add_argument("path")
+    c.add_argument("--expect-frames", type=int)
+    c.add_argument("--expect-json", type=int)
+    c.add_argument("--expect-attachments", type=int)
+    w = sub.add_parser("write-foreign")
+    w.add_argument("path")
+    w.add_argument("--frames", type=int, default=400)
+    args = parser.parse_args()
+    if args.mode == "check":
+        return check(args.path, args.expect_frames, args.expect_json, args.expect_attachments)
+    return write_foreign(args.path, args.frames)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

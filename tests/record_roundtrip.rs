@@ -1,0 +1,848 @@
+//! Recording format: CDR encoding, MCAP write → read round trips, damage
+//! handling, and interop with the official Python MCAP + ROS 2 libraries.
+
+use std::{
+    collections::BTreeMap,
+    io::Cursor,
+    path::{Path, PathBuf},
+    process::Command,
+};
+
+use chainrig::{
+    cdr::{self, CdrError},
+    frame::{Direction, Frame},
+    record::{
+        Compression, EVENTS_TOPIC, Item, OwnedItem, RESULTS_TOPIC, ReadReport, ReaderOptions,
+        RecordError, RecordingReader, RecordingWriter, SIGNALS_TOPIC, SkipReason, SkippedKind,
+        WriterOptions,
+    },
+};
+
+// ---------------------------------------------------------------------------
+// helpers
+// ---------------------------------------------------------------------------
+
+/// xorshift64*: deterministic and dependency-free.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+const T0: u64 = 1_700_000_000_000_000_000;
+const RIG_IDS: [u32; 4] = [0x101, 0x102, 0x111, 0x112];
+
+/// The reference rig at 1 kHz per id: torque/speed with counters.
+fn rig_frame(i: u64, rng: &mut Rng) -> Frame {
+    let id = RIG_IDS[(i % 4) as usize];
+    let k = i / 4;
+    let mut data = [0u8; 8];
+    let counter = (k % 256) as u8;
+    if id < 0x110 {
+        let torque = 250_000i32 + (rng.below(4_000) as i32 - 2_000);
+        data[..4].copy_from_slice(&torque.to_le_bytes());
+        data[4] = counter;
+    } else {
+        let speed = 120_000i32 + (rng.below(200) as i32 - 100);
+        data[..4].copy_from_slice(&speed.to_le_bytes());
+        data[4..6].copy_from_slice(&((k * 131) as u16).to_le_bytes());
+        data[6] = counter;
+    }
+    Frame {
+        timestamp_ns: T0 + k * 1_000_000 + (i % 4) * 5_000 + rng.below(2_000),
+        id,
+        dlc: 8,
+        data,
+        ..Frame::default()
+    }
+}
+
+/// Writes a mixed recording and returns its bytes with the items a reader
+/// must produce, in file order.
+fn mixed_recording(n_frames: u64, opts: WriterOptions) -> (Vec<u8>, Vec<OwnedItem>) {
+    let mut w = RecordingWriter::from_writer(Cursor::new(Vec::new()), opts).unwrap();
+    let mut expected = Vec::new();
+    let mut rng = Rng(0x5eed);
+
+    let config = b"[rig]\nname = \"reference\"\n".to_vec();
+    w.attach("rig.toml", "application/toml", T0, &config)
+        .unwrap();
+    expected.push(OwnedItem::Attachment {
+        name: "rig.toml".into(),
+        media_type: "application/toml".into(),
+        log_time_ns: T0,
+        data: config,
+    });
+    let meta: BTreeMap<String, String> = [
+        ("operator".to_string(), "test".to_string()),
+        ("plan".to_string(), "p1".to_string()),
+    ]
+    .into_iter()
+    .collect();
+    w.write_metadata("chainrig", meta.clone()).unwrap();
+    expected.push(OwnedItem::Metadata {
+        name: "chainrig".into(),
+        map: meta,
+    });
+
+    for i in 0..n_frames {
+        let frame = rig_frame(i, &mut rng);
+        // A second interface and some tx traffic, so channel caching is exercised.
+        let (iface, dir) = match i % 50 {
+            7 => ("can1", Direction::Rx),
+            9 => ("can0", Direction::Tx),
+            _ => ("can0", Direction::Rx),
+        };
+        w.write_frame(iface, dir, &frame).unwrap();
+        expected.push(OwnedItem::Frame {
+            iface: iface.into(),
+            dir,
+            frame,
+        });
+        let t = frame.timestamp_ns;
+        if i % 40 == 0 {
+            let json = format!(
+                r#"{{"t_s":{},"input":{{"torque_nm":25.0}}}}"#,
+                t as f64 / 1e9
+            );
+            w.write_json(SIGNALS_TOPIC, t, json.as_bytes()).unwrap();
+            expected.push(json_item(SIGNALS_TOPIC, t, &json));
+        }
+        if i % 10_007 == 0 {
+            let json = format!(r#"{{"type":"run_start","t_ns":{t}}}"#);
+            w.write_json(EVENTS_TOPIC, t, json.as_bytes()).unwrap();
+            expected.push(json_item(EVENTS_TOPIC, t, &json));
+        }
+        if i == n_frames / 2 {
+            let json = r#"{"type":"run_result","efficiency":0.981,"valid":true}"#;
+            w.write_json(RESULTS_TOPIC, t, json.as_bytes()).unwrap();
+            expected.push(json_item(RESULTS_TOPIC, t, json));
+            let dbc = b"VERSION \"\"\nBO_ 257 TorqueIn: 8 Input\n".to_vec();
+            w.attach("rig.dbc", "text/plain", t, &dbc).unwrap();
+            expected.push(OwnedItem::Attachment {
+                name: "rig.dbc".into(),
+                media_type: "text/plain".into(),
+                log_time_ns: t,
+                data: dbc,
+            });
+        }
+    }
+    let (cursor, stats) = w.finish_into_inner().unwrap();
+    assert_eq!(stats.frames, n_frames);
+    (cursor.into_inner(), expected)
+}
+
+fn json_item(topic: &str, t: u64, json: &str) -> OwnedItem {
+    OwnedItem::Json {
+        topic: topic.into(),
+        log_time_ns: t,
+        data: json.as_bytes().to_vec(),
+    }
+}
+
+fn read_bytes(bytes: &[u8], threads: usize) -> (Vec<OwnedItem>, ReadReport) {
+    read_with(bytes, threads, ReaderOptions::default()).unwrap()
+}
+
+fn read_with(
+    bytes: &[u8],
+    threads: usize,
+    opts: ReaderOptions,
+) -> Result<(Vec<OwnedItem>, ReadReport), RecordError> {
+    let mut items = Vec::new();
+    let mut reader = RecordingReader::from_reader(Cursor::new(bytes), opts);
+    let report = reader.read(threads, |item: Item<'_>| {
+        items.push(item.to_owned_item());
+        Ok::<(), RecordError>(())
+    })?;
+    Ok((items, report))
+}
+
+/// Byte ranges and item counts of the records that produce items, from the
+/// mcap crate's own summary and chunk reader: an independent view of the file.
+struct Layout {
+    /// (record start, record end, items produced), in file order.
+    records: Vec<(u64, u64, usize)>,
+    chunks: Vec<mcap::records::ChunkIndex>,
+}
+
+fn layout(bytes: &[u8]) -> Layout {
+    let summary = mcap::Summary::read(bytes).unwrap().expect("summary");
+    let mut records = Vec::new();
+    for c in &summary.chunk_indexes {
+        let n = summary.stream_chunk(bytes, c).unwrap().count();
+        records.push((
+            c.chunk_start_offset,
+            c.chunk_start_offset + c.chunk_length,
+            n,
+        ));
+    }
+    for a in &summary.attachment_indexes {
+        records.push((a.offset, a.offset + a.length, 1));
+    }
+    for m in &summary.metadata_indexes {
+        records.push((m.offset, m.offset + m.length, 1));
+    }
+    records.sort();
+    Layout {
+        records,
+        chunks: summary.chunk_indexes,
+    }
+}
+
+fn frames_only(items: &[OwnedItem]) -> usize {
+    items
+        .iter()
+        .filter(|i| matches!(i, OwnedItem::Frame { .. }))
+        .count()
+}
+
+// ---------------------------------------------------------------------------
+// CDR
+// ---------------------------------------------------------------------------
+
+#[test]
+fn cdr_bytes_checked_by_hand() {
+    let frame = Frame {
+        timestamp_ns: 1_700_000_000_123_456_789,
+        id: 0x101,
+        dlc: 8,
+        data: [1, 2, 3, 4, 5, 6, 7, 8],
+        ..Frame::default()
+    };
+    let mut out = Vec::new();
+    cdr::encode_frame(&frame, "can0", &mut out);
+    #[rustfmt::skip]
+    let expected: [u8; 40] = [
+        0x00, 0x01, 0x00, 0x00,             // encapsulation CDR_LE
+        0x00, 0xf1, 0x53, 0x65,             // stamp.sec 1_700_000_000 = 0x6553_f100
+        0x15, 0xcd, 0x5b, 0x07,             // stamp.nanosec 123_456_789 = 0x075b_cd15
+        0x05, 0x00, 0x00, 0x00,             // frame_id length 5, NUL included
+        b'c', b'a', b'n', b'0', 0x00,       // "can0\0": ends at body offset 17
+        0x00, 0x00, 0x00,                   // pad to body offset 20 for uint32
+        0x01, 0x01, 0x00, 0x00,             // id 0x101
+        0x00, 0x00, 0x00,                   // is_rtr, is_extended, is_error
+        0x08,                               // dlc
+        1, 2, 3, 4, 5, 6, 7, 8,             // data
+    ];
+    assert_eq!(out, expected);
+    let (decoded, frame_id) = cdr::decode_frame(&out).unwrap();
+    assert_eq!(decoded, frame);
+    assert_eq!(frame_id, b"can0");
+}
+
+#[test]
+fn cdr_big_endian_is_decoded() {
+    #[rustfmt::skip]
+    let be: [u8; 36] = [
+        0x00, 0x00, 0x00, 0x00,             // encapsulation CDR_BE
+        0x00, 0x00, 0x00, 0x02,             // sec 2
+        0x00, 0x00, 0x00, 0x03,             // nanosec 3
+        0x00, 0x00, 0x00, 0x01,             // frame_id length 1: just the NUL
+        0x00, 0x00, 0x00, 0x00,             // "\0" + pad to body offset 16
+        0x12, 0x34, 0x56, 0x78,             // id
+        0x01, 0x01, 0x00, 0x02,             // rtr, extended, !error, dlc 2
+        0xaa, 0xbb, 0, 0, 0, 0, 0, 0,
+    ];
+    let (f, frame_id) = cdr::decode_frame(&be).unwrap();
+    assert_eq!(frame_id, b"");
+    assert_eq!(f.timestamp_ns, 2_000_000_003);
+    assert_eq!(f.id, 0x1234_5678);
+    assert!(f.is_rtr && f.is_extended && !f.is_error);
+    assert_eq!((f.dlc, f.data[0], f.data[1]), (2, 0xaa, 0xbb));
+}
+
+#[test]
+fn cdr_round_trip_for_every_frame_id_alignment() {
+    for len in 0..=12usize {
+        let frame_id: String = "abcdefghijkl"[..len].to_string();
+        let frame = Frame {
+            timestamp_ns: T0 + len as u64 * 1_000_001,
+            id: 0x1abc_de00 | len as u32,
+            is_extended: len % 2 == 0,
+            is_rtr: len % 3 == 0,
+            is_error: len % 5 == 0,
+            dlc: (len % 9) as u8,
+            data: [len as u8, 0xff, 0, 0x80, 1, 2, 3, 0x7f],
+        };
+        // Alignment is relative to the message, not to the buffer it is appended to.
+        let prefix = len % 3;
+        let mut out = vec![0xee; prefix];
+        cdr::encode_frame(&frame, &frame_id, &mut out);
+        let msg = &out[prefix..];
+        assert_eq!(msg.len(), cdr::encoded_len(len), "len {len}");
+        let id_at = 4 + (13 + len).div_ceil(4) * 4;
+        assert_eq!(
+            msg[id_at..id_at + 4],
+            frame.id.to_le_bytes(),
+            "id offset for frame_id length {len}"
+        );
+        assert!(
+            msg[16 + len + 1..id_at].iter().all(|&b| b == 0),
+            "padding is zero"
+        );
+        let (decoded, decoded_id) = cdr::decode_frame(msg).unwrap();
+        assert_eq!(decoded, frame, "frame_id length {len}");
+        assert_eq!(decoded_id, frame_id.as_bytes());
+        // Trailing bytes are allowed after the last field.
+        let mut padded = msg.to_vec();
+        padded.extend_from_slice(&[0; 3]);
+        assert_eq!(cdr::decode_frame(&padded).unwrap().0, frame);
+    }
+}
+
+#[test]
+fn cdr_errors_say_what_and_where() {
+    let mut msg = Vec::new();
+    cdr::encode_frame(
+        &Frame {
+            dlc: 8,
+            ..Frame::default()
+        },
+        "can0",
+        &mut msg,
+    );
+    for cut in 0..msg.len() {
+        match cdr::decode_frame(&msg[..cut]) {
+            Err(CdrError::Truncated { offset, len, .. }) => {
+                assert_eq!(len, cut);
+                assert!(offset == 0 || offset == 24, "offset {offset}");
+            }
+            other => panic!("cut at {cut}: {other:?}"),
+        }
+    }
+    let e = cdr::decode_frame(&msg[..30]).unwrap_err().to_string();
+    assert!(e.contains("at byte 24") && e.contains("30 bytes"), "{e}");
+
+    let mut bad = msg.clone();
+    bad[1] = 0x03;
+    let e = cdr::decode_frame(&bad).unwrap_err();
+    assert_eq!(e, CdrError::BadEncapsulation { kind: 0x0003 });
+    assert!(e.to_string().contains("0x0003"));
+
+    let mut bad = msg.clone();
+    bad[31] = 9;
+    let e = cdr::decode_frame(&bad).unwrap_err();
+    assert_eq!(e, CdrError::BadDlc { dlc: 9, offset: 31 });
+    assert!(e.to_string().contains("at byte 31"));
+
+    // A length field pointing past the end is a truncation, not a panic.
+    let mut bad = msg.clone();
+    bad[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    assert!(matches!(
+        cdr::decode_frame(&bad),
+        Err(CdrError::Truncated { .. })
+    ));
+}
+
+#[test]
+fn frame_schema_text_has_the_ros2_layout() {
+    let parts: Vec<&str> = cdr::FRAME_SCHEMA_TEXT
+        .split(&format!("{}\n", "=".repeat(80)))
+        .collect();
+    assert_eq!(parts.len(), 3);
+    assert!(parts[0].starts_with("std_msgs/Header header\nuint32 id\n"));
+    assert!(parts[1].starts_with("MSG: std_msgs/Header\n"));
+    assert!(parts[2].starts_with("MSG: builtin_interfaces/Time\n"));
+}
+
+// ---------------------------------------------------------------------------
+// MCAP round trips
+// ---------------------------------------------------------------------------
+
+#[test]
+fn round_trip_100k_frames_same_items_with_1_and_2_threads() {
+    let (bytes, expected) = mixed_recording(100_000, WriterOptions::default());
+    let (one, report1) = read_bytes(&bytes, 1);
+    assert_eq!(one.len(), expected.len());
+    assert!(one == expected, "threads = 1 differs from what was written");
+    for threads in [2, 3] {
+        let (many, report) = read_bytes(&bytes, threads);
+        assert!(many == one, "threads = {threads} differs from threads = 1");
+        assert_eq!(report, report1);
+    }
+    assert_eq!(report1.frames, 100_000);
+    assert_eq!(report1.attachments, 2);
+    assert_eq!(report1.metadata, 1);
+    assert_eq!(report1.json_messages as usize, expected.len() - 100_000 - 3);
+    assert_eq!(report1.chunks_skipped(), 0);
+    assert!(report1.truncated.is_none());
+    assert!(report1.footer_present && report1.summary_present);
+    assert_eq!(report1.bytes_read, bytes.len() as u64);
+    assert_eq!(report1.first_problem, None);
+    // 100k frames at 4 kHz is 25 s: one chunk per second, plus the two the
+    // attachment split.
+    assert!(
+        (25..=30).contains(&report1.chunks_read),
+        "{}",
+        report1.chunks_read
+    );
+}
+
+#[test]
+fn chunks_span_less_than_a_second() {
+    let (bytes, _) = mixed_recording(40_000, WriterOptions::default());
+    let chunks = layout(&bytes).chunks;
+    assert!(chunks.len() >= 10);
+    for c in &chunks {
+        let span = c.message_end_time - c.message_start_time;
+        assert!(
+            span < 1_000_000_000,
+            "chunk at {} spans {span} ns",
+            c.chunk_start_offset
+        );
+    }
+    // The span closes chunks, not the size limit.
+    assert!(
+        chunks
+            .iter()
+            .any(|c| c.message_end_time - c.message_start_time > 990_000_000)
+    );
+}
+
+#[test]
+fn chunk_size_limit_closes_chunks_too() {
+    let opts = WriterOptions {
+        chunk_size_bytes: 64 * 1024,
+        ..WriterOptions::default()
+    };
+    let (bytes, expected) = mixed_recording(20_000, opts);
+    for c in layout(&bytes).chunks {
+        assert!(c.uncompressed_size <= 64 * 1024, "{}", c.uncompressed_size);
+    }
+    assert!(read_bytes(&bytes, 2).0 == expected);
+}
+
+#[test]
+fn lz4_and_uncompressed_round_trip() {
+    for compression in [
+        Compression::Lz4,
+        Compression::None,
+        Compression::Zstd { level: 1 },
+    ] {
+        let opts = WriterOptions {
+            compression,
+            ..WriterOptions::default()
+        };
+        let (bytes, expected) = mixed_recording(20_000, opts);
+        for threads in [1, 2] {
+            let (items, report) = read_bytes(&bytes, threads);
+            assert!(items == expected, "{compression:?}, threads = {threads}");
+            assert_eq!(report.chunks_skipped(), 0);
+        }
+    }
+}
+
+#[test]
+fn message_indexes_are_optional_and_summary_stays() {
+    let (without, _) = mixed_recording(8_000, WriterOptions::default());
+    let (with, _) = mixed_recording(
+        8_000,
+        WriterOptions {
+            emit_message_indexes: true,
+            ..WriterOptions::default()
+        },
+    );
+    let s = mcap::Summary::read(&without).unwrap().unwrap();
+    assert!(
+        s.chunk_indexes
+            .iter()
+            .all(|c| c.message_index_offsets.is_empty())
+    );
+    assert!(!s.chunk_indexes.is_empty());
+    assert_eq!(s.stats.as_ref().unwrap().message_count, 8_000 + 200 + 2);
+    let s = mcap::Summary::read(&with).unwrap().unwrap();
+    assert!(
+        s.chunk_indexes
+            .iter()
+            .all(|c| !c.message_index_offsets.is_empty())
+    );
+    // 16 bytes per message plus a 15-byte record header per channel and chunk.
+    assert!(with.len() - without.len() >= 16 * 8_000);
+}
+
+// ---------------------------------------------------------------------------
+// damage
+// ---------------------------------------------------------------------------
+
+#[test]
+fn truncated_files_read_up_to_the_last_whole_record() {
+    let opts = WriterOptions {
+        max_chunk_span_ns: 250_000_000,
+        ..WriterOptions::default()
+    };
+    let (bytes, full) = mixed_recording(20_000, opts);
+    let layout = layout(&bytes);
+    assert!(layout.records.len() > 20);
+    let mut rng = Rng(42);
+    let mut cuts: Vec<u64> = (0..48).map(|_| rng.below(bytes.len() as u64)).collect();
+    // The edges: nothing at all, and all but the last byte.
+    cuts.extend([0, bytes.len() as u64 - 1]);
+    for (n, &cut) in cuts.iter().enumerate() {
+        let threads = 1 + n % 2;
+        let (items, report) = read_with(&bytes[..cut as usize], threads, ReaderOptions::default())
+            .unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
+        let t = report
+            .truncated
+            .as_ref()
+            .unwrap_or_else(|| panic!("cut at {cut}: truncation not reported"));
+        assert!(t.at_byte <= cut, "cut at {cut}: at_byte {}", t.at_byte);
+        let whole: usize = layout
+            .records
+            .iter()
+            .filter(|r| r.1 <= cut)
+            .map(|r| r.2)
+            .sum();
+        assert_eq!(items.len(), whole, "cut at {cut}");
+        assert!(items[..] == full[..whole], "cut at {cut}: not a prefix");
+        let last_frame_t = items.iter().rev().find_map(|i| match i {
+            OwnedItem::Frame { frame, .. } => Some(frame.timestamp_ns),
+            _ => None,
+        });
+        if let Some(ft) = last_frame_t {
+            assert!(
+                t.last_complete_log_time_ns >= Some(ft),
+                "cut {cut}: {t:?} vs {ft} items {}",
+                items.len()
+            );
+        }
+        assert_eq!(report.chunks_skipped(), 0);
+        // Only a cut inside the closing magic leaves the footer whole.
+        assert_eq!(
+            report.footer_present,
+            cut >= bytes.len() as u64 - 8,
+            "cut at {cut}"
+        );
+    }
+}
+
+/// Offset of a chunk's compressed records and its CRC field.
+fn chunk_fields(bytes: &[u8], c: &mcap::records::ChunkIndex) -> (usize, usize) {
+    let start = c.chunk_start_offset as usize + 9;
+    let comp_len = u32::from_le_bytes(bytes[start + 28..start + 32].try_into().unwrap()) as usize;
+    (start + 40 + comp_len, start + 24)
+}
+
+fn items_without_chunk(full: &[OwnedItem], layout: &Layout, chunk_at: u64) -> Vec<OwnedItem> {
+    let mut before = 0;
+    for r in &layout.records {
+        if r.0 == chunk_at {
+            return [&full[..before], &full[before + r.2..]].concat();
+        }
+        before += r.2;
+    }
+    panic!("no chunk at {chunk_at}");
+}
+
+#[test]
+fn chunk_with_bad_crc_is_skipped_and_reported() {
+    let (bytes, full) = mixed_recording(30_000, WriterOptions::default());
+    let layout = layout(&bytes);
+    // The first chunk holds every channel record: skipping it tests that
+    // the summary's copies keep later chunks decodable.
+    for victim in [0, 3] {
+        let c = &layout.chunks[victim];
+        let (_, crc_at) = chunk_fields(&bytes, c);
+        let mut damaged = bytes.clone();
+        for b in &mut damaged[crc_at..crc_at + 4] {
+            *b ^= 0x5a;
+        }
+        for threads in [1, 2] {
+            let (items, report) = read_bytes(&damaged, threads);
+            assert_eq!(report.chunks_skipped(), 1);
+            let s = &report.skipped[0];
+            assert_eq!(
+                (s.kind, s.at_byte),
+                (SkippedKind::Chunk, c.chunk_start_offset)
+            );
+            assert!(
+                matches!(s.reason, SkipReason::BadCrc { .. }),
+                "{}",
+                s.reason
+            );
+            assert!(items == items_without_chunk(&full, &layout, c.chunk_start_offset));
+            assert_eq!(report.chunks_read as usize, layout.chunks.len() - 1);
+        }
+    }
+}
+
+#[test]
+fn chunk_with_flipped_data_is_skipped_and_reported() {
+    for compression in [
+        Compression::None,
+        Compression::Zstd { level: 3 },
+        Compression::Lz4,
+    ] {
+        let opts = WriterOptions {
+            compression,
+            ..WriterOptions::default()
+        };
+        let (bytes, full) = mixed_recording(20_000, opts);
+        let layout = layout(&bytes);
+        let c = &layout.chunks[2];
+        let (data_at, _) = chunk_fields(&bytes, c);
+        let mid = data_at + c.compressed_size as usize / 2;
+        let mut damaged = bytes.clone();
+        for b in &mut damaged[mid..mid + 8] {
+            *b = !*b;
+        }
+        let (items, report) = read_bytes(&damaged, 2);
+        assert_eq!(report.chunks_skipped(), 1, "{compression:?}");
+        let reason = &report.skipped[0].reason;
+        match compression {
+            // Raw records can only be caught by the CRC.
+            Compression::None => assert!(matches!(reason, SkipReason::BadCrc { .. }), "{reason}"),
+            _ => assert!(
+                matches!(
+                    reason,
+                    SkipReason::BadCrc { .. }
+                        | SkipReason::Decompress(_)
+                        | SkipReason::SizeMismatch { .. }
+                ),
+                "{reason}"
+            ),
+        }
+        assert!(items == items_without_chunk(&full, &layout, c.chunk_start_offset));
+    }
+}
+
+#[test]
+fn oversized_chunks_are_refused_with_a_clear_error() {
+    let (bytes, _) = mixed_recording(5_000, WriterOptions::default());
+    let opts = ReaderOptions {
+        max_chunk_uncompressed_bytes: 10_000,
+        ..ReaderOptions::default()
+    };
+    let e = read_with(&bytes, 1, opts).unwrap_err();
+    assert!(
+        matches!(e, RecordError::ChunkTooLarge { limit: 10_000, .. }),
+        "{e}"
+    );
+    let msg = e.to_string();
+    assert!(
+        msg.contains("<stream>: at byte ") && msg.contains("limit of 10000"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn not_an_mcap_file_is_an_error_naming_the_file() {
+    let path = tmp("not-mcap.bin");
+    std::fs::write(&path, b"this is not an MCAP file at all").unwrap();
+    let e = RecordingReader::open(&path)
+        .unwrap()
+        .read(1, |_| Ok::<(), RecordError>(()))
+        .unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("not-mcap.bin: at byte 0") && msg.contains("magic"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn visit_errors_stop_the_read() {
+    let (bytes, _) = mixed_recording(20_000, WriterOptions::default());
+    for threads in [1, 2] {
+        let mut seen = 0;
+        let r = RecordingReader::from_reader(Cursor::new(&bytes), ReaderOptions::default()).read(
+            threads,
+            |_| {
+                seen += 1;
+                if seen == 5_000 {
+                    Err(Stop("enough"))
+                } else {
+                    Ok(())
+                }
+            },
+        );
+        assert_eq!(r.unwrap_err(), Stop("enough"));
+        assert_eq!(seen, 5_000);
+    }
+}
+
+/// `E: From<RecordError>` for a test-local error type.
+#[derive(Debug, PartialEq)]
+struct Stop(&'static str);
+impl From<RecordError> for Stop {
+    fn from(_: RecordError) -> Self {
+        Stop("record error")
+    }
+}
+
+// ---------------------------------------------------------------------------
+// files and interop
+// ---------------------------------------------------------------------------
+
+fn tmp(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("record-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn writes_and_reads_a_real_file() {
+    let path = tmp("file.mcap");
+    let mut w = RecordingWriter::create(&path, WriterOptions::default()).unwrap();
+    let mut rng = Rng(7);
+    for i in 0..10_000 {
+        w.write_frame("vcan0", Direction::Rx, &rig_frame(i, &mut rng))
+            .unwrap();
+    }
+    let stats = w.finish().unwrap();
+    assert_eq!(stats.frames, 10_000);
+    assert!(stats.chunks >= 3);
+    let mut reader = RecordingReader::open(&path).unwrap();
+    let mut n = 0;
+    let report = reader
+        .read(2, |item| {
+            if let Item::Frame { iface, .. } = item {
+                assert_eq!(iface, "vcan0");
+                n += 1;
+            }
+            Ok::<(), Stop>(())
+        })
+        .unwrap();
+    assert_eq!(
+        (n, report.frames, report.chunks_read),
+        (10_000, 10_000, stats.chunks)
+    );
+    // Reading twice gives the same answer.
+    let again = reader.read(1, |_| Ok::<(), Stop>(())).unwrap();
+    assert_eq!(again, report);
+    let _ = std::fs::remove_file(&path);
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+#[test]
+fn foreign_ros2_fixture_reads_as_rx_frames() {
+    // Written by `scripts/py/interop.py write-foreign` (mcap_ros2.writer).
+    let mut frames = Vec::new();
+    let report = RecordingReader::open(&fixture("foreign-ros2.mcap"))
+        .unwrap()
+        .read(1, |item| {
+            match item {
+                Item::Frame { iface, dir, frame } => {
+                    assert_eq!((iface, dir), ("can0", Direction::Rx));
+                    frames.push(frame);
+                }
+                other => panic!("unexpected {other:?}"),
+            }
+            Ok::<(), Stop>(())
+        })
+        .unwrap();
+    assert_eq!(frames.len(), 400);
+    assert_eq!(report.frames, 400);
+    assert_eq!(report.first_problem, None);
+    for (i, f) in frames.iter().enumerate() {
+        let k = (i / 4) as u64;
+        assert_eq!(f.id, RIG_IDS[i % 4], "frame {i}");
+        assert_eq!(f.dlc, 8);
+        assert_eq!(f.timestamp_ns, T0 + k * 1_000_000 + (i as u64 % 4) * 5_000);
+        let counter = if f.id < 0x110 { f.data[4] } else { f.data[6] };
+        assert_eq!(u64::from(counter), k % 256, "counter of frame {i}");
+    }
+}
+
+fn python() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let venv_python = std::env::var_os("CHAINRIG_PY_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target/py-venv"))
+        .join("bin/python");
+    if !venv_python.exists() {
+        let status = Command::new("bash")
+            .arg(root.join("scripts/py/venv.sh"))
+            .status()
+            .expect("cannot run bash for scripts/py/venv.sh");
+        assert!(
+            status.success(),
+            "scripts/py/venv.sh failed: the interop test needs python3 with venv and PyPI"
+        );
+    }
+    venv_python
+}
+
+#[test]
+fn python_mcap_reads_our_recording_and_we_read_theirs() {
+    let py = python();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/interop.py");
+
+    let ours = tmp("interop.mcap");
+    let (bytes, expected) = mixed_recording(20_000, WriterOptions::default());
+    std::fs::write(&ours, &bytes).unwrap();
+    let n_json = expected
+        .iter()
+        .filter(|i| matches!(i, OwnedItem::Json { .. }))
+        .count();
+    let out = Command::new(&py)
+        .arg(&script)
+        .arg("check")
+        .arg(&ours)
+        .args(["--expect-frames", &frames_only(&expected).to_string()])
+        .args(["--expect-json", &n_json.to_string()])
+        .args(["--expect-attachments", "2"])
+        .output()
+        .expect("cannot run the interop script");
+    assert!(
+        out.status.success(),
+        "interop check failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let theirs = tmp("foreign.mcap");
+    let out = Command::new(&py)
+        .arg(&script)
+        .args(["write-foreign"])
+        .arg(&theirs)
+        .args(["--frames", "1000"])
+        .output()
+        .expect("cannot run the interop script");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = RecordingReader::open(&theirs)
+        .unwrap()
+        .read(2, |_| Ok::<(), Stop>(()))
+        .unwrap();
+    assert_eq!((report.frames, report.first_problem), (1000, None));
+
+    // The committed fixture still reads with the official decoder.
+    let out = Command::new(&py)
+        .arg(&script)
+        .arg("check")
+        .arg(fixture("foreign-ros2.mcap"))
+        .args([
+            "--expect-frames",
+            "400",
+            "--expect-json",
+            "0",
+            "--expect-attachments",
+            "0",
+        ])
+        .output()
+        .expect("cannot run the interop script");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in [ours, theirs] {
+        let _ = std::fs::remove_file(p);
+    }
+}
