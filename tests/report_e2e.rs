@@ -527,8 +527,8 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
     let rows = read_csv(&out.join("comparison.csv"));
     assert_eq!(
         rows.len(),
-        20,
-        "5 speeds × 2 offsets + 5 torques × 2 offsets"
+        15,
+        "5 speeds × 2 offsets + 5 torques × 1 offset"
     );
     let reference =
         chainrig::config::LoadedConfig::load(&chainrig::config::reference_config_path()).unwrap();
@@ -553,7 +553,8 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
             }
         }
         let mine: Vec<_> = rows.iter().filter(|r| r["campaign"] == label).collect();
-        assert_eq!(mine.len(), 10);
+        let n_conditions = if label == "speed-sweep" { 10 } else { 5 };
+        assert_eq!(mine.len(), n_conditions);
         let mut sq_before = 0.0;
         let mut sq_after = 0.0;
         for r in mine {
@@ -573,7 +574,7 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
             sq_before += f(r, "delta_points").powi(2);
             sq_after += f(r, "delta_fitted_points").powi(2);
         }
-        let rms = |sq: f64| (sq / 10.0).sqrt();
+        let rms = |sq: f64| (sq / n_conditions as f64).sqrt();
         assert!(
             (rms(sq_before) - fit["residual_rms_points_before"].as_f64().unwrap()).abs() < 1e-3
         );
