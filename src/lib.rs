@@ -27,6 +27,7 @@ pub mod model;
 pub mod pipeline;
 pub mod record;
 pub mod recorder;
+pub mod recover;
 pub mod replay;
 pub mod report;
 pub mod results;

@@ -73,6 +73,8 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Rewrite a damaged recording into a valid, indexed MCAP file.
+    Recover { input: PathBuf, output: PathBuf },
     /// Turn a can-utils `candump -l` log into a chainrig recording.
     Import {
         log: PathBuf,
@@ -457,6 +459,34 @@ fn main() -> Result<()> {
                     duration_s,
                 },
             )?;
+            Ok(())
+        }
+        Command::Recover { input, output } => {
+            let r = chainrig::recover::recover(&input, &output)?;
+            if let Some(t) = &r.read.truncated {
+                eprintln!("{}: {}", input.display(), t.message);
+            }
+            for s in &r.read.skipped {
+                eprintln!(
+                    "{}: skipped at byte {}: {}",
+                    input.display(),
+                    s.at_byte,
+                    s.reason
+                );
+            }
+            eprintln!(
+                "wrote {}: {} frames, {} JSON messages, {} attachments, {} metadata{}",
+                output.display(),
+                r.frames,
+                r.json_messages,
+                r.attachments,
+                r.metadata,
+                if r.dropped_other > 0 {
+                    format!("; {} messages of unknown schemas dropped", r.dropped_other)
+                } else {
+                    String::new()
+                }
+            );
             Ok(())
         }
         Command::Import { log, config, out } => {

@@ -96,3 +96,95 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
     }
     assert!(seen_partial, "no cut produced a partial set of runs");
 }
+
+#[test]
+fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
+    use chainrig::record::{Item, RecordError, RecordingReader};
+    use std::process::Command;
+    let dir = scratch("recover");
+    let truth = Truth::realistic(42, 100.0);
+    let loaded = with_calibration(
+        with_plan(
+            reference(),
+            &Plan {
+                speeds: &[50.0, 70.0],
+                torques: &[6.0],
+                offsets: &[0.0],
+                repeats: 2,
+                run_length_s: 3.0,
+                rate_hz: 100.0,
+            },
+        ),
+        Some(exact_calibration(&truth, "reference-rig")),
+    );
+    let full = dir.join("full.mcap");
+    let opts = WriterOptions {
+        chunk_size_bytes: 16 * 1024,
+        ..WriterOptions::default()
+    };
+    simulate_to_mcap(&loaded, truth, &full, opts, "test").unwrap();
+    let mut bytes = std::fs::read(&full).unwrap();
+    // A power loss at 70 %, and one flipped byte in the middle of the data.
+    bytes.truncate(bytes.len() * 7 / 10);
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x5a;
+    let damaged = dir.join("damaged.mcap");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let fixed = dir.join("fixed.mcap");
+    let r = chainrig::recover::recover(&damaged, &fixed).unwrap();
+    assert!(r.read.truncated.is_some());
+    assert!(r.frames > 1000);
+    assert_eq!(r.attachments, 3, "config, DBC and calibration survive");
+
+    // Our reader: complete, with a summary, and the same frames again.
+    let mut again = 0;
+    let report = RecordingReader::open(&fixed)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Frame { .. } = item {
+                again += 1;
+            }
+            Ok(())
+        })
+        .unwrap();
+    assert!(report.truncated.is_none() && report.skipped.is_empty());
+    assert!(report.summary_present && report.footer_present);
+    assert_eq!(again, r.frames);
+
+    // The official Python reader and ROS 2 decoder read every message.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let py = root.join("target/py-venv/bin/python");
+    if !py.exists() {
+        assert!(
+            Command::new("bash")
+                .arg(root.join("scripts/py/venv.sh"))
+                .status()
+                .unwrap()
+                .success()
+        );
+    }
+    let out = Command::new(&py)
+        .arg(root.join("scripts/py/interop.py"))
+        .args([
+            "check",
+            fixed.to_str().unwrap(),
+            "--expect-frames",
+            &r.frames.to_string(),
+        ])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "official reader refused the recovered file:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // Replay of the recovered file equals replay of the damaged one.
+    let a = replay_file(&damaged, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let b = replay_file(&fixed, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert_eq!(
+        serde_json::to_string(&a.runs).unwrap(),
+        serde_json::to_string(&b.runs).unwrap()
+    );
+}
