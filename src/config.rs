@@ -662,7 +662,21 @@ impl LoadedConfig {
         })?;
         let bearings = match &config.bearings.calibration {
             None => None,
-            Some(name) => Some(load_calibration_file(&dir.join(name), &source)?),
+            Some(name) => {
+                let cal = load_calibration_file(&dir.join(name), &source)?;
+                // A calibration measured on another rig does not describe these bearings.
+                if cal.calibration.rig != config.rig.name {
+                    return Err(ConfigError::Invalid {
+                        file: dir.join(name).display().to_string(),
+                        key: "rig".into(),
+                        message: format!(
+                            "expected \"{}\" (the rig of {source}), found \"{}\"",
+                            config.rig.name, cal.calibration.rig
+                        ),
+                    });
+                }
+                Some(cal)
+            }
         };
         Ok(LoadedConfig {
             dbc_name: file_name(&dbc_path),

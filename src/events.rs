@@ -96,6 +96,8 @@ pub enum AbortCause {
     Signal,
     Recording,
     SteadyTimeout,
+    /// The torque zero at standstill is beyond its limit: a sensor problem.
+    ZeroOutOfLimit,
 }
 
 impl AbortCause {
@@ -112,6 +114,7 @@ impl AbortCause {
             AbortCause::Signal => "signal",
             AbortCause::Recording => "recording",
             AbortCause::SteadyTimeout => "steady_timeout",
+            AbortCause::ZeroOutOfLimit => "zero_out_of_limit",
         }
     }
 }

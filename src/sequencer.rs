@@ -802,6 +802,19 @@ impl Sequencer {
                             duration_s,
                         },
                     );
+                    let max = cfg.tare.max_zero_nm;
+                    if self.zero.0.abs() > max || self.zero.1.abs() > max {
+                        // Refuse to start: a zero this large is a sensor problem, not an offset.
+                        self.abort(
+                            t,
+                            AbortCause::ZeroOutOfLimit,
+                            format!(
+                                "torque zero {:.4} N·m (input) / {:.4} N·m (output) beyond tare.max_zero_nm = {max} N·m",
+                                self.zero.0, self.zero.1
+                            ),
+                        );
+                        return;
+                    }
                     self.enter_prompt(t, 0);
                 }
             }

@@ -117,6 +117,26 @@ fn every_bad_input_is_refused_with_its_message() {
 }
 
 #[test]
+fn a_calibration_of_another_rig_is_refused() {
+    let dir = common::scratch("bad-calibration-rig");
+    std::fs::write(dir.join("rig.toml"), CONFIG).unwrap();
+    std::fs::write(dir.join("reference-rig.dbc"), DBC).unwrap();
+    std::fs::write(
+        dir.join("reference-rig-bearings.toml"),
+        BEARINGS.replace("rig = \"reference-rig\"", "rig = \"rig-b\""),
+    )
+    .unwrap();
+    let e = LoadedConfig::load(&dir.join("rig.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("reference-rig-bearings.toml: key `rig`: expected \"reference-rig\""),
+        "{e}"
+    );
+    assert!(e.contains("found \"rig-b\""), "{e}");
+}
+
+#[test]
 fn bad_recordings_name_the_file() {
     let dir = common::scratch("bad-recordings");
     let not_mcap = dir.join("notes.mcap");

@@ -57,13 +57,12 @@ struct Bench {
 
 impl Bench {
     fn new(loaded: &LoadedConfig, seed: u64) -> Bench {
+        Bench::with_truth(loaded, Truth::realistic(seed, RATE_HZ))
+    }
+
+    fn with_truth(loaded: &LoadedConfig, truth: Truth) -> Bench {
         let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
-        let rig = VirtualRig::follower(
-            &loaded.config,
-            table.clone(),
-            Truth::realistic(seed, RATE_HZ),
-        )
-        .unwrap();
+        let rig = VirtualRig::follower(&loaded.config, table.clone(), truth).unwrap();
         let t0 = rig.now_ns();
         Bench {
             rig,
@@ -556,4 +555,42 @@ fn pause_and_resume_redo_the_interrupted_repeat() {
     assert_eq!(runs.len(), 5);
     assert!(runs[0].flags.contains(&Flag::Aborted));
     assert!(runs[1..].iter().all(|r| r.valid));
+}
+
+#[test]
+fn a_zero_beyond_its_limit_refuses_to_start() {
+    let loaded = short_plan();
+    let mut truth = Truth::realistic(24, RATE_HZ);
+    truth.noise.zero_in_nm = 0.8; // limit 0.5 N·m
+    let mut b = Bench::with_truth(&loaded, truth);
+    b.start();
+    b.run_until(20.0, |b| b.finished);
+    let events = b.events();
+    let tare = events
+        .iter()
+        .find_map(|(_, e)| match e {
+            RigEvent::Tare {
+                torque_in_zero_nm, ..
+            } => Some(*torque_in_zero_nm),
+            _ => None,
+        })
+        .expect("the tare is taken and recorded");
+    assert!((tare - 0.8).abs() < 0.01, "{tare}");
+    assert!(
+        events.iter().any(|(_, e)| matches!(
+            e,
+            RigEvent::Abort {
+                cause: AbortCause::ZeroOutOfLimit,
+                ..
+            }
+        )),
+        "{events:?}"
+    );
+    assert!(
+        !events
+            .iter()
+            .any(|(_, e)| matches!(e, RigEvent::RunStart { .. } | RigEvent::Prompt { .. }))
+    );
+    // The drive was never commanded to move.
+    assert!(b.drive_commands().iter().all(|c| c.1 == 0.0));
 }

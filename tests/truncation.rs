@@ -9,10 +9,14 @@ use chainrig::sim::Truth;
 use chainrig::simulate::{exact_calibration, simulate_to_mcap};
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
-#[test]
-fn cut_recordings_replay_to_a_prefix_of_the_runs() {
-    let dir = scratch("truncation");
-    let truth = Truth::realistic(41, 100.0);
+/// Two conditions of `repeats` short runs, recorded in small chunks so
+/// that damage lands in many different places.
+fn small_campaign(
+    dir: &std::path::Path,
+    seed: u64,
+    repeats: u32,
+) -> (chainrig::config::LoadedConfig, std::path::PathBuf) {
+    let truth = Truth::realistic(seed, 100.0);
     let loaded = with_calibration(
         with_plan(
             reference(),
@@ -20,20 +24,26 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
                 speeds: &[50.0, 70.0],
                 torques: &[6.0],
                 offsets: &[0.0],
-                repeats: 3,
+                repeats,
                 run_length_s: 3.0,
                 rate_hz: 100.0,
             },
         ),
         Some(exact_calibration(&truth, "reference-rig")),
     );
-    let full_path = dir.join("full.mcap");
-    // Small chunks, so that cuts land in many different places.
+    let path = dir.join("full.mcap");
     let opts = WriterOptions {
         chunk_size_bytes: 16 * 1024,
         ..WriterOptions::default()
     };
-    simulate_to_mcap(&loaded, truth, &full_path, opts, "test").unwrap();
+    simulate_to_mcap(&loaded, truth, &path, opts, "test").unwrap();
+    (loaded, path)
+}
+
+#[test]
+fn cut_recordings_replay_to_a_prefix_of_the_runs() {
+    let dir = scratch("truncation");
+    let (loaded, full_path) = small_campaign(&dir, 41, 3);
     let bytes = std::fs::read(&full_path).unwrap();
     let full = replay_file(&full_path, ReplayOptions::default(), &mut |_| {}).unwrap();
     assert_eq!(full.runs.len(), 6);
@@ -102,27 +112,7 @@ fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
     use chainrig::record::{Item, RecordError, RecordingReader};
     use std::process::Command;
     let dir = scratch("recover");
-    let truth = Truth::realistic(42, 100.0);
-    let loaded = with_calibration(
-        with_plan(
-            reference(),
-            &Plan {
-                speeds: &[50.0, 70.0],
-                torques: &[6.0],
-                offsets: &[0.0],
-                repeats: 2,
-                run_length_s: 3.0,
-                rate_hz: 100.0,
-            },
-        ),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
-    let full = dir.join("full.mcap");
-    let opts = WriterOptions {
-        chunk_size_bytes: 16 * 1024,
-        ..WriterOptions::default()
-    };
-    simulate_to_mcap(&loaded, truth, &full, opts, "test").unwrap();
+    let (_, full) = small_campaign(&dir, 42, 2);
     let mut bytes = std::fs::read(&full).unwrap();
     // A power loss at 70 %, and one flipped byte in the middle of the data.
     bytes.truncate(bytes.len() * 7 / 10);
