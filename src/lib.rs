@@ -7,6 +7,7 @@
 
 pub mod analyse;
 pub mod bearing;
+pub mod calibrate;
 pub mod campaign;
 pub mod can;
 pub mod candump;

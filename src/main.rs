@@ -16,7 +16,7 @@ use chainrig::record::{Compression, WriterOptions};
 use chainrig::replay::{ReplayOptions, replay_file};
 use chainrig::report::{CampaignInput, ReportOptions, fmt_sig};
 use chainrig::sim::Truth;
-use chainrig::simulate::{simulate_to_mcap, simulated_calibration};
+use chainrig::simulate::simulated_calibration;
 
 #[derive(Parser)]
 #[command(
@@ -73,6 +73,31 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Make a bearing-loss calibration from a chain-off sweep recording
+    /// and/or CSV points (`speed_rpm,drag_nm[,sd_nm]`).
+    Calibrate {
+        /// The sweep recording (`chainrig simulate --calibration-sweep`, or the daemon's).
+        recording: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Points for the input shaft instead of the recording's.
+        #[arg(long)]
+        input_csv: Option<PathBuf>,
+        /// Points for the output shaft (it does not turn with the chain off).
+        #[arg(long)]
+        output_csv: Option<PathBuf>,
+        /// Polynomial order (1 or 2).
+        #[arg(long, default_value_t = 1)]
+        order: usize,
+        /// Fit c0·sign(ω) + c1·ω instead of a polynomial.
+        #[arg(long)]
+        coulomb_viscous: bool,
+        /// With CSV points only: the rig's name and the date of the measurement.
+        #[arg(long)]
+        rig: Option<String>,
+        #[arg(long)]
+        date: Option<String>,
+    },
     /// Rewrite a damaged recording into a valid, indexed MCAP file.
     Recover { input: PathBuf, output: PathBuf },
     /// Turn a can-utils `candump -l` log into a chainrig recording.
@@ -122,6 +147,13 @@ enum Command {
         /// Also write the virtual rig's simulated chain-off bearing calibration here.
         #[arg(long)]
         write_bearings: Option<PathBuf>,
+        /// Run the bearing-calibration sweep with the chain off instead of the
+        /// plan: the input shaft at each of these speeds (rpm), up then down.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_missing_value = "50,75.6,101.1,126.7,152.2,177.8,203.3,228.9,254.4,280")]
+        calibration_sweep: Option<Vec<f64>>,
+        /// Seconds recorded at each speed of the sweep, after settling.
+        #[arg(long, default_value_t = 5.0)]
+        hold_s: f64,
     },
     /// The rig PC's service: live acquisition over SocketCAN, the test-plan
     /// sequencer, safety, MCAP recording and the HTTP API.
@@ -461,6 +493,75 @@ fn main() -> Result<()> {
             )?;
             Ok(())
         }
+        Command::Calibrate {
+            recording,
+            out,
+            input_csv,
+            output_csv,
+            order,
+            coulomb_viscous,
+            rig,
+            date,
+        } => {
+            use chainrig::calibrate::{
+                CalibrateOptions, from_csv, from_recording, read_points_csv,
+            };
+            let csv =
+                |p: Option<PathBuf>| -> Result<Option<(String, chainrig::calibrate::Points)>> {
+                    p.map(|p| {
+                        let text = std::fs::read_to_string(&p)
+                            .with_context(|| format!("reading {}", p.display()))?;
+                        let name = p.file_name().map_or_else(
+                            || p.display().to_string(),
+                            |n| n.to_string_lossy().into_owned(),
+                        );
+                        Ok((name.clone(), read_points_csv(&text, &name)?))
+                    })
+                    .transpose()
+                };
+            let opts = CalibrateOptions {
+                form: if coulomb_viscous {
+                    chainrig::bearing::FitForm::CoulombViscous
+                } else {
+                    chainrig::bearing::FitForm::Polynomial
+                },
+                order,
+                input_csv: csv(input_csv)?,
+                output_csv: csv(output_csv)?,
+            };
+            let cal = match recording {
+                Some(r) => from_recording(&r, &opts)?,
+                None => {
+                    let rig = rig.context("--rig: needed when calibrating from CSV alone")?;
+                    let date =
+                        date.context("--date YYYY-MM-DD: needed when calibrating from CSV alone")?;
+                    from_csv(&rig, &date, &opts)?
+                }
+            };
+            let text = cal.to_toml_string();
+            // What we write must load: the same checks as any calibration file.
+            chainrig::bearing::BearingCalibration::from_toml_str(
+                &text,
+                &out.display().to_string(),
+            )?;
+            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            for (shaft, f) in [("input", &cal.input), ("output", &cal.output)] {
+                eprintln!(
+                    "{shaft}: T_b = {:.5} N·m + {:.3e} N·m/(rad/s)·ω  (u {:.1e}, {:.1e}; residual sd {:.2e} N·m, R² {:.4}, {:.0}–{:.0} rpm, {} points)",
+                    f.coefficients[0],
+                    f.coefficients[1],
+                    f.covariance[0][0].sqrt(),
+                    f.covariance[1][1].sqrt(),
+                    f.residual_sd_nm,
+                    f.r_squared,
+                    f.speed_min_rpm,
+                    f.speed_max_rpm,
+                    f.points.len()
+                );
+            }
+            eprintln!("wrote {}", out.display());
+            Ok(())
+        }
         Command::Recover { input, output } => {
             let r = chainrig::recover::recover(&input, &output)?;
             if let Some(t) = &r.read.truncated {
@@ -515,6 +616,8 @@ fn main() -> Result<()> {
             compression,
             zstd_level,
             write_bearings,
+            calibration_sweep,
+            hold_s,
         } => {
             let mut loaded = LoadedConfig::load(&config)?;
             let c = &mut loaded.config;
@@ -578,8 +681,20 @@ fn main() -> Result<()> {
                 ..WriterOptions::default()
             };
             let command_line: Vec<String> = std::env::args().skip(1).collect();
-            let (report, _) =
-                simulate_to_mcap(&loaded, truth, &out, opts, &command_line.join(" "))?;
+            let schedule = match calibration_sweep {
+                Some(speeds_rpm) => {
+                    chainrig::simulate::Schedule::CalibrationSweep { speeds_rpm, hold_s }
+                }
+                None => chainrig::simulate::Schedule::Plan,
+            };
+            let (report, _) = chainrig::simulate::record_to_mcap(
+                &loaded,
+                truth,
+                &schedule,
+                &out,
+                opts,
+                &command_line.join(" "),
+            )?;
             eprintln!(
                 "wrote {}: {} runs in {} conditions",
                 out.display(),

@@ -66,6 +66,10 @@ pub struct Tare {
     pub samples: u64,
     /// |zero| beyond the configured limit: a sensor problem, flagged.
     pub out_of_limit: bool,
+    /// Standard uncertainty of each zero (s/√n): common to everything
+    /// measured against it.
+    pub u_torque_in_zero_nm: f64,
+    pub u_torque_out_zero_nm: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -75,6 +79,8 @@ struct TareSums {
     last_ns: u64,
     torque_in: f64,
     torque_out: f64,
+    torque_in_sq: f64,
+    torque_out_sq: f64,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -446,6 +452,8 @@ impl Pipeline {
                     t.last_ns = s.t_ns;
                     t.torque_in += s.torque_in_nm;
                     t.torque_out += s.torque_out_nm;
+                    t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
+                    t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
                 }
             } else {
                 self.moved = true;
@@ -464,6 +472,8 @@ impl Pipeline {
                 t.last_ns = s.t_ns;
                 t.torque_in += s.torque_in_nm;
                 t.torque_out += s.torque_out_nm;
+                t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
+                t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
             }
         } else if self.still_since_ns.is_some() {
             self.still_since_ns = None;
@@ -508,9 +518,19 @@ impl Pipeline {
         if !cfg.enabled || t.n == 0 || duration_s < cfg.min_duration_s {
             return None;
         }
-        let zi = t.torque_in / t.n as f64;
-        let zo = t.torque_out / t.n as f64;
+        let n = t.n as f64;
+        let zi = t.torque_in / n;
+        let zo = t.torque_out / n;
+        let u = |sq: f64, mean: f64| {
+            if t.n > 1 {
+                ((sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
+            } else {
+                f64::NAN
+            }
+        };
         Some(Tare {
+            u_torque_in_zero_nm: u(t.torque_in_sq, zi),
+            u_torque_out_zero_nm: u(t.torque_out_sq, zo),
             torque_in_zero_nm: zi,
             torque_out_zero_nm: zo,
             duration_s,

@@ -130,6 +130,10 @@ pub struct Truth {
     /// A status fault set in the middle of one run: (condition index, repeat).
     #[serde(default)]
     pub fault_run: Option<(u32, u32)>,
+    /// The chain is off: the input shaft spins against its bearings alone
+    /// and the output shaft stands still (the bearing-calibration sweep).
+    #[serde(default)]
+    pub chain_off: bool,
 }
 
 impl Truth {
@@ -160,6 +164,7 @@ impl Truth {
             start_ns: 1_767_225_600_000_000_000,
             tare_s: 2.0,
             fault_run: None,
+            chain_off: false,
         }
     }
 
@@ -446,6 +451,9 @@ impl VirtualRig {
             truth,
         };
         for c in rig.conditions.clone() {
+            if rig.truth.chain_off {
+                break;
+            }
             let (efficiency, efficiency_model_part) = rig.true_efficiency(
                 c.speed_rpm,
                 c.torque_nm
@@ -462,6 +470,34 @@ impl VirtualRig {
                 efficiency_model_part,
             });
         }
+        Ok(rig)
+    }
+
+    /// The bearing-calibration sweep with the chain off: the input shaft
+    /// held at each speed of `speeds_rpm`, up then down, for `hold_s` after
+    /// settling, each hold recorded as a run at zero torque.
+    pub fn calibration_sweep(
+        config: &RigConfig,
+        table: DecodeTable,
+        mut truth: Truth,
+        speeds_rpm: &[f64],
+        hold_s: f64,
+    ) -> Result<VirtualRig, SimError> {
+        truth.chain_off = true;
+        let mut rig = VirtualRig::new(config, table, truth)?;
+        rig.conditions = speeds_rpm
+            .iter()
+            .chain(speeds_rpm.iter().rev())
+            .enumerate()
+            .map(|(i, &speed_rpm)| Condition {
+                index: i as u32,
+                speed_rpm,
+                torque_nm: 0.0,
+                offset_deg: None,
+            })
+            .collect();
+        rig.repeats = 1;
+        rig.run_len_ns = (hold_s * 1e9).round() as u64;
         Ok(rig)
     }
 
@@ -594,7 +630,17 @@ impl VirtualRig {
             Phase::Settle { cond } => {
                 let c = self.conditions[cond];
                 let prev = self.target;
-                if cond == 0 || self.conditions[cond - 1].offset_deg != c.offset_deg {
+                if self.truth.chain_off && cond == 0 {
+                    out.push(SimItem::Event(
+                        now,
+                        RigEvent::Prompt {
+                            message: "Take the chain off and confirm: bearing calibration sweep"
+                                .into(),
+                        },
+                    ));
+                } else if !self.truth.chain_off
+                    && (cond == 0 || self.conditions[cond - 1].offset_deg != c.offset_deg)
+                {
                     out.push(SimItem::Event(
                         now,
                         RigEvent::Prompt {
@@ -623,16 +669,20 @@ impl VirtualRig {
                     ));
                 }
                 self.mu_run = self.truth.mu * (1.0 + self.truth.repeat_sd * self.normal());
-                let (efficiency, _) = self.true_efficiency(
-                    c.speed_rpm,
-                    c.torque_nm
-                        + self
-                            .truth
-                            .bearing_out
-                            .torque_nm(rpm_to_rad_s(c.speed_rpm) * self.ratio),
-                    c.offset_deg.unwrap_or(0.0),
-                    self.mu_run,
-                )?;
+                let (efficiency, _) = if self.truth.chain_off {
+                    (f64::NAN, f64::NAN)
+                } else {
+                    self.true_efficiency(
+                        c.speed_rpm,
+                        c.torque_nm
+                            + self
+                                .truth
+                                .bearing_out
+                                .torque_nm(rpm_to_rad_s(c.speed_rpm) * self.ratio),
+                        c.offset_deg.unwrap_or(0.0),
+                        self.mu_run,
+                    )?
+                };
                 self.report.runs.push(RunTruth {
                     condition_index: c.index,
                     repeat,
@@ -782,7 +832,8 @@ impl VirtualRig {
         let w_in = self.omega_in_rad_s;
         let x = self.geometry.n_s1 as f64 * self.phi_in_rad;
         let rp = self.truth.ripple.clone();
-        let w_out_mean = w_in * self.ratio * self.follow.output_speed_factor;
+        let chain = if self.truth.chain_off { 0.0 } else { 1.0 };
+        let w_out_mean = w_in * self.ratio * self.follow.output_speed_factor * chain;
         let w_out = w_out_mean * (1.0 + rp.speed_out * x.sin());
         // True sprocket torques. The input torque is set so that the power
         // balance over a mesh period is exactly η: the mean of
@@ -806,7 +857,9 @@ impl VirtualRig {
             _ => 0.0,
         };
         let t_out_s_mean = self.brake_nm + tb_out_mean;
-        let t_in_s = if t_out_s_mean > 1e-6 && speed_rpm > 1e-3 {
+        let t_in_s = if self.truth.chain_off {
+            0.0
+        } else if t_out_s_mean > 1e-6 && speed_rpm > 1e-3 {
             let eta = if following {
                 self.follower_efficiency(speed_rpm, t_out_s_mean, offset)?
             } else {
@@ -817,8 +870,9 @@ impl VirtualRig {
         } else {
             t_out_s_mean * self.ratio
         };
+        // Mesh ripple needs a chain in mesh.
         let t_in_meas = (t_in_s + self.truth.bearing_in.torque_nm(w_in))
-            * (1.0 + rp.torque_in * (x + rp.phase_in_rad).sin());
+            * (1.0 + chain * rp.torque_in * (x + rp.phase_in_rad).sin());
         let t_out_meas = self.brake_nm * (1.0 + rp.torque_out * (x + rp.phase_out_rad).sin());
 
         let n = self.truth.noise.clone();

@@ -37,15 +37,30 @@ type Sink<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a
 
 /// Run the plan on the virtual rig, feeding `sink` with every item and
 /// every output of the live session.
+/// What the virtual rig runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Schedule {
+    /// The config's test plan.
+    Plan,
+    /// The bearing-calibration sweep with the chain off.
+    CalibrationSweep { speeds_rpm: Vec<f64>, hold_s: f64 },
+}
+
 fn run(
     loaded: &LoadedConfig,
     truth: Truth,
+    schedule: &Schedule,
     mode: SegmentMode,
     emit_signals: bool,
     sink: &mut Sink,
 ) -> Result<(CampaignReport, TruthReport), SimulateError> {
     let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
-    let mut rig = VirtualRig::new(&loaded.config, table, truth)?;
+    let mut rig = match schedule {
+        Schedule::Plan => VirtualRig::new(&loaded.config, table, truth)?,
+        Schedule::CalibrationSweep { speeds_rpm, hold_s } => {
+            VirtualRig::calibration_sweep(&loaded.config, table, truth, speeds_rpm, *hold_s)?
+        }
+    };
     let mut session = Session::new(loaded, mode, emit_signals)?;
     let mut items = Vec::with_capacity(16);
     loop {
@@ -74,10 +89,17 @@ pub fn simulate_in_memory(
     mode: SegmentMode,
     mut on_item: impl FnMut(&SimItem),
 ) -> Result<(CampaignReport, TruthReport), SimulateError> {
-    run(loaded, truth, mode, false, &mut |item, _| {
-        on_item(item);
-        Ok(())
-    })
+    run(
+        loaded,
+        truth,
+        &Schedule::Plan,
+        mode,
+        false,
+        &mut |item, _| {
+            on_item(item);
+            Ok(())
+        },
+    )
 }
 
 /// Simulate a campaign into an MCAP recording, with the config, DBC and
@@ -89,47 +111,66 @@ pub fn simulate_to_mcap(
     opts: WriterOptions,
     command_line: &str,
 ) -> Result<(CampaignReport, TruthReport), SimulateError> {
+    record_to_mcap(loaded, truth, &Schedule::Plan, path, opts, command_line)
+}
+
+/// Any schedule of the virtual rig into an MCAP recording.
+pub fn record_to_mcap(
+    loaded: &LoadedConfig,
+    truth: Truth,
+    schedule: &Schedule,
+    path: &Path,
+    opts: WriterOptions,
+    command_line: &str,
+) -> Result<(CampaignReport, TruthReport), SimulateError> {
     let mut w = RecordingWriter::create(path, opts)?;
     let iface = loaded.config.can.interfaces[0].clone();
     let t0 = truth.start_ns;
     write_attachments(&mut w, loaded, t0)?;
     let truth_json = serde_json::to_string(&truth).expect("truth serialises");
     let mut json = Vec::with_capacity(512);
-    let (report, truth_report) = run(loaded, truth, SegmentMode::Auto, true, &mut |item, out| {
-        match item {
-            SimItem::Frame(dir, f) => w.write_frame(&iface, *dir, f)?,
-            SimItem::Event(t, e) => {
+    let (report, truth_report) = run(
+        loaded,
+        truth,
+        schedule,
+        SegmentMode::Auto,
+        true,
+        &mut |item, out| {
+            match item {
+                SimItem::Frame(dir, f) => w.write_frame(&iface, *dir, f)?,
+                SimItem::Event(t, e) => {
+                    json.clear();
+                    serde_json::to_writer(
+                        &mut json,
+                        &TimedEvent {
+                            t_ns: *t,
+                            event: e.clone(),
+                        },
+                    )
+                    .expect("events serialise");
+                    w.write_json(EVENTS_TOPIC, *t, &json)?;
+                }
+            }
+            let t = match item {
+                SimItem::Frame(_, f) => f.timestamp_ns,
+                SimItem::Event(t, _) => *t,
+            };
+            for o in out {
                 json.clear();
-                serde_json::to_writer(
-                    &mut json,
-                    &TimedEvent {
-                        t_ns: *t,
-                        event: e.clone(),
-                    },
-                )
-                .expect("events serialise");
-                w.write_json(EVENTS_TOPIC, *t, &json)?;
-            }
-        }
-        let t = match item {
-            SimItem::Frame(_, f) => f.timestamp_ns,
-            SimItem::Event(t, _) => *t,
-        };
-        for o in out {
-            json.clear();
-            match o {
-                Output::Run(r) => {
-                    serde_json::to_writer(&mut json, r).expect("results serialise");
-                    w.write_json(RESULTS_TOPIC, t, &json)?;
-                }
-                Output::Signal(s) => {
-                    serde_json::to_writer(&mut json, s).expect("signals serialise");
-                    w.write_json(SIGNALS_TOPIC, t, &json)?;
+                match o {
+                    Output::Run(r) => {
+                        serde_json::to_writer(&mut json, r).expect("results serialise");
+                        w.write_json(RESULTS_TOPIC, t, &json)?;
+                    }
+                    Output::Signal(s) => {
+                        serde_json::to_writer(&mut json, s).expect("signals serialise");
+                        w.write_json(SIGNALS_TOPIC, t, &json)?;
+                    }
                 }
             }
-        }
-        Ok(())
-    })?;
+            Ok(())
+        },
+    )?;
     let mut meta = BTreeMap::new();
     meta.insert("truth".to_string(), truth_json);
     meta.insert(

@@ -1,0 +1,337 @@
+//! `chainrig calibrate`: a bearing-loss calibration from a chain-off sweep
+//! recording, or from measured points in CSV for a shaft the rig cannot spin.
+
+use std::io::Read;
+use std::path::Path;
+
+use crate::analyse::{Flag, RunResult};
+use crate::bearing::{BearingCalibration, BearingFit, FORMAT, FitForm};
+use crate::pipeline::SegmentMode;
+use crate::replay::{ReplayError, ReplayOptions, replay_file};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error("{file}: {message}")]
+    Input { file: String, message: String },
+    #[error("{file}:{line}: {message}; expected `speed_rpm,drag_nm[,sd_nm]`")]
+    Csv {
+        file: String,
+        line: usize,
+        message: String,
+    },
+    #[error("{shaft} shaft: {message}")]
+    Fit {
+        shaft: &'static str,
+        message: String,
+    },
+}
+
+/// (speed rpm, drag N·m, weight) as the fit takes them.
+pub type Points = Vec<(f64, f64, f64)>;
+
+/// Measured points from CSV: `speed_rpm,drag_nm` with an optional `sd_nm`
+/// column (weights 1/sd²). A header line is required.
+pub fn read_points_csv(text: &str, file: &str) -> Result<Points, CalibrateError> {
+    let err = |line: usize, message: String| CalibrateError::Csv {
+        file: file.to_string(),
+        line,
+        message,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (hl, header) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let idx = |name: &str| cols.iter().position(|c| *c == name);
+    let (Some(si), Some(di)) = (idx("speed_rpm"), idx("drag_nm")) else {
+        return Err(err(
+            hl + 1,
+            format!("header `{header}` lacks speed_rpm or drag_nm"),
+        ));
+    };
+    let sd = idx("sd_nm");
+    let mut points = Vec::new();
+    for (i, line) in lines {
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let num = |j: usize, name: &str| -> Result<f64, CalibrateError> {
+            let v = f
+                .get(j)
+                .ok_or_else(|| err(i + 1, format!("no {name} column")))?;
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| err(i + 1, format!("{name} `{v}` is not a number")))
+        };
+        let w = match sd {
+            Some(j) => {
+                let s = num(j, "sd_nm")?;
+                if s <= 0.0 {
+                    return Err(err(i + 1, format!("sd_nm {s} must be positive")));
+                }
+                1.0 / (s * s)
+            }
+            None => 1.0,
+        };
+        points.push((num(si, "speed_rpm")?, num(di, "drag_nm")?, w));
+    }
+    Ok(points)
+}
+
+/// One point per hold of the sweep: the run's mean speed and its mean
+/// measured (tared) torque, which with the chain off is the bearings' drag.
+/// Runs with a sensor problem are left out; the speed-ratio and band flags
+/// are expected with the chain off and ignored.
+pub fn points_from_runs(runs: &[RunResult], output: bool) -> (Points, usize) {
+    let bad = |f: &Flag| {
+        matches!(
+            f,
+            Flag::SensorFault
+                | Flag::Overload
+                | Flag::LostFrames
+                | Flag::Stale
+                | Flag::TooShort
+                | Flag::Aborted
+        )
+    };
+    let mut skipped = 0;
+    let mut points = Vec::new();
+    for r in runs {
+        if r.flags.iter().any(bad) || !r.torque_in_meas_nm.is_finite() {
+            skipped += 1;
+            continue;
+        }
+        points.push(if output {
+            // The output transducer reads the brake side: drag shows as negative torque.
+            (r.speed_out_rpm, -r.torque_out_meas_nm, 1.0)
+        } else {
+            (r.speed_in_rpm, r.torque_in_meas_nm, 1.0)
+        });
+    }
+    (points, skipped)
+}
+
+fn fit(
+    shaft: &'static str,
+    points: &Points,
+    form: FitForm,
+    order: usize,
+) -> Result<BearingFit, CalibrateError> {
+    let f = BearingFit::fit(points, form, order)
+        .map_err(|message| CalibrateError::Fit { shaft, message })?;
+    // Drag that falls as speed rises is not a bearing loss: a wrong shaft,
+    // sign or unit. Refuse rather than correct efficiency with it.
+    if f.coefficients[1] < 0.0 {
+        return Err(CalibrateError::Fit {
+            shaft,
+            message: format!(
+                "drag falls with speed (slope {:.3e} N·m per rad/s); expected it to rise — check the shaft, sign and unit",
+                f.coefficients[1]
+            ),
+        });
+    }
+    Ok(f)
+}
+
+/// `YYYY-MM-DD` of a Unix time in ns (H. Hinnant's civil_from_days).
+pub fn iso_date(t_ns: u64) -> String {
+    let z = (t_ns / 86_400_000_000_000) as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+fn sha256_file(path: &Path) -> Result<String, CalibrateError> {
+    use sha2::Digest;
+    let err = |e: std::io::Error| CalibrateError::Input {
+        file: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let mut f = std::fs::File::open(path).map_err(err)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf).map_err(err)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+pub struct CalibrateOptions {
+    pub form: FitForm,
+    pub order: usize,
+    /// Points for a shaft the rig cannot spin, or to replace the recording's.
+    pub input_csv: Option<(String, Points)>,
+    pub output_csv: Option<(String, Points)>,
+}
+
+/// A calibration from a chain-off sweep recording (its own config from the
+/// attachments), with CSV points for the shafts it did not spin.
+pub fn from_recording(
+    path: &Path,
+    opts: &CalibrateOptions,
+) -> Result<BearingCalibration, CalibrateError> {
+    let report = replay_file(
+        path,
+        ReplayOptions {
+            mode: SegmentMode::Events,
+            threads: 2,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+    )?;
+    let file = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let rig = report
+        .config
+        .clone()
+        .map(|c| c.trim_end_matches(".toml").to_string())
+        .unwrap_or_default();
+    let still = 1.0;
+    let pick = |output: bool,
+                csv: &Option<(String, Points)>|
+     -> Result<(Points, String), CalibrateError> {
+        if let Some((name, pts)) = csv {
+            return Ok((pts.clone(), name.clone()));
+        }
+        let (pts, _) = points_from_runs(&report.runs, output);
+        let turned = pts.iter().filter(|p| p.0.abs() > still).count();
+        if turned < 3 {
+            return Err(CalibrateError::Input {
+                file: file.clone(),
+                message: format!(
+                    "the {} shaft did not turn in {turned} of the sweep's holds (chain off?): give its points with --{}-csv",
+                    if output { "output" } else { "input" },
+                    if output { "output" } else { "input" }
+                ),
+            });
+        }
+        Ok((pts, file.clone()))
+    };
+    let (pin, src_in) = pick(false, &opts.input_csv)?;
+    let (pout, src_out) = pick(true, &opts.output_csv)?;
+    let origin = report.summary.origin_ns.unwrap_or(0);
+    let mut input = fit("input", &pin, opts.form, opts.order)?;
+    // Every point of the sweep was measured against one zero: its
+    // uncertainty shifts them all alike, so it belongs to c0, not to the scatter.
+    if opts.input_csv.is_none()
+        && let Some(u) = report
+            .summary
+            .tare
+            .map(|t| t.u_torque_in_zero_nm)
+            .filter(|u| u.is_finite())
+    {
+        input.covariance[0][0] += u * u;
+    }
+    Ok(BearingCalibration {
+        format: FORMAT.to_string(),
+        rig,
+        date: iso_date(origin),
+        source: if src_in == src_out {
+            src_in
+        } else {
+            format!("input: {src_in}; output: {src_out}")
+        },
+        source_sha256: sha256_file(path)?,
+        input,
+        output: fit("output", &pout, opts.form, opts.order)?,
+    })
+}
+
+/// A calibration from CSV points alone.
+pub fn from_csv(
+    rig: &str,
+    date: &str,
+    opts: &CalibrateOptions,
+) -> Result<BearingCalibration, CalibrateError> {
+    let need = |c: &Option<(String, Points)>, shaft: &str| {
+        c.clone().ok_or_else(|| CalibrateError::Input {
+            file: "--csv".into(),
+            message: format!("no points for the {shaft} shaft: give --{shaft}-csv"),
+        })
+    };
+    let (ni, pi) = need(&opts.input_csv, "input")?;
+    let (no, po) = need(&opts.output_csv, "output")?;
+    Ok(BearingCalibration {
+        format: FORMAT.to_string(),
+        rig: rig.to_string(),
+        date: date.to_string(),
+        source: format!("input: {ni}; output: {no}"),
+        source_sha256: String::new(),
+        input: fit("input", &pi, opts.form, opts.order)?,
+        output: fit("output", &po, opts.form, opts.order)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iso_dates_invert_days_from_iso_date() {
+        for d in [
+            "1970-01-01",
+            "2000-02-29",
+            "2026-01-01",
+            "2026-12-13",
+            "2100-03-01",
+        ] {
+            let days = crate::bearing::days_from_iso_date(d).unwrap();
+            assert_eq!(iso_date(days as u64 * 86_400_000_000_000), d);
+        }
+    }
+
+    #[test]
+    fn csv_points_and_their_errors() {
+        let p = read_points_csv(
+            "speed_rpm,drag_nm,sd_nm\n50,0.03,0.001\n100, 0.04 ,0.002\n",
+            "o.csv",
+        )
+        .unwrap();
+        assert_eq!(p, vec![(50.0, 0.03, 1e6), (100.0, 0.04, 250_000.0)]);
+        let cases = [
+            (
+                "speed,drag\n1,2\n",
+                "o.csv:1: header `speed,drag` lacks speed_rpm or drag_nm",
+            ),
+            (
+                "speed_rpm,drag_nm\n50,abc\n",
+                "o.csv:2: drag_nm `abc` is not a number",
+            ),
+            ("speed_rpm,drag_nm\n50\n", "o.csv:2: no drag_nm column"),
+            (
+                "speed_rpm,drag_nm,sd_nm\n50,0.1,0\n",
+                "o.csv:2: sd_nm 0 must be positive",
+            ),
+            ("", "o.csv:1: empty file"),
+        ];
+        for (text, want) in cases {
+            let e = read_points_csv(text, "o.csv").unwrap_err().to_string();
+            assert!(e.starts_with(want), "{e}");
+        }
+    }
+
+    #[test]
+    fn falling_drag_is_refused_naming_the_shaft() {
+        let pts: Points = (0..6)
+            .map(|i| (50.0 + 40.0 * i as f64, 0.08 - 0.01 * i as f64, 1.0))
+            .collect();
+        let e = fit("output", &pts, FitForm::Polynomial, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("output shaft: drag falls with speed"), "{e}");
+    }
+}

@@ -1,0 +1,121 @@
+//! The bearing-calibration workflow on the virtual rig: a chain-off sweep,
+//! `chainrig calibrate`, and the calibration applied to a campaign.
+
+mod common;
+
+use chainrig::bearing::FitForm;
+use chainrig::calibrate::{CalibrateOptions, from_recording, points_from_runs};
+use chainrig::config::LoadedCalibration;
+use chainrig::pipeline::SegmentMode;
+use chainrig::record::WriterOptions;
+use chainrig::sim::Truth;
+use chainrig::simulate::{Schedule, record_to_mcap, simulate_in_memory};
+use common::{Plan, reference, scratch, with_plan};
+
+#[test]
+fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
+    let dir = scratch("calibration");
+    let truth = Truth::realistic(51, 200.0);
+    let loaded = reference();
+    let speeds: Vec<f64> = (0..10).map(|i| 50.0 + i as f64 * 230.0 / 9.0).collect();
+    let rec = dir.join("sweep.mcap");
+    record_to_mcap(
+        &loaded,
+        truth.clone(),
+        &Schedule::CalibrationSweep {
+            speeds_rpm: speeds.clone(),
+            hold_s: 5.0,
+        },
+        &rec,
+        WriterOptions::default(),
+        "test",
+    )
+    .unwrap();
+    // The output shaft does not turn with the chain off: the recording alone is refused.
+    let opts = |output_csv| CalibrateOptions {
+        form: FitForm::Polynomial,
+        order: 1,
+        input_csv: None,
+        output_csv,
+    };
+    let e = from_recording(&rec, &opts(None)).unwrap_err().to_string();
+    assert!(
+        e.contains("the output shaft did not turn") && e.contains("--output-csv"),
+        "{e}"
+    );
+    // Its points come from a bench measurement instead (here: the truth law).
+    let out_pts: Vec<(f64, f64, f64)> = speeds
+        .iter()
+        .map(|&s| {
+            (
+                s,
+                truth
+                    .bearing_out
+                    .torque_nm(chainrig::units::rpm_to_rad_s(s)),
+                1.0,
+            )
+        })
+        .collect();
+    let cal = from_recording(&rec, &opts(Some(("bench.csv".into(), out_pts)))).unwrap();
+    assert_eq!(cal.rig, "reference-rig");
+    assert_eq!(cal.date, "2026-01-01");
+    assert_eq!(cal.source_sha256.len(), 64);
+    assert_eq!(cal.input.points.len(), 20, "10 speeds up and down");
+    assert_eq!(
+        (
+            cal.input.speed_min_rpm.round(),
+            cal.input.speed_max_rpm.round()
+        ),
+        (50.0, 280.0)
+    );
+    let f = &cal.input;
+    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
+        .into_iter()
+        .enumerate()
+    {
+        let se = f.covariance[i][i].sqrt();
+        let z = (f.coefficients[i] - want) / se;
+        eprintln!(
+            "input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
+            f.coefficients[i]
+        );
+        assert!(
+            z.abs() < 3.0,
+            "c{i} is {z:.2} standard errors from the truth"
+        );
+    }
+    assert!(f.r_squared > 0.99);
+
+    // Applied to a campaign of the same rig, the calibration recovers η.
+    let campaign_truth = Truth::noise_free(52, 500.0);
+    let mut campaign = with_plan(
+        reference(),
+        &Plan {
+            speeds: &[60.0, 120.0],
+            torques: &[5.0],
+            offsets: &[0.0],
+            repeats: 1,
+            run_length_s: 6.0,
+            rate_hz: 500.0,
+        },
+    );
+    campaign.bearings = Some(LoadedCalibration {
+        name: "sweep-bearings.toml".into(),
+        text: cal.to_toml_string(),
+        calibration: cal.clone(),
+    });
+    let (r, t) = simulate_in_memory(&campaign, campaign_truth, SegmentMode::Auto, |_| {}).unwrap();
+    for (c, tc) in r.conditions.iter().zip(&t.conditions) {
+        let err = (c.efficiency_mean - tc.efficiency) * 100.0;
+        eprintln!(
+            "{:?}: error {err:.4} points, u_bearing {:.4} points",
+            c.condition,
+            c.u_bearing * 100.0
+        );
+        assert!(err.abs() < 0.02, "{err} points");
+        assert!(!c.flags.contains(&chainrig::analyse::Flag::Extrapolated));
+    }
+    // The chain-off holds are runs of the sweep; points_from_runs used them all.
+    let rep = chainrig::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
+    assert_eq!(points_from_runs(&rep.runs, false).0.len(), 20);
+}
