@@ -1066,7 +1066,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                         }
                         op::ATTACHMENT => {
                             engine.drain(ctx, visit)?;
-                            match mcap::parse_record(opcode, data) {
+                            match parse_record_checked(opcode, data) {
                                 Ok(Record::Attachment { header, data, .. }) => {
                                     ctx.report.attachments += 1;
                                     visit(Item::Attachment {
@@ -1091,7 +1091,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                         }
                         op::METADATA => {
                             engine.drain(ctx, visit)?;
-                            match mcap::parse_record(opcode, data) {
+                            match parse_record_checked(opcode, data) {
                                 Ok(Record::Metadata(m)) => {
                                     ctx.report.metadata += 1;
                                     visit(Item::Metadata {
@@ -1188,6 +1188,102 @@ impl<R: Read + Seek> RecordingReader<R> {
     }
 }
 
+/// `mcap::parse_record` reserves a string's or array's declared length
+/// before it reads it, so a damaged length of 4 GB in a 30-byte record
+/// allocates 4 GB (found by fuzzing `mcap_read`). Check every length
+/// prefix against what the record really holds before handing it over.
+fn parse_record_checked(opcode: u8, body: &[u8]) -> mcap::McapResult<Record<'_>> {
+    if lengths_fit(opcode, body) {
+        mcap::parse_record(opcode, body)
+    } else {
+        Err(McapError::UnexpectedEof)
+    }
+}
+
+/// Walk a record's layout (MCAP spec) and check each length-prefixed field
+/// fits in the bytes that remain.
+fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
+    struct Cur<'a>(&'a [u8]);
+    impl Cur<'_> {
+        fn skip(&mut self, n: u64) -> Option<()> {
+            let n = usize::try_from(n).ok().filter(|&n| n <= self.0.len())?;
+            self.0 = &self.0[n..];
+            Some(())
+        }
+        fn u32(&mut self) -> Option<u64> {
+            let (b, rest) = self.0.split_first_chunk::<4>()?;
+            self.0 = rest;
+            Some(u64::from(u32::from_le_bytes(*b)))
+        }
+        fn u64(&mut self) -> Option<u64> {
+            let (b, rest) = self.0.split_first_chunk::<8>()?;
+            self.0 = rest;
+            Some(u64::from_le_bytes(*b))
+        }
+        /// A u32-prefixed string, byte array or map.
+        fn prefixed32(&mut self) -> Option<()> {
+            let n = self.u32()?;
+            self.skip(n)
+        }
+        fn prefixed64(&mut self) -> Option<()> {
+            let n = self.u64()?;
+            self.skip(n)
+        }
+        /// A map of strings: its byte length, then key/value strings that
+        /// must each fit inside it.
+        fn string_map(&mut self) -> Option<()> {
+            let n = usize::try_from(self.u32()?)
+                .ok()
+                .filter(|&n| n <= self.0.len())?;
+            let mut inner = Cur(&self.0[..n]);
+            while !inner.0.is_empty() {
+                inner.prefixed32()?;
+                inner.prefixed32()?;
+            }
+            self.0 = &self.0[n..];
+            Some(())
+        }
+    }
+    let mut c = Cur(body);
+    let ok = match opcode {
+        op::HEADER => c.prefixed32().and_then(|_| c.prefixed32()),
+        op::SCHEMA => c
+            .skip(2)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed32()),
+        op::CHANNEL => c
+            .skip(4)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.string_map()),
+        op::CHUNK => c
+            .skip(28)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed64()),
+        op::MESSAGE_INDEX => c.skip(2).and_then(|_| c.prefixed32()),
+        op::CHUNK_INDEX => c
+            .skip(32)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.skip(8))
+            .and_then(|_| c.prefixed32()),
+        op::ATTACHMENT => c
+            .skip(16)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed64()),
+        op::ATTACHMENT_INDEX => c
+            .skip(40)
+            .and_then(|_| c.prefixed32())
+            .and_then(|_| c.prefixed32()),
+        op::STATISTICS => c.skip(42).and_then(|_| c.prefixed32()),
+        op::METADATA => c.prefixed32().and_then(|_| c.string_map()),
+        op::METADATA_INDEX => c.skip(16).and_then(|_| c.prefixed32()),
+        _ => Some(()),
+    };
+    ok.is_some()
+}
+
 type Definitions = (Vec<(u16, SchemaDef)>, Vec<ChannelDef>);
 
 /// Loads schema and channel records from the summary section, if the file
@@ -1219,7 +1315,7 @@ fn read_summary_definitions<R: Read + Seek>(src: &mut R, limit: u64) -> io::Resu
     let mut rest = &summary[..];
     while let Some((opcode, body, after)) = split_record(rest) {
         rest = after;
-        match mcap::parse_record(opcode, body) {
+        match parse_record_checked(opcode, body) {
             Ok(Record::Schema { header, .. }) => schemas.push((
                 header.id,
                 SchemaDef {
@@ -1885,7 +1981,7 @@ impl WalkCtx {
     }
 
     fn definition(&mut self, opcode: u8, body: &[u8], at: u64) {
-        match mcap::parse_record(opcode, body) {
+        match parse_record_checked(opcode, body) {
             Ok(Record::Schema { header, .. }) => self.define_schema(
                 header.id,
                 SchemaDef {
