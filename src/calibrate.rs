@@ -135,17 +135,9 @@ fn fit(
     Ok(f)
 }
 
-/// `YYYY-MM-DD` of a Unix time in ns (H. Hinnant's civil_from_days).
+/// `YYYY-MM-DD` of a Unix time in ns.
 pub fn iso_date(t_ns: u64) -> String {
-    let z = (t_ns / 86_400_000_000_000) as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
+    let (y, m, d) = crate::units::civil_from_days((t_ns / 86_400_000_000_000) as i64);
     format!("{y:04}-{m:02}-{d:02}")
 }
 

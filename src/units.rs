@@ -21,3 +21,17 @@ pub fn ns_to_s(t_ns: u64) -> f64 {
 pub fn s_to_ns(t_s: f64) -> u64 {
     (t_s * NS_PER_S).round() as u64
 }
+
+/// (year, month, day) of a count of days since 1970-01-01, proleptic
+/// Gregorian (H. Hinnant's civil_from_days).
+pub fn civil_from_days(days: i64) -> (i64, i64, i64) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
