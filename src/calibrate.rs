@@ -183,10 +183,7 @@ pub fn from_recording(
         },
         &mut |_| {},
     )?;
-    let file = path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
+    let file = crate::config::file_name(path);
     let rig = report
         .config
         .clone()

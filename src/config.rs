@@ -735,7 +735,9 @@ pub fn load_calibration_file(
     })
 }
 
-fn file_name(path: &Path) -> String {
+/// A path's file name, for messages and results (never the whole path,
+/// so outputs do not depend on where the files lie).
+pub fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())

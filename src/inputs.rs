@@ -3,6 +3,7 @@
 //! together with the rig config and bearing calibration that belong to it.
 //! This is the IO edge of the comparison; everything after it is pure.
 
+use crate::config::file_name;
 use std::path::Path;
 
 use serde::de::value::{MapDeserializer, SeqDeserializer};
@@ -82,13 +83,6 @@ pub struct LoadedCampaign {
     pub config_name: Option<String>,
     /// Bearing calibration in force, with its file name.
     pub calibration: Option<(String, BearingCalibration)>,
-}
-
-fn file_name(path: &Path) -> String {
-    path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    )
 }
 
 /// Load a results.json or replay an .mcap. `config` overrides the

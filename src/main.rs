@@ -511,10 +511,7 @@ fn main() -> Result<()> {
                     p.map(|p| {
                         let text = std::fs::read_to_string(&p)
                             .with_context(|| format!("reading {}", p.display()))?;
-                        let name = p.file_name().map_or_else(
-                            || p.display().to_string(),
-                            |n| n.to_string_lossy().into_owned(),
-                        );
+                        let name = chainrig::config::file_name(&p);
                         Ok((name.clone(), read_points_csv(&text, &name)?))
                     })
                     .transpose()
@@ -846,10 +843,7 @@ fn model_cmd(
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))?;
-            let name = p.file_name().map_or_else(
-                || p.display().to_string(),
-                |n| n.to_string_lossy().into_owned(),
-            );
+            let name = chainrig::config::file_name(p);
             Box::new(EfficiencyMap::from_csv_str(&text, &name)?)
         }
         None => Box::new(

@@ -56,10 +56,7 @@ pub fn replay_file(
     opts: ReplayOptions,
     progress: &mut dyn FnMut(u64),
 ) -> Result<CampaignReport, ReplayError> {
-    let file = path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
+    let file = crate::config::file_name(path);
     let mut reader = RecordingReader::open(path)?;
     let mut attached = Attached::default();
     let mut session: Option<Session> = None;
