@@ -120,7 +120,7 @@ pub fn encode_frame(frame: &Frame, frame_id: &str, out: &mut Vec<u8>) {
 /// Returns the frame with `timestamp_ns` from `header.stamp` (readers of MCAP
 /// usually overwrite it with the record's `log_time`) and the `frame_id`
 /// bytes without their NUL. Bytes after `data` are ignored, as CDR allows.
-#[inline]
+#[inline(always)]
 pub fn decode_frame(buf: &[u8]) -> Result<(Frame, &[u8]), CdrError> {
     let Some(head) = buf.first_chunk::<FIXED_HEAD_LEN>() else {
         return Err(CdrError::Truncated {

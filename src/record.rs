@@ -5,12 +5,16 @@
 //! bounded memory on multi-gigabyte recordings and survive files that were cut
 //! short by a crash, so the reader takes raw chunk records from mcap's sans-IO
 //! [`LinearReader`], decompresses them itself (on worker threads if asked) and
-//! walks the records inside.
+//! walks the records inside. With worker threads, each worker also splits
+//! its chunk into compact 32-byte records with the CDR frames decoded
+//! (`Pre`), because the calling thread runs the measurement core and is the
+//! one to keep light.
 //!
 //! Memory while reading is bounded by [`ReaderOptions`]: the largest
 //! allocation is one decompressed chunk (refused above
 //! `max_chunk_uncompressed_bytes`), and with `threads >= 2` at most
 //! `threads * chunks_in_flight_per_thread` chunks are in flight, their buffers
+//! (and their 32-byte record lists, at most about the chunk's size again)
 //! recycled from chunk to chunk.
 
 use std::{
@@ -958,8 +962,9 @@ impl<R: Read + Seek> RecordingReader<R> {
 
     /// Reads the whole recording from the start, calling `visit` for every
     /// item strictly in file order. With `threads >= 2`, `threads - 1` worker
-    /// threads decompress chunks ahead while this thread walks them; the items
-    /// are the same as with one thread.
+    /// threads decompress chunks ahead, check their CRCs and split them into
+    /// records with their CAN frames decoded, so that this thread does little
+    /// more than run `visit`; the items are the same as with one thread.
     ///
     /// Damaged chunks are skipped and reported, and a file that ends early is
     /// read up to its last whole record and reported as truncated; both still
@@ -1335,6 +1340,169 @@ fn read_summary_definitions<R: Read + Seek>(src: &mut R, limit: u64) -> io::Resu
     Ok((schemas, channels))
 }
 
+/// A message record's channel id, log time and data.
+#[inline]
+fn message_head(body: &[u8]) -> Option<(u16, u64, &[u8])> {
+    let (head, data) = body.split_first_chunk::<MESSAGE_HEADER_LEN>()?;
+    let channel_id = u16::from_le_bytes([head[0], head[1]]);
+    let log_time = u64::from_le_bytes(head[6..14].try_into().expect("8 bytes"));
+    Some((channel_id, log_time, data))
+}
+
+/// One record of a decompressed chunk, as a worker thread found it.
+///
+/// 32 bytes, packed by hand: it is written on the worker's core and read on
+/// the calling thread's, and with two threads the cost of moving it between
+/// cores dominated (perf: a 48-byte enum of options made the hand-over cost
+/// more than the walk it saved). For a frame it holds what the core needs; a
+/// `frame_id`, needed only on foreign channels, is decoded again there.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+struct Pre {
+    log_time_ns: u64,
+    /// The CAN payload, when the message decoded as a frame.
+    payload: [u8; 8],
+    /// CAN identifier, without flag bits.
+    can_id: u32,
+    /// Message data (or definition body) as a byte range of the chunk; for
+    /// `Short` and `Overrun`, `end` is the length.
+    start: u32,
+    end: u32,
+    channel_id: u16,
+    dlc: u8,
+    /// [`PreKind`] in bits 0–2, then `is_rtr`, `is_extended`, `is_error`.
+    bits: u8,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+enum PreKind {
+    /// A message whose data decodes as a CAN frame. The worker does not
+    /// know the channels: it decodes every message it can, and the calling
+    /// thread uses the frame only on a frame channel.
+    Frame = 0,
+    /// Any other message.
+    Message = 1,
+    Schema = 2,
+    Channel = 3,
+    Short = 4,
+    Overrun = 5,
+}
+
+const PRE_RTR: u8 = 1 << 3;
+const PRE_EXTENDED: u8 = 1 << 4;
+const PRE_ERROR: u8 = 1 << 5;
+
+impl Pre {
+    const BLANK: Pre = Pre {
+        log_time_ns: 0,
+        payload: [0; 8],
+        can_id: 0,
+        start: 0,
+        end: 0,
+        channel_id: 0,
+        dlc: 0,
+        bits: PreKind::Message as u8,
+    };
+
+    fn kind(&self) -> PreKind {
+        match self.bits & 0b111 {
+            0 => PreKind::Frame,
+            1 => PreKind::Message,
+            2 => PreKind::Schema,
+            3 => PreKind::Channel,
+            4 => PreKind::Short,
+            _ => PreKind::Overrun,
+        }
+    }
+
+    fn frame(&self) -> Frame {
+        Frame {
+            timestamp_ns: self.log_time_ns,
+            id: self.can_id,
+            is_rtr: self.bits & PRE_RTR != 0,
+            is_extended: self.bits & PRE_EXTENDED != 0,
+            is_error: self.bits & PRE_ERROR != 0,
+            dlc: self.dlc,
+            data: self.payload,
+        }
+    }
+}
+
+/// Splits a decompressed chunk into [`Pre`] records, decoding CDR frames:
+/// the part of walking a chunk that does not need the channel table, so it
+/// runs on the worker that decompressed the chunk.
+/// Returns false, with nothing done, for a chunk too large for `u32` ranges
+/// (possible only with a raised `max_chunk_uncompressed_bytes`): the calling
+/// thread walks that one itself.
+fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
+    pre.clear();
+    if u32::try_from(chunk.len()).is_err() {
+        return false;
+    }
+    let base = chunk.as_ptr() as usize;
+    let offset = |s: &[u8]| (s.as_ptr() as usize - base) as u32;
+    let mut data = chunk;
+    while !data.is_empty() {
+        let Some((opcode, body, rest)) = split_record(data) else {
+            pre.push(Pre {
+                end: data.len() as u32,
+                bits: PreKind::Overrun as u8,
+                ..Pre::BLANK
+            });
+            return true;
+        };
+        data = rest;
+        match opcode {
+            op::MESSAGE => pre.push(match message_head(body) {
+                Some((channel_id, log_time_ns, msg)) => {
+                    let start = offset(msg);
+                    let end = start + msg.len() as u32;
+                    match cdr::decode_frame(msg) {
+                        Ok((f, _)) => Pre {
+                            log_time_ns,
+                            payload: f.data,
+                            can_id: f.id,
+                            start,
+                            end,
+                            channel_id,
+                            dlc: f.dlc,
+                            bits: PreKind::Frame as u8
+                                | if f.is_rtr { PRE_RTR } else { 0 }
+                                | if f.is_extended { PRE_EXTENDED } else { 0 }
+                                | if f.is_error { PRE_ERROR } else { 0 },
+                        },
+                        Err(_) => Pre {
+                            log_time_ns,
+                            start,
+                            end,
+                            channel_id,
+                            ..Pre::BLANK
+                        },
+                    }
+                }
+                None => Pre {
+                    end: body.len() as u32,
+                    bits: PreKind::Short as u8,
+                    ..Pre::BLANK
+                },
+            }),
+            op::SCHEMA | op::CHANNEL => pre.push(Pre {
+                start: offset(body),
+                end: offset(body) + body.len() as u32,
+                bits: if opcode == op::SCHEMA {
+                    PreKind::Schema
+                } else {
+                    PreKind::Channel
+                } as u8,
+                ..Pre::BLANK
+            }),
+            _ => {}
+        }
+    }
+    true
+}
+
 /// Splits `opcode, u64 length, body` off the front of `buf`.
 #[inline]
 fn split_record(buf: &[u8]) -> Option<(u8, &[u8], &[u8])> {
@@ -1605,6 +1773,10 @@ struct Job {
     crc: u32,
     input: Vec<u8>,
     output: Vec<u8>,
+    /// The chunk's records as the worker found them, so the calling thread
+    /// does not parse records or CDR (it runs the measurement core).
+    pre: Vec<Pre>,
+    prewalked: bool,
 }
 
 struct Done {
@@ -1617,13 +1789,16 @@ impl Job {
         // A panic in a decoder must not leave the reader waiting forever for
         // this chunk: it becomes a skipped chunk, and the decoders start over.
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            decoders.unpack(
+            let in_out = decoders.unpack(
                 self.codec,
                 &self.input,
                 self.declared,
                 self.crc,
                 &mut self.output,
-            )
+            )?;
+            let data = if in_out { &self.output } else { &self.input };
+            self.prewalked = prewalk(data, &mut self.pre);
+            Ok(in_out)
         }))
         .unwrap_or_else(|_| {
             *decoders = Decoders::default();
@@ -1666,8 +1841,10 @@ struct Pipeline {
     ring: VecDeque<(u64, Option<Done>)>,
     next_walk: u64,
     max_in_flight: usize,
-    /// Spare buffers from walked chunks, so steady state allocates nothing.
-    pool: Vec<Vec<u8>>,
+    /// Buffers of walked chunks, reused whole so that each keeps the
+    /// capacity of its role (a compressed chunk, a decompressed one, its
+    /// records) and steady state allocates nothing.
+    pool: Vec<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
     local: Decoders,
     path: PathBuf,
 }
@@ -1738,7 +1915,7 @@ impl Pipeline {
     }
 
     fn submit(&mut self, chunk: &RawChunk<'_>) {
-        let mut input = self.pool.pop().unwrap_or_default();
+        let (mut input, output, pre) = self.pool.pop().unwrap_or_default();
         input.clear();
         input.extend_from_slice(chunk.records);
         let job = Job {
@@ -1746,7 +1923,9 @@ impl Pipeline {
             declared: chunk.uncompressed_size,
             crc: chunk.crc,
             input,
-            output: self.pool.pop().unwrap_or_default(),
+            output,
+            pre,
+            prewalked: false,
         };
         let seq = self.next_walk + self.ring.len() as u64;
         self.ring.push_back((chunk.at, None));
@@ -1780,15 +1959,18 @@ impl Pipeline {
                         } else {
                             &job.input[..]
                         };
-                        ctx.walk_chunk(data, at, visit)
+                        if job.prewalked {
+                            ctx.walk_prewalked(data, &job.pre, at, visit)
+                        } else {
+                            ctx.walk_chunk(data, at, visit)
+                        }
                     }
                     Err(reason) => {
                         ctx.skip_chunk(at, reason);
                         Ok(())
                     }
                 };
-                self.pool.push(job.input);
-                self.pool.push(job.output);
+                self.pool.push((job.input, job.output, job.pre));
                 return walked;
             }
             Some((_, None)) => {}
@@ -2008,13 +2190,7 @@ impl WalkCtx {
     {
         while !data.is_empty() {
             let Some((opcode, body, rest)) = split_record(data) else {
-                // The CRC matched (or was absent), so this is the writer's bug;
-                // what was walked so far stands.
-                self.report.malformed_messages += 1;
-                self.problem(format!(
-                    "chunk at byte {at}: record overruns the chunk with {} bytes left",
-                    data.len()
-                ));
+                self.overrun(data.len(), at);
                 return Ok(());
             };
             data = rest;
@@ -2036,16 +2212,82 @@ impl WalkCtx {
         F: FnMut(Item<'_>) -> Result<(), E>,
     {
         debug_assert_eq!(opcode, op::MESSAGE);
-        let Some((head, data)) = body.split_first_chunk::<MESSAGE_HEADER_LEN>() else {
-            self.report.malformed_messages += 1;
-            self.problem(format!(
-                "message of {} bytes in record at byte {at} is shorter than its header",
-                body.len()
-            ));
-            return Ok(());
-        };
-        let channel_id = u16::from_le_bytes([head[0], head[1]]);
-        let log_time = u64::from_le_bytes(head[6..14].try_into().expect("8 bytes"));
+        match message_head(body) {
+            Some((channel_id, log_time, data)) => {
+                self.message(channel_id, log_time, data, None, at, visit)
+            }
+            None => {
+                self.short_message(body.len(), at);
+                Ok(())
+            }
+        }
+    }
+
+    fn short_message(&mut self, len: usize, at: u64) {
+        self.report.malformed_messages += 1;
+        self.problem(format!(
+            "message of {len} bytes in record at byte {at} is shorter than its header"
+        ));
+    }
+
+    fn overrun(&mut self, left: usize, at: u64) {
+        // The CRC matched (or was absent), so this is the writer's bug;
+        // what was walked so far stands.
+        self.report.malformed_messages += 1;
+        self.problem(format!(
+            "chunk at byte {at}: record overruns the chunk with {left} bytes left"
+        ));
+    }
+
+    /// Walks a chunk a worker has already split into [`Pre`] records.
+    fn walk_prewalked<E, F>(
+        &mut self,
+        data: &[u8],
+        pre: &[Pre],
+        at: u64,
+        visit: &mut F,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        for p in pre {
+            let range = || &data[p.start as usize..p.end as usize];
+            match p.kind() {
+                PreKind::Frame => {
+                    let frame = p.frame();
+                    self.message(p.channel_id, p.log_time_ns, range(), Some(frame), at, visit)?;
+                }
+                PreKind::Message => {
+                    self.message(p.channel_id, p.log_time_ns, range(), None, at, visit)?;
+                }
+                PreKind::Schema => self.definition(op::SCHEMA, range(), at),
+                PreKind::Channel => self.definition(op::CHANNEL, range(), at),
+                PreKind::Short => self.short_message(p.end as usize, at),
+                PreKind::Overrun => self.overrun(p.end as usize, at),
+            }
+        }
+        Ok(())
+    }
+
+    /// One message's data on its channel. `decoded` is the CDR frame a
+    /// worker already decoded from `data`, if it could; without it a frame
+    /// channel decodes here (and reports why not). A foreign channel decodes
+    /// again anyway, for the `frame_id` that names its interface.
+    #[inline]
+    fn message<E, F>(
+        &mut self,
+        channel_id: u16,
+        log_time: u64,
+        data: &[u8],
+        decoded: Option<Frame>,
+        at: u64,
+        visit: &mut F,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
         let report = &mut self.report;
         let Some(Some(chan)) = self.channels.get(usize::from(channel_id)) else {
             report.unknown_channel_messages += 1;
@@ -2069,18 +2311,20 @@ impl WalkCtx {
             }
         };
         match &chan.kind {
-            ChanKind::OwnFrame { iface, dir } => match cdr::decode_frame(data) {
-                Ok((mut frame, _)) => {
-                    frame.timestamp_ns = log_time;
-                    report.frames += 1;
-                    visit(Item::Frame {
-                        iface,
-                        dir: *dir,
-                        frame,
-                    })?;
+            ChanKind::OwnFrame { iface, dir } => {
+                match decoded.map_or_else(|| cdr::decode_frame(data).map(|(f, _)| f), Ok) {
+                    Ok(mut frame) => {
+                        frame.timestamp_ns = log_time;
+                        report.frames += 1;
+                        visit(Item::Frame {
+                            iface,
+                            dir: *dir,
+                            frame,
+                        })?;
+                    }
+                    Err(e) => bad(report, &e),
                 }
-                Err(e) => bad(report, &e),
-            },
+            }
             ChanKind::ForeignFrame { fallback_iface } => match cdr::decode_frame(data) {
                 Ok((mut frame, frame_id)) => match std::str::from_utf8(frame_id) {
                     Ok(id) => {

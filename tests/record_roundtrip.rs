@@ -846,3 +846,176 @@ fn python_mcap_reads_our_recording_and_we_read_theirs() {
         let _ = std::fs::remove_file(p);
     }
 }
+
+// ---------------------------------------------------------------------------
+// A chunk with every kind of record, built byte by byte
+// ---------------------------------------------------------------------------
+
+fn put_str(out: &mut Vec<u8>, s: &str) {
+    out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+    out.extend_from_slice(s.as_bytes());
+}
+
+fn put_record(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
+    out.push(opcode);
+    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    out.extend_from_slice(body);
+}
+
+fn message_body(channel: u16, log_time: u64, data: &[u8]) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&channel.to_le_bytes());
+    b.extend_from_slice(&7u32.to_le_bytes());
+    b.extend_from_slice(&log_time.to_le_bytes());
+    b.extend_from_slice(&log_time.to_le_bytes());
+    b.extend_from_slice(data);
+    b
+}
+
+fn channel_body(id: u16, schema: u16, topic: &str, encoding: &str) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&id.to_le_bytes());
+    b.extend_from_slice(&schema.to_le_bytes());
+    put_str(&mut b, topic);
+    put_str(&mut b, encoding);
+    b.extend_from_slice(&0u32.to_le_bytes());
+    b
+}
+
+/// An MCAP file whose one uncompressed chunk (CRC 0: not computed) holds
+/// good and bad messages of every kind the reader tells apart, written
+/// without our writer so that nothing in it is shaped by our reader.
+fn every_kind_of_record() -> Vec<u8> {
+    let frame = |id: u32, t: u64| Frame {
+        timestamp_ns: t,
+        id,
+        is_extended: id > 0x7ff,
+        is_rtr: false,
+        is_error: false,
+        dlc: 8,
+        data: [1, 2, 3, 4, 5, 6, 7, id as u8],
+    };
+    let cdr = |f: &Frame, frame_id: &str| {
+        let mut v = Vec::new();
+        cdr::encode_frame(f, frame_id, &mut v);
+        v
+    };
+    let mut records = Vec::new();
+    let mut schema = Vec::new();
+    schema.extend_from_slice(&1u16.to_le_bytes());
+    put_str(&mut schema, "can_msgs/msg/Frame");
+    put_str(&mut schema, "ros2msg");
+    put_str(&mut schema, cdr::FRAME_SCHEMA_TEXT);
+    put_record(&mut records, 0x03, &schema);
+    put_record(
+        &mut records,
+        0x04,
+        &channel_body(1, 1, "/can/can0/rx", "cdr"),
+    );
+    put_record(
+        &mut records,
+        0x04,
+        &channel_body(2, 1, "/bus/foreign", "cdr"),
+    );
+    put_record(
+        &mut records,
+        0x04,
+        &channel_body(3, 0, "/rig/events", "json"),
+    );
+    put_record(
+        &mut records,
+        0x04,
+        &channel_body(4, 0, "/camera", "protobuf"),
+    );
+    let own = cdr(&frame(0x101, 10), "can0");
+    put_record(&mut records, 0x05, &message_body(1, 10, &own));
+    let mut bad_dlc = cdr(&frame(0x102, 11), "can0");
+    let dlc_at = bad_dlc.len() - 9;
+    bad_dlc[dlc_at] = 9;
+    put_record(&mut records, 0x05, &message_body(1, 11, &bad_dlc));
+    let named = cdr(&frame(0x1abc_def0, 12), "can7");
+    put_record(&mut records, 0x05, &message_body(2, 12, &named));
+    let unnamed = cdr(&frame(0x111, 13), "");
+    put_record(&mut records, 0x05, &message_body(2, 13, &unnamed));
+    put_record(&mut records, 0x05, &message_body(3, 14, br#"{"a":1}"#));
+    // JSON bytes that happen to decode as CDR must still arrive as JSON.
+    put_record(&mut records, 0x05, &message_body(3, 15, &own));
+    put_record(&mut records, 0x05, &message_body(4, 16, b"\x08\x01"));
+    put_record(&mut records, 0x05, &message_body(9, 17, &own));
+    put_record(&mut records, 0x05, &[1, 0, 0, 0, 0]);
+    put_record(&mut records, 0x05, &message_body(1, 18, &own[..20]));
+    // Last: a record that claims more bytes than the chunk has left.
+    records.extend_from_slice(&[0x05, 0xe8, 0x03, 0, 0, 0, 0, 0, 0, 1, 2, 3]);
+
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&10u64.to_le_bytes());
+    chunk.extend_from_slice(&18u64.to_le_bytes());
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    put_str(&mut chunk, "");
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&records);
+
+    let mut file = b"\x89MCAP0\r\n".to_vec();
+    let mut header = Vec::new();
+    put_str(&mut header, "");
+    put_str(&mut header, "hand-built");
+    put_record(&mut file, 0x01, &header);
+    put_record(&mut file, 0x06, &chunk);
+    put_record(&mut file, 0x0f, &0u32.to_le_bytes());
+    put_record(&mut file, 0x02, &[0; 20]);
+    file.extend_from_slice(b"\x89MCAP0\r\n");
+    file
+}
+
+#[test]
+fn every_kind_of_record_reads_the_same_with_1_2_and_3_threads() {
+    let bytes = every_kind_of_record();
+    let (items, report) = read_bytes(&bytes, 1);
+    let frame_items: Vec<(String, u32, u64)> = items
+        .iter()
+        .filter_map(|i| match i {
+            OwnedItem::Frame { iface, frame, .. } => {
+                Some((iface.clone(), frame.id, frame.timestamp_ns))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        frame_items,
+        [
+            ("can0".to_string(), 0x101, 10),
+            ("can7".to_string(), 0x1abc_def0, 12),
+            ("bus/foreign".to_string(), 0x111, 13),
+        ]
+    );
+    let json: Vec<u64> = items
+        .iter()
+        .filter_map(|i| match i {
+            OwnedItem::Json { log_time_ns, .. } => Some(*log_time_ns),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(json, [14, 15]);
+    assert_eq!(
+        (
+            report.frames,
+            report.json_messages,
+            report.other_messages,
+            report.unknown_channel_messages,
+        ),
+        (3, 2, 1, 1)
+    );
+    // Bad DLC, short header, data cut inside the frame, and the overrun.
+    assert_eq!(report.malformed_messages, 4, "{report:?}");
+    let first = report.first_problem.as_deref().unwrap();
+    assert!(
+        first.contains("/can/can0/rx") && first.contains("dlc"),
+        "{first}"
+    );
+    for threads in [2, 3] {
+        let (many, many_report) = read_bytes(&bytes, threads);
+        assert!(many == items, "threads = {threads}: items differ");
+        assert_eq!(many_report, report, "threads = {threads}");
+    }
+}
