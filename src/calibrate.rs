@@ -184,11 +184,9 @@ pub fn from_recording(
         &mut |_| {},
     )?;
     let file = crate::config::file_name(path);
-    let rig = report
-        .config
-        .clone()
-        .map(|c| c.trim_end_matches(".toml").to_string())
-        .unwrap_or_default();
+    // The rig the config names, not the config's file name: the daemon's
+    // config may be called anything.
+    let rig = report.summary.rig.clone().unwrap_or_default();
     let still = 1.0;
     let pick = |output: bool,
                 csv: &Option<(String, Points)>|

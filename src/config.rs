@@ -56,6 +56,9 @@ pub struct RigConfig {
     pub tare: TareConfig,
     pub limits: Limits,
     pub plan: TestPlan,
+    /// The chain-off bearing-calibration plan the sequencer runs on request.
+    #[serde(default)]
+    pub calibration: CalibrationPlan,
     #[serde(default)]
     pub bearings: BearingsSection,
     #[serde(default)]
@@ -379,6 +382,28 @@ fn default_plan_settle() -> f64 {
     4.0
 }
 
+/// The bearing-calibration sweep: with the chain off, the input shaft is
+/// held at each speed until steady and its drag recorded for `hold_s`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationPlan {
+    pub speeds_rpm: Vec<f64>,
+    pub hold_s: f64,
+    /// Sweep back down after going up, to catch hysteresis.
+    pub up_and_down: bool,
+}
+
+impl Default for CalibrationPlan {
+    /// The paper's 50–280 rpm, in 10 steps.
+    fn default() -> Self {
+        CalibrationPlan {
+            speeds_rpm: (0..10).map(|i| 50.0 + f64::from(i) * 230.0 / 9.0).collect(),
+            hold_s: 5.0,
+            up_and_down: true,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingsSection {
@@ -576,6 +601,28 @@ impl RigConfig {
             if v <= 0.0 || v > self.limits.max_speed_rpm {
                 return bad(
                     &format!("plan.speeds_rpm[{i}]"),
+                    format!(
+                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
+                        self.limits.max_speed_rpm
+                    ),
+                );
+            }
+        }
+        let cal = &self.calibration;
+        positive("calibration.hold_s", cal.hold_s)?;
+        if cal.speeds_rpm.len() < 2 {
+            return bad(
+                "calibration.speeds_rpm",
+                format!(
+                    "expected at least 2 speeds to fit a drag law, found {}",
+                    cal.speeds_rpm.len()
+                ),
+            );
+        }
+        for (i, &v) in cal.speeds_rpm.iter().enumerate() {
+            if !(v.is_finite() && v > 0.0 && v <= self.limits.max_speed_rpm) {
+                return bad(
+                    &format!("calibration.speeds_rpm[{i}]"),
                     format!(
                         "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
                         self.limits.max_speed_rpm

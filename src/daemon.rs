@@ -63,6 +63,8 @@ pub struct DaemonOptions {
     pub token_file: Option<PathBuf>,
     /// Start the plan at once instead of waiting for POST /plan/start.
     pub start: bool,
+    /// With `start`: the bearing-calibration plan instead of the test plan.
+    pub calibration: bool,
     /// Confirm operator prompts by itself (unattended runs on the virtual rig).
     pub auto_confirm: bool,
     /// Exit once a plan has ended (tests, one-shot campaigns).
@@ -116,11 +118,14 @@ pub struct VirtualBus {
 }
 
 impl VirtualBus {
-    pub fn new(loaded: &LoadedConfig) -> Result<VirtualBus, crate::sim::SimError> {
+    /// `chain_off`: the in-process rig's chain is off (for the calibration
+    /// plan; there is no operator to take it off mid-run).
+    pub fn new(loaded: &LoadedConfig, chain_off: bool) -> Result<VirtualBus, crate::sim::SimError> {
         let table = crate::dbc::DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
         let rate = loaded.config.can.transducer_rate_hz;
         let mut truth = crate::sim::Truth::realistic(1, rate);
         truth.start_ns = can::now_ns();
+        truth.chain_off = chain_off;
         Ok(VirtualBus {
             rig: crate::sim::VirtualRig::follower(&loaded.config, table, truth)?,
             watchdogs: Default::default(),
@@ -248,6 +253,7 @@ pub struct ApiRequest {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ApiCommand {
     Start,
+    StartCalibration,
     Pause,
     Resume,
     Abort,
@@ -321,8 +327,12 @@ struct Loop {
 }
 
 impl Loop {
-    fn new_recording_name(&self, t_ns: u64) -> String {
-        let base = format!("{}-{}", self.loaded.config.rig.name, utc_stamp(t_ns));
+    fn new_recording_name(&self, t_ns: u64, suffix: &str) -> String {
+        let base = format!(
+            "{}-{}{suffix}",
+            self.loaded.config.rig.name,
+            utc_stamp(t_ns)
+        );
         let mut name = format!("{base}.mcap");
         let mut n = 2;
         while self.data_dir.join(&name).exists() {
@@ -335,12 +345,18 @@ impl Loop {
     fn command(&mut self, cmd: ApiCommand) -> Result<String, String> {
         let now = can::now_ns();
         let c = match cmd {
-            ApiCommand::Start => {
+            ApiCommand::Start | ApiCommand::StartCalibration => {
                 if self.recorder_error.is_some() && self.recording.is_some() {
                     return Err("the recorder failed; see recorder_error".into());
                 }
-                Command::Start {
-                    recording: self.new_recording_name(now),
+                if cmd == ApiCommand::Start {
+                    Command::Start {
+                        recording: self.new_recording_name(now, ""),
+                    }
+                } else {
+                    Command::StartCalibration {
+                        recording: self.new_recording_name(now, "-bearing-sweep"),
+                    }
                 }
             }
             ApiCommand::Pause => Command::Pause,
@@ -722,7 +738,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     };
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
     let virtual_bus = if opts.virtual_rig {
-        Some(VirtualBus::new(&loaded).map_err(DaemonError::Sim)?)
+        Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
     } else {
         None
     };
@@ -787,8 +803,13 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             link_down: false,
         };
         lp.refresh_shared();
+        let first = if opts.calibration {
+            ApiCommand::StartCalibration
+        } else {
+            ApiCommand::Start
+        };
         if opts.start
-            && let Err(e) = lp.command(ApiCommand::Start)
+            && let Err(e) = lp.command(first)
         {
             eprintln!("chainrig: cannot start the plan: {e}");
         }

@@ -30,6 +30,7 @@ pub fn router(state: AppState) -> Router {
         .route("/results", get(results))
         .route("/metrics", get(metrics))
         .route("/plan/start", post(start))
+        .route("/plan/calibration/start", post(start_calibration))
         .route("/plan/pause", post(pause))
         .route("/plan/resume", post(resume))
         .route("/plan/abort", post(abort))
@@ -145,6 +146,9 @@ async fn control(s: AppState, headers: HeaderMap, command: ApiCommand) -> Respon
 
 async fn start(State(s): State<AppState>, h: HeaderMap) -> Response {
     control(s, h, ApiCommand::Start).await
+}
+async fn start_calibration(State(s): State<AppState>, h: HeaderMap) -> Response {
+    control(s, h, ApiCommand::StartCalibration).await
 }
 async fn pause(State(s): State<AppState>, h: HeaderMap) -> Response {
     control(s, h, ApiCommand::Pause).await

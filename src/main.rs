@@ -175,6 +175,10 @@ enum Command {
         /// Start the plan at once instead of waiting for POST /plan/start.
         #[arg(long)]
         start: bool,
+        /// With --start: the chain-off bearing-calibration plan ([calibration])
+        /// instead of the test plan (also POST /plan/calibration/start).
+        #[arg(long, requires = "start")]
+        calibration: bool,
         /// Confirm operator prompts automatically (unattended virtual-rig runs only).
         #[arg(long)]
         auto_confirm: bool,
@@ -209,6 +213,10 @@ enum Command {
         /// Stop after this many seconds.
         #[arg(long)]
         duration_s: Option<f64>,
+        /// The chain is off: the output shaft stands still and the input
+        /// transducer reads the bearings' drag alone (calibration plan).
+        #[arg(long)]
+        chain_off: bool,
     },
     /// Model predictions over a grid (default: the paper's grid).
     Model {
@@ -443,6 +451,7 @@ fn main() -> Result<()> {
             iface,
             token_file,
             start,
+            calibration,
             auto_confirm,
             exit_after_plan,
             virtual_rig,
@@ -453,6 +462,7 @@ fn main() -> Result<()> {
             iface,
             token_file,
             start,
+            calibration,
             auto_confirm,
             exit_after_plan,
             virtual_rig,
@@ -467,16 +477,18 @@ fn main() -> Result<()> {
             fault,
             offset_deg,
             duration_s,
+            chain_off,
         } => {
             let mut loaded = LoadedConfig::load(&config)?;
             if let Some(r) = rate_hz {
                 loaded.config.can.transducer_rate_hz = r;
             }
             let rate = loaded.config.can.transducer_rate_hz;
-            let truth = match noise {
+            let mut truth = match noise {
                 NoiseLevel::Realistic => Truth::realistic(seed, rate),
                 NoiseLevel::None => Truth::noise_free(seed, rate),
             };
+            truth.chain_off = chain_off;
             let faults = fault
                 .iter()
                 .map(|f| chainrig::rigsim::parse_fault(f))

@@ -115,6 +115,9 @@ pub enum Output {
 /// What a whole recording or session produced, for results.json.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct CoreSummary {
+    /// `rig.name` of the config the recording was analysed with.
+    #[serde(default)]
+    pub rig: Option<String>,
     pub segmentation: Option<Segmentation>,
     pub tare: Option<Tare>,
     /// The zero re-checked at the last standstill after motion.
@@ -683,6 +686,7 @@ impl Pipeline {
             plan_flags.push(Flag::NoTare);
         }
         CoreSummary {
+            rig: Some(self.config.rig.name.clone()),
             tare_end,
             zero_drift_nm: drift.map(|(i, o)| ZeroDrift {
                 torque_in_nm: i,

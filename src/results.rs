@@ -43,6 +43,7 @@ impl Default for CampaignReport {
             config: None,
             completeness: Completeness::default(),
             summary: CoreSummary {
+                rig: None,
                 segmentation: None,
                 tare: None,
                 tare_end: None,

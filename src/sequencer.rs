@@ -2,6 +2,13 @@
 //! when the offset must be moved by hand) → ramp to the setpoint → wait for
 //! steady state → acquire the repeats → next → safe stop.
 //!
+//! The bearing-calibration plan runs in the same states: tare → "take the
+//! chain off" prompt → the input shaft held at each speed of
+//! `[calibration]` (up, then down) until steady, then recorded for `hold_s`
+//! with the brake disabled → safe stop. Its recording is what `chainrig
+//! calibrate` fits. Instead of the speed-ratio check it watches that the
+//! output shaft really stands still.
+//!
 //! Sans-IO like the rest of the core: received frames, time ticks and
 //! operator commands go in; command frames to send, what to record, events,
 //! run results and the final report come out. It never reads a clock: the
@@ -25,7 +32,7 @@ use crate::frame::{Direction, Frame};
 use crate::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::results::CampaignReport;
 use crate::session::{Session, SessionError};
-use crate::sim::plan_conditions;
+use crate::sim::{plan_conditions, sweep_conditions};
 use crate::units::ns_to_s;
 
 /// SocketCAN error-frame classes (linux/can/error.h) the sequencer acts on.
@@ -62,6 +69,10 @@ pub enum CommandError {
 pub enum Command {
     /// Start the plan; `recording` is the file name the caller records it to.
     Start {
+        recording: String,
+    },
+    /// Start the chain-off bearing-calibration plan (`[calibration]`).
+    StartCalibration {
         recording: String,
     },
     Pause,
@@ -156,6 +167,8 @@ pub struct Setpoints {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct SequencerStatus {
     pub state: &'static str,
+    /// "test" or "calibration": the plan running, or the last one.
+    pub plan: &'static str,
     pub recording: Option<String>,
     pub condition: Option<Condition>,
     pub condition_index: Option<usize>,
@@ -213,6 +226,9 @@ struct CommandSignals {
 
 const MAX_FAULTS_SHOWN: usize = 16;
 
+/// The calibration plan's prompt (the virtual rig's sweep says the same).
+pub const CHAIN_OFF_PROMPT: &str = "Take the chain off and confirm: bearing calibration sweep";
+
 pub struct Sequencer {
     loaded: LoadedConfig,
     cfg: Arc<RigConfig>,
@@ -221,6 +237,10 @@ pub struct Sequencer {
     ids: [u32; 4],
     monitor: Decoder,
     conditions: Vec<Condition>,
+    /// The plan running (or last run) is the bearing calibration.
+    calibration: bool,
+    repeats: u32,
+    run_length_s: f64,
     session: Option<Session>,
     recording: Option<String>,
     state: State,
@@ -283,6 +303,9 @@ impl Sequencer {
         Ok(Sequencer {
             cfg: Arc::new(loaded.config.clone()),
             conditions: plan_conditions(&loaded.config),
+            calibration: false,
+            repeats: loaded.config.plan.repeats,
+            run_length_s: loaded.config.plan.run_length_s,
             loaded: loaded.clone(),
             table,
             sig,
@@ -370,14 +393,19 @@ impl Sequencer {
         };
         SequencerStatus {
             state: self.state.name(),
+            plan: if self.calibration {
+                "calibration"
+            } else {
+                "test"
+            },
             recording: self.recording.clone(),
             condition: cond.map(|c| self.conditions[c]),
             condition_index: cond,
             conditions: self.conditions.len(),
             repeat,
-            repeats: self.loaded.config.plan.repeats,
+            repeats: self.repeats,
             runs_done: self.runs_done,
-            runs_total: self.conditions.len() * self.loaded.config.plan.repeats as usize,
+            runs_total: self.conditions.len() * self.repeats as usize,
             prompt: match self.state {
                 State::Prompt { cond } => Some(self.prompt_message(cond)),
                 _ => None,
@@ -396,6 +424,9 @@ impl Sequencer {
     }
 
     fn prompt_message(&self, cond: usize) -> String {
+        if self.calibration {
+            return CHAIN_OFF_PROMPT.to_string();
+        }
         format!(
             "Set the lateral offset to {}° and confirm",
             self.conditions[cond].offset_deg.unwrap_or(0.0)
@@ -441,7 +472,13 @@ impl Sequencer {
                 if self.active() {
                     return Err(CommandError::Busy(self.state.name()));
                 }
-                self.start(now_ns, recording);
+                self.start(now_ns, recording, false);
+            }
+            Command::StartCalibration { recording } => {
+                if self.active() {
+                    return Err(CommandError::Busy(self.state.name()));
+                }
+                self.start(now_ns, recording, true);
             }
             Command::Abort => {
                 if !self.active() {
@@ -486,7 +523,19 @@ impl Sequencer {
         Ok(())
     }
 
-    fn start(&mut self, now_ns: u64, recording: String) {
+    fn start(&mut self, now_ns: u64, recording: String, calibration: bool) {
+        let cfg = &self.loaded.config;
+        self.calibration = calibration;
+        if calibration {
+            let c = &cfg.calibration;
+            self.conditions = sweep_conditions(&c.speeds_rpm, c.up_and_down);
+            self.repeats = 1;
+            self.run_length_s = c.hold_s;
+        } else {
+            self.conditions = plan_conditions(cfg);
+            self.repeats = cfg.plan.repeats;
+            self.run_length_s = cfg.plan.run_length_s;
+        }
         let session = Session::new(&self.loaded, SegmentMode::Auto, true)
             .expect("the session was built once already from this config");
         self.session = Some(session);
@@ -503,12 +552,11 @@ impl Sequencer {
         self.last_sample_ns = None;
         self.tare_sum = (0.0, 0.0, 0);
         self.zero = (0.0, 0.0);
-        let p = &self.loaded.config.plan;
         let e = RigEvent::PlanStart {
             rig: self.loaded.config.rig.name.clone(),
             conditions: self.conditions.len() as u32,
-            repeats: p.repeats,
-            run_length_s: p.run_length_s,
+            repeats: self.repeats,
+            run_length_s: self.run_length_s,
         };
         self.event(now_ns, e);
         self.target = (0.0, 0.0);
@@ -745,7 +793,25 @@ impl Sequencer {
             );
         }
         let sf = &cfg.safety;
-        if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
+        if self.calibration {
+            // With the chain off the output shaft must stand still; if it
+            // turns, the chain is on and the sweep would measure it too.
+            if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
+                && let Some((w, _)) =
+                    self.ratio_block
+                        .add(t, s.speed_out_rpm, 0.0, (sf.ratio_block_ms * 1e6) as u64)
+                && w.abs() > cfg.steady.standstill_rpm
+            {
+                self.abort(
+                    t,
+                    AbortCause::SpeedRatio,
+                    format!(
+                        "the output shaft turns at {w:.1} rpm during the chain-off calibration (steady.standstill_rpm = {}): is the chain still on?",
+                        cfg.steady.standstill_rpm
+                    ),
+                );
+            }
+        } else if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
             && let Some((r, _)) = self.ratio_block.add(
                 t,
                 s.speed_out_rpm / s.speed_in_rpm,
@@ -883,10 +949,12 @@ impl Sequencer {
                 }
                 let condition = self.conditions[cond];
                 self.event(t, RigEvent::RunEnd { condition, repeat });
-                if repeat + 1 < cfg.plan.repeats {
+                if repeat + 1 < self.repeats {
                     self.start_run(t, cond, repeat + 1);
                 } else if cond + 1 < self.conditions.len() {
-                    if self.conditions[cond + 1].offset_deg != condition.offset_deg {
+                    if !self.calibration
+                        && self.conditions[cond + 1].offset_deg != condition.offset_deg
+                    {
                         self.enter_prompt(t, cond + 1);
                     } else {
                         self.enter_settle(t, cond + 1, 0);
@@ -915,7 +983,7 @@ impl Sequencer {
     fn start_run(&mut self, t: u64, cond: usize, repeat: u32) {
         let condition = self.conditions[cond];
         self.event(t, RigEvent::RunStart { condition, repeat });
-        let len_ns = (self.loaded.config.plan.run_length_s * 1e9).round() as u64;
+        let len_ns = (self.run_length_s * 1e9).round() as u64;
         self.state = State::Run {
             cond,
             repeat,
@@ -1032,7 +1100,8 @@ impl Sequencer {
             State::Prompt { .. } | State::Paused { .. } | State::Recover { .. } => {
                 (c.speed_rpm > 0.0, c.torque_nm > 0.0)
             }
-            State::Settle { .. } | State::Run { .. } => (true, true),
+            // The chain-off sweep measures the bearings alone: no brake.
+            State::Settle { .. } | State::Run { .. } => (true, !self.calibration),
             State::Stopping { cause, .. } => (true, cause.is_none() && c.torque_nm > 0.0),
         };
         c.drive_enable = drive;

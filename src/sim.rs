@@ -364,6 +364,23 @@ pub fn plan_conditions(config: &RigConfig) -> Vec<Condition> {
     out
 }
 
+/// The bearing-calibration sweep as conditions at zero torque: each speed
+/// once, then (with `up_and_down`) back down, the top speed held only once.
+pub fn sweep_conditions(speeds_rpm: &[f64], up_and_down: bool) -> Vec<Condition> {
+    let down = speeds_rpm.iter().rev().skip(1).filter(|_| up_and_down);
+    speeds_rpm
+        .iter()
+        .chain(down)
+        .enumerate()
+        .map(|(i, &speed_rpm)| Condition {
+            index: i as u32,
+            speed_rpm,
+            torque_nm: 0.0,
+            offset_deg: None,
+        })
+        .collect()
+}
+
 impl VirtualRig {
     pub fn new(
         config: &RigConfig,
@@ -474,7 +491,7 @@ impl VirtualRig {
     }
 
     /// The bearing-calibration sweep with the chain off: the input shaft
-    /// held at each speed of `speeds_rpm`, up then down, for `hold_s` after
+    /// held at each speed of `speeds_rpm`, up then down ([`sweep_conditions`]), for `hold_s` after
     /// settling, each hold recorded as a run at zero torque.
     pub fn calibration_sweep(
         config: &RigConfig,
@@ -485,17 +502,7 @@ impl VirtualRig {
     ) -> Result<VirtualRig, SimError> {
         truth.chain_off = true;
         let mut rig = VirtualRig::new(config, table, truth)?;
-        rig.conditions = speeds_rpm
-            .iter()
-            .chain(speeds_rpm.iter().rev())
-            .enumerate()
-            .map(|(i, &speed_rpm)| Condition {
-                index: i as u32,
-                speed_rpm,
-                torque_nm: 0.0,
-                offset_deg: None,
-            })
-            .collect();
+        rig.conditions = sweep_conditions(speeds_rpm, true);
         rig.repeats = 1;
         rig.run_len_ns = (hold_s * 1e9).round() as u64;
         Ok(rig)

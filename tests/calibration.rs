@@ -60,7 +60,7 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.date, "2026-01-01");
     assert_eq!(cal.source_sha256.len(), 64);
-    assert_eq!(cal.input.points.len(), 20, "10 speeds up and down");
+    assert_eq!(cal.input.points.len(), 19, "10 speeds up, 9 down");
     assert_eq!(
         (
             cal.input.speed_min_rpm.round(),
@@ -117,5 +117,5 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
     }
     // The chain-off holds are runs of the sweep; points_from_runs used them all.
     let rep = chainrig::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
-    assert_eq!(points_from_runs(&rep.runs, false).0.len(), 20);
+    assert_eq!(points_from_runs(&rep.runs, false).0.len(), 19);
 }

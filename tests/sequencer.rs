@@ -594,3 +594,133 @@ fn a_zero_beyond_its_limit_refuses_to_start() {
     // The drive was never commanded to move.
     assert!(b.drive_commands().iter().all(|c| c.1 == 0.0));
 }
+
+/// The short plan with a chain-off sweep over four speeds, 3 s holds.
+fn sweep_config() -> LoadedConfig {
+    let mut l = short_plan();
+    l.config.calibration.speeds_rpm = vec![50.0, 126.7, 203.3, 280.0];
+    l.config.calibration.hold_s = 3.0;
+    l.text = toml::to_string(&l.config).unwrap();
+    l
+}
+
+#[test]
+fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_law() {
+    let loaded = sweep_config();
+    let mut truth = Truth::realistic(61, RATE_HZ);
+    truth.chain_off = true;
+    let mut b = Bench::with_truth(&loaded, truth.clone());
+    b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
+    b.command(Command::StartCalibration {
+        recording: "sweep.mcap".into(),
+    })
+    .unwrap();
+    assert_eq!(b.seq.status().plan, "calibration");
+    assert_eq!(b.seq.status().runs_total, 7, "4 speeds up, 3 down");
+    b.run_until(300.0, |b| b.finished);
+    let events = b.events();
+    assert!(
+        events.iter().any(|(_, e)| matches!(e,
+            RigEvent::Prompt { message } if message == chainrig::sequencer::CHAIN_OFF_PROMPT)),
+        "{events:?}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|(_, e)| matches!(e, RigEvent::PlanEnd { completed: true })),
+        "{events:?}"
+    );
+    let held: Vec<f64> = events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            RigEvent::RunStart { condition, .. } => {
+                assert_eq!(condition.torque_nm, 0.0);
+                Some(condition.speed_rpm)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(held, [50.0, 126.7, 203.3, 280.0, 203.3, 126.7, 50.0]);
+    // The bearings alone: the brake is never enabled.
+    assert!(b.brake_commands().iter().all(|&(_, t, on)| !on && t == 0.0));
+    // Each hold is steady at its speed before it is recorded.
+    let runs = b.runs();
+    assert_eq!(runs.len(), 7);
+    for (r, want) in runs.iter().zip(&held) {
+        assert!(
+            (r.speed_in_rpm - want).abs() < 0.5,
+            "{} rpm held for {want}",
+            r.speed_in_rpm
+        );
+        assert!(r.speed_out_rpm.abs() < 0.1, "output shaft turned");
+    }
+
+    let dir = scratch("sequencer-calibration");
+    let path = dir.join("sweep.mcap");
+    record_to_file(&loaded, &b.recorded, &path);
+    let out_pts: Vec<(f64, f64, f64)> = [50.0, 165.0, 280.0]
+        .iter()
+        .map(|&s| {
+            (
+                s,
+                truth
+                    .bearing_out
+                    .torque_nm(chainrig::units::rpm_to_rad_s(s)),
+                1.0,
+            )
+        })
+        .collect();
+    let cal = chainrig::calibrate::from_recording(
+        &path,
+        &chainrig::calibrate::CalibrateOptions {
+            form: chainrig::bearing::FitForm::Polynomial,
+            order: 1,
+            input_csv: None,
+            output_csv: Some(("bench.csv".into(), out_pts)),
+        },
+    )
+    .unwrap();
+    assert_eq!(cal.rig, "reference-rig");
+    assert_eq!(cal.input.points.len(), 7);
+    let f = &cal.input;
+    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
+        .into_iter()
+        .enumerate()
+    {
+        let se = f.covariance[i][i].sqrt();
+        let z = (f.coefficients[i] - want) / se;
+        eprintln!(
+            "daemon sweep, input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
+            f.coefficients[i]
+        );
+        assert!(
+            z.abs() < 3.0,
+            "c{i} is {z:.2} standard errors from the truth"
+        );
+    }
+}
+
+#[test]
+fn a_calibration_with_the_chain_still_on_stops_the_rig() {
+    let loaded = sweep_config();
+    let mut b = Bench::new(&loaded, 62);
+    b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
+    b.command(Command::StartCalibration {
+        recording: "sweep.mcap".into(),
+    })
+    .unwrap();
+    b.run_until(60.0, |b| b.finished);
+    let abort = b
+        .events()
+        .into_iter()
+        .find_map(|(_, e)| match e {
+            RigEvent::Abort { cause, message } => Some((cause, message)),
+            _ => None,
+        })
+        .expect("the plan aborts");
+    assert_eq!(abort.0, AbortCause::SpeedRatio);
+    assert!(abort.1.contains("is the chain still on?"), "{}", abort.1);
+    // Caught while ramping to the first speed, before anything was held.
+    assert!(b.runs().is_empty(), "{:?}", b.runs());
+    assert!(!b.drive_commands().last().unwrap().2);
+}
