@@ -521,3 +521,100 @@ fn an_unknown_interface_is_refused_naming_it() {
         "{l}"
     );
 }
+
+#[test]
+fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("calibration", |c| {
+        c.calibration.speeds_rpm = vec![50.0, 126.7, 203.3, 280.0];
+        c.calibration.hold_s = 2.0;
+    });
+    let mut sim = rig_sim_with(&r, &bus.name, &["--chain-off"]);
+    let port = free_port();
+    let mut d = daemon(
+        &r,
+        &bus.name,
+        port,
+        &["--auto-confirm", "--exit-after-plan"],
+    );
+    wait_http(&r, port);
+    wait_status(&r, port, "live values", |s| !s["live"].is_null());
+    assert_eq!(
+        http(port, "POST", "/plan/calibration/start", None).0,
+        401,
+        "control needs the token"
+    );
+    let (code, body) = http(port, "POST", "/plan/calibration/start", Some(TOKEN));
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the calibration plan", |s| {
+        s["plan"]["plan"] == "calibration"
+    });
+    assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 409);
+    assert!(wait_exit(&r, &mut d, "daemon").success());
+    sim.kill().unwrap();
+    let _ = sim.wait();
+
+    let path = recording(&r);
+    let name = path.file_name().unwrap().to_str().unwrap().to_string();
+    assert!(name.contains("bearing-sweep"), "{name}");
+    let events = events_of(&path);
+    assert!(events.iter().any(|e| matches!(&e.event,
+        RigEvent::Prompt { message } if message == chainrig::sequencer::CHAIN_OFF_PROMPT)));
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e.event, RigEvent::PlanEnd { completed: true })),
+        "{}",
+        log(&r, "daemon.log")
+    );
+    // The output shaft cannot be spun with the chain off: its points come
+    // from a bench measurement, here rig-sim's own drag law.
+    let truth = chainrig::sim::Truth::realistic(1, RATE_HZ);
+    let mut csv = String::from("speed_rpm,drag_nm\n");
+    for s in [50.0, 126.7, 203.3, 280.0] {
+        let w = chainrig::units::rpm_to_rad_s(s);
+        csv += &format!("{s},{}\n", truth.bearing_out.torque_nm(w));
+    }
+    std::fs::write(r.dir.join("bench.csv"), csv).unwrap();
+    let out = r.dir.join("cal.toml");
+    let run = std::process::Command::new(EXE)
+        .args(["calibrate", path.to_str().unwrap(), "--output-csv"])
+        .arg(r.dir.join("bench.csv"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cal = chainrig::bearing::BearingCalibration::from_toml_str(
+        &std::fs::read_to_string(&out).unwrap(),
+        "cal.toml",
+    )
+    .unwrap();
+    assert_eq!(cal.rig, "reference-rig");
+    assert_eq!(cal.input.points.len(), 7, "4 speeds up, 3 down");
+    assert!(cal.source.contains(&name), "{}", cal.source);
+    let f = &cal.input;
+    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
+        .into_iter()
+        .enumerate()
+    {
+        let se = f.covariance[i][i].sqrt();
+        let z = (f.coefficients[i] - want) / se;
+        eprintln!(
+            "daemon on vcan, input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
+            f.coefficients[i]
+        );
+        // The standard errors are scaled by the residuals of 7 points (5
+        // degrees of freedom), and the guest's timing is not reproducible:
+        // |t| > 5 has a chance of 0.4 %.
+        assert!(
+            z.abs() < 5.0,
+            "c{i} is {z:.2} standard errors from the truth"
+        );
+    }
+}

@@ -198,6 +198,15 @@ pub fn spawn(dir: &Path, log: &str, args: &[&str]) -> Proc {
 }
 
 pub fn rig_sim(r: &Rig, iface: &str, faults: &[&str]) -> Proc {
+    let mut extra = Vec::new();
+    for f in faults {
+        extra.push("--fault");
+        extra.push(f);
+    }
+    rig_sim_with(r, iface, &extra)
+}
+
+pub fn rig_sim_with(r: &Rig, iface: &str, extra: &[&str]) -> Proc {
     let mut args = vec![
         "rig-sim",
         "--iface",
@@ -205,10 +214,7 @@ pub fn rig_sim(r: &Rig, iface: &str, faults: &[&str]) -> Proc {
         "--config",
         r.config.to_str().unwrap(),
     ];
-    for f in faults {
-        args.push("--fault");
-        args.push(f);
-    }
+    args.extend_from_slice(extra);
     spawn(&r.dir, "rig-sim.log", &args)
 }
 
