@@ -857,9 +857,104 @@ fn bearing_plots(campaigns: &[Campaign]) -> Result<Vec<Plot>, ReportError> {
             let id = format!("bearing-{}-{side}", gi + 1);
             let tested = test_speeds(users, output);
             plots.push(bearing_plot(&id, name, side, fit, tested, users)?);
+            if !fit.points.is_empty() {
+                plots.push(residual_plot(&format!("{id}-residuals"), name, side, fit)?);
+            }
         }
     }
     Ok(plots)
+}
+
+/// Measured minus fitted drag at each calibration point: a trend in it
+/// says the drag law's form is wrong where a scatter says it is noise.
+fn residual_plot(id: &str, name: &str, side: &str, fit: &BearingFit) -> Result<Plot, ReportError> {
+    let res: Vec<(f64, f64)> = fit
+        .points
+        .iter()
+        .map(|p| (p[0], p[1] - fit.torque_nm(rpm_to_rad_s(p[0]))))
+        .collect();
+    let (lo, hi) = (
+        fit.speed_min_rpm,
+        fit.speed_max_rpm.max(fit.speed_min_rpm + 1.0),
+    );
+    let sd = fit.residual_sd_nm;
+    let mut chart = Chart::new(
+        id.into(),
+        format!("Calibration residuals, {side} shaft ({name})"),
+        &format!("{side} shaft speed [rpm]"),
+        "measured − fitted drag [N·m]",
+        5,
+    );
+    chart.lines.push(Line {
+        pts: vec![(lo, 0.0), (hi, 0.0)],
+        color: PALETTE[0],
+        dash: Dash::Solid,
+        width: 1,
+    });
+    if sd.is_finite() && sd > 0.0 {
+        for sign in [-2.0, 2.0] {
+            chart.lines.push(Line {
+                pts: vec![(lo, sign * sd), (hi, sign * sd)],
+                color: GREY,
+                dash: Dash::Dotted,
+                width: 1,
+            });
+        }
+        chart
+            .legend
+            .push((Sample::Line(GREY, Dash::Dotted), "± 2 residual SD".into()));
+    }
+    chart.points.push(Points {
+        pts: res
+            .iter()
+            .map(|&(x, y)| (x, y, f64::NAN, f64::NAN))
+            .collect(),
+        color: PALETTE[6],
+        marker: Marker::Circle,
+    });
+    chart.legend.push((
+        Sample::Marker(PALETTE[6], Marker::Circle),
+        "residual per point".into(),
+    ));
+    let worst = res.iter().map(|r| r.1.abs()).fold(0.0, f64::max);
+    // Runs of one sign along the speed axis: few runs over many points is
+    // curvature the law does not have, not noise.
+    let mut sorted = res.clone();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let runs = 1 + sorted
+        .windows(2)
+        .filter(|w| (w[0].1 >= 0.0) != (w[1].1 >= 0.0))
+        .count();
+    let caption = format!(
+        "Residuals of the {side}-shaft fit ({}, {} points): residual SD {} N·m, largest \
+         |residual| {} N·m, R² {}; {} run(s) of one sign along the speed axis{}.",
+        match fit.form {
+            crate::bearing::FitForm::Polynomial => {
+                format!(
+                    "polynomial of order {}",
+                    fit.coefficients.len().saturating_sub(1)
+                )
+            }
+            crate::bearing::FitForm::CoulombViscous => "Coulomb + viscous".to_string(),
+        },
+        res.len(),
+        fmt_sig(sd),
+        fmt_sig(worst),
+        fmt_sig(fit.r_squared),
+        runs,
+        if res.len() >= 8 && runs <= 2 {
+            ": a trend, so the drag law's form or order is too simple for these bearings"
+        } else {
+            ""
+        }
+    );
+    Ok(Plot {
+        id: id.into(),
+        title: chart.title.clone(),
+        caption,
+        svg: render(&chart)?,
+        section: "bearings",
+    })
 }
 
 fn bearing_plot(
@@ -1398,6 +1493,83 @@ fn range_text(r: &ErrorRange) -> String {
     )
 }
 
+/// The torque zeros each campaign was measured against, and how far they
+/// moved by its end.
+fn tare_table(campaigns: &[Campaign]) -> Table {
+    let zero = |z: f64, u: f64| {
+        if u.is_finite() {
+            format!("{} ± {}", fmt_sig(z), fmt_sig(u))
+        } else {
+            fmt_sig(z)
+        }
+    };
+    let mut rows = Vec::new();
+    let mut classes = Vec::new();
+    for c in campaigns {
+        let s = &c.input.results.summary;
+        let (zi, zo, dur) = match &s.tare {
+            Some(t) => (
+                zero(t.torque_in_zero_nm, t.u_torque_in_zero_nm),
+                zero(t.torque_out_zero_nm, t.u_torque_out_zero_nm),
+                format!("{} s ({} samples)", fmt_num(t.duration_s), t.samples),
+            ),
+            None => ("–".into(), "–".into(), "no tare".into()),
+        };
+        let (ei, eo) = s.tare_end.as_ref().map_or(("–".into(), "–".into()), |t| {
+            (fmt_sig(t.torque_in_zero_nm), fmt_sig(t.torque_out_zero_nm))
+        });
+        let (di, do_) = s
+            .zero_drift_nm
+            .as_ref()
+            .map_or(("–".into(), "–".into()), |d| {
+                (fmt_sig(d.torque_in_nm), fmt_sig(d.torque_out_nm))
+            });
+        let mut verdict: Vec<&str> = s
+            .plan_flags
+            .iter()
+            .filter(|f| matches!(f, Flag::ZeroDrift | Flag::NoTare))
+            .map(|f| f.as_str())
+            .collect();
+        if s.tare.as_ref().is_some_and(|t| t.out_of_limit) {
+            verdict.push("zero beyond its limit");
+        }
+        classes.push(if verdict.is_empty() { "" } else { "flagged" });
+        rows.push(vec![
+            c.input.label.clone(),
+            zi,
+            zo,
+            dur,
+            ei,
+            eo,
+            di,
+            do_,
+            if verdict.is_empty() {
+                "ok".into()
+            } else {
+                verdict.join(", ")
+            },
+        ]);
+    }
+    Table {
+        id: "tare",
+        head: [
+            "campaign",
+            "input zero [N·m]",
+            "output zero [N·m]",
+            "tare",
+            "input zero at end [N·m]",
+            "output zero at end [N·m]",
+            "input drift [N·m]",
+            "output drift [N·m]",
+            "flags",
+        ]
+        .map(String::from)
+        .to_vec(),
+        classes,
+        rows,
+    }
+}
+
 fn campaigns_table(campaigns: &[Campaign]) -> Table {
     let mut rows = Vec::new();
     for c in campaigns {
@@ -1788,7 +1960,7 @@ table{border-collapse:collapse;margin:1em 0;font-size:.85em}\
 th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right;white-space:nowrap}\
 th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}\
 tr.significant td:nth-last-child(-n+2){color:#a33;font-weight:bold}\
-tr.consistent td{color:#1a5d1a}tr.total td{font-weight:bold;background:#fafafa}\
+tr.consistent td{color:#1a5d1a}tr.flagged td:last-child{color:#a33;font-weight:bold}tr.total td{font-weight:bold;background:#fafafa}\
 figure{margin:1.5em 0}figcaption{font-size:.9em;color:#444;max-width:800px}\
 svg{max-width:100%;height:auto;border:1px solid #eee}\
 .paper{background:#f7f7ff;border-left:4px solid #0072b2;padding:.5em 1em}\
@@ -1814,6 +1986,10 @@ fn html_table(t: &Table) -> String {
     s.push_str("</tbody></table></div>\n");
     s
 }
+
+const TARE_INTRO: &str = "The torque zeros averaged at standstill before the plan (± their \
+     standard uncertainty) and subtracted from every reading, the zeros re-checked at the last \
+     standstill, and the drift between the two; a drift beyond tare.max_drift_nm flags the plan.";
 
 fn html(campaigns: &[Campaign], plots: &[Plot], notes: &Notes) -> String {
     let mut s = String::new();
@@ -1870,6 +2046,14 @@ fn html(campaigns: &[Campaign], plots: &[Plot], notes: &Notes) -> String {
                 p.svg,
                 esc(&p.caption)
             );
+        }
+        if section == "bearings" {
+            let _ = writeln!(
+                s,
+                "<h3 id=\"tare\">Tare and zero drift</h3>\n<p>{}</p>",
+                esc(TARE_INTRO)
+            );
+            s.push_str(&html_table(&tare_table(campaigns)));
         }
     }
 
@@ -1949,6 +2133,10 @@ fn markdown(campaigns: &[Campaign], plots: &[Plot], notes: &Notes) -> String {
     for p in plots {
         let _ = writeln!(s, "- `{}`: {}", p.id, p.title);
     }
+    s.push_str("\n## Tare and zero drift\n\n");
+    s.push_str(TARE_INTRO);
+    s.push_str("\n\n");
+    s.push_str(&md_table(&tare_table(campaigns)));
     s.push_str("\n## Comparison per condition\n\n");
     s.push_str(&md_table(&comparison_table(campaigns)));
     s.push_str("\n## Uncertainty budget per condition (percentage points)\n\n");

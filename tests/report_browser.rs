@@ -374,7 +374,9 @@ fn report_html_renders_in_chromium_without_errors_or_network() {
             "eta-torque-60",
             "delta-torque-60",
             "bearing-1-input",
+            "bearing-1-input-residuals",
             "bearing-1-output",
+            "bearing-1-output-residuals",
         ]
     );
     for (id, title, w, h, _, _) in &svgs {
@@ -410,8 +412,8 @@ fn report_html_renders_in_chromium_without_errors_or_network() {
     let tables = b.eval(&session, "document.querySelectorAll('table').length");
     assert_eq!(
         tables,
-        json!(5),
-        "campaigns, error ranges, comparison, budget, fit"
+        json!(6),
+        "campaigns, error ranges, tare, comparison, budget, fit"
     );
 
     // Screenshots: the whole page, and one plot for the README.

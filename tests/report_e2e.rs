@@ -161,7 +161,9 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
         "eta-torque-80",
         "delta-torque-80",
         "bearing-1-input",
+        "bearing-1-input-residuals",
         "bearing-1-output",
+        "bearing-1-output-residuals",
     ];
     assert_eq!(html.matches("<svg ").count(), ids.len());
     for id in ids {
@@ -254,6 +256,45 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
     );
     assert!(fig.contains(">\nextrapolated\n</text>"));
 
+    // The residuals of the calibration in force, recomputed from its points.
+    let fit = &loaded.bearings.as_ref().unwrap().calibration.input;
+    let worst = fit
+        .points
+        .iter()
+        .map(|p| (p[1] - fit.torque_nm(chainrig::units::rpm_to_rad_s(p[0]))).abs())
+        .fold(0.0, f64::max);
+    let caption = html
+        .split("<figure id=\"fig-bearing-1-input-residuals\">")
+        .nth(1)
+        .unwrap()
+        .split("<figcaption>")
+        .nth(1)
+        .unwrap();
+    let want = format!(
+        "{} points): residual SD {} N·m, largest |residual| {} N·m",
+        fit.points.len(),
+        chainrig::report::fmt_sig(fit.residual_sd_nm),
+        chainrig::report::fmt_sig(worst)
+    );
+    assert!(caption.contains(&want), "{want} in {}", &caption[..240]);
+    // Tare: the zero found is the rig's true zero offset, within 4 u; the
+    // drift over the short campaign stays below its limit.
+    let row = md
+        .lines()
+        .skip_while(|l| !l.starts_with("## Tare and zero drift"))
+        .find(|l| l.starts_with("| ") && !l.contains("input zero"))
+        .expect("a tare row");
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    let (z, u) = cells[2].split_once(" ± ").unwrap();
+    let (z, u): (f64, f64) = (z.parse().unwrap(), u.parse().unwrap());
+    let true_zero = Truth::realistic(11, RATE_HZ).noise.zero_in_nm;
+    assert!(
+        (z - true_zero).abs() < 4.0 * u,
+        "input zero {z} ± {u}, truth {true_zero}"
+    );
+    assert_eq!(cells.last(), Some(&""));
+    assert_eq!(cells[cells.len() - 2], "ok", "{row}");
+
     // Deterministic: the same input gives the same bytes.
     let again = dir.join("again");
     chainrig_ok(&["report", s(&rec), "--out", s(&again)]);
@@ -325,8 +366,9 @@ fn two_chains_side_by_side_and_a_results_json_input() {
     }
     assert!(html.contains("<td>chain-A</td><td>a.mcap</td>"));
     assert!(html.contains("<td>chain-B</td><td>b.mcap</td>"));
-    // One calibration, used by both: one pair of bearing plots.
-    assert_eq!(html.matches("<svg id=\"bearing-").count(), 2);
+    // One calibration, used by both: one pair of bearing plots (and their residuals).
+    assert_eq!(html.matches("<svg id=\"bearing-").count(), 4);
+    assert_eq!(html.matches("<svg id=\"bearing-2").count(), 0);
     assert!(html.contains("(used by chain-A, chain-B)"));
 
     // results.json from `replay --out` gives the same comparison as the recording.
@@ -590,11 +632,13 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
         "eta-torque-60",
         "delta-torque-60",
         "bearing-1-input",
+        "bearing-1-input-residuals",
         "bearing-1-output",
+        "bearing-1-output-residuals",
     ] {
         assert!(html.contains(&format!("<svg id=\"{id}\"")), "{id}");
     }
-    assert_eq!(html.matches("<svg ").count(), 6);
+    assert_eq!(html.matches("<svg ").count(), 8);
     assert!(md.contains("## Fitted parameters"));
     assert!(md.contains("speed-sweep: over the speed sweeps the error range"));
     assert!(md.contains("torque-sweep: over the torque sweeps the error range"));
