@@ -14,7 +14,7 @@
 //! allocation is one decompressed chunk (refused above
 //! `max_chunk_uncompressed_bytes`), and with `threads >= 2` at most
 //! `threads * chunks_in_flight_per_thread` chunks are in flight, their buffers
-//! (and their 32-byte record lists, at most about the chunk's size again)
+//! (and their 32-byte record lists, at most twice the chunk's size)
 //! recycled from chunk to chunk.
 
 use std::{
@@ -1357,7 +1357,7 @@ fn message_head(body: &[u8]) -> Option<(u16, u64, &[u8])> {
 /// more than the walk it saved). For a frame it holds what the core needs; a
 /// `frame_id`, needed only on foreign channels, is decoded again there.
 #[derive(Clone, Copy, Debug)]
-#[repr(C)]
+#[repr(C, align(32))]
 struct Pre {
     log_time_ns: u64,
     /// The CAN payload, when the message decoded as a frame.
@@ -1432,18 +1432,37 @@ impl Pre {
 /// Splits a decompressed chunk into [`Pre`] records, decoding CDR frames:
 /// the part of walking a chunk that does not need the channel table, so it
 /// runs on the worker that decompressed the chunk.
-/// Returns false, with nothing done, for a chunk too large for `u32` ranges
-/// (possible only with a raised `max_chunk_uncompressed_bytes`): the calling
-/// thread walks that one itself.
+/// Returns false, with nothing kept, for a chunk too large for `u32` ranges
+/// (possible only with a raised `max_chunk_uncompressed_bytes`) or with more
+/// than one record per 16 bytes: the calling thread walks that one itself.
 fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
+    let done = prewalk_streamed(chunk, pre);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE2 is part of x86_64. The fence orders the streamed stores
+    // before the chunk (or its buffers, on every path) is handed on.
+    unsafe {
+        std::arch::x86_64::_mm_sfence();
+    }
+    done
+}
+
+fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
     pre.clear();
     if u32::try_from(chunk.len()).is_err() {
         return false;
     }
     let base = chunk.as_ptr() as usize;
     let offset = |s: &[u8]| (s.as_ptr() as usize - base) as u32;
+    // Real messages are 70 bytes and more; a chunk packed with tiny records
+    // (damaged, or made to hurt) is walked by the calling thread instead, so
+    // the record list never outgrows twice the chunk.
+    let max_records = chunk.len() / 16 + 1;
     let mut data = chunk;
     while !data.is_empty() {
+        if pre.len() >= max_records {
+            pre.clear();
+            return false;
+        }
         let Some((opcode, body, rest)) = split_record(data) else {
             pre.push(Pre {
                 end: data.len() as u32,
@@ -1454,39 +1473,42 @@ fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
         };
         data = rest;
         match opcode {
-            op::MESSAGE => pre.push(match message_head(body) {
-                Some((channel_id, log_time_ns, msg)) => {
-                    let start = offset(msg);
-                    let end = start + msg.len() as u32;
-                    match cdr::decode_frame(msg) {
-                        Ok((f, _)) => Pre {
-                            log_time_ns,
-                            payload: f.data,
-                            can_id: f.id,
-                            start,
-                            end,
-                            channel_id,
-                            dlc: f.dlc,
-                            bits: PreKind::Frame as u8
-                                | if f.is_rtr { PRE_RTR } else { 0 }
-                                | if f.is_extended { PRE_EXTENDED } else { 0 }
-                                | if f.is_error { PRE_ERROR } else { 0 },
-                        },
-                        Err(_) => Pre {
-                            log_time_ns,
-                            start,
-                            end,
-                            channel_id,
-                            ..Pre::BLANK
-                        },
+            op::MESSAGE => push_streamed(
+                pre,
+                match message_head(body) {
+                    Some((channel_id, log_time_ns, msg)) => {
+                        let start = offset(msg);
+                        let end = start + msg.len() as u32;
+                        match cdr::decode_frame(msg) {
+                            Ok((f, _)) => Pre {
+                                log_time_ns,
+                                payload: f.data,
+                                can_id: f.id,
+                                start,
+                                end,
+                                channel_id,
+                                dlc: f.dlc,
+                                bits: PreKind::Frame as u8
+                                    | if f.is_rtr { PRE_RTR } else { 0 }
+                                    | if f.is_extended { PRE_EXTENDED } else { 0 }
+                                    | if f.is_error { PRE_ERROR } else { 0 },
+                            },
+                            Err(_) => Pre {
+                                log_time_ns,
+                                start,
+                                end,
+                                channel_id,
+                                ..Pre::BLANK
+                            },
+                        }
                     }
-                }
-                None => Pre {
-                    end: body.len() as u32,
-                    bits: PreKind::Short as u8,
-                    ..Pre::BLANK
+                    None => Pre {
+                        end: body.len() as u32,
+                        bits: PreKind::Short as u8,
+                        ..Pre::BLANK
+                    },
                 },
-            }),
+            ),
             op::SCHEMA | op::CHANNEL => pre.push(Pre {
                 start: offset(body),
                 end: offset(body) + body.len() as u32,
@@ -1502,6 +1524,35 @@ fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
     }
     true
 }
+
+/// Appends `p` with non-temporal stores: the calling thread reads these on
+/// another core, and ordinary stores would first pull each line back from
+/// that core's cache (perf: the split cost three times as much on the worker
+/// as on one core).
+#[inline(always)]
+fn push_streamed(pre: &mut Vec<Pre>, p: Pre) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_stream_si128};
+        if pre.len() == pre.capacity() {
+            pre.reserve(4096);
+        }
+        // SAFETY: there is room for one more element; `Pre` is 32 bytes,
+        // 32-byte aligned (so both 16-byte halves are aligned), and `Copy`,
+        // so writing its bytes and then counting it is a valid push.
+        unsafe {
+            let dst = pre.as_mut_ptr().add(pre.len()).cast::<__m128i>();
+            let src = std::ptr::from_ref(&p).cast::<__m128i>();
+            _mm_stream_si128(dst, _mm_loadu_si128(src));
+            _mm_stream_si128(dst.add(1), _mm_loadu_si128(src.add(1)));
+            pre.set_len(pre.len() + 1);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    pre.push(p);
+}
+
+const _: () = assert!(std::mem::size_of::<Pre>() == 32);
 
 /// Splits `opcode, u64 length, body` off the front of `buf`.
 #[inline]
@@ -1844,7 +1895,7 @@ struct Pipeline {
     /// Buffers of walked chunks, reused whole so that each keeps the
     /// capacity of its role (a compressed chunk, a decompressed one, its
     /// records) and steady state allocates nothing.
-    pool: Vec<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
+    pool: VecDeque<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
     local: Decoders,
     path: PathBuf,
 }
@@ -1896,7 +1947,7 @@ impl Pipeline {
             ring: VecDeque::with_capacity(max_in_flight),
             next_walk: 0,
             max_in_flight,
-            pool: Vec::new(),
+            pool: VecDeque::new(),
             local: Decoders::default(),
             path: path.to_owned(),
         })
@@ -1915,7 +1966,9 @@ impl Pipeline {
     }
 
     fn submit(&mut self, chunk: &RawChunk<'_>) {
-        let (mut input, output, pre) = self.pool.pop().unwrap_or_default();
+        // The oldest spare set: the one walked longest ago is the least
+        // likely to be still in this thread's cache.
+        let (mut input, output, pre) = self.pool.pop_front().unwrap_or_default();
         input.clear();
         input.extend_from_slice(chunk.records);
         let job = Job {
@@ -1970,7 +2023,7 @@ impl Pipeline {
                         Ok(())
                     }
                 };
-                self.pool.push((job.input, job.output, job.pre));
+                self.pool.push_back((job.input, job.output, job.pre));
                 return walked;
             }
             Some((_, None)) => {}

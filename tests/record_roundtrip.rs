@@ -947,6 +947,11 @@ fn every_kind_of_record() -> Vec<u8> {
     // Last: a record that claims more bytes than the chunk has left.
     records.extend_from_slice(&[0x05, 0xe8, 0x03, 0, 0, 0, 0, 0, 0, 1, 2, 3]);
 
+    mcap_with_one_chunk(&records)
+}
+
+/// A whole MCAP file around one uncompressed chunk of `records`.
+fn mcap_with_one_chunk(records: &[u8]) -> Vec<u8> {
     let mut chunk = Vec::new();
     chunk.extend_from_slice(&10u64.to_le_bytes());
     chunk.extend_from_slice(&18u64.to_le_bytes());
@@ -954,7 +959,7 @@ fn every_kind_of_record() -> Vec<u8> {
     chunk.extend_from_slice(&0u32.to_le_bytes());
     put_str(&mut chunk, "");
     chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
-    chunk.extend_from_slice(&records);
+    chunk.extend_from_slice(records);
 
     let mut file = b"\x89MCAP0\r\n".to_vec();
     let mut header = Vec::new();
@@ -1016,6 +1021,48 @@ fn every_kind_of_record_reads_the_same_with_1_2_and_3_threads() {
     for threads in [2, 3] {
         let (many, many_report) = read_bytes(&bytes, threads);
         assert!(many == items, "threads = {threads}: items differ");
+        assert_eq!(many_report, report, "threads = {threads}");
+    }
+}
+
+#[test]
+fn a_chunk_of_tiny_records_is_walked_the_same_by_any_thread_count() {
+    // 200 empty message records (9 bytes each) and one good frame: more
+    // than one record per 16 bytes, so a worker hands the walk back.
+    let mut records = Vec::new();
+    let mut schema = Vec::new();
+    schema.extend_from_slice(&1u16.to_le_bytes());
+    put_str(&mut schema, "can_msgs/msg/Frame");
+    put_str(&mut schema, "ros2msg");
+    put_str(&mut schema, cdr::FRAME_SCHEMA_TEXT);
+    put_record(&mut records, 0x03, &schema);
+    put_record(
+        &mut records,
+        0x04,
+        &channel_body(1, 1, "/can/can0/rx", "cdr"),
+    );
+    for _ in 0..200 {
+        put_record(&mut records, 0x05, &[]);
+    }
+    let frame = Frame {
+        timestamp_ns: 5,
+        id: 0x101,
+        is_extended: false,
+        is_rtr: false,
+        is_error: false,
+        dlc: 8,
+        data: [9; 8],
+    };
+    let mut cdr_bytes = Vec::new();
+    cdr::encode_frame(&frame, "can0", &mut cdr_bytes);
+    put_record(&mut records, 0x05, &message_body(1, 5, &cdr_bytes));
+    let bytes = mcap_with_one_chunk(&records);
+    let (items, report) = read_bytes(&bytes, 1);
+    assert_eq!((report.frames, report.malformed_messages), (1, 200));
+    assert!(matches!(items.last(), Some(OwnedItem::Frame { frame: f, .. }) if *f == frame));
+    for threads in [2, 3] {
+        let (many, many_report) = read_bytes(&bytes, threads);
+        assert!(many == items, "threads = {threads}");
         assert_eq!(many_report, report, "threads = {threads}");
     }
 }
