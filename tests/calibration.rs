@@ -69,21 +69,7 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
         (50.0, 280.0)
     );
     let f = &cal.input;
-    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
-        .into_iter()
-        .enumerate()
-    {
-        let se = f.covariance[i][i].sqrt();
-        let z = (f.coefficients[i] - want) / se;
-        eprintln!(
-            "input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
-            f.coefficients[i]
-        );
-        assert!(
-            z.abs() < 3.0,
-            "c{i} is {z:.2} standard errors from the truth"
-        );
-    }
+    common::assert_fit_recovers(f, &truth.bearing_in, 3.0, "virtual-rig sweep, input");
     assert!(f.r_squared > 0.99);
 
     // Applied to a campaign of the same rig, the calibration recovers η.

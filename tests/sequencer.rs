@@ -161,23 +161,18 @@ impl Bench {
 
     /// Brake commands sent: (time, torque N·m, enabled).
     fn brake_commands(&self) -> Vec<(u64, f64, bool)> {
-        let sig = self.table.signal("BrakeCommand", "TorqueSetpoint").unwrap();
-        let en = self.table.signal("BrakeCommand", "Enable").unwrap();
-        self.sent(0x202)
-            .map(|f| {
-                (
-                    f.timestamp_ns,
-                    self.table.decode(sig, &f.data),
-                    self.table.decode_bits(en, &f.data) != 0,
-                )
-            })
-            .collect()
+        self.commands("BrakeCommand", "TorqueSetpoint", 0x202)
     }
 
+    /// Drive commands sent: (time, speed rpm, enabled).
     fn drive_commands(&self) -> Vec<(u64, f64, bool)> {
-        let sig = self.table.signal("DriveCommand", "SpeedSetpoint").unwrap();
-        let en = self.table.signal("DriveCommand", "Enable").unwrap();
-        self.sent(0x201)
+        self.commands("DriveCommand", "SpeedSetpoint", 0x201)
+    }
+
+    fn commands(&self, message: &str, setpoint: &str, id: u32) -> Vec<(u64, f64, bool)> {
+        let sig = self.table.signal(message, setpoint).unwrap();
+        let en = self.table.signal(message, "Enable").unwrap();
+        self.sent(id)
             .map(|f| {
                 (
                     f.timestamp_ns,
@@ -683,21 +678,7 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.input.points.len(), 7);
     let f = &cal.input;
-    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
-        .into_iter()
-        .enumerate()
-    {
-        let se = f.covariance[i][i].sqrt();
-        let z = (f.coefficients[i] - want) / se;
-        eprintln!(
-            "daemon sweep, input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
-            f.coefficients[i]
-        );
-        assert!(
-            z.abs() < 3.0,
-            "c{i} is {z:.2} standard errors from the truth"
-        );
-    }
+    common::assert_fit_recovers(f, &truth.bearing_in, 3.0, "daemon sweep, input");
 }
 
 #[test]

@@ -7,6 +7,7 @@
 //! socket on the same bus (candump-like), not on the wall clock, because the
 //! guest may be several times slower than real hardware.
 
+mod common;
 mod vcan_support;
 
 use std::time::Duration;
@@ -598,23 +599,8 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.input.points.len(), 7, "4 speeds up, 3 down");
     assert!(cal.source.contains(&name), "{}", cal.source);
-    let f = &cal.input;
-    for (i, want) in [truth.bearing_in.c0_nm, truth.bearing_in.c1_nm_per_rad_s]
-        .into_iter()
-        .enumerate()
-    {
-        let se = f.covariance[i][i].sqrt();
-        let z = (f.coefficients[i] - want) / se;
-        eprintln!(
-            "daemon on vcan, input c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
-            f.coefficients[i]
-        );
-        // The standard errors are scaled by the residuals of 7 points (5
-        // degrees of freedom), and the guest's timing is not reproducible:
-        // |t| > 5 has a chance of 0.4 %.
-        assert!(
-            z.abs() < 5.0,
-            "c{i} is {z:.2} standard errors from the truth"
-        );
-    }
+    // The standard errors are scaled by the residuals of 7 points (5
+    // degrees of freedom), and the guest's timing is not reproducible:
+    // |t| > 5 has a chance of 0.4 %.
+    common::assert_fit_recovers(&cal.input, &truth.bearing_in, 5.0, "daemon on vcan, input");
 }

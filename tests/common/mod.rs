@@ -48,3 +48,25 @@ pub fn scratch(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Asserts that a fitted linear drag law's c0 and c1 lie within `max_z`
+/// of their standard errors from the truth, printing each z.
+pub fn assert_fit_recovers(
+    fit: &chainrig::bearing::BearingFit,
+    truth: &chainrig::sim::DragLaw,
+    max_z: f64,
+    what: &str,
+) {
+    for (i, want) in [truth.c0_nm, truth.c1_nm_per_rad_s].into_iter().enumerate() {
+        let se = fit.covariance[i][i].sqrt();
+        let z = (fit.coefficients[i] - want) / se;
+        eprintln!(
+            "{what}, c{i}: {:.6e} ± {se:.1e} (truth {want:.6e}, z = {z:.2})",
+            fit.coefficients[i]
+        );
+        assert!(
+            z.abs() < max_z,
+            "{what}: c{i} is {z:.2} standard errors from the truth"
+        );
+    }
+}
