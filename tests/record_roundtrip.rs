@@ -882,6 +882,17 @@ fn channel_body(id: u16, schema: u16, topic: &str, encoding: &str) -> Vec<u8> {
     b
 }
 
+/// Schema 1 (`can_msgs/msg/Frame`) and channel 1 on `/can/can0/rx`.
+fn put_frame_schema_and_can0(records: &mut Vec<u8>) {
+    let mut schema = Vec::new();
+    schema.extend_from_slice(&1u16.to_le_bytes());
+    put_str(&mut schema, "can_msgs/msg/Frame");
+    put_str(&mut schema, "ros2msg");
+    put_str(&mut schema, cdr::FRAME_SCHEMA_TEXT);
+    put_record(records, 0x03, &schema);
+    put_record(records, 0x04, &channel_body(1, 1, "/can/can0/rx", "cdr"));
+}
+
 /// An MCAP file whose one uncompressed chunk (CRC 0: not computed) holds
 /// good and bad messages of every kind the reader tells apart, written
 /// without our writer so that nothing in it is shaped by our reader.
@@ -901,17 +912,7 @@ fn every_kind_of_record() -> Vec<u8> {
         v
     };
     let mut records = Vec::new();
-    let mut schema = Vec::new();
-    schema.extend_from_slice(&1u16.to_le_bytes());
-    put_str(&mut schema, "can_msgs/msg/Frame");
-    put_str(&mut schema, "ros2msg");
-    put_str(&mut schema, cdr::FRAME_SCHEMA_TEXT);
-    put_record(&mut records, 0x03, &schema);
-    put_record(
-        &mut records,
-        0x04,
-        &channel_body(1, 1, "/can/can0/rx", "cdr"),
-    );
+    put_frame_schema_and_can0(&mut records);
     put_record(
         &mut records,
         0x04,
@@ -1030,17 +1031,7 @@ fn a_chunk_of_tiny_records_is_walked_the_same_by_any_thread_count() {
     // 200 empty message records (9 bytes each) and one good frame: more
     // than one record per 16 bytes, so a worker hands the walk back.
     let mut records = Vec::new();
-    let mut schema = Vec::new();
-    schema.extend_from_slice(&1u16.to_le_bytes());
-    put_str(&mut schema, "can_msgs/msg/Frame");
-    put_str(&mut schema, "ros2msg");
-    put_str(&mut schema, cdr::FRAME_SCHEMA_TEXT);
-    put_record(&mut records, 0x03, &schema);
-    put_record(
-        &mut records,
-        0x04,
-        &channel_body(1, 1, "/can/can0/rx", "cdr"),
-    );
+    put_frame_schema_and_can0(&mut records);
     for _ in 0..200 {
         put_record(&mut records, 0x05, &[]);
     }
