@@ -10,12 +10,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use chainrig::config::{LoadedConfig, reference_config_path};
-use chainrig::dbc::DecodeTable;
-use chainrig::frame::{Direction, Frame};
-use chainrig::record::WriterOptions;
-use chainrig::recorder::{RecMsg, Recorder, json_of, recording_metadata};
-use chainrig::sequencer::{Command, Output, Sequencer};
-use chainrig::sim::{SimItem, Truth, VirtualRig};
+use chainrig::core::dbc::DecodeTable;
+use chainrig::core::frame::{Direction, Frame};
+use chainrig::core::sequencer::{Command, Output, Sequencer};
+use chainrig::daemon::recorder::{RecMsg, Recorder, json_of};
+use chainrig::io::mcap::WriterOptions;
+use chainrig::io::mcap::attachments::recording_metadata;
+use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
 
 const RATE_HZ: f64 = 2000.0;
 

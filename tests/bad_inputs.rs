@@ -3,11 +3,11 @@
 
 mod common;
 
-use chainrig::bearing::BearingCalibration;
-use chainrig::candump::parse_line;
+use chainrig::config::BearingCalibration;
 use chainrig::config::{LoadedConfig, RigConfig};
-use chainrig::pipeline::SegmentMode;
-use chainrig::session::Session;
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::core::session::Session;
+use chainrig::io::candump::parse_line;
 
 const CONFIG: &str = include_str!("../rig-configs/reference-rig.toml");
 const DBC: &str = include_str!("../rig-configs/reference-rig.dbc");
@@ -144,12 +144,12 @@ fn bad_recordings_name_the_file() {
     let dir = common::scratch("bad-recordings");
     let not_mcap = dir.join("notes.mcap");
     std::fs::write(&not_mcap, "this is not an MCAP file\n").unwrap();
-    let e = chainrig::replay::replay_file(&not_mcap, Default::default(), &mut |_| {})
+    let e = chainrig::io::replay::replay_file(&not_mcap, Default::default(), &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("notes.mcap"), "{e}");
     let missing = dir.join("missing.mcap");
-    let e = chainrig::replay::replay_file(&missing, Default::default(), &mut |_| {})
+    let e = chainrig::io::replay::replay_file(&missing, Default::default(), &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("missing.mcap"), "{e}");

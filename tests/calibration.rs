@@ -3,13 +3,14 @@
 
 mod common;
 
-use chainrig::bearing::FitForm;
-use chainrig::calibrate::{CalibrateOptions, from_recording, points_from_runs};
 use chainrig::config::LoadedCalibration;
-use chainrig::pipeline::SegmentMode;
-use chainrig::record::WriterOptions;
-use chainrig::sim::Truth;
-use chainrig::simulate::{Schedule, record_to_mcap, simulate_in_memory};
+use chainrig::core::calibrate::{CalibrateOptions, points_from_runs};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::calibration::from_recording;
+use chainrig::io::mcap::WriterOptions;
+use chainrig::math::bearing_fit::FitForm;
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{Schedule, record_to_mcap, simulate_in_memory};
 use common::{Plan, reference, scratch, with_plan};
 
 #[test]
@@ -51,7 +52,7 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
                 s,
                 truth
                     .bearing_out
-                    .torque_nm(chainrig::units::rpm_to_rad_s(s)),
+                    .torque_nm(chainrig::math::units::rpm_to_rad_s(s)),
                 1.0,
             )
         })
@@ -99,9 +100,12 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
             c.u_bearing * 100.0
         );
         assert!(err.abs() < 0.02, "{err} points");
-        assert!(!c.flags.contains(&chainrig::analyse::Flag::Extrapolated));
+        assert!(
+            !c.flags
+                .contains(&chainrig::core::analyse::Flag::Extrapolated)
+        );
     }
     // The chain-off holds are runs of the sweep; points_from_runs used them all.
-    let rep = chainrig::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
+    let rep = chainrig::io::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
     assert_eq!(points_from_runs(&rep.runs, false).0.len(), 19);
 }

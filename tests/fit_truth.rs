@@ -11,7 +11,7 @@
 
 mod report_support;
 
-use chainrig::sim::Truth;
+use chainrig::sim::rig::Truth;
 use report_support::*;
 use serde_json::Value;
 

@@ -3,9 +3,9 @@
 
 mod common;
 
-use chainrig::frame::{Direction, Frame};
-use chainrig::pipeline::SegmentMode;
-use chainrig::session::Session;
+use chainrig::core::frame::{Direction, Frame};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::core::session::Session;
 
 fn frame(t_ns: u64, id: u32, dlc: u8, data: [u8; 8]) -> Frame {
     Frame {

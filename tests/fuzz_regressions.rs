@@ -4,7 +4,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use chainrig::record::{ReaderOptions, RecordError, RecordingReader};
+use chainrig::io::mcap::{ReaderOptions, RecordError, RecordingReader};
 
 /// Tracks the largest single allocation: a declared length trusted before
 /// it is checked shows up here even when the OS would lazily grant it.

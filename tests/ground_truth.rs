@@ -4,9 +4,9 @@
 
 mod common;
 
-use chainrig::pipeline::SegmentMode;
-use chainrig::sim::Truth;
-use chainrig::simulate::{exact_calibration, simulate_in_memory};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{exact_calibration, simulate_in_memory};
 use common::{Plan, reference, with_calibration, with_plan};
 
 const PAPER_SPEEDS: [f64; 5] = [40.0, 50.0, 60.0, 70.0, 80.0];
@@ -133,7 +133,7 @@ fn bearing_loss_must_be_subtracted() {
         assert!(
             without.runs[i]
                 .flags
-                .contains(&chainrig::analyse::Flag::NoBearingCorrection)
+                .contains(&chainrig::core::analyse::Flag::NoBearingCorrection)
         );
     }
 }

@@ -3,12 +3,12 @@
 
 mod common;
 
-use chainrig::candump::files::{export, import};
-use chainrig::pipeline::SegmentMode;
-use chainrig::record::WriterOptions;
-use chainrig::replay::{ReplayOptions, replay_file};
-use chainrig::sim::Truth;
-use chainrig::simulate::{exact_calibration, simulate_to_mcap};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::candump::files::{export, import};
+use chainrig::io::mcap::WriterOptions;
+use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{exact_calibration, simulate_to_mcap};
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
 #[test]

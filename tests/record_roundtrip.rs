@@ -8,14 +8,12 @@ use std::{
     process::Command,
 };
 
-use chainrig::{
-    cdr::{self, CdrError},
-    frame::{Direction, Frame},
-    record::{
-        Compression, EVENTS_TOPIC, Item, OwnedItem, RESULTS_TOPIC, ReadReport, ReaderOptions,
-        RecordError, RecordingReader, RecordingWriter, SIGNALS_TOPIC, SkipReason, SkippedKind,
-        WriterOptions,
-    },
+use chainrig::core::frame::{Direction, Frame};
+use chainrig::io::cdr::{self, CdrError};
+use chainrig::io::mcap::layout::{EVENTS_TOPIC, RESULTS_TOPIC, SIGNALS_TOPIC};
+use chainrig::io::mcap::{
+    Compression, Item, OwnedItem, ReadReport, ReaderOptions, RecordError, RecordingReader,
+    RecordingWriter, SkipReason, SkippedKind, WriterOptions,
 };
 
 // ---------------------------------------------------------------------------

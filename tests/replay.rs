@@ -5,13 +5,13 @@ mod common;
 
 use std::path::Path;
 
-use chainrig::analyse::Flag;
-use chainrig::events::RESULTS_TOPIC;
-use chainrig::pipeline::SegmentMode;
-use chainrig::record::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
-use chainrig::replay::{ReplayOptions, replay_file};
-use chainrig::sim::Truth;
-use chainrig::simulate::{exact_calibration, simulate_to_mcap};
+use chainrig::core::analyse::Flag;
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::mcap::layout::RESULTS_TOPIC;
+use chainrig::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
+use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{exact_calibration, simulate_to_mcap};
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
 fn small_plan() -> Plan<'static> {
@@ -35,7 +35,7 @@ fn record(dir: &Path, truth: Truth) -> std::path::PathBuf {
     path
 }
 
-fn replay(path: &Path, mode: SegmentMode) -> chainrig::results::CampaignReport {
+fn replay(path: &Path, mode: SegmentMode) -> chainrig::core::campaign::CampaignReport {
     replay_file(
         path,
         ReplayOptions {
@@ -53,7 +53,7 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
     let dir = scratch("replay-determinism");
     let path = record(&dir, Truth::realistic(11, 200.0));
     let a = replay(&path, SegmentMode::Auto);
-    a.write_dir(&dir.join("a")).unwrap();
+    chainrig::report::results::write_dir(&a, &dir.join("a")).unwrap();
     let b = replay_file(
         &path,
         ReplayOptions {
@@ -63,7 +63,7 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
         &mut |_| {},
     )
     .unwrap();
-    b.write_dir(&dir.join("b")).unwrap();
+    chainrig::report::results::write_dir(&b, &dir.join("b")).unwrap();
     for f in ["results.json", "runs.csv", "conditions.csv", "series.csv"] {
         let x = std::fs::read(dir.join("a").join(f)).unwrap();
         let y = std::fs::read(dir.join("b").join(f)).unwrap();
@@ -96,7 +96,7 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
 fn copy_without(
     src: &Path,
     dst: &Path,
-    mut drop: impl FnMut(&chainrig::frame::Frame) -> bool,
+    mut drop: impl FnMut(&chainrig::core::frame::Frame) -> bool,
 ) -> u64 {
     let mut w = RecordingWriter::create(dst, WriterOptions::default()).unwrap();
     let mut registered = Vec::<String>::new();
@@ -204,7 +204,7 @@ fn recording_without_events_is_segmented_by_steady_state() {
     let steady = replay(&path, SegmentMode::SteadyState);
     assert_eq!(
         steady.summary.segmentation,
-        Some(chainrig::analyse::Segmentation::SteadyState)
+        Some(chainrig::core::analyse::Segmentation::SteadyState)
     );
     // Offsets are set by hand and not in the frames: both offsets' plateaus
     // at one speed and torque fall into one condition.

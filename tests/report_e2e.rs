@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use chainrig::config::RigConfig;
 use chainrig::model::{EfficiencyModel, OperatingPoint, ZhangTak};
-use chainrig::sim::Truth;
+use chainrig::sim::rig::Truth;
 use report_support::*;
 
 fn model_of(c: &RigConfig) -> ZhangTak {
@@ -49,7 +49,7 @@ fn ranges(rows: &[BTreeMap<String, String>], fixed: &str) -> Vec<((String, Strin
 
 fn plain(x: &str) -> String {
     let v: f64 = x.parse().unwrap();
-    chainrig::compare::fmt_num(v)
+    chainrig::model::compare::fmt_num(v)
 }
 
 #[test]
@@ -261,7 +261,7 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
     let worst = fit
         .points
         .iter()
-        .map(|p| (p[1] - fit.torque_nm(chainrig::units::rpm_to_rad_s(p[0]))).abs())
+        .map(|p| (p[1] - fit.torque_nm(chainrig::math::units::rpm_to_rad_s(p[0]))).abs())
         .fold(0.0, f64::max);
     let caption = html
         .split("<figure id=\"fig-bearing-1-input-residuals\">")

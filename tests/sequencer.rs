@@ -5,17 +5,17 @@
 
 mod common;
 
-use chainrig::analyse::Flag;
 use chainrig::config::LoadedConfig;
-use chainrig::dbc::DecodeTable;
-use chainrig::events::{AbortCause, RigEvent};
-use chainrig::frame::Frame;
-use chainrig::record::{RecordingWriter, WriterOptions};
-use chainrig::recorder::write_output;
-use chainrig::replay::{ReplayOptions, replay_file};
-use chainrig::sequencer::{Command, CommandError, Output, Sequencer};
-use chainrig::sim::{SimItem, Truth, VirtualRig};
-use chainrig::simulate::write_attachments;
+use chainrig::core::analyse::Flag;
+use chainrig::core::dbc::DecodeTable;
+use chainrig::core::events::{AbortCause, RigEvent};
+use chainrig::core::frame::Frame;
+use chainrig::core::sequencer::{Command, CommandError, Output, Sequencer};
+use chainrig::daemon::recorder::write_output;
+use chainrig::io::mcap::attachments::write_attachments;
+use chainrig::io::mcap::{RecordingWriter, WriterOptions};
+use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
 use common::{Plan, reference, scratch, with_plan};
 
 const RATE_HZ: f64 = 200.0;
@@ -149,7 +149,7 @@ impl Bench {
             .collect()
     }
 
-    fn runs(&self) -> Vec<chainrig::analyse::RunResult> {
+    fn runs(&self) -> Vec<chainrig::core::analyse::RunResult> {
         self.recorded
             .iter()
             .filter_map(|o| match o {
@@ -450,7 +450,7 @@ fn a_bus_off_stops_the_rig() {
     abort_case(AbortCause::BusOff, |b| {
         let f = Frame {
             timestamp_ns: b.now(),
-            id: chainrig::sequencer::CAN_ERR_BUSOFF,
+            id: chainrig::core::sequencer::CAN_ERR_BUSOFF,
             is_error: true,
             dlc: 8,
             ..Frame::default()
@@ -616,7 +616,7 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
     let events = b.events();
     assert!(
         events.iter().any(|(_, e)| matches!(e,
-            RigEvent::Prompt { message } if message == chainrig::sequencer::CHAIN_OFF_PROMPT)),
+            RigEvent::Prompt { message } if message == chainrig::core::sequencer::CHAIN_OFF_PROMPT)),
         "{events:?}"
     );
     assert!(
@@ -660,15 +660,15 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
                 s,
                 truth
                     .bearing_out
-                    .torque_nm(chainrig::units::rpm_to_rad_s(s)),
+                    .torque_nm(chainrig::math::units::rpm_to_rad_s(s)),
                 1.0,
             )
         })
         .collect();
-    let cal = chainrig::calibrate::from_recording(
+    let cal = chainrig::io::calibration::from_recording(
         &path,
-        &chainrig::calibrate::CalibrateOptions {
-            form: chainrig::bearing::FitForm::Polynomial,
+        &chainrig::core::calibrate::CalibrateOptions {
+            form: chainrig::math::bearing_fit::FitForm::Polynomial,
             order: 1,
             input_csv: None,
             output_csv: Some(("bench.csv".into(), out_pts)),

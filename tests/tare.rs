@@ -3,10 +3,10 @@
 
 mod common;
 
-use chainrig::analyse::Flag;
-use chainrig::pipeline::SegmentMode;
-use chainrig::sim::Truth;
-use chainrig::simulate::{exact_calibration, simulate_in_memory};
+use chainrig::core::analyse::Flag;
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{exact_calibration, simulate_in_memory};
 use common::{Plan, reference, with_calibration, with_plan};
 
 fn plan() -> Plan<'static> {

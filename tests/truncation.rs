@@ -3,10 +3,10 @@
 
 mod common;
 
-use chainrig::record::WriterOptions;
-use chainrig::replay::{ReplayOptions, replay_file};
-use chainrig::sim::Truth;
-use chainrig::simulate::{exact_calibration, simulate_to_mcap};
+use chainrig::io::mcap::WriterOptions;
+use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::sim::rig::Truth;
+use chainrig::sim::simulate::{exact_calibration, simulate_to_mcap};
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
 /// Two conditions of `repeats` short runs, recorded in small chunks so
@@ -109,7 +109,7 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
 
 #[test]
 fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
-    use chainrig::record::{Item, RecordError, RecordingReader};
+    use chainrig::io::mcap::{Item, RecordError, RecordingReader};
     use std::process::Command;
     let dir = scratch("recover");
     let (_, full) = small_campaign(&dir, 42, 2);
@@ -121,7 +121,7 @@ fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
     let damaged = dir.join("damaged.mcap");
     std::fs::write(&damaged, &bytes).unwrap();
     let fixed = dir.join("fixed.mcap");
-    let r = chainrig::recover::recover(&damaged, &fixed).unwrap();
+    let r = chainrig::io::recover::recover(&damaged, &fixed).unwrap();
     assert!(r.read.truncated.is_some());
     assert!(r.frames > 1000);
     assert_eq!(r.attachments, 3, "config, DBC and calibration survive");

@@ -12,10 +12,10 @@ mod vcan_support;
 
 use std::time::Duration;
 
-use chainrig::events::{AbortCause, RigEvent};
-use chainrig::frame::{Direction, Frame};
-use chainrig::record::{Item, RecordError, RecordingReader};
-use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::core::events::{AbortCause, RigEvent};
+use chainrig::core::frame::{Direction, Frame};
+use chainrig::io::mcap::{Item, RecordError, RecordingReader};
+use chainrig::io::replay::{ReplayOptions, replay_file};
 use std::process::Child;
 use vcan_support::*;
 
@@ -240,7 +240,7 @@ fn abort_case(
     assert!(
         rep.runs
             .iter()
-            .any(|r| r.flags.contains(&chainrig::analyse::Flag::Aborted)),
+            .any(|r| r.flags.contains(&chainrig::core::analyse::Flag::Aborted)),
         "{name}: the interrupted run is kept, flagged"
     );
 }
@@ -312,7 +312,7 @@ fn a_bus_off_leaves_the_rig_safe() {
 #[test]
 fn an_operator_abort_leaves_the_rig_safe() {
     abort_case("operator", AbortCause::Operator, &[], |_, port, _| {
-        let t = chainrig::can::now_ns();
+        let t = chainrig::io::can::now_ns();
         assert_eq!(
             http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0,
             401
@@ -326,7 +326,7 @@ fn an_operator_abort_leaves_the_rig_safe() {
 fn sigterm_and_sigint_leave_the_rig_safe_and_the_recording_finished() {
     for (name, sig) in [("sigterm", libc::SIGTERM), ("sigint", libc::SIGINT)] {
         abort_case(name, AbortCause::Signal, &[], |_, _, d| {
-            let t = chainrig::can::now_ns();
+            let t = chainrig::io::can::now_ns();
             signal(d, sig);
             Some(t)
         });
@@ -347,7 +347,7 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
         s["plan"]["state"] == "run" && s["plan"]["repeat"] == 1
     });
     // Past the recorder's next wall-clock chunk close: the first run's end is on disk.
-    std::thread::sleep(chainrig::recorder::FLUSH_EVERY * 2);
+    std::thread::sleep(chainrig::daemon::recorder::FLUSH_EVERY * 2);
     d.kill().unwrap();
     let _ = d.wait();
     std::thread::sleep(Duration::from_millis(1500));
@@ -361,7 +361,8 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
         .find(|f| {
             f.id == 0x181
                 && f.timestamp_ns > last_cmd
-                && dec.get(f, "DriveStatus", "State") == f64::from(chainrig::rigsim::STATE_WATCHDOG)
+                && dec.get(f, "DriveStatus", "State")
+                    == f64::from(chainrig::sim::rigsim::STATE_WATCHDOG)
         })
         .expect("the drive's watchdog tripped");
     let after_ms = (tripped.timestamp_ns - last_cmd) as f64 * 1e-6;
@@ -427,7 +428,11 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
     let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
     let flagged: Vec<_> = rep.runs.iter().filter(|r| !r.valid).collect();
     assert_eq!(flagged.len(), 1, "{:?}", rep.runs);
-    assert!(flagged[0].flags.contains(&chainrig::analyse::Flag::Aborted));
+    assert!(
+        flagged[0]
+            .flags
+            .contains(&chainrig::core::analyse::Flag::Aborted)
+    );
     assert_eq!(
         rep.runs.iter().filter(|r| r.valid).count(),
         4,
@@ -561,7 +566,7 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     assert!(name.contains("bearing-sweep"), "{name}");
     let events = events_of(&path);
     assert!(events.iter().any(|e| matches!(&e.event,
-        RigEvent::Prompt { message } if message == chainrig::sequencer::CHAIN_OFF_PROMPT)));
+        RigEvent::Prompt { message } if message == chainrig::core::sequencer::CHAIN_OFF_PROMPT)));
     assert!(
         events
             .iter()
@@ -571,10 +576,10 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     );
     // The output shaft cannot be spun with the chain off: its points come
     // from a bench measurement, here rig-sim's own drag law.
-    let truth = chainrig::sim::Truth::realistic(1, RATE_HZ);
+    let truth = chainrig::sim::rig::Truth::realistic(1, RATE_HZ);
     let mut csv = String::from("speed_rpm,drag_nm\n");
     for s in [50.0, 126.7, 203.3, 280.0] {
-        let w = chainrig::units::rpm_to_rad_s(s);
+        let w = chainrig::math::units::rpm_to_rad_s(s);
         csv += &format!("{s},{}\n", truth.bearing_out.torque_nm(w));
     }
     std::fs::write(r.dir.join("bench.csv"), csv).unwrap();
@@ -591,7 +596,7 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
         "{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    let cal = chainrig::bearing::BearingCalibration::from_toml_str(
+    let cal = chainrig::config::BearingCalibration::from_toml_str(
         &std::fs::read_to_string(&out).unwrap(),
         "cal.toml",
     )

@@ -11,9 +11,9 @@ mod vcan_support;
 
 use std::time::Instant;
 
-use chainrig::frame::{Direction, Frame};
-use chainrig::record::{Item, RecordError, RecordingReader};
-use chainrig::replay::{ReplayOptions, replay_file};
+use chainrig::core::frame::{Direction, Frame};
+use chainrig::io::mcap::{Item, RecordError, RecordingReader};
+use chainrig::io::replay::{ReplayOptions, replay_file};
 use vcan_support::*;
 
 /// utime + stime of a process, in seconds.

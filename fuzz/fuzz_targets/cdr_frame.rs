@@ -3,5 +3,5 @@
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = chainrig::cdr::decode_frame(data);
+    let _ = chainrig::io::cdr::decode_frame(data);
 });

@@ -1,7 +1,7 @@
 //! The DBC loader and decode table: load, bind every signal, decode and
 //! encode arbitrary payloads.
 #![no_main]
-use chainrig::dbc::DecodeTable;
+use chainrig::core::dbc::DecodeTable;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

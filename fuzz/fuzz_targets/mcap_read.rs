@@ -1,7 +1,7 @@
 //! The MCAP reader path: records, chunks, attachments and our JSON channels
 //! (events parsed exactly as replay parses them).
 #![no_main]
-use chainrig::record::{Item, ReaderOptions, RecordError, RecordingReader};
+use chainrig::io::mcap::{Item, ReaderOptions, RecordError, RecordingReader};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -15,7 +15,7 @@ fuzz_target!(|data: &[u8]| {
         let _ = r.read(threads, |item| -> Result<(), RecordError> {
             match item {
                 Item::Json { data, .. } => {
-                    let _ = serde_json::from_slice::<chainrig::events::TimedEvent>(data);
+                    let _ = serde_json::from_slice::<chainrig::core::events::TimedEvent>(data);
                 }
                 Item::Attachment { data, .. } => {
                     if let Ok(text) = std::str::from_utf8(data) {

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use chainrig::bearing::BearingCalibration;
+use chainrig::config::BearingCalibration;
 use chainrig::config::{LoadedCalibration, LoadedConfig, reference_config_path};
 
 pub fn reference() -> LoadedConfig {
@@ -52,8 +52,8 @@ pub fn scratch(name: &str) -> PathBuf {
 /// Asserts that a fitted linear drag law's c0 and c1 lie within `max_z`
 /// of their standard errors from the truth, printing each z.
 pub fn assert_fit_recovers(
-    fit: &chainrig::bearing::BearingFit,
-    truth: &chainrig::sim::DragLaw,
+    fit: &chainrig::math::bearing_fit::BearingFit,
+    truth: &chainrig::sim::rig::DragLaw,
     max_z: f64,
     what: &str,
 ) {

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use chainrig::config::{LoadedConfig, reference_config_path};
-use chainrig::record::WriterOptions;
-use chainrig::sim::{Truth, TruthReport};
-use chainrig::simulate::simulate_to_mcap;
+use chainrig::io::mcap::WriterOptions;
+use chainrig::sim::rig::{Truth, TruthReport};
+use chainrig::sim::simulate::simulate_to_mcap;
 
 pub const RATE_HZ: f64 = 200.0;
 

@@ -10,12 +10,13 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use chainrig::can::{from_socketcan, open_blocking, system_time_ns};
 use chainrig::config::{LoadedConfig, RigConfig, reference_config_path};
-use chainrig::dbc::DecodeTable;
-use chainrig::events::{EVENTS_TOPIC, TimedEvent};
-use chainrig::frame::Frame;
-use chainrig::record::{Item, RecordError, RecordingReader};
+use chainrig::core::dbc::DecodeTable;
+use chainrig::core::events::TimedEvent;
+use chainrig::core::frame::Frame;
+use chainrig::io::can::{from_socketcan, open_blocking, system_time_ns};
+use chainrig::io::mcap::layout::EVENTS_TOPIC;
+use chainrig::io::mcap::{Item, RecordError, RecordingReader};
 use socketcan::{CanInterface, Socket};
 
 pub const EXE: &str = env!("CARGO_BIN_EXE_chainrig");
@@ -391,7 +392,7 @@ pub fn assert_safe_after(r: &Rig, cap: &[Frame], t_ns: u64, what: &str) {
     let drive = cap.iter().rev().find(|f| f.id == 0x181).unwrap();
     assert_ne!(
         d.get(drive, "DriveStatus", "State"),
-        f64::from(chainrig::rigsim::STATE_ENABLED),
+        f64::from(chainrig::sim::rigsim::STATE_ENABLED),
         "{what}: the drive ends disabled"
     );
     eprintln!("{what}: brake released {ms:.1} ms after the fault");

@@ -1,0 +1,206 @@
+//! `chainrig fit`: least-squares μ and D_chain, pooled over campaigns.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use chainrig::model::ZhangTak;
+use chainrig::model::compare::{CompareOptions, compare};
+use chainrig::model::fit::{FitOptions, FitResult, fit_reports};
+use chainrig::report::fmt_sig;
+
+use super::report::{load_all, model_of, parse_free};
+use super::threads;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// results.json files or .mcap recordings of one chain.
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Rig config (geometry, model reading); default: the recordings' own.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    preset: Option<String>,
+    /// Parameters to fit: mu (μ1 = μ2), mu1, mu2, damping.
+    #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
+    free: Vec<String>,
+    /// Write the fit as JSON here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    offset_deg: Option<f64>,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        inputs,
+        config,
+        preset,
+        free,
+        out,
+        offset_deg,
+        threads: t,
+    } = args;
+    fit_cmd(
+        &inputs,
+        config.as_deref(),
+        preset.as_deref(),
+        &free,
+        out.as_deref(),
+        offset_deg,
+        threads(t),
+    )
+}
+
+fn fit_cmd(
+    inputs: &[PathBuf],
+    config: Option<&Path>,
+    preset: Option<&str>,
+    free: &[String],
+    out: Option<&Path>,
+    offset_deg: Option<f64>,
+    threads: usize,
+) -> Result<()> {
+    let params = parse_free(free)?;
+    let (loaded, _) = load_all(inputs, config, threads)?;
+    let base = model_of(&loaded[0], preset)?;
+    for c in &loaded[1..] {
+        if model_of(c, preset)? != base {
+            bail!(
+                "{}: its chain geometry or model reading differs from {}'s; a pooled fit needs one chain, fit them one at a time",
+                c.source,
+                loaded[0].source
+            );
+        }
+    }
+    let reports: Vec<_> = loaded.iter().map(|c| &c.results).collect();
+    let opts = FitOptions {
+        parameters: params,
+        assume_offset_deg: offset_deg,
+        ..FitOptions::default()
+    };
+    let fit = fit_reports(&base, &reports, &opts)?;
+    print_fit(&fit, &base, &reports, offset_deg);
+    if let Some(p) = out {
+        std::fs::write(p, fit.to_json()).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn print_fit(
+    fit: &FitResult,
+    base: &ZhangTak,
+    reports: &[&chainrig::core::campaign::CampaignReport],
+    offset_deg: Option<f64>,
+) {
+    println!(
+        "fit of {} (preset {}) to {} conditions{}, weighting: {}",
+        fit.model,
+        fit.preset,
+        fit.points,
+        if fit.skipped.is_empty() {
+            String::new()
+        } else {
+            format!(" ({} skipped)", fit.skipped.len())
+        },
+        match fit.weighting {
+            chainrig::model::fit::Weighting::CombinedUncertainty => "1/u_combined²",
+            chainrig::model::fit::Weighting::Unweighted =>
+                "none (some condition has no uncertainty)",
+        }
+    );
+    println!(
+        "{:<18} {:>12} {:>12} {:>14}",
+        "parameter", "initial", "fitted", "standard error"
+    );
+    for p in &fit.parameters {
+        let name = if p.unit.is_empty() {
+            p.name.to_string()
+        } else {
+            format!("{} [{}]", p.name, p.unit)
+        };
+        println!(
+            "{:<18} {:>12} {:>12} {:>14}{}",
+            name,
+            fmt_sig(p.initial),
+            fmt_sig(p.value),
+            fmt_sig(p.standard_error),
+            if p.at_bound { "  (at bound 0)" } else { "" }
+        );
+    }
+    for i in 0..fit.parameters.len() {
+        for j in i + 1..fit.parameters.len() {
+            println!(
+                "correlation {}–{}: {:.3}",
+                fit.parameters[i].name, fit.parameters[j].name, fit.correlation[i][j]
+            );
+        }
+    }
+    println!(
+        "χ²/dof {:.3} ({} dof), residual RMS {:.4} → {:.4} points, {} iterations{}",
+        fit.chi2_per_dof,
+        fit.degrees_of_freedom,
+        fit.residual_rms_points_before,
+        fit.residual_rms_points_after,
+        fit.iterations,
+        if fit.converged {
+            ""
+        } else {
+            " (NOT converged)"
+        }
+    );
+    let range = |r: &Option<chainrig::model::compare::ErrorRange>| {
+        r.as_ref().map_or("–".into(), |r| {
+            format!(
+                "{:.2}–{:.2} % ({:.3}–{:.3} points, {} of {} significant)",
+                r.abs_delta_relative_percent_min,
+                r.abs_delta_relative_percent_max,
+                r.abs_delta_points_min,
+                r.abs_delta_points_max,
+                r.significant,
+                r.conditions
+            )
+        })
+    };
+    println!("error range before: {}", range(&fit.error_range_before));
+    println!("error range after:  {}", range(&fit.error_range_after));
+    let fitted = ZhangTak {
+        geometry: fit.geometry.clone(),
+        options: base.options,
+    };
+    for r in reports {
+        let opts = |m: &ZhangTak| CompareOptions {
+            damping_ns_per_m: m.geometry.damping_ns_per_m,
+            assume_offset_deg: offset_deg,
+        };
+        let before = compare(r, base, &opts(base));
+        let after = compare(r, &fitted, &opts(&fitted));
+        for s in &before.sweeps {
+            let a = after.sweeps.iter().find(|t| {
+                t.kind == s.kind
+                    && t.offset_deg == s.offset_deg
+                    && t.fixed_speed_rpm == s.fixed_speed_rpm
+                    && t.fixed_torque_nm == s.fixed_torque_nm
+            });
+            println!(
+                "  {} {} sweep, {}: {:.3}–{:.3} → {} points",
+                r.recording.as_deref().unwrap_or("campaign"),
+                s.kind.as_str(),
+                s.label(),
+                s.range.abs_delta_points_min,
+                s.range.abs_delta_points_max,
+                a.map_or("–".into(), |a| format!(
+                    "{:.3}–{:.3}",
+                    a.range.abs_delta_points_min, a.range.abs_delta_points_max
+                ))
+            );
+        }
+    }
+    for s in &fit.skipped {
+        println!("skipped: {s}");
+    }
+}

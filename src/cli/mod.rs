@@ -1,0 +1,115 @@
+//! The `chainrig` command line: the front doors to one measurement core,
+//! one file per subcommand. This is the binary edge: errors become
+//! `anyhow` here and nowhere else.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand, ValueEnum};
+
+mod calibrate;
+mod candump;
+mod daemon;
+mod fit;
+mod model;
+mod recover;
+mod replay;
+mod report;
+mod rigsim;
+mod simulate;
+
+#[derive(Parser)]
+#[command(
+    name = "chainrig",
+    version,
+    about = "Roller-chain efficiency rig: acquisition, replay, comparison"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Segment {
+    Auto,
+    Events,
+    SteadyState,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum NoiseLevel {
+    Realistic,
+    None,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Codec {
+    Zstd,
+    Lz4,
+    None,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Replay a recording into per-run and per-condition results.
+    Replay(replay::Args),
+    /// Make a bearing-loss calibration from a chain-off sweep recording
+    /// and/or CSV points (`speed_rpm,drag_nm[,sd_nm]`).
+    Calibrate(calibrate::Args),
+    /// Rewrite a damaged recording into a valid, indexed MCAP file.
+    Recover(recover::Args),
+    /// Turn a can-utils `candump -l` log into a chainrig recording.
+    Import(candump::ImportArgs),
+    /// Write a recording's frames as a can-utils `candump -l` log.
+    Export(candump::ExportArgs),
+    /// Run the test plan on the virtual rig and record it to MCAP.
+    Simulate(simulate::Args),
+    /// The rig PC's service: live acquisition over SocketCAN, the test-plan
+    /// sequencer, safety, MCAP recording and the HTTP API.
+    Daemon(daemon::Args),
+    /// The virtual rig in real time on a CAN interface: follows DriveCommand
+    /// and BrakeCommand, stops on its 200 ms watchdogs, injects faults.
+    RigSim(rigsim::Args),
+    /// Model predictions over a grid (default: the paper's grid).
+    Model(model::Args),
+    /// Compare campaigns with the model: report.html, report.md, comparison.csv.
+    Report(report::Args),
+    /// Least-squares fit of μ and D_chain to measured conditions (pooled).
+    Fit(fit::Args),
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Replay(a) => replay::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Recover(a) => recover::run(a),
+        Command::Import(a) => candump::import(a),
+        Command::Export(a) => candump::export(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Daemon(a) => daemon::run(a),
+        Command::RigSim(a) => rigsim::run(a),
+        Command::Model(a) => model::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Fit(a) => fit::run(a),
+    }
+}
+
+/// A config-file enum from a command-line string, with the option named.
+pub(crate) fn parse_enum<T: serde::de::DeserializeOwned>(
+    value: &str,
+    option: &str,
+    expected: &str,
+) -> Result<T> {
+    use serde::de::IntoDeserializer;
+    let de: serde::de::value::StrDeserializer<'_, serde::de::value::Error> =
+        value.into_deserializer();
+    T::deserialize(de)
+        .map_err(|_| anyhow::anyhow!("{option}: unknown value '{value}', expected {expected}"))
+}
+
+pub(crate) fn threads(n: Option<usize>) -> usize {
+    n.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(4)
+    })
+}

@@ -1,0 +1,193 @@
+//! `chainrig model`: model predictions over a grid.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use chainrig::config::{LoadedConfig, ModelOptions, Preset};
+use chainrig::model::grid::{GridSpec, parse_axis};
+use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};
+
+use super::parse_enum;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
+    config: PathBuf,
+    #[command(flatten)]
+    reading: Reading,
+    /// Input speeds: a list (40,60,80) or start:stop:step [default: 40:80:10].
+    #[arg(long)]
+    speeds: Option<String>,
+    /// Output torques, or input torques with --tension-from input [default: 5:9:1].
+    #[arg(long)]
+    torques: Option<String>,
+    /// Lateral offset angles in degrees [default: 0,1,2,3].
+    #[arg(long)]
+    offsets: Option<String>,
+    /// D_chain values in N·s/m [default: 40,60,80].
+    #[arg(long)]
+    damping: Option<String>,
+    /// μ1 (pin–bush) instead of the config's.
+    #[arg(long)]
+    mu1: Option<f64>,
+    /// μ2 (bush–roller) instead of the config's.
+    #[arg(long)]
+    mu2: Option<f64>,
+    /// Use an efficiency map (CSV: speed_rpm,torque_nm,efficiency_percent)
+    /// instead of Zhang–Tak.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Write the grid here: .csv or .json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No table on stdout.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        config,
+        reading,
+        speeds,
+        torques,
+        offsets,
+        damping,
+        mu1,
+        mu2,
+        map,
+        out,
+        quiet,
+    } = args;
+    model_cmd(
+        &config,
+        &reading,
+        [speeds, torques, offsets, damping],
+        (mu1, mu2),
+        map.as_deref(),
+        out.as_deref(),
+        quiet,
+    )
+}
+
+/// The reading of the Zhang–Tak model, overriding the config's [model].
+#[derive(clap::Args)]
+struct Reading {
+    /// zhang-tak-2020 | literal-si | per-revolution
+    #[arg(long)]
+    preset: Option<String>,
+    /// sqrt | square
+    #[arg(long)]
+    contact_factor: Option<String>,
+    /// alpha_m | two_pi_over_n
+    #[arg(long)]
+    theta_from: Option<String>,
+    /// max_pressure_angle | a pressure angle in degrees
+    #[arg(long)]
+    beta: Option<String>,
+    /// output | input
+    #[arg(long)]
+    tension_from: Option<String>,
+}
+
+impl Reading {
+    fn apply(&self, o: &mut ModelOptions) -> Result<()> {
+        if let Some(p) = &self.preset {
+            o.preset = p.parse::<Preset>().context("--preset")?;
+        }
+        if let Some(v) = &self.contact_factor {
+            o.contact_factor = parse_enum(v, "--contact-factor", "sqrt or square")?;
+        }
+        if let Some(v) = &self.theta_from {
+            o.theta_from = parse_enum(v, "--theta-from", "alpha_m or two_pi_over_n")?;
+        }
+        if let Some(v) = &self.beta {
+            o.beta = match v.as_str() {
+                "max_pressure_angle" => chainrig::config::Beta::MaxPressureAngle,
+                d => chainrig::config::Beta::Degrees(d.parse().map_err(|_| {
+                    anyhow::anyhow!(
+                        "--beta: '{d}' is neither max_pressure_angle nor a number of degrees"
+                    )
+                })?),
+            };
+        }
+        if let Some(v) = &self.tension_from {
+            o.tension_from = parse_enum(v, "--tension-from", "output or input")?;
+        }
+        Ok(())
+    }
+}
+
+fn model_cmd(
+    config: &Path,
+    reading: &Reading,
+    [speeds, torques, offsets, damping]: [Option<String>; 4],
+    (mu1, mu2): (Option<f64>, Option<f64>),
+    map: Option<&Path>,
+    out: Option<&Path>,
+    quiet: bool,
+) -> Result<()> {
+    let loaded = LoadedConfig::load(config)?;
+    let mut options = loaded.config.model;
+    reading.apply(&mut options)?;
+    let mut geometry = loaded.config.chain.clone();
+    if let Some(m) = mu1 {
+        geometry.mu1 = m;
+    }
+    if let Some(m) = mu2 {
+        geometry.mu2 = m;
+    }
+    let paper = GridSpec::paper();
+    let axis = |spec: Option<String>, option: &str, default: Vec<f64>| -> Result<Vec<f64>> {
+        match spec {
+            Some(s) => Ok(parse_axis(&s, option)?),
+            None => Ok(default),
+        }
+    };
+    let spec = GridSpec {
+        speeds_rpm: axis(speeds, "--speeds", paper.speeds_rpm)?,
+        torques_nm: axis(torques, "--torques", paper.torques_nm)?,
+        offsets_deg: axis(offsets, "--offsets", paper.offsets_deg)?,
+        dampings_ns_per_m: axis(damping, "--damping", paper.dampings_ns_per_m)?,
+        torque_is_input: options.tension_from == chainrig::config::TensionFrom::Input,
+    };
+    let model: Box<dyn EfficiencyModel> = match map {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
+            let name = chainrig::config::file_name(p);
+            Box::new(EfficiencyMap::from_csv_str(&text, &name)?)
+        }
+        None => Box::new(
+            ZhangTak::new(geometry, options).with_context(|| format!("{}", config.display()))?,
+        ),
+    };
+    let rows = chainrig::model::grid::evaluate(model.as_ref(), &spec)?;
+    if !quiet {
+        println!(
+            "model {}{} over {} points",
+            model.name(),
+            if map.is_none() {
+                format!(", preset {}", options.preset)
+            } else {
+                String::new()
+            },
+            rows.len()
+        );
+        print!("{}", chainrig::model::grid::to_table(&rows));
+    }
+    if let Some(p) = out {
+        let text = match p.extension().and_then(|e| e.to_str()) {
+            Some("csv") => chainrig::model::grid::to_csv(&rows),
+            Some("json") => chainrig::model::grid::to_json(&spec, &rows),
+            _ => bail!(
+                "--out {}: expected a file ending in .csv or .json",
+                p.display()
+            ),
+        };
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,145 @@
+//! `chainrig replay`: a recording into per-run and per-condition results.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+
+use chainrig::config::{LoadedConfig, load_calibration_file};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::replay::{ReplayOptions, replay_file};
+
+use super::{Segment, threads};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// MCAP recording (ours, or any ROS 2 can_msgs/msg/Frame producer's).
+    file: PathBuf,
+    /// Rig config; default: the one attached to the recording.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Bearing calibration to apply instead of the one in force.
+    #[arg(long)]
+    bearings: Option<PathBuf>,
+    /// Where to write results.json, runs.csv, conditions.csv, series.csv.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "auto")]
+    segment: Segment,
+    /// Threads for chunk decompression (results do not depend on it).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// No progress bar and no table.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        file,
+        config,
+        bearings,
+        out,
+        segment,
+        threads: t,
+        quiet,
+    } = args;
+    replay(&file, config, bearings, out, segment, threads(t), quiet)
+}
+
+fn replay(
+    file: &Path,
+    config: Option<PathBuf>,
+    bearings: Option<PathBuf>,
+    out: Option<PathBuf>,
+    segment: Segment,
+    threads: usize,
+    quiet: bool,
+) -> Result<()> {
+    if !file.exists() {
+        bail!("{}: no such recording", file.display());
+    }
+    let config = config.map(|p| LoadedConfig::load(&p)).transpose()?;
+    let bearings = bearings
+        .map(|p| load_calibration_file(&p, "--bearings"))
+        .transpose()?;
+    let size = std::fs::metadata(file)?.len();
+    let bar = if quiet || size < (64 << 20) {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_message(format!("replaying {}", file.display()));
+        b
+    };
+    let mut first: Option<u64> = None;
+    let report = replay_file(
+        file,
+        ReplayOptions {
+            config,
+            bearings,
+            mode: match segment {
+                Segment::Auto => SegmentMode::Auto,
+                Segment::Events => SegmentMode::Events,
+                Segment::SteadyState => SegmentMode::SteadyState,
+            },
+            threads,
+        },
+        &mut |t_ns| {
+            let t0 = *first.get_or_insert(t_ns);
+            bar.set_message(format!(
+                "replaying {}: {:.0} s of recording",
+                file.display(),
+                (t_ns - t0) as f64 * 1e-9
+            ));
+            bar.tick();
+        },
+    )?;
+    bar.finish_and_clear();
+    if !quiet {
+        print!("{}", chainrig::report::results::table(&report));
+        let c = &report.completeness;
+        if c.truncated {
+            let s = &report.summary;
+            let missing = s
+                .planned_runs
+                .map(|p| {
+                    format!(
+                        "; {} of {p} planned runs are missing",
+                        p.saturating_sub(report.runs.len() as u32)
+                    )
+                })
+                .unwrap_or_default();
+            eprintln!(
+                "warning: the recording is truncated: data ends at t = {:.3} s{missing} ({})",
+                s.last_frame_s.unwrap_or(0.0),
+                c.message.as_deref().unwrap_or("")
+            );
+        }
+        for s in &c.chunks_skipped {
+            eprintln!("warning: skipped chunk at {s}");
+        }
+        let f = &report.summary.frames;
+        let lost: u64 = f.by_id.values().map(|s| s.lost).sum();
+        eprintln!(
+            "{} frames, {} lost by counter, {} runs ({} valid), {} conditions, segmentation: {}",
+            f.frames,
+            lost,
+            report.runs.len(),
+            report.runs.iter().filter(|r| r.valid).count(),
+            report.conditions.len(),
+            report
+                .summary
+                .segmentation
+                .map_or("none".into(), |s| format!("{s:?}").to_lowercase())
+        );
+    }
+    if let Some(dir) = out {
+        chainrig::report::results::write_dir(&report, &dir)?;
+        if !quiet {
+            eprintln!(
+                "wrote {}/{{results.json,runs.csv,conditions.csv,series.csv}}",
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}

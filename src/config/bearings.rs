@@ -1,0 +1,171 @@
+//! The bearing-calibration file (`chainrig-bearings/1`): one dated fit per
+//! shaft, with where its data came from. Loading checks every field and
+//! names the one that is wrong.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, parse_toml};
+use crate::math::bearing_fit::{BearingFit, FitForm};
+
+pub const FORMAT: &str = "chainrig-bearings/1";
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BearingCalibration {
+    pub format: String,
+    pub rig: String,
+    pub date: String,
+    /// Where the data came from: a recording's file name, or a CSV.
+    pub source: String,
+    #[serde(default)]
+    pub source_sha256: String,
+    pub input: BearingFit,
+    pub output: BearingFit,
+}
+
+/// Days since 1970-01-01 of a `YYYY-MM-DD` date (proleptic Gregorian;
+/// H. Hinnant's days_from_civil).
+pub fn days_from_iso_date(date: &str) -> Option<i64> {
+    let mut it = date.splitn(3, '-');
+    let y: i64 = it.next()?.parse().ok()?;
+    let m: i64 = it.next()?.parse().ok()?;
+    let d: i64 = it.next()?.get(..2)?.parse().ok()?;
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
+        return None;
+    }
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Some(era * 146_097 + doe - 719_468)
+}
+
+impl BearingCalibration {
+    pub fn from_toml_str(text: &str, file: &str) -> Result<BearingCalibration, ConfigError> {
+        let cal: BearingCalibration = parse_toml(text, file)?;
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            file: file.into(),
+            key: key.into(),
+            message,
+        };
+        if days_from_iso_date(&cal.date).is_none() {
+            return Err(bad(
+                "date",
+                format!("expected a date YYYY-MM-DD, found \"{}\"", cal.date),
+            ));
+        }
+        if cal.format != FORMAT {
+            return Err(bad(
+                "format",
+                format!("expected \"{FORMAT}\", found \"{}\"", cal.format),
+            ));
+        }
+        for (side, fit) in [("input", &cal.input), ("output", &cal.output)] {
+            let want = match fit.form {
+                FitForm::Polynomial => 2..=3,
+                FitForm::CoulombViscous => 2..=2,
+            };
+            if !want.contains(&fit.coefficients.len()) {
+                return Err(bad(
+                    &format!("{side}.coefficients"),
+                    format!(
+                        "expected {} coefficients for form {:?}, found {}",
+                        if fit.form == FitForm::Polynomial {
+                            "2 or 3"
+                        } else {
+                            "2"
+                        },
+                        fit.form,
+                        fit.coefficients.len()
+                    ),
+                ));
+            }
+            let n = fit.coefficients.len();
+            if fit.covariance.len() != n || fit.covariance.iter().any(|r| r.len() != n) {
+                return Err(bad(
+                    &format!("{side}.covariance"),
+                    format!("expected a {n}×{n} matrix to match {side}.coefficients"),
+                ));
+            }
+            if fit
+                .coefficients
+                .iter()
+                .chain(fit.covariance.iter().flatten())
+                .any(|v| !v.is_finite())
+            {
+                return Err(bad(
+                    &format!("{side}.coefficients"),
+                    "expected finite numbers".into(),
+                ));
+            }
+            if !(fit.speed_min_rpm >= 0.0 && fit.speed_max_rpm > fit.speed_min_rpm) {
+                return Err(bad(
+                    &format!("{side}.speed_max_rpm"),
+                    format!(
+                        "expected 0 <= speed_min_rpm < speed_max_rpm, found {}..{}",
+                        fit.speed_min_rpm, fit.speed_max_rpm
+                    ),
+                ));
+            }
+        }
+        Ok(cal)
+    }
+
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a calibration always serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dates_count_days_like_the_calendar() {
+        assert_eq!(days_from_iso_date("1970-01-01"), Some(0));
+        assert_eq!(days_from_iso_date("2000-03-01"), Some(11_017));
+        // 1 767 225 600 s = 2026-01-01T00:00:00Z.
+        assert_eq!(
+            days_from_iso_date("2026-01-01"),
+            Some(1_767_225_600 / 86_400)
+        );
+        assert_eq!(days_from_iso_date("2026-13-01"), None);
+        assert_eq!(days_from_iso_date("yesterday"), None);
+    }
+
+    #[test]
+    fn calibration_files_are_checked_field_by_field() {
+        let good = include_str!("../../rig-configs/reference-rig-bearings.toml");
+        BearingCalibration::from_toml_str(good, "cal.toml").unwrap();
+        let cases = [
+            (
+                good.replace("chainrig-bearings/1", "other/2"),
+                "key `format`: expected \"chainrig-bearings/1\"",
+            ),
+            (
+                good.replacen("coefficients = [", "coefficients = [1.0, ", 1),
+                "key `input.covariance`: expected a 3×3 matrix",
+            ),
+            (
+                good.replacen("coefficients = [", "coefficients = [1.0, 2.0, ", 1),
+                "key `input.coefficients`: expected 2 or 3 coefficients",
+            ),
+            (
+                good.replacen("speed_max_rpm = 280.0", "speed_max_rpm = 10.0", 1),
+                "key `input.speed_max_rpm`",
+            ),
+            (
+                good.replacen("r_squared", "r_squard", 1),
+                "unknown field `r_squard`",
+            ),
+        ];
+        for (text, want) in cases {
+            let e = BearingCalibration::from_toml_str(&text, "cal.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("cal.toml"), "{e}");
+            assert!(e.contains(want), "{e} lacks {want}");
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! Configuration: the rig config (`rig-configs/<rig>.toml`), the chain and
+//! model reading it states, the bearing-calibration file, and the loading
+//! of all three from disk or from a recording's attachments. Every error
+//! names the file, the key, the line where the parser knows it, and what
+//! was expected; a typo gets the closest known name.
+
+mod bearings;
+mod chain;
+mod loaded;
+mod parse;
+mod rig;
+pub mod suggest;
+
+pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT, days_from_iso_date};
+pub use chain::{
+    Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,
+};
+pub use loaded::{
+    LoadedCalibration, LoadedConfig, file_name, load_calibration_file, reference_config_path,
+};
+pub use parse::{ConfigError, line_col, parse_toml};
+pub use rig::{
+    AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,
+    Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits, SteadyBands,
+    TareConfig, TestPlan, Transducers, ValidityLimits,
+};

@@ -1,0 +1,95 @@
+//! TOML with errors a user can act on: the file, the key as a dotted path,
+//! the line and column when the parser knows them, what was expected, and
+//! for a typo the closest known key or variant.
+
+use thiserror::Error;
+
+use crate::config::suggest::closest;
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}:{column}: key `{key}`: {message}")]
+    Parse {
+        file: String,
+        line: usize,
+        column: usize,
+        key: String,
+        message: String,
+    },
+    #[error("{file}: key `{key}`: {message}")]
+    Invalid {
+        file: String,
+        key: String,
+        message: String,
+    },
+}
+
+/// Line and column (1-based) of a byte offset.
+pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(offset, |nl| offset - nl - 1) + 1;
+    (line, column)
+}
+
+/// Deserialize TOML with the failing key's dotted path in the error.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &str,
+) -> Result<T, ConfigError> {
+    let de =
+        toml::Deserializer::parse(text).map_err(|e| toml_error(text, file, String::new(), &e))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." { String::new() } else { key };
+        toml_error(text, file, key, e.inner())
+    })
+}
+
+fn toml_error(text: &str, file: &str, key: String, e: &toml::de::Error) -> ConfigError {
+    let (line, column) = e.span().map_or((0, 0), |s| line_col(text, s.start));
+    ConfigError::Parse {
+        file: file.to_string(),
+        line,
+        column,
+        key: if key.is_empty() {
+            "(top level)".into()
+        } else {
+            key
+        },
+        message: with_suggestion(e.message()),
+    }
+}
+
+/// serde names the unknown key or variant and lists the known ones; say
+/// which known one the typo most likely meant.
+fn with_suggestion(message: &str) -> String {
+    let quoted = |s: &str| -> Vec<String> {
+        s.split('`')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    };
+    let Some(rest) = message
+        .strip_prefix("unknown field ")
+        .or_else(|| message.strip_prefix("unknown variant "))
+    else {
+        return message.to_string();
+    };
+    let names = quoted(rest);
+    let Some((wanted, known)) = names.split_first() else {
+        return message.to_string();
+    };
+    match closest(wanted, known) {
+        Some(k) => format!("{message}; did you mean `{k}`?"),
+        None => message.to_string(),
+    }
+}

@@ -1,0 +1,708 @@
+//! The rig configuration: what a rig is made of, as a TOML file beside its
+//! DBC. Every error names the file, the key (as a dotted path), the line and
+//! column when the parser knows them, and what was expected.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::chain::{ChainGeometry, ModelOptions};
+use crate::config::parse::{ConfigError, parse_toml};
+
+/// A whole rig configuration, as read from `rig-configs/<rig>.toml`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    pub rig: RigSection,
+    pub can: CanSection,
+    pub signals: SignalRoles,
+    pub transducers: Transducers,
+    pub chain: ChainGeometry,
+    #[serde(default)]
+    pub model: ModelOptions,
+    #[serde(default)]
+    pub steady: SteadyBands,
+    #[serde(default)]
+    pub validity: ValidityLimits,
+    #[serde(default)]
+    pub grouping: Grouping,
+    #[serde(default)]
+    pub tare: TareConfig,
+    pub limits: Limits,
+    pub plan: TestPlan,
+    /// The chain-off bearing-calibration plan the sequencer runs on request.
+    #[serde(default)]
+    pub calibration: CalibrationPlan,
+    #[serde(default)]
+    pub bearings: BearingsSection,
+    #[serde(default)]
+    pub safety: Safety,
+    #[serde(default)]
+    pub daemon: DaemonSection,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RigSection {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CanSection {
+    pub interfaces: Vec<String>,
+    /// Path of the DBC, relative to the config file.
+    pub dbc: String,
+    /// Nominal transducer frame rate. Used to design filters and size buffers;
+    /// integration always uses the frames' own timestamps.
+    pub transducer_rate_hz: f64,
+}
+
+/// Which DBC signal plays which role. Signals are named `Message.Signal`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SignalRoles {
+    pub torque_in: Channel,
+    pub torque_out: Channel,
+    pub speed_in: Channel,
+    pub speed_out: Channel,
+    pub angle_in: Channel,
+    pub angle_out: Channel,
+    /// Bit numbers inside a status signal that invalidate data.
+    #[serde(default = "default_status_bits")]
+    pub status_bits: StatusBits,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Channel {
+    pub signal: String,
+    #[serde(default)]
+    pub counter: Option<String>,
+    #[serde(default)]
+    pub status: Option<String>,
+    /// Multiplier from the DBC's physical unit to the role's unit
+    /// (N·m, rpm, degrees): a rig with kgf·m transducers sets 9.80665.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Sign convention of the transducer relative to the rig's (rig config, not code).
+    #[serde(default = "one")]
+    pub sign: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StatusBits {
+    pub overload: u8,
+    pub fault: u8,
+}
+
+fn default_status_bits() -> StatusBits {
+    StatusBits {
+        overload: 0,
+        fault: 1,
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AccuracyOf {
+    FullScale,
+    Reading,
+}
+
+/// A transducer's data sheet, as far as uncertainty needs it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DataSheet {
+    pub model: String,
+    /// Rated capacity in the role's unit (N·m for torque, rpm for speed).
+    pub rated_capacity: f64,
+    /// Accuracy class in percent, a ± limit.
+    pub accuracy_percent: f64,
+    pub accuracy_of: AccuracyOf,
+}
+
+impl DataSheet {
+    /// Standard uncertainty of one reading: the data sheet's ± limit read as
+    /// a rectangular distribution (GUM 4.3.7), hence the √3.
+    pub fn standard_uncertainty(&self, reading: f64) -> f64 {
+        let basis = match self.accuracy_of {
+            AccuracyOf::FullScale => self.rated_capacity,
+            AccuracyOf::Reading => reading.abs(),
+        };
+        basis * self.accuracy_percent / 100.0 / 3f64.sqrt()
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Transducers {
+    pub torque_in: DataSheet,
+    pub torque_out: DataSheet,
+    pub speed_in: DataSheet,
+    pub speed_out: DataSheet,
+}
+
+/// When an operating point counts as steady, and what "in band" means.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SteadyBands {
+    /// Speed band: the larger of the absolute and the relative band.
+    pub speed_band_rpm: f64,
+    pub speed_band_percent: f64,
+    pub torque_band_nm: f64,
+    pub torque_band_percent: f64,
+    /// Time in band before a steady window may start.
+    pub settle_s: f64,
+    /// Granularity of the band checks; run lengths are whole blocks.
+    pub block_s: f64,
+    /// Below this speed a shaft counts as standing still.
+    pub standstill_rpm: f64,
+}
+
+impl Default for SteadyBands {
+    fn default() -> Self {
+        SteadyBands {
+            speed_band_rpm: 0.5,
+            speed_band_percent: 1.0,
+            torque_band_nm: 0.05,
+            torque_band_percent: 2.0,
+            settle_s: 2.0,
+            block_s: 0.5,
+            standstill_rpm: 0.5,
+        }
+    }
+}
+
+impl SteadyBands {
+    pub fn speed_band(&self, speed_rpm: f64) -> f64 {
+        self.speed_band_rpm
+            .max(speed_rpm.abs() * self.speed_band_percent / 100.0)
+    }
+    pub fn torque_band(&self, torque_nm: f64) -> f64 {
+        self.torque_band_nm
+            .max(torque_nm.abs() * self.torque_band_percent / 100.0)
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidityLimits {
+    /// Lost frames (from rolling counters) above this share invalidate a run.
+    pub max_lost_frames_percent: f64,
+    /// A role with no frame for this long makes its data stale.
+    pub stale_timeout_ms: f64,
+    /// Allowed departure of ω_out/ω_in from N_s1/N_s2, per block.
+    pub ratio_tolerance_percent: f64,
+}
+
+impl Default for ValidityLimits {
+    fn default() -> Self {
+        ValidityLimits {
+            max_lost_frames_percent: 1.0,
+            stale_timeout_ms: 50.0,
+            ratio_tolerance_percent: 1.0,
+        }
+    }
+}
+
+/// How repeats found by steady-state detection are grouped into conditions.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Grouping {
+    pub speed_round_rpm: f64,
+    pub torque_round_nm: f64,
+}
+
+impl Default for Grouping {
+    fn default() -> Self {
+        Grouping {
+            speed_round_rpm: 5.0,
+            torque_round_nm: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TareConfig {
+    pub enabled: bool,
+    /// Longest standstill at the start of a recording that is averaged.
+    pub duration_s: f64,
+    /// Shortest standstill that still gives a usable zero.
+    pub min_duration_s: f64,
+    /// A zero beyond this is a sensor problem, not an offset to subtract.
+    pub max_zero_nm: f64,
+    /// Largest change of the zero between the plan's start and end.
+    pub max_drift_nm: f64,
+}
+
+impl Default for TareConfig {
+    fn default() -> Self {
+        TareConfig {
+            enabled: true,
+            duration_s: 2.0,
+            min_duration_s: 0.2,
+            max_zero_nm: 0.5,
+            max_drift_nm: 0.02,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    pub max_speed_rpm: f64,
+    pub max_torque_nm: f64,
+}
+
+/// How the live sequencer drives the rig and when it stops it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// No complete transducer cycle for this long aborts the plan. Longer than
+    /// `validity.stale_timeout_ms`: that one flags a run, this one stops the rig.
+    pub stale_abort_ms: f64,
+    /// A block mean of ω_out/ω_in this far from the tooth ratio aborts
+    /// (chain skip or snap); smaller departures only flag the run.
+    pub ratio_abort_percent: f64,
+    pub ratio_block_ms: f64,
+    /// Below this input speed the ratio says nothing.
+    pub ratio_min_speed_rpm: f64,
+    /// Setpoint ramps while the plan runs.
+    pub speed_ramp_rpm_per_s: f64,
+    pub torque_ramp_nm_per_s: f64,
+    /// Drive ramp of a safe stop (the brake goes to zero at once).
+    pub stop_speed_ramp_rpm_per_s: f64,
+    /// After a stop ramp, how long to wait for standstill before disabling anyway.
+    pub stop_timeout_s: f64,
+    /// A condition not steady after this long aborts the plan.
+    pub steady_timeout_s: f64,
+    /// DriveCommand/BrakeCommand rate; the drive and brake watchdogs trip
+    /// after 200 ms without one.
+    pub command_rate_hz: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            stale_abort_ms: 100.0,
+            ratio_abort_percent: 5.0,
+            ratio_block_ms: 50.0,
+            ratio_min_speed_rpm: 5.0,
+            speed_ramp_rpm_per_s: 60.0,
+            torque_ramp_nm_per_s: 5.0,
+            stop_speed_ramp_rpm_per_s: 600.0,
+            stop_timeout_s: 5.0,
+            steady_timeout_s: 60.0,
+            command_rate_hz: 50.0,
+        }
+    }
+}
+
+/// Settings of `chainrig daemon` (the command line overrides them).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonSection {
+    /// File holding the bearer token for the control endpoints, relative
+    /// to the config file. Without one, the control endpoints refuse everything.
+    pub token_file: Option<String>,
+    pub data_dir: String,
+    pub listen: String,
+    /// Nominal bus bit rate, for the bus-load estimate.
+    pub bitrate_bit_s: f64,
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        DaemonSection {
+            token_file: None,
+            data_dir: "/var/lib/chainrig".into(),
+            listen: "127.0.0.1:8080".into(),
+            bitrate_bit_s: 1_000_000.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TestPlan {
+    pub speeds_rpm: Vec<f64>,
+    pub torques_nm: Vec<f64>,
+    pub offsets_deg: Vec<f64>,
+    #[serde(default = "default_repeats")]
+    pub repeats: u32,
+    #[serde(default = "default_run_length")]
+    pub run_length_s: f64,
+    /// Time the sequencer waits after a setpoint change before acquiring.
+    #[serde(default = "default_plan_settle")]
+    pub settle_s: f64,
+}
+
+fn default_repeats() -> u32 {
+    7
+}
+fn default_run_length() -> f64 {
+    20.0
+}
+fn default_plan_settle() -> f64 {
+    4.0
+}
+
+/// The bearing-calibration sweep: with the chain off, the input shaft is
+/// held at each speed until steady and its drag recorded for `hold_s`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationPlan {
+    pub speeds_rpm: Vec<f64>,
+    pub hold_s: f64,
+    /// Sweep back down after going up, to catch hysteresis.
+    pub up_and_down: bool,
+}
+
+impl Default for CalibrationPlan {
+    /// The paper's 50–280 rpm, in 10 steps.
+    fn default() -> Self {
+        CalibrationPlan {
+            speeds_rpm: (0..10).map(|i| 50.0 + f64::from(i) * 230.0 / 9.0).collect(),
+            hold_s: 5.0,
+            up_and_down: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BearingsSection {
+    /// Calibration file, relative to the config file. None: no correction,
+    /// which every result then says.
+    #[serde(default)]
+    pub calibration: Option<String>,
+    /// A calibration older than this (at the recording's date) is flagged.
+    #[serde(default = "default_max_age_days")]
+    pub max_age_days: f64,
+}
+
+fn default_max_age_days() -> f64 {
+    365.0
+}
+
+impl Default for BearingsSection {
+    fn default() -> Self {
+        BearingsSection {
+            calibration: None,
+            max_age_days: default_max_age_days(),
+        }
+    }
+}
+
+impl RigConfig {
+    /// Parse and validate a config from text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<RigConfig, ConfigError> {
+        let config: RigConfig = parse_toml(text, file)?;
+        config.validate(file)?;
+        Ok(config)
+    }
+
+    fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Invalid {
+                file: file.into(),
+                key: key.into(),
+                message,
+            })
+        };
+        let positive = |key: &str, v: f64| -> Result<(), ConfigError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                bad(key, format!("expected a positive number, found {v}"))
+            }
+        };
+        if self.can.interfaces.is_empty() {
+            return bad(
+                "can.interfaces",
+                "expected at least one interface name".into(),
+            );
+        }
+        positive("can.transducer_rate_hz", self.can.transducer_rate_hz)?;
+        for (key, sheet) in [
+            ("transducers.torque_in", &self.transducers.torque_in),
+            ("transducers.torque_out", &self.transducers.torque_out),
+            ("transducers.speed_in", &self.transducers.speed_in),
+            ("transducers.speed_out", &self.transducers.speed_out),
+        ] {
+            positive(&format!("{key}.rated_capacity"), sheet.rated_capacity)?;
+            if !(sheet.accuracy_percent.is_finite() && sheet.accuracy_percent >= 0.0) {
+                return bad(
+                    &format!("{key}.accuracy_percent"),
+                    format!(
+                        "expected a percentage >= 0, found {}",
+                        sheet.accuracy_percent
+                    ),
+                );
+            }
+        }
+        let s = &self.steady;
+        positive("steady.block_s", s.block_s)?;
+        positive("steady.settle_s", s.settle_s)?;
+        positive("steady.standstill_rpm", s.standstill_rpm)?;
+        positive("validity.stale_timeout_ms", self.validity.stale_timeout_ms)?;
+        positive(
+            "validity.ratio_tolerance_percent",
+            self.validity.ratio_tolerance_percent,
+        )?;
+        positive("grouping.speed_round_rpm", self.grouping.speed_round_rpm)?;
+        positive("grouping.torque_round_nm", self.grouping.torque_round_nm)?;
+        positive("limits.max_speed_rpm", self.limits.max_speed_rpm)?;
+        positive("limits.max_torque_nm", self.limits.max_torque_nm)?;
+        let p = &self.plan;
+        if p.repeats == 0 {
+            return bad("plan.repeats", "expected at least 1 repeat, found 0".into());
+        }
+        positive("plan.run_length_s", p.run_length_s)?;
+        positive("plan.settle_s", p.settle_s)?;
+        for (key, list) in [
+            ("plan.speeds_rpm", &p.speeds_rpm),
+            ("plan.torques_nm", &p.torques_nm),
+            ("plan.offsets_deg", &p.offsets_deg),
+        ] {
+            if list.is_empty() {
+                return bad(key, "expected a non-empty list".into());
+            }
+            if let Some(v) = list.iter().find(|v| !v.is_finite()) {
+                return bad(key, format!("expected finite numbers, found {v}"));
+            }
+        }
+        for (i, &v) in p.speeds_rpm.iter().enumerate() {
+            if v <= 0.0 || v > self.limits.max_speed_rpm {
+                return bad(
+                    &format!("plan.speeds_rpm[{i}]"),
+                    format!(
+                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
+                        self.limits.max_speed_rpm
+                    ),
+                );
+            }
+        }
+        let cal = &self.calibration;
+        positive("calibration.hold_s", cal.hold_s)?;
+        if cal.speeds_rpm.len() < 2 {
+            return bad(
+                "calibration.speeds_rpm",
+                format!(
+                    "expected at least 2 speeds to fit a drag law, found {}",
+                    cal.speeds_rpm.len()
+                ),
+            );
+        }
+        for (i, &v) in cal.speeds_rpm.iter().enumerate() {
+            if !(v.is_finite() && v > 0.0 && v <= self.limits.max_speed_rpm) {
+                return bad(
+                    &format!("calibration.speeds_rpm[{i}]"),
+                    format!(
+                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
+                        self.limits.max_speed_rpm
+                    ),
+                );
+            }
+        }
+        for (i, &v) in p.torques_nm.iter().enumerate() {
+            if v <= 0.0 || v > self.limits.max_torque_nm {
+                return bad(
+                    &format!("plan.torques_nm[{i}]"),
+                    format!(
+                        "expected 0 < torque <= limits.max_torque_nm ({}), found {v}",
+                        self.limits.max_torque_nm
+                    ),
+                );
+            }
+        }
+        let sf = &self.safety;
+        for (key, v) in [
+            ("safety.stale_abort_ms", sf.stale_abort_ms),
+            ("safety.ratio_abort_percent", sf.ratio_abort_percent),
+            ("safety.ratio_block_ms", sf.ratio_block_ms),
+            ("safety.ratio_min_speed_rpm", sf.ratio_min_speed_rpm),
+            ("safety.speed_ramp_rpm_per_s", sf.speed_ramp_rpm_per_s),
+            ("safety.torque_ramp_nm_per_s", sf.torque_ramp_nm_per_s),
+            (
+                "safety.stop_speed_ramp_rpm_per_s",
+                sf.stop_speed_ramp_rpm_per_s,
+            ),
+            ("safety.stop_timeout_s", sf.stop_timeout_s),
+            ("safety.steady_timeout_s", sf.steady_timeout_s),
+            ("daemon.bitrate_bit_s", self.daemon.bitrate_bit_s),
+        ] {
+            positive(key, v)?;
+        }
+        // The drive and brake stop after 200 ms without a command: one lost
+        // frame must not trip them.
+        if !(sf.command_rate_hz.is_finite() && sf.command_rate_hz >= 10.0) {
+            return bad(
+                "safety.command_rate_hz",
+                format!(
+                    "expected at least 10 Hz (the watchdogs trip after 200 ms), found {}",
+                    sf.command_rate_hz
+                ),
+            );
+        }
+        if self.daemon.listen.parse::<std::net::SocketAddr>().is_err() {
+            return bad(
+                "daemon.listen",
+                format!(
+                    "expected an address and port such as 127.0.0.1:8080, found \"{}\"",
+                    self.daemon.listen
+                ),
+            );
+        }
+        if self.chain.n_s1 == 0 || self.chain.n_s2 == 0 {
+            return bad("chain.n_s1", "expected tooth counts of at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// Tooth ratio ω_out/ω_in the chain enforces.
+    pub fn speed_ratio(&self) -> f64 {
+        self.chain.n_s1 as f64 / self.chain.n_s2 as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{LoadedConfig, reference_config_path};
+
+    const REFERENCE: &str = include_str!("../../rig-configs/reference-rig.toml");
+
+    #[test]
+    fn reference_config_loads_with_its_dbc_and_calibration() {
+        let l = LoadedConfig::load(&reference_config_path()).unwrap();
+        assert_eq!(l.config.rig.name, "reference-rig");
+        assert_eq!(l.config.plan.repeats, 7);
+        assert_eq!(l.config.plan.run_length_s, 20.0);
+        assert!(l.bearings.is_some());
+        assert_eq!(l.dbc_name, "reference-rig.dbc");
+    }
+
+    #[test]
+    fn errors_name_file_key_line_and_what_was_expected() {
+        let cases = [
+            (
+                REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+                "rig.toml:",
+                "key `plan.repeats`",
+            ),
+            (
+                REFERENCE.replace("repeats = 7", "repeats = 0"),
+                "rig.toml:",
+                "key `plan.repeats`: expected at least 1",
+            ),
+            (
+                REFERENCE.replace("mu1 = 0.11", "mu_1 = 0.11"),
+                "rig.toml:",
+                "unknown field `mu_1`",
+            ),
+            (
+                REFERENCE.replace("speeds_rpm = [40.0,", "speeds_rpm = [4000.0,"),
+                "rig.toml:",
+                "key `plan.speeds_rpm[0]`: expected 0 < speed <= limits.max_speed_rpm (1700)",
+            ),
+            (
+                REFERENCE.replace("accuracy_of = \"full_scale\"", "accuracy_of = \"fs\""),
+                "rig.toml:",
+                "unknown variant `fs`",
+            ),
+            (
+                REFERENCE.replace("[plan]", "[plan\n"),
+                "rig.toml:",
+                "rig.toml:",
+            ),
+        ];
+        for (text, file, want) in cases {
+            let e = RigConfig::from_toml_str(&text, "rig.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(file), "{e}");
+            assert!(e.contains(want), "{e} lacks {want}");
+        }
+        // Parse errors carry the line of the offending key.
+        let e = RigConfig::from_toml_str(
+            &REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
+            "rig.toml",
+        )
+        .unwrap_err();
+        let line = REFERENCE
+            .lines()
+            .position(|l| l.starts_with("repeats = 7"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.to_string().starts_with(&format!("rig.toml:{line}:")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn accuracy_is_read_as_a_rectangular_limit() {
+        let s = DataSheet {
+            model: String::new(),
+            rated_capacity: 20.0,
+            accuracy_percent: 0.1,
+            accuracy_of: AccuracyOf::FullScale,
+        };
+        // 0.1 % of 20 N·m = 0.02 N·m, /√3.
+        assert!((s.standard_uncertainty(5.0) - 0.02 / 3f64.sqrt()).abs() < 1e-15);
+        let r = DataSheet {
+            accuracy_of: AccuracyOf::Reading,
+            ..s
+        };
+        assert!((r.standard_uncertainty(-5.0) - 0.005 / 3f64.sqrt()).abs() < 1e-15);
+    }
+
+    fn reference_text() -> String {
+        std::fs::read_to_string(reference_config_path()).unwrap()
+    }
+
+    fn error_of(edit: impl Fn(String) -> String) -> String {
+        RigConfig::from_toml_str(&edit(reference_text()), "rig.toml")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn the_reference_config_has_the_daemon_and_safety_sections() {
+        let c = RigConfig::from_toml_str(&reference_text(), "rig.toml").unwrap();
+        assert_eq!(c.safety.command_rate_hz, 50.0);
+        assert_eq!(c.daemon.listen, "127.0.0.1:8080");
+        assert_eq!(c.daemon.token_file, None);
+    }
+
+    #[test]
+    fn bad_daemon_and_safety_settings_name_the_file_the_key_and_what_was_expected() {
+        let m = error_of(|t| t.replace("command_rate_hz = 50.0", "command_rate_hz = 4.0"));
+        assert!(
+            m.contains("rig.toml")
+                && m.contains("safety.command_rate_hz")
+                && m.contains("at least 10 Hz"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("listen = \"127.0.0.1:8080\"", "listen = \"localhost\""));
+        assert!(
+            m.contains("daemon.listen") && m.contains("expected an address and port"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("stale_abort_ms = 100.0", "stale_abort_ms = -1.0"));
+        assert!(
+            m.contains("safety.stale_abort_ms") && m.contains("positive"),
+            "{m}"
+        );
+        let m = error_of(|t| t.replace("bitrate_bit_s = 1000000.0", "bitrate = 1000000.0"));
+        assert!(m.contains("rig.toml") && m.contains("bitrate"), "{m}");
+    }
+}

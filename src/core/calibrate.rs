@@ -1,0 +1,296 @@
+//! A bearing-loss calibration from the runs of a chain-off sweep (one point
+//! per hold), or from measured points in CSV for a shaft the rig cannot
+//! spin. Pure: a campaign report or CSV text in, a calibration out;
+//! `io::calibration` replays the recording that feeds it.
+
+use crate::config::{BEARINGS_FORMAT, BearingCalibration};
+use crate::core::analyse::{Flag, RunResult};
+use crate::core::campaign::CampaignReport;
+use crate::math::bearing_fit::{BearingFit, FitForm};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error("{file}: {message}")]
+    Input { file: String, message: String },
+    #[error("{file}:{line}: {message}; expected `speed_rpm,drag_nm[,sd_nm]`")]
+    Csv {
+        file: String,
+        line: usize,
+        message: String,
+    },
+    #[error("{shaft} shaft: {message}")]
+    Fit {
+        shaft: &'static str,
+        message: String,
+    },
+}
+
+/// (speed rpm, drag N·m, weight) as the fit takes them.
+pub type Points = Vec<(f64, f64, f64)>;
+
+/// Measured points from CSV: `speed_rpm,drag_nm` with an optional `sd_nm`
+/// column (weights 1/sd²). A header line is required.
+pub fn read_points_csv(text: &str, file: &str) -> Result<Points, CalibrateError> {
+    let err = |line: usize, message: String| CalibrateError::Csv {
+        file: file.to_string(),
+        line,
+        message,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (hl, header) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let idx = |name: &str| cols.iter().position(|c| *c == name);
+    let (Some(si), Some(di)) = (idx("speed_rpm"), idx("drag_nm")) else {
+        return Err(err(
+            hl + 1,
+            format!("header `{header}` lacks speed_rpm or drag_nm"),
+        ));
+    };
+    let sd = idx("sd_nm");
+    let mut points = Vec::new();
+    for (i, line) in lines {
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let num = |j: usize, name: &str| -> Result<f64, CalibrateError> {
+            let v = f
+                .get(j)
+                .ok_or_else(|| err(i + 1, format!("no {name} column")))?;
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| err(i + 1, format!("{name} `{v}` is not a number")))
+        };
+        let w = match sd {
+            Some(j) => {
+                let s = num(j, "sd_nm")?;
+                if s <= 0.0 {
+                    return Err(err(i + 1, format!("sd_nm {s} must be positive")));
+                }
+                1.0 / (s * s)
+            }
+            None => 1.0,
+        };
+        points.push((num(si, "speed_rpm")?, num(di, "drag_nm")?, w));
+    }
+    Ok(points)
+}
+
+/// One point per hold of the sweep: the run's mean speed and its mean
+/// measured (tared) torque, which with the chain off is the bearings' drag.
+/// Runs with a sensor problem are left out; the speed-ratio and band flags
+/// are expected with the chain off and ignored.
+pub fn points_from_runs(runs: &[RunResult], output: bool) -> (Points, usize) {
+    let bad = |f: &Flag| {
+        matches!(
+            f,
+            Flag::SensorFault
+                | Flag::Overload
+                | Flag::LostFrames
+                | Flag::Stale
+                | Flag::TooShort
+                | Flag::Aborted
+        )
+    };
+    let mut skipped = 0;
+    let mut points = Vec::new();
+    for r in runs {
+        if r.flags.iter().any(bad) || !r.torque_in_meas_nm.is_finite() {
+            skipped += 1;
+            continue;
+        }
+        points.push(if output {
+            // The output transducer reads the brake side: drag shows as negative torque.
+            (r.speed_out_rpm, -r.torque_out_meas_nm, 1.0)
+        } else {
+            (r.speed_in_rpm, r.torque_in_meas_nm, 1.0)
+        });
+    }
+    (points, skipped)
+}
+
+fn fit(
+    shaft: &'static str,
+    points: &Points,
+    form: FitForm,
+    order: usize,
+) -> Result<BearingFit, CalibrateError> {
+    let f = BearingFit::fit(points, form, order)
+        .map_err(|message| CalibrateError::Fit { shaft, message })?;
+    // Drag that falls as speed rises is not a bearing loss: a wrong shaft,
+    // sign or unit. Refuse rather than correct efficiency with it.
+    if f.coefficients[1] < 0.0 {
+        return Err(CalibrateError::Fit {
+            shaft,
+            message: format!(
+                "drag falls with speed (slope {:.3e} N·m per rad/s); expected it to rise — check the shaft, sign and unit",
+                f.coefficients[1]
+            ),
+        });
+    }
+    Ok(f)
+}
+
+/// `YYYY-MM-DD` of a Unix time in ns.
+pub fn iso_date(t_ns: u64) -> String {
+    let (y, m, d) = crate::math::units::civil_from_days((t_ns / 86_400_000_000_000) as i64);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+pub struct CalibrateOptions {
+    pub form: FitForm,
+    pub order: usize,
+    /// Points for a shaft the rig cannot spin, or to replace the recording's.
+    pub input_csv: Option<(String, Points)>,
+    pub output_csv: Option<(String, Points)>,
+}
+
+/// A calibration from the replayed runs of a chain-off sweep recording
+/// named `file` (its SHA-256 given), with CSV points for the shafts it did
+/// not spin.
+pub fn from_report(
+    report: &CampaignReport,
+    file: &str,
+    source_sha256: String,
+    opts: &CalibrateOptions,
+) -> Result<BearingCalibration, CalibrateError> {
+    let file = file.to_string();
+    // The rig the config names, not the config's file name: the daemon's
+    // config may be called anything.
+    let rig = report.summary.rig.clone().unwrap_or_default();
+    let still = 1.0;
+    let pick = |output: bool,
+                csv: &Option<(String, Points)>|
+     -> Result<(Points, String), CalibrateError> {
+        if let Some((name, pts)) = csv {
+            return Ok((pts.clone(), name.clone()));
+        }
+        let (pts, _) = points_from_runs(&report.runs, output);
+        let turned = pts.iter().filter(|p| p.0.abs() > still).count();
+        if turned < 3 {
+            return Err(CalibrateError::Input {
+                file: file.clone(),
+                message: format!(
+                    "the {} shaft did not turn in {turned} of the sweep's holds (chain off?): give its points with --{}-csv",
+                    if output { "output" } else { "input" },
+                    if output { "output" } else { "input" }
+                ),
+            });
+        }
+        Ok((pts, file.clone()))
+    };
+    let (pin, src_in) = pick(false, &opts.input_csv)?;
+    let (pout, src_out) = pick(true, &opts.output_csv)?;
+    let origin = report.summary.origin_ns.unwrap_or(0);
+    let mut input = fit("input", &pin, opts.form, opts.order)?;
+    // Every point of the sweep was measured against one zero: its
+    // uncertainty shifts them all alike, so it belongs to c0, not to the scatter.
+    if opts.input_csv.is_none()
+        && let Some(u) = report
+            .summary
+            .tare
+            .map(|t| t.u_torque_in_zero_nm)
+            .filter(|u| u.is_finite())
+    {
+        input.covariance[0][0] += u * u;
+    }
+    Ok(BearingCalibration {
+        format: BEARINGS_FORMAT.to_string(),
+        rig,
+        date: iso_date(origin),
+        source: if src_in == src_out {
+            src_in
+        } else {
+            format!("input: {src_in}; output: {src_out}")
+        },
+        source_sha256,
+        input,
+        output: fit("output", &pout, opts.form, opts.order)?,
+    })
+}
+
+/// A calibration from CSV points alone.
+pub fn from_csv(
+    rig: &str,
+    date: &str,
+    opts: &CalibrateOptions,
+) -> Result<BearingCalibration, CalibrateError> {
+    let need = |c: &Option<(String, Points)>, shaft: &str| {
+        c.clone().ok_or_else(|| CalibrateError::Input {
+            file: "--csv".into(),
+            message: format!("no points for the {shaft} shaft: give --{shaft}-csv"),
+        })
+    };
+    let (ni, pi) = need(&opts.input_csv, "input")?;
+    let (no, po) = need(&opts.output_csv, "output")?;
+    Ok(BearingCalibration {
+        format: BEARINGS_FORMAT.to_string(),
+        rig: rig.to_string(),
+        date: date.to_string(),
+        source: format!("input: {ni}; output: {no}"),
+        source_sha256: String::new(),
+        input: fit("input", &pi, opts.form, opts.order)?,
+        output: fit("output", &po, opts.form, opts.order)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iso_dates_invert_days_from_iso_date() {
+        for d in [
+            "1970-01-01",
+            "2000-02-29",
+            "2026-01-01",
+            "2026-12-13",
+            "2100-03-01",
+        ] {
+            let days = crate::config::days_from_iso_date(d).unwrap();
+            assert_eq!(iso_date(days as u64 * 86_400_000_000_000), d);
+        }
+    }
+
+    #[test]
+    fn csv_points_and_their_errors() {
+        let p = read_points_csv(
+            "speed_rpm,drag_nm,sd_nm\n50,0.03,0.001\n100, 0.04 ,0.002\n",
+            "o.csv",
+        )
+        .unwrap();
+        assert_eq!(p, vec![(50.0, 0.03, 1e6), (100.0, 0.04, 250_000.0)]);
+        let cases = [
+            (
+                "speed,drag\n1,2\n",
+                "o.csv:1: header `speed,drag` lacks speed_rpm or drag_nm",
+            ),
+            (
+                "speed_rpm,drag_nm\n50,abc\n",
+                "o.csv:2: drag_nm `abc` is not a number",
+            ),
+            ("speed_rpm,drag_nm\n50\n", "o.csv:2: no drag_nm column"),
+            (
+                "speed_rpm,drag_nm,sd_nm\n50,0.1,0\n",
+                "o.csv:2: sd_nm 0 must be positive",
+            ),
+            ("", "o.csv:1: empty file"),
+        ];
+        for (text, want) in cases {
+            let e = read_points_csv(text, "o.csv").unwrap_err().to_string();
+            assert!(e.starts_with(want), "{e}");
+        }
+    }
+
+    #[test]
+    fn falling_drag_is_refused_naming_the_shaft() {
+        let pts: Points = (0..6)
+            .map(|i| (50.0 + 40.0 * i as f64, 0.08 - 0.01 * i as f64, 1.0))
+            .collect();
+        let e = fit("output", &pts, FitForm::Polynomial, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("output shaft: drag falls with speed"), "{e}");
+    }
+}

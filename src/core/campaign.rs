@@ -1,0 +1,170 @@
+//! Repeats to conditions: mean, spread, Student-t interval, and the GUM
+//! combination of Type A with the Type-B terms each run carries; and the
+//! [`CampaignReport`] a whole session produced, which replay, the virtual
+//! rig and the daemon all return.
+
+use serde::{Deserialize, Serialize};
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use crate::core::analyse::{Flag, RunResult};
+use crate::core::events::Condition;
+use crate::core::pipeline::CoreSummary;
+
+/// Coverage factor of the expanded uncertainty (DESIGN.md: k = 2).
+pub const COVERAGE_K: f64 = 2.0;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ConditionResult {
+    pub condition: Condition,
+    pub runs_total: u32,
+    pub runs_valid: u32,
+    /// Mean of the valid runs' energy-ratio efficiencies (fraction).
+    pub efficiency_mean: f64,
+    /// Sample standard deviation over the valid runs.
+    pub efficiency_sd: f64,
+    /// Student-t 95 % interval of the mean (repeatability only).
+    pub ci95_low: f64,
+    pub ci95_high: f64,
+    /// Standard uncertainties of the mean (fraction): Type A s/√n, and the
+    /// Type-B terms, which averaging does not reduce.
+    pub u_repeatability: f64,
+    pub u_transducer: f64,
+    pub u_bearing: f64,
+    pub u_combined: f64,
+    /// k = 2.
+    pub expanded_uncertainty: f64,
+    /// Measured mean operating point over the valid runs.
+    pub speed_in_rpm: f64,
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+    pub flags: Vec<Flag>,
+}
+
+/// How much of a recording could be read.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct Completeness {
+    pub truncated: bool,
+    pub message: Option<String>,
+    /// Time (from the first frame) of the last whole chunk's data: what
+    /// comes after it is lost.
+    pub lost_after_s: Option<f64>,
+    pub chunks_skipped: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct CampaignReport {
+    pub tool: String,
+    pub recording: Option<String>,
+    pub config: Option<String>,
+    pub completeness: Completeness,
+    pub summary: CoreSummary,
+    pub events_ignored: u64,
+    pub runs: Vec<RunResult>,
+    pub conditions: Vec<ConditionResult>,
+}
+
+impl CampaignReport {
+    /// results.json: pretty JSON with a final newline.
+    pub fn to_json(&self) -> String {
+        let mut s = serde_json::to_string_pretty(self).expect("results always serialise");
+        s.push('\n');
+        s
+    }
+}
+
+impl Default for CampaignReport {
+    fn default() -> Self {
+        CampaignReport {
+            tool: format!("chainrig {}", env!("CARGO_PKG_VERSION")),
+            recording: None,
+            config: None,
+            completeness: Completeness::default(),
+            summary: CoreSummary {
+                rig: None,
+                segmentation: None,
+                tare: None,
+                tare_end: None,
+                zero_drift_nm: None,
+                plan_flags: Vec::new(),
+                bearing_calibration: None,
+                origin_ns: None,
+                frames: Default::default(),
+                discarded_runs: 0,
+                planned_runs: None,
+                last_frame_s: None,
+            },
+            events_ignored: 0,
+            runs: Vec::new(),
+            conditions: Vec::new(),
+        }
+    }
+}
+
+fn mean(xs: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Group runs by condition index (plan order) and summarise each.
+pub fn summarise(runs: &[RunResult]) -> Vec<ConditionResult> {
+    let mut indices: Vec<u32> = runs.iter().map(|r| r.condition.index).collect();
+    indices.sort_unstable();
+    indices.dedup();
+    indices
+        .into_iter()
+        .map(|i| {
+            let all: Vec<&RunResult> = runs.iter().filter(|r| r.condition.index == i).collect();
+            summarise_condition(&all)
+        })
+        .collect()
+}
+
+fn summarise_condition(all: &[&RunResult]) -> ConditionResult {
+    let valid: Vec<&RunResult> = all.iter().copied().filter(|r| r.valid).collect();
+    let n = valid.len();
+    let m = mean(valid.iter().map(|r| r.efficiency));
+    let sd = if n >= 2 {
+        (valid
+            .iter()
+            .map(|r| (r.efficiency - m).powi(2))
+            .sum::<f64>()
+            / (n - 1) as f64)
+            .sqrt()
+    } else {
+        f64::NAN
+    };
+    let u_a = sd / (n as f64).sqrt();
+    let half = if n >= 2 {
+        let t = StudentsT::new(0.0, 1.0, (n - 1) as f64)
+            .expect("n >= 2 gives positive degrees of freedom")
+            .inverse_cdf(0.975);
+        t * u_a
+    } else {
+        f64::NAN
+    };
+    // The Type-B terms are systematic across repeats: the mean keeps them whole.
+    let u_t = mean(valid.iter().map(|r| r.u_transducer));
+    let u_b = mean(valid.iter().map(|r| r.u_bearing));
+    let u_c = (u_a * u_a + u_t * u_t + u_b * u_b).sqrt();
+    let mut flags: Vec<Flag> = all.iter().flat_map(|r| r.flags.iter().copied()).collect();
+    flags.sort();
+    flags.dedup();
+    ConditionResult {
+        condition: all[0].condition,
+        runs_total: all.len() as u32,
+        runs_valid: n as u32,
+        efficiency_mean: m,
+        efficiency_sd: sd,
+        ci95_low: m - half,
+        ci95_high: m + half,
+        u_repeatability: u_a,
+        u_transducer: u_t,
+        u_bearing: u_b,
+        u_combined: u_c,
+        expanded_uncertainty: COVERAGE_K * u_c,
+        speed_in_rpm: mean(valid.iter().map(|r| r.speed_in_rpm)),
+        torque_in_nm: mean(valid.iter().map(|r| r.torque_in_nm)),
+        torque_out_nm: mean(valid.iter().map(|r| r.torque_out_nm)),
+        flags,
+    }
+}

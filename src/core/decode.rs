@@ -1,0 +1,323 @@
+//! Frames to samples: DBC decode of each role, rolling-counter and status
+//! checks, and the assembly of one `Sample` per transducer cycle.
+//!
+//! Sans-IO and allocation-free per frame: bindings are resolved once from
+//! the DBC into small fixed tables indexed by the DBC's message slot.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::config::{Channel, RigConfig};
+use crate::core::dbc::{DbcLoadError, DecodeTable, SignalRef};
+use crate::core::frame::Frame;
+
+/// The quantities the analysis needs, one per transducer signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    TorqueIn,
+    TorqueOut,
+    SpeedIn,
+    SpeedOut,
+    AngleIn,
+    AngleOut,
+}
+
+pub const ROLES: [Role; 6] = [
+    Role::TorqueIn,
+    Role::TorqueOut,
+    Role::SpeedIn,
+    Role::SpeedOut,
+    Role::AngleIn,
+    Role::AngleOut,
+];
+
+impl Role {
+    pub fn key(self) -> &'static str {
+        match self {
+            Role::TorqueIn => "torque_in",
+            Role::TorqueOut => "torque_out",
+            Role::SpeedIn => "speed_in",
+            Role::SpeedOut => "speed_out",
+            Role::AngleIn => "angle_in",
+            Role::AngleOut => "angle_out",
+        }
+    }
+}
+
+/// Status bits seen on a sample.
+pub const OVERLOAD: u8 = 1;
+pub const FAULT: u8 = 2;
+
+/// One instant of all transducers, in physical units, before tare and
+/// bearing correction.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Sample {
+    pub t_ns: u64,
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+    pub speed_in_rpm: f64,
+    pub speed_out_rpm: f64,
+    pub angle_in_deg: f64,
+    pub angle_out_deg: f64,
+    /// OVERLOAD | FAULT, from any transducer's status in this cycle.
+    pub status: u8,
+}
+
+#[derive(Debug, Error)]
+pub enum BindError {
+    #[error(transparent)]
+    Dbc(#[from] DbcLoadError),
+    #[error("{file}: key `signals.{role}.signal`: expected `Message.Signal`, found \"{found}\"")]
+    Name {
+        file: String,
+        role: &'static str,
+        found: String,
+    },
+}
+
+/// Per-ID frame counts, for the report and for lost-frame validity.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct IdStats {
+    pub frames: u64,
+    /// Frames missing according to the rolling counter.
+    pub lost: u64,
+    /// Frames whose counter repeated the previous one.
+    pub duplicated: u64,
+    /// DLC other than the DBC's; not decoded.
+    pub wrong_dlc: u64,
+    /// Timestamp earlier than the previous frame of this ID.
+    pub out_of_order: u64,
+}
+
+/// What did not decode, and why: counted per kind, never decoded into garbage.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct FrameStats {
+    pub frames: u64,
+    pub error_frames: u64,
+    pub remote_frames: u64,
+    /// IDs not in the DBC, by ID.
+    pub unknown_ids: BTreeMap<u32, u64>,
+    /// Frames of IDs in the DBC that carry no role (commands, drive status).
+    pub unbound: u64,
+    /// Bound IDs, by ID.
+    pub by_id: BTreeMap<u32, IdStats>,
+}
+
+const NO_COUNTER: usize = usize::MAX;
+
+/// Six roles live in at most six messages.
+pub const MAX_BINDINGS: usize = 6;
+
+/// (lost, received) per bound message.
+pub type LostCounts = [(u64, u64); MAX_BINDINGS];
+
+#[derive(Debug, Clone)]
+struct Binding {
+    /// The DBC slot this message occupies.
+    slot: u16,
+    id: u32,
+    dlc: u8,
+    values: Vec<(Role, SignalRef, f64)>,
+    counter: Option<SignalRef>,
+    status: Option<SignalRef>,
+    // Running state.
+    last_counter: usize,
+    last_t_ns: u64,
+    stats: IdStats,
+}
+
+/// Decodes frames into samples.
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    table: DecodeTable,
+    /// DBC slot → index into `bindings`, or u8::MAX.
+    by_slot: Vec<u8>,
+    bindings: Vec<Binding>,
+    /// Bit per binding, set when it has updated since the last sample.
+    fresh: u32,
+    all: u32,
+    status_mask: (u8, u8),
+    current: Sample,
+    stats: FrameStats,
+}
+
+fn split(name: &str) -> Option<(&str, &str)> {
+    let (m, s) = name.split_once('.')?;
+    (!m.is_empty() && !s.is_empty()).then_some((m, s))
+}
+
+impl Decoder {
+    pub fn new(table: DecodeTable, config: &RigConfig, file: &str) -> Result<Decoder, BindError> {
+        let s = &config.signals;
+        let channels: [(Role, &Channel); 6] = [
+            (Role::TorqueIn, &s.torque_in),
+            (Role::TorqueOut, &s.torque_out),
+            (Role::SpeedIn, &s.speed_in),
+            (Role::SpeedOut, &s.speed_out),
+            (Role::AngleIn, &s.angle_in),
+            (Role::AngleOut, &s.angle_out),
+        ];
+        let mut bindings: Vec<Binding> = Vec::new();
+        let lookup =
+            |role: Role, name: &str, table: &DecodeTable| -> Result<SignalRef, BindError> {
+                let (m, sig) = split(name).ok_or_else(|| BindError::Name {
+                    file: file.into(),
+                    role: role.key(),
+                    found: name.into(),
+                })?;
+                Ok(table.signal(m, sig)?)
+            };
+        for (role, ch) in channels {
+            let sig = lookup(role, &ch.signal, &table)?;
+            let slot = sig.slot();
+            let idx = match bindings.iter().position(|b| b.slot == slot) {
+                Some(i) => i,
+                None => {
+                    bindings.push(Binding {
+                        slot,
+                        id: table.message_id(sig),
+                        dlc: table.expected_dlc(sig),
+                        values: Vec::new(),
+                        counter: None,
+                        status: None,
+                        last_counter: NO_COUNTER,
+                        last_t_ns: 0,
+                        stats: IdStats::default(),
+                    });
+                    bindings.len() - 1
+                }
+            };
+            bindings[idx].values.push((role, sig, ch.scale * ch.sign));
+            if let Some(c) = &ch.counter {
+                bindings[idx].counter = Some(lookup(role, c, &table)?);
+            }
+            if let Some(st) = &ch.status {
+                bindings[idx].status = Some(lookup(role, st, &table)?);
+            }
+        }
+        let slots = bindings
+            .iter()
+            .map(|b| b.slot as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut by_slot = vec![u8::MAX; slots];
+        for (i, b) in bindings.iter().enumerate() {
+            by_slot[b.slot as usize] = i as u8;
+        }
+        let all = (1u32 << bindings.len()) - 1;
+        Ok(Decoder {
+            table,
+            by_slot,
+            bindings,
+            fresh: 0,
+            all,
+            status_mask: (1 << s.status_bits.overload, 1 << s.status_bits.fault),
+            current: Sample::default(),
+            stats: FrameStats::default(),
+        })
+    }
+
+    pub fn table(&self) -> &DecodeTable {
+        &self.table
+    }
+
+    /// Feed one received frame. Returns a sample when every bound message has
+    /// updated since the last one: the transducers' cycle is complete.
+    #[inline]
+    pub fn on_frame(&mut self, frame: &Frame) -> Option<Sample> {
+        self.stats.frames += 1;
+        if frame.is_error {
+            self.stats.error_frames += 1;
+            return None;
+        }
+        if frame.is_rtr {
+            self.stats.remote_frames += 1;
+            return None;
+        }
+        let Some(slot) = self.table.slot(frame.id, frame.is_extended) else {
+            *self
+                .stats
+                .unknown_ids
+                .entry(frame.id | ((frame.is_extended as u32) << 31))
+                .or_default() += 1;
+            return None;
+        };
+        let bi = self.by_slot.get(slot as usize).copied().unwrap_or(u8::MAX);
+        if bi == u8::MAX {
+            self.stats.unbound += 1;
+            return None;
+        }
+        let b = &mut self.bindings[bi as usize];
+        b.stats.frames += 1;
+        if frame.dlc != b.dlc {
+            b.stats.wrong_dlc += 1;
+            return None;
+        }
+        if frame.timestamp_ns < b.last_t_ns {
+            b.stats.out_of_order += 1;
+        }
+        b.last_t_ns = frame.timestamp_ns;
+        if let Some(c) = b.counter {
+            let counter = self.table.decode_bits(c, &frame.data) as usize & 0xff;
+            if b.last_counter != NO_COUNTER {
+                let gap = (counter + 256 - b.last_counter - 1) & 0xff;
+                if gap == 255 {
+                    b.stats.duplicated += 1;
+                    return None;
+                }
+                b.stats.lost += gap as u64;
+            }
+            b.last_counter = counter;
+        }
+        if let Some(st) = b.status {
+            let v = self.table.decode_bits(st, &frame.data) as u8;
+            if v & self.status_mask.0 != 0 {
+                self.current.status |= OVERLOAD;
+            }
+            if v & self.status_mask.1 != 0 {
+                self.current.status |= FAULT;
+            }
+        }
+        for &(role, sig, scale) in &b.values {
+            let v = self.table.decode(sig, &frame.data) * scale;
+            match role {
+                Role::TorqueIn => self.current.torque_in_nm = v,
+                Role::TorqueOut => self.current.torque_out_nm = v,
+                Role::SpeedIn => self.current.speed_in_rpm = v,
+                Role::SpeedOut => self.current.speed_out_rpm = v,
+                Role::AngleIn => self.current.angle_in_deg = v,
+                Role::AngleOut => self.current.angle_out_deg = v,
+            }
+        }
+        self.fresh |= 1 << bi;
+        if self.fresh == self.all {
+            self.fresh = 0;
+            self.current.t_ns = frame.timestamp_ns;
+            let s = self.current;
+            self.current.status = 0;
+            Some(s)
+        } else {
+            None
+        }
+    }
+
+    /// Lost and received frames so far, per bound message (unused slots zero).
+    pub fn lost_and_received(&self) -> LostCounts {
+        let mut c = [(0, 0); MAX_BINDINGS];
+        for (slot, b) in c.iter_mut().zip(&self.bindings) {
+            *slot = (b.stats.lost, b.stats.frames);
+        }
+        c
+    }
+
+    pub fn stats(&self) -> FrameStats {
+        let mut s = self.stats.clone();
+        for b in &self.bindings {
+            s.by_id.insert(b.id, b.stats.clone());
+        }
+        s
+    }
+}

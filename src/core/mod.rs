@@ -1,0 +1,18 @@
+//! The sans-IO measurement core: timestamped frames and events in, run
+//! results, campaign statistics and sequencer commands out. Nothing here
+//! reads a clock, a socket or a file; time is the frames' timestamps. The
+//! daemon, replay and the virtual rig all drive these same types, which is
+//! why their results agree to the bit.
+
+pub mod analyse;
+pub mod calibrate;
+pub mod campaign;
+pub mod dbc;
+pub mod decode;
+pub mod events;
+pub mod frame;
+pub mod pipeline;
+pub mod plan;
+pub mod segment;
+pub mod sequencer;
+pub mod session;

@@ -1,0 +1,708 @@
+//! The sans-IO measurement core: decode → tare → bearing correction →
+//! segment → analyse. Timestamped frames and events go in, run results and
+//! live signal points come out. No clock, file or socket: the daemon, the
+//! virtual rig and replay all drive this same type, so their results agree
+//! to the bit.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::BearingCalibration;
+use crate::config::RigConfig;
+use crate::core::analyse::{Corrected, Flag, RunAccumulator, RunResult, RunSettings, Segmentation};
+use crate::core::decode::{Decoder, FrameStats, Sample};
+use crate::core::events::RigEvent;
+use crate::core::frame::Frame;
+use crate::core::segment::{Boundary, SteadyDetector, from_event};
+use crate::math::filter::{Butterworth, CausalFilter, Sos, ZeroPhase};
+use crate::math::units::{ns_to_s, rpm_to_rad_s};
+
+/// The bearing calibration in force, with what identifies it.
+#[derive(Debug, Clone)]
+pub struct AppliedCalibration {
+    pub name: String,
+    /// SHA-256 of the calibration file's bytes, hex.
+    pub sha256: String,
+    /// The calibration's date as days since 1970-01-01, if it parses.
+    pub date_days: Option<i64>,
+    pub calibration: BearingCalibration,
+}
+
+impl AppliedCalibration {
+    pub fn new(name: &str, text: &str, calibration: BearingCalibration) -> AppliedCalibration {
+        use sha2::Digest;
+        let digest = sha2::Sha256::digest(text.as_bytes());
+        AppliedCalibration {
+            name: name.to_string(),
+            sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
+            date_days: crate::config::days_from_iso_date(&calibration.date),
+            calibration,
+        }
+    }
+
+    /// `name sha256:<first 16 hex digits>`: what results cite.
+    pub fn id(&self) -> String {
+        format!("{} sha256:{}", self.name, &self.sha256[..16])
+    }
+}
+
+/// How runs are found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SegmentMode {
+    /// Events when the recording has them (a plan_start or run_start), else
+    /// steady-state detection.
+    #[default]
+    Auto,
+    Events,
+    SteadyState,
+}
+
+/// The torque zero taken at standstill before motion.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Tare {
+    pub torque_in_zero_nm: f64,
+    pub torque_out_zero_nm: f64,
+    pub duration_s: f64,
+    pub samples: u64,
+    /// |zero| beyond the configured limit: a sensor problem, flagged.
+    pub out_of_limit: bool,
+    /// Standard uncertainty of each zero (s/√n): common to everything
+    /// measured against it.
+    pub u_torque_in_zero_nm: f64,
+    pub u_torque_out_zero_nm: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct TareSums {
+    n: u64,
+    first_ns: u64,
+    last_ns: u64,
+    torque_in: f64,
+    torque_out: f64,
+    torque_in_sq: f64,
+    torque_out_sq: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ZeroDrift {
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+}
+
+/// A live value for display and for `/rig/signals`, about 100 Hz.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct SignalPoint {
+    pub t_s: f64,
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+    pub speed_in_rpm: f64,
+    pub speed_out_rpm: f64,
+    pub power_in_w: f64,
+    pub power_out_w: f64,
+    /// Causal 10 Hz Butterworth of the sprocket powers, as a ratio.
+    pub efficiency: f64,
+}
+
+// Outputs live in a Vec reused across frames, so the size costs a memcpy at
+// 100 Hz, while boxing the result would allocate for every run.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    Run(RunResult),
+    Signal(SignalPoint),
+}
+
+/// What a whole recording or session produced, for results.json.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct CoreSummary {
+    /// `rig.name` of the config the recording was analysed with.
+    #[serde(default)]
+    pub rig: Option<String>,
+    pub segmentation: Option<Segmentation>,
+    pub tare: Option<Tare>,
+    /// The zero re-checked at the last standstill after motion.
+    pub tare_end: Option<Tare>,
+    pub zero_drift_nm: Option<ZeroDrift>,
+    /// Flags on the whole plan: zero drift beyond its limit, no tare.
+    pub plan_flags: Vec<Flag>,
+    pub bearing_calibration: Option<String>,
+    /// Time of the first frame, ns since the Unix epoch: run times count from here.
+    pub origin_ns: Option<u64>,
+    pub frames: FrameStatsOut,
+    pub discarded_runs: u32,
+    /// Runs the plan announced (conditions × repeats), when it did.
+    pub planned_runs: Option<u32>,
+    /// Time of the last frame, relative to the first.
+    pub last_frame_s: Option<f64>,
+}
+
+/// FrameStats as written (IDs as hex strings, so JSON keys read like candump).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct FrameStatsOut {
+    pub frames: u64,
+    pub error_frames: u64,
+    pub remote_frames: u64,
+    pub unbound: u64,
+    pub unknown_ids: std::collections::BTreeMap<String, u64>,
+    pub by_id: std::collections::BTreeMap<String, IdStatsOut>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct IdStatsOut {
+    pub frames: u64,
+    pub lost: u64,
+    pub duplicated: u64,
+    pub wrong_dlc: u64,
+    pub out_of_order: u64,
+}
+
+impl From<FrameStats> for FrameStatsOut {
+    fn from(s: FrameStats) -> Self {
+        let hex = |id: u32| {
+            if id & (1 << 31) != 0 {
+                format!("0x{:08X}x", id & 0x1FFF_FFFF)
+            } else {
+                format!("0x{id:03X}")
+            }
+        };
+        FrameStatsOut {
+            frames: s.frames,
+            error_frames: s.error_frames,
+            remote_frames: s.remote_frames,
+            unbound: s.unbound,
+            unknown_ids: s
+                .unknown_ids
+                .into_iter()
+                .map(|(k, v)| (hex(k), v))
+                .collect(),
+            by_id: s
+                .by_id
+                .into_iter()
+                .map(|(k, v)| {
+                    (
+                        hex(k),
+                        IdStatsOut {
+                            frames: v.frames,
+                            lost: v.lost,
+                            duplicated: v.duplicated,
+                            wrong_dlc: v.wrong_dlc,
+                            out_of_order: v.out_of_order,
+                        },
+                    )
+                })
+                .collect(),
+        }
+    }
+}
+
+pub struct Pipeline {
+    config: RigConfig,
+    decoder: Decoder,
+    bearings: Option<AppliedCalibration>,
+    mode: SegmentMode,
+    active_mode: Option<Segmentation>,
+    detector: SteadyDetector,
+    run: RunAccumulator,
+    settings: RunSettings,
+    boundaries: Vec<Boundary>,
+    tare_sums: TareSums,
+    tare: Option<Tare>,
+    /// The latest standstill after motion: the zero re-check at the plan's end.
+    end_sums: TareSums,
+    still_since_ns: Option<u64>,
+    moved: bool,
+    emit_signals: bool,
+    live_in: CausalFilter,
+    live_out: CausalFilter,
+    next_signal_ns: u64,
+    sos: Sos,
+    zero_phase: ZeroPhase,
+    series_in: Vec<f64>,
+    series_out: Vec<f64>,
+    series_f_in: Vec<f64>,
+    series_f_out: Vec<f64>,
+    last_sample_ns: Option<u64>,
+    /// Time of the first frame: run times are reported relative to it.
+    origin_ns: Option<u64>,
+    planned_runs: Option<u32>,
+    last_frame_ns: u64,
+    discarded: u32,
+    expected_samples: usize,
+}
+
+/// The multibody study's efficiency filter: 3rd-order Butterworth at 10 Hz.
+pub const FILTER_ORDER: usize = 3;
+pub const FILTER_CUTOFF_HZ: f64 = 10.0;
+const SIGNAL_PERIOD_NS: u64 = 10_000_000;
+
+impl Pipeline {
+    pub fn new(
+        config: RigConfig,
+        decoder: Decoder,
+        bearings: Option<AppliedCalibration>,
+        mode: SegmentMode,
+        emit_signals: bool,
+    ) -> Result<Pipeline, crate::math::filter::FilterError> {
+        let rate = config.can.transducer_rate_hz;
+        let sos = Butterworth::lowpass(FILTER_ORDER, FILTER_CUTOFF_HZ, rate)?;
+        let s = &config.steady;
+        let settings = RunSettings {
+            block_ns: (s.block_s * 1e9).round() as u64,
+            stale_ns: (config.validity.stale_timeout_ms * 1e6).round() as u64,
+            ratio: config.speed_ratio(),
+            ratio_tolerance: config.validity.ratio_tolerance_percent / 100.0,
+            max_lost_fraction: config.validity.max_lost_frames_percent / 100.0,
+            speed_band: (s.speed_band_rpm, s.speed_band_percent / 100.0),
+            torque_band: (s.torque_band_nm, s.torque_band_percent / 100.0),
+            sample_rate_hz: rate,
+        };
+        let expected_samples = (config.plan.run_length_s * rate * 1.25).ceil() as usize + 16;
+        Ok(Pipeline {
+            detector: SteadyDetector::new(
+                &config.steady,
+                &config.grouping,
+                config.plan.run_length_s,
+            ),
+            decoder,
+            bearings,
+            mode,
+            active_mode: match mode {
+                SegmentMode::Auto => None,
+                SegmentMode::Events => Some(Segmentation::Events),
+                SegmentMode::SteadyState => Some(Segmentation::SteadyState),
+            },
+            run: RunAccumulator::default(),
+            settings,
+            boundaries: Vec::with_capacity(4),
+            tare_sums: TareSums::default(),
+            tare: None,
+            end_sums: TareSums::default(),
+            still_since_ns: None,
+            moved: false,
+            emit_signals,
+            live_in: CausalFilter::new(&sos),
+            live_out: CausalFilter::new(&sos),
+            next_signal_ns: 0,
+            zero_phase: ZeroPhase::new(),
+            sos,
+            series_in: Vec::new(),
+            series_out: Vec::new(),
+            series_f_in: Vec::new(),
+            series_f_out: Vec::new(),
+            last_sample_ns: None,
+            origin_ns: None,
+            planned_runs: None,
+            last_frame_ns: 0,
+            discarded: 0,
+            expected_samples,
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &RigConfig {
+        &self.config
+    }
+
+    /// Feed one received frame.
+    #[inline]
+    pub fn on_frame(&mut self, frame: &Frame, out: &mut Vec<Output>) {
+        if self.origin_ns.is_none() {
+            self.origin_ns = Some(frame.timestamp_ns);
+        }
+        self.last_frame_ns = self.last_frame_ns.max(frame.timestamp_ns);
+        if let Some(last) = self.last_sample_ns
+            && frame.timestamp_ns.saturating_sub(last) > self.settings.stale_ns
+        {
+            self.run.mark_stale();
+        }
+        if let Some(sample) = self.decoder.on_frame(frame) {
+            self.last_sample_ns = Some(sample.t_ns);
+            self.on_sample(&sample, out);
+        }
+    }
+
+    /// Feed one event from `/rig/events` (or from the live sequencer).
+    pub fn on_event(&mut self, _t_ns: u64, event: &RigEvent, out: &mut Vec<Output>) {
+        if let RigEvent::PlanStart {
+            conditions,
+            repeats,
+            ..
+        } = event
+        {
+            self.planned_runs = Some(conditions * repeats);
+        }
+        if self.mode == SegmentMode::SteadyState {
+            return;
+        }
+        if self.active_mode != Some(Segmentation::Events)
+            && matches!(
+                event,
+                RigEvent::PlanStart { .. } | RigEvent::RunStart { .. }
+            )
+        {
+            if self.run.is_active() {
+                // A run steady-state detection started before the plan said
+                // otherwise is not one of the plan's runs.
+                self.run.cancel();
+                self.discarded += 1;
+            }
+            self.active_mode = Some(Segmentation::Events);
+        }
+        if self.active_mode == Some(Segmentation::Events)
+            && let Some(b) = from_event(event)
+        {
+            self.apply(b, out);
+        }
+    }
+
+    fn apply(&mut self, b: Boundary, out: &mut Vec<Output>) {
+        match b {
+            Boundary::Start {
+                condition,
+                repeat,
+                reference,
+                segmentation,
+            } => {
+                if self.run.is_active() {
+                    self.discarded += 1;
+                }
+                self.run.start(
+                    condition,
+                    repeat,
+                    segmentation,
+                    reference,
+                    self.decoder.lost_and_received(),
+                    self.expected_samples,
+                );
+            }
+            Boundary::End => {
+                if self.run.is_active() {
+                    let r = self.finish_run(false);
+                    out.push(Output::Run(r));
+                }
+            }
+            Boundary::Abort { reason } => {
+                if self.run.is_active() {
+                    match reason {
+                        crate::core::segment::AbortReason::PlateauEnded => {
+                            self.run.cancel();
+                            self.discarded += 1;
+                        }
+                        crate::core::segment::AbortReason::Sequencer => {
+                            // Kept, flagged, excluded: the operator should see it.
+                            let r = self.finish_run(true);
+                            out.push(Output::Run(r));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn on_sample(&mut self, s: &Sample, out: &mut Vec<Output>) {
+        let c = self.correct(s);
+        if self.active_mode != Some(Segmentation::Events) {
+            self.boundaries.clear();
+            let mut bs = std::mem::take(&mut self.boundaries);
+            self.detector
+                .on_sample(c.t_ns, c.speed_in_rpm, c.torque_out_meas_nm, &mut bs);
+            for b in bs.drain(..) {
+                if self.active_mode.is_none() {
+                    self.active_mode = Some(Segmentation::SteadyState);
+                }
+                self.apply(b, out);
+            }
+            self.boundaries = bs;
+        }
+        self.run.on_sample(&c, &self.settings);
+        if self.emit_signals {
+            let p_in = c.torque_in_s_nm * c.speed_in_rad_s;
+            let p_out = c.torque_out_s_nm * c.speed_out_rad_s;
+            let f_in = self.live_in.step(p_in);
+            let f_out = self.live_out.step(p_out);
+            if c.t_ns >= self.next_signal_ns {
+                self.next_signal_ns = c.t_ns - c.t_ns % SIGNAL_PERIOD_NS + SIGNAL_PERIOD_NS;
+                // A display channel: rounded to what a plot can show, which
+                // also keeps it from dominating the recording's size.
+                let r = |v: f64, step: f64| (v / step).round() * step;
+                out.push(Output::Signal(SignalPoint {
+                    t_s: r(ns_to_s(c.t_ns - self.origin_ns.unwrap_or(0)), 1e-4),
+                    torque_in_nm: r(c.torque_in_meas_nm, 1e-4),
+                    torque_out_nm: r(c.torque_out_meas_nm, 1e-4),
+                    speed_in_rpm: r(c.speed_in_rpm, 1e-3),
+                    speed_out_rpm: r(c.speed_out_rpm, 1e-3),
+                    power_in_w: r(p_in, 1e-3),
+                    power_out_w: r(p_out, 1e-3),
+                    efficiency: r(if f_in.abs() > 1e-9 { f_out / f_in } else { 0.0 }, 1e-5),
+                }));
+            }
+        }
+    }
+
+    /// Tare and bearing correction of one sample.
+    #[inline]
+    fn correct(&mut self, s: &Sample) -> Corrected {
+        let still = self.config.steady.standstill_rpm;
+        if !self.moved {
+            if s.speed_in_rpm.abs() < still && s.speed_out_rpm.abs() < still {
+                let t = &mut self.tare_sums;
+                let max_ns = (self.config.tare.duration_s * 1e9) as u64;
+                if t.n == 0 {
+                    t.first_ns = s.t_ns;
+                }
+                if s.t_ns - t.first_ns <= max_ns {
+                    t.n += 1;
+                    t.last_ns = s.t_ns;
+                    t.torque_in += s.torque_in_nm;
+                    t.torque_out += s.torque_out_nm;
+                    t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
+                    t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
+                }
+            } else {
+                self.moved = true;
+                self.finish_tare();
+            }
+        } else if s.speed_in_rpm.abs() < still && s.speed_out_rpm.abs() < still {
+            // A shaft coasting to a stop still drags: the zero counts only
+            // once it has stood still for the settle time.
+            let since = *self.still_since_ns.get_or_insert(s.t_ns);
+            if s.t_ns - since >= (self.config.steady.settle_s * 1e9) as u64 {
+                let t = &mut self.end_sums;
+                if t.n == 0 {
+                    t.first_ns = s.t_ns;
+                }
+                t.n += 1;
+                t.last_ns = s.t_ns;
+                t.torque_in += s.torque_in_nm;
+                t.torque_out += s.torque_out_nm;
+                t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
+                t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
+            }
+        } else if self.still_since_ns.is_some() {
+            self.still_since_ns = None;
+            self.end_sums = TareSums::default();
+        }
+        let (z_in, z_out) = self
+            .tare
+            .map_or((0.0, 0.0), |t| (t.torque_in_zero_nm, t.torque_out_zero_nm));
+        let torque_in_meas_nm = s.torque_in_nm - z_in;
+        let torque_out_meas_nm = s.torque_out_nm - z_out;
+        let speed_in_rad_s = rpm_to_rad_s(s.speed_in_rpm);
+        let speed_out_rad_s = rpm_to_rad_s(s.speed_out_rpm);
+        let (b_in, b_out) = match &self.bearings {
+            Some(a) => (
+                a.calibration.input.torque_nm(speed_in_rad_s),
+                a.calibration.output.torque_nm(speed_out_rad_s),
+            ),
+            None => (0.0, 0.0),
+        };
+        Corrected {
+            t_ns: s.t_ns,
+            torque_in_meas_nm,
+            torque_out_meas_nm,
+            torque_in_s_nm: torque_in_meas_nm - b_in,
+            torque_out_s_nm: torque_out_meas_nm + b_out,
+            speed_in_rad_s,
+            speed_out_rad_s,
+            speed_in_rpm: s.speed_in_rpm,
+            speed_out_rpm: s.speed_out_rpm,
+            angle_in_deg: s.angle_in_deg,
+            status: s.status,
+        }
+    }
+
+    fn finish_tare(&mut self) {
+        self.tare = self.zero_from(&self.tare_sums);
+    }
+
+    fn zero_from(&self, t: &TareSums) -> Option<Tare> {
+        let cfg = &self.config.tare;
+        let duration_s = (t.last_ns - t.first_ns) as f64 * 1e-9;
+        if !cfg.enabled || t.n == 0 || duration_s < cfg.min_duration_s {
+            return None;
+        }
+        let n = t.n as f64;
+        let zi = t.torque_in / n;
+        let zo = t.torque_out / n;
+        let u = |sq: f64, mean: f64| {
+            if t.n > 1 {
+                ((sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
+            } else {
+                f64::NAN
+            }
+        };
+        Some(Tare {
+            u_torque_in_zero_nm: u(t.torque_in_sq, zi),
+            u_torque_out_zero_nm: u(t.torque_out_sq, zo),
+            torque_in_zero_nm: zi,
+            torque_out_zero_nm: zo,
+            duration_s,
+            samples: t.n,
+            out_of_limit: zi.abs() > cfg.max_zero_nm || zo.abs() > cfg.max_zero_nm,
+        })
+    }
+
+    fn finish_run(&mut self, aborted: bool) -> RunResult {
+        let lost = self.decoder.lost_and_received();
+        let cfg = &self.config;
+        let bearings = &self.bearings;
+        let tare = self.tare;
+        let origin_days = self.origin_ns.unwrap_or(0) as f64 / 86_400e9;
+        let budget = |r: &RunResult| -> (f64, f64, Vec<Flag>) {
+            let t = &cfg.transducers;
+            let rel = |u: f64, v: f64| if v.abs() > 0.0 { u / v.abs() } else { 0.0 };
+            let rt_in = rel(
+                t.torque_in.standard_uncertainty(r.torque_in_meas_nm),
+                r.torque_in_nm,
+            );
+            let rt_out = rel(
+                t.torque_out.standard_uncertainty(r.torque_out_meas_nm),
+                r.torque_out_nm,
+            );
+            let rs_in = rel(
+                t.speed_in.standard_uncertainty(r.speed_in_rpm),
+                r.speed_in_rpm,
+            );
+            let rs_out = rel(
+                t.speed_out.standard_uncertainty(r.speed_out_rpm),
+                r.speed_out_rpm,
+            );
+            let eta = r.efficiency.abs();
+            let u_t =
+                eta * (rt_in * rt_in + rt_out * rt_out + rs_in * rs_in + rs_out * rs_out).sqrt();
+            let mut flags = Vec::new();
+            let u_b = match bearings {
+                Some(applied) => {
+                    let cal = &applied.calibration;
+                    if let Some(d) = applied.date_days
+                        && origin_days - d as f64 > cfg.bearings.max_age_days
+                    {
+                        flags.push(Flag::CalibrationOld);
+                    }
+                    let wi = rpm_to_rad_s(r.speed_in_rpm);
+                    let wo = rpm_to_rad_s(r.speed_out_rpm);
+                    if !cal.input.covers_rpm(r.speed_in_rpm)
+                        || !cal.output.covers_rpm(r.speed_out_rpm)
+                    {
+                        flags.push(Flag::Extrapolated);
+                    }
+                    let bi = rel(cal.input.u_torque_nm(wi), r.torque_in_nm);
+                    let bo = rel(cal.output.u_torque_nm(wo), r.torque_out_nm);
+                    eta * (bi * bi + bo * bo).sqrt()
+                }
+                None => {
+                    flags.push(Flag::NoBearingCorrection);
+                    0.0
+                }
+            };
+            if cfg.tare.enabled && tare.is_none() {
+                flags.push(Flag::NoTare);
+            }
+            if tare.is_some_and(|t| t.out_of_limit) {
+                flags.push(Flag::SensorFault);
+            }
+            (u_t, u_b, flags)
+        };
+        let sos = &self.sos;
+        let zp = &mut self.zero_phase;
+        let (si, so, fi, fo) = (
+            &mut self.series_in,
+            &mut self.series_out,
+            &mut self.series_f_in,
+            &mut self.series_f_out,
+        );
+        let mut series = |powers: &[(f64, f64, f64)], out: &mut Vec<(f64, f64)>| {
+            si.clear();
+            so.clear();
+            si.extend(powers.iter().map(|p| p.1));
+            so.extend(powers.iter().map(|p| p.2));
+            // Too short for the filter's edge padding: no series, the run's η stands.
+            if zp.filtfilt(sos, si, fi).is_err() || zp.filtfilt(sos, so, fo).is_err() {
+                return;
+            }
+            let mut next = f64::NEG_INFINITY;
+            for (i, p) in powers.iter().enumerate() {
+                if p.0 >= next {
+                    next = p.0 + SIGNAL_PERIOD_NS as f64 * 1e-9;
+                    out.push((
+                        p.0,
+                        if fi[i].abs() > 1e-9 {
+                            fo[i] / fi[i]
+                        } else {
+                            f64::NAN
+                        },
+                    ));
+                }
+            }
+        };
+        let mut r = self
+            .run
+            .finish(lost, aborted, &self.settings, &budget, &mut series);
+        r.bearing_calibration = self.bearings.as_ref().map(|a| a.id());
+        let origin = ns_to_s(self.origin_ns.unwrap_or(0));
+        r.t_start_s -= origin;
+        r.t_end_s -= origin;
+        for p in &mut r.series {
+            p.0 -= origin;
+        }
+        r
+    }
+
+    /// Close what is still open (a run without its end event is not a run)
+    /// and say what the session saw.
+    pub fn finish(&mut self) -> CoreSummary {
+        if self.run.is_active() {
+            self.discarded += 1;
+            self.run.cancel();
+        }
+        if !self.moved {
+            self.finish_tare();
+        }
+        self.summary()
+    }
+
+    /// What the session saw so far, without closing anything (live display).
+    pub fn summary(&self) -> CoreSummary {
+        let tare_end = if self.moved {
+            self.zero_from(&self.end_sums)
+        } else {
+            None
+        };
+        let mut plan_flags = Vec::new();
+        let drift = match (self.tare, tare_end) {
+            (Some(a), Some(b)) => {
+                let d = (
+                    b.torque_in_zero_nm - a.torque_in_zero_nm,
+                    b.torque_out_zero_nm - a.torque_out_zero_nm,
+                );
+                if d.0.abs().max(d.1.abs()) > self.config.tare.max_drift_nm {
+                    plan_flags.push(Flag::ZeroDrift);
+                }
+                Some(d)
+            }
+            _ => None,
+        };
+        if self.config.tare.enabled && self.tare.is_none() {
+            plan_flags.push(Flag::NoTare);
+        }
+        CoreSummary {
+            rig: Some(self.config.rig.name.clone()),
+            tare_end,
+            zero_drift_nm: drift.map(|(i, o)| ZeroDrift {
+                torque_in_nm: i,
+                torque_out_nm: o,
+            }),
+            plan_flags,
+            segmentation: self.active_mode,
+            tare: self.tare,
+            bearing_calibration: self.bearings.as_ref().map(|a| a.id()),
+            origin_ns: self.origin_ns,
+            frames: self.decoder.stats().into(),
+            discarded_runs: self.discarded,
+            planned_runs: self.planned_runs,
+            last_frame_s: self
+                .origin_ns
+                .map(|o| ns_to_s(self.last_frame_ns.saturating_sub(o))),
+        }
+    }
+}

@@ -1,0 +1,180 @@
+//! Where runs begin and end. Our own recordings say so with run events; a
+//! recording from another tool is cut into runs by steady-state detection.
+
+use crate::config::{Grouping, SteadyBands};
+use crate::core::analyse::Segmentation;
+use crate::core::events::{Condition, RigEvent};
+
+/// A decision of the segmenter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Boundary {
+    Start {
+        condition: Condition,
+        repeat: u32,
+        /// (speed rpm, output torque N·m) the run is held to.
+        reference: (f64, f64),
+        segmentation: Segmentation,
+    },
+    End,
+    /// The run in progress is not a run (plateau broke, or an abort).
+    Abort {
+        reason: AbortReason,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AbortReason {
+    /// Steady-state detection: the plateau left its band before the run was complete.
+    PlateauEnded,
+    /// The sequencer aborted the run.
+    Sequencer,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct BlockSum {
+    start_ns: u64,
+    n: u64,
+    speed_rpm: f64,
+    torque_nm: f64,
+}
+
+/// Steady-state detection over block means of input speed and output torque.
+#[derive(Debug, Clone)]
+pub struct SteadyDetector {
+    bands: SteadyBands,
+    grouping: Grouping,
+    block_ns: u64,
+    blocks_to_settle: u32,
+    blocks_per_run: u32,
+    block: BlockSum,
+    /// Reference of the current plateau and how many blocks it has lasted.
+    plateau: Option<(f64, f64)>,
+    in_band_blocks: u32,
+    run_blocks: u32,
+    in_run: bool,
+    /// Conditions met so far, by rounded nominal point, in order of appearance.
+    conditions: Vec<(Condition, u32)>,
+}
+
+impl SteadyDetector {
+    pub fn new(bands: &SteadyBands, grouping: &Grouping, run_length_s: f64) -> SteadyDetector {
+        let blocks_per_run = (run_length_s / bands.block_s).round().max(1.0) as u32;
+        SteadyDetector {
+            bands: bands.clone(),
+            grouping: grouping.clone(),
+            block_ns: (bands.block_s * 1e9).round() as u64,
+            blocks_to_settle: (bands.settle_s / bands.block_s).ceil().max(1.0) as u32,
+            blocks_per_run,
+            block: BlockSum::default(),
+            plateau: None,
+            in_band_blocks: 0,
+            run_blocks: 0,
+            in_run: false,
+            conditions: Vec::new(),
+        }
+    }
+
+    fn nominal(&mut self, speed_rpm: f64, torque_nm: f64) -> (Condition, u32) {
+        let round = |v: f64, step: f64| (v / step).round() * step;
+        let s = round(speed_rpm, self.grouping.speed_round_rpm);
+        let t = round(torque_nm, self.grouping.torque_round_nm);
+        if let Some(entry) = self
+            .conditions
+            .iter_mut()
+            .find(|(c, _)| c.speed_rpm == s && c.torque_nm == t)
+        {
+            entry.1 += 1;
+            return *entry;
+        }
+        let c = Condition {
+            index: self.conditions.len() as u32,
+            speed_rpm: s,
+            torque_nm: t,
+            offset_deg: None,
+        };
+        self.conditions.push((c, 0));
+        (c, 0)
+    }
+
+    /// Feed one sample's input speed and output torque. At most one boundary
+    /// per sample; an End is followed at once by the next Start when the
+    /// plateau goes on (back-to-back repeats).
+    pub fn on_sample(
+        &mut self,
+        t_ns: u64,
+        speed_rpm: f64,
+        torque_nm: f64,
+        out: &mut Vec<Boundary>,
+    ) {
+        let b = &mut self.block;
+        if b.n == 0 {
+            b.start_ns = t_ns;
+        }
+        b.n += 1;
+        b.speed_rpm += speed_rpm;
+        b.torque_nm += torque_nm;
+        if t_ns.saturating_sub(b.start_ns) + 1 < self.block_ns {
+            return;
+        }
+        let n = b.n as f64;
+        let (s, t) = (b.speed_rpm / n, b.torque_nm / n);
+        *b = BlockSum::default();
+        let moving = s.abs() > self.bands.standstill_rpm;
+        let in_band = match self.plateau {
+            Some((rs, rt)) => {
+                moving
+                    && (s - rs).abs() <= self.bands.speed_band(rs)
+                    && (t - rt).abs() <= self.bands.torque_band(rt)
+            }
+            None => false,
+        };
+        if !in_band {
+            if self.in_run {
+                out.push(Boundary::Abort {
+                    reason: AbortReason::PlateauEnded,
+                });
+                self.in_run = false;
+            }
+            self.plateau = moving.then_some((s, t));
+            self.in_band_blocks = 0;
+            return;
+        }
+        self.in_band_blocks += 1;
+        if self.in_run {
+            self.run_blocks += 1;
+            if self.run_blocks >= self.blocks_per_run {
+                out.push(Boundary::End);
+                self.in_run = false;
+            }
+        }
+        if !self.in_run && self.in_band_blocks >= self.blocks_to_settle {
+            let (rs, rt) = self.plateau.expect("in band implies a plateau");
+            let (condition, repeat) = self.nominal(rs, rt);
+            out.push(Boundary::Start {
+                condition,
+                repeat,
+                reference: (rs, rt),
+                segmentation: Segmentation::SteadyState,
+            });
+            self.in_run = true;
+            self.run_blocks = 0;
+        }
+    }
+}
+
+/// Translate a recorded event into a boundary.
+pub fn from_event(event: &RigEvent) -> Option<Boundary> {
+    match event {
+        RigEvent::RunStart { condition, repeat } => Some(Boundary::Start {
+            condition: *condition,
+            repeat: *repeat,
+            reference: (condition.speed_rpm, condition.torque_nm),
+            segmentation: Segmentation::Events,
+        }),
+        RigEvent::RunEnd { .. } => Some(Boundary::End),
+        RigEvent::RunAbort { .. } => Some(Boundary::Abort {
+            reason: AbortReason::Sequencer,
+        }),
+        _ => None,
+    }
+}

@@ -1,0 +1,1171 @@
+//! The test-plan sequencer: tare → for each condition (an operator prompt
+//! when the offset must be moved by hand) → ramp to the setpoint → wait for
+//! steady state → acquire the repeats → next → safe stop.
+//!
+//! The bearing-calibration plan runs in the same states: tare → "take the
+//! chain off" prompt → the input shaft held at each speed of
+//! `[calibration]` (up, then down) until steady, then recorded for `hold_s`
+//! with the brake disabled → safe stop. Its recording is what `chainrig
+//! calibrate` fits. Instead of the speed-ratio check it watches that the
+//! output shaft really stands still.
+//!
+//! Sans-IO like the rest of the core: received frames, time ticks and
+//! operator commands go in; command frames to send, what to record, events,
+//! run results and the final report come out. It never reads a clock: the
+//! daemon feeds it kernel receive timestamps and its timer's time, and a
+//! test feeds it a simulated rig. It owns the plan's measurement `Session`
+//! and says exactly what to record, in the order it fed the session, which
+//! is why a replay of the recording reproduces the live results to the bit.
+
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::config::RigConfig;
+
+use crate::config::LoadedConfig;
+use crate::core::analyse::RunResult;
+use crate::core::campaign::CampaignReport;
+use crate::core::dbc::{DecodeTable, SignalRef};
+use crate::core::decode::{Decoder, FAULT, OVERLOAD, Sample};
+use crate::core::events::{AbortCause, Condition, RigEvent};
+use crate::core::frame::{Direction, Frame};
+use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
+use crate::core::plan::{plan_conditions, sweep_conditions};
+use crate::core::session::{Session, SessionError};
+use crate::math::units::ns_to_s;
+
+/// SocketCAN error-frame classes (linux/can/error.h) the sequencer acts on.
+pub const CAN_ERR_CRTL: u32 = 0x0000_0004;
+pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
+pub const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
+pub const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
+pub const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SequencerError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error("sequencer: the DBC lacks a signal the reference protocol needs: {0}")]
+    Dbc(#[from] crate::core::dbc::DbcLoadError),
+    #[error("sequencer: signal roles: {0}")]
+    Bind(#[from] crate::core::decode::BindError),
+}
+
+/// Why an operator command was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    #[error("a plan is already running ({0})")]
+    Busy(&'static str),
+    #[error("no plan is running")]
+    NotRunning,
+    #[error("nothing to {0} in state {1}")]
+    WrongState(&'static str, &'static str),
+    #[error("the rig is still moving ({0:.1} rpm); confirm at standstill")]
+    Moving(f64),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Start the plan; `recording` is the file name the caller records it to.
+    Start {
+        recording: String,
+    },
+    /// Start the chain-off bearing-calibration plan (`[calibration]`).
+    StartCalibration {
+        recording: String,
+    },
+    Pause,
+    Resume,
+    Abort,
+    Confirm,
+}
+
+/// What the caller must do, in this order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// A plan begins: open its recording (attachments first).
+    PlanStarted { recording: String, t_ns: u64 },
+    /// Send this command frame, and record it on `/can/<iface>/tx`.
+    Send(Frame),
+    /// Record this received frame on `/can/<iface>/rx` (the session has it).
+    RecordRx(Frame),
+    /// Record on `/rig/events` (the session has it).
+    Event(u64, RigEvent),
+    /// Record on `/rig/results`.
+    Run(u64, Box<RunResult>),
+    /// Record on `/rig/signals`.
+    Signal(u64, SignalPoint),
+    /// The plan is over and recorded: close the recording. The report is
+    /// what a replay of that recording gives.
+    PlanFinished(Box<CampaignReport>),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    Idle,
+    Tare {
+        first_ns: Option<u64>,
+    },
+    Prompt {
+        cond: usize,
+    },
+    Settle {
+        cond: usize,
+        repeat: u32,
+        started_ns: u64,
+        ramp_done_ns: Option<u64>,
+        in_band_since_ns: Option<u64>,
+    },
+    Run {
+        cond: usize,
+        repeat: u32,
+        end_ns: u64,
+    },
+    Paused {
+        cond: usize,
+        repeat: u32,
+    },
+    /// The interface went down: the run in progress is given up; when
+    /// frames flow again, the repeat is done again.
+    Recover {
+        cond: usize,
+        repeat: u32,
+        link_up: bool,
+    },
+    Stopping {
+        cause: Option<AbortCause>,
+        ramp_done_ns: Option<u64>,
+    },
+}
+
+impl State {
+    fn name(&self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Tare { .. } => "tare",
+            State::Prompt { .. } => "prompt",
+            State::Settle { .. } => "settle",
+            State::Run { .. } => "run",
+            State::Paused { .. } => "paused",
+            State::Recover { .. } => "recover",
+            State::Stopping { .. } => "stopping",
+        }
+    }
+}
+
+/// Command setpoints, as last sent.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Setpoints {
+    pub speed_rpm: f64,
+    pub torque_nm: f64,
+    pub drive_enable: bool,
+    pub brake_enable: bool,
+}
+
+/// The sequencer's view for `/status`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SequencerStatus {
+    pub state: &'static str,
+    /// "test" or "calibration": the plan running, or the last one.
+    pub plan: &'static str,
+    pub recording: Option<String>,
+    pub condition: Option<Condition>,
+    pub condition_index: Option<usize>,
+    pub conditions: usize,
+    pub repeat: Option<u32>,
+    pub repeats: u32,
+    pub runs_done: usize,
+    pub runs_total: usize,
+    pub prompt: Option<String>,
+    pub last_abort: Option<(AbortCause, String)>,
+    pub faults: Vec<String>,
+    pub commanded: Setpoints,
+    pub drive_state: Option<u8>,
+    pub drive_fault: Option<u8>,
+    pub brake_state: Option<u8>,
+    pub brake_fault: Option<u8>,
+    pub link_up: bool,
+    pub bus_off: bool,
+    pub error_passive: bool,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct BlockMean {
+    start_ns: u64,
+    n: u64,
+    a: f64,
+    b: f64,
+}
+
+impl BlockMean {
+    /// Adds a pair; returns the means when the block of `len_ns` is complete.
+    fn add(&mut self, t_ns: u64, a: f64, b: f64, len_ns: u64) -> Option<(f64, f64)> {
+        if self.n == 0 {
+            self.start_ns = t_ns;
+        }
+        self.n += 1;
+        self.a += a;
+        self.b += b;
+        if t_ns.saturating_sub(self.start_ns) + 1 < len_ns {
+            return None;
+        }
+        let n = self.n as f64;
+        let m = (self.a / n, self.b / n);
+        *self = BlockMean::default();
+        Some(m)
+    }
+}
+
+struct CommandSignals {
+    drive: [SignalRef; 3],
+    brake: [SignalRef; 3],
+    drive_status: [SignalRef; 2],
+    brake_status: [SignalRef; 2],
+}
+
+const MAX_FAULTS_SHOWN: usize = 16;
+
+/// The calibration plan's prompt (the virtual rig's sweep says the same).
+pub const CHAIN_OFF_PROMPT: &str = "Take the chain off and confirm: bearing calibration sweep";
+
+pub struct Sequencer {
+    loaded: LoadedConfig,
+    cfg: Arc<RigConfig>,
+    table: DecodeTable,
+    sig: CommandSignals,
+    ids: [u32; 4],
+    monitor: Decoder,
+    conditions: Vec<Condition>,
+    /// The plan running (or last run) is the bearing calibration.
+    calibration: bool,
+    repeats: u32,
+    run_length_s: f64,
+    session: Option<Session>,
+    recording: Option<String>,
+    state: State,
+    auto_confirm: bool,
+    out: Vec<Output>,
+    // Commands.
+    commanded: Setpoints,
+    target: (f64, f64),
+    counters: [u8; 2],
+    last_cmd_ns: Option<u64>,
+    next_cmd_ns: u64,
+    command_now: bool,
+    // Monitoring.
+    last_sample: Option<Sample>,
+    last_sample_ns: Option<u64>,
+    plan_start_ns: u64,
+    tare_sum: (f64, f64, u64),
+    zero: (f64, f64),
+    steady_block: BlockMean,
+    ratio_block: BlockMean,
+    drive_status: Option<(u8, u8)>,
+    brake_status: Option<(u8, u8)>,
+    link_up: bool,
+    bus_off: bool,
+    error_passive: bool,
+    runs_done: usize,
+    last_signal: Option<SignalPoint>,
+    last_abort: Option<(AbortCause, String)>,
+    faults: Vec<String>,
+    last_report: Option<CampaignReport>,
+}
+
+impl Sequencer {
+    pub fn new(loaded: &LoadedConfig, auto_confirm: bool) -> Result<Sequencer, SequencerError> {
+        let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
+        let s = |m: &str, n: &str| table.signal(m, n);
+        let sig = CommandSignals {
+            drive: [
+                s("DriveCommand", "SpeedSetpoint")?,
+                s("DriveCommand", "Enable")?,
+                s("DriveCommand", "Counter")?,
+            ],
+            brake: [
+                s("BrakeCommand", "TorqueSetpoint")?,
+                s("BrakeCommand", "Enable")?,
+                s("BrakeCommand", "Counter")?,
+            ],
+            drive_status: [s("DriveStatus", "State")?, s("DriveStatus", "Fault")?],
+            brake_status: [s("BrakeStatus", "State")?, s("BrakeStatus", "Fault")?],
+        };
+        let ids = [
+            table.message_id(sig.drive[0]),
+            table.message_id(sig.brake[0]),
+            table.message_id(sig.drive_status[0]),
+            table.message_id(sig.brake_status[0]),
+        ];
+        let monitor = Decoder::new(table.clone(), &loaded.config, &loaded.source)?;
+        // Each plan builds its session at start; any config error shows here, once.
+        Session::new(loaded, SegmentMode::Auto, true)?;
+        Ok(Sequencer {
+            cfg: Arc::new(loaded.config.clone()),
+            conditions: plan_conditions(&loaded.config),
+            calibration: false,
+            repeats: loaded.config.plan.repeats,
+            run_length_s: loaded.config.plan.run_length_s,
+            loaded: loaded.clone(),
+            table,
+            sig,
+            ids,
+            monitor,
+            session: None,
+            recording: None,
+            state: State::Idle,
+            auto_confirm,
+            out: Vec::with_capacity(16),
+            commanded: Setpoints::default(),
+            target: (0.0, 0.0),
+            counters: [0; 2],
+            last_cmd_ns: None,
+            next_cmd_ns: 0,
+            command_now: false,
+            last_sample: None,
+            last_sample_ns: None,
+            plan_start_ns: 0,
+            tare_sum: (0.0, 0.0, 0),
+            zero: (0.0, 0.0),
+            steady_block: BlockMean::default(),
+            ratio_block: BlockMean::default(),
+            drive_status: None,
+            brake_status: None,
+            link_up: true,
+            bus_off: false,
+            error_passive: false,
+            runs_done: 0,
+            last_signal: None,
+            last_abort: None,
+            faults: Vec::new(),
+            last_report: None,
+        })
+    }
+
+    /// Moves what the last calls produced into `into` (which is cleared first).
+    pub fn take_outputs(&mut self, into: &mut Vec<Output>) {
+        into.clear();
+        std::mem::swap(into, &mut self.out);
+    }
+
+    pub fn is_idle(&self) -> bool {
+        self.state == State::Idle
+    }
+
+    pub fn state_name(&self) -> &'static str {
+        self.state.name()
+    }
+
+    /// The plan's report so far (live), or the last finished plan's.
+    pub fn report(&self) -> Option<CampaignReport> {
+        match &self.session {
+            Some(s) => {
+                let mut r = s.report_so_far();
+                r.recording = self.recording.clone();
+                r.config = Some(self.loaded.source.clone());
+                Some(r)
+            }
+            None => self.last_report.clone(),
+        }
+    }
+
+    pub fn last_sample(&self) -> Option<&Sample> {
+        self.last_sample.as_ref()
+    }
+
+    pub fn last_signal(&self) -> Option<&SignalPoint> {
+        self.last_signal.as_ref()
+    }
+
+    /// Frame statistics of everything received (counters, lost, unknown IDs).
+    pub fn frame_stats(&self) -> crate::core::decode::FrameStats {
+        self.monitor.stats()
+    }
+
+    pub fn status(&self) -> SequencerStatus {
+        let (cond, repeat) = match self.state {
+            State::Prompt { cond } => (Some(cond), None),
+            State::Settle { cond, repeat, .. }
+            | State::Run { cond, repeat, .. }
+            | State::Paused { cond, repeat }
+            | State::Recover { cond, repeat, .. } => (Some(cond), Some(repeat)),
+            _ => (None, None),
+        };
+        SequencerStatus {
+            state: self.state.name(),
+            plan: if self.calibration {
+                "calibration"
+            } else {
+                "test"
+            },
+            recording: self.recording.clone(),
+            condition: cond.map(|c| self.conditions[c]),
+            condition_index: cond,
+            conditions: self.conditions.len(),
+            repeat,
+            repeats: self.repeats,
+            runs_done: self.runs_done,
+            runs_total: self.conditions.len() * self.repeats as usize,
+            prompt: match self.state {
+                State::Prompt { cond } => Some(self.prompt_message(cond)),
+                _ => None,
+            },
+            last_abort: self.last_abort.clone(),
+            faults: self.faults.clone(),
+            commanded: self.commanded,
+            drive_state: self.drive_status.map(|s| s.0),
+            drive_fault: self.drive_status.map(|s| s.1),
+            brake_state: self.brake_status.map(|s| s.0),
+            brake_fault: self.brake_status.map(|s| s.1),
+            link_up: self.link_up,
+            bus_off: self.bus_off,
+            error_passive: self.error_passive,
+        }
+    }
+
+    fn prompt_message(&self, cond: usize) -> String {
+        if self.calibration {
+            return CHAIN_OFF_PROMPT.to_string();
+        }
+        format!(
+            "Set the lateral offset to {}° and confirm",
+            self.conditions[cond].offset_deg.unwrap_or(0.0)
+        )
+    }
+
+    fn active(&self) -> bool {
+        !matches!(self.state, State::Idle)
+    }
+
+    fn event(&mut self, t_ns: u64, e: RigEvent) {
+        if let Some(s) = &mut self.session {
+            let outs = s.event(t_ns, &e);
+            self.out.push(Output::Event(t_ns, e));
+            push_core(
+                &mut self.out,
+                &mut self.runs_done,
+                &mut self.last_signal,
+                t_ns,
+                outs,
+            );
+        }
+    }
+
+    fn fault(&mut self, t_ns: u64, source: &str, message: String) {
+        if self.faults.len() == MAX_FAULTS_SHOWN {
+            self.faults.remove(0);
+        }
+        self.faults.push(format!("{source}: {message}"));
+        self.event(
+            t_ns,
+            RigEvent::Fault {
+                source: source.into(),
+                message,
+            },
+        );
+    }
+
+    /// An operator command. Refused ones change nothing.
+    pub fn command(&mut self, now_ns: u64, cmd: Command) -> Result<(), CommandError> {
+        match cmd {
+            Command::Start { recording } => {
+                if self.active() {
+                    return Err(CommandError::Busy(self.state.name()));
+                }
+                self.start(now_ns, recording, false);
+            }
+            Command::StartCalibration { recording } => {
+                if self.active() {
+                    return Err(CommandError::Busy(self.state.name()));
+                }
+                self.start(now_ns, recording, true);
+            }
+            Command::Abort => {
+                if !self.active() {
+                    return Err(CommandError::NotRunning);
+                }
+                self.abort(now_ns, AbortCause::Operator, "operator abort".into());
+            }
+            Command::Pause => match self.state {
+                State::Settle { cond, repeat, .. } | State::Run { cond, repeat, .. } => {
+                    if let State::Run { .. } = self.state {
+                        self.run_abort(now_ns, cond, repeat, "paused");
+                    }
+                    self.event(now_ns, RigEvent::Paused);
+                    self.state = State::Paused { cond, repeat };
+                    self.target = (0.0, 0.0);
+                }
+                s => return Err(CommandError::WrongState("pause", s.name())),
+            },
+            Command::Resume => match self.state {
+                State::Paused { cond, repeat } => {
+                    self.event(now_ns, RigEvent::Resumed);
+                    self.enter_settle(now_ns, cond, repeat);
+                }
+                s => return Err(CommandError::WrongState("resume", s.name())),
+            },
+            Command::Confirm => match self.state {
+                State::Prompt { cond } => self.confirm(now_ns, cond, "operator")?,
+                s => return Err(CommandError::WrongState("confirm", s.name())),
+            },
+        }
+        self.flush_commands(now_ns);
+        Ok(())
+    }
+
+    fn confirm(&mut self, now_ns: u64, cond: usize, by: &str) -> Result<(), CommandError> {
+        let speed = self.last_sample.map_or(0.0, |s| s.speed_in_rpm.abs());
+        if speed >= self.loaded.config.steady.standstill_rpm {
+            return Err(CommandError::Moving(speed));
+        }
+        self.event(now_ns, RigEvent::OperatorConfirm { by: by.into() });
+        self.enter_settle(now_ns, cond, 0);
+        Ok(())
+    }
+
+    fn start(&mut self, now_ns: u64, recording: String, calibration: bool) {
+        let cfg = &self.loaded.config;
+        self.calibration = calibration;
+        if calibration {
+            let c = &cfg.calibration;
+            self.conditions = sweep_conditions(&c.speeds_rpm, c.up_and_down);
+            self.repeats = 1;
+            self.run_length_s = c.hold_s;
+        } else {
+            self.conditions = plan_conditions(cfg);
+            self.repeats = cfg.plan.repeats;
+            self.run_length_s = cfg.plan.run_length_s;
+        }
+        let session = Session::new(&self.loaded, SegmentMode::Auto, true)
+            .expect("the session was built once already from this config");
+        self.session = Some(session);
+        self.recording = Some(recording.clone());
+        self.out.push(Output::PlanStarted {
+            recording,
+            t_ns: now_ns,
+        });
+        self.runs_done = 0;
+        self.last_abort = None;
+        self.faults.clear();
+        self.last_signal = None;
+        self.plan_start_ns = now_ns;
+        self.last_sample_ns = None;
+        self.tare_sum = (0.0, 0.0, 0);
+        self.zero = (0.0, 0.0);
+        let e = RigEvent::PlanStart {
+            rig: self.loaded.config.rig.name.clone(),
+            conditions: self.conditions.len() as u32,
+            repeats: self.repeats,
+            run_length_s: self.run_length_s,
+        };
+        self.event(now_ns, e);
+        self.target = (0.0, 0.0);
+        self.state = State::Tare { first_ns: None };
+        if !self.loaded.config.tare.enabled {
+            self.enter_prompt(now_ns, 0);
+        }
+    }
+
+    fn enter_prompt(&mut self, now_ns: u64, cond: usize) {
+        let message = self.prompt_message(cond);
+        self.event(now_ns, RigEvent::Prompt { message });
+        self.target = (0.0, 0.0);
+        self.state = State::Prompt { cond };
+    }
+
+    fn enter_settle(&mut self, now_ns: u64, cond: usize, repeat: u32) {
+        let c = self.conditions[cond];
+        if repeat == 0 {
+            self.event(now_ns, RigEvent::ConditionStart { condition: c });
+        }
+        self.target = (c.speed_rpm, c.torque_nm);
+        self.steady_block = BlockMean::default();
+        self.state = State::Settle {
+            cond,
+            repeat,
+            started_ns: now_ns,
+            ramp_done_ns: None,
+            in_band_since_ns: None,
+        };
+    }
+
+    fn run_abort(&mut self, t_ns: u64, cond: usize, repeat: u32, reason: &str) {
+        let condition = self.conditions[cond];
+        self.event(
+            t_ns,
+            RigEvent::RunAbort {
+                condition,
+                repeat,
+                reason: reason.into(),
+            },
+        );
+    }
+
+    /// Stop the rig safely: brake to zero now, drive ramped down then
+    /// disabled, the reason recorded. A second cause while stopping is
+    /// recorded as a fault.
+    pub fn abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
+        match self.state {
+            State::Idle => return,
+            State::Stopping { cause: Some(_), .. } => {
+                self.fault(t_ns, cause.as_str(), message);
+                return;
+            }
+            State::Run { cond, repeat, .. } => self.run_abort(t_ns, cond, repeat, cause.as_str()),
+            _ => {}
+        }
+        self.last_abort = Some((cause, message.clone()));
+        self.event(t_ns, RigEvent::Abort { cause, message });
+        self.target = (0.0, 0.0);
+        self.commanded.torque_nm = 0.0;
+        self.commanded.brake_enable = false;
+        self.state = State::Stopping {
+            cause: Some(cause),
+            ramp_done_ns: None,
+        };
+        self.command_now = true;
+    }
+
+    /// The interface went down (`up == false`) or is back.
+    pub fn link(&mut self, t_ns: u64, up: bool) {
+        if self.link_up == up {
+            return;
+        }
+        self.link_up = up;
+        if !self.active() {
+            return;
+        }
+        self.event(t_ns, RigEvent::Link { up });
+        match self.state {
+            State::Run { cond, repeat, .. } if !up => {
+                self.run_abort(t_ns, cond, repeat, "interface down");
+                self.state = State::Recover {
+                    cond,
+                    repeat,
+                    link_up: false,
+                };
+                self.target = (0.0, 0.0);
+            }
+            State::Settle { cond, repeat, .. } | State::Paused { cond, repeat } if !up => {
+                self.state = State::Recover {
+                    cond,
+                    repeat,
+                    link_up: false,
+                };
+                self.target = (0.0, 0.0);
+            }
+            State::Recover { cond, repeat, .. } => {
+                self.state = State::Recover {
+                    cond,
+                    repeat,
+                    link_up: up,
+                };
+            }
+            _ => {}
+        }
+    }
+
+    /// Something the edges saw (kernel drops, controller state): recorded
+    /// during a plan, shown on the status either way.
+    pub fn report_fault(&mut self, t_ns: u64, source: &str, message: String) {
+        self.fault(t_ns, source, message);
+    }
+
+    /// The controller reports error-passive (from netlink).
+    pub fn report_error_passive(&mut self, t_ns: u64) {
+        if !self.error_passive {
+            self.error_passive = true;
+            self.fault(t_ns, "can", "controller error-passive".into());
+        }
+    }
+
+    /// The controller reports bus-off (from netlink, when the error frame
+    /// did not get through).
+    pub fn bus_off(&mut self, t_ns: u64) {
+        if !self.bus_off {
+            self.bus_off = true;
+            self.abort(t_ns, AbortCause::BusOff, "CAN controller is bus-off".into());
+            self.flush_commands(t_ns);
+        }
+    }
+
+    /// A received frame with its kernel timestamp.
+    pub fn on_frame(&mut self, frame: &Frame) {
+        let t = frame.timestamp_ns;
+        if let Some(s) = &mut self.session {
+            let outs = s.frame(Direction::Rx, frame);
+            self.out.push(Output::RecordRx(*frame));
+            push_core(
+                &mut self.out,
+                &mut self.runs_done,
+                &mut self.last_signal,
+                t,
+                outs,
+            );
+        }
+        if frame.is_error {
+            self.on_error_frame(frame);
+        } else if !frame.is_rtr && !frame.is_extended {
+            if frame.id == self.ids[2] || frame.id == self.ids[3] {
+                self.on_status_frame(frame);
+            }
+            if let Some(sample) = self.monitor.on_frame(frame) {
+                self.on_sample(&sample);
+            }
+        }
+        if !self.link_up {
+            self.link(t, true);
+        }
+        self.flush_commands(t);
+    }
+
+    fn on_error_frame(&mut self, frame: &Frame) {
+        let t = frame.timestamp_ns;
+        let class = frame.id;
+        if class & CAN_ERR_BUSOFF != 0 {
+            self.bus_off = true;
+            self.abort(
+                t,
+                AbortCause::BusOff,
+                "error frame: CAN controller bus-off".into(),
+            );
+        }
+        if class & CAN_ERR_CRTL != 0
+            && frame.data[1] & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0
+            && !self.error_passive
+        {
+            self.error_passive = true;
+            self.fault(t, "can", "controller error-passive".into());
+        }
+        if class & CAN_ERR_RESTARTED != 0 {
+            self.bus_off = false;
+            self.error_passive = false;
+            self.fault(t, "can", "controller restarted".into());
+        }
+    }
+
+    fn on_status_frame(&mut self, frame: &Frame) {
+        let t = frame.timestamp_ns;
+        let drive = frame.id == self.ids[2];
+        let sigs = if drive {
+            self.sig.drive_status
+        } else {
+            self.sig.brake_status
+        };
+        let state = self.table.decode_bits(sigs[0], &frame.data) as u8;
+        let fault = self.table.decode_bits(sigs[1], &frame.data) as u8;
+        let slot = if drive {
+            &mut self.drive_status
+        } else {
+            &mut self.brake_status
+        };
+        let was = slot.map_or(0, |s| s.1);
+        *slot = Some((state, fault));
+        if fault != 0 && was == 0 && self.active() {
+            let (cause, who) = if drive {
+                (AbortCause::DriveFault, "drive")
+            } else {
+                (AbortCause::BrakeFault, "brake")
+            };
+            self.abort(t, cause, format!("{who} reports fault code {fault}"));
+        }
+    }
+
+    fn on_sample(&mut self, s: &Sample) {
+        let t = s.t_ns;
+        self.last_sample = Some(*s);
+        self.last_sample_ns = Some(t);
+        if !self.active() {
+            return;
+        }
+        let cfg = Arc::clone(&self.cfg);
+        if s.status & FAULT != 0 {
+            self.abort(
+                t,
+                AbortCause::SensorFault,
+                "transducer reports a fault".into(),
+            );
+        } else if s.status & OVERLOAD != 0 {
+            self.abort(
+                t,
+                AbortCause::Overload,
+                "transducer reports overload".into(),
+            );
+        }
+        let sf = &cfg.safety;
+        if self.calibration {
+            // With the chain off the output shaft must stand still; if it
+            // turns, the chain is on and the sweep would measure it too.
+            if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
+                && let Some((w, _)) =
+                    self.ratio_block
+                        .add(t, s.speed_out_rpm, 0.0, (sf.ratio_block_ms * 1e6) as u64)
+                && w.abs() > cfg.steady.standstill_rpm
+            {
+                self.abort(
+                    t,
+                    AbortCause::SpeedRatio,
+                    format!(
+                        "the output shaft turns at {w:.1} rpm during the chain-off calibration (steady.standstill_rpm = {}): is the chain still on?",
+                        cfg.steady.standstill_rpm
+                    ),
+                );
+            }
+        } else if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
+            && let Some((r, _)) = self.ratio_block.add(
+                t,
+                s.speed_out_rpm / s.speed_in_rpm,
+                0.0,
+                (sf.ratio_block_ms * 1e6) as u64,
+            )
+        {
+            let dev = (r / cfg.speed_ratio() - 1.0).abs();
+            if dev * 100.0 > sf.ratio_abort_percent {
+                self.abort(
+                    t,
+                    AbortCause::SpeedRatio,
+                    format!(
+                        "speed ratio {r:.4} departs {:.1} % from the tooth ratio {:.4} (chain skip or snap)",
+                        dev * 100.0,
+                        cfg.speed_ratio()
+                    ),
+                );
+            }
+        } else if s.speed_in_rpm.abs() <= sf.ratio_min_speed_rpm {
+            self.ratio_block = BlockMean::default();
+        }
+        self.advance_on_sample(s);
+    }
+
+    fn advance_on_sample(&mut self, s: &Sample) {
+        let t = s.t_ns;
+        let cfg = Arc::clone(&self.cfg);
+        let still = s.speed_in_rpm.abs() < cfg.steady.standstill_rpm
+            && s.speed_out_rpm.abs() < cfg.steady.standstill_rpm;
+        match self.state {
+            State::Tare { first_ns } => {
+                if !still {
+                    self.tare_sum = (0.0, 0.0, 0);
+                    self.state = State::Tare { first_ns: None };
+                    return;
+                }
+                let first = first_ns.unwrap_or(t);
+                self.tare_sum.0 += s.torque_in_nm;
+                self.tare_sum.1 += s.torque_out_nm;
+                self.tare_sum.2 += 1;
+                self.state = State::Tare {
+                    first_ns: Some(first),
+                };
+                let duration_s = ns_to_s(t - first);
+                if duration_s >= cfg.tare.duration_s {
+                    let n = self.tare_sum.2 as f64;
+                    self.zero = (self.tare_sum.0 / n, self.tare_sum.1 / n);
+                    self.event(
+                        t,
+                        RigEvent::Tare {
+                            torque_in_zero_nm: self.zero.0,
+                            torque_out_zero_nm: self.zero.1,
+                            duration_s,
+                        },
+                    );
+                    let max = cfg.tare.max_zero_nm;
+                    if self.zero.0.abs() > max || self.zero.1.abs() > max {
+                        // Refuse to start: a zero this large is a sensor problem, not an offset.
+                        self.abort(
+                            t,
+                            AbortCause::ZeroOutOfLimit,
+                            format!(
+                                "torque zero {:.4} N·m (input) / {:.4} N·m (output) beyond tare.max_zero_nm = {max} N·m",
+                                self.zero.0, self.zero.1
+                            ),
+                        );
+                        return;
+                    }
+                    self.enter_prompt(t, 0);
+                }
+            }
+            State::Settle {
+                cond,
+                repeat,
+                started_ns,
+                ramp_done_ns,
+                in_band_since_ns,
+            } => {
+                if ns_to_s(t.saturating_sub(started_ns)) > cfg.safety.steady_timeout_s {
+                    self.abort(
+                        t,
+                        AbortCause::SteadyTimeout,
+                        format!(
+                            "condition {cond} not steady after {} s",
+                            cfg.safety.steady_timeout_s
+                        ),
+                    );
+                    return;
+                }
+                let Some(done) = ramp_done_ns else {
+                    return;
+                };
+                let block_ns = (cfg.steady.block_s * 1e9).round() as u64;
+                let Some((speed, torque)) = self.steady_block.add(
+                    t,
+                    s.speed_in_rpm,
+                    s.torque_out_nm - self.zero.1,
+                    block_ns,
+                ) else {
+                    return;
+                };
+                let c = self.conditions[cond];
+                let in_band = (speed - c.speed_rpm).abs() <= cfg.steady.speed_band(c.speed_rpm)
+                    && (torque - c.torque_nm).abs() <= cfg.steady.torque_band(c.torque_nm);
+                let since = if in_band {
+                    Some(in_band_since_ns.unwrap_or(t.saturating_sub(block_ns)))
+                } else {
+                    None
+                };
+                self.state = State::Settle {
+                    cond,
+                    repeat,
+                    started_ns,
+                    ramp_done_ns,
+                    in_band_since_ns: since,
+                };
+                if let Some(since) = since
+                    && ns_to_s(t - since) >= cfg.steady.settle_s
+                    && ns_to_s(t.saturating_sub(done)) >= cfg.plan.settle_s
+                {
+                    if repeat == 0 {
+                        self.event(t, RigEvent::SteadyReached { condition: c });
+                    }
+                    self.start_run(t, cond, repeat);
+                }
+            }
+            State::Run {
+                cond,
+                repeat,
+                end_ns,
+            } => {
+                if t < end_ns {
+                    return;
+                }
+                let condition = self.conditions[cond];
+                self.event(t, RigEvent::RunEnd { condition, repeat });
+                if repeat + 1 < self.repeats {
+                    self.start_run(t, cond, repeat + 1);
+                } else if cond + 1 < self.conditions.len() {
+                    if !self.calibration
+                        && self.conditions[cond + 1].offset_deg != condition.offset_deg
+                    {
+                        self.enter_prompt(t, cond + 1);
+                    } else {
+                        self.enter_settle(t, cond + 1, 0);
+                    }
+                } else {
+                    self.target = (0.0, 0.0);
+                    self.state = State::Stopping {
+                        cause: None,
+                        ramp_done_ns: None,
+                    };
+                }
+            }
+            State::Recover {
+                cond,
+                repeat,
+                link_up: true,
+            } => {
+                self.commanded.speed_rpm = s.speed_in_rpm.max(0.0);
+                self.commanded.torque_nm = 0.0;
+                self.enter_settle(t, cond, repeat);
+            }
+            _ => {}
+        }
+    }
+
+    fn start_run(&mut self, t: u64, cond: usize, repeat: u32) {
+        let condition = self.conditions[cond];
+        self.event(t, RigEvent::RunStart { condition, repeat });
+        let len_ns = (self.run_length_s * 1e9).round() as u64;
+        self.state = State::Run {
+            cond,
+            repeat,
+            end_ns: t + len_ns,
+        };
+    }
+
+    /// A timer tick: commands at their rate, stale data, the stop sequence.
+    pub fn on_tick(&mut self, now_ns: u64) {
+        let cfg = Arc::clone(&self.cfg);
+        let stale_ns = (cfg.safety.stale_abort_ms * 1e6) as u64;
+        let watching = !matches!(
+            self.state,
+            State::Idle | State::Recover { .. } | State::Stopping { .. }
+        );
+        if watching {
+            let last = self.last_sample_ns.unwrap_or(self.plan_start_ns);
+            let last = last.max(self.plan_start_ns);
+            if now_ns > last + stale_ns {
+                let ms = (now_ns - last) as f64 * 1e-6;
+                self.abort(
+                    now_ns,
+                    AbortCause::Stale,
+                    format!("no complete transducer cycle for {ms:.0} ms"),
+                );
+            }
+        }
+        if let State::Prompt { cond } = self.state
+            && self.auto_confirm
+        {
+            let _ = self.confirm(now_ns, cond, "auto");
+        }
+        if let State::Stopping {
+            cause,
+            ramp_done_ns: Some(done),
+        } = self.state
+        {
+            let still = self
+                .last_sample
+                .is_some_and(|s| s.speed_in_rpm.abs() < cfg.steady.standstill_rpm);
+            if still || ns_to_s(now_ns.saturating_sub(done)) >= cfg.safety.stop_timeout_s {
+                self.finish_plan(now_ns, cause);
+            }
+        }
+        if now_ns >= self.next_cmd_ns {
+            self.command_now = true;
+        }
+        self.flush_commands(now_ns);
+    }
+
+    fn finish_plan(&mut self, now_ns: u64, cause: Option<AbortCause>) {
+        self.commanded.drive_enable = false;
+        self.commanded.brake_enable = false;
+        self.commanded.speed_rpm = 0.0;
+        self.commanded.torque_nm = 0.0;
+        // The disabled command goes out before the plan's end is recorded,
+        // so the recording shows the rig safe.
+        self.send_commands(now_ns);
+        self.event(now_ns, RigEvent::SafeState);
+        self.event(
+            now_ns,
+            RigEvent::PlanEnd {
+                completed: cause.is_none(),
+            },
+        );
+        self.state = State::Idle;
+        if let Some(session) = self.session.take() {
+            let mut report = session.finish();
+            report.recording = self.recording.clone();
+            report.config = Some(self.loaded.source.clone());
+            self.last_report = Some(report.clone());
+            self.out.push(Output::PlanFinished(Box::new(report)));
+        }
+    }
+
+    fn flush_commands(&mut self, now_ns: u64) {
+        if self.command_now {
+            self.command_now = false;
+            self.advance_ramps(now_ns);
+            self.send_commands(now_ns);
+        }
+    }
+
+    fn advance_ramps(&mut self, now_ns: u64) {
+        let sf = &self.loaded.config.safety;
+        let lim = &self.loaded.config.limits;
+        let dt = self
+            .last_cmd_ns
+            .map_or(0.0, |l| ns_to_s(now_ns.saturating_sub(l)))
+            .min(0.1);
+        let (speed_rate, torque_rate) = match self.state {
+            State::Stopping { cause: Some(_), .. } => (sf.stop_speed_ramp_rpm_per_s, f64::INFINITY),
+            _ => (sf.speed_ramp_rpm_per_s, sf.torque_ramp_nm_per_s),
+        };
+        let step = |v: f64, target: f64, rate: f64| {
+            let d = rate * dt;
+            v + (target - v).clamp(-d, d)
+        };
+        let c = &mut self.commanded;
+        let target = (
+            self.target.0.clamp(0.0, lim.max_speed_rpm),
+            self.target.1.clamp(0.0, lim.max_torque_nm),
+        );
+        c.speed_rpm = step(c.speed_rpm, target.0, speed_rate).clamp(0.0, lim.max_speed_rpm);
+        c.torque_nm = if torque_rate.is_infinite() {
+            target.1
+        } else {
+            step(c.torque_nm, target.1, torque_rate)
+        }
+        .clamp(0.0, lim.max_torque_nm);
+        let ramp_done = c.speed_rpm == target.0 && c.torque_nm == target.1;
+        let (drive, brake) = match self.state {
+            State::Idle | State::Tare { .. } => (false, false),
+            State::Prompt { .. } | State::Paused { .. } | State::Recover { .. } => {
+                (c.speed_rpm > 0.0, c.torque_nm > 0.0)
+            }
+            // The chain-off sweep measures the bearings alone: no brake.
+            State::Settle { .. } | State::Run { .. } => (true, !self.calibration),
+            State::Stopping { cause, .. } => (true, cause.is_none() && c.torque_nm > 0.0),
+        };
+        c.drive_enable = drive;
+        c.brake_enable = brake;
+        match &mut self.state {
+            State::Settle { ramp_done_ns, .. } | State::Stopping { ramp_done_ns, .. }
+                if ramp_done && ramp_done_ns.is_none() =>
+            {
+                *ramp_done_ns = Some(now_ns);
+            }
+            _ => {}
+        }
+    }
+
+    fn send_commands(&mut self, now_ns: u64) {
+        let period_ns = (1e9 / self.loaded.config.safety.command_rate_hz) as u64;
+        // A tick a little early still counts, so timer jitter does not halve the rate.
+        self.next_cmd_ns = now_ns + period_ns - period_ns / 4;
+        self.last_cmd_ns = Some(now_ns);
+        let c = self.commanded;
+        for (k, sigs, value, enable) in [
+            (0, self.sig.drive, c.speed_rpm, c.drive_enable),
+            (1, self.sig.brake, c.torque_nm, c.brake_enable),
+        ] {
+            self.counters[k] = self.counters[k].wrapping_add(1);
+            let mut data = [0u8; 8];
+            self.table.encode(sigs[0], value, &mut data);
+            self.table
+                .encode(sigs[1], if enable { 1.0 } else { 0.0 }, &mut data);
+            self.table
+                .encode(sigs[2], f64::from(self.counters[k]), &mut data);
+            let frame = Frame {
+                timestamp_ns: now_ns,
+                id: self.ids[k],
+                is_extended: self.table.is_extended(sigs[0]),
+                is_rtr: false,
+                is_error: false,
+                dlc: self.table.expected_dlc(sigs[0]),
+                data,
+            };
+            self.out.push(Output::Send(frame));
+        }
+    }
+}
+
+fn push_core(
+    out: &mut Vec<Output>,
+    runs_done: &mut usize,
+    last_signal: &mut Option<SignalPoint>,
+    t_ns: u64,
+    outs: &[CoreOutput],
+) {
+    for o in outs {
+        match o {
+            CoreOutput::Run(r) => {
+                if !r.flags.contains(&crate::core::analyse::Flag::Aborted) {
+                    *runs_done += 1;
+                }
+                out.push(Output::Run(t_ns, Box::new(r.clone())));
+            }
+            CoreOutput::Signal(s) => {
+                *last_signal = Some(*s);
+                out.push(Output::Signal(t_ns, *s));
+            }
+        }
+    }
+}

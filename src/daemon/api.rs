@@ -1,0 +1,58 @@
+//! What the HTTP API and the control loop exchange: the snapshot the loop
+//! refreshes for the read-only views, and the operator commands it is sent.
+
+use serde::Serialize;
+use tokio::sync::oneshot;
+
+use crate::core::sequencer::SequencerStatus;
+use crate::daemon::metrics::BusCounters;
+
+/// What the API reads: refreshed by the loop, never computed by a handler.
+#[derive(Default)]
+pub struct Shared {
+    pub status_json: String,
+    pub results_json: String,
+    pub metrics: String,
+}
+
+#[derive(Debug)]
+pub struct ApiRequest {
+    pub command: ApiCommand,
+    pub reply: oneshot::Sender<Result<String, String>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ApiCommand {
+    Start,
+    StartCalibration,
+    Pause,
+    Resume,
+    Abort,
+    Confirm,
+}
+
+#[derive(Serialize)]
+pub struct Live {
+    pub t_s: Option<f64>,
+    pub torque_in_nm: f64,
+    pub torque_out_nm: f64,
+    pub speed_in_rpm: f64,
+    pub speed_out_rpm: f64,
+    pub power_in_w: f64,
+    pub power_out_w: f64,
+    /// Causal 10 Hz Butterworth of the powers (during a plan).
+    pub efficiency: Option<f64>,
+}
+
+#[derive(Serialize)]
+pub struct StatusDoc<'a> {
+    pub rig: &'a str,
+    pub iface: &'a str,
+    pub plan: SequencerStatus,
+    pub live: Option<Live>,
+    pub bus: BusCounters,
+    pub lost_frames: u64,
+    pub recording: Option<String>,
+    pub recorder_error: Option<String>,
+    pub shutting_down: bool,
+}

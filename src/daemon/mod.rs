@@ -1,0 +1,223 @@
+//! `chainrig daemon`: the rig PC's service. The control loop (`control`)
+//! drives the sans-IO sequencer from the CAN interface and a 50 Hz tick;
+//! the recorder thread (`recorder`) owns the MCAP file; the HTTP API
+//! (`http`) reads the loop's snapshot and sends it commands (`api`).
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use tokio::sync::mpsc;
+
+use crate::config::{ConfigError, LoadedConfig};
+use crate::core::sequencer::{Sequencer, SequencerError};
+use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
+use crate::daemon::control::{Bus, Loop, main_loop};
+use crate::daemon::metrics::BusCounters;
+use crate::daemon::recorder::{RecNotice, Recorder};
+use crate::daemon::setup::{load_token, prepare_data_dir};
+use crate::io::can;
+use crate::io::mcap::WriterOptions;
+use crate::sim::virtual_bus::VirtualBus;
+
+pub mod api;
+mod control;
+pub mod http;
+pub mod metrics;
+pub mod recorder;
+pub mod setup;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Sequencer(#[from] SequencerError),
+    #[error(transparent)]
+    Can(#[from] can::CanOpenError),
+    #[error("token file {file} (from {origin}): {message}")]
+    Token {
+        file: String,
+        origin: String,
+        message: String,
+    },
+    #[error("data directory {dir} (from {origin}): {message}")]
+    DataDir {
+        dir: String,
+        origin: String,
+        message: String,
+    },
+    #[error("cannot listen on {addr} (from {origin}): {source}")]
+    Listen {
+        addr: String,
+        origin: String,
+        source: std::io::Error,
+    },
+    #[error(
+        "{file}: key `can.interfaces`: the daemon drives one interface, found {found}; pass --iface to choose"
+    )]
+    Interfaces { file: String, found: usize },
+    #[error("virtual rig: {0}")]
+    Sim(crate::sim::rig::SimError),
+    #[error("tokio runtime: {0}")]
+    Runtime(std::io::Error),
+}
+
+pub struct DaemonOptions {
+    pub config: PathBuf,
+    pub data_dir: Option<PathBuf>,
+    pub listen: Option<SocketAddr>,
+    pub iface: Option<String>,
+    pub token_file: Option<PathBuf>,
+    /// Start the plan at once instead of waiting for POST /plan/start.
+    pub start: bool,
+    /// With `start`: the bearing-calibration plan instead of the test plan.
+    pub calibration: bool,
+    /// Confirm operator prompts by itself (unattended runs on the virtual rig).
+    pub auto_confirm: bool,
+    /// Exit once a plan has ended (tests, one-shot campaigns).
+    pub exit_after_plan: bool,
+    /// Drive the in-process virtual rig instead of a CAN interface (a demo
+    /// and the dashboard test; the vcan suite uses `rig-sim` on a real socket).
+    pub virtual_rig: bool,
+    pub command_line: String,
+}
+
+/// Runs the daemon until SIGTERM/SIGINT (or, with `exit_after_plan`, the
+/// plan's end), stopping the rig safely first.
+pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
+    let loaded = LoadedConfig::load(&opts.config)?;
+    let file = opts.config.display().to_string();
+    let config_dir = opts
+        .config
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let iface = match &opts.iface {
+        Some(i) => i.clone(),
+        None => {
+            if loaded.config.can.interfaces.len() != 1 {
+                return Err(DaemonError::Interfaces {
+                    file,
+                    found: loaded.config.can.interfaces.len(),
+                });
+            }
+            loaded.config.can.interfaces[0].clone()
+        }
+    };
+    let iface_origin = if opts.iface.is_some() {
+        "--iface".to_string()
+    } else {
+        format!("{file}: can.interfaces[0]")
+    };
+    let token = match (&opts.token_file, &loaded.config.daemon.token_file) {
+        (Some(p), _) => Some(load_token(p, "--token-file")?),
+        (None, Some(rel)) => Some(load_token(
+            &config_dir.join(rel),
+            &format!("{file}: daemon.token_file"),
+        )?),
+        (None, None) => None,
+    };
+    let (data_dir, dir_origin) = match &opts.data_dir {
+        Some(d) => (d.clone(), "--data-dir".to_string()),
+        None => (
+            config_dir.join(&loaded.config.daemon.data_dir),
+            format!("{file}: daemon.data_dir"),
+        ),
+    };
+    prepare_data_dir(&data_dir, &dir_origin)?;
+    let (listen, listen_origin) = match opts.listen {
+        Some(a) => (a, "--listen".to_string()),
+        None => (
+            loaded
+                .config
+                .daemon
+                .listen
+                .parse()
+                .expect("validated with the config"),
+            format!("{file}: daemon.listen"),
+        ),
+    };
+    let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
+    let virtual_bus = if opts.virtual_rig {
+        Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
+    } else {
+        None
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .enable_time()
+        .build()
+        .map_err(DaemonError::Runtime)?;
+    rt.block_on(async move {
+        let mut bus = match virtual_bus {
+            Some(v) => Bus::Virtual(Box::new(v)),
+            None => Bus::Can(can::open_async(&iface, &iface_origin)?),
+        };
+        let listener = tokio::net::TcpListener::bind(listen)
+            .await
+            .map_err(|source| DaemonError::Listen {
+                addr: listen.to_string(),
+                origin: listen_origin,
+                source,
+            })?;
+        let bound = listener.local_addr().map_err(DaemonError::Runtime)?;
+        if token.is_none() {
+            eprintln!(
+                "chainrig: no daemon.token_file configured: the control endpoints refuse every request"
+            );
+        }
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
+        let app = crate::daemon::http::router(crate::daemon::http::AppState {
+            shared: Arc::clone(&shared),
+            api: api_tx,
+            token: token.map(Arc::new),
+        });
+        tokio::spawn(async move {
+            if let Err(e) = axum::serve(listener, app).await {
+                eprintln!("chainrig: HTTP server stopped: {e}");
+            }
+        });
+        eprintln!("chainrig: daemon on {iface}, HTTP on http://{bound}/, data in {}", data_dir.display());
+        let (note_tx, note_rx) = mpsc::unbounded_channel::<RecNotice>();
+        let recorder = Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
+            let _ = note_tx.send(n);
+        });
+        let mut lp = Loop {
+            loaded: Arc::new(loaded),
+            iface,
+            data_dir,
+            seq,
+            recorder,
+            shared,
+            bus: BusCounters::default(),
+            bits_window: 0.0,
+            frames_window: 0,
+            window_start_ns: can::now_ns(),
+            drops_at_start: None,
+            recording: None,
+            recorder_error: None,
+            shutting_down: false,
+            plans_finished: 0,
+            command_line: opts.command_line.clone(),
+            outs: Vec::with_capacity(32),
+            link_down: false,
+        };
+        lp.refresh_shared();
+        let first = if opts.calibration {
+            ApiCommand::StartCalibration
+        } else {
+            ApiCommand::Start
+        };
+        if opts.start
+            && let Err(e) = lp.command(first)
+        {
+            eprintln!("chainrig: cannot start the plan: {e}");
+        }
+        let result = main_loop(&mut lp, &mut bus, api_rx, note_rx, opts.exit_after_plan).await;
+        let Loop { recorder, .. } = lp;
+        recorder.shutdown();
+        result
+    })
+}

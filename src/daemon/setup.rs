@@ -1,0 +1,140 @@
+//! What the daemon checks before it starts: the bearer token, the data
+//! directory, and the UTC stamps its recordings are named by.
+
+use std::path::Path;
+
+use crate::daemon::DaemonError;
+
+/// Shortest token accepted: a guessable token is no token.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// Reads a bearer token: one line, surrounding whitespace ignored.
+pub fn load_token(path: &Path, origin: &str) -> Result<String, DaemonError> {
+    let err = |message: String| DaemonError::Token {
+        file: path.display().to_string(),
+        origin: origin.into(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let token = text.trim();
+    if token.is_empty() {
+        return Err(err(format!(
+            "is empty; expected one line holding the token (at least {MIN_TOKEN_LEN} characters, e.g. from `openssl rand -hex 32`)"
+        )));
+    }
+    if token.lines().count() > 1 {
+        return Err(err("expected one line, found several".into()));
+    }
+    if token.len() < MIN_TOKEN_LEN || token.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return Err(err(format!(
+            "expected a token of at least {MIN_TOKEN_LEN} printable characters without spaces, found {} characters",
+            token.chars().count()
+        )));
+    }
+    Ok(token.to_string())
+}
+
+/// Creates the data directory if needed and proves it writable.
+pub fn prepare_data_dir(dir: &Path, origin: &str) -> Result<(), DaemonError> {
+    let err = |message: String| DaemonError::DataDir {
+        dir: dir.display().to_string(),
+        origin: origin.into(),
+        message,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create: {e}")))?;
+    let probe = dir.join(".chainrig-write-test");
+    std::fs::write(&probe, b"ok").map_err(|e| {
+        err(format!(
+            "not writable: {e}; expected a directory the daemon may write recordings to"
+        ))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// UTC date and time of a Unix time, as `YYYYMMDDTHHMMSSZ`.
+pub fn utc_stamp(t_ns: u64) -> String {
+    let secs = (t_ns / 1_000_000_000) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let (y, m, d) = crate::math::units::civil_from_days(days);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("chainrig-daemon-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn utc_stamps_are_calendar_dates() {
+        assert_eq!(utc_stamp(0), "19700101T000000Z");
+        assert_eq!(utc_stamp(1_767_225_600_000_000_000), "20260101T000000Z");
+        assert_eq!(
+            utc_stamp(951_782_400_000_000_000 + 3_723_000_000_000),
+            "20000229T010203Z"
+        );
+    }
+
+    #[test]
+    fn bad_token_files_are_refused_with_the_file_and_what_was_expected() {
+        let d = scratch("token");
+        let missing = load_token(&d.join("nope"), "cfg.toml: daemon.token_file").unwrap_err();
+        let m = missing.to_string();
+        assert!(
+            m.contains("nope") && m.contains("daemon.token_file") && m.contains("cannot read"),
+            "{m}"
+        );
+        std::fs::write(d.join("empty"), "\n  \n").unwrap();
+        let m = load_token(&d.join("empty"), "--token-file")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("empty") && m.contains("expected one line"),
+            "{m}"
+        );
+        std::fs::write(d.join("short"), "abc\n").unwrap();
+        let m = load_token(&d.join("short"), "--token-file")
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("at least 16"), "{m}");
+        std::fs::write(d.join("two"), "0123456789abcdef\n0123456789abcdef\n").unwrap();
+        let m = load_token(&d.join("two"), "--token-file")
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("one line"), "{m}");
+        std::fs::write(d.join("good"), "  0123456789abcdef0123\n").unwrap();
+        assert_eq!(
+            load_token(&d.join("good"), "--token-file").unwrap(),
+            "0123456789abcdef0123"
+        );
+    }
+
+    #[test]
+    fn an_unwritable_data_dir_is_refused_naming_it() {
+        let d = scratch("datadir");
+        let file = d.join("a-file");
+        std::fs::write(&file, "x").unwrap();
+        let m = prepare_data_dir(&file.join("sub"), "--data-dir")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("a-file/sub") && m.contains("--data-dir") && m.contains("cannot create"),
+            "{m}"
+        );
+        prepare_data_dir(&d.join("fresh/dir"), "--data-dir").unwrap();
+        assert!(d.join("fresh/dir").is_dir());
+    }
+}

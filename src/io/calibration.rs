@@ -1,0 +1,57 @@
+//! `chainrig calibrate` from a recording: the chain-off sweep replayed
+//! through the core (by its run events), fitted by `core::calibrate`, and
+//! traced to the file by its SHA-256.
+
+use std::io::Read;
+use std::path::Path;
+
+use crate::config::BearingCalibration;
+use crate::core::calibrate::{CalibrateError, CalibrateOptions, from_report};
+use crate::core::pipeline::SegmentMode;
+use crate::io::replay::{ReplayError, ReplayOptions, replay_file};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error(transparent)]
+    Calibrate(#[from] CalibrateError),
+}
+
+/// A calibration from a chain-off sweep recording (its own config from the
+/// attachments), with CSV points for the shafts it did not spin.
+pub fn from_recording(
+    path: &Path,
+    opts: &CalibrateOptions,
+) -> Result<BearingCalibration, SweepError> {
+    let report = replay_file(
+        path,
+        ReplayOptions {
+            mode: SegmentMode::Events,
+            threads: 2,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+    )?;
+    let file = crate::config::file_name(path);
+    Ok(from_report(&report, &file, sha256_file(path)?, opts)?)
+}
+
+fn sha256_file(path: &Path) -> Result<String, CalibrateError> {
+    use sha2::Digest;
+    let err = |e: std::io::Error| CalibrateError::Input {
+        file: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let mut f = std::fs::File::open(path).map_err(err)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf).map_err(err)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}

@@ -1,0 +1,89 @@
+//! The recording layout: encodings, topics, schema names and JSON Schemas
+//! of a chainrig MCAP file, and the sizes of its record framing.
+
+pub const FRAME_SCHEMA_ENCODING: &str = "ros2msg";
+pub const FRAME_MESSAGE_ENCODING: &str = "cdr";
+pub const JSON_SCHEMA_ENCODING: &str = "jsonschema";
+pub const JSON_MESSAGE_ENCODING: &str = "json";
+
+pub const EVENTS_TOPIC: &str = "/rig/events";
+pub const RESULTS_TOPIC: &str = "/rig/results";
+pub const SIGNALS_TOPIC: &str = "/rig/signals";
+
+pub const EVENTS_SCHEMA_NAME: &str = "chainrig.Event";
+pub const RESULTS_SCHEMA_NAME: &str = "chainrig.RunResult";
+pub const SIGNALS_SCHEMA_NAME: &str = "chainrig.Signals";
+
+/// Deliberately loose: the event vocabulary grows with the test plan, and a
+/// recording must never be rejected by its own schema.
+pub const EVENTS_JSON_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "chainrig rig event",
+  "description": "Plan start/end, condition, run start/end, steady reached, faults, operator prompts.",
+  "type": "object",
+  "properties": {
+    "type": { "type": "string", "description": "event kind, e.g. plan_start, run_start, steady_reached, fault, prompt" },
+    "t_ns": { "type": "integer", "minimum": 0, "description": "event time, ns since the Unix epoch, on the frame time base" },
+    "message": { "type": "string", "description": "human-readable text" }
+  },
+  "required": ["type"],
+  "additionalProperties": true
+}"#;
+
+pub const RESULTS_JSON_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "chainrig run result",
+  "description": "One run's result as computed while recording.",
+  "type": "object",
+  "properties": {
+    "type": { "type": "string" },
+    "t_ns": { "type": "integer", "minimum": 0 },
+    "efficiency": { "type": "number", "description": "energy ratio over the steady window" },
+    "valid": { "type": "boolean" }
+  },
+  "additionalProperties": true
+}"#;
+
+/// Shafts are spelled out (no `$ref`) so that Foxglove's Plot panel, which
+/// reads the schema to offer paths, sees every field.
+pub const SIGNALS_JSON_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "chainrig decoded signals",
+  "description": "Decoded per-shaft values, decimated to about 100 Hz.",
+  "type": "object",
+  "properties": {
+    "t_s": { "type": "number", "description": "seconds since the Unix epoch" },
+    "input": {
+      "type": "object",
+      "properties": {
+        "torque_nm": { "type": "number" },
+        "speed_rpm": { "type": "number" },
+        "power_w": { "type": "number" }
+      },
+      "additionalProperties": true
+    },
+    "output": {
+      "type": "object",
+      "properties": {
+        "torque_nm": { "type": "number" },
+        "speed_rpm": { "type": "number" },
+        "power_w": { "type": "number" }
+      },
+      "additionalProperties": true
+    },
+    "efficiency": { "type": "number", "description": "live P_out / P_in" }
+  },
+  "required": ["t_s"],
+  "additionalProperties": true
+}"#;
+
+pub(super) const KNOWN_JSON_TOPICS: [(&str, &str, &str); 3] = [
+    (EVENTS_TOPIC, EVENTS_SCHEMA_NAME, EVENTS_JSON_SCHEMA),
+    (RESULTS_TOPIC, RESULTS_SCHEMA_NAME, RESULTS_JSON_SCHEMA),
+    (SIGNALS_TOPIC, SIGNALS_SCHEMA_NAME, SIGNALS_JSON_SCHEMA),
+];
+
+/// Record opcode and length that precede every record body.
+pub(super) const RECORD_PREFIX: u64 = 9;
+/// channel_id, sequence, log_time, publish_time.
+pub(super) const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;

@@ -1,0 +1,571 @@
+//! Reading a recording: mcap's sans-IO [`LinearReader`] for the record
+//! stream, our own chunk walk (`walk`) and decompression (`workers`), every
+//! item visited strictly in file order. Damaged chunks are skipped and
+//! reported; a file cut short is read up to its last whole record.
+
+use std::{
+    collections::BTreeMap,
+    fmt,
+    fs::File,
+    io::{self, Read, Seek, SeekFrom},
+    path::{Path, PathBuf},
+};
+
+use mcap::{
+    McapError,
+    records::{Record, op},
+    sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions},
+};
+
+use super::RecordError;
+use super::layout::RECORD_PREFIX;
+use super::walk::{WalkCtx, parse_chunk, parse_record_checked, split_record};
+use super::workers::{Decoders, Engine, Inline, UnpackPool};
+use crate::core::frame::{Direction, Frame};
+
+/// One thing found in a recording, in file order. Borrowed data lives only
+/// for the `visit` call.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Item<'a> {
+    /// `frame.timestamp_ns` is the message log_time.
+    Frame {
+        iface: &'a str,
+        dir: Direction,
+        frame: Frame,
+    },
+    Json {
+        topic: &'a str,
+        log_time_ns: u64,
+        data: &'a [u8],
+    },
+    Attachment {
+        name: &'a str,
+        media_type: &'a str,
+        log_time_ns: u64,
+        data: &'a [u8],
+    },
+    Metadata {
+        name: &'a str,
+        map: &'a BTreeMap<String, String>,
+    },
+    /// A message on a channel that is neither CAN frames nor JSON.
+    Other { topic: &'a str, log_time_ns: u64 },
+}
+
+/// An [`Item`] that owns its data, for tests and for keeping items past `visit`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum OwnedItem {
+    Frame {
+        iface: String,
+        dir: Direction,
+        frame: Frame,
+    },
+    Json {
+        topic: String,
+        log_time_ns: u64,
+        data: Vec<u8>,
+    },
+    Attachment {
+        name: String,
+        media_type: String,
+        log_time_ns: u64,
+        data: Vec<u8>,
+    },
+    Metadata {
+        name: String,
+        map: BTreeMap<String, String>,
+    },
+    Other {
+        topic: String,
+        log_time_ns: u64,
+    },
+}
+
+impl Item<'_> {
+    pub fn to_owned_item(&self) -> OwnedItem {
+        match *self {
+            Item::Frame { iface, dir, frame } => OwnedItem::Frame {
+                iface: iface.to_owned(),
+                dir,
+                frame,
+            },
+            Item::Json {
+                topic,
+                log_time_ns,
+                data,
+            } => OwnedItem::Json {
+                topic: topic.to_owned(),
+                log_time_ns,
+                data: data.to_vec(),
+            },
+            Item::Attachment {
+                name,
+                media_type,
+                log_time_ns,
+                data,
+            } => OwnedItem::Attachment {
+                name: name.to_owned(),
+                media_type: media_type.to_owned(),
+                log_time_ns,
+                data: data.to_vec(),
+            },
+            Item::Metadata { name, map } => OwnedItem::Metadata {
+                name: name.to_owned(),
+                map: map.clone(),
+            },
+            Item::Other { topic, log_time_ns } => OwnedItem::Other {
+                topic: topic.to_owned(),
+                log_time_ns,
+            },
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct ReaderOptions {
+    /// Chunks declaring more uncompressed bytes than this are refused with
+    /// [`RecordError::ChunkTooLarge`]: the decompressed chunk is the largest
+    /// allocation the reader makes, and a corrupt header must not dictate it.
+    pub max_chunk_uncompressed_bytes: u64,
+    /// Largest record read whole into memory (a compressed chunk, an
+    /// attachment, the summary section).
+    pub max_record_bytes: u64,
+    /// Chunks queued or being decompressed per thread when `threads >= 2`.
+    pub chunks_in_flight_per_thread: usize,
+}
+
+impl Default for ReaderOptions {
+    fn default() -> Self {
+        Self {
+            max_chunk_uncompressed_bytes: 64 << 20,
+            max_record_bytes: 64 << 20,
+            chunks_in_flight_per_thread: 2,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SkippedKind {
+    Chunk,
+    Attachment,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SkipReason {
+    BadCrc { saved: u32, calculated: u32 },
+    Decompress(String),
+    SizeMismatch { declared: u64, actual: u64 },
+    UnsupportedCompression(String),
+    Malformed(String),
+}
+
+impl fmt::Display for SkipReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SkipReason::BadCrc { saved, calculated } => write!(
+                f,
+                "bad CRC: record says 0x{saved:08x}, contents give 0x{calculated:08x}"
+            ),
+            SkipReason::Decompress(e) => write!(f, "decompression failed: {e}"),
+            SkipReason::SizeMismatch { declared, actual } => write!(
+                f,
+                "declared {declared} bytes uncompressed, decompressed to {actual}"
+            ),
+            SkipReason::UnsupportedCompression(c) => write!(f, "unsupported compression {c:?}"),
+            SkipReason::Malformed(e) => write!(f, "malformed: {e}"),
+        }
+    }
+}
+
+/// A record that was not trusted and not visited; reading went on after it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Skipped {
+    pub kind: SkippedKind,
+    pub at_byte: u64,
+    pub reason: SkipReason,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Truncation {
+    /// Everything before this offset was read; the record starting here is incomplete.
+    pub at_byte: u64,
+    /// Largest log_time among the messages that were read, if any.
+    pub last_complete_log_time_ns: Option<u64>,
+    pub message: String,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadReport {
+    pub frames: u64,
+    pub json_messages: u64,
+    pub other_messages: u64,
+    pub attachments: u64,
+    pub metadata: u64,
+    pub chunks_read: u64,
+    pub skipped: Vec<Skipped>,
+    /// `Some` when the file ends early. Reading still returns `Ok`.
+    pub truncated: Option<Truncation>,
+    pub footer_present: bool,
+    pub summary_present: bool,
+    pub bytes_read: u64,
+    /// Messages that could not be decoded (bad CDR, non-UTF-8 names); counted, not visited.
+    pub malformed_messages: u64,
+    /// Messages on channels whose definition was never seen (e.g. it sat in a
+    /// skipped chunk of a file without summary); counted, not visited.
+    pub unknown_channel_messages: u64,
+    /// The first malformed or unknown-channel message, with its offset.
+    pub first_problem: Option<String>,
+}
+
+impl ReadReport {
+    pub fn chunks_skipped(&self) -> usize {
+        self.skipped
+            .iter()
+            .filter(|s| s.kind == SkippedKind::Chunk)
+            .count()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub(super) struct SchemaDef {
+    pub(super) name: String,
+    pub(super) encoding: String,
+}
+
+#[derive(Clone, Debug)]
+pub(super) struct ChannelDef {
+    pub(super) id: u16,
+    pub(super) schema_id: u16,
+    pub(super) topic: String,
+    pub(super) message_encoding: String,
+}
+
+pub struct RecordingReader<R: Read + Seek = File> {
+    path: PathBuf,
+    src: R,
+    opts: ReaderOptions,
+    /// Schemas and channels from the summary section, so that messages after
+    /// a skipped chunk stay decodable even though their channel record sat in it.
+    summary_schemas: Vec<(u16, SchemaDef)>,
+    summary_channels: Vec<ChannelDef>,
+}
+
+impl RecordingReader<File> {
+    pub fn open(path: &Path) -> Result<Self, RecordError> {
+        Self::open_with(path, ReaderOptions::default())
+    }
+
+    pub fn open_with(path: &Path, opts: ReaderOptions) -> Result<Self, RecordError> {
+        let file = File::open(path).map_err(|source| RecordError::Open {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(Self::with_name(file, path, opts))
+    }
+}
+
+impl<R: Read + Seek> RecordingReader<R> {
+    pub fn from_reader(src: R, opts: ReaderOptions) -> Self {
+        Self::with_name(src, Path::new("<stream>"), opts)
+    }
+
+    fn with_name(mut src: R, path: &Path, opts: ReaderOptions) -> Self {
+        // Best effort: a truncated file has no summary, and a broken one is
+        // no reason not to read the data section.
+        let (summary_schemas, summary_channels) =
+            read_summary_definitions(&mut src, opts.max_record_bytes).unwrap_or_default();
+        Self {
+            path: path.to_owned(),
+            src,
+            opts,
+            summary_schemas,
+            summary_channels,
+        }
+    }
+
+    /// Reads the whole recording from the start, calling `visit` for every
+    /// item strictly in file order. With `threads >= 2`, `threads - 1` worker
+    /// threads decompress chunks ahead, check their CRCs and split them into
+    /// records with their CAN frames decoded, so that this thread does little
+    /// more than run `visit`; the items are the same as with one thread.
+    ///
+    /// Damaged chunks are skipped and reported, and a file that ends early is
+    /// read up to its last whole record and reported as truncated; both still
+    /// return `Ok`. An error from `visit` stops reading and is returned.
+    pub fn read<E, F>(&mut self, threads: usize, mut visit: F) -> Result<ReadReport, E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        let mut ctx = WalkCtx::new(self.path.clone());
+        for (id, s) in &self.summary_schemas {
+            ctx.define_schema(*id, s.clone());
+        }
+        for c in &self.summary_channels {
+            ctx.define_channel(c.clone());
+        }
+        let mut engine = if threads >= 2 {
+            Engine::Pipelined(UnpackPool::new(
+                threads - 1,
+                (threads * self.opts.chunks_in_flight_per_thread.max(1)).max(2),
+                &self.path,
+            )?)
+        } else {
+            Engine::Inline(Inline {
+                decoders: Decoders::default(),
+                out: Vec::new(),
+            })
+        };
+        let result = self.drive(&mut ctx, &mut engine, &mut visit);
+        result.and_then(|()| engine.drain(&mut ctx, &mut visit))?;
+        Ok(ctx.report)
+    }
+
+    fn drive<E, F>(
+        &mut self,
+        ctx: &mut WalkCtx,
+        engine: &mut Engine,
+        visit: &mut F,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        const READ_BLOCK: usize = 256 * 1024;
+        let path = self.path.clone();
+        let io_err = |offset: u64, source: io::Error| RecordError::Io {
+            path: path.clone(),
+            offset,
+            source,
+        };
+        let file_len = self.src.seek(SeekFrom::End(0)).map_err(|e| io_err(0, e))?;
+        self.src
+            .seek(SeekFrom::Start(0))
+            .map_err(|e| io_err(0, e))?;
+        let record_limit = usize::try_from(self.opts.max_record_bytes).unwrap_or(usize::MAX);
+        let mut reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_emit_chunks(true)
+                .with_record_length_limit(record_limit),
+        );
+        // Offset of the next record: the magic, then opcode + length + body per record.
+        let mut pos: u64 = mcap::MAGIC.len() as u64;
+        let mut in_summary = false;
+        loop {
+            let Some(event) = reader.next_event() else {
+                return Ok(());
+            };
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let buf = reader.insert(need.max(READ_BLOCK));
+                    let n = loop {
+                        match self.src.read(buf) {
+                            Ok(n) => break n,
+                            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                            Err(e) => return Err(io_err(ctx.report.bytes_read, e).into()),
+                        }
+                    };
+                    reader.notify_read(n);
+                    ctx.report.bytes_read += n as u64;
+                }
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    let at = pos;
+                    pos += RECORD_PREFIX + data.len() as u64;
+                    match opcode {
+                        op::DATA_END => in_summary = true,
+                        op::FOOTER => {
+                            ctx.report.footer_present = true;
+                            ctx.report.summary_present = data.len() >= 8
+                                && u64::from_le_bytes(data[..8].try_into().expect("8 bytes")) != 0;
+                        }
+                        _ if in_summary => {}
+                        op::CHUNK => {
+                            if let Some(chunk) = parse_chunk(ctx, at, data, &self.opts)? {
+                                engine.submit(ctx, chunk, visit)?;
+                            }
+                        }
+                        op::MESSAGE => {
+                            engine.drain(ctx, visit)?;
+                            ctx.walk(data, opcode, at, visit)?;
+                        }
+                        op::SCHEMA | op::CHANNEL => {
+                            engine.drain(ctx, visit)?;
+                            ctx.definition(opcode, data, at);
+                        }
+                        op::ATTACHMENT => {
+                            engine.drain(ctx, visit)?;
+                            match parse_record_checked(opcode, data) {
+                                Ok(Record::Attachment { header, data, .. }) => {
+                                    ctx.report.attachments += 1;
+                                    visit(Item::Attachment {
+                                        name: &header.name,
+                                        media_type: &header.media_type,
+                                        log_time_ns: header.log_time,
+                                        data: &data,
+                                    })?;
+                                }
+                                Ok(_) => unreachable!("parse_record keeps the opcode"),
+                                Err(e) => ctx.report.skipped.push(Skipped {
+                                    kind: SkippedKind::Attachment,
+                                    at_byte: at,
+                                    reason: match e {
+                                        McapError::BadAttachmentCrc { saved, calculated } => {
+                                            SkipReason::BadCrc { saved, calculated }
+                                        }
+                                        e => SkipReason::Malformed(e.to_string()),
+                                    },
+                                }),
+                            }
+                        }
+                        op::METADATA => {
+                            engine.drain(ctx, visit)?;
+                            match parse_record_checked(opcode, data) {
+                                Ok(Record::Metadata(m)) => {
+                                    ctx.report.metadata += 1;
+                                    visit(Item::Metadata {
+                                        name: &m.name,
+                                        map: &m.metadata,
+                                    })?;
+                                }
+                                Ok(_) => unreachable!("parse_record keeps the opcode"),
+                                Err(e) => ctx.problem(format!("metadata at byte {at}: {e}")),
+                            }
+                        }
+                        // Header, indexes, private records: nothing to replay.
+                        _ => {}
+                    }
+                }
+                Err(McapError::UnexpectedEof) => {
+                    // Chunks still in flight are whole and come before the cut.
+                    engine.drain(ctx, visit)?;
+                    // Short of the magic, nothing at all is readable.
+                    let at = if ctx.report.bytes_read < mcap::MAGIC.len() as u64 {
+                        0
+                    } else {
+                        pos
+                    };
+                    ctx.report.truncated = Some(Truncation {
+                        at_byte: at,
+                        last_complete_log_time_ns: ctx.last_log_time,
+                        message: format!(
+                            "{}: file ends at byte {} inside the record starting at byte {at}; \
+                             everything before it was read",
+                            self.path.display(),
+                            ctx.report.bytes_read
+                        ),
+                    });
+                    return Ok(());
+                }
+                Err(McapError::BadMagic) => {
+                    return Err(RecordError::Format {
+                        path: self.path.clone(),
+                        offset: if pos == mcap::MAGIC.len() as u64 {
+                            0
+                        } else {
+                            pos
+                        },
+                        message: "not an MCAP file: bad magic bytes".into(),
+                    }
+                    .into());
+                }
+                // A record running past the end of the file is one a crash
+                // cut off; the writer's chunk in progress even declares
+                // u64::MAX until it is closed. Everything before it stands.
+                Err(McapError::RecordTooLarge { opcode, len })
+                    if pos.saturating_add(RECORD_PREFIX).saturating_add(len) > file_len =>
+                {
+                    engine.drain(ctx, visit)?;
+                    ctx.report.truncated = Some(Truncation {
+                        at_byte: pos,
+                        last_complete_log_time_ns: ctx.last_log_time,
+                        message: format!(
+                            "{}: the record at byte {pos} (opcode 0x{opcode:02x}{}) runs past \
+                             the end of the file at byte {file_len}; everything before it was read",
+                            self.path.display(),
+                            if len == u64::MAX {
+                                ", a chunk still being written"
+                            } else {
+                                ""
+                            }
+                        ),
+                    });
+                    return Ok(());
+                }
+                Err(McapError::RecordTooLarge { opcode, len }) => {
+                    return Err(RecordError::Format {
+                        path: self.path.clone(),
+                        offset: pos,
+                        message: format!(
+                            "record with opcode 0x{opcode:02x} is {len} bytes, over the limit of \
+                             {} bytes (ReaderOptions::max_record_bytes)",
+                            self.opts.max_record_bytes
+                        ),
+                    }
+                    .into());
+                }
+                Err(source) => {
+                    return Err(RecordError::Mcap {
+                        path: self.path.clone(),
+                        offset: pos,
+                        source,
+                    }
+                    .into());
+                }
+            }
+        }
+    }
+}
+
+type Definitions = (Vec<(u16, SchemaDef)>, Vec<ChannelDef>);
+
+/// Loads schema and channel records from the summary section, if the file
+/// has a footer pointing at one.
+pub(super) fn read_summary_definitions<R: Read + Seek>(
+    src: &mut R,
+    limit: u64,
+) -> io::Result<Definitions> {
+    const FOOTER_LEN: u64 = RECORD_PREFIX + 20;
+    let magic_len = mcap::MAGIC.len() as u64;
+    let file_len = src.seek(SeekFrom::End(0))?;
+    let none = Ok((Vec::new(), Vec::new()));
+    if file_len < 2 * magic_len + FOOTER_LEN {
+        return none;
+    }
+    let footer_at = file_len - magic_len - FOOTER_LEN;
+    src.seek(SeekFrom::Start(footer_at))?;
+    let mut tail = [0u8; (FOOTER_LEN + 8) as usize];
+    src.read_exact(&mut tail)?;
+    if tail[0] != op::FOOTER || &tail[FOOTER_LEN as usize..] != mcap::MAGIC {
+        return none;
+    }
+    let summary_start = u64::from_le_bytes(tail[9..17].try_into().expect("8 bytes"));
+    if summary_start < magic_len || summary_start >= footer_at || footer_at - summary_start > limit
+    {
+        return none;
+    }
+    let mut summary = vec![0u8; (footer_at - summary_start) as usize];
+    src.seek(SeekFrom::Start(summary_start))?;
+    src.read_exact(&mut summary)?;
+    let (mut schemas, mut channels) = (Vec::new(), Vec::new());
+    let mut rest = &summary[..];
+    while let Some((opcode, body, after)) = split_record(rest) {
+        rest = after;
+        match parse_record_checked(opcode, body) {
+            Ok(Record::Schema { header, .. }) => schemas.push((
+                header.id,
+                SchemaDef {
+                    name: header.name,
+                    encoding: header.encoding,
+                },
+            )),
+            Ok(Record::Channel(c)) => channels.push(ChannelDef {
+                id: c.id,
+                schema_id: c.schema_id,
+                topic: c.topic,
+                message_encoding: c.message_encoding,
+            }),
+            _ => {}
+        }
+    }
+    Ok((schemas, channels))
+}

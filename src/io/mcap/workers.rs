@@ -1,0 +1,490 @@
+//! Chunk decompression, inline or on worker threads: zstd and LZ4
+//! decoders reused from chunk to chunk, CRC checks, and the pool that keeps
+//! chunks in flight while the calling thread walks them in file order.
+#![allow(unsafe_code)]
+
+use std::{
+    collections::VecDeque,
+    path::{Path, PathBuf},
+    sync::{
+        Arc, Condvar, Mutex, MutexGuard,
+        mpsc::{self, Receiver},
+    },
+    thread::JoinHandle,
+};
+
+use super::RecordError;
+use super::reader::{Item, SkipReason};
+use super::walk::{ChunkCodec, Pre, RawChunk, WalkCtx, prewalk};
+
+/// Per-thread decompression state, reused from chunk to chunk.
+#[derive(Default)]
+pub(super) struct Decoders {
+    pub(super) zstd: Option<zstd::bulk::Decompressor<'static>>,
+    pub(super) lz4: Option<Lz4Context>,
+}
+
+impl Decoders {
+    /// Decompresses (unless `ChunkCodec::None`) and checks the CRC. Returns whether
+    /// the records are in `out` (true) or still in `input` (uncompressed chunk).
+    pub(super) fn unpack(
+        &mut self,
+        codec: ChunkCodec,
+        input: &[u8],
+        declared: usize,
+        crc: u32,
+        out: &mut Vec<u8>,
+    ) -> Result<bool, SkipReason> {
+        let in_out = match codec {
+            ChunkCodec::None => {
+                if input.len() != declared {
+                    return Err(SkipReason::SizeMismatch {
+                        declared: declared as u64,
+                        actual: input.len() as u64,
+                    });
+                }
+                false
+            }
+            ChunkCodec::Zstd => {
+                let z = match &mut self.zstd {
+                    Some(z) => z,
+                    None => self.zstd.insert(
+                        zstd::bulk::Decompressor::new()
+                            .map_err(|e| SkipReason::Decompress(e.to_string()))?,
+                    ),
+                };
+                out.clear();
+                out.reserve(declared);
+                z.decompress_to_buffer(input, out)
+                    .map_err(|e| SkipReason::Decompress(format!("zstd: {e}")))?;
+                true
+            }
+            ChunkCodec::Lz4 => {
+                lz4_decompress(&mut self.lz4, input, declared, out)?;
+                true
+            }
+        };
+        let data: &[u8] = if in_out { out } else { input };
+        if data.len() != declared {
+            return Err(SkipReason::SizeMismatch {
+                declared: declared as u64,
+                actual: data.len() as u64,
+            });
+        }
+        // A zero CRC means the writer did not compute one.
+        if crc != 0 {
+            let calculated = crc32fast::hash(data);
+            if calculated != crc {
+                return Err(SkipReason::BadCrc {
+                    saved: crc,
+                    calculated,
+                });
+            }
+        }
+        Ok(in_out)
+    }
+}
+
+/// An LZ4 frame decompression context kept across chunks. The `lz4` crate's
+/// `Decoder` would allocate a context and a staging buffer per chunk and
+/// copy through it; decoding straight into the chunk buffer avoids both.
+pub(super) struct Lz4Context(lz4::liblz4::LZ4FDecompressionContext);
+
+impl Lz4Context {
+    pub(super) fn new() -> Result<Self, SkipReason> {
+        let mut ctx = lz4::liblz4::LZ4FDecompressionContext(std::ptr::null_mut());
+        // SAFETY: `ctx` is a valid out-pointer; on success liblz4 stores a
+        // context that we own and free in Drop.
+        let code = unsafe {
+            lz4::liblz4::LZ4F_createDecompressionContext(&mut ctx, lz4::liblz4::LZ4F_VERSION)
+        };
+        lz4::liblz4::check_error(code).map_err(|e| SkipReason::Decompress(e.to_string()))?;
+        Ok(Self(ctx))
+    }
+}
+
+impl Drop for Lz4Context {
+    fn drop(&mut self) {
+        // SAFETY: the context came from LZ4F_createDecompressionContext and is freed once.
+        unsafe {
+            lz4::liblz4::LZ4F_freeDecompressionContext(self.0);
+        }
+    }
+}
+
+pub(super) fn lz4_decompress(
+    slot: &mut Option<Lz4Context>,
+    src: &[u8],
+    declared: usize,
+    out: &mut Vec<u8>,
+) -> Result<(), SkipReason> {
+    let ctx = match slot {
+        Some(c) => c,
+        None => slot.insert(Lz4Context::new()?),
+    };
+    out.clear();
+    out.reserve(declared);
+    let dst = out.spare_capacity_mut().as_mut_ptr().cast::<u8>();
+    let (mut written, mut consumed) = (0usize, 0usize);
+    let result = loop {
+        let mut dst_size = declared - written;
+        let mut src_size = src.len() - consumed;
+        // SAFETY: dst has capacity for `declared` bytes and we pass the room
+        // left after `written`; src is read within `src.len()`. liblz4 reports
+        // how much it wrote and read through the size pointers.
+        let code = unsafe {
+            lz4::liblz4::LZ4F_decompress(
+                ctx.0,
+                dst.add(written),
+                &mut dst_size,
+                src.as_ptr().add(consumed),
+                &mut src_size,
+                std::ptr::null(),
+            )
+        };
+        match lz4::liblz4::check_error(code) {
+            Err(e) => break Err(SkipReason::Decompress(format!("lz4: {e}"))),
+            Ok(hint) => {
+                written += dst_size;
+                consumed += src_size;
+                if hint == 0 {
+                    break Ok(());
+                }
+                if dst_size == 0 && src_size == 0 {
+                    break Err(SkipReason::Decompress(format!(
+                        "lz4: frame incomplete after {consumed} of {} bytes, {written} of \
+                         {declared} bytes out",
+                        src.len()
+                    )));
+                }
+            }
+        }
+    };
+    // SAFETY: liblz4 initialised exactly `written` bytes from the start of the
+    // spare capacity, and written <= declared <= capacity.
+    unsafe { out.set_len(written) };
+    if result.is_err() {
+        // A context that saw an error must not decode the next frame.
+        *slot = None;
+    }
+    result
+}
+
+pub(super) struct Job {
+    pub(super) codec: ChunkCodec,
+    pub(super) declared: usize,
+    pub(super) crc: u32,
+    pub(super) input: Vec<u8>,
+    pub(super) output: Vec<u8>,
+    /// The chunk's records as the worker found them, so the calling thread
+    /// does not parse records or CDR (it runs the measurement core).
+    pub(super) pre: Vec<Pre>,
+    pub(super) prewalked: bool,
+}
+
+pub(super) struct Done {
+    pub(super) job: Job,
+    pub(super) result: Result<bool, SkipReason>,
+}
+
+impl Job {
+    pub(super) fn unpack(mut self, decoders: &mut Decoders) -> Done {
+        // A panic in a decoder must not leave the reader waiting forever for
+        // this chunk: it becomes a skipped chunk, and the decoders start over.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let in_out = decoders.unpack(
+                self.codec,
+                &self.input,
+                self.declared,
+                self.crc,
+                &mut self.output,
+            )?;
+            let data = if in_out { &self.output } else { &self.input };
+            self.prewalked = prewalk(data, &mut self.pre);
+            Ok(in_out)
+        }))
+        .unwrap_or_else(|_| {
+            *decoders = Decoders::default();
+            Err(SkipReason::Decompress("decoder panicked".into()))
+        });
+        Done { job: self, result }
+    }
+}
+
+/// Chunks waiting to be unpacked, oldest first, tagged with their sequence number.
+#[derive(Default)]
+pub(super) struct JobQueue {
+    pub(super) jobs: VecDeque<(u64, Job)>,
+    pub(super) closed: bool,
+}
+
+#[derive(Default)]
+pub(super) struct WorkQueue {
+    pub(super) queue: Mutex<JobQueue>,
+    pub(super) wake: Condvar,
+}
+
+impl WorkQueue {
+    pub(super) fn lock(&self) -> MutexGuard<'_, JobQueue> {
+        // Nothing panics while holding the lock, and the queue stays
+        // consistent even if something did.
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Workers and the calling thread take jobs from one queue in file order;
+/// the calling thread walks the results in file order and takes a job
+/// itself only when the oldest chunk is not ready, so the workers are never
+/// starved and a heavy `visit` keeps decompression off the calling thread.
+pub(super) struct UnpackPool {
+    pub(super) shared: Arc<WorkQueue>,
+    pub(super) workers: Vec<JoinHandle<()>>,
+    pub(super) done: Receiver<(u64, Done)>,
+    /// Chunk offset and result per in-flight chunk; index 0 is `next_walk`.
+    pub(super) ring: VecDeque<(u64, Option<Done>)>,
+    pub(super) next_walk: u64,
+    pub(super) max_in_flight: usize,
+    /// Buffers of walked chunks, reused whole so that each keeps the
+    /// capacity of its role (a compressed chunk, a decompressed one, its
+    /// records) and steady state allocates nothing.
+    pub(super) pool: VecDeque<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
+    pub(super) local: Decoders,
+    pub(super) path: PathBuf,
+}
+
+impl UnpackPool {
+    pub(super) fn new(n: usize, max_in_flight: usize, path: &Path) -> Result<Self, RecordError> {
+        let shared = Arc::new(WorkQueue::default());
+        let (done_tx, done) = mpsc::channel::<(u64, Done)>();
+        let mut workers = Vec::with_capacity(n);
+        for i in 0..n {
+            let shared = Arc::clone(&shared);
+            let done_tx = done_tx.clone();
+            let handle = std::thread::Builder::new()
+                .name(format!("mcap-unpack-{i}"))
+                .spawn(move || {
+                    let mut decoders = Decoders::default();
+                    loop {
+                        let (seq, job) = {
+                            let mut q = shared.lock();
+                            loop {
+                                if let Some(j) = q.jobs.pop_front() {
+                                    break j;
+                                }
+                                if q.closed {
+                                    return;
+                                }
+                                q = shared.wake.wait(q).unwrap_or_else(|e| e.into_inner());
+                            }
+                        };
+                        if done_tx.send((seq, job.unpack(&mut decoders))).is_err() {
+                            return;
+                        }
+                    }
+                });
+            match handle {
+                Ok(h) => workers.push(h),
+                Err(source) => {
+                    return Err(RecordError::Workers {
+                        path: path.to_owned(),
+                        reason: format!("cannot start one: {source}"),
+                    });
+                }
+            }
+        }
+        Ok(Self {
+            shared,
+            workers,
+            done,
+            ring: VecDeque::with_capacity(max_in_flight),
+            next_walk: 0,
+            max_in_flight,
+            pool: VecDeque::new(),
+            local: Decoders::default(),
+            path: path.to_owned(),
+        })
+    }
+
+    pub(super) fn died(&self) -> RecordError {
+        RecordError::Workers {
+            path: self.path.clone(),
+            reason: "all stopped with chunks unanswered".into(),
+        }
+    }
+
+    pub(super) fn store(&mut self, seq: u64, done: Done) {
+        let i = usize::try_from(seq - self.next_walk).expect("in-flight index fits");
+        self.ring[i].1 = Some(done);
+    }
+
+    pub(super) fn submit(&mut self, chunk: &RawChunk<'_>) {
+        // The oldest spare set: the one walked longest ago is the least
+        // likely to be still in this thread's cache.
+        let (mut input, output, pre) = self.pool.pop_front().unwrap_or_default();
+        input.clear();
+        input.extend_from_slice(chunk.records);
+        let job = Job {
+            codec: chunk.codec,
+            declared: chunk.uncompressed_size,
+            crc: chunk.crc,
+            input,
+            output,
+            pre,
+            prewalked: false,
+        };
+        let seq = self.next_walk + self.ring.len() as u64;
+        self.ring.push_back((chunk.at, None));
+        self.shared.lock().jobs.push_back((seq, job));
+        self.shared.wake.notify_one();
+    }
+
+    /// Makes progress on the oldest chunk: walks it if it is ready, else
+    /// unpacks the oldest job nobody has started if the workers are
+    /// behind, else waits for a worker.
+    pub(super) fn step<E, F>(&mut self, ctx: &mut WalkCtx, visit: &mut F) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        while let Ok((seq, done)) = self.done.try_recv() {
+            self.store(seq, done);
+        }
+        match self.ring.front_mut() {
+            None => return Ok(()),
+            Some((at, slot @ Some(_))) => {
+                let at = *at;
+                let Done { job, result } = slot.take().expect("matched Some");
+                self.ring.pop_front();
+                self.next_walk += 1;
+                let walked = match result {
+                    Ok(in_out) => {
+                        ctx.report.chunks_read += 1;
+                        let data = if in_out {
+                            &job.output[..]
+                        } else {
+                            &job.input[..]
+                        };
+                        if job.prewalked {
+                            ctx.walk_prewalked(data, &job.pre, at, visit)
+                        } else {
+                            ctx.walk_chunk(data, at, visit)
+                        }
+                    }
+                    Err(reason) => {
+                        ctx.skip_chunk(at, reason);
+                        Ok(())
+                    }
+                };
+                self.pool.push_back((job.input, job.output, job.pre));
+                return walked;
+            }
+            Some((_, None)) => {}
+        }
+        // Take a job only when the workers are saturated: if one of them is
+        // about to finish the oldest chunk, unpacking another here would
+        // delay walking it by a whole chunk while that worker sits idle.
+        let stolen = {
+            let mut q = self.shared.lock();
+            if q.jobs.len() > self.workers.len() {
+                q.jobs.pop_front()
+            } else {
+                None
+            }
+        };
+        if let Some((seq, job)) = stolen {
+            let done = job.unpack(&mut self.local);
+            self.store(seq, done);
+            return Ok(());
+        }
+        match self.done.recv() {
+            Ok((seq, done)) => {
+                self.store(seq, done);
+                Ok(())
+            }
+            Err(_) => Err(self.died().into()),
+        }
+    }
+}
+
+impl Drop for UnpackPool {
+    /// Closing the queue lets each worker finish its job and exit.
+    fn drop(&mut self) {
+        self.shared.lock().closed = true;
+        self.shared.wake.notify_all();
+        for h in self.workers.drain(..) {
+            // Worker bodies catch decoder panics; there is nothing else to report.
+            let _ = h.join();
+        }
+    }
+}
+
+pub(super) enum Engine {
+    Inline(Inline),
+    Pipelined(UnpackPool),
+}
+
+pub(super) struct Inline {
+    pub(super) decoders: Decoders,
+    pub(super) out: Vec<u8>,
+}
+
+impl Engine {
+    pub(super) fn submit<E, F>(
+        &mut self,
+        ctx: &mut WalkCtx,
+        chunk: RawChunk<'_>,
+        visit: &mut F,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        match self {
+            Engine::Inline(inline) => {
+                match inline.decoders.unpack(
+                    chunk.codec,
+                    chunk.records,
+                    chunk.uncompressed_size,
+                    chunk.crc,
+                    &mut inline.out,
+                ) {
+                    Ok(in_out) => {
+                        let data = if in_out {
+                            &inline.out[..]
+                        } else {
+                            chunk.records
+                        };
+                        ctx.report.chunks_read += 1;
+                        ctx.walk_chunk(data, chunk.at, visit)
+                    }
+                    Err(reason) => {
+                        ctx.skip_chunk(chunk.at, reason);
+                        Ok(())
+                    }
+                }
+            }
+            Engine::Pipelined(p) => {
+                while p.ring.len() >= p.max_in_flight {
+                    p.step(ctx, visit)?;
+                }
+                p.submit(&chunk);
+                Ok(())
+            }
+        }
+    }
+
+    /// Walks every chunk still in flight, so that what comes next in the file
+    /// is visited after them.
+    pub(super) fn drain<E, F>(&mut self, ctx: &mut WalkCtx, visit: &mut F) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        if let Engine::Pipelined(p) = self {
+            while !p.ring.is_empty() {
+                p.step(ctx, visit)?;
+            }
+        }
+        Ok(())
+    }
+}

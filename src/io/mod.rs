@@ -1,0 +1,11 @@
+//! The edges where bytes meet the core: MCAP recordings, `can_msgs/msg/Frame`
+//! CDR, SocketCAN, can-utils candump logs, recovery of damaged files, and
+//! replay (a recording through the core) with what is built on it.
+
+pub mod calibration;
+pub mod can;
+pub mod candump;
+pub mod cdr;
+pub mod mcap;
+pub mod recover;
+pub mod replay;

@@ -1,0 +1,159 @@
+//! Replay: a recording through the same session the daemon runs.
+//!
+//! The config comes from `--config` or from the recording's attachments;
+//! a `--bearings` file replaces the calibration in force. Frames from any
+//! `can_msgs/msg/Frame` producer are accepted.
+
+use std::path::Path;
+
+use crate::config::{ConfigError, LoadedCalibration, LoadedConfig};
+use crate::core::campaign::{CampaignReport, Completeness};
+use crate::core::pipeline::SegmentMode;
+use crate::core::session::{Session, SessionError};
+use crate::io::mcap::attachments::{BEARINGS_MEDIA_TYPE, CONFIG_MEDIA_TYPE, DBC_MEDIA_TYPE};
+use crate::io::mcap::layout::EVENTS_TOPIC;
+use crate::io::mcap::{Item, RecordError, RecordingReader};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(
+        "{file}: the recording carries no rig config attachment (media type \"{CONFIG_MEDIA_TYPE}\") before its first frame; pass --config <rig.toml>"
+    )]
+    NoConfig { file: String },
+    #[error("{file}: attachment {name}: {message}")]
+    Attachment {
+        file: String,
+        name: String,
+        message: String,
+    },
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    pub config: Option<LoadedConfig>,
+    pub bearings: Option<LoadedCalibration>,
+    pub mode: SegmentMode,
+    pub threads: usize,
+}
+
+#[derive(Default)]
+struct Attached {
+    config: Option<(String, String)>,
+    dbc: Option<(String, String)>,
+    bearings: Option<(String, String)>,
+}
+
+/// Replay one recording into a campaign report. `progress` is told the
+/// log time (ns) of each frame now and then, for a progress display.
+pub fn replay_file(
+    path: &Path,
+    opts: ReplayOptions,
+    progress: &mut dyn FnMut(u64),
+) -> Result<CampaignReport, ReplayError> {
+    let file = crate::config::file_name(path);
+    let mut reader = RecordingReader::open(path)?;
+    let mut attached = Attached::default();
+    let mut session: Option<Session> = None;
+    let mut config_name = opts.config.as_ref().map(|c| c.source.clone());
+    let mut count: u64 = 0;
+    let build = |attached: &mut Attached,
+                 config_name: &mut Option<String>|
+     -> Result<Session, ReplayError> {
+        let mut loaded = match &opts.config {
+            Some(c) => c.clone(),
+            None => {
+                let (Some((cname, ctext)), Some((dname, dtext))) =
+                    (attached.config.take(), attached.dbc.take())
+                else {
+                    return Err(ReplayError::NoConfig { file: file.clone() });
+                };
+                *config_name = Some(cname.clone());
+                LoadedConfig::from_parts(cname, ctext, dname, dtext, attached.bearings.take())?
+            }
+        };
+        if let Some(b) = &opts.bearings {
+            loaded.bearings = Some(b.clone());
+        }
+        Ok(Session::new(&loaded, opts.mode, false)?)
+    };
+    let read = reader.read(
+        opts.threads.max(1),
+        |item: Item<'_>| -> Result<(), ReplayError> {
+            match item {
+                Item::Frame { dir, frame, .. } => {
+                    let s = match &mut session {
+                        Some(s) => s,
+                        None => session.insert(build(&mut attached, &mut config_name)?),
+                    };
+                    s.frame(dir, &frame);
+                    count += 1;
+                    if count & 0x3_ffff == 0 {
+                        progress(frame.timestamp_ns);
+                    }
+                }
+                Item::Json {
+                    topic,
+                    log_time_ns,
+                    data,
+                } if topic == EVENTS_TOPIC => {
+                    let s = match &mut session {
+                        Some(s) => s,
+                        None => session.insert(build(&mut attached, &mut config_name)?),
+                    };
+                    s.event_json(log_time_ns, data);
+                }
+                Item::Attachment {
+                    name,
+                    media_type,
+                    data,
+                    ..
+                } => {
+                    let slot = match media_type {
+                        CONFIG_MEDIA_TYPE => &mut attached.config,
+                        DBC_MEDIA_TYPE => &mut attached.dbc,
+                        BEARINGS_MEDIA_TYPE => &mut attached.bearings,
+                        _ => return Ok(()),
+                    };
+                    let text =
+                        String::from_utf8(data.to_vec()).map_err(|_| ReplayError::Attachment {
+                            file: file.clone(),
+                            name: name.to_string(),
+                            message: "expected UTF-8 text".into(),
+                        })?;
+                    *slot = Some((name.to_string(), text));
+                }
+                _ => {}
+            }
+            Ok(())
+        },
+    )?;
+    let session = match session {
+        Some(s) => s,
+        None => build(&mut attached, &mut config_name)?,
+    };
+    let mut report = session.finish();
+    report.recording = Some(file);
+    report.config = config_name;
+    report.completeness = Completeness {
+        truncated: read.truncated.is_some(),
+        message: read.truncated.as_ref().map(|t| t.message.clone()),
+        lost_after_s: read
+            .truncated
+            .as_ref()
+            .and_then(|t| t.last_complete_log_time_ns)
+            // On the results' own clock (from the first frame), like run times.
+            .map(|t| t.saturating_sub(report.summary.origin_ns.unwrap_or(0)) as f64 * 1e-9),
+        chunks_skipped: read
+            .skipped
+            .iter()
+            .map(|s| format!("byte {}: {}", s.at_byte, s.reason))
+            .collect(),
+    };
+    Ok(report)
+}

@@ -1,0 +1,7 @@
+//! Numerics with no knowledge of the rig: unit factors, the Butterworth
+//! filter, the bearing-loss least-squares fit and the small linear solver
+//! the fits share. A leaf: nothing here imports another layer.
+
+pub mod bearing_fit;
+pub mod filter;
+pub mod units;

@@ -1,0 +1,87 @@
+//! comparison.csv: one row per campaign and condition.
+
+use crate::report::Campaign;
+
+pub(super) fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+pub(super) fn num(x: f64, d: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.d$}")
+    } else {
+        String::new()
+    }
+}
+
+pub(super) fn comparison_csv(campaigns: &[Campaign]) -> String {
+    let head = [
+        "campaign",
+        "source",
+        "condition",
+        "speed_nominal_rpm",
+        "torque_nominal_nm",
+        "offset_deg",
+        "offset_assumed",
+        "speed_in_rpm",
+        "torque_out_nm",
+        "efficiency_measured_pct",
+        "efficiency_model_pct",
+        "delta_points",
+        "delta_relative_pct",
+        "expanded_uncertainty_points",
+        "delta_over_u",
+        "verdict",
+        "runs_valid",
+        "runs_total",
+        "calibration_extrapolated",
+        "model",
+        "preset",
+        "damping_ns_per_m",
+        "efficiency_fitted_pct",
+        "delta_fitted_points",
+    ];
+    let mut s = head.join(",");
+    s.push('\n');
+    for c in campaigns {
+        for x in &c.cmp.conditions {
+            let f = c
+                .fitted
+                .as_ref()
+                .and_then(|(_, f)| f.by_index(x.condition.index));
+            let row = [
+                csv_field(&c.input.label),
+                csv_field(&c.input.source),
+                x.condition.index.to_string(),
+                num(x.condition.speed_rpm, 3),
+                num(x.condition.torque_nm, 3),
+                num(x.offset_deg, 3),
+                x.offset_assumed.to_string(),
+                num(x.speed_in_rpm, 4),
+                num(x.torque_out_nm, 5),
+                num(x.efficiency_measured * 100.0, 4),
+                num(x.efficiency_model * 100.0, 4),
+                num(x.delta_points, 4),
+                num(x.delta_relative_percent, 4),
+                num(x.expanded_uncertainty_points, 4),
+                num(x.delta_over_u, 3),
+                x.verdict.as_str().to_string(),
+                x.runs_valid.to_string(),
+                x.runs_total.to_string(),
+                x.calibration_extrapolated.to_string(),
+                csv_field(&c.cmp.model),
+                c.cmp.preset.map_or(String::new(), |p| p.to_string()),
+                num(c.cmp.damping_ns_per_m, 3),
+                f.map_or(String::new(), |f| num(f.efficiency_model * 100.0, 4)),
+                f.map_or(String::new(), |f| num(f.delta_points, 4)),
+            ];
+            s.push_str(&row.join(","));
+            s.push('\n');
+        }
+    }
+    s
+}

@@ -1,0 +1,141 @@
+//! The comparison report: report.html (one self-contained file, SVG plots
+//! inline), report.md and comparison.csv, for one or more campaigns side by
+//! side. Building is pure (inputs in, strings out); only [`Report::write_dir`]
+//! touches the file system. Nothing depends on the machine or the moment,
+//! so the same inputs give the same bytes.
+
+use std::path::Path;
+
+use crate::config::BearingCalibration;
+use crate::config::Transducers;
+use crate::core::campaign::CampaignReport;
+use crate::model::ZhangTak;
+use crate::model::compare::{CompareOptions, Comparison, compare};
+use crate::model::fit::FitResult;
+
+mod charts;
+mod csv;
+mod html;
+pub mod inputs;
+mod markdown;
+mod notes;
+mod plots;
+pub mod results;
+mod tables;
+
+pub use tables::fmt_sig;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("report: no campaigns given, expected at least one results.json or recording")]
+    NoInputs,
+    #[error("report: plot {id}: {message}")]
+    Plot { id: String, message: String },
+    #[error("{file}: {source}")]
+    Io {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// One campaign as the report sees it.
+#[derive(Debug, Clone)]
+pub struct CampaignInput {
+    /// Short name in plots and tables ("A", "chain-2", …).
+    pub label: String,
+    /// File the campaign came from (name only).
+    pub source: String,
+    pub config_name: Option<String>,
+    pub results: CampaignReport,
+    /// The model with this campaign's geometry and reading.
+    pub model: ZhangTak,
+    /// Calibration in force, with its file name.
+    pub calibration: Option<(String, BearingCalibration)>,
+    pub transducers: Option<Transducers>,
+    /// A fit to this campaign, drawn beside the configured model.
+    pub fit: Option<FitResult>,
+    /// Why a requested fit could not be made (stated in the notes).
+    pub fit_error: Option<String>,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct ReportOptions {
+    pub assume_offset_deg: Option<f64>,
+}
+
+/// The three report files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    pub html: String,
+    pub markdown: String,
+    pub csv: String,
+    /// Plot ids in page order, for callers and tests.
+    pub plot_ids: Vec<String>,
+}
+
+impl Report {
+    /// Write report.html, report.md and comparison.csv into `dir`.
+    pub fn write_dir(&self, dir: &Path) -> Result<(), ReportError> {
+        let io = |p: &Path| {
+            let file = p.display().to_string();
+            move |source| ReportError::Io { file, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        for (name, text) in [
+            ("report.html", &self.html),
+            ("report.md", &self.markdown),
+            ("comparison.csv", &self.csv),
+        ] {
+            let p = dir.join(name);
+            std::fs::write(&p, text).map_err(io(&p))?;
+        }
+        Ok(())
+    }
+}
+
+pub(crate) struct Campaign<'a> {
+    pub(crate) input: &'a CampaignInput,
+    pub(crate) cmp: Comparison,
+    pub(crate) fitted: Option<(ZhangTak, Comparison)>,
+}
+
+pub fn build(inputs: &[CampaignInput], opts: &ReportOptions) -> Result<Report, ReportError> {
+    if inputs.is_empty() {
+        return Err(ReportError::NoInputs);
+    }
+    let compare_with = |input: &CampaignInput, model: &ZhangTak| {
+        compare(
+            &input.results,
+            model,
+            &CompareOptions {
+                damping_ns_per_m: model.geometry.damping_ns_per_m,
+                assume_offset_deg: opts.assume_offset_deg,
+            },
+        )
+    };
+    let campaigns: Vec<Campaign> = inputs
+        .iter()
+        .map(|input| Campaign {
+            cmp: compare_with(input, &input.model),
+            fitted: input.fit.as_ref().map(|f| {
+                let m = ZhangTak {
+                    geometry: f.geometry.clone(),
+                    options: input.model.options,
+                };
+                let c = compare_with(input, &m);
+                (m, c)
+            }),
+            input,
+        })
+        .collect();
+
+    let plots = plots::plots(&campaigns)?;
+    let notes = notes::notes(&campaigns);
+    Ok(Report {
+        html: html::html(&campaigns, &plots, &notes),
+        markdown: markdown::markdown(&campaigns, &plots, &notes),
+        csv: csv::comparison_csv(&campaigns),
+        plot_ids: plots.iter().map(|p| p.id.clone()).collect(),
+    })
+}

@@ -1,0 +1,253 @@
+//! What a campaign produced, written the same way by replay and the daemon:
+//! `results.json`, `runs.csv`, `conditions.csv`, `series.csv` and the table.
+//! Nothing here depends on the machine or the moment (no wall-clock time,
+//! no absolute paths), so the same input gives the same bytes.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::core::analyse::Flag;
+use crate::core::campaign::CampaignReport;
+
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.4}", x * 100.0)
+    } else {
+        String::new()
+    }
+}
+
+fn num(x: f64, digits: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.digits$}")
+    } else {
+        String::new()
+    }
+}
+
+fn offset(o: Option<f64>) -> String {
+    o.map_or(String::new(), |o| format!("{o}"))
+}
+
+fn flags(f: &[Flag]) -> String {
+    f.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(";")
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{file}: {source}")]
+    Io {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: {source}")]
+    Csv {
+        file: String,
+        #[source]
+        source: csv::Error,
+    },
+}
+
+/// Write results.json, runs.csv, conditions.csv and series.csv into `dir`.
+pub fn write_dir(report: &CampaignReport, dir: &Path) -> Result<(), WriteError> {
+    let io = |file: &Path| {
+        let file = file.display().to_string();
+        move |source| WriteError::Io { file, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let p = dir.join("results.json");
+    std::fs::write(&p, report.to_json()).map_err(io(&p))?;
+    write_csv(report, &dir.join("runs.csv"), runs_rows)?;
+    write_csv(report, &dir.join("conditions.csv"), condition_rows)?;
+    write_csv(report, &dir.join("series.csv"), series_rows)?;
+    Ok(())
+}
+
+fn write_csv(
+    report: &CampaignReport,
+    path: &Path,
+    rows: fn(&CampaignReport) -> Vec<Vec<String>>,
+) -> Result<(), WriteError> {
+    let file = path.display().to_string();
+    let csv_err = |source| WriteError::Csv {
+        file: file.clone(),
+        source,
+    };
+    let mut w = csv::Writer::from_path(path).map_err(csv_err)?;
+    for row in rows(report) {
+        w.write_record(&row).map_err(csv_err)?;
+    }
+    w.flush().map_err(|source| WriteError::Io {
+        file: file.clone(),
+        source,
+    })
+}
+
+fn runs_rows(r: &CampaignReport) -> Vec<Vec<String>> {
+    let mut rows = vec![
+        [
+            "condition",
+            "repeat",
+            "speed_nominal_rpm",
+            "torque_nominal_nm",
+            "offset_deg",
+            "segmentation",
+            "t_start_s",
+            "t_end_s",
+            "window_s",
+            "revolutions",
+            "efficiency_pct",
+            "efficiency_uncorrected_pct",
+            "efficiency_mean_of_ratios_pct",
+            "speed_in_rpm",
+            "speed_out_rpm",
+            "torque_in_nm",
+            "torque_out_nm",
+            "power_in_w",
+            "power_out_w",
+            "u_transducer_pct",
+            "u_bearing_pct",
+            "lost_frames",
+            "valid",
+            "flags",
+        ]
+        .map(String::from)
+        .to_vec(),
+    ];
+    for x in &r.runs {
+        rows.push(vec![
+            x.condition.index.to_string(),
+            x.repeat.to_string(),
+            num(x.condition.speed_rpm, 3),
+            num(x.condition.torque_nm, 3),
+            offset(x.condition.offset_deg),
+            format!("{:?}", x.segmentation).to_lowercase(),
+            num(x.t_start_s, 6),
+            num(x.t_end_s, 6),
+            num(x.window_s, 6),
+            x.revolutions.to_string(),
+            pct(x.efficiency),
+            pct(x.efficiency_uncorrected),
+            pct(x.efficiency_mean_of_ratios),
+            num(x.speed_in_rpm, 4),
+            num(x.speed_out_rpm, 4),
+            num(x.torque_in_nm, 5),
+            num(x.torque_out_nm, 5),
+            num(x.power_in_w, 4),
+            num(x.power_out_w, 4),
+            pct(x.u_transducer),
+            pct(x.u_bearing),
+            x.lost_frames.to_string(),
+            x.valid.to_string(),
+            flags(&x.flags),
+        ]);
+    }
+    rows
+}
+
+fn condition_rows(r: &CampaignReport) -> Vec<Vec<String>> {
+    let mut rows = vec![
+        [
+            "condition",
+            "speed_nominal_rpm",
+            "torque_nominal_nm",
+            "offset_deg",
+            "speed_in_rpm",
+            "torque_out_nm",
+            "efficiency_mean_pct",
+            "efficiency_sd_pct",
+            "ci95_low_pct",
+            "ci95_high_pct",
+            "u_repeatability_pct",
+            "u_transducer_pct",
+            "u_bearing_pct",
+            "u_combined_pct",
+            "expanded_uncertainty_pct",
+            "runs_valid",
+            "runs_total",
+            "flags",
+        ]
+        .map(String::from)
+        .to_vec(),
+    ];
+    for c in &r.conditions {
+        rows.push(vec![
+            c.condition.index.to_string(),
+            num(c.condition.speed_rpm, 3),
+            num(c.condition.torque_nm, 3),
+            offset(c.condition.offset_deg),
+            num(c.speed_in_rpm, 4),
+            num(c.torque_out_nm, 5),
+            pct(c.efficiency_mean),
+            pct(c.efficiency_sd),
+            pct(c.ci95_low),
+            pct(c.ci95_high),
+            pct(c.u_repeatability),
+            pct(c.u_transducer),
+            pct(c.u_bearing),
+            pct(c.u_combined),
+            pct(c.expanded_uncertainty),
+            c.runs_valid.to_string(),
+            c.runs_total.to_string(),
+            flags(&c.flags),
+        ]);
+    }
+    rows
+}
+
+fn series_rows(r: &CampaignReport) -> Vec<Vec<String>> {
+    let mut rows = vec![vec![
+        "condition".to_string(),
+        "repeat".into(),
+        "t_s".into(),
+        "efficiency_filtered_pct".into(),
+    ]];
+    for x in &r.runs {
+        for &(t, e) in &x.series {
+            rows.push(vec![
+                x.condition.index.to_string(),
+                x.repeat.to_string(),
+                num(t, 3),
+                pct(e),
+            ]);
+        }
+    }
+    rows
+}
+
+/// The per-condition table for the terminal.
+pub fn table(report: &CampaignReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:>4} {:>8} {:>8} {:>6} {:>9} {:>19} {:>8} {:>7}  flags",
+        "cond", "rpm", "N·m", "off°", "η %", "95 % CI (η %)", "U k=2", "valid"
+    );
+    for c in &report.conditions {
+        let _ = writeln!(
+            s,
+            "{:>4} {:>8.2} {:>8.3} {:>6} {:>9} {:>19} {:>8} {:>7}  {}",
+            c.condition.index,
+            c.speed_in_rpm,
+            c.torque_out_nm,
+            c.condition
+                .offset_deg
+                .map_or("-".into(), |o| format!("{o}")),
+            pct(c.efficiency_mean),
+            if c.ci95_low.is_finite() {
+                format!("{}–{}", pct(c.ci95_low), pct(c.ci95_high))
+            } else {
+                "-".into()
+            },
+            if c.expanded_uncertainty.is_finite() {
+                format!("±{}", num(c.expanded_uncertainty * 100.0, 3))
+            } else {
+                "-".into()
+            },
+            format!("{}/{}", c.runs_valid, c.runs_total),
+            flags(&c.flags),
+        );
+    }
+    s
+}

@@ -1,0 +1,283 @@
+//! `chainrig rig-sim`: the virtual rig as a real-time process on a CAN
+//! interface. It follows DriveCommand and BrakeCommand, emits the
+//! transducer and status frames at their real rates, and stops on its own
+//! (drive and brake watchdogs) when commands stop for more than 200 ms —
+//! the rig is safe whether or not chainrig is alive. Faults are injected
+//! from the command line, timed from the first enabled DriveCommand.
+
+use std::io::ErrorKind;
+use std::time::{Duration, Instant};
+
+use socketcan::Socket;
+
+use crate::config::LoadedConfig;
+use crate::core::dbc::DecodeTable;
+use crate::core::frame::Frame;
+use crate::core::sequencer::CAN_ERR_BUSOFF;
+use crate::io::can::{from_socketcan, open_blocking, to_socketcan};
+use crate::sim::rig::{Actuator, SimItem, Truth, VirtualRig};
+
+/// DriveStatus/BrakeStatus `State` codes of the virtual rig.
+pub const STATE_DISABLED: u8 = 0;
+pub const STATE_ENABLED: u8 = 1;
+pub const STATE_WATCHDOG: u8 = 2;
+pub const STATE_FAULT: u8 = 3;
+
+pub const WATCHDOG: Duration = Duration::from_millis(200);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultKind {
+    /// TorqueIn status: fault bit.
+    Sensor,
+    /// TorqueIn status: overload bit.
+    Overload,
+    /// SpeedIn frames stop.
+    Stale,
+    /// The output shaft slows to 80 % of the tooth ratio.
+    ChainSkip,
+    /// One error frame saying bus-off.
+    BusOff,
+    /// DriveStatus fault code 7; the drive disables itself.
+    DriveFault,
+    /// BrakeStatus fault code 9; the brake releases.
+    BrakeFault,
+    /// 2 % of transducer frames lost from then on.
+    Drops,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops (e.g. sensor@6.5)"
+)]
+pub struct FaultSpecError {
+    pub found: String,
+}
+
+impl std::str::FromStr for FaultKind {
+    type Err = ();
+    fn from_str(s: &str) -> Result<FaultKind, ()> {
+        Ok(match s {
+            "sensor" => FaultKind::Sensor,
+            "overload" => FaultKind::Overload,
+            "stale" => FaultKind::Stale,
+            "chain-skip" => FaultKind::ChainSkip,
+            "bus-off" => FaultKind::BusOff,
+            "drive-fault" => FaultKind::DriveFault,
+            "brake-fault" => FaultKind::BrakeFault,
+            "drops" => FaultKind::Drops,
+            _ => return Err(()),
+        })
+    }
+}
+
+/// `KIND@SECONDS`, seconds after the first enabled DriveCommand.
+pub fn parse_fault(spec: &str) -> Result<(FaultKind, f64), FaultSpecError> {
+    let err = || FaultSpecError {
+        found: spec.to_string(),
+    };
+    let (k, t) = spec.split_once('@').ok_or_else(err)?;
+    let kind = k.parse().map_err(|_| err())?;
+    let t: f64 = t.parse().map_err(|_| err())?;
+    if !(t.is_finite() && t >= 0.0) {
+        return Err(err());
+    }
+    Ok((kind, t))
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RigSimError {
+    #[error(transparent)]
+    Open(#[from] crate::io::can::CanOpenError),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::rig::SimError),
+    #[error(transparent)]
+    Dbc(#[from] crate::core::dbc::DbcLoadError),
+    #[error("CAN interface `{iface}`: {source}")]
+    Io {
+        iface: String,
+        source: std::io::Error,
+    },
+}
+
+/// The drive's and brake's own watchdogs: each stops its actuator when its
+/// command has not come for more than 200 ms.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Watchdogs {
+    last: [Option<Instant>; 2],
+}
+
+impl Watchdogs {
+    pub fn on_command(&mut self, a: Actuator, now: Instant) {
+        self.last[a as usize] = Some(now);
+    }
+
+    /// Sets the actuators' enables and states from commands, faults and
+    /// watchdogs; returns (drive state, brake state).
+    pub fn apply(&self, rig: &mut VirtualRig, now: Instant) -> (u8, u8) {
+        let f = rig.follow_mut();
+        let state = |k: usize, fault: u8, enable: bool| {
+            let tripped = self.last[k].is_none_or(|l| now.duration_since(l) > WATCHDOG);
+            if fault != 0 {
+                STATE_FAULT
+            } else if tripped {
+                if self.last[k].is_some() {
+                    STATE_WATCHDOG
+                } else {
+                    STATE_DISABLED
+                }
+            } else if enable {
+                STATE_ENABLED
+            } else {
+                STATE_DISABLED
+            }
+        };
+        let d = state(0, f.drive_fault, f.drive_enable);
+        let b = state(1, f.brake_fault, f.brake_enable);
+        f.drive_enable &= d == STATE_ENABLED;
+        f.brake_enable &= b == STATE_ENABLED;
+        f.drive_state = d;
+        f.brake_state = b;
+        (d, b)
+    }
+}
+
+pub struct RigSimOptions {
+    pub iface: String,
+    pub truth: Truth,
+    pub faults: Vec<(FaultKind, f64)>,
+    pub offset_deg: f64,
+    pub duration_s: Option<f64>,
+}
+
+fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
+    let f = rig.follow_mut();
+    match kind {
+        FaultKind::Sensor => f.sensor_fault = true,
+        FaultKind::Overload => f.sensor_overload = true,
+        FaultKind::Stale => f.stale_speed_in = true,
+        FaultKind::ChainSkip => f.output_speed_factor = 0.8,
+        FaultKind::DriveFault => f.drive_fault = 7,
+        FaultKind::BrakeFault => f.brake_fault = 9,
+        FaultKind::Drops => f.extra_drop_probability = 0.02,
+        FaultKind::BusOff => {
+            return Some(Frame {
+                id: CAN_ERR_BUSOFF,
+                is_error: true,
+                dlc: 8,
+                ..Frame::default()
+            });
+        }
+    }
+    None
+}
+
+/// Runs until `duration_s` (or forever). Reports state changes on stderr.
+pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError> {
+    let iface = opts.iface.clone();
+    let sock = open_blocking(&iface, "--iface")?;
+    let io = |source| RigSimError::Io {
+        iface: iface.clone(),
+        source,
+    };
+    sock.set_nonblocking(true).map_err(io)?;
+    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
+    let mut truth = opts.truth;
+    truth.start_ns = crate::io::can::now_ns();
+    let dt = Duration::from_nanos((1e9 / truth.rate_hz).round() as u64);
+    let mut rig = VirtualRig::follower(&loaded.config, table, truth)?;
+    rig.follow_mut().offset_deg = opts.offset_deg;
+    let start = Instant::now();
+    let mut next = start;
+    let mut watchdogs = Watchdogs::default();
+    let mut t0: Option<Instant> = None;
+    let mut pending: Vec<(FaultKind, f64)> = opts.faults.clone();
+    let mut items = Vec::with_capacity(16);
+    let mut states = (u8::MAX, u8::MAX);
+    let mut tx_full = 0u64;
+    eprintln!(
+        "rig-sim: on {iface} at {} Hz, watchdogs {} ms",
+        1e9 / dt.as_nanos() as f64,
+        WATCHDOG.as_millis()
+    );
+    loop {
+        let now = Instant::now();
+        loop {
+            match sock.read_frame() {
+                Ok(f) => {
+                    let frame = from_socketcan(&f, 0);
+                    if let Some(a) = rig.on_command(&frame) {
+                        watchdogs.on_command(a, now);
+                        if a == Actuator::Drive && rig.follow().drive_enable && t0.is_none() {
+                            t0 = Some(now);
+                            eprintln!("rig-sim: drive enabled: fault clock starts");
+                        }
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                // Interface down and similar: the watchdogs take care of it.
+                Err(_) => break,
+            }
+        }
+        if let Some(t0) = t0 {
+            let since = now.duration_since(t0).as_secs_f64();
+            let mut i = 0;
+            while i < pending.len() {
+                if since >= pending[i].1 {
+                    let (kind, at) = pending.remove(i);
+                    eprintln!("rig-sim: injecting {kind:?} at {at} s");
+                    if let Some(err) = apply(&mut rig, kind) {
+                        let _ = sock.write_frame(&to_socketcan(&err));
+                    }
+                } else {
+                    i += 1;
+                }
+            }
+        }
+        let (drive_state, brake_state) = watchdogs.apply(&mut rig, now);
+        if (drive_state, brake_state) != states {
+            states = (drive_state, brake_state);
+            eprintln!(
+                "rig-sim: t={:.3} s drive state {drive_state}, brake state {brake_state}, {:.1} rpm",
+                start.elapsed().as_secs_f64(),
+                rig.speed_in_rpm()
+            );
+        }
+        items.clear();
+        rig.step(&mut items)?;
+        for item in &items {
+            if let SimItem::Frame(_, f) = item {
+                let frame = to_socketcan(f);
+                // A full send queue is back-pressure, as on a real controller:
+                // wait a little rather than lose the frame.
+                for _ in 0..100 {
+                    match sock.write_frame(&frame) {
+                        // ENOBUFS is how a full CAN queue usually says it.
+                        Err(e)
+                            if e.kind() == ErrorKind::WouldBlock
+                                || e.raw_os_error() == Some(libc::ENOBUFS) =>
+                        {
+                            tx_full += 1;
+                            std::thread::sleep(Duration::from_micros(100));
+                        }
+                        _ => break,
+                    }
+                }
+            }
+        }
+        if let Some(d) = opts.duration_s
+            && start.elapsed().as_secs_f64() >= d
+        {
+            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
+            return Ok(());
+        }
+        next += dt;
+        let now = Instant::now();
+        if next + Duration::from_millis(250) < now {
+            // Far behind (a stopped process, an overloaded machine): do not
+            // replay the missed time in one burst. Less than that is caught up.
+            next = now;
+        } else if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+}
