@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use chainrig::config::{LoadedConfig, reference_config_path};
+use chainrig::config::LoadedConfig;
 use chainrig::core::dbc::DecodeTable;
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::core::sequencer::{Command, Output, Sequencer};
@@ -17,6 +17,7 @@ use chainrig::daemon::recorder::{RecMsg, Recorder, json_of};
 use chainrig::io::mcap::WriterOptions;
 use chainrig::io::mcap::attachments::recording_metadata;
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
+use chainrig::testing::reference_config_path;
 
 const RATE_HZ: f64 = 2000.0;
 
@@ -50,14 +51,14 @@ fn main() {
         VirtualRig::follower(&loaded.config, table, Truth::realistic(3, RATE_HZ)).unwrap();
     let mut seq = Sequencer::new(&loaded, true).unwrap();
     let t0 = rig.now_ns();
-    seq.command(
+    seq.handle_command(
         t0,
         Command::Start {
             recording: "bench.mcap".into(),
         },
     )
     .unwrap();
-    let (mut inputs, mut outs, mut items) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut inputs, mut items) = (Vec::new(), Vec::new());
     let mut next_tick = t0;
     let mut done = false;
     while !done {
@@ -69,18 +70,17 @@ fn main() {
         f.brake_state = u8::from(f.brake_enable);
         for it in &items {
             if let SimItem::Frame(_, fr) = it {
-                seq.on_frame(fr);
+                seq.handle_frame(fr);
                 inputs.push(Input::Frame(*fr));
             }
         }
         if now >= next_tick {
             next_tick += 20_000_000;
-            seq.on_tick(now);
+            seq.handle_timeout(now);
             inputs.push(Input::Tick(now));
         }
-        seq.take_outputs(&mut outs);
-        for o in &outs {
-            match o {
+        while let Some(o) = seq.poll_output() {
+            match &o {
                 Output::Send(f) => {
                     rig.on_command(f);
                 }
@@ -102,17 +102,16 @@ fn main() {
     let mut seq = Sequencer::new(&loaded, true).unwrap();
     let loaded = std::sync::Arc::new(loaded);
     let (wall0, cpu0) = (Instant::now(), cpu_s());
-    seq.command(
+    seq.handle_command(
         t0,
         Command::Start {
             recording: "bench.mcap".into(),
         },
     )
     .unwrap();
-    let record = |seq: &mut Sequencer, outs: &mut Vec<Output>, rec: &mut Recorder| {
-        seq.take_outputs(outs);
-        for o in outs.iter() {
-            match o {
+    let record = |seq: &mut Sequencer, rec: &mut Recorder| {
+        while let Some(o) = seq.poll_output() {
+            match &o {
                 Output::PlanStarted { t_ns, .. } => rec.send(RecMsg::Open {
                     path: path.clone(),
                     loaded: loaded.clone(),
@@ -132,10 +131,10 @@ fn main() {
     };
     for i in &inputs {
         match i {
-            Input::Frame(f) => seq.on_frame(f),
-            Input::Tick(t) => seq.on_tick(*t),
+            Input::Frame(f) => seq.handle_frame(f),
+            Input::Tick(t) => seq.handle_timeout(*t),
         }
-        record(&mut seq, &mut outs, &mut rec);
+        record(&mut seq, &mut rec);
     }
     rec.shutdown();
     let (wall, cpu) = (wall0.elapsed().as_secs_f64(), cpu_s() - cpu0);

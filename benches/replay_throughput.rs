@@ -8,11 +8,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use chainrig::config::{LoadedConfig, reference_config_path};
+use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::{Compression, Item, RecordError, RecordingReader, WriterOptions};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::simulate_to_mcap;
+use chainrig::testing::reference_config_path;
 
 fn recording(compression: Compression, name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));

@@ -13,3 +13,5 @@ pub mod math;
 pub mod model;
 pub mod report;
 pub mod sim;
+#[doc(hidden)]
+pub mod testing;

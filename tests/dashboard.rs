@@ -13,7 +13,8 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
-use chainrig::config::{LoadedConfig, reference_config_path};
+use chainrig::config::LoadedConfig;
+use chainrig::testing::reference_config_path;
 use serde_json::{Value, json};
 
 const TIMEOUT: Duration = Duration::from_secs(90);

@@ -26,7 +26,7 @@ fn odd_frames_are_counted_by_kind_and_id() {
     let torque = |counter: u8| [0x10, 0x27, 0, 0, counter, 0, 0, 0]; // 1.0000 N·m
     let mut t = 1_000_000_000u64;
     let feed = |s: &mut Session, f: Frame| {
-        s.frame(Direction::Rx, &f);
+        s.handle_frame(Direction::Rx, &f);
     };
     feed(&mut s, frame(t, 0x101, 8, torque(1)));
     t += 1_000_000;

@@ -11,7 +11,8 @@ use chainrig::io::mcap::layout::RESULTS_TOPIC;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::{exact_calibration, simulate_to_mcap};
+use chainrig::sim::simulate::simulate_to_mcap;
+use chainrig::testing::exact_calibration;
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
 fn small_plan() -> Plan<'static> {

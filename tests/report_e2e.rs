@@ -573,7 +573,7 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
         "5 speeds × 2 offsets + 5 torques × 1 offset"
     );
     let reference =
-        chainrig::config::LoadedConfig::load(&chainrig::config::reference_config_path()).unwrap();
+        chainrig::config::LoadedConfig::load(&chainrig::testing::reference_config_path()).unwrap();
     let model = model_of(&reference.config);
 
     // `chainrig fit` on each fixture alone is what the report drew.

@@ -11,11 +11,11 @@ use chainrig::core::dbc::DecodeTable;
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::Frame;
 use chainrig::core::sequencer::{Command, CommandError, Output, Sequencer};
-use chainrig::daemon::recorder::write_output;
 use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::{RecordingWriter, WriterOptions};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
+use chainrig::testing::write_output;
 use common::{Plan, reference, scratch, with_plan};
 
 const RATE_HZ: f64 = 200.0;
@@ -50,7 +50,6 @@ struct Bench {
     next_tick_ns: u64,
     link_up: bool,
     last_cmd_ns: u64,
-    outs: Vec<Output>,
     items: Vec<SimItem>,
     finished: bool,
 }
@@ -72,7 +71,6 @@ impl Bench {
             next_tick_ns: t0,
             link_up: true,
             last_cmd_ns: t0,
-            outs: Vec::new(),
             items: Vec::new(),
             finished: false,
         }
@@ -83,8 +81,7 @@ impl Bench {
     }
 
     fn drain(&mut self) {
-        self.seq.take_outputs(&mut self.outs);
-        for o in self.outs.drain(..) {
+        while let Some(o) = self.seq.poll_output() {
             match &o {
                 Output::Send(f) if self.link_up => {
                     self.rig.on_command(f);
@@ -114,19 +111,19 @@ impl Bench {
             if let SimItem::Frame(_, frame) = item
                 && self.link_up
             {
-                self.seq.on_frame(&frame);
+                self.seq.handle_frame(&frame);
                 self.drain();
             }
         }
         if now >= self.next_tick_ns {
             self.next_tick_ns += 20_000_000;
-            self.seq.on_tick(now);
+            self.seq.handle_timeout(now);
             self.drain();
         }
     }
 
     fn command(&mut self, c: Command) -> Result<(), CommandError> {
-        let r = self.seq.command(self.now(), c);
+        let r = self.seq.handle_command(self.now(), c);
         self.drain();
         r
     }
@@ -455,7 +452,7 @@ fn a_bus_off_stops_the_rig() {
             dlc: 8,
             ..Frame::default()
         };
-        b.seq.on_frame(&f);
+        b.seq.handle_frame(&f);
         b.drain();
     });
 }
@@ -470,7 +467,7 @@ fn a_signal_stops_the_rig() {
     abort_case(AbortCause::Signal, |b| {
         let now = b.now();
         b.seq
-            .abort(now, AbortCause::Signal, "SIGTERM received".into());
+            .handle_abort(now, AbortCause::Signal, "SIGTERM received".into());
         b.drain();
     });
 }
@@ -480,7 +477,7 @@ fn a_failed_recording_stops_the_rig() {
     abort_case(AbortCause::Recording, |b| {
         let now = b.now();
         b.seq
-            .abort(now, AbortCause::Recording, "No space left on device".into());
+            .handle_abort(now, AbortCause::Recording, "No space left on device".into());
         b.drain();
     });
 }
@@ -492,7 +489,7 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
     b.start();
     b.run_into_first_run(0.8);
     let now = b.now();
-    b.seq.link(now, false);
+    b.seq.handle_link(now, false);
     b.link_up = false;
     let back = now + 600_000_000;
     b.run_until(5.0, |b| b.now() >= back);

@@ -6,7 +6,8 @@ mod common;
 use chainrig::core::analyse::Flag;
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::{exact_calibration, simulate_in_memory};
+use chainrig::sim::simulate::simulate_in_memory;
+use chainrig::testing::exact_calibration;
 use common::{Plan, reference, with_calibration, with_plan};
 
 fn plan() -> Plan<'static> {

@@ -6,7 +6,8 @@ mod common;
 use chainrig::io::mcap::WriterOptions;
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::{exact_calibration, simulate_to_mcap};
+use chainrig::sim::simulate::simulate_to_mcap;
+use chainrig::testing::exact_calibration;
 use common::{Plan, reference, scratch, with_calibration, with_plan};
 
 /// Two conditions of `repeats` short runs, recorded in small chunks so

@@ -2,7 +2,7 @@
 //! bearing calibration), kept as read so a recording can attach them byte
 //! for byte, or rebuilt from a recording's attachments.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::config::bearings::BearingCalibration;
 use crate::config::parse::ConfigError;
@@ -131,9 +131,4 @@ pub fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())
-}
-
-/// The reference rig's directory inside this repository, for defaults.
-pub fn reference_config_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml")
 }

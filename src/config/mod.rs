@@ -9,15 +9,13 @@ mod chain;
 mod loaded;
 mod parse;
 mod rig;
-pub mod suggest;
+pub(crate) mod suggest;
 
 pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT, days_from_iso_date};
 pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,
 };
-pub use loaded::{
-    LoadedCalibration, LoadedConfig, file_name, load_calibration_file, reference_config_path,
-};
+pub use loaded::{LoadedCalibration, LoadedConfig, file_name, load_calibration_file};
 pub use parse::{ConfigError, line_col, parse_toml};
 pub use rig::{
     AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,

@@ -576,7 +576,8 @@ impl RigConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{LoadedConfig, reference_config_path};
+    use crate::config::LoadedConfig;
+    use crate::testing::reference_config_path;
 
     const REFERENCE: &str = include_str!("../../rig-configs/reference-rig.toml");
 

@@ -10,6 +10,10 @@ use crate::core::analyse::{Flag, RunResult};
 use crate::core::events::Condition;
 use crate::core::pipeline::CoreSummary;
 
+/// The format of results.json, which `report` and `fit` read back and other
+/// tools may too. Bumped when a field changes meaning or is removed.
+pub const RESULTS_FORMAT: &str = "chainrig-results/1";
+
 /// Coverage factor of the expanded uncertainty (DESIGN.md: k = 2).
 pub const COVERAGE_K: f64 = 2.0;
 
@@ -53,6 +57,9 @@ pub struct Completeness {
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct CampaignReport {
+    /// [`RESULTS_FORMAT`]; empty in files written before it was recorded.
+    #[serde(default)]
+    pub format: String,
     pub tool: String,
     pub recording: Option<String>,
     pub config: Option<String>,
@@ -75,6 +82,7 @@ impl CampaignReport {
 impl Default for CampaignReport {
     fn default() -> Self {
         CampaignReport {
+            format: RESULTS_FORMAT.to_string(),
             tool: format!("chainrig {}", env!("CARGO_PKG_VERSION")),
             recording: None,
             config: None,

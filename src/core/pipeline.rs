@@ -4,6 +4,8 @@
 //! virtual rig and replay all drive this same type, so their results agree
 //! to the bit.
 
+use std::collections::VecDeque;
+
 use serde::{Deserialize, Serialize};
 
 use crate::config::BearingCalibration;
@@ -197,6 +199,8 @@ impl From<FrameStats> for FrameStatsOut {
 
 pub struct Pipeline {
     config: RigConfig,
+    /// Run results and signal points not yet polled.
+    out: VecDeque<Output>,
     decoder: Decoder,
     bearings: Option<AppliedCalibration>,
     mode: SegmentMode,
@@ -271,6 +275,7 @@ impl Pipeline {
                 SegmentMode::Events => Some(Segmentation::Events),
                 SegmentMode::SteadyState => Some(Segmentation::SteadyState),
             },
+            out: VecDeque::with_capacity(16),
             run: RunAccumulator::default(),
             settings,
             boundaries: Vec::with_capacity(4),
@@ -303,9 +308,9 @@ impl Pipeline {
         &self.config
     }
 
-    /// Feed one received frame.
+    /// Feed one received frame; what it completes waits in [`poll_output`](Self::poll_output).
     #[inline]
-    pub fn on_frame(&mut self, frame: &Frame, out: &mut Vec<Output>) {
+    pub fn handle_frame(&mut self, frame: &Frame) {
         if self.origin_ns.is_none() {
             self.origin_ns = Some(frame.timestamp_ns);
         }
@@ -317,12 +322,12 @@ impl Pipeline {
         }
         if let Some(sample) = self.decoder.on_frame(frame) {
             self.last_sample_ns = Some(sample.t_ns);
-            self.on_sample(&sample, out);
+            self.on_sample(&sample);
         }
     }
 
     /// Feed one event from `/rig/events` (or from the live sequencer).
-    pub fn on_event(&mut self, _t_ns: u64, event: &RigEvent, out: &mut Vec<Output>) {
+    pub fn handle_event(&mut self, _t_ns: u64, event: &RigEvent) {
         if let RigEvent::PlanStart {
             conditions,
             repeats,
@@ -351,11 +356,17 @@ impl Pipeline {
         if self.active_mode == Some(Segmentation::Events)
             && let Some(b) = from_event(event)
         {
-            self.apply(b, out);
+            self.apply(b);
         }
     }
 
-    fn apply(&mut self, b: Boundary, out: &mut Vec<Output>) {
+    /// The next run result or signal point, oldest first.
+    #[inline]
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop_front()
+    }
+
+    fn apply(&mut self, b: Boundary) {
         match b {
             Boundary::Start {
                 condition,
@@ -378,7 +389,7 @@ impl Pipeline {
             Boundary::End => {
                 if self.run.is_active() {
                     let r = self.finish_run(false);
-                    out.push(Output::Run(r));
+                    self.out.push_back(Output::Run(r));
                 }
             }
             Boundary::Abort { reason } => {
@@ -391,7 +402,7 @@ impl Pipeline {
                         crate::core::segment::AbortReason::Sequencer => {
                             // Kept, flagged, excluded: the operator should see it.
                             let r = self.finish_run(true);
-                            out.push(Output::Run(r));
+                            self.out.push_back(Output::Run(r));
                         }
                     }
                 }
@@ -399,7 +410,7 @@ impl Pipeline {
         }
     }
 
-    fn on_sample(&mut self, s: &Sample, out: &mut Vec<Output>) {
+    fn on_sample(&mut self, s: &Sample) {
         let c = self.correct(s);
         if self.active_mode != Some(Segmentation::Events) {
             self.boundaries.clear();
@@ -410,7 +421,7 @@ impl Pipeline {
                 if self.active_mode.is_none() {
                     self.active_mode = Some(Segmentation::SteadyState);
                 }
-                self.apply(b, out);
+                self.apply(b);
             }
             self.boundaries = bs;
         }
@@ -425,7 +436,7 @@ impl Pipeline {
                 // A display channel: rounded to what a plot can show, which
                 // also keeps it from dominating the recording's size.
                 let r = |v: f64, step: f64| (v / step).round() * step;
-                out.push(Output::Signal(SignalPoint {
+                self.out.push_back(Output::Signal(SignalPoint {
                     t_s: r(ns_to_s(c.t_ns - self.origin_ns.unwrap_or(0)), 1e-4),
                     torque_in_nm: r(c.torque_in_meas_nm, 1e-4),
                     torque_out_nm: r(c.torque_out_meas_nm, 1e-4),

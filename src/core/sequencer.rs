@@ -17,6 +17,7 @@
 //! and says exactly what to record, in the order it fed the session, which
 //! is why a replay of the recording reproduces the live results to the bit.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use serde::Serialize;
@@ -24,7 +25,7 @@ use serde::Serialize;
 use crate::config::RigConfig;
 
 use crate::config::LoadedConfig;
-use crate::core::analyse::RunResult;
+use crate::core::analyse::{Flag, RunResult};
 use crate::core::campaign::CampaignReport;
 use crate::core::dbc::{DecodeTable, SignalRef};
 use crate::core::decode::{Decoder, FAULT, OVERLOAD, Sample};
@@ -33,7 +34,7 @@ use crate::core::frame::{Direction, Frame};
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::{plan_conditions, sweep_conditions};
 use crate::core::session::{Session, SessionError};
-use crate::math::units::ns_to_s;
+use crate::math::units::{NS_PER_S, ms_to_ns, ns_to_s};
 
 /// SocketCAN error-frame classes (linux/can/error.h) the sequencer acts on.
 pub const CAN_ERR_CRTL: u32 = 0x0000_0004;
@@ -245,7 +246,7 @@ pub struct Sequencer {
     recording: Option<String>,
     state: State,
     auto_confirm: bool,
-    out: Vec<Output>,
+    out: VecDeque<Output>,
     // Commands.
     commanded: Setpoints,
     target: (f64, f64),
@@ -315,7 +316,7 @@ impl Sequencer {
             recording: None,
             state: State::Idle,
             auto_confirm,
-            out: Vec::with_capacity(16),
+            out: VecDeque::with_capacity(16),
             commanded: Setpoints::default(),
             target: (0.0, 0.0),
             counters: [0; 2],
@@ -342,10 +343,28 @@ impl Sequencer {
         })
     }
 
-    /// Moves what the last calls produced into `into` (which is cleared first).
-    pub fn take_outputs(&mut self, into: &mut Vec<Output>) {
-        into.clear();
-        std::mem::swap(into, &mut self.out);
+    /// The next thing the caller must do, in order: send a frame, record
+    /// something, open or close a recording.
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop_front()
+    }
+
+    /// When [`handle_timeout`](Self::handle_timeout) is next due, in the
+    /// frames' clock: the next command frame at `safety.command_rate_hz`.
+    /// Stale data and the stop sequence are checked on the same call, so
+    /// they are judged within one command period.
+    pub fn poll_timeout(&self) -> Option<u64> {
+        let period_ns = (NS_PER_S / self.cfg.safety.command_rate_hz) as u64;
+        Some(self.last_cmd_ns.map_or(0, |l| l + period_ns))
+    }
+
+    /// Watching for stale data: a plan is under way and not already
+    /// recovering or stopping.
+    fn watching(&self) -> bool {
+        !matches!(
+            self.state,
+            State::Idle | State::Recover { .. } | State::Stopping { .. }
+        )
     }
 
     pub fn is_idle(&self) -> bool {
@@ -439,15 +458,30 @@ impl Sequencer {
 
     fn event(&mut self, t_ns: u64, e: RigEvent) {
         if let Some(s) = &mut self.session {
-            let outs = s.event(t_ns, &e);
-            self.out.push(Output::Event(t_ns, e));
-            push_core(
-                &mut self.out,
-                &mut self.runs_done,
-                &mut self.last_signal,
-                t_ns,
-                outs,
-            );
+            s.handle_event(t_ns, &e);
+            self.out.push_back(Output::Event(t_ns, e));
+            self.drain_session(t_ns);
+        }
+    }
+
+    /// What the session made of the last input, to record at `t_ns`.
+    fn drain_session(&mut self, t_ns: u64) {
+        let Some(s) = &mut self.session else {
+            return;
+        };
+        while let Some(o) = s.poll_output() {
+            match o {
+                CoreOutput::Run(r) => {
+                    if !r.flags.contains(&Flag::Aborted) {
+                        self.runs_done += 1;
+                    }
+                    self.out.push_back(Output::Run(t_ns, Box::new(r)));
+                }
+                CoreOutput::Signal(p) => {
+                    self.last_signal = Some(p);
+                    self.out.push_back(Output::Signal(t_ns, p));
+                }
+            }
         }
     }
 
@@ -466,7 +500,7 @@ impl Sequencer {
     }
 
     /// An operator command. Refused ones change nothing.
-    pub fn command(&mut self, now_ns: u64, cmd: Command) -> Result<(), CommandError> {
+    pub fn handle_command(&mut self, now_ns: u64, cmd: Command) -> Result<(), CommandError> {
         match cmd {
             Command::Start { recording } => {
                 if self.active() {
@@ -540,7 +574,7 @@ impl Sequencer {
             .expect("the session was built once already from this config");
         self.session = Some(session);
         self.recording = Some(recording.clone());
-        self.out.push(Output::PlanStarted {
+        self.out.push_back(Output::PlanStarted {
             recording,
             t_ns: now_ns,
         });
@@ -601,10 +635,16 @@ impl Sequencer {
         );
     }
 
+    /// An abort from the edges (a signal, the recorder failing): stop the
+    /// rig safely, as for any other cause.
+    pub fn handle_abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
+        self.abort(t_ns, cause, message);
+    }
+
     /// Stop the rig safely: brake to zero now, drive ramped down then
     /// disabled, the reason recorded. A second cause while stopping is
     /// recorded as a fault.
-    pub fn abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
+    fn abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
         match self.state {
             State::Idle => return,
             State::Stopping { cause: Some(_), .. } => {
@@ -627,7 +667,11 @@ impl Sequencer {
     }
 
     /// The interface went down (`up == false`) or is back.
-    pub fn link(&mut self, t_ns: u64, up: bool) {
+    pub fn handle_link(&mut self, t_ns: u64, up: bool) {
+        self.link(t_ns, up);
+    }
+
+    fn link(&mut self, t_ns: u64, up: bool) {
         if self.link_up == up {
             return;
         }
@@ -667,12 +711,12 @@ impl Sequencer {
 
     /// Something the edges saw (kernel drops, controller state): recorded
     /// during a plan, shown on the status either way.
-    pub fn report_fault(&mut self, t_ns: u64, source: &str, message: String) {
+    pub fn handle_fault(&mut self, t_ns: u64, source: &str, message: String) {
         self.fault(t_ns, source, message);
     }
 
     /// The controller reports error-passive (from netlink).
-    pub fn report_error_passive(&mut self, t_ns: u64) {
+    pub fn handle_error_passive(&mut self, t_ns: u64) {
         if !self.error_passive {
             self.error_passive = true;
             self.fault(t_ns, "can", "controller error-passive".into());
@@ -681,7 +725,7 @@ impl Sequencer {
 
     /// The controller reports bus-off (from netlink, when the error frame
     /// did not get through).
-    pub fn bus_off(&mut self, t_ns: u64) {
+    pub fn handle_bus_off(&mut self, t_ns: u64) {
         if !self.bus_off {
             self.bus_off = true;
             self.abort(t_ns, AbortCause::BusOff, "CAN controller is bus-off".into());
@@ -690,18 +734,12 @@ impl Sequencer {
     }
 
     /// A received frame with its kernel timestamp.
-    pub fn on_frame(&mut self, frame: &Frame) {
+    pub fn handle_frame(&mut self, frame: &Frame) {
         let t = frame.timestamp_ns;
         if let Some(s) = &mut self.session {
-            let outs = s.frame(Direction::Rx, frame);
-            self.out.push(Output::RecordRx(*frame));
-            push_core(
-                &mut self.out,
-                &mut self.runs_done,
-                &mut self.last_signal,
-                t,
-                outs,
-            );
+            s.handle_frame(Direction::Rx, frame);
+            self.out.push_back(Output::RecordRx(*frame));
+            self.drain_session(t);
         }
         if frame.is_error {
             self.on_error_frame(frame);
@@ -991,15 +1029,13 @@ impl Sequencer {
         };
     }
 
-    /// A timer tick: commands at their rate, stale data, the stop sequence.
-    pub fn on_tick(&mut self, now_ns: u64) {
+    /// Time has passed (see [`poll_timeout`](Self::poll_timeout)):
+    /// commands at their rate, stale data, the stop sequence. Calls a
+    /// little early or late are fine.
+    pub fn handle_timeout(&mut self, now_ns: u64) {
         let cfg = Arc::clone(&self.cfg);
-        let stale_ns = (cfg.safety.stale_abort_ms * 1e6) as u64;
-        let watching = !matches!(
-            self.state,
-            State::Idle | State::Recover { .. } | State::Stopping { .. }
-        );
-        if watching {
+        let stale_ns = ms_to_ns(cfg.safety.stale_abort_ms);
+        if self.watching() {
             let last = self.last_sample_ns.unwrap_or(self.plan_start_ns);
             let last = last.max(self.plan_start_ns);
             if now_ns > last + stale_ns {
@@ -1055,7 +1091,7 @@ impl Sequencer {
             report.recording = self.recording.clone();
             report.config = Some(self.loaded.source.clone());
             self.last_report = Some(report.clone());
-            self.out.push(Output::PlanFinished(Box::new(report)));
+            self.out.push_back(Output::PlanFinished(Box::new(report)));
         }
     }
 
@@ -1117,7 +1153,7 @@ impl Sequencer {
     }
 
     fn send_commands(&mut self, now_ns: u64) {
-        let period_ns = (1e9 / self.loaded.config.safety.command_rate_hz) as u64;
+        let period_ns = (NS_PER_S / self.loaded.config.safety.command_rate_hz) as u64;
         // A tick a little early still counts, so timer jitter does not halve the rate.
         self.next_cmd_ns = now_ns + period_ns - period_ns / 4;
         self.last_cmd_ns = Some(now_ns);
@@ -1142,30 +1178,7 @@ impl Sequencer {
                 dlc: self.table.expected_dlc(sigs[0]),
                 data,
             };
-            self.out.push(Output::Send(frame));
-        }
-    }
-}
-
-fn push_core(
-    out: &mut Vec<Output>,
-    runs_done: &mut usize,
-    last_signal: &mut Option<SignalPoint>,
-    t_ns: u64,
-    outs: &[CoreOutput],
-) {
-    for o in outs {
-        match o {
-            CoreOutput::Run(r) => {
-                if !r.flags.contains(&crate::core::analyse::Flag::Aborted) {
-                    *runs_done += 1;
-                }
-                out.push(Output::Run(t_ns, Box::new(r.clone())));
-            }
-            CoreOutput::Signal(s) => {
-                *last_signal = Some(*s);
-                out.push(Output::Signal(t_ns, *s));
-            }
+            self.out.push_back(Output::Send(frame));
         }
     }
 }

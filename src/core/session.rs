@@ -1,13 +1,15 @@
 //! A measurement session: one pipeline and what it has produced so far.
 //! Replay, the virtual rig's recorder and the daemon each hold one.
 
+use std::collections::VecDeque;
+
 use crate::config::LoadedConfig;
 use crate::core::analyse::RunResult;
 use crate::core::campaign::CampaignReport;
 use crate::core::campaign::summarise;
 use crate::core::dbc::DecodeTable;
 use crate::core::decode::Decoder;
-use crate::core::events::RigEvent;
+use crate::core::events::{RigEvent, TimedEvent};
 use crate::core::frame::{Direction, Frame};
 use crate::core::pipeline::{Output, Pipeline, SegmentMode};
 
@@ -24,7 +26,8 @@ pub enum SessionError {
 pub struct Session {
     pipeline: Pipeline,
     runs: Vec<RunResult>,
-    out: Vec<Output>,
+    /// Outputs not yet polled.
+    out: VecDeque<Output>,
     events_ignored: u64,
 }
 
@@ -42,48 +45,49 @@ impl Session {
         Ok(Session {
             pipeline: Pipeline::new(loaded.config.clone(), decoder, bearings, mode, emit_signals)?,
             runs: Vec::new(),
-            out: Vec::with_capacity(16),
+            out: VecDeque::with_capacity(16),
             events_ignored: 0,
         })
     }
 
-    /// Feed a frame; returns what it produced (run results, signal points).
-    /// Transmitted frames are ours (commands): recorded, not measured.
+    /// Feed a frame. Transmitted frames are ours (commands): recorded, not
+    /// measured. What it completes waits in [`poll_output`](Self::poll_output).
     #[inline]
-    pub fn frame(&mut self, dir: Direction, frame: &Frame) -> &[Output] {
-        self.out.clear();
+    pub fn handle_frame(&mut self, dir: Direction, frame: &Frame) {
         if dir == Direction::Rx {
-            self.pipeline.on_frame(frame, &mut self.out);
+            self.pipeline.handle_frame(frame);
             self.collect();
         }
-        &self.out
     }
 
-    pub fn event(&mut self, t_ns: u64, event: &RigEvent) -> &[Output] {
-        self.out.clear();
-        self.pipeline.on_event(t_ns, event, &mut self.out);
+    pub fn handle_event(&mut self, t_ns: u64, event: &RigEvent) {
+        self.pipeline.handle_event(t_ns, event);
         self.collect();
-        &self.out
     }
 
     /// A `/rig/events` message as recorded. Events of kinds this version
     /// does not know are counted, not fatal: newer recorders may add some.
-    pub fn event_json(&mut self, t_ns: u64, json: &[u8]) -> &[Output] {
-        match serde_json::from_slice::<crate::core::events::TimedEvent>(json) {
-            Ok(e) => self.event(t_ns, &e.event),
-            Err(_) => {
-                self.events_ignored += 1;
-                self.out.clear();
-                &self.out
-            }
+    pub fn handle_event_json(&mut self, t_ns: u64, json: &[u8]) {
+        match serde_json::from_slice::<TimedEvent>(json) {
+            Ok(e) => self.handle_event(t_ns, &e.event),
+            Err(_) => self.events_ignored += 1,
         }
     }
 
+    /// The next run result or signal point, oldest first. Runs are kept for
+    /// the report whether or not they are polled.
+    #[inline]
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop_front()
+    }
+
+    #[inline]
     fn collect(&mut self) {
-        for o in &self.out {
-            if let Output::Run(r) = o {
+        while let Some(o) = self.pipeline.poll_output() {
+            if let Output::Run(r) = &o {
                 self.runs.push(r.clone());
             }
+            self.out.push_back(o);
         }
     }
 

@@ -67,7 +67,6 @@ pub(crate) struct Loop {
     pub(super) shutting_down: bool,
     pub(super) plans_finished: u32,
     pub(super) command_line: String,
-    pub(super) outs: Vec<Output>,
     pub(super) link_down: bool,
 }
 
@@ -109,80 +108,72 @@ impl Loop {
             ApiCommand::Abort => Command::Abort,
             ApiCommand::Confirm => Command::Confirm,
         };
-        self.seq.command(now, c).map_err(|e| e.to_string())?;
+        self.seq.handle_command(now, c).map_err(|e| e.to_string())?;
         Ok(self.seq.state_name().to_string())
     }
 
     /// Hand the sequencer's outputs to the socket and the recorder, in order.
     fn process(&mut self, bus: &mut Bus) {
-        loop {
-            self.seq.take_outputs(&mut self.outs);
-            if self.outs.is_empty() {
-                break;
-            }
-            let outs = std::mem::take(&mut self.outs);
-            for o in &outs {
-                match o {
-                    Output::PlanStarted { recording, t_ns } => {
-                        let path = self.data_dir.join(recording);
-                        self.recorder_error = None;
-                        self.recorder.send(RecMsg::Open {
-                            path: path.clone(),
-                            loaded: Arc::clone(&self.loaded),
-                            t_ns: *t_ns,
-                            metadata: recording_metadata(
-                                &format!("chainrig daemon on {}", self.iface),
-                                &self.command_line,
-                            ),
-                        });
-                        eprintln!("chainrig: plan started, recording {}", path.display());
-                        self.recording = Some(path);
-                    }
-                    Output::Send(f) => {
-                        match bus.send(f) {
-                            Ok(()) => {
-                                self.bus.frames_tx += 1;
-                                self.count_bits(f.dlc);
-                                if self.link_down {
-                                    self.link_down = false;
-                                    self.seq.link(f.timestamp_ns, true);
-                                }
-                            }
-                            Err(e) => {
-                                self.bus.tx_failed += 1;
-                                if can::is_link_down(&e) && !self.link_down {
-                                    eprintln!("chainrig: {}: {e}", self.iface);
-                                    self.link_down = true;
-                                    self.seq.link(f.timestamp_ns, false);
-                                }
+        while let Some(o) = self.seq.poll_output() {
+            match &o {
+                Output::PlanStarted { recording, t_ns } => {
+                    let path = self.data_dir.join(recording);
+                    self.recorder_error = None;
+                    self.recorder.send(RecMsg::Open {
+                        path: path.clone(),
+                        loaded: Arc::clone(&self.loaded),
+                        t_ns: *t_ns,
+                        metadata: recording_metadata(
+                            &format!("chainrig daemon on {}", self.iface),
+                            &self.command_line,
+                        ),
+                    });
+                    eprintln!("chainrig: plan started, recording {}", path.display());
+                    self.recording = Some(path);
+                }
+                Output::Send(f) => {
+                    match bus.send(f) {
+                        Ok(()) => {
+                            self.bus.frames_tx += 1;
+                            self.count_bits(f.dlc);
+                            if self.link_down {
+                                self.link_down = false;
+                                self.seq.handle_link(f.timestamp_ns, true);
                             }
                         }
-                        if self.recording.is_some() {
-                            self.recorder
-                                .send(RecMsg::Frame(crate::core::frame::Direction::Tx, *f));
+                        Err(e) => {
+                            self.bus.tx_failed += 1;
+                            if can::is_link_down(&e) && !self.link_down {
+                                eprintln!("chainrig: {}: {e}", self.iface);
+                                self.link_down = true;
+                                self.seq.handle_link(f.timestamp_ns, false);
+                            }
                         }
                     }
-                    Output::RecordRx(f) => {
+                    if self.recording.is_some() {
                         self.recorder
-                            .send(RecMsg::Frame(crate::core::frame::Direction::Rx, *f));
-                    }
-                    Output::Event(..) | Output::Run(..) | Output::Signal(..) => {
-                        if let Output::Event(t, e) = o {
-                            let line = serde_json::to_string(e).unwrap_or_default();
-                            eprintln!("chainrig: event t={t} {line}");
-                        }
-                        if let Some((topic, t, data)) = json_of(o) {
-                            self.recorder.send(RecMsg::Json(topic, t, data));
-                        }
-                    }
-                    Output::PlanFinished(report) => {
-                        self.recorder.send(RecMsg::Close);
-                        self.plans_finished += 1;
-                        self.write_results(report);
+                            .send(RecMsg::Frame(crate::core::frame::Direction::Tx, *f));
                     }
                 }
+                Output::RecordRx(f) => {
+                    self.recorder
+                        .send(RecMsg::Frame(crate::core::frame::Direction::Rx, *f));
+                }
+                Output::Event(..) | Output::Run(..) | Output::Signal(..) => {
+                    if let Output::Event(t, e) = &o {
+                        let line = serde_json::to_string(e).unwrap_or_default();
+                        eprintln!("chainrig: event t={t} {line}");
+                    }
+                    if let Some((topic, t, data)) = json_of(&o) {
+                        self.recorder.send(RecMsg::Json(topic, t, data));
+                    }
+                }
+                Output::PlanFinished(report) => {
+                    self.recorder.send(RecMsg::Close);
+                    self.plans_finished += 1;
+                    self.write_results(report);
+                }
             }
-            self.outs = outs;
         }
     }
 
@@ -213,7 +204,7 @@ impl Loop {
         } else {
             self.count_bits(f.dlc);
         }
-        self.seq.on_frame(f);
+        self.seq.handle_frame(f);
     }
 
     fn on_notice(&mut self, n: RecNotice) {
@@ -229,7 +220,7 @@ impl Loop {
             RecNotice::Failed(path, message) => {
                 eprintln!("chainrig: recording {} failed: {message}", path.display());
                 self.recorder_error = Some(format!("{}: {message}", path.display()));
-                self.seq.abort(
+                self.seq.handle_abort(
                     can::now_ns(),
                     crate::core::events::AbortCause::Recording,
                     format!("recording {} failed: {message}", path.display()),
@@ -253,7 +244,7 @@ impl Loop {
             let base = *self.drops_at_start.get_or_insert(d);
             let since = d.total_rx().saturating_sub(base.total_rx());
             if since > self.bus.kernel_drops_since_start {
-                self.seq.report_fault(
+                self.seq.handle_fault(
                     now,
                     "kernel",
                     format!(
@@ -273,9 +264,9 @@ impl Loop {
             && let Ok(Some(state)) = ci.state()
         {
             match state {
-                socketcan::nl::CanState::BusOff => self.seq.bus_off(now),
+                socketcan::nl::CanState::BusOff => self.seq.handle_bus_off(now),
                 socketcan::nl::CanState::ErrorPassive => {
-                    self.seq.report_error_passive(now);
+                    self.seq.handle_error_passive(now);
                 }
                 _ => {}
             }
@@ -346,15 +337,24 @@ pub(super) async fn main_loop(
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigterm = signal(SignalKind::terminate()).map_err(DaemonError::Runtime)?;
     let mut sigint = signal(SignalKind::interrupt()).map_err(DaemonError::Runtime)?;
-    let rate = lp.loaded.config.safety.command_rate_hz;
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let ticks_per_refresh = (rate / 10.0).round().max(1.0) as u64;
-    let ticks_per_second = rate.round().max(1.0) as u64;
-    let mut n_tick: u64 = 0;
+    // Housekeeping at 10 Hz: the API snapshot, and once a second the
+    // rates and kernel counters. The sequencer's own deadline drives control.
+    let mut housekeeping = tokio::time::interval(Duration::from_millis(100));
+    housekeeping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut n_house: u64 = 0;
+    let control = tokio::time::sleep_until(tokio::time::Instant::now());
+    tokio::pin!(control);
+    let mut control_due_ns: Option<u64> = None;
     let mut read_errors: u32 = 0;
     lp.process(bus);
     loop {
+        let due = lp.seq.poll_timeout();
+        if due != control_due_ns {
+            control_due_ns = due;
+            let now = can::now_ns();
+            let wait = Duration::from_nanos(due.map_or(u64::MAX / 4, |d| d.saturating_sub(now)));
+            control.as_mut().reset(tokio::time::Instant::now() + wait);
+        }
         tokio::select! {
             biased;
             r = bus.recv() => match r {
@@ -370,7 +370,7 @@ pub(super) async fn main_loop(
                         if !lp.link_down {
                             eprintln!("chainrig: {}: {e}", lp.iface);
                             lp.link_down = true;
-                            lp.seq.link(can::now_ns(), false);
+                            lp.seq.handle_link(can::now_ns(), false);
                         }
                     } else {
                         read_errors += 1;
@@ -389,16 +389,17 @@ pub(super) async fn main_loop(
                 let r = lp.command(req.command);
                 let _ = req.reply.send(r);
             }
-            _ = tick.tick() => {
-                let now = can::now_ns();
-                lp.seq.on_tick(now);
-                n_tick += 1;
-                if n_tick.is_multiple_of(ticks_per_second) {
-                    lp.each_second(now);
+            () = &mut control => {
+                lp.seq.handle_timeout(can::now_ns());
+                // Re-arm even if the due time did not move (nothing was sent).
+                control_due_ns = None;
+            }
+            _ = housekeeping.tick() => {
+                n_house += 1;
+                if n_house.is_multiple_of(10) {
+                    lp.each_second(can::now_ns());
                 }
-                if n_tick.is_multiple_of(ticks_per_refresh) {
-                    lp.refresh_shared();
-                }
+                lp.refresh_shared();
             }
         }
         lp.process(bus);
@@ -414,7 +415,7 @@ impl Loop {
     fn shutdown(&mut self, signal: &str) {
         eprintln!("chainrig: {signal}: stopping the rig safely");
         self.shutting_down = true;
-        self.seq.abort(
+        self.seq.handle_abort(
             can::now_ns(),
             crate::core::events::AbortCause::Signal,
             format!("{signal} received"),

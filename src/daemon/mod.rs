@@ -20,12 +20,12 @@ use crate::io::can;
 use crate::io::mcap::WriterOptions;
 use crate::sim::virtual_bus::VirtualBus;
 
-pub mod api;
+mod api;
 mod control;
-pub mod http;
-pub mod metrics;
+mod http;
+mod metrics;
 pub mod recorder;
-pub mod setup;
+mod setup;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -201,7 +201,6 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             shutting_down: false,
             plans_finished: 0,
             command_line: opts.command_line.clone(),
-            outs: Vec::with_capacity(32),
             link_down: false,
         };
         lp.refresh_shared();

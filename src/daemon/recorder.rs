@@ -61,23 +61,6 @@ pub fn json_of(o: &Output) -> Option<(&'static str, u64, Vec<u8>)> {
     Some((topic, t, v.expect("events, results and signals serialise")))
 }
 
-/// Writes one sequencer output to an open recording (the writer thread and
-/// the in-memory tests share this).
-pub fn write_output<W: std::io::Write + std::io::Seek>(
-    w: &mut RecordingWriter<W>,
-    iface: &str,
-    o: &Output,
-) -> Result<(), RecordError> {
-    match o {
-        Output::Send(f) => w.write_frame(iface, Direction::Tx, f),
-        Output::RecordRx(f) => w.write_frame(iface, Direction::Rx, f),
-        _ => match json_of(o) {
-            Some((topic, t, data)) => w.write_json(topic, t, &data),
-            None => Ok(()),
-        },
-    }
-}
-
 pub struct Recorder {
     tx: Option<SyncSender<RecMsg>>,
     handle: Option<JoinHandle<()>>,

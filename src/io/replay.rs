@@ -91,7 +91,9 @@ pub fn replay_file(
                         Some(s) => s,
                         None => session.insert(build(&mut attached, &mut config_name)?),
                     };
-                    s.frame(dir, &frame);
+                    s.handle_frame(dir, &frame);
+                    // Replay keeps only what the session collects itself.
+                    while s.poll_output().is_some() {}
                     count += 1;
                     if count & 0x3_ffff == 0 {
                         progress(frame.timestamp_ns);
@@ -106,7 +108,8 @@ pub fn replay_file(
                         Some(s) => s,
                         None => session.insert(build(&mut attached, &mut config_name)?),
                     };
-                    s.event_json(log_time_ns, data);
+                    s.handle_event_json(log_time_ns, data);
+                    while s.poll_output().is_some() {}
                 }
                 Item::Attachment {
                     name,

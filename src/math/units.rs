@@ -18,6 +18,11 @@ pub fn ns_to_s(t_ns: u64) -> f64 {
     t_ns as f64 / NS_PER_S
 }
 
+/// Milliseconds of a config value to whole nanoseconds, truncated.
+pub fn ms_to_ns(t_ms: f64) -> u64 {
+    (t_ms * 1e6) as u64
+}
+
 pub fn s_to_ns(t_s: f64) -> u64 {
     (t_s * NS_PER_S).round() as u64
 }

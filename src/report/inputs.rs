@@ -13,7 +13,7 @@ use serde_json::Value;
 
 use crate::config::BearingCalibration;
 use crate::config::{ConfigError, LoadedConfig, RigConfig};
-use crate::core::campaign::CampaignReport;
+use crate::core::campaign::{CampaignReport, RESULTS_FORMAT};
 use crate::io::mcap::attachments::{BEARINGS_MEDIA_TYPE, CONFIG_MEDIA_TYPE, DBC_MEDIA_TYPE};
 use crate::io::mcap::{RecordError, RecordingReader};
 use crate::io::replay::{ReplayError, ReplayOptions, replay_file};
@@ -230,18 +230,31 @@ pub fn results_from_json(text: &str, file: &str) -> Result<CampaignReport, Input
             ),
         });
     }
-    serde_path_to_error::deserialize(Lenient(&value)).map_err(|e| {
-        let path = e.path().to_string();
-        InputError::Shape {
+    let report: CampaignReport =
+        serde_path_to_error::deserialize(Lenient(&value)).map_err(|e| {
+            let path = e.path().to_string();
+            InputError::Shape {
+                file: file.into(),
+                path: if path == "." {
+                    "(top level)".into()
+                } else {
+                    path
+                },
+                message: e.into_inner().to_string(),
+            }
+        })?;
+    // An empty format is a file from before the field existed: same layout.
+    if !report.format.is_empty() && report.format != RESULTS_FORMAT {
+        return Err(InputError::Shape {
             file: file.into(),
-            path: if path == "." {
-                "(top level)".into()
-            } else {
-                path
-            },
-            message: e.into_inner().to_string(),
-        }
-    })
+            path: "format".into(),
+            message: format!(
+                "expected \"{RESULTS_FORMAT}\", found \"{}\" (a results.json of another version)",
+                report.format
+            ),
+        });
+    }
+    Ok(report)
 }
 
 /// A JSON value as a deserializer that reads `null` as NaN where a float is
@@ -413,6 +426,36 @@ mod tests {
         v["summary"]["segmentation"] = serde_json::json!({"kind": 1});
         let e = results_from_json(&v.to_string(), "e.json").unwrap_err();
         assert!(e.to_string().contains("at `summary.segmentation`"), "{e}");
+    }
+
+    #[test]
+    fn results_carry_their_format_and_another_format_is_refused() {
+        let json = CampaignReport::default().to_json();
+        assert!(
+            json.starts_with("{\n  \"format\": \"chainrig-results/1\","),
+            "{json}"
+        );
+        assert_eq!(
+            results_from_json(&json, "a.json").unwrap().format,
+            RESULTS_FORMAT
+        );
+        let e = results_from_json(
+            &json.replace("chainrig-results/1", "chainrig-results/9"),
+            "b.json",
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "b.json: not a chainrig results.json (what `chainrig replay --out` writes): at `format`: \
+             expected \"chainrig-results/1\", found \"chainrig-results/9\" (a results.json of another version)"
+        );
+        // Files written before the field existed still read.
+        let mut v: Value = serde_json::from_str(&json).unwrap();
+        v.as_object_mut().unwrap().remove("format");
+        assert_eq!(
+            results_from_json(&v.to_string(), "c.json").unwrap().format,
+            ""
+        );
     }
 
     #[test]

@@ -7,4 +7,4 @@
 pub mod rig;
 pub mod rigsim;
 pub mod simulate;
-pub mod virtual_bus;
+pub(crate) mod virtual_bus;

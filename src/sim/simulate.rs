@@ -65,15 +65,18 @@ fn run(
     };
     let mut session = Session::new(loaded, mode, emit_signals)?;
     let mut items = Vec::with_capacity(16);
+    let mut outs = Vec::with_capacity(16);
     loop {
         items.clear();
         let more = rig.step(&mut items)?;
         for item in &items {
-            let out = match item {
-                SimItem::Frame(dir, f) => session.frame(*dir, f),
-                SimItem::Event(t, e) => session.event(*t, e),
-            };
-            sink(item, out)?;
+            match item {
+                SimItem::Frame(dir, f) => session.handle_frame(*dir, f),
+                SimItem::Event(t, e) => session.handle_event(*t, e),
+            }
+            outs.clear();
+            outs.extend(std::iter::from_fn(|| session.poll_output()));
+            sink(item, &outs)?;
         }
         if !more {
             break;
@@ -223,29 +226,5 @@ pub fn simulated_calibration(
         source_sha256: String::new(),
         input: sweep(&truth.bearing_in),
         output: sweep(&truth.bearing_out),
-    }
-}
-
-/// The calibration that equals the truth's drag law exactly (tests only
-/// need this to separate bearing error from everything else).
-pub fn exact_calibration(truth: &Truth, rig: &str) -> BearingCalibration {
-    let fit = |law: &crate::sim::rig::DragLaw| BearingFit {
-        form: FitForm::Polynomial,
-        coefficients: vec![law.c0_nm, law.c1_nm_per_rad_s],
-        covariance: vec![vec![0.0, 0.0], vec![0.0, 0.0]],
-        residual_sd_nm: 0.0,
-        r_squared: 1.0,
-        speed_min_rpm: 0.0,
-        speed_max_rpm: 1700.0,
-        points: Vec::new(),
-    };
-    BearingCalibration {
-        format: BEARINGS_FORMAT.to_string(),
-        rig: rig.to_string(),
-        date: "2026-12-01".to_string(),
-        source: "exact truth".to_string(),
-        source_sha256: String::new(),
-        input: fit(&truth.bearing_in),
-        output: fit(&truth.bearing_out),
     }
 }

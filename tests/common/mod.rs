@@ -5,7 +5,8 @@
 use std::path::PathBuf;
 
 use chainrig::config::BearingCalibration;
-use chainrig::config::{LoadedCalibration, LoadedConfig, reference_config_path};
+use chainrig::config::{LoadedCalibration, LoadedConfig};
+use chainrig::testing::reference_config_path;
 
 pub fn reference() -> LoadedConfig {
     LoadedConfig::load(&reference_config_path()).expect("the reference config loads")

@@ -5,10 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use chainrig::config::{LoadedConfig, reference_config_path};
+use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::WriterOptions;
 use chainrig::sim::rig::{Truth, TruthReport};
 use chainrig::sim::simulate::simulate_to_mcap;
+use chainrig::testing::reference_config_path;
 
 pub const RATE_HZ: f64 = 200.0;
 

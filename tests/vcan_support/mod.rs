@@ -10,13 +10,14 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use chainrig::config::{LoadedConfig, RigConfig, reference_config_path};
+use chainrig::config::{LoadedConfig, RigConfig};
 use chainrig::core::dbc::DecodeTable;
 use chainrig::core::events::TimedEvent;
 use chainrig::core::frame::Frame;
 use chainrig::io::can::{from_socketcan, open_blocking, system_time_ns};
 use chainrig::io::mcap::layout::EVENTS_TOPIC;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
+use chainrig::testing::reference_config_path;
 use socketcan::{CanInterface, Socket};
 
 pub const EXE: &str = env!("CARGO_BIN_EXE_chainrig");
