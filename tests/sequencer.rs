@@ -447,7 +447,7 @@ fn a_bus_off_stops_the_rig() {
     abort_case(AbortCause::BusOff, |b| {
         let f = Frame {
             timestamp_ns: b.now(),
-            id: chainrig::core::sequencer::CAN_ERR_BUSOFF,
+            id: chainrig::core::frame::CAN_ERR_BUSOFF,
             is_error: true,
             dlc: 8,
             ..Frame::default()

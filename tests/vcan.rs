@@ -362,7 +362,7 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
             f.id == 0x181
                 && f.timestamp_ns > last_cmd
                 && dec.get(f, "DriveStatus", "State")
-                    == f64::from(chainrig::sim::rigsim::STATE_WATCHDOG)
+                    == f64::from(chainrig::core::protocol::STATE_WATCHDOG)
         })
         .expect("the drive's watchdog tripped");
     let after_ms = (tripped.timestamp_ns - last_cmd) as f64 * 1e-6;

@@ -7,6 +7,7 @@ use anyhow::{Result, bail};
 use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::math::units::S_PER_NS;
 
 use super::{Segment, threads};
 
@@ -88,7 +89,7 @@ fn replay(
             bar.set_message(format!(
                 "replaying {}: {:.0} s of recording",
                 file.display(),
-                (t_ns - t0) as f64 * 1e-9
+                (t_ns - t0) as f64 * S_PER_NS
             ));
             bar.tick();
         },

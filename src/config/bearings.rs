@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, parse_toml};
 use crate::math::bearing_fit::{BearingFit, FitForm};
+use crate::math::dates::days_from_iso_date;
 
 pub const FORMAT: &str = "chainrig-bearings/1";
 
@@ -21,24 +22,6 @@ pub struct BearingCalibration {
     pub source_sha256: String,
     pub input: BearingFit,
     pub output: BearingFit,
-}
-
-/// Days since 1970-01-01 of a `YYYY-MM-DD` date (proleptic Gregorian;
-/// H. Hinnant's days_from_civil).
-pub fn days_from_iso_date(date: &str) -> Option<i64> {
-    let mut it = date.splitn(3, '-');
-    let y: i64 = it.next()?.parse().ok()?;
-    let m: i64 = it.next()?.parse().ok()?;
-    let d: i64 = it.next()?.get(..2)?.parse().ok()?;
-    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
-        return None;
-    }
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    Some(era * 146_097 + doe - 719_468)
 }
 
 impl BearingCalibration {
@@ -120,19 +103,6 @@ impl BearingCalibration {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn dates_count_days_like_the_calendar() {
-        assert_eq!(days_from_iso_date("1970-01-01"), Some(0));
-        assert_eq!(days_from_iso_date("2000-03-01"), Some(11_017));
-        // 1 767 225 600 s = 2026-01-01T00:00:00Z.
-        assert_eq!(
-            days_from_iso_date("2026-01-01"),
-            Some(1_767_225_600 / 86_400)
-        );
-        assert_eq!(days_from_iso_date("2026-13-01"), None);
-        assert_eq!(days_from_iso_date("yesterday"), None);
-    }
 
     #[test]
     fn calibration_files_are_checked_field_by_field() {

@@ -10,8 +10,9 @@ mod loaded;
 mod parse;
 mod rig;
 pub(crate) mod suggest;
+mod tables;
 
-pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT, days_from_iso_date};
+pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
 pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,
 };
@@ -22,3 +23,4 @@ pub use rig::{
     Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits, SteadyBands,
     TareConfig, TestPlan, Transducers, ValidityLimits,
 };
+pub use tables::{CsvTable, CsvTableError, read_csv_table};

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::core::events::Condition;
-use crate::math::units::ns_to_s;
+use crate::math::units::{S_PER_NS, ns_to_s};
 
 /// One instant after tare and bearing correction: what the analysis integrates.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -350,7 +350,7 @@ impl RunAccumulator {
             // A hole in the data: do not bridge it with a straight line.
             self.stale = true;
         } else {
-            let dt = dt_ns as f64 * 1e-9;
+            let dt = dt_ns as f64 * S_PER_NS;
             let tr = |a: f64, b: f64| 0.5 * (a + b) * dt;
             let before = self.sums;
             let s = &mut self.sums;

@@ -3,10 +3,11 @@
 //! spin. Pure: a campaign report or CSV text in, a calibration out;
 //! `io::calibration` replays the recording that feeds it.
 
-use crate::config::{BEARINGS_FORMAT, BearingCalibration};
+use crate::config::{BEARINGS_FORMAT, BearingCalibration, read_csv_table};
 use crate::core::analyse::{Flag, RunResult};
 use crate::core::campaign::CampaignReport;
 use crate::math::bearing_fit::{BearingFit, FitForm};
+use crate::math::dates::utc_date;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
@@ -36,37 +37,35 @@ pub fn read_points_csv(text: &str, file: &str) -> Result<Points, CalibrateError>
         line,
         message,
     };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
-    let (hl, header) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let idx = |name: &str| cols.iter().position(|c| *c == name);
-    let (Some(si), Some(di)) = (idx("speed_rpm"), idx("drag_nm")) else {
+    let table = read_csv_table(text)
+        .map_err(|e| err(e.line, e.message))?
+        .ok_or_else(|| err(1, "empty file".into()))?;
+    let (Some(si), Some(di)) = (table.column("speed_rpm"), table.column("drag_nm")) else {
         return Err(err(
-            hl + 1,
-            format!("header `{header}` lacks speed_rpm or drag_nm"),
+            table.header_line,
+            format!(
+                "header `{}` lacks speed_rpm or drag_nm",
+                table.header.join(",")
+            ),
         ));
     };
-    let sd = idx("sd_nm");
+    let sd = table.column("sd_nm");
     let mut points = Vec::new();
-    for (i, line) in lines {
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+    for (line, f) in &table.rows {
         let num = |j: usize, name: &str| -> Result<f64, CalibrateError> {
             let v = f
                 .get(j)
-                .ok_or_else(|| err(i + 1, format!("no {name} column")))?;
+                .ok_or_else(|| err(*line, format!("no {name} column")))?;
             v.parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| err(i + 1, format!("{name} `{v}` is not a number")))
+                .ok_or_else(|| err(*line, format!("{name} `{v}` is not a number")))
         };
         let w = match sd {
             Some(j) => {
                 let s = num(j, "sd_nm")?;
                 if s <= 0.0 {
-                    return Err(err(i + 1, format!("sd_nm {s} must be positive")));
+                    return Err(err(*line, format!("sd_nm {s} must be positive")));
                 }
                 1.0 / (s * s)
             }
@@ -132,12 +131,6 @@ fn fit(
     Ok(f)
 }
 
-/// `YYYY-MM-DD` of a Unix time in ns.
-pub fn iso_date(t_ns: u64) -> String {
-    let (y, m, d) = crate::math::units::civil_from_days((t_ns / 86_400_000_000_000) as i64);
-    format!("{y:04}-{m:02}-{d:02}")
-}
-
 pub struct CalibrateOptions {
     pub form: FitForm,
     pub order: usize,
@@ -198,7 +191,7 @@ pub fn from_report(
     Ok(BearingCalibration {
         format: BEARINGS_FORMAT.to_string(),
         rig,
-        date: iso_date(origin),
+        date: utc_date(origin),
         source: if src_in == src_out {
             src_in
         } else {
@@ -238,20 +231,6 @@ pub fn from_csv(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn iso_dates_invert_days_from_iso_date() {
-        for d in [
-            "1970-01-01",
-            "2000-02-29",
-            "2026-01-01",
-            "2026-12-13",
-            "2100-03-01",
-        ] {
-            let days = crate::config::days_from_iso_date(d).unwrap();
-            assert_eq!(iso_date(days as u64 * 86_400_000_000_000), d);
-        }
-    }
 
     #[test]
     fn csv_points_and_their_errors() {

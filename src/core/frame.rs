@@ -32,3 +32,14 @@ impl Direction {
         }
     }
 }
+
+/// The error-frame flag of a SocketCAN id, as candump writes it.
+pub const CAN_ERR_FLAG: u32 = 0x2000_0000;
+
+/// SocketCAN error-frame classes (linux/can/error.h) that chainrig acts on:
+/// in an error frame, `id` holds the class bits.
+pub const CAN_ERR_CRTL: u32 = 0x0000_0004;
+pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
+pub const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
+pub const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
+pub const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;

@@ -13,6 +13,7 @@ pub mod events;
 pub mod frame;
 pub mod pipeline;
 pub(crate) mod plan;
+pub mod protocol;
 pub(crate) mod segment;
 pub mod sequencer;
 pub mod session;

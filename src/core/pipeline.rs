@@ -16,7 +16,7 @@ use crate::core::events::RigEvent;
 use crate::core::frame::Frame;
 use crate::core::segment::{Boundary, SteadyDetector, from_event};
 use crate::math::filter::{Butterworth, CausalFilter, Sos, ZeroPhase};
-use crate::math::units::{ns_to_s, rpm_to_rad_s};
+use crate::math::units::{NS_PER_DAY, NS_PER_MS, NS_PER_S, S_PER_NS, ns_to_s, rpm_to_rad_s};
 
 /// The bearing calibration in force, with what identifies it.
 #[derive(Debug, Clone)]
@@ -36,7 +36,7 @@ impl AppliedCalibration {
         AppliedCalibration {
             name: name.to_string(),
             sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
-            date_days: crate::config::days_from_iso_date(&calibration.date),
+            date_days: crate::math::dates::days_from_iso_date(&calibration.date),
             calibration,
         }
     }
@@ -251,8 +251,8 @@ impl Pipeline {
         let sos = Butterworth::lowpass(FILTER_ORDER, FILTER_CUTOFF_HZ, rate)?;
         let s = &config.steady;
         let settings = RunSettings {
-            block_ns: (s.block_s * 1e9).round() as u64,
-            stale_ns: (config.validity.stale_timeout_ms * 1e6).round() as u64,
+            block_ns: (s.block_s * NS_PER_S).round() as u64,
+            stale_ns: (config.validity.stale_timeout_ms * NS_PER_MS).round() as u64,
             ratio: config.speed_ratio(),
             ratio_tolerance: config.validity.ratio_tolerance_percent / 100.0,
             max_lost_fraction: config.validity.max_lost_frames_percent / 100.0,
@@ -457,7 +457,7 @@ impl Pipeline {
         if !self.moved {
             if s.speed_in_rpm.abs() < still && s.speed_out_rpm.abs() < still {
                 let t = &mut self.tare_sums;
-                let max_ns = (self.config.tare.duration_s * 1e9) as u64;
+                let max_ns = (self.config.tare.duration_s * NS_PER_S) as u64;
                 if t.n == 0 {
                     t.first_ns = s.t_ns;
                 }
@@ -477,7 +477,7 @@ impl Pipeline {
             // A shaft coasting to a stop still drags: the zero counts only
             // once it has stood still for the settle time.
             let since = *self.still_since_ns.get_or_insert(s.t_ns);
-            if s.t_ns - since >= (self.config.steady.settle_s * 1e9) as u64 {
+            if s.t_ns - since >= (self.config.steady.settle_s * NS_PER_S) as u64 {
                 let t = &mut self.end_sums;
                 if t.n == 0 {
                     t.first_ns = s.t_ns;
@@ -528,7 +528,7 @@ impl Pipeline {
 
     fn zero_from(&self, t: &TareSums) -> Option<Tare> {
         let cfg = &self.config.tare;
-        let duration_s = (t.last_ns - t.first_ns) as f64 * 1e-9;
+        let duration_s = (t.last_ns - t.first_ns) as f64 * S_PER_NS;
         if !cfg.enabled || t.n == 0 || duration_s < cfg.min_duration_s {
             return None;
         }
@@ -558,7 +558,7 @@ impl Pipeline {
         let cfg = &self.config;
         let bearings = &self.bearings;
         let tare = self.tare;
-        let origin_days = self.origin_ns.unwrap_or(0) as f64 / 86_400e9;
+        let origin_days = self.origin_ns.unwrap_or(0) as f64 / NS_PER_DAY;
         let budget = |r: &RunResult| -> (f64, f64, Vec<Flag>) {
             let t = &cfg.transducers;
             let rel = |u: f64, v: f64| if v.abs() > 0.0 { u / v.abs() } else { 0.0 };
@@ -634,7 +634,7 @@ impl Pipeline {
             let mut next = f64::NEG_INFINITY;
             for (i, p) in powers.iter().enumerate() {
                 if p.0 >= next {
-                    next = p.0 + SIGNAL_PERIOD_NS as f64 * 1e-9;
+                    next = p.0 + SIGNAL_PERIOD_NS as f64 * S_PER_NS;
                     out.push((
                         p.0,
                         if fi[i].abs() > 1e-9 {

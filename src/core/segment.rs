@@ -4,6 +4,7 @@
 use crate::config::{Grouping, SteadyBands};
 use crate::core::analyse::Segmentation;
 use crate::core::events::{Condition, RigEvent};
+use crate::math::units::NS_PER_S;
 
 /// A decision of the segmenter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,7 +63,7 @@ impl SteadyDetector {
         SteadyDetector {
             bands: bands.clone(),
             grouping: grouping.clone(),
-            block_ns: (bands.block_s * 1e9).round() as u64,
+            block_ns: (bands.block_s * NS_PER_S).round() as u64,
             blocks_to_settle: (bands.settle_s / bands.block_s).ceil().max(1.0) as u32,
             blocks_per_run,
             block: BlockSum::default(),

@@ -27,21 +27,18 @@ use crate::config::RigConfig;
 use crate::config::LoadedConfig;
 use crate::core::analyse::{Flag, RunResult};
 use crate::core::campaign::CampaignReport;
-use crate::core::dbc::{DecodeTable, SignalRef};
+use crate::core::dbc::DecodeTable;
 use crate::core::decode::{Decoder, FAULT, OVERLOAD, Sample};
 use crate::core::events::{AbortCause, Condition, RigEvent};
-use crate::core::frame::{Direction, Frame};
+use crate::core::frame::{
+    CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE, CAN_ERR_CRTL_TX_PASSIVE,
+    CAN_ERR_RESTARTED, Direction, Frame,
+};
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::{plan_conditions, sweep_conditions};
+use crate::core::protocol::ActuatorSignals;
 use crate::core::session::{Session, SessionError};
-use crate::math::units::{NS_PER_S, ms_to_ns, ns_to_s};
-
-/// SocketCAN error-frame classes (linux/can/error.h) the sequencer acts on.
-pub const CAN_ERR_CRTL: u32 = 0x0000_0004;
-pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
-pub const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
-pub const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
-pub const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;
+use crate::math::units::{MS_PER_NS, NS_PER_MS, NS_PER_S, ms_to_ns, ns_to_s};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SequencerError {
@@ -218,13 +215,6 @@ impl BlockMean {
     }
 }
 
-struct CommandSignals {
-    drive: [SignalRef; 3],
-    brake: [SignalRef; 3],
-    drive_status: [SignalRef; 2],
-    brake_status: [SignalRef; 2],
-}
-
 const MAX_FAULTS_SHOWN: usize = 16;
 
 /// The calibration plan's prompt (the virtual rig's sweep says the same).
@@ -234,7 +224,7 @@ pub struct Sequencer {
     loaded: LoadedConfig,
     cfg: Arc<RigConfig>,
     table: DecodeTable,
-    sig: CommandSignals,
+    sig: ActuatorSignals,
     ids: [u32; 4],
     monitor: Decoder,
     conditions: Vec<Condition>,
@@ -277,26 +267,12 @@ pub struct Sequencer {
 impl Sequencer {
     pub fn new(loaded: &LoadedConfig, auto_confirm: bool) -> Result<Sequencer, SequencerError> {
         let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
-        let s = |m: &str, n: &str| table.signal(m, n);
-        let sig = CommandSignals {
-            drive: [
-                s("DriveCommand", "SpeedSetpoint")?,
-                s("DriveCommand", "Enable")?,
-                s("DriveCommand", "Counter")?,
-            ],
-            brake: [
-                s("BrakeCommand", "TorqueSetpoint")?,
-                s("BrakeCommand", "Enable")?,
-                s("BrakeCommand", "Counter")?,
-            ],
-            drive_status: [s("DriveStatus", "State")?, s("DriveStatus", "Fault")?],
-            brake_status: [s("BrakeStatus", "State")?, s("BrakeStatus", "Fault")?],
-        };
+        let sig = ActuatorSignals::bind(&table)?;
         let ids = [
-            table.message_id(sig.drive[0]),
-            table.message_id(sig.brake[0]),
-            table.message_id(sig.drive_status[0]),
-            table.message_id(sig.brake_status[0]),
+            table.message_id(sig.drive.setpoint),
+            table.message_id(sig.brake.setpoint),
+            table.message_id(sig.drive_status.state),
+            table.message_id(sig.brake_status.state),
         ];
         let monitor = Decoder::new(table.clone(), &loaded.config, &loaded.source)?;
         // Each plan builds its session at start; any config error shows here, once.
@@ -790,8 +766,7 @@ impl Sequencer {
         } else {
             self.sig.brake_status
         };
-        let state = self.table.decode_bits(sigs[0], &frame.data) as u8;
-        let fault = self.table.decode_bits(sigs[1], &frame.data) as u8;
+        let (state, fault) = sigs.decode(&self.table, &frame.data);
         let slot = if drive {
             &mut self.drive_status
         } else {
@@ -835,9 +810,12 @@ impl Sequencer {
             // With the chain off the output shaft must stand still; if it
             // turns, the chain is on and the sweep would measure it too.
             if s.speed_in_rpm.abs() > sf.ratio_min_speed_rpm
-                && let Some((w, _)) =
-                    self.ratio_block
-                        .add(t, s.speed_out_rpm, 0.0, (sf.ratio_block_ms * 1e6) as u64)
+                && let Some((w, _)) = self.ratio_block.add(
+                    t,
+                    s.speed_out_rpm,
+                    0.0,
+                    (sf.ratio_block_ms * NS_PER_MS) as u64,
+                )
                 && w.abs() > cfg.steady.standstill_rpm
             {
                 self.abort(
@@ -854,7 +832,7 @@ impl Sequencer {
                 t,
                 s.speed_out_rpm / s.speed_in_rpm,
                 0.0,
-                (sf.ratio_block_ms * 1e6) as u64,
+                (sf.ratio_block_ms * NS_PER_MS) as u64,
             )
         {
             let dev = (r / cfg.speed_ratio() - 1.0).abs();
@@ -943,7 +921,7 @@ impl Sequencer {
                 let Some(done) = ramp_done_ns else {
                     return;
                 };
-                let block_ns = (cfg.steady.block_s * 1e9).round() as u64;
+                let block_ns = (cfg.steady.block_s * NS_PER_S).round() as u64;
                 let Some((speed, torque)) = self.steady_block.add(
                     t,
                     s.speed_in_rpm,
@@ -1021,7 +999,7 @@ impl Sequencer {
     fn start_run(&mut self, t: u64, cond: usize, repeat: u32) {
         let condition = self.conditions[cond];
         self.event(t, RigEvent::RunStart { condition, repeat });
-        let len_ns = (self.run_length_s * 1e9).round() as u64;
+        let len_ns = (self.run_length_s * NS_PER_S).round() as u64;
         self.state = State::Run {
             cond,
             repeat,
@@ -1039,7 +1017,7 @@ impl Sequencer {
             let last = self.last_sample_ns.unwrap_or(self.plan_start_ns);
             let last = last.max(self.plan_start_ns);
             if now_ns > last + stale_ns {
-                let ms = (now_ns - last) as f64 * 1e-6;
+                let ms = (now_ns - last) as f64 * MS_PER_NS;
                 self.abort(
                     now_ns,
                     AbortCause::Stale,
@@ -1163,20 +1141,9 @@ impl Sequencer {
             (1, self.sig.brake, c.torque_nm, c.brake_enable),
         ] {
             self.counters[k] = self.counters[k].wrapping_add(1);
-            let mut data = [0u8; 8];
-            self.table.encode(sigs[0], value, &mut data);
-            self.table
-                .encode(sigs[1], if enable { 1.0 } else { 0.0 }, &mut data);
-            self.table
-                .encode(sigs[2], f64::from(self.counters[k]), &mut data);
             let frame = Frame {
-                timestamp_ns: now_ns,
-                id: self.ids[k],
-                is_extended: self.table.is_extended(sigs[0]),
-                is_rtr: false,
-                is_error: false,
-                dlc: self.table.expected_dlc(sigs[0]),
-                data,
+                data: sigs.encode(&self.table, value, enable, self.counters[k]),
+                ..self.table.empty_frame(sigs.setpoint, now_ns)
             };
             self.out.push_back(Output::Send(frame));
         }

@@ -16,9 +16,10 @@ use crate::daemon::DaemonError;
 use crate::daemon::api::{ApiCommand, ApiRequest, Live, Shared, StatusDoc};
 use crate::daemon::metrics::{self, BusCounters, frame_bits};
 use crate::daemon::recorder::{RecMsg, RecNotice, Recorder, json_of};
-use crate::daemon::setup::utc_stamp;
 use crate::io::can::{self, KernelDrops};
 use crate::io::mcap::attachments::recording_metadata;
+use crate::math::dates::utc_stamp;
+use crate::math::units::S_PER_NS;
 use crate::sim::virtual_bus::VirtualBus;
 
 /// Where frames come from and commands go.
@@ -231,7 +232,7 @@ impl Loop {
 
     /// Once a second: rates, kernel drop counters, controller state.
     fn each_second(&mut self, now: u64) {
-        let span_s = (now.saturating_sub(self.window_start_ns)) as f64 * 1e-9;
+        let span_s = (now.saturating_sub(self.window_start_ns)) as f64 * S_PER_NS;
         if span_s > 0.0 {
             self.bus.frames_per_s = self.frames_window as f64 / span_s;
             self.bus.bus_load_percent =

@@ -52,19 +52,6 @@ pub fn prepare_data_dir(dir: &Path, origin: &str) -> Result<(), DaemonError> {
     Ok(())
 }
 
-/// UTC date and time of a Unix time, as `YYYYMMDDTHHMMSSZ`.
-pub fn utc_stamp(t_ns: u64) -> String {
-    let secs = (t_ns / 1_000_000_000) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let (y, m, d) = crate::math::units::civil_from_days(days);
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use std::path::PathBuf;
@@ -76,16 +63,6 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
         d
-    }
-
-    #[test]
-    fn utc_stamps_are_calendar_dates() {
-        assert_eq!(utc_stamp(0), "19700101T000000Z");
-        assert_eq!(utc_stamp(1_767_225_600_000_000_000), "20260101T000000Z");
-        assert_eq!(
-            utc_stamp(951_782_400_000_000_000 + 3_723_000_000_000),
-            "20000229T010203Z"
-        );
     }
 
     #[test]

@@ -8,9 +8,8 @@
 
 use std::fmt::Write as _;
 
-use crate::core::frame::Frame;
-
-const CAN_ERR_FLAG: u32 = 0x2000_0000;
+use crate::core::frame::{CAN_ERR_FLAG, Frame};
+use crate::math::units::{NS_PER_S_U64, NS_PER_US_U64};
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{file}:{line}: {message}; expected `(seconds.micros) iface id#hexdata`")]
@@ -138,7 +137,7 @@ fn parse_stamp(s: &str) -> Option<u64> {
     }
     let sec: u64 = sec.parse().ok()?;
     let frac_ns: u64 = frac.parse::<u64>().ok()? * 10u64.pow(9 - frac.len() as u32);
-    sec.checked_mul(1_000_000_000)?.checked_add(frac_ns)
+    sec.checked_mul(NS_PER_S_U64)?.checked_add(frac_ns)
 }
 
 /// Append one frame as a `candump -l` line. candump's resolution is a
@@ -147,8 +146,8 @@ pub fn write_line(out: &mut String, iface: &str, f: &Frame) {
     let _ = write!(
         out,
         "({}.{:06}) {iface} ",
-        f.timestamp_ns / 1_000_000_000,
-        (f.timestamp_ns % 1_000_000_000) / 1000
+        f.timestamp_ns / NS_PER_S_U64,
+        (f.timestamp_ns % NS_PER_S_U64) / NS_PER_US_U64
     );
     if f.is_error {
         let _ = write!(out, "{:08X}#", f.id | CAN_ERR_FLAG);
@@ -256,6 +255,7 @@ pub mod files {
     use crate::config::LoadedConfig;
     use crate::core::frame::Direction;
     use crate::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
+    use crate::math::units::NS_PER_US_U64;
 
     #[derive(Debug, thiserror::Error)]
     pub enum InterchangeError {
@@ -309,7 +309,7 @@ pub mod files {
                 return Err(InterchangeError::Backwards {
                     file: name,
                     line: i + 1,
-                    back_us: (last - l.frame.timestamp_ns) / 1000,
+                    back_us: (last - l.frame.timestamp_ns) / NS_PER_US_U64,
                 });
             }
             last = l.frame.timestamp_ns;

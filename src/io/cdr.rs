@@ -16,6 +16,7 @@
 use thiserror::Error;
 
 use crate::core::frame::Frame;
+use crate::math::units::NS_PER_S_U64;
 
 /// Schema name as ROS 2 tools and Foxglove look it up.
 pub const FRAME_SCHEMA_NAME: &str = "can_msgs/msg/Frame";
@@ -94,8 +95,8 @@ pub fn encode_frame(frame: &Frame, frame_id: &str, out: &mut Vec<u8>) {
     let pad = align4(str_end) - str_end;
     out.reserve(encoded_len(id_bytes.len()));
 
-    let sec = (frame.timestamp_ns / 1_000_000_000) as u32;
-    let nanosec = (frame.timestamp_ns % 1_000_000_000) as u32;
+    let sec = (frame.timestamp_ns / NS_PER_S_U64) as u32;
+    let nanosec = (frame.timestamp_ns % NS_PER_S_U64) as u32;
     let mut head = [0u8; FIXED_HEAD_LEN];
     head[..4].copy_from_slice(&CDR_LE_HEADER);
     head[4..8].copy_from_slice(&sec.to_le_bytes());
@@ -183,7 +184,7 @@ fn decode_body<'a, const LE: bool>(
         frame_id = rest;
     }
     let frame = Frame {
-        timestamp_ns: u64::from(sec) * 1_000_000_000 + u64::from(nanosec),
+        timestamp_ns: u64::from(sec) * NS_PER_S_U64 + u64::from(nanosec),
         id: u32_at(tail, 0),
         is_rtr: tail[4] != 0,
         is_extended: tail[5] != 0,

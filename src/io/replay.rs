@@ -13,6 +13,7 @@ use crate::core::session::{Session, SessionError};
 use crate::io::mcap::attachments::{BEARINGS_MEDIA_TYPE, CONFIG_MEDIA_TYPE, DBC_MEDIA_TYPE};
 use crate::io::mcap::layout::EVENTS_TOPIC;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
+use crate::math::units::S_PER_NS;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -151,7 +152,7 @@ pub fn replay_file(
             .as_ref()
             .and_then(|t| t.last_complete_log_time_ns)
             // On the results' own clock (from the first frame), like run times.
-            .map(|t| t.saturating_sub(report.summary.origin_ns.unwrap_or(0)) as f64 * 1e-9),
+            .map(|t| t.saturating_sub(report.summary.origin_ns.unwrap_or(0)) as f64 * S_PER_NS),
         chunks_skipped: read
             .skipped
             .iter()

@@ -3,5 +3,6 @@
 //! the fits share. A leaf: nothing here imports another layer.
 
 pub mod bearing_fit;
+pub mod dates;
 pub mod filter;
 pub mod units;

@@ -1,17 +1,27 @@
 //! Unit conversions. Quantities carry their unit in their names
 //! (`torque_in_nm`, `speed_in_rpm`, `speed_in_rad_s`, `t_ns`); these are the
-//! only places the factors between them are written.
+//! only places the factors between them are written. Where a factor is
+//! applied inline, it is one of these constants, spelled so that the
+//! arithmetic (multiply or divide) is the one the code always did.
 
 use std::f64::consts::PI;
 
 pub const NS_PER_S: f64 = 1e9;
+pub const S_PER_NS: f64 = 1e-9;
+pub const NS_PER_MS: f64 = 1e6;
+pub const MS_PER_NS: f64 = 1e-6;
+pub const NS_PER_DAY: f64 = 86_400e9;
+pub const S_PER_MIN: f64 = 60.0;
+/// Integer forms, for splitting timestamps into seconds and fractions.
+pub const NS_PER_S_U64: u64 = 1_000_000_000;
+pub const NS_PER_US_U64: u64 = 1_000;
 
 pub fn rpm_to_rad_s(speed_rpm: f64) -> f64 {
-    speed_rpm * (2.0 * PI / 60.0)
+    speed_rpm * (2.0 * PI / S_PER_MIN)
 }
 
 pub fn rad_s_to_rpm(speed_rad_s: f64) -> f64 {
-    speed_rad_s * (60.0 / (2.0 * PI))
+    speed_rad_s * (S_PER_MIN / (2.0 * PI))
 }
 
 pub fn ns_to_s(t_ns: u64) -> f64 {
@@ -20,23 +30,10 @@ pub fn ns_to_s(t_ns: u64) -> f64 {
 
 /// Milliseconds of a config value to whole nanoseconds, truncated.
 pub fn ms_to_ns(t_ms: f64) -> u64 {
-    (t_ms * 1e6) as u64
+    (t_ms * NS_PER_MS) as u64
 }
 
+/// Seconds to the nearest nanosecond.
 pub fn s_to_ns(t_s: f64) -> u64 {
     (t_s * NS_PER_S).round() as u64
-}
-
-/// (year, month, day) of a count of days since 1970-01-01, proleptic
-/// Gregorian (H. Hinnant's civil_from_days).
-pub fn civil_from_days(days: i64) -> (i64, i64, i64) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
 }

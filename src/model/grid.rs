@@ -160,8 +160,8 @@ fn g(x: f64) -> String {
 }
 
 pub fn to_csv(rows: &[GridRow]) -> String {
-    let mut s = COLUMNS.join(",");
-    s.push('\n');
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(COLUMNS).expect("writing to memory");
     for r in rows {
         let p = &r.prediction;
         let b = p.breakdown.as_ref();
@@ -192,21 +192,9 @@ pub fn to_csv(rows: &[GridRow]) -> String {
             bf(|b| b.loss_bush_share),
             bf(|b| b.loss_damping_share),
         ];
-        // Model names come from file names and may hold commas.
-        let cells: Vec<String> = cells
-            .into_iter()
-            .map(|c| {
-                if c.contains([',', '"', '\n']) {
-                    format!("\"{}\"", c.replace('"', "\"\""))
-                } else {
-                    c
-                }
-            })
-            .collect();
-        s.push_str(&cells.join(","));
-        s.push('\n');
+        w.write_record(&cells).expect("writing to memory");
     }
-    s
+    String::from_utf8(w.into_inner().expect("writing to memory")).expect("the cells are UTF-8")
 }
 
 pub fn to_json(spec: &GridSpec, rows: &[GridRow]) -> String {
@@ -388,5 +376,34 @@ mod tests {
         assert!(rows[0].prediction.torque_out_nm < 7.0);
         let csv = to_csv(&rows);
         assert!(csv.lines().nth(1).unwrap().contains(",7,"), "{csv}");
+    }
+
+    #[test]
+    fn csv_cells_with_separators_quotes_or_line_breaks_are_quoted() {
+        let map = crate::model::EfficiencyMap::from_csv_str(
+            "speed_rpm,torque_nm,efficiency_percent\n40,5,90\n40,9,92\n80,5,87\n80,9,90\n",
+            "vendor, \"rev\r\nB\".csv",
+        )
+        .unwrap();
+        let rows = evaluate(
+            &map,
+            &GridSpec {
+                speeds_rpm: vec![60.0],
+                torques_nm: vec![7.0],
+                offsets_deg: vec![0.0],
+                dampings_ns_per_m: vec![60.0],
+                torque_is_input: false,
+            },
+        )
+        .unwrap();
+        let text = to_csv(&rows);
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let row = r.records().next().unwrap().unwrap();
+        assert_eq!(&row[0], "efficiency-map:vendor, \"rev\r\nB\".csv");
+        assert_eq!(row.len(), COLUMNS.len());
+        assert!(
+            text.contains("\"efficiency-map:vendor, \"\"rev\r\nB\"\".csv\""),
+            "{text}"
+        );
     }
 }

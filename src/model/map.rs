@@ -1,6 +1,7 @@
 //! An efficiency map: η interpolated bilinearly from a table in (input
 //! speed, output torque), such as a manufacturer publishes.
 
+use crate::config::read_csv_table;
 use crate::model::{
     EfficiencyModel, ModelError, OperatingPoint, Prediction, positive_input, validate_damping,
     validate_offset,
@@ -45,17 +46,11 @@ impl EfficiencyMap {
             field: field.to_owned(),
             message,
         };
-        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim()))
-            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-
-        let (header_line, header) = lines
-            .next()
+        let table = read_csv_table(text)
+            .map_err(|e| err(e.line, "row", e.message))?
             .ok_or_else(|| err(1, "header", "file is empty, expected a header line".into()))?;
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let header_line = table.header_line;
+        let names = &table.header;
         for (i, name) in names.iter().enumerate() {
             if names[..i].contains(name) {
                 return Err(err(header_line, name, "column appears twice".into()));
@@ -63,12 +58,13 @@ impl EfficiencyMap {
         }
         let mut index = [0usize; 3];
         for (slot, column) in index.iter_mut().zip(MAP_COLUMNS) {
-            *slot = names.iter().position(|n| *n == column).ok_or_else(|| {
+            *slot = table.column(column).ok_or_else(|| {
                 err(
                     header_line,
                     column,
                     format!(
-                        "missing column (header is '{header}', expected {})",
+                        "missing column (header is '{}', expected {})",
+                        names.join(","),
                         MAP_COLUMNS.join(",")
                     ),
                 )
@@ -77,12 +73,12 @@ impl EfficiencyMap {
 
         // (speed, torque, efficiency fraction, line)
         let mut rows: Vec<(f64, f64, f64, usize)> = Vec::new();
-        for (line, text) in lines {
-            let cells: Vec<&str> = text.split(',').map(str::trim).collect();
+        for (line, cells) in &table.rows {
+            let line = *line;
             if cells.len() < names.len() {
                 return Err(err(
                     line,
-                    names[cells.len()],
+                    &names[cells.len()],
                     format!(
                         "missing value (row has {} fields, header has {})",
                         cells.len(),
@@ -99,7 +95,7 @@ impl EfficiencyMap {
             }
             let mut values = [0.0; 3];
             for ((value, column), &at) in values.iter_mut().zip(MAP_COLUMNS).zip(&index) {
-                let cell = cells[at];
+                let cell = &cells[at];
                 *value = match cell.parse::<f64>() {
                     Ok(v) if v.is_finite() => v,
                     _ => {

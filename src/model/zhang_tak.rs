@@ -6,6 +6,7 @@ use std::f64::consts::PI;
 use crate::config::{
     Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom,
 };
+use crate::math::units::S_PER_MIN;
 use crate::model::{
     EfficiencyModel, LossBreakdown, ModelError, OffsetFormula, OperatingPoint, Prediction,
     positive_input, validate_damping, validate_offset,
@@ -164,7 +165,7 @@ impl EfficiencyModel for ZhangTak {
         let gamma = validate_offset(op.offset_deg)?.to_radians();
         let damping = validate_damping(op.damping_ns_per_m)?;
         let tooth_ratio = f64::from(g.n_s1) / f64::from(g.n_s2);
-        let omega1 = 2.0 * PI * speed_rpm / 60.0;
+        let omega1 = 2.0 * PI * speed_rpm / S_PER_MIN;
         let omega2 = omega1 * tooth_ratio;
 
         // With the tension taken from the input torque the losses no longer
@@ -208,7 +209,7 @@ impl EfficiencyModel for ZhangTak {
         // The paper's figures are only matched with σ̇ in rev/s; the other
         // readings keep SI.
         let sigma_dot1 = match preset {
-            Preset::ZhangTak2020 => speed_rpm / 60.0,
+            Preset::ZhangTak2020 => speed_rpm / S_PER_MIN,
             Preset::LiteralSi | Preset::PerRevolution => omega1,
         };
         let sigma_dot2 = sigma_dot1 * tooth_ratio;

@@ -14,7 +14,7 @@ use crate::model::compare::{CompareOptions, Comparison, compare};
 use crate::model::fit::FitResult;
 
 mod charts;
-mod csv;
+mod comparison;
 mod html;
 pub mod inputs;
 mod markdown;
@@ -135,7 +135,46 @@ pub fn build(inputs: &[CampaignInput], opts: &ReportOptions) -> Result<Report, R
     Ok(Report {
         html: html::html(&campaigns, &plots, &notes),
         markdown: markdown::markdown(&campaigns, &plots, &notes),
-        csv: csv::comparison_csv(&campaigns),
+        csv: comparison::comparison_csv(&campaigns),
         plot_ids: plots.iter().map(|p| p.id.clone()).collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ChainGeometry, ModelOptions};
+
+    #[test]
+    fn comparison_csv_quotes_labels_with_commas_quotes_and_carriage_returns() {
+        let mut results = CampaignReport::default();
+        results.conditions.push(
+            serde_json::from_str(
+                r#"{"condition":{"index":0,"speed_rpm":60.0,"torque_nm":5.0,"offset_deg":0.0},
+                "runs_total":2,"runs_valid":2,"efficiency_mean":0.91,"efficiency_sd":0.001,
+                "ci95_low":0.90,"ci95_high":0.92,"u_repeatability":0.0007,"u_transducer":0.002,
+                "u_bearing":0.0003,"u_combined":0.0021,"expanded_uncertainty":0.0042,
+                "speed_in_rpm":60.0,"torque_in_nm":5.5,"torque_out_nm":5.0,"flags":[]}"#,
+            )
+            .unwrap(),
+        );
+        let label = "rig A, \"new\" chain\r\nrun 2";
+        let input = CampaignInput {
+            label: label.into(),
+            source: "a.json".into(),
+            config_name: None,
+            results,
+            model: ZhangTak::new(ChainGeometry::table1(), ModelOptions::default()).unwrap(),
+            calibration: None,
+            transducers: None,
+            fit: None,
+            fit_error: None,
+        };
+        let report = build(&[input], &ReportOptions::default()).unwrap();
+        let mut rows = csv::Reader::from_reader(report.csv.as_bytes());
+        let row = rows.records().next().unwrap().unwrap();
+        assert_eq!(&row[0], label);
+        assert_eq!(&row[2], "0");
+        assert!(report.csv.contains("\"rig A, \"\"new\"\" chain\r\nrun 2\""));
+    }
 }

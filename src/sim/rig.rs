@@ -14,11 +14,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::RigConfig;
 use crate::config::{ModelOptions, Preset};
-use crate::core::dbc::{DecodeTable, SignalRef};
+use crate::core::dbc::DecodeTable;
 use crate::core::events::{Condition, RigEvent};
 use crate::core::frame::{Direction, Frame};
 use crate::core::plan::{plan_conditions, sweep_conditions};
-use crate::math::units::{rad_s_to_rpm, rpm_to_rad_s};
+use crate::core::protocol::{ActuatorSignals, TransducerSignals};
+use crate::math::units::{NS_PER_S, S_PER_NS, rad_s_to_rpm, rpm_to_rad_s};
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
 
 /// Bearing drag law of one shaft: T_b = c0 + c1·ω (ω in rad/s), fading to
@@ -280,25 +281,12 @@ impl Default for FollowState {
     }
 }
 
-struct Signals {
-    torque: [SignalRef; 2],
-    t_counter: [SignalRef; 2],
-    t_status: [SignalRef; 2],
-    speed: [SignalRef; 2],
-    angle: [SignalRef; 2],
-    s_counter: [SignalRef; 2],
-    s_status: [SignalRef; 2],
-    drive_cmd: [SignalRef; 3],
-    brake_cmd: [SignalRef; 3],
-    drive_status: [SignalRef; 3],
-    brake_status: [SignalRef; 3],
-}
-
 /// The virtual rig running a test plan.
 pub struct VirtualRig {
     truth: Truth,
     table: DecodeTable,
-    sig: Signals,
+    act: ActuatorSignals,
+    tx: TransducerSignals,
     ids: [u32; 8],
     conditions: Vec<Condition>,
     repeats: u32,
@@ -352,45 +340,17 @@ impl VirtualRig {
         table: DecodeTable,
         truth: Truth,
     ) -> Result<VirtualRig, SimError> {
-        let s = |m: &str, n: &str| table.signal(m, n);
-        let sig = Signals {
-            torque: [s("TorqueIn", "Torque")?, s("TorqueOut", "Torque")?],
-            t_counter: [s("TorqueIn", "Counter")?, s("TorqueOut", "Counter")?],
-            t_status: [s("TorqueIn", "Status")?, s("TorqueOut", "Status")?],
-            speed: [s("SpeedIn", "Speed")?, s("SpeedOut", "Speed")?],
-            angle: [s("SpeedIn", "Angle")?, s("SpeedOut", "Angle")?],
-            s_counter: [s("SpeedIn", "Counter")?, s("SpeedOut", "Counter")?],
-            s_status: [s("SpeedIn", "Status")?, s("SpeedOut", "Status")?],
-            drive_cmd: [
-                s("DriveCommand", "SpeedSetpoint")?,
-                s("DriveCommand", "Enable")?,
-                s("DriveCommand", "Counter")?,
-            ],
-            brake_cmd: [
-                s("BrakeCommand", "TorqueSetpoint")?,
-                s("BrakeCommand", "Enable")?,
-                s("BrakeCommand", "Counter")?,
-            ],
-            drive_status: [
-                s("DriveStatus", "State")?,
-                s("DriveStatus", "Fault")?,
-                s("DriveStatus", "Counter")?,
-            ],
-            brake_status: [
-                s("BrakeStatus", "State")?,
-                s("BrakeStatus", "Fault")?,
-                s("BrakeStatus", "Counter")?,
-            ],
-        };
+        let act = ActuatorSignals::bind(&table)?;
+        let tx = TransducerSignals::bind(&table)?;
         let ids = [
-            table.message_id(sig.torque[0]),
-            table.message_id(sig.torque[1]),
-            table.message_id(sig.speed[0]),
-            table.message_id(sig.speed[1]),
-            table.message_id(sig.drive_cmd[0]),
-            table.message_id(sig.brake_cmd[0]),
-            table.message_id(sig.drive_status[0]),
-            table.message_id(sig.brake_status[0]),
+            table.message_id(tx.torque[0].torque),
+            table.message_id(tx.torque[1].torque),
+            table.message_id(tx.speed[0].speed),
+            table.message_id(tx.speed[1].speed),
+            table.message_id(act.drive.setpoint),
+            table.message_id(act.brake.setpoint),
+            table.message_id(act.drive_status.state),
+            table.message_id(act.brake_status.state),
         ];
         let mut geometry = config.chain.clone();
         geometry.mu1 = truth.mu;
@@ -402,10 +362,10 @@ impl VirtualRig {
         let conditions = plan_conditions(config);
         let mut rig = VirtualRig {
             rng: Pcg64Mcg::seed_from_u64(truth.seed),
-            dt_ns: (1e9 / truth.rate_hz).round() as u64,
+            dt_ns: (NS_PER_S / truth.rate_hz).round() as u64,
             tick: 0,
             phase: Phase::Tare,
-            phase_end_ns: truth.start_ns + (truth.tare_s * 1e9) as u64,
+            phase_end_ns: truth.start_ns + (truth.tare_s * NS_PER_S) as u64,
             speed_set_rpm: 0.0,
             torque_set_nm: 0.0,
             target: (0.0, 0.0),
@@ -417,8 +377,8 @@ impl VirtualRig {
             counters: [0; 8],
             ratio: config.speed_ratio(),
             repeats: config.plan.repeats,
-            run_len_ns: (config.plan.run_length_s * 1e9).round() as u64,
-            settle_ns: (config.plan.settle_s * 1e9).round() as u64,
+            run_len_ns: (config.plan.run_length_s * NS_PER_S).round() as u64,
+            settle_ns: (config.plan.settle_s * NS_PER_S).round() as u64,
             report: TruthReport::default(),
             fault_active: false,
             rig_name: config.rig.name.clone(),
@@ -428,7 +388,8 @@ impl VirtualRig {
             options,
             conditions,
             table,
-            sig,
+            act,
+            tx,
             ids,
             truth,
         };
@@ -469,7 +430,7 @@ impl VirtualRig {
         let mut rig = VirtualRig::new(config, table, truth)?;
         rig.conditions = sweep_conditions(speeds_rpm, true);
         rig.repeats = 1;
-        rig.run_len_ns = (hold_s * 1e9).round() as u64;
+        rig.run_len_ns = (hold_s * NS_PER_S).round() as u64;
         Ok(rig)
     }
 
@@ -497,14 +458,14 @@ impl VirtualRig {
         }
         let d = &frame.data;
         if frame.id == self.ids[DRIVE_CMD] {
-            let [sp, en, _] = self.sig.drive_cmd;
-            self.follow.speed_setpoint_rpm = self.table.decode(sp, d);
-            self.follow.drive_enable = self.table.decode_bits(en, d) != 0;
+            let c = self.act.drive;
+            self.follow.speed_setpoint_rpm = self.table.decode(c.setpoint, d);
+            self.follow.drive_enable = self.table.decode_bits(c.enable, d) != 0;
             Some(Actuator::Drive)
         } else if frame.id == self.ids[BRAKE_CMD] {
-            let [tq, en, _] = self.sig.brake_cmd;
-            self.follow.torque_setpoint_nm = self.table.decode(tq, d);
-            self.follow.brake_enable = self.table.decode_bits(en, d) != 0;
+            let c = self.act.brake;
+            self.follow.torque_setpoint_nm = self.table.decode(c.setpoint, d);
+            self.follow.brake_enable = self.table.decode_bits(c.enable, d) != 0;
             Some(Actuator::Brake)
         } else {
             None
@@ -630,7 +591,7 @@ impl VirtualRig {
                 self.target = (c.speed_rpm, c.torque_nm);
                 let ramp_s = ((c.speed_rpm - prev.0).abs() / self.truth.speed_ramp_rpm_per_s)
                     .max((c.torque_nm - prev.1).abs() / self.truth.torque_ramp_nm_per_s);
-                self.phase_end_ns = now + (ramp_s * 1e9) as u64 + self.settle_ns;
+                self.phase_end_ns = now + (ramp_s * NS_PER_S) as u64 + self.settle_ns;
             }
             Phase::Run { cond, repeat } => {
                 let c = self.conditions[cond];
@@ -676,7 +637,7 @@ impl VirtualRig {
                 let ramp_s = (self.speed_set_rpm / self.truth.speed_ramp_rpm_per_s)
                     .max(self.torque_set_nm / self.truth.torque_ramp_nm_per_s);
                 // Then stand still, settled, as long as the tare did: the zero re-check.
-                self.phase_end_ns = now + ((ramp_s + 3.0 + self.truth.tare_s) * 1e9) as u64;
+                self.phase_end_ns = now + ((ramp_s + 3.0 + self.truth.tare_s) * NS_PER_S) as u64;
             }
         }
         Ok(())
@@ -699,7 +660,7 @@ impl VirtualRig {
                     rig: self.rig_name.clone(),
                     conditions: self.conditions.len() as u32,
                     repeats: self.repeats,
-                    run_length_s: self.run_len_ns as f64 * 1e-9,
+                    run_length_s: self.run_len_ns as f64 * S_PER_NS,
                 },
             ));
         }
@@ -751,7 +712,7 @@ impl VirtualRig {
     }
 
     fn physics(&mut self) {
-        let dt = self.dt_ns as f64 * 1e-9;
+        let dt = self.dt_ns as f64 * S_PER_NS;
         let t = &self.truth;
         if self.phase == Phase::Follow {
             // The commander ramps; the drive and brake only lag.
@@ -800,7 +761,7 @@ impl VirtualRig {
 
     fn emit(&mut self, now: u64, out: &mut Vec<SimItem>) -> Result<(), SimError> {
         let following = self.phase == Phase::Follow;
-        let dt = self.dt_ns as f64 * 1e-9;
+        let dt = self.dt_ns as f64 * S_PER_NS;
         let w_in = self.omega_in_rad_s;
         let x = self.geometry.n_s1 as f64 * self.phi_in_rad;
         let rp = self.truth.ripple.clone();
@@ -889,20 +850,19 @@ impl VirtualRig {
             self.counters[k] = self.counters[k].wrapping_add(1);
             let c = self.counters[k] as f64;
             if k < 2 {
-                self.table.encode(self.sig.torque[side], tq[side], &mut d);
-                self.table.encode(self.sig.t_counter[side], c, &mut d);
-                self.table.encode(
-                    self.sig.t_status[side],
-                    if side == 0 { status } else { 0.0 },
-                    &mut d,
-                );
+                let x = self.tx.torque[side];
+                self.table.encode(x.torque, tq[side], &mut d);
+                self.table.encode(x.counter, c, &mut d);
+                self.table
+                    .encode(x.status, if side == 0 { status } else { 0.0 }, &mut d);
             } else {
-                self.table.encode(self.sig.speed[side], sp[side], &mut d);
+                let x = self.tx.speed[side];
+                self.table.encode(x.speed, sp[side], &mut d);
                 let raw = (ang[side] / 360.0 * 65536.0).round() as u32 % 65536;
                 self.table
-                    .encode(self.sig.angle[side], raw as f64 * 360.0 / 65536.0, &mut d);
-                self.table.encode(self.sig.s_counter[side], c, &mut d);
-                self.table.encode(self.sig.s_status[side], 0.0, &mut d);
+                    .encode(x.angle, raw as f64 * 360.0 / 65536.0, &mut d);
+                self.table.encode(x.counter, c, &mut d);
+                self.table.encode(x.status, 0.0, &mut d);
             }
             if n.drop_probability > 0.0 && self.uniform() < n.drop_probability {
                 continue;
@@ -921,42 +881,32 @@ impl VirtualRig {
         let every = ((self.truth.rate_hz / 50.0).round() as u64).max(1);
         if self.tick.is_multiple_of(every) {
             let t = now + 5 * slot_ns;
-            let enable = if self.phase == Phase::Tare || self.phase == Phase::Done {
-                0.0
-            } else {
-                1.0
-            };
+            let enable = self.phase != Phase::Tare && self.phase != Phase::Done;
             let commands = [
-                (DRIVE_CMD, self.sig.drive_cmd, self.speed_set_rpm),
-                (BRAKE_CMD, self.sig.brake_cmd, self.torque_set_nm),
+                (DRIVE_CMD, self.act.drive, self.speed_set_rpm),
+                (BRAKE_CMD, self.act.brake, self.torque_set_nm),
             ];
             let commands = if following { &[][..] } else { &commands[..] };
             for &(k, sigs, value) in commands {
                 self.counters[k] = self.counters[k].wrapping_add(1);
-                let mut d = [0u8; 8];
-                self.table.encode(sigs[0], value, &mut d);
-                self.table.encode(sigs[1], enable, &mut d);
-                self.table.encode(sigs[2], self.counters[k] as f64, &mut d);
+                let d = sigs.encode(&self.table, value, enable, self.counters[k]);
                 out.push(SimItem::Frame(Direction::Tx, self.frame(k, t, d)));
             }
             let f = self.follow;
             for (i, (k, sigs)) in [
-                (DRIVE_STATUS, self.sig.drive_status),
-                (BRAKE_STATUS, self.sig.brake_status),
+                (DRIVE_STATUS, self.act.drive_status),
+                (BRAKE_STATUS, self.act.brake_status),
             ]
             .into_iter()
             .enumerate()
             {
                 self.counters[k] = self.counters[k].wrapping_add(1);
                 let (state, fault) = match (following, k == DRIVE_STATUS) {
-                    (false, _) => (enable, 0.0),
-                    (true, true) => (f64::from(f.drive_state), f64::from(f.drive_fault)),
-                    (true, false) => (f64::from(f.brake_state), f64::from(f.brake_fault)),
+                    (false, _) => (u8::from(enable), 0),
+                    (true, true) => (f.drive_state, f.drive_fault),
+                    (true, false) => (f.brake_state, f.brake_fault),
                 };
-                let mut d = [0u8; 8];
-                self.table.encode(sigs[0], state, &mut d);
-                self.table.encode(sigs[1], fault, &mut d);
-                self.table.encode(sigs[2], self.counters[k] as f64, &mut d);
+                let d = sigs.encode(&self.table, state, fault, self.counters[k]);
                 out.push(SimItem::Frame(
                     Direction::Rx,
                     self.frame(k, t + (i as u64 + 1) * slot_ns / 2, d),

@@ -12,16 +12,12 @@ use socketcan::Socket;
 
 use crate::config::LoadedConfig;
 use crate::core::dbc::DecodeTable;
+use crate::core::frame::CAN_ERR_BUSOFF;
 use crate::core::frame::Frame;
-use crate::core::sequencer::CAN_ERR_BUSOFF;
+use crate::core::protocol::{STATE_DISABLED, STATE_ENABLED, STATE_FAULT, STATE_WATCHDOG};
 use crate::io::can::{from_socketcan, open_blocking, to_socketcan};
+use crate::math::units::NS_PER_S;
 use crate::sim::rig::{Actuator, SimItem, Truth, VirtualRig};
-
-/// DriveStatus/BrakeStatus `State` codes of the virtual rig.
-pub const STATE_DISABLED: u8 = 0;
-pub const STATE_ENABLED: u8 = 1;
-pub const STATE_WATCHDOG: u8 = 2;
-pub const STATE_FAULT: u8 = 3;
 
 pub const WATCHDOG: Duration = Duration::from_millis(200);
 
@@ -183,7 +179,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
     let mut truth = opts.truth;
     truth.start_ns = crate::io::can::now_ns();
-    let dt = Duration::from_nanos((1e9 / truth.rate_hz).round() as u64);
+    let dt = Duration::from_nanos((NS_PER_S / truth.rate_hz).round() as u64);
     let mut rig = VirtualRig::follower(&loaded.config, table, truth)?;
     rig.follow_mut().offset_deg = opts.offset_deg;
     let start = Instant::now();
@@ -196,7 +192,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     let mut tx_full = 0u64;
     eprintln!(
         "rig-sim: on {iface} at {} Hz, watchdogs {} ms",
-        1e9 / dt.as_nanos() as f64,
+        NS_PER_S / dt.as_nanos() as f64,
         WATCHDOG.as_millis()
     );
     loop {

@@ -393,7 +393,7 @@ pub fn assert_safe_after(r: &Rig, cap: &[Frame], t_ns: u64, what: &str) {
     let drive = cap.iter().rev().find(|f| f.id == 0x181).unwrap();
     assert_ne!(
         d.get(drive, "DriveStatus", "State"),
-        f64::from(chainrig::sim::rigsim::STATE_ENABLED),
+        f64::from(chainrig::core::protocol::STATE_ENABLED),
         "{what}: the drive ends disabled"
     );
     eprintln!("{what}: brake released {ms:.1} ms after the fault");

@@ -20,6 +20,7 @@ use super::RecordError;
 use super::layout::*;
 use crate::core::frame::{Direction, Frame};
 use crate::io::cdr::{self, FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT};
+use crate::math::units::NS_PER_S_U64;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Compression {
@@ -53,7 +54,7 @@ impl Default for WriterOptions {
         Self {
             compression: Compression::Zstd { level: 3 },
             chunk_size_bytes: 4 * 1024 * 1024,
-            max_chunk_span_ns: 1_000_000_000,
+            max_chunk_span_ns: NS_PER_S_U64,
             emit_message_indexes: false,
         }
     }

@@ -2,14 +2,6 @@
 
 use crate::report::Campaign;
 
-pub(super) fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 pub(super) fn num(x: f64, d: usize) -> String {
     if x.is_finite() {
         format!("{x:.d$}")
@@ -45,8 +37,8 @@ pub(super) fn comparison_csv(campaigns: &[Campaign]) -> String {
         "efficiency_fitted_pct",
         "delta_fitted_points",
     ];
-    let mut s = head.join(",");
-    s.push('\n');
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(head).expect("writing to memory");
     for c in campaigns {
         for x in &c.cmp.conditions {
             let f = c
@@ -54,8 +46,8 @@ pub(super) fn comparison_csv(campaigns: &[Campaign]) -> String {
                 .as_ref()
                 .and_then(|(_, f)| f.by_index(x.condition.index));
             let row = [
-                csv_field(&c.input.label),
-                csv_field(&c.input.source),
+                c.input.label.clone(),
+                c.input.source.clone(),
                 x.condition.index.to_string(),
                 num(x.condition.speed_rpm, 3),
                 num(x.condition.torque_nm, 3),
@@ -73,15 +65,14 @@ pub(super) fn comparison_csv(campaigns: &[Campaign]) -> String {
                 x.runs_valid.to_string(),
                 x.runs_total.to_string(),
                 x.calibration_extrapolated.to_string(),
-                csv_field(&c.cmp.model),
+                c.cmp.model.clone(),
                 c.cmp.preset.map_or(String::new(), |p| p.to_string()),
                 num(c.cmp.damping_ns_per_m, 3),
                 f.map_or(String::new(), |f| num(f.efficiency_model * 100.0, 4)),
                 f.map_or(String::new(), |f| num(f.delta_points, 4)),
             ];
-            s.push_str(&row.join(","));
-            s.push('\n');
+            w.write_record(&row).expect("writing to memory");
         }
     }
-    s
+    String::from_utf8(w.into_inner().expect("writing to memory")).expect("the cells are UTF-8")
 }
