@@ -1,5 +1,7 @@
 //! `chainrig`: parse the command line and dispatch it (`cli`).
 
+#![deny(unsafe_code)]
+
 use clap::Parser;
 
 mod cli;

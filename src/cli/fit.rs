@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 
 use chainrig::model::ZhangTak;
-use chainrig::model::compare::{CompareOptions, compare};
+use chainrig::model::compare::{CompareOptions, ErrorRange, compare};
 use chainrig::model::fit::{FitOptions, FitResult, fit_reports};
 use chainrig::report::fmt_sig;
 
@@ -153,19 +153,7 @@ fn print_fit(
             " (NOT converged)"
         }
     );
-    let range = |r: &Option<chainrig::model::compare::ErrorRange>| {
-        r.as_ref().map_or("–".into(), |r| {
-            format!(
-                "{:.2}–{:.2} % ({:.3}–{:.3} points, {} of {} significant)",
-                r.abs_delta_relative_percent_min,
-                r.abs_delta_relative_percent_max,
-                r.abs_delta_points_min,
-                r.abs_delta_points_max,
-                r.significant,
-                r.conditions
-            )
-        })
-    };
+    let range = |r: &Option<ErrorRange>| r.as_ref().map_or("–".into(), |r| r.describe(3, true));
     println!("error range before: {}", range(&fit.error_range_before));
     println!("error range after:  {}", range(&fit.error_range_after));
     let fitted = ZhangTak {

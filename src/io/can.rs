@@ -1,6 +1,10 @@
 //! SocketCAN edge: opening interfaces with kernel receive timestamps,
 //! converting frames to and from the core's `Frame`, and the interface's
 //! kernel statistics.
+//!
+//! `unsafe` here: `setsockopt` for the receive buffer and a zeroed
+//! `can_frame` (ARCHITECTURE.md lists every file allowed `unsafe`).
+#![allow(unsafe_code)]
 
 use std::time::{SystemTime, UNIX_EPOCH};
 

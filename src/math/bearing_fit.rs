@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::math::linalg::invert;
 use crate::math::units::rpm_to_rad_s;
 
 /// The functional form of T_b(ω). ω in rad/s, torque in N·m.
@@ -137,8 +138,15 @@ impl BearingFit {
             wsum += w;
             ysum += w * y;
         }
-        let inv = invert(&ata, p)
-            .ok_or("points: the speeds do not determine the fit (all at one speed?)")?;
+        let undetermined = "points: the speeds do not determine the fit (all at one speed?)";
+        let mut speeds: Vec<f64> = points.iter().map(|pt| pt.0).collect();
+        speeds.sort_by(f64::total_cmp);
+        speeds.dedup();
+        if speeds.len() < p {
+            return Err(undetermined.into());
+        }
+        let normal: Vec<Vec<f64>> = ata[..p].iter().map(|row| row[..p].to_vec()).collect();
+        let inv = invert(&normal).ok_or(undetermined)?;
         let mut c = vec![0.0; p];
         for i in 0..p {
             c[i] = (0..p).map(|j| inv[i][j] * atb[j]).sum();
@@ -178,40 +186,6 @@ impl BearingFit {
             points: points.iter().map(|&(s, t, _)| [s, t]).collect(),
         })
     }
-}
-
-fn invert(m: &[[f64; 3]; 3], n: usize) -> Option<[[f64; 3]; 3]> {
-    let mut a = *m;
-    let mut inv = [[0.0; 3]; 3];
-    for (i, row) in inv.iter_mut().enumerate().take(n) {
-        row[i] = 1.0;
-    }
-    for col in 0..n {
-        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
-        if a[pivot][col].abs() < 1e-300 {
-            return None;
-        }
-        a.swap(col, pivot);
-        inv.swap(col, pivot);
-        let d = a[col][col];
-        for j in 0..n {
-            a[col][j] /= d;
-            inv[col][j] /= d;
-        }
-        for r in 0..n {
-            if r != col {
-                let f = a[r][col];
-                for j in 0..n {
-                    a[r][j] -= f * a[col][j];
-                    inv[r][j] -= f * inv[col][j];
-                }
-            }
-        }
-    }
-    // A near-singular system shows up as a non-finite or non-positive diagonal.
-    (0..n)
-        .all(|i| inv[i][i].is_finite() && inv[i][i] > 0.0)
-        .then_some(inv)
 }
 
 #[cfg(test)]

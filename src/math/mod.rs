@@ -5,4 +5,5 @@
 pub mod bearing_fit;
 pub mod dates;
 pub mod filter;
+pub(crate) mod linalg;
 pub mod units;

@@ -134,6 +134,28 @@ impl ErrorRange {
         }
         (r.conditions > 0).then_some(r)
     }
+
+    /// The range in the paper's words, relative first: `0.60–1.06 %
+    /// (0.55–1.01 points)`, the points to `point_decimals`, and with
+    /// `significance` how many conditions differ beyond their uncertainty.
+    pub fn describe(&self, point_decimals: usize, significance: bool) -> String {
+        let mut s = format!(
+            "{:.2}–{:.2} % ({:.p$}–{:.p$} points",
+            self.abs_delta_relative_percent_min,
+            self.abs_delta_relative_percent_max,
+            self.abs_delta_points_min,
+            self.abs_delta_points_max,
+            p = point_decimals
+        );
+        if significance {
+            s.push_str(&format!(
+                ", {} of {} significant",
+                self.significant, self.conditions
+            ));
+        }
+        s.push(')');
+        s
+    }
 }
 
 /// One sweep of the plan: conditions sharing the fixed quantities, at two

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::ChainGeometry;
 use crate::core::campaign::CampaignReport;
+use crate::math::linalg::{invert, solve};
 use crate::model::compare::{CompareOptions, ErrorRange, compare};
 use crate::model::{EfficiencyModel, ModelError, OperatingPoint, ZhangTak};
 
@@ -272,58 +273,6 @@ fn predict_all(model: &ZhangTak, points: &[FitPoint]) -> Result<Vec<f64>, ModelE
                 .map(|x| x.efficiency)
         })
         .collect()
-}
-
-/// Solve the k×k system `a·x = b` (k ≤ 4) by Gaussian elimination with
-/// partial pivoting; `None` when singular.
-fn solve(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
-    let k = b.len();
-    let mut m: Vec<Vec<f64>> = a
-        .iter()
-        .zip(b)
-        .map(|(row, &bi)| {
-            let mut r = row.clone();
-            r.push(bi);
-            r
-        })
-        .collect();
-    for col in 0..k {
-        let pivot = (col..k).max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs()))?;
-        // NaN pivots count as zero: a singular system either way.
-        if m[pivot][col].abs().partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-            return None;
-        }
-        m.swap(col, pivot);
-        let (top, rest) = m.split_at_mut(col + 1);
-        let pivot_row = &top[col];
-        for row in rest.iter_mut() {
-            let f = row[col] / pivot_row[col];
-            for (x, p) in row.iter_mut().zip(pivot_row).skip(col) {
-                *x -= f * p;
-            }
-        }
-    }
-    let mut x = vec![0.0; k];
-    for i in (0..k).rev() {
-        let s: f64 = (i + 1..k).map(|j| m[i][j] * x[j]).sum();
-        x[i] = (m[i][k] - s) / m[i][i];
-    }
-    x.iter().all(|v| v.is_finite()).then_some(x)
-}
-
-fn invert(a: &[Vec<f64>]) -> Option<Vec<Vec<f64>>> {
-    let k = a.len();
-    let mut cols = Vec::with_capacity(k);
-    for i in 0..k {
-        let mut e = vec![0.0; k];
-        e[i] = 1.0;
-        cols.push(solve(a, &e)?);
-    }
-    Some(
-        (0..k)
-            .map(|i| (0..k).map(|j| cols[j][i]).collect())
-            .collect(),
-    )
 }
 
 /// Fit `opts.parameters` of `base` to `points`.

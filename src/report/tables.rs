@@ -28,16 +28,6 @@ pub(super) fn pct3(x: f64) -> String {
     p3(x * 100.0)
 }
 
-pub(super) fn range_text(r: &ErrorRange) -> String {
-    format!(
-        "{:.2}–{:.2} % ({:.2}–{:.2} points)",
-        r.abs_delta_relative_percent_min,
-        r.abs_delta_relative_percent_max,
-        r.abs_delta_points_min,
-        r.abs_delta_points_max
-    )
-}
-
 /// The torque zeros each campaign was measured against, and how far they
 /// moved by its end.
 pub(super) fn tare_table(campaigns: &[Campaign]) -> Table {
@@ -176,7 +166,7 @@ pub(super) fn error_range_table(campaigns: &[Campaign]) -> Table {
                 ),
                 format!("{} of {}", r.significant, r.conditions),
                 match after {
-                    Some(Some(a)) => range_text(&a),
+                    Some(Some(a)) => a.describe(2, false),
                     Some(None) => "–".into(),
                     None => String::new(),
                 },
@@ -264,7 +254,7 @@ pub(super) fn paper_form(campaigns: &[Campaign]) -> Vec<String> {
                 if let Some((_, f)) = &c.fitted
                     && let Some(a) = f.range_of_kind(kind)
                 {
-                    let _ = write!(s, " With the fitted model: {}.", range_text(&a));
+                    let _ = write!(s, " With the fitted model: {}.", a.describe(2, false));
                 }
                 out.push(s);
             }
@@ -277,7 +267,7 @@ pub(super) fn paper_form(campaigns: &[Campaign]) -> Vec<String> {
                     "{name}{} sweep (two or more speeds or torques at one fixed point); over all \
                      compared conditions the error range is {}.",
                     if name.is_empty() { "No" } else { "no" },
-                    range_text(&r)
+                    r.describe(2, false)
                 )),
                 None => out.push(format!(
                     "{name}{} condition could be compared.",
@@ -441,8 +431,12 @@ pub(super) fn fit_table(campaigns: &[Campaign]) -> Option<Table> {
                 ),
                 format!(
                     "{} → {}",
-                    f.error_range_before.as_ref().map_or("–".into(), range_text),
-                    f.error_range_after.as_ref().map_or("–".into(), range_text)
+                    f.error_range_before
+                        .as_ref()
+                        .map_or("–".into(), |r| r.describe(2, false)),
+                    f.error_range_after
+                        .as_ref()
+                        .map_or("–".into(), |r| r.describe(2, false))
                 ),
             ]);
         }

@@ -1,10 +1,10 @@
 //! Chunk decompression, inline or on worker threads: zstd and LZ4
 //! decoders reused from chunk to chunk, CRC checks, and the pool that keeps
 //! chunks in flight while the calling thread walks them in file order.
-#![allow(unsafe_code)]
 
 use std::{
     collections::VecDeque,
+    io::Read,
     path::{Path, PathBuf},
     sync::{
         Arc, Condvar, Mutex, MutexGuard,
@@ -21,7 +21,6 @@ use super::walk::{ChunkCodec, Pre, RawChunk, WalkCtx, prewalk};
 #[derive(Default)]
 pub(super) struct Decoders {
     pub(super) zstd: Option<zstd::bulk::Decompressor<'static>>,
-    pub(super) lz4: Option<Lz4Context>,
 }
 
 impl Decoders {
@@ -60,7 +59,7 @@ impl Decoders {
                 true
             }
             ChunkCodec::Lz4 => {
-                lz4_decompress(&mut self.lz4, input, declared, out)?;
+                lz4_decompress(input, declared, out)?;
                 true
             }
         };
@@ -85,89 +84,37 @@ impl Decoders {
     }
 }
 
-/// An LZ4 frame decompression context kept across chunks. The `lz4` crate's
-/// `Decoder` would allocate a context and a staging buffer per chunk and
-/// copy through it; decoding straight into the chunk buffer avoids both.
-pub(super) struct Lz4Context(lz4::liblz4::LZ4FDecompressionContext);
-
-impl Lz4Context {
-    pub(super) fn new() -> Result<Self, SkipReason> {
-        let mut ctx = lz4::liblz4::LZ4FDecompressionContext(std::ptr::null_mut());
-        // SAFETY: `ctx` is a valid out-pointer; on success liblz4 stores a
-        // context that we own and free in Drop.
-        let code = unsafe {
-            lz4::liblz4::LZ4F_createDecompressionContext(&mut ctx, lz4::liblz4::LZ4F_VERSION)
-        };
-        lz4::liblz4::check_error(code).map_err(|e| SkipReason::Decompress(e.to_string()))?;
-        Ok(Self(ctx))
-    }
-}
-
-impl Drop for Lz4Context {
-    fn drop(&mut self) {
-        // SAFETY: the context came from LZ4F_createDecompressionContext and is freed once.
-        unsafe {
-            lz4::liblz4::LZ4F_freeDecompressionContext(self.0);
-        }
-    }
-}
-
+/// LZ4 frames through the `lz4` crate's safe `Decoder`. It allocates a
+/// small staging buffer per chunk, which is fine: zstd is the codec that
+/// recordings use, LZ4 only what other producers may write.
 pub(super) fn lz4_decompress(
-    slot: &mut Option<Lz4Context>,
     src: &[u8],
     declared: usize,
     out: &mut Vec<u8>,
 ) -> Result<(), SkipReason> {
-    let ctx = match slot {
-        Some(c) => c,
-        None => slot.insert(Lz4Context::new()?),
-    };
+    let failed = |e: std::io::Error| SkipReason::Decompress(format!("lz4: {e}"));
+    let mut decoder = lz4::Decoder::new(src).map_err(failed)?;
     out.clear();
     out.reserve(declared);
-    let dst = out.spare_capacity_mut().as_mut_ptr().cast::<u8>();
-    let (mut written, mut consumed) = (0usize, 0usize);
-    let result = loop {
-        let mut dst_size = declared - written;
-        let mut src_size = src.len() - consumed;
-        // SAFETY: dst has capacity for `declared` bytes and we pass the room
-        // left after `written`; src is read within `src.len()`. liblz4 reports
-        // how much it wrote and read through the size pointers.
-        let code = unsafe {
-            lz4::liblz4::LZ4F_decompress(
-                ctx.0,
-                dst.add(written),
-                &mut dst_size,
-                src.as_ptr().add(consumed),
-                &mut src_size,
-                std::ptr::null(),
-            )
-        };
-        match lz4::liblz4::check_error(code) {
-            Err(e) => break Err(SkipReason::Decompress(format!("lz4: {e}"))),
-            Ok(hint) => {
-                written += dst_size;
-                consumed += src_size;
-                if hint == 0 {
-                    break Ok(());
-                }
-                if dst_size == 0 && src_size == 0 {
-                    break Err(SkipReason::Decompress(format!(
-                        "lz4: frame incomplete after {consumed} of {} bytes, {written} of \
-                         {declared} bytes out",
-                        src.len()
-                    )));
-                }
-            }
-        }
-    };
-    // SAFETY: liblz4 initialised exactly `written` bytes from the start of the
-    // spare capacity, and written <= declared <= capacity.
-    unsafe { out.set_len(written) };
-    if result.is_err() {
-        // A context that saw an error must not decode the next frame.
-        *slot = None;
+    // One byte past the declared size is enough to see a chunk that lies.
+    (&mut decoder)
+        .take(declared as u64 + 1)
+        .read_to_end(out)
+        .map_err(failed)?;
+    if out.len() > declared {
+        return Err(SkipReason::Decompress(format!(
+            "lz4: the frame holds more than the declared {declared} bytes"
+        )));
     }
-    result
+    let (rest, finished) = decoder.finish();
+    finished.map_err(|_| {
+        SkipReason::Decompress(format!(
+            "lz4: frame incomplete after {} of {} bytes, {} of {declared} bytes out",
+            src.len() - rest.len(),
+            src.len(),
+            out.len()
+        ))
+    })
 }
 
 pub(super) struct Job {
