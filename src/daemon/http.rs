@@ -12,7 +12,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use tokio::sync::{mpsc, oneshot};
 
-use crate::daemon::{ApiCommand, ApiRequest, Shared};
+use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
 

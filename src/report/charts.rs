@@ -7,7 +7,6 @@ use plotters::prelude::*;
 
 use crate::model::compare::fmt_num;
 use crate::report::ReportError;
-use crate::report::html::esc;
 
 pub(super) const W: u32 = 900;
 pub(super) const H: u32 = 440;
@@ -362,4 +361,19 @@ pub(super) fn tag_svg(svg: &str, id: &str, title: &str) -> String {
         esc(title),
         &rest[close + 1..]
     )
+}
+
+pub(super) fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
 }

@@ -4,24 +4,9 @@
 use std::fmt::Write as _;
 
 use crate::report::Campaign;
-use crate::report::charts::Plot;
+use crate::report::charts::{Plot, esc};
 use crate::report::notes::Notes;
 use crate::report::tables::*;
-
-pub fn esc(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for ch in s.chars() {
-        match ch {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            '\'' => o.push_str("&#39;"),
-            c => o.push(c),
-        }
-    }
-    o
-}
 
 pub(super) const CSS: &str = "\
 body{font-family:system-ui,-apple-system,'Segoe UI',Roboto,'DejaVu Sans',sans-serif;margin:2em auto;max-width:1200px;padding:0 1em;color:#222;line-height:1.45}\
@@ -56,10 +41,6 @@ pub(super) fn html_table(t: &Table) -> String {
     s.push_str("</tbody></table></div>\n");
     s
 }
-
-pub(super) const TARE_INTRO: &str = "The torque zeros averaged at standstill before the plan (± their \
-     standard uncertainty) and subtracted from every reading, the zeros re-checked at the last \
-     standstill, and the drift between the two; a drift beyond tare.max_drift_nm flags the plan.";
 
 pub(super) fn html(campaigns: &[Campaign], plots: &[Plot], notes: &Notes) -> String {
     let mut s = String::new();

@@ -4,7 +4,6 @@ use std::fmt::Write as _;
 
 use crate::report::Campaign;
 use crate::report::charts::Plot;
-use crate::report::html::TARE_INTRO;
 use crate::report::notes::Notes;
 use crate::report::tables::*;
 

@@ -28,6 +28,10 @@ pub(super) fn pct3(x: f64) -> String {
     p3(x * 100.0)
 }
 
+pub(super) const TARE_INTRO: &str = "The torque zeros averaged at standstill before the plan (± their \
+     standard uncertainty) and subtracted from every reading, the zeros re-checked at the last \
+     standstill, and the drift between the two; a drift beyond tare.max_drift_nm flags the plan.";
+
 /// The torque zeros each campaign was measured against, and how far they
 /// moved by its end.
 pub(super) fn tare_table(campaigns: &[Campaign]) -> Table {

@@ -24,16 +24,17 @@ use mcap::McapError;
 use thiserror::Error;
 
 pub mod attachments;
+mod items;
 pub mod layout;
 mod reader;
 mod walk;
 mod workers;
 mod writer;
 
-pub use reader::{
-    Item, OwnedItem, ReadReport, ReaderOptions, RecordingReader, SkipReason, Skipped, SkippedKind,
-    Truncation,
+pub use items::{
+    Item, OwnedItem, ReadReport, ReaderOptions, SkipReason, Skipped, SkippedKind, Truncation,
 };
+pub use reader::RecordingReader;
 pub use writer::{Compression, RecordingWriter, WriteStats, WriterOptions};
 
 #[derive(Debug, Error)]

@@ -14,10 +14,10 @@ use mcap::{
 };
 
 use super::RecordError;
-use super::layout::*;
-use super::reader::{
+use super::items::{
     ChannelDef, Item, ReadReport, ReaderOptions, SchemaDef, SkipReason, Skipped, SkippedKind,
 };
+use super::layout::*;
 use crate::core::frame::{Direction, Frame};
 use crate::io::cdr::{self, FRAME_SCHEMA_NAME};
 

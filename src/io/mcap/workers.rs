@@ -14,7 +14,7 @@ use std::{
 };
 
 use super::RecordError;
-use super::reader::{Item, SkipReason};
+use super::items::{Item, SkipReason};
 use super::walk::{ChunkCodec, Pre, RawChunk, WalkCtx, prewalk};
 
 /// Per-thread decompression state, reused from chunk to chunk.
