@@ -183,9 +183,9 @@ fn find_word(code: &str, word: &str) -> Vec<(usize, usize)> {
             let after = lb.get(at + word.len()).copied();
             let starts_ident = word.as_bytes()[0].is_ascii_alphanumeric();
             let ends_ident = word.as_bytes()[word.len() - 1].is_ascii_alphanumeric();
-            if !(starts_ident && before.is_some_and(is_ident))
-                && !(ends_ident && after.is_some_and(is_ident))
-            {
+            let glued_before = starts_ident && before.is_some_and(is_ident);
+            let glued_after = ends_ident && after.is_some_and(is_ident);
+            if !glued_before && !glued_after {
                 hits.push((n + 1, at + 1));
             }
             from = at + word.len();

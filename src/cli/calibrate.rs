@@ -5,6 +5,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 
+use chainrig::config::{BearingCalibration, file_name};
+use chainrig::core::calibrate::{CalibrateOptions, Points, from_csv, read_points_csv};
+use chainrig::io::calibration::from_recording;
+use chainrig::math::bearing_fit::FitForm;
+
 #[derive(clap::Args)]
 pub struct Args {
     /// The sweep recording (`chainrig simulate --calibration-sweep`, or the daemon's).
@@ -42,22 +47,20 @@ pub fn run(args: Args) -> Result<()> {
         date,
     } = args;
 
-    use chainrig::core::calibrate::{CalibrateOptions, from_csv, read_points_csv};
-    use chainrig::io::calibration::from_recording;
-    let csv = |p: Option<PathBuf>| -> Result<Option<(String, chainrig::core::calibrate::Points)>> {
+    let csv = |p: Option<PathBuf>| -> Result<Option<(String, Points)>> {
         p.map(|p| {
             let text =
                 std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-            let name = chainrig::config::file_name(&p);
+            let name = file_name(&p);
             Ok((name.clone(), read_points_csv(&text, &name)?))
         })
         .transpose()
     };
     let opts = CalibrateOptions {
         form: if coulomb_viscous {
-            chainrig::math::bearing_fit::FitForm::CoulombViscous
+            FitForm::CoulombViscous
         } else {
-            chainrig::math::bearing_fit::FitForm::Polynomial
+            FitForm::Polynomial
         },
         order,
         input_csv: csv(input_csv)?,
@@ -73,7 +76,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let text = cal.to_toml_string();
     // What we write must load: the same checks as any calibration file.
-    chainrig::config::BearingCalibration::from_toml_str(&text, &out.display().to_string())?;
+    BearingCalibration::from_toml_str(&text, &out.display().to_string())?;
     std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
     for (shaft, f) in [("input", &cal.input), ("output", &cal.output)] {
         eprintln!(

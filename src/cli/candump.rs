@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use chainrig::config::LoadedConfig;
+use chainrig::io::candump::files;
 
 #[derive(clap::Args)]
 pub struct ImportArgs {
@@ -19,7 +20,7 @@ pub fn import(args: ImportArgs) -> Result<()> {
     let ImportArgs { log, config, out } = args;
 
     let loaded = LoadedConfig::load(&config)?;
-    let n = chainrig::io::candump::files::import(&log, &loaded, &out)?;
+    let n = files::import(&log, &loaded, &out)?;
     eprintln!("wrote {}: {n} frames", out.display());
     Ok(())
 }
@@ -34,7 +35,7 @@ pub struct ExportArgs {
 pub fn export(args: ExportArgs) -> Result<()> {
     let ExportArgs { file, candump } = args;
 
-    let n = chainrig::io::candump::files::export(&file, &candump)?;
+    let n = files::export(&file, &candump)?;
     eprintln!("wrote {}: {n} frames", candump.display());
     Ok(())
 }

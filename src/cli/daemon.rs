@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
+use chainrig::daemon::{self, DaemonOptions};
+
 #[derive(clap::Args)]
 pub struct Args {
     #[arg(long)]
@@ -51,7 +53,7 @@ pub fn run(args: Args) -> Result<()> {
         exit_after_plan,
         virtual_rig,
     } = args;
-    chainrig::daemon::run(chainrig::daemon::DaemonOptions {
+    daemon::run(DaemonOptions {
         config,
         data_dir,
         listen,

@@ -4,9 +4,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
+use chainrig::core::campaign::CampaignReport;
 use chainrig::model::ZhangTak;
 use chainrig::model::compare::{CompareOptions, ErrorRange, compare};
-use chainrig::model::fit::{FitOptions, FitResult, fit_reports};
+use chainrig::model::fit::{FitOptions, FitResult, Weighting, fit_reports};
 use chainrig::report::fmt_sig;
 
 use super::report::{load_all, model_of, parse_free};
@@ -94,7 +95,7 @@ fn fit_cmd(
 fn print_fit(
     fit: &FitResult,
     base: &ZhangTak,
-    reports: &[&chainrig::core::campaign::CampaignReport],
+    reports: &[&CampaignReport],
     offset_deg: Option<f64>,
 ) {
     println!(
@@ -108,9 +109,8 @@ fn print_fit(
             format!(" ({} skipped)", fit.skipped.len())
         },
         match fit.weighting {
-            chainrig::model::fit::Weighting::CombinedUncertainty => "1/u_combined²",
-            chainrig::model::fit::Weighting::Unweighted =>
-                "none (some condition has no uncertainty)",
+            Weighting::CombinedUncertainty => "1/u_combined²",
+            Weighting::Unweighted => "none (some condition has no uncertainty)",
         }
     );
     println!(

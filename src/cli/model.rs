@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{LoadedConfig, ModelOptions, Preset};
-use chainrig::model::grid::{GridSpec, parse_axis};
+use chainrig::config::{Beta, LoadedConfig, ModelOptions, Preset, TensionFrom, file_name};
+use chainrig::model::grid::{self, GridSpec, parse_axis};
 use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};
 
 use super::parse_enum;
@@ -104,8 +104,8 @@ impl Reading {
         }
         if let Some(v) = &self.beta {
             o.beta = match v.as_str() {
-                "max_pressure_angle" => chainrig::config::Beta::MaxPressureAngle,
-                d => chainrig::config::Beta::Degrees(d.parse().map_err(|_| {
+                "max_pressure_angle" => Beta::MaxPressureAngle,
+                d => Beta::Degrees(d.parse().map_err(|_| {
                     anyhow::anyhow!(
                         "--beta: '{d}' is neither max_pressure_angle nor a number of degrees"
                     )
@@ -150,20 +150,20 @@ fn model_cmd(
         torques_nm: axis(torques, "--torques", paper.torques_nm)?,
         offsets_deg: axis(offsets, "--offsets", paper.offsets_deg)?,
         dampings_ns_per_m: axis(damping, "--damping", paper.dampings_ns_per_m)?,
-        torque_is_input: options.tension_from == chainrig::config::TensionFrom::Input,
+        torque_is_input: options.tension_from == TensionFrom::Input,
     };
     let model: Box<dyn EfficiencyModel> = match map {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))?;
-            let name = chainrig::config::file_name(p);
+            let name = file_name(p);
             Box::new(EfficiencyMap::from_csv_str(&text, &name)?)
         }
         None => Box::new(
             ZhangTak::new(geometry, options).with_context(|| format!("{}", config.display()))?,
         ),
     };
-    let rows = chainrig::model::grid::evaluate(model.as_ref(), &spec)?;
+    let rows = grid::evaluate(model.as_ref(), &spec)?;
     if !quiet {
         println!(
             "model {}{} over {} points",
@@ -175,12 +175,12 @@ fn model_cmd(
             },
             rows.len()
         );
-        print!("{}", chainrig::model::grid::to_table(&rows));
+        print!("{}", grid::to_table(&rows));
     }
     if let Some(p) = out {
         let text = match p.extension().and_then(|e| e.to_str()) {
-            Some("csv") => chainrig::model::grid::to_csv(&rows),
-            Some("json") => chainrig::model::grid::to_json(&spec, &rows),
+            Some("csv") => grid::to_csv(&rows),
+            Some("json") => grid::to_json(&spec, &rows),
             _ => bail!(
                 "--out {}: expected a file ending in .csv or .json",
                 p.display()

@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
+use chainrig::io::recover;
+
 #[derive(clap::Args)]
 pub struct Args {
     input: PathBuf,
@@ -13,7 +15,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let Args { input, output } = args;
 
-    let r = chainrig::io::recover::recover(&input, &output)?;
+    let r = recover::recover(&input, &output)?;
     if let Some(t) = &r.read.truncated {
         eprintln!("{}: {}", input.display(), t.message);
     }

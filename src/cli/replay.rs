@@ -8,6 +8,7 @@ use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::math::units::S_PER_NS;
+use chainrig::report::results;
 
 use super::{Segment, threads};
 
@@ -96,7 +97,7 @@ fn replay(
     )?;
     bar.finish_and_clear();
     if !quiet {
-        print!("{}", chainrig::report::results::table(&report));
+        print!("{}", results::table(&report));
         let c = &report.completeness;
         if c.truncated {
             let s = &report.summary;
@@ -134,7 +135,7 @@ fn replay(
         );
     }
     if let Some(dir) = out {
-        chainrig::report::results::write_dir(&report, &dir)?;
+        results::write_dir(&report, &dir)?;
         if !quiet {
             eprintln!(
                 "wrote {}/{{results.json,runs.csv,conditions.csv,series.csv}}",

@@ -8,7 +8,7 @@ use chainrig::config::{LoadedConfig, Preset};
 use chainrig::model::ZhangTak;
 use chainrig::model::fit::{FitOptions, FitParameter, fit_reports};
 use chainrig::report::inputs::{LoadedCampaign, load_campaign};
-use chainrig::report::{CampaignInput, ReportOptions};
+use chainrig::report::{self, CampaignInput, ReportOptions};
 
 use super::threads;
 
@@ -195,7 +195,7 @@ fn report_cmd(
             fit_error,
         });
     }
-    let report = chainrig::report::build(
+    let report = report::build(
         &campaigns,
         &ReportOptions {
             assume_offset_deg: offset_deg,

@@ -6,6 +6,7 @@ use anyhow::Result;
 
 use chainrig::config::LoadedConfig;
 use chainrig::sim::rig::Truth;
+use chainrig::sim::rigsim;
 
 use super::NoiseLevel;
 
@@ -63,11 +64,11 @@ pub fn run(args: Args) -> Result<()> {
     truth.chain_off = chain_off;
     let faults = fault
         .iter()
-        .map(|f| chainrig::sim::rigsim::parse_fault(f))
+        .map(|f| rigsim::parse_fault(f))
         .collect::<Result<Vec<_>, _>>()?;
-    chainrig::sim::rigsim::run(
+    rigsim::run(
         &loaded,
-        chainrig::sim::rigsim::RigSimOptions {
+        rigsim::RigSimOptions {
             iface,
             truth,
             faults,

@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 
-use chainrig::config::LoadedConfig;
+use chainrig::config::{LoadedConfig, RigConfig};
 use chainrig::io::mcap::{Compression, WriterOptions};
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::simulated_calibration;
+use chainrig::sim::simulate::{Schedule, record_to_mcap, simulated_calibration};
 
 use super::{Codec, NoiseLevel};
 
@@ -102,7 +102,7 @@ pub fn run(args: Args) -> Result<()> {
     if overridden {
         // The attached config must be the one the rig really ran.
         loaded.text = toml::to_string(&loaded.config).context("re-serialising the config")?;
-        chainrig::config::RigConfig::from_toml_str(&loaded.text, &loaded.source)?;
+        RigConfig::from_toml_str(&loaded.text, &loaded.source)?;
     }
     let rate = loaded.config.can.transducer_rate_hz;
     let mut truth = match noise {
@@ -135,12 +135,10 @@ pub fn run(args: Args) -> Result<()> {
     };
     let command_line: Vec<String> = std::env::args().skip(1).collect();
     let schedule = match calibration_sweep {
-        Some(speeds_rpm) => {
-            chainrig::sim::simulate::Schedule::CalibrationSweep { speeds_rpm, hold_s }
-        }
-        None => chainrig::sim::simulate::Schedule::Plan,
+        Some(speeds_rpm) => Schedule::CalibrationSweep { speeds_rpm, hold_s },
+        None => Schedule::Plan,
     };
-    let (report, _) = chainrig::sim::simulate::record_to_mcap(
+    let (report, _) = record_to_mcap(
         &loaded,
         truth,
         &schedule,

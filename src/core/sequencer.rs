@@ -1149,3 +1149,43 @@ impl Sequencer {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::reference_config_path;
+
+    fn sent(seq: &mut Sequencer) -> Vec<Frame> {
+        std::iter::from_fn(|| seq.poll_output())
+            .filter_map(|o| match o {
+                Output::Send(f) => Some(f),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn commands_fall_due_one_period_after_the_last() {
+        let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+        let mut seq = Sequencer::new(&loaded, false).unwrap();
+        // Nothing sent yet: due at once.
+        assert_eq!(seq.poll_timeout(), Some(0));
+        let t0 = 1_767_225_600_000_000_000;
+        seq.handle_timeout(t0);
+        let f = sent(&mut seq);
+        // DESIGN.md: DriveCommand 0x201 and BrakeCommand 0x202 at 50 Hz.
+        assert_eq!(
+            f.iter().map(|f| (f.id, f.timestamp_ns)).collect::<Vec<_>>(),
+            [(0x201, t0), (0x202, t0)]
+        );
+        assert_eq!(seq.poll_timeout(), Some(t0 + 20_000_000));
+        // A timer firing early by up to a quarter period still sends, so
+        // jitter does not halve the rate; earlier than that it waits.
+        seq.handle_timeout(t0 + 14_000_000);
+        assert!(sent(&mut seq).is_empty());
+        assert_eq!(seq.poll_timeout(), Some(t0 + 20_000_000));
+        seq.handle_timeout(t0 + 16_000_000);
+        assert_eq!(sent(&mut seq).len(), 2);
+        assert_eq!(seq.poll_timeout(), Some(t0 + 36_000_000));
+    }
+}
