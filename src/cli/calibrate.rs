@@ -36,17 +36,6 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        recording,
-        out,
-        input_csv,
-        output_csv,
-        order,
-        coulomb_viscous,
-        rig,
-        date,
-    } = args;
-
     let csv = |p: Option<PathBuf>| -> Result<Option<(String, Points)>> {
         p.map(|p| {
             let text =
@@ -57,27 +46,32 @@ pub fn run(args: Args) -> Result<()> {
         .transpose()
     };
     let opts = CalibrateOptions {
-        form: if coulomb_viscous {
+        form: if args.coulomb_viscous {
             FitForm::CoulombViscous
         } else {
             FitForm::Polynomial
         },
-        order,
-        input_csv: csv(input_csv)?,
-        output_csv: csv(output_csv)?,
+        order: args.order,
+        input_csv: csv(args.input_csv)?,
+        output_csv: csv(args.output_csv)?,
     };
-    let cal = match recording {
-        Some(r) => from_recording(&r, &opts)?,
+    let cal = match &args.recording {
+        Some(r) => from_recording(r, &opts)?,
         None => {
-            let rig = rig.context("--rig: needed when calibrating from CSV alone")?;
-            let date = date.context("--date YYYY-MM-DD: needed when calibrating from CSV alone")?;
+            let rig = args
+                .rig
+                .context("--rig: needed when calibrating from CSV alone")?;
+            let date = args
+                .date
+                .context("--date YYYY-MM-DD: needed when calibrating from CSV alone")?;
             from_csv(&rig, &date, &opts)?
         }
     };
+    let out = &args.out;
     let text = cal.to_toml_string();
     // What we write must load: the same checks as any calibration file.
     BearingCalibration::from_toml_str(&text, &out.display().to_string())?;
-    std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
     for (shaft, f) in [("input", &cal.input), ("output", &cal.output)] {
         eprintln!(
             "{shaft}: T_b = {:.5} N·m + {:.3e} N·m/(rad/s)·ω  (u {:.1e}, {:.1e}; residual sd {:.2e} N·m, R² {:.4}, {:.0}–{:.0} rpm, {} points)",

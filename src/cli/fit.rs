@@ -1,75 +1,32 @@
 //! `chainrig fit`: least-squares μ and D_chain, pooled over campaigns.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
 use chainrig::core::campaign::CampaignReport;
 use chainrig::model::ZhangTak;
 use chainrig::model::compare::{CompareOptions, ErrorRange, compare};
-use chainrig::model::fit::{FitOptions, FitResult, Weighting, fit_reports};
+use chainrig::model::fit::{FitResult, Weighting, fit_reports};
 use chainrig::report::fmt_sig;
 
-use super::report::{load_all, model_of, parse_free};
-use super::threads;
+use super::campaigns::Campaigns;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// results.json files or .mcap recordings of one chain.
-    #[arg(required = true)]
-    inputs: Vec<PathBuf>,
-    /// Rig config (geometry, model reading); default: the recordings' own.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    #[arg(long)]
-    preset: Option<String>,
-    /// Parameters to fit: mu (μ1 = μ2), mu1, mu2, damping.
-    #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
-    free: Vec<String>,
+    #[command(flatten)]
+    campaigns: Campaigns,
     /// Write the fit as JSON here.
     #[arg(long)]
     out: Option<PathBuf>,
-    #[arg(long)]
-    offset_deg: Option<f64>,
-    #[arg(long)]
-    threads: Option<usize>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        inputs,
-        config,
-        preset,
-        free,
-        out,
-        offset_deg,
-        threads: t,
-    } = args;
-    fit_cmd(
-        &inputs,
-        config.as_deref(),
-        preset.as_deref(),
-        &free,
-        out.as_deref(),
-        offset_deg,
-        threads(t),
-    )
-}
-
-fn fit_cmd(
-    inputs: &[PathBuf],
-    config: Option<&Path>,
-    preset: Option<&str>,
-    free: &[String],
-    out: Option<&Path>,
-    offset_deg: Option<f64>,
-    threads: usize,
-) -> Result<()> {
-    let params = parse_free(free)?;
-    let (loaded, _) = load_all(inputs, config, threads)?;
-    let base = model_of(&loaded[0], preset)?;
+    let opts = args.campaigns.fit_options()?;
+    let loaded = args.campaigns.load()?;
+    let base = args.campaigns.model_of(&loaded[0])?;
     for c in &loaded[1..] {
-        if model_of(c, preset)? != base {
+        if args.campaigns.model_of(c)? != base {
             bail!(
                 "{}: its chain geometry or model reading differs from {}'s; a pooled fit needs one chain, fit them one at a time",
                 c.source,
@@ -78,14 +35,9 @@ fn fit_cmd(
         }
     }
     let reports: Vec<_> = loaded.iter().map(|c| &c.results).collect();
-    let opts = FitOptions {
-        parameters: params,
-        assume_offset_deg: offset_deg,
-        ..FitOptions::default()
-    };
     let fit = fit_reports(&base, &reports, &opts)?;
-    print_fit(&fit, &base, &reports, offset_deg);
-    if let Some(p) = out {
+    print_fit(&fit, &base, &reports, args.campaigns.offset_deg);
+    if let Some(p) = &args.out {
         std::fs::write(p, fit.to_json()).with_context(|| format!("writing {}", p.display()))?;
         eprintln!("wrote {}", p.display());
     }

@@ -2,10 +2,16 @@
 //! one file per subcommand. This is the binary edge: errors become
 //! `anyhow` here and nowhere else.
 
+use std::path::PathBuf;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
 
+use chainrig::config::LoadedConfig;
+use chainrig::sim::rig::Truth;
+
 mod calibrate;
+mod campaigns;
 mod candump;
 mod daemon;
 mod fit;
@@ -40,6 +46,37 @@ enum NoiseLevel {
     None,
 }
 
+/// The virtual rig that `simulate` and `rig-sim` run: its config, seed,
+/// noise and transducer rate.
+#[derive(clap::Args)]
+struct VirtualRigArgs {
+    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
+    config: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, value_enum, default_value = "realistic")]
+    noise: NoiseLevel,
+    /// Transducer frame rate (overrides can.transducer_rate_hz).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+}
+
+impl VirtualRigArgs {
+    /// The config with the rate applied, and the rig's truth at that rate.
+    fn load(&self) -> Result<(LoadedConfig, Truth)> {
+        let mut loaded = LoadedConfig::load(&self.config)?;
+        if let Some(r) = self.rate_hz {
+            loaded.config.can.transducer_rate_hz = r;
+        }
+        let rate = loaded.config.can.transducer_rate_hz;
+        let truth = match self.noise {
+            NoiseLevel::Realistic => Truth::realistic(self.seed, rate),
+            NoiseLevel::None => Truth::noise_free(self.seed, rate),
+        };
+        Ok((loaded, truth))
+    }
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum Codec {
     Zstd,
@@ -64,7 +101,7 @@ enum Command {
     Simulate(simulate::Args),
     /// The rig PC's service: live acquisition over SocketCAN, the test-plan
     /// sequencer, safety, MCAP recording and the HTTP API.
-    Daemon(daemon::Args),
+    Daemon(chainrig::daemon::DaemonOptions),
     /// The virtual rig in real time on a CAN interface: follows DriveCommand
     /// and BrakeCommand, stops on its 200 ms watchdogs, injects faults.
     RigSim(rigsim::Args),

@@ -1,6 +1,6 @@
 //! `chainrig model`: model predictions over a grid.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
@@ -44,31 +44,6 @@ pub struct Args {
     /// No table on stdout.
     #[arg(long)]
     quiet: bool,
-}
-
-pub fn run(args: Args) -> Result<()> {
-    let Args {
-        config,
-        reading,
-        speeds,
-        torques,
-        offsets,
-        damping,
-        mu1,
-        mu2,
-        map,
-        out,
-        quiet,
-    } = args;
-    model_cmd(
-        &config,
-        &reading,
-        [speeds, torques, offsets, damping],
-        (mu1, mu2),
-        map.as_deref(),
-        out.as_deref(),
-        quiet,
-    )
 }
 
 /// The reading of the Zhang–Tak model, overriding the config's [model].
@@ -119,40 +94,33 @@ impl Reading {
     }
 }
 
-fn model_cmd(
-    config: &Path,
-    reading: &Reading,
-    [speeds, torques, offsets, damping]: [Option<String>; 4],
-    (mu1, mu2): (Option<f64>, Option<f64>),
-    map: Option<&Path>,
-    out: Option<&Path>,
-    quiet: bool,
-) -> Result<()> {
+pub fn run(args: Args) -> Result<()> {
+    let config = &args.config;
     let loaded = LoadedConfig::load(config)?;
     let mut options = loaded.config.model;
-    reading.apply(&mut options)?;
+    args.reading.apply(&mut options)?;
     let mut geometry = loaded.config.chain.clone();
-    if let Some(m) = mu1 {
+    if let Some(m) = args.mu1 {
         geometry.mu1 = m;
     }
-    if let Some(m) = mu2 {
+    if let Some(m) = args.mu2 {
         geometry.mu2 = m;
     }
     let paper = GridSpec::paper();
-    let axis = |spec: Option<String>, option: &str, default: Vec<f64>| -> Result<Vec<f64>> {
+    let axis = |spec: &Option<String>, option: &str, default: Vec<f64>| -> Result<Vec<f64>> {
         match spec {
-            Some(s) => Ok(parse_axis(&s, option)?),
+            Some(s) => Ok(parse_axis(s, option)?),
             None => Ok(default),
         }
     };
     let spec = GridSpec {
-        speeds_rpm: axis(speeds, "--speeds", paper.speeds_rpm)?,
-        torques_nm: axis(torques, "--torques", paper.torques_nm)?,
-        offsets_deg: axis(offsets, "--offsets", paper.offsets_deg)?,
-        dampings_ns_per_m: axis(damping, "--damping", paper.dampings_ns_per_m)?,
+        speeds_rpm: axis(&args.speeds, "--speeds", paper.speeds_rpm)?,
+        torques_nm: axis(&args.torques, "--torques", paper.torques_nm)?,
+        offsets_deg: axis(&args.offsets, "--offsets", paper.offsets_deg)?,
+        dampings_ns_per_m: axis(&args.damping, "--damping", paper.dampings_ns_per_m)?,
         torque_is_input: options.tension_from == TensionFrom::Input,
     };
-    let model: Box<dyn EfficiencyModel> = match map {
+    let model: Box<dyn EfficiencyModel> = match &args.map {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))?;
@@ -164,11 +132,11 @@ fn model_cmd(
         ),
     };
     let rows = grid::evaluate(model.as_ref(), &spec)?;
-    if !quiet {
+    if !args.quiet {
         println!(
             "model {}{} over {} points",
             model.name(),
-            if map.is_none() {
+            if args.map.is_none() {
                 format!(", preset {}", options.preset)
             } else {
                 String::new()
@@ -177,7 +145,7 @@ fn model_cmd(
         );
         print!("{}", grid::to_table(&rows));
     }
-    if let Some(p) = out {
+    if let Some(p) = &args.out {
         let text = match p.extension().and_then(|e| e.to_str()) {
             Some("csv") => grid::to_csv(&rows),
             Some("json") => grid::to_json(&spec, &rows),

@@ -1,6 +1,6 @@
 //! `chainrig replay`: a recording into per-run and per-condition results.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 
@@ -36,33 +36,16 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        file,
-        config,
-        bearings,
-        out,
-        segment,
-        threads: t,
-        quiet,
-    } = args;
-    replay(&file, config, bearings, out, segment, threads(t), quiet)
-}
-
-fn replay(
-    file: &Path,
-    config: Option<PathBuf>,
-    bearings: Option<PathBuf>,
-    out: Option<PathBuf>,
-    segment: Segment,
-    threads: usize,
-    quiet: bool,
-) -> Result<()> {
+    let file = &args.file;
+    let quiet = args.quiet;
     if !file.exists() {
         bail!("{}: no such recording", file.display());
     }
-    let config = config.map(|p| LoadedConfig::load(&p)).transpose()?;
-    let bearings = bearings
-        .map(|p| load_calibration_file(&p, "--bearings"))
+    let config = args.config.as_deref().map(LoadedConfig::load).transpose()?;
+    let bearings = args
+        .bearings
+        .as_deref()
+        .map(|p| load_calibration_file(p, "--bearings"))
         .transpose()?;
     let size = std::fs::metadata(file)?.len();
     let bar = if quiet || size < (64 << 20) {
@@ -78,12 +61,12 @@ fn replay(
         ReplayOptions {
             config,
             bearings,
-            mode: match segment {
+            mode: match args.segment {
                 Segment::Auto => SegmentMode::Auto,
                 Segment::Events => SegmentMode::Events,
                 Segment::SteadyState => SegmentMode::SteadyState,
             },
-            threads,
+            threads: threads(args.threads),
         },
         &mut |t_ns| {
             let t0 = *first.get_or_insert(t_ns);
@@ -134,8 +117,8 @@ fn replay(
                 .map_or("none".into(), |s| format!("{s:?}").to_lowercase())
         );
     }
-    if let Some(dir) = out {
-        results::write_dir(&report, &dir)?;
+    if let Some(dir) = &args.out {
+        results::write_dir(&report, dir)?;
         if !quiet {
             eprintln!(
                 "wrote {}/{{results.json,runs.csv,conditions.csv,series.csv}}",

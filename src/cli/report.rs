@@ -1,75 +1,82 @@
 //! `chainrig report`: campaigns compared with the model.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 
-use chainrig::config::{LoadedConfig, Preset};
-use chainrig::model::ZhangTak;
-use chainrig::model::fit::{FitOptions, FitParameter, fit_reports};
-use chainrig::report::inputs::{LoadedCampaign, load_campaign};
+use chainrig::model::fit::fit_reports;
 use chainrig::report::{self, CampaignInput, ReportOptions};
 
-use super::threads;
+use super::campaigns::Campaigns;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// results.json files (from `replay --out`) or .mcap recordings.
-    #[arg(required = true)]
-    inputs: Vec<PathBuf>,
+    #[command(flatten)]
+    campaigns: Campaigns,
     #[arg(long)]
     out: PathBuf,
-    /// Rig config: geometry for results.json inputs; for recordings it
-    /// replaces the attached one, as in `replay --config`.
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Campaign names in plots and tables, one per input.
     #[arg(long, value_delimiter = ',')]
     labels: Option<Vec<String>>,
-    /// Model preset instead of the config's.
-    #[arg(long)]
-    preset: Option<String>,
-    /// Also fit the model to each campaign and draw the fitted model.
+    /// Also fit the model (--free) to each campaign and draw the fitted model.
     #[arg(long)]
     fit: bool,
-    /// Parameters to fit with --fit.
-    #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
-    free: Vec<String>,
-    /// Offset to assume for conditions whose recording does not know it.
-    #[arg(long)]
-    offset_deg: Option<f64>,
-    #[arg(long)]
-    threads: Option<usize>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        inputs,
-        out,
-        config,
-        labels,
-        preset,
-        fit,
-        free,
-        offset_deg,
-        threads: t,
-    } = args;
-    report_cmd(
-        &inputs,
-        &out,
-        config.as_deref(),
-        labels,
-        preset.as_deref(),
-        fit.then_some(free),
-        offset_deg,
-        threads(t),
-    )
-}
-
-pub(super) fn parse_free(free: &[String]) -> Result<Vec<FitParameter>> {
-    free.iter()
-        .map(|s| s.trim().parse::<FitParameter>().context("--free"))
-        .collect()
+    let inputs = &args.campaigns.inputs;
+    let labels = match args.labels {
+        Some(l) if l.len() != inputs.len() => bail!(
+            "--labels: {} labels for {} inputs, expected one per input",
+            l.len(),
+            inputs.len()
+        ),
+        Some(l) => l,
+        None => default_labels(inputs),
+    };
+    let fit_options = args.fit.then(|| args.campaigns.fit_options()).transpose()?;
+    let mut campaigns = Vec::new();
+    for (c, label) in args.campaigns.load()?.into_iter().zip(labels) {
+        let model = args.campaigns.model_of(&c)?;
+        let mut fit_error = None;
+        let fit = match &fit_options {
+            Some(opts) => match fit_reports(&model, &[&c.results], opts) {
+                Ok(f) => Some(f),
+                Err(e) => {
+                    eprintln!("warning: {label}: no fit drawn: {e}");
+                    fit_error = Some(e.to_string());
+                    None
+                }
+            },
+            None => None,
+        };
+        campaigns.push(CampaignInput {
+            label,
+            source: c.source,
+            config_name: c.config_name,
+            transducers: c.config.as_ref().map(|x| x.transducers.clone()),
+            results: c.results,
+            model,
+            calibration: c.calibration,
+            fit,
+            fit_error,
+        });
+    }
+    let report = report::build(
+        &campaigns,
+        &ReportOptions {
+            assume_offset_deg: args.campaigns.offset_deg,
+        },
+    )?;
+    let out = &args.out;
+    report.write_dir(out)?;
+    eprintln!(
+        "wrote {}/{{report.html,report.md,comparison.csv}}: {} campaign(s), {} plots",
+        out.display(),
+        campaigns.len(),
+        report.plot_ids.len()
+    );
+    Ok(())
 }
 
 /// Default campaign labels: the file stem, or for `…/NAME/results.json` the
@@ -101,112 +108,4 @@ fn default_labels(inputs: &[PathBuf]) -> Vec<String> {
         labels.push(label);
     }
     labels
-}
-
-pub(super) fn load_all(
-    inputs: &[PathBuf],
-    config: Option<&Path>,
-    threads: usize,
-) -> Result<(Vec<LoadedCampaign>, Option<LoadedConfig>)> {
-    let config = config.map(LoadedConfig::load).transpose()?;
-    let mut out = Vec::new();
-    for p in inputs {
-        if !p.exists() {
-            bail!("{}: no such file", p.display());
-        }
-        out.push(load_campaign(p, config.as_ref(), threads)?);
-    }
-    Ok((out, config))
-}
-
-pub(super) fn model_of(c: &LoadedCampaign, preset: Option<&str>) -> Result<ZhangTak> {
-    let Some(cfg) = &c.config else {
-        bail!(
-            "{}: a results.json carries no chain geometry; pass --config rig.toml",
-            c.source
-        );
-    };
-    let mut options = cfg.model;
-    if let Some(p) = preset {
-        options.preset = p.parse::<Preset>().context("--preset")?;
-    }
-    ZhangTak::new(cfg.chain.clone(), options).with_context(|| {
-        format!(
-            "{}: [chain] / [model]",
-            c.config_name.as_deref().unwrap_or(&c.source)
-        )
-    })
-}
-
-#[allow(clippy::too_many_arguments)]
-fn report_cmd(
-    inputs: &[PathBuf],
-    out: &Path,
-    config: Option<&Path>,
-    labels: Option<Vec<String>>,
-    preset: Option<&str>,
-    fit: Option<Vec<String>>,
-    offset_deg: Option<f64>,
-    threads: usize,
-) -> Result<()> {
-    let labels = match labels {
-        Some(l) if l.len() != inputs.len() => bail!(
-            "--labels: {} labels for {} inputs, expected one per input",
-            l.len(),
-            inputs.len()
-        ),
-        Some(l) => l,
-        None => default_labels(inputs),
-    };
-    let free = fit.as_deref().map(parse_free).transpose()?;
-    let (loaded, _) = load_all(inputs, config, threads)?;
-    let mut campaigns = Vec::new();
-    for (c, label) in loaded.into_iter().zip(labels) {
-        let model = model_of(&c, preset)?;
-        let mut fit_error = None;
-        let fit = match &free {
-            Some(params) => match fit_reports(
-                &model,
-                &[&c.results],
-                &FitOptions {
-                    parameters: params.clone(),
-                    assume_offset_deg: offset_deg,
-                    ..FitOptions::default()
-                },
-            ) {
-                Ok(f) => Some(f),
-                Err(e) => {
-                    eprintln!("warning: {label}: no fit drawn: {e}");
-                    fit_error = Some(e.to_string());
-                    None
-                }
-            },
-            None => None,
-        };
-        campaigns.push(CampaignInput {
-            label,
-            source: c.source,
-            config_name: c.config_name,
-            transducers: c.config.as_ref().map(|x| x.transducers.clone()),
-            results: c.results,
-            model,
-            calibration: c.calibration,
-            fit,
-            fit_error,
-        });
-    }
-    let report = report::build(
-        &campaigns,
-        &ReportOptions {
-            assume_offset_deg: offset_deg,
-        },
-    )?;
-    report.write_dir(out)?;
-    eprintln!(
-        "wrote {}/{{report.html,report.md,comparison.csv}}: {} campaign(s), {} plots",
-        out.display(),
-        campaigns.len(),
-        report.plot_ids.len()
-    );
-    Ok(())
 }

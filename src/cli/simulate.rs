@@ -4,26 +4,18 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 
-use chainrig::config::{LoadedConfig, RigConfig};
+use chainrig::config::RigConfig;
 use chainrig::io::mcap::{Compression, WriterOptions};
-use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::{Schedule, record_to_mcap, simulated_calibration};
 
-use super::{Codec, NoiseLevel};
+use super::{Codec, VirtualRigArgs};
 
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
-    config: PathBuf,
+    #[command(flatten)]
+    rig: VirtualRigArgs,
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    #[arg(long, value_enum, default_value = "realistic")]
-    noise: NoiseLevel,
-    /// Transducer frame rate (overrides can.transducer_rate_hz).
-    #[arg(long)]
-    rate_hz: Option<f64>,
     #[arg(long, value_delimiter = ',')]
     speeds: Option<Vec<f64>>,
     #[arg(long, value_delimiter = ',')]
@@ -54,49 +46,27 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args {
-        config,
-        out,
-        seed,
-        noise,
-        rate_hz,
-        speeds,
-        torques,
-        offsets,
-        repeats,
-        run_length_s,
-        fault_run,
-        compression,
-        zstd_level,
-        write_bearings,
-        calibration_sweep,
-        hold_s,
-    } = args;
-
-    let mut loaded = LoadedConfig::load(&config)?;
+    let (mut loaded, mut truth) = args.rig.load()?;
     let c = &mut loaded.config;
-    let overridden = rate_hz.is_some()
-        || speeds.is_some()
-        || torques.is_some()
-        || offsets.is_some()
-        || repeats.is_some()
-        || run_length_s.is_some();
-    if let Some(r) = rate_hz {
-        c.can.transducer_rate_hz = r;
-    }
-    if let Some(v) = speeds {
+    let overridden = args.rig.rate_hz.is_some()
+        || args.speeds.is_some()
+        || args.torques.is_some()
+        || args.offsets.is_some()
+        || args.repeats.is_some()
+        || args.run_length_s.is_some();
+    if let Some(v) = args.speeds {
         c.plan.speeds_rpm = v;
     }
-    if let Some(v) = torques {
+    if let Some(v) = args.torques {
         c.plan.torques_nm = v;
     }
-    if let Some(v) = offsets {
+    if let Some(v) = args.offsets {
         c.plan.offsets_deg = v;
     }
-    if let Some(v) = repeats {
+    if let Some(v) = args.repeats {
         c.plan.repeats = v;
     }
-    if let Some(v) = run_length_s {
+    if let Some(v) = args.run_length_s {
         c.plan.run_length_s = v;
     }
     if overridden {
@@ -104,12 +74,7 @@ pub fn run(args: Args) -> Result<()> {
         loaded.text = toml::to_string(&loaded.config).context("re-serialising the config")?;
         RigConfig::from_toml_str(&loaded.text, &loaded.source)?;
     }
-    let rate = loaded.config.can.transducer_rate_hz;
-    let mut truth = match noise {
-        NoiseLevel::Realistic => Truth::realistic(seed, rate),
-        NoiseLevel::None => Truth::noise_free(seed, rate),
-    };
-    if let Some(f) = fault_run {
+    if let Some(f) = args.fault_run {
         let (a, b) = f
             .split_once(':')
             .context("--fault-run: expected COND:REPEAT, e.g. 3:2")?;
@@ -118,7 +83,7 @@ pub fn run(args: Args) -> Result<()> {
             b.parse().context("--fault-run: repeat index")?,
         ));
     }
-    if let Some(p) = write_bearings {
+    if let Some(p) = args.write_bearings {
         let speeds: Vec<f64> = (0..10).map(|i| 50.0 + i as f64 * (230.0 / 9.0)).collect();
         let cal = simulated_calibration(&truth, &loaded.config.rig.name, &speeds, 0.0008);
         std::fs::write(&p, cal.to_toml_string())
@@ -126,29 +91,34 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!("wrote {}", p.display());
     }
     let opts = WriterOptions {
-        compression: match compression {
-            Codec::Zstd => Compression::Zstd { level: zstd_level },
+        compression: match args.compression {
+            Codec::Zstd => Compression::Zstd {
+                level: args.zstd_level,
+            },
             Codec::Lz4 => Compression::Lz4,
             Codec::None => Compression::None,
         },
         ..WriterOptions::default()
     };
     let command_line: Vec<String> = std::env::args().skip(1).collect();
-    let schedule = match calibration_sweep {
-        Some(speeds_rpm) => Schedule::CalibrationSweep { speeds_rpm, hold_s },
+    let schedule = match args.calibration_sweep {
+        Some(speeds_rpm) => Schedule::CalibrationSweep {
+            speeds_rpm,
+            hold_s: args.hold_s,
+        },
         None => Schedule::Plan,
     };
     let (report, _) = record_to_mcap(
         &loaded,
         truth,
         &schedule,
-        &out,
+        &args.out,
         opts,
         &command_line.join(" "),
     )?;
     eprintln!(
         "wrote {}: {} runs in {} conditions",
-        out.display(),
+        args.out.display(),
         report.runs.len(),
         report.conditions.len()
     );

@@ -479,17 +479,25 @@ impl RigConfig {
                 return bad(key, format!("expected finite numbers, found {v}"));
             }
         }
-        for (i, &v) in p.speeds_rpm.iter().enumerate() {
-            if v <= 0.0 || v > self.limits.max_speed_rpm {
-                return bad(
-                    &format!("plan.speeds_rpm[{i}]"),
-                    format!(
-                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
-                        self.limits.max_speed_rpm
-                    ),
-                );
-            }
-        }
+        // Every setpoint the plans ask for must be one the rig may run.
+        let within = |key: &str, list: &[f64], what: &str, limit: &str, max: f64| match list
+            .iter()
+            .position(|&v| !(v.is_finite() && v > 0.0 && v <= max))
+        {
+            Some(i) => bad(
+                &format!("{key}[{i}]"),
+                format!("expected 0 < {what} <= {limit} ({max}), found {}", list[i]),
+            ),
+            None => Ok(()),
+        };
+        let max_speed = self.limits.max_speed_rpm;
+        within(
+            "plan.speeds_rpm",
+            &p.speeds_rpm,
+            "speed",
+            "limits.max_speed_rpm",
+            max_speed,
+        )?;
         let cal = &self.calibration;
         positive("calibration.hold_s", cal.hold_s)?;
         if cal.speeds_rpm.len() < 2 {
@@ -501,28 +509,20 @@ impl RigConfig {
                 ),
             );
         }
-        for (i, &v) in cal.speeds_rpm.iter().enumerate() {
-            if !(v.is_finite() && v > 0.0 && v <= self.limits.max_speed_rpm) {
-                return bad(
-                    &format!("calibration.speeds_rpm[{i}]"),
-                    format!(
-                        "expected 0 < speed <= limits.max_speed_rpm ({}), found {v}",
-                        self.limits.max_speed_rpm
-                    ),
-                );
-            }
-        }
-        for (i, &v) in p.torques_nm.iter().enumerate() {
-            if v <= 0.0 || v > self.limits.max_torque_nm {
-                return bad(
-                    &format!("plan.torques_nm[{i}]"),
-                    format!(
-                        "expected 0 < torque <= limits.max_torque_nm ({}), found {v}",
-                        self.limits.max_torque_nm
-                    ),
-                );
-            }
-        }
+        within(
+            "calibration.speeds_rpm",
+            &cal.speeds_rpm,
+            "speed",
+            "limits.max_speed_rpm",
+            max_speed,
+        )?;
+        within(
+            "plan.torques_nm",
+            &p.torques_nm,
+            "torque",
+            "limits.max_torque_nm",
+            self.limits.max_torque_nm,
+        )?;
         let sf = &self.safety;
         for (key, v) in [
             ("safety.stale_abort_ms", sf.stale_abort_ms),
@@ -593,43 +593,33 @@ mod tests {
 
     #[test]
     fn errors_name_file_key_line_and_what_was_expected() {
+        // (text replaced, replacement, what the message must say); every
+        // message starts with the file name.
         let cases = [
+            ("repeats = 7", "repeats = \"seven\"", "key `plan.repeats`"),
             (
-                REFERENCE.replace("repeats = 7", "repeats = \"seven\""),
-                "rig.toml:",
-                "key `plan.repeats`",
-            ),
-            (
-                REFERENCE.replace("repeats = 7", "repeats = 0"),
-                "rig.toml:",
+                "repeats = 7",
+                "repeats = 0",
                 "key `plan.repeats`: expected at least 1",
             ),
+            ("mu1 = 0.11", "mu_1 = 0.11", "unknown field `mu_1`"),
             (
-                REFERENCE.replace("mu1 = 0.11", "mu_1 = 0.11"),
-                "rig.toml:",
-                "unknown field `mu_1`",
-            ),
-            (
-                REFERENCE.replace("speeds_rpm = [40.0,", "speeds_rpm = [4000.0,"),
-                "rig.toml:",
+                "speeds_rpm = [40.0,",
+                "speeds_rpm = [4000.0,",
                 "key `plan.speeds_rpm[0]`: expected 0 < speed <= limits.max_speed_rpm (1700)",
             ),
             (
-                REFERENCE.replace("accuracy_of = \"full_scale\"", "accuracy_of = \"fs\""),
-                "rig.toml:",
+                "accuracy_of = \"full_scale\"",
+                "accuracy_of = \"fs\"",
                 "unknown variant `fs`",
             ),
-            (
-                REFERENCE.replace("[plan]", "[plan\n"),
-                "rig.toml:",
-                "rig.toml:",
-            ),
+            ("[plan]", "[plan\n", "rig.toml:"),
         ];
-        for (text, file, want) in cases {
-            let e = RigConfig::from_toml_str(&text, "rig.toml")
+        for (from, to, want) in cases {
+            let e = RigConfig::from_toml_str(&REFERENCE.replace(from, to), "rig.toml")
                 .unwrap_err()
                 .to_string();
-            assert!(e.starts_with(file), "{e}");
+            assert!(e.starts_with("rig.toml:"), "{e}");
             assert!(e.contains(want), "{e} lacks {want}");
         }
         // Parse errors carry the line of the offending key.

@@ -9,7 +9,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::config::BearingCalibration;
-use crate::config::RigConfig;
+use crate::config::{DataSheet, RigConfig};
 use crate::core::analyse::{Corrected, Flag, RunAccumulator, RunResult, RunSettings, Segmentation};
 use crate::core::decode::{Decoder, FrameStats, Sample};
 use crate::core::events::RigEvent;
@@ -83,6 +83,20 @@ struct TareSums {
     torque_out: f64,
     torque_in_sq: f64,
     torque_out_sq: f64,
+}
+
+impl TareSums {
+    fn add(&mut self, s: &Sample) {
+        if self.n == 0 {
+            self.first_ns = s.t_ns;
+        }
+        self.n += 1;
+        self.last_ns = s.t_ns;
+        self.torque_in += s.torque_in_nm;
+        self.torque_out += s.torque_out_nm;
+        self.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
+        self.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
+    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -458,16 +472,8 @@ impl Pipeline {
             if s.speed_in_rpm.abs() < still && s.speed_out_rpm.abs() < still {
                 let t = &mut self.tare_sums;
                 let max_ns = (self.config.tare.duration_s * NS_PER_S) as u64;
-                if t.n == 0 {
-                    t.first_ns = s.t_ns;
-                }
-                if s.t_ns - t.first_ns <= max_ns {
-                    t.n += 1;
-                    t.last_ns = s.t_ns;
-                    t.torque_in += s.torque_in_nm;
-                    t.torque_out += s.torque_out_nm;
-                    t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
-                    t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
+                if t.n == 0 || s.t_ns - t.first_ns <= max_ns {
+                    t.add(s);
                 }
             } else {
                 self.moved = true;
@@ -478,16 +484,7 @@ impl Pipeline {
             // once it has stood still for the settle time.
             let since = *self.still_since_ns.get_or_insert(s.t_ns);
             if s.t_ns - since >= (self.config.steady.settle_s * NS_PER_S) as u64 {
-                let t = &mut self.end_sums;
-                if t.n == 0 {
-                    t.first_ns = s.t_ns;
-                }
-                t.n += 1;
-                t.last_ns = s.t_ns;
-                t.torque_in += s.torque_in_nm;
-                t.torque_out += s.torque_out_nm;
-                t.torque_in_sq += s.torque_in_nm * s.torque_in_nm;
-                t.torque_out_sq += s.torque_out_nm * s.torque_out_nm;
+                self.end_sums.add(s);
             }
         } else if self.still_since_ns.is_some() {
             self.still_since_ns = None;
@@ -562,22 +559,15 @@ impl Pipeline {
         let budget = |r: &RunResult| -> (f64, f64, Vec<Flag>) {
             let t = &cfg.transducers;
             let rel = |u: f64, v: f64| if v.abs() > 0.0 { u / v.abs() } else { 0.0 };
-            let rt_in = rel(
-                t.torque_in.standard_uncertainty(r.torque_in_meas_nm),
-                r.torque_in_nm,
-            );
-            let rt_out = rel(
-                t.torque_out.standard_uncertainty(r.torque_out_meas_nm),
-                r.torque_out_nm,
-            );
-            let rs_in = rel(
-                t.speed_in.standard_uncertainty(r.speed_in_rpm),
-                r.speed_in_rpm,
-            );
-            let rs_out = rel(
-                t.speed_out.standard_uncertainty(r.speed_out_rpm),
-                r.speed_out_rpm,
-            );
+            // A transducer's uncertainty at the reading it took, relative
+            // to the quantity the run reports.
+            let sheet = |d: &DataSheet, reading: f64, value: f64| {
+                rel(d.standard_uncertainty(reading), value)
+            };
+            let rt_in = sheet(&t.torque_in, r.torque_in_meas_nm, r.torque_in_nm);
+            let rt_out = sheet(&t.torque_out, r.torque_out_meas_nm, r.torque_out_nm);
+            let rs_in = sheet(&t.speed_in, r.speed_in_rpm, r.speed_in_rpm);
+            let rs_out = sheet(&t.speed_out, r.speed_out_rpm, r.speed_out_rpm);
             let eta = r.efficiency.abs();
             let u_t =
                 eta * (rt_in * rt_in + rt_out * rt_out + rs_in * rs_in + rs_out * rs_out).sqrt();

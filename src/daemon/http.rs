@@ -9,7 +9,7 @@ use axum::Router;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{MethodRouter, get, post};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
@@ -29,12 +29,15 @@ pub fn router(state: AppState) -> Router {
         .route("/status", get(status))
         .route("/results", get(results))
         .route("/metrics", get(metrics))
-        .route("/plan/start", post(start))
-        .route("/plan/calibration/start", post(start_calibration))
-        .route("/plan/pause", post(pause))
-        .route("/plan/resume", post(resume))
-        .route("/plan/abort", post(abort))
-        .route("/prompt/confirm", post(confirm))
+        .route("/plan/start", control_route(ApiCommand::Start))
+        .route(
+            "/plan/calibration/start",
+            control_route(ApiCommand::StartCalibration),
+        )
+        .route("/plan/pause", control_route(ApiCommand::Pause))
+        .route("/plan/resume", control_route(ApiCommand::Resume))
+        .route("/plan/abort", control_route(ApiCommand::Abort))
+        .route("/prompt/confirm", control_route(ApiCommand::Confirm))
         .with_state(state)
 }
 
@@ -144,21 +147,7 @@ async fn control(s: AppState, headers: HeaderMap, command: ApiCommand) -> Respon
     }
 }
 
-async fn start(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::Start).await
-}
-async fn start_calibration(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::StartCalibration).await
-}
-async fn pause(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::Pause).await
-}
-async fn resume(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::Resume).await
-}
-async fn abort(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::Abort).await
-}
-async fn confirm(State(s): State<AppState>, h: HeaderMap) -> Response {
-    control(s, h, ApiCommand::Confirm).await
+/// A POST endpoint that sends `command` to the control loop, token first.
+fn control_route(command: ApiCommand) -> MethodRouter<AppState> {
+    post(move |State(s): State<AppState>, h: HeaderMap| control(s, h, command))
 }

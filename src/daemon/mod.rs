@@ -63,23 +63,43 @@ pub enum DaemonError {
     Runtime(std::io::Error),
 }
 
+/// The daemon's command line (`chainrig daemon --help`); the config's
+/// `[daemon]` section fills what is not given.
+#[derive(clap::Args)]
 pub struct DaemonOptions {
+    #[arg(long)]
     pub config: PathBuf,
+    /// Where recordings go (default: daemon.data_dir of the config).
+    #[arg(long)]
     pub data_dir: Option<PathBuf>,
+    /// HTTP address (default: daemon.listen of the config, 127.0.0.1:8080).
+    #[arg(long)]
     pub listen: Option<SocketAddr>,
+    /// CAN interface (default: the config's can.interfaces).
+    #[arg(long)]
     pub iface: Option<String>,
+    /// Bearer token file (default: daemon.token_file of the config).
+    #[arg(long)]
     pub token_file: Option<PathBuf>,
     /// Start the plan at once instead of waiting for POST /plan/start.
+    #[arg(long)]
     pub start: bool,
-    /// With `start`: the bearing-calibration plan instead of the test plan.
+    /// With --start: the chain-off bearing-calibration plan ([calibration])
+    /// instead of the test plan (also POST /plan/calibration/start).
+    #[arg(long, requires = "start")]
     pub calibration: bool,
-    /// Confirm operator prompts by itself (unattended runs on the virtual rig).
+    /// Confirm operator prompts automatically (unattended virtual-rig runs only).
+    #[arg(long)]
     pub auto_confirm: bool,
     /// Exit once a plan has ended (tests, one-shot campaigns).
+    #[arg(long)]
     pub exit_after_plan: bool,
-    /// Drive the in-process virtual rig instead of a CAN interface (a demo
+    /// Drive the in-process virtual rig instead of the CAN interface (a demo
     /// and the dashboard test; the vcan suite uses `rig-sim` on a real socket).
+    #[arg(long)]
     pub virtual_rig: bool,
+    /// The command line, recorded in each recording's metadata.
+    #[arg(skip)]
     pub command_line: String,
 }
 

@@ -53,15 +53,17 @@ fn basis(form: FitForm, order: usize, omega_rad_s: f64, out: &mut [f64; 3]) -> u
 }
 
 impl BearingFit {
+    /// The fit's basis functions at a speed, and how many it has.
+    fn basis_at(&self, speed_rad_s: f64) -> ([f64; 3], usize) {
+        let mut x = [0.0; 3];
+        let order = self.coefficients.len().saturating_sub(1);
+        let n = basis(self.form, order, speed_rad_s, &mut x);
+        (x, n)
+    }
+
     /// Drag torque at a shaft speed.
     pub fn torque_nm(&self, speed_rad_s: f64) -> f64 {
-        let mut x = [0.0; 3];
-        let n = basis(
-            self.form,
-            self.coefficients.len().saturating_sub(1),
-            speed_rad_s,
-            &mut x,
-        );
+        let (x, n) = self.basis_at(speed_rad_s);
         self.coefficients
             .iter()
             .take(n)
@@ -72,13 +74,7 @@ impl BearingFit {
 
     /// Standard uncertainty of the fitted drag at a speed: √(xᵀ Σ x).
     pub fn u_torque_nm(&self, speed_rad_s: f64) -> f64 {
-        let mut x = [0.0; 3];
-        let n = basis(
-            self.form,
-            self.coefficients.len().saturating_sub(1),
-            speed_rad_s,
-            &mut x,
-        );
+        let (x, n) = self.basis_at(speed_rad_s);
         let mut v = 0.0;
         for i in 0..n.min(self.covariance.len()) {
             for j in 0..n.min(self.covariance[i].len()) {

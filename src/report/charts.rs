@@ -121,6 +121,23 @@ pub struct Plot {
     pub section: &'static str,
 }
 
+impl Plot {
+    /// A drawn chart with the caption that explains it.
+    pub(super) fn of(
+        chart: &Chart,
+        caption: String,
+        section: &'static str,
+    ) -> Result<Plot, ReportError> {
+        Ok(Plot {
+            id: chart.id.clone(),
+            title: chart.title.clone(),
+            caption,
+            svg: render(chart)?,
+            section,
+        })
+    }
+}
+
 pub(super) fn span(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     values
         .filter(|v| v.is_finite())

@@ -85,6 +85,22 @@ pub struct LoadedCampaign {
     pub calibration: Option<(String, BearingCalibration)>,
 }
 
+impl LoadedCampaign {
+    fn new(path: &Path, results: CampaignReport, config: Option<&LoadedConfig>) -> Self {
+        LoadedCampaign {
+            source: file_name(path),
+            results,
+            config: config.map(|c| c.config.clone()),
+            config_name: config.map(|c| c.source.clone()),
+            calibration: config.and_then(|c| {
+                c.bearings
+                    .as_ref()
+                    .map(|b| (b.name.clone(), b.calibration.clone()))
+            }),
+        }
+    }
+}
+
 /// Load a results.json or replay an .mcap. `config` overrides the
 /// recording's attached config (as `replay --config` does) and supplies the
 /// geometry a results.json does not carry.
@@ -104,17 +120,7 @@ pub fn load_campaign(
                 source,
             })?;
             let results = results_from_json(&text, &path.display().to_string())?;
-            Ok(LoadedCampaign {
-                source: file_name(path),
-                results,
-                config: config.map(|c| c.config.clone()),
-                config_name: config.map(|c| c.source.clone()),
-                calibration: config.and_then(|c| {
-                    c.bearings
-                        .as_ref()
-                        .map(|b| (b.name.clone(), b.calibration.clone()))
-                }),
-            })
+            Ok(LoadedCampaign::new(path, results, config))
         }
         "mcap" => {
             let attached = match config {
@@ -131,17 +137,7 @@ pub fn load_campaign(
                 &mut |_| {},
             )?;
             let loaded = config.or(attached.as_ref().and_then(|a| a.as_ref()));
-            Ok(LoadedCampaign {
-                source: file_name(path),
-                config: loaded.map(|c| c.config.clone()),
-                config_name: loaded.map(|c| c.source.clone()),
-                calibration: loaded.and_then(|c| {
-                    c.bearings
-                        .as_ref()
-                        .map(|b| (b.name.clone(), b.calibration.clone()))
-                }),
-                results,
-            })
+            Ok(LoadedCampaign::new(path, results, loaded))
         }
         other => Err(InputError::Kind {
             file: path.display().to_string(),

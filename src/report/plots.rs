@@ -243,30 +243,26 @@ pub(super) fn sweep_plots(
             SweepKind::Speed => "cf. the paper's Fig. 10",
             SweepKind::Torque => "cf. the paper's Fig. 12",
         };
-        plots.push(Plot {
-            caption: format!(
+        plots.push(Plot::of(
+            &eta,
+            format!(
                 "Measured mean efficiency at the measured {sw_name} with its 95 % confidence \
                  interval (repeatability), and the model at the nominal {} {fx_unit} ({fig}). \
                  Curves: solid = configured model, dotted = fitted model. Series that share a \
                  {sw_name} are drawn slightly apart along x.",
                 fmt_num(f)
             ),
-            id: eta.id.clone(),
-            title: eta.title.clone(),
-            svg: render(&eta)?,
-            section: kind.as_str(),
-        });
-        plots.push(Plot {
-            caption: format!(
+            kind.as_str(),
+        )?);
+        plots.push(Plot::of(
+            &delta,
+            format!(
                 "Δ per condition with the expanded uncertainty U (k = 2) of the measurement; \
                  a bar that does not reach the zero line is a significant difference ({dfig}). \
                  Swept quantity in {sw_unit}."
             ),
-            id: delta.id.clone(),
-            title: delta.title.clone(),
-            svg: render(&delta)?,
-            section: kind.as_str(),
-        });
+            kind.as_str(),
+        )?);
     }
     Ok(plots)
 }
@@ -398,13 +394,7 @@ pub(super) fn residual_plot(
             ""
         }
     );
-    Ok(Plot {
-        id: id.into(),
-        title: chart.title.clone(),
-        caption,
-        svg: render(&chart)?,
-        section: "bearings",
-    })
+    Plot::of(&chart, caption, "bearings")
 }
 
 pub(super) fn bearing_plot(
@@ -542,13 +532,7 @@ pub(super) fn bearing_plot(
             "The test range lies inside the calibration."
         }
     );
-    Ok(Plot {
-        id: id.into(),
-        title: chart.title.clone(),
-        caption,
-        svg: render(&chart)?,
-        section: "bearings",
-    })
+    Plot::of(&chart, caption, "bearings")
 }
 
 pub(super) fn plots(campaigns: &[Campaign]) -> Result<Vec<Plot>, ReportError> {

@@ -397,16 +397,7 @@ impl VirtualRig {
             if rig.truth.chain_off {
                 break;
             }
-            let (efficiency, efficiency_model_part) = rig.true_efficiency(
-                c.speed_rpm,
-                c.torque_nm
-                    + rig
-                        .truth
-                        .bearing_out
-                        .torque_nm(rpm_to_rad_s(c.speed_rpm) * rig.ratio),
-                c.offset_deg.unwrap_or(0.0),
-                rig.truth.mu,
-            )?;
+            let (efficiency, efficiency_model_part) = rig.condition_efficiency(&c, rig.truth.mu)?;
             rig.report.conditions.push(ConditionTruth {
                 condition: c,
                 efficiency,
@@ -491,6 +482,21 @@ impl VirtualRig {
 
     pub fn now_ns(&self) -> u64 {
         self.truth.start_ns + self.tick * self.dt_ns
+    }
+
+    /// True efficiency at a condition's nominal point with friction `mu`:
+    /// the brake's torque plus the output bearings' drag reaches the sprocket.
+    fn condition_efficiency(&self, c: &Condition, mu: f64) -> Result<(f64, f64), SimError> {
+        let drag_out = self
+            .truth
+            .bearing_out
+            .torque_nm(rpm_to_rad_s(c.speed_rpm) * self.ratio);
+        self.true_efficiency(
+            c.speed_rpm,
+            c.torque_nm + drag_out,
+            c.offset_deg.unwrap_or(0.0),
+            mu,
+        )
     }
 
     /// True efficiency at an operating point: Zhang–Tak with the truth's μ
@@ -605,16 +611,7 @@ impl VirtualRig {
                 let (efficiency, _) = if self.truth.chain_off {
                     (f64::NAN, f64::NAN)
                 } else {
-                    self.true_efficiency(
-                        c.speed_rpm,
-                        c.torque_nm
-                            + self
-                                .truth
-                                .bearing_out
-                                .torque_nm(rpm_to_rad_s(c.speed_rpm) * self.ratio),
-                        c.offset_deg.unwrap_or(0.0),
-                        self.mu_run,
-                    )?
+                    self.condition_efficiency(&c, self.mu_run)?
                 };
                 self.report.runs.push(RunTruth {
                     condition_index: c.index,

@@ -392,11 +392,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             media_type: media_type.to_owned(),
             data: Cow::Borrowed(data),
         };
-        self.chunk = None;
-        self.pending_def_bytes = 0;
-        self.mcap
-            .attach(&attachment)
-            .map_err(|e| self.mcap_err(e))?;
+        self.between_chunks(|m| m.attach(&attachment))?;
         self.stats.attachments += 1;
         Ok(())
     }
@@ -411,13 +407,20 @@ impl<W: Write + Seek> RecordingWriter<W> {
             name: name.to_owned(),
             metadata: map,
         };
-        self.chunk = None;
-        self.pending_def_bytes = 0;
-        self.mcap
-            .write_metadata(&metadata)
-            .map_err(|e| self.mcap_err(e))?;
+        self.between_chunks(|m| m.write_metadata(&metadata))?;
         self.stats.metadata += 1;
         Ok(())
+    }
+
+    /// Attachments and metadata are records between chunks: ours closes
+    /// first (mcap closes its own), and its size accounting starts over.
+    fn between_chunks(
+        &mut self,
+        write: impl FnOnce(&mut mcap::Writer<W>) -> Result<(), McapError>,
+    ) -> Result<(), RecordError> {
+        self.chunk = None;
+        self.pending_def_bytes = 0;
+        write(&mut self.mcap).map_err(|e| self.mcap_err(e))
     }
 
     /// Closes the current chunk and flushes the underlying writer, so that
