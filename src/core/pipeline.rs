@@ -8,8 +8,7 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::BearingCalibration;
-use crate::config::{DataSheet, RigConfig};
+use crate::config::{BearingCalibration, DataSheet, RigConfig};
 use crate::core::analyse::{Corrected, Flag, RunAccumulator, RunResult, RunSettings, Segmentation};
 use crate::core::decode::{Decoder, FrameStats, Sample};
 use crate::core::events::RigEvent;

@@ -22,9 +22,8 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::config::RigConfig;
+use crate::config::{LoadedConfig, RigConfig};
 
-use crate::config::LoadedConfig;
 use crate::core::analyse::{Flag, RunResult};
 use crate::core::campaign::CampaignReport;
 use crate::core::dbc::DecodeTable;

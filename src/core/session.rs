@@ -5,8 +5,7 @@ use std::collections::VecDeque;
 
 use crate::config::LoadedConfig;
 use crate::core::analyse::RunResult;
-use crate::core::campaign::CampaignReport;
-use crate::core::campaign::summarise;
+use crate::core::campaign::{CampaignReport, summarise};
 use crate::core::dbc::DecodeTable;
 use crate::core::decode::Decoder;
 use crate::core::events::{RigEvent, TimedEvent};

@@ -10,7 +10,7 @@ use crate::config::{ConfigError, LoadedCalibration, LoadedConfig};
 use crate::core::campaign::{CampaignReport, Completeness};
 use crate::core::pipeline::SegmentMode;
 use crate::core::session::{Session, SessionError};
-use crate::io::mcap::attachments::{BEARINGS_MEDIA_TYPE, CONFIG_MEDIA_TYPE, DBC_MEDIA_TYPE};
+use crate::io::mcap::attachments::{Attached, CONFIG_MEDIA_TYPE};
 use crate::io::mcap::layout::EVENTS_TOPIC;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
 use crate::math::units::S_PER_NS;
@@ -43,13 +43,6 @@ pub struct ReplayOptions {
     pub threads: usize,
 }
 
-#[derive(Default)]
-struct Attached {
-    config: Option<(String, String)>,
-    dbc: Option<(String, String)>,
-    bearings: Option<(String, String)>,
-}
-
 /// Replay one recording into a campaign report. `progress` is told the
 /// log time (ns) of each frame now and then, for a progress display.
 pub fn replay_file(
@@ -69,13 +62,11 @@ pub fn replay_file(
         let mut loaded = match &opts.config {
             Some(c) => c.clone(),
             None => {
-                let (Some((cname, ctext)), Some((dname, dtext))) =
-                    (attached.config.take(), attached.dbc.take())
-                else {
-                    return Err(ReplayError::NoConfig { file: file.clone() });
-                };
-                *config_name = Some(cname.clone());
-                LoadedConfig::from_parts(cname, ctext, dname, dtext, attached.bearings.take())?
+                let loaded = std::mem::take(attached)
+                    .into_loaded()?
+                    .ok_or_else(|| ReplayError::NoConfig { file: file.clone() })?;
+                *config_name = Some(loaded.source.clone());
+                loaded
             }
         };
         if let Some(b) = &opts.bearings {
@@ -117,21 +108,13 @@ pub fn replay_file(
                     media_type,
                     data,
                     ..
-                } => {
-                    let slot = match media_type {
-                        CONFIG_MEDIA_TYPE => &mut attached.config,
-                        DBC_MEDIA_TYPE => &mut attached.dbc,
-                        BEARINGS_MEDIA_TYPE => &mut attached.bearings,
-                        _ => return Ok(()),
-                    };
-                    let text =
-                        String::from_utf8(data.to_vec()).map_err(|_| ReplayError::Attachment {
-                            file: file.clone(),
-                            name: name.to_string(),
-                            message: "expected UTF-8 text".into(),
-                        })?;
-                    *slot = Some((name.to_string(), text));
-                }
+                } => attached.keep(name, media_type, data).map_err(|message| {
+                    ReplayError::Attachment {
+                        file: file.clone(),
+                        name: name.to_string(),
+                        message,
+                    }
+                })?,
                 _ => {}
             }
             Ok(())

@@ -6,8 +6,7 @@ use serde::Serialize;
 
 use crate::config::Preset;
 use crate::core::analyse::Flag;
-use crate::core::campaign::CampaignReport;
-use crate::core::campaign::ConditionResult;
+use crate::core::campaign::{CampaignReport, ConditionResult};
 use crate::core::events::Condition;
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
 

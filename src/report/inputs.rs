@@ -3,7 +3,6 @@
 //! together with the rig config and bearing calibration that belong to it.
 //! This is the IO edge of the comparison; everything after it is pure.
 
-use crate::config::file_name;
 use std::path::Path;
 
 use serde::de::value::{MapDeserializer, SeqDeserializer};
@@ -11,11 +10,10 @@ use serde::de::{self, IntoDeserializer, Visitor};
 use serde::forward_to_deserialize_any;
 use serde_json::Value;
 
-use crate::config::BearingCalibration;
-use crate::config::{ConfigError, LoadedConfig, RigConfig};
+use crate::config::{BearingCalibration, ConfigError, LoadedConfig, RigConfig, file_name};
 use crate::core::campaign::{CampaignReport, RESULTS_FORMAT};
-use crate::io::mcap::attachments::{BEARINGS_MEDIA_TYPE, CONFIG_MEDIA_TYPE, DBC_MEDIA_TYPE};
-use crate::io::mcap::{RecordError, RecordingReader};
+use crate::io::mcap::attachments::Attached;
+use crate::io::mcap::{Item, RecordError, RecordingReader};
 use crate::io::replay::{ReplayError, ReplayOptions, replay_file};
 
 #[derive(Debug, thiserror::Error)]
@@ -163,25 +161,19 @@ impl From<RecordError> for Scan {
 /// (replay then fails with its own, clearer message).
 fn attached_config(path: &Path) -> Result<Option<LoadedConfig>, InputError> {
     let mut reader = RecordingReader::open(path)?;
-    let (mut config, mut dbc, mut bearings) = (None, None, None);
+    let mut attached = Attached::default();
     let scan = reader.read(1, |item| {
         match item {
-            crate::io::mcap::Item::Frame { .. } => return Err(Scan::Done),
-            crate::io::mcap::Item::Attachment {
+            Item::Frame { .. } => return Err(Scan::Done),
+            // Text that is not UTF-8 leaves the slot empty; replay then
+            // says exactly what is wrong with the file.
+            Item::Attachment {
                 name,
                 media_type,
                 data,
                 ..
             } => {
-                let slot = match media_type {
-                    CONFIG_MEDIA_TYPE => &mut config,
-                    DBC_MEDIA_TYPE => &mut dbc,
-                    BEARINGS_MEDIA_TYPE => &mut bearings,
-                    _ => return Ok(()),
-                };
-                if let Ok(text) = String::from_utf8(data.to_vec()) {
-                    *slot = Some((name.to_string(), text));
-                }
+                let _ = attached.keep(name, media_type, data);
             }
             _ => {}
         }
@@ -191,12 +183,7 @@ fn attached_config(path: &Path) -> Result<Option<LoadedConfig>, InputError> {
         Ok(_) | Err(Scan::Done) => {}
         Err(Scan::Record(e)) => return Err(e.into()),
     }
-    match (config, dbc) {
-        (Some((cname, ctext)), Some((dname, dtext))) => Ok(Some(LoadedConfig::from_parts(
-            cname, ctext, dname, dtext, bearings,
-        )?)),
-        _ => Ok(None),
-    }
+    Ok(attached.into_loaded()?)
 }
 
 /// Parse a results.json. `serde_json` writes a NaN (a condition with fewer

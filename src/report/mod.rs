@@ -6,8 +6,7 @@
 
 use std::path::Path;
 
-use crate::config::BearingCalibration;
-use crate::config::Transducers;
+use crate::config::{BearingCalibration, Transducers};
 use crate::core::campaign::CampaignReport;
 use crate::model::ZhangTak;
 use crate::model::compare::{CompareOptions, Comparison, compare};

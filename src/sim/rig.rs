@@ -12,8 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::config::RigConfig;
-use crate::config::{ModelOptions, Preset};
+use crate::config::{ModelOptions, Preset, RigConfig};
 use crate::core::dbc::DecodeTable;
 use crate::core::events::{Condition, RigEvent};
 use crate::core::frame::{Direction, Frame};

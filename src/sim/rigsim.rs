@@ -12,8 +12,7 @@ use socketcan::Socket;
 
 use crate::config::LoadedConfig;
 use crate::core::dbc::DecodeTable;
-use crate::core::frame::CAN_ERR_BUSOFF;
-use crate::core::frame::Frame;
+use crate::core::frame::{CAN_ERR_BUSOFF, Frame};
 use crate::core::protocol::{STATE_DISABLED, STATE_ENABLED, STATE_FAULT, STATE_WATCHDOG};
 use crate::io::can::{from_socketcan, open_blocking, to_socketcan};
 use crate::math::units::NS_PER_S;

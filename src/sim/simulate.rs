@@ -6,8 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::config::LoadedConfig;
-use crate::config::{BEARINGS_FORMAT, BearingCalibration};
+use crate::config::{BEARINGS_FORMAT, BearingCalibration, LoadedConfig};
 use crate::core::campaign::CampaignReport;
 use crate::core::dbc::DecodeTable;
 use crate::core::events::TimedEvent;

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use super::{RecordError, RecordingWriter};
-use crate::config::LoadedConfig;
+use crate::config::{ConfigError, LoadedConfig};
 
 /// The metadata record naming the tool, the producer and its command line.
 pub const RECORDING_METADATA: &str = "chainrig.recording";
@@ -50,4 +50,44 @@ pub fn recording_metadata(source: &str, command_line: &str) -> BTreeMap<String, 
     m.insert("source".to_string(), source.to_string());
     m.insert("command".to_string(), command_line.to_string());
     m
+}
+
+/// The config, DBC and calibration found among a recording's attachments,
+/// by media type, as (file name, text).
+#[derive(Debug, Default)]
+pub struct Attached {
+    config: Option<(String, String)>,
+    dbc: Option<(String, String)>,
+    bearings: Option<(String, String)>,
+}
+
+impl Attached {
+    /// Keeps an attachment if it is one of the three; `Err` with the reason
+    /// when it is but is not UTF-8 text.
+    pub fn keep(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<(), String> {
+        let slot = match media_type {
+            CONFIG_MEDIA_TYPE => &mut self.config,
+            DBC_MEDIA_TYPE => &mut self.dbc,
+            BEARINGS_MEDIA_TYPE => &mut self.bearings,
+            _ => return Ok(()),
+        };
+        let text =
+            String::from_utf8(data.to_vec()).map_err(|_| "expected UTF-8 text".to_string())?;
+        *slot = Some((name.to_string(), text));
+        Ok(())
+    }
+
+    /// The config they make up; `None` without both a config and a DBC.
+    pub fn into_loaded(self) -> Result<Option<LoadedConfig>, ConfigError> {
+        match (self.config, self.dbc) {
+            (Some((cname, ctext)), Some((dname, dtext))) => Ok(Some(LoadedConfig::from_parts(
+                cname,
+                ctext,
+                dname,
+                dtext,
+                self.bearings,
+            )?)),
+            _ => Ok(None),
+        }
+    }
 }
