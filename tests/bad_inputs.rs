@@ -1,7 +1,7 @@
 //! Every bad input gets a clear error naming the file, the key or line, and
 //! what was expected. One row per case; each asserts its message.
 
-mod common;
+mod support;
 
 use chainrig::config::BearingCalibration;
 use chainrig::config::{LoadedConfig, RigConfig};
@@ -121,7 +121,7 @@ fn every_bad_input_is_refused_with_its_message() {
 
 #[test]
 fn a_calibration_of_another_rig_is_refused() {
-    let dir = common::scratch("bad-calibration-rig");
+    let dir = support::cli::scratch("bad-calibration-rig");
     std::fs::write(dir.join("rig.toml"), CONFIG).unwrap();
     std::fs::write(dir.join("reference-rig.dbc"), DBC).unwrap();
     std::fs::write(
@@ -141,7 +141,7 @@ fn a_calibration_of_another_rig_is_refused() {
 
 #[test]
 fn bad_recordings_name_the_file() {
-    let dir = common::scratch("bad-recordings");
+    let dir = support::cli::scratch("bad-recordings");
     let not_mcap = dir.join("notes.mcap");
     std::fs::write(&not_mcap, "this is not an MCAP file\n").unwrap();
     let e = chainrig::io::replay::replay_file(&not_mcap, Default::default(), &mut |_| {})

@@ -1,7 +1,7 @@
 //! The bearing-calibration workflow on the virtual rig: a chain-off sweep,
 //! `chainrig calibrate`, and the calibration applied to a campaign.
 
-mod common;
+mod support;
 
 use chainrig::config::LoadedCalibration;
 use chainrig::core::calibrate::{CalibrateOptions, points_from_runs};
@@ -11,7 +11,8 @@ use chainrig::io::mcap::WriterOptions;
 use chainrig::math::bearing_fit::FitForm;
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::{Schedule, record_to_mcap, simulate_in_memory};
-use common::{Plan, reference, scratch, with_plan};
+use support::cli::scratch;
+use support::rig::{Plan, SMALL, assert_fit_recovers, bench_points, reference};
 
 #[test]
 fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
@@ -45,18 +46,7 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
         "{e}"
     );
     // Its points come from a bench measurement instead (here: the truth law).
-    let out_pts: Vec<(f64, f64, f64)> = speeds
-        .iter()
-        .map(|&s| {
-            (
-                s,
-                truth
-                    .bearing_out
-                    .torque_nm(chainrig::math::units::rpm_to_rad_s(s)),
-                1.0,
-            )
-        })
-        .collect();
+    let out_pts = bench_points(&truth.bearing_out, &speeds);
     let cal = from_recording(&rec, &opts(Some(("bench.csv".into(), out_pts)))).unwrap();
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.date, "2026-01-01");
@@ -70,22 +60,21 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
         (50.0, 280.0)
     );
     let f = &cal.input;
-    common::assert_fit_recovers(f, &truth.bearing_in, 3.0, "virtual-rig sweep, input");
+    assert_fit_recovers(f, &truth.bearing_in, 3.0, "virtual-rig sweep, input");
     assert!(f.r_squared > 0.99);
 
     // Applied to a campaign of the same rig, the calibration recovers η.
     let campaign_truth = Truth::noise_free(52, 500.0);
-    let mut campaign = with_plan(
-        reference(),
-        &Plan {
-            speeds: &[60.0, 120.0],
-            torques: &[5.0],
-            offsets: &[0.0],
-            repeats: 1,
-            run_length_s: 6.0,
-            rate_hz: 500.0,
-        },
-    );
+    let mut campaign = Plan {
+        speeds: &[60.0, 120.0],
+        torques: &[5.0],
+        offsets: &[0.0],
+        repeats: 1,
+        run_length_s: 6.0,
+        rate_hz: 500.0,
+        ..SMALL
+    }
+    .loaded();
     campaign.bearings = Some(LoadedCalibration {
         name: "sweep-bearings.toml".into(),
         text: cal.to_toml_string(),

@@ -9,18 +9,17 @@
 //! of the normalised errors must stay below 2, which fails if the standard
 //! errors are systematically too small.
 
-mod report_support;
+mod support;
 
 use chainrig::sim::rig::Truth;
-use report_support::*;
 use serde_json::Value;
+use support::cli::{chainrig_ok, s, scratch};
+use support::rig::{Plan, RATE_HZ, SMALL, record};
 
-const PLAN: SmallPlan<'static> = SmallPlan {
-    speeds: &[40.0, 60.0, 80.0],
+const PLAN: Plan = Plan {
     torques: &[5.0, 7.0, 9.0],
-    offsets: &[0.0, 2.0],
     repeats: 5,
-    run_length_s: 2.0,
+    ..SMALL
 };
 
 fn param(fit: &Value, name: &str) -> (f64, f64) {
@@ -39,7 +38,7 @@ fn param(fit: &Value, name: &str) -> (f64, f64) {
 #[test]
 fn fit_recovers_mu_and_damping_within_their_standard_errors() {
     let dir = scratch("fit-truth");
-    let loaded = config(&PLAN, |_| {});
+    let loaded = PLAN.loaded();
     let mut z2 = Vec::new();
     for seed in [21u64, 22, 23] {
         let mut truth = Truth::realistic(seed, RATE_HZ);

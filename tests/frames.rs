@@ -1,7 +1,7 @@
 //! Frames that do not fit the DBC are counted per ID and kind, and never
 //! decoded into garbage.
 
-mod common;
+mod support;
 
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::core::pipeline::SegmentMode;
@@ -21,7 +21,7 @@ fn frame(t_ns: u64, id: u32, dlc: u8, data: [u8; 8]) -> Frame {
 
 #[test]
 fn odd_frames_are_counted_by_kind_and_id() {
-    let loaded = common::reference();
+    let loaded = support::rig::reference();
     let mut s = Session::new(&loaded, SegmentMode::Auto, false).unwrap();
     let torque = |counter: u8| [0x10, 0x27, 0, 0, counter, 0, 0, 0]; // 1.0000 N·m
     let mut t = 1_000_000_000u64;

@@ -2,15 +2,25 @@
 //! accuracy, interval coverage under realistic noise, bearing correction,
 //! and why the energy ratio beats the mean of ratios.
 
-mod common;
+mod support;
 
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::simulate_in_memory;
-use chainrig::testing::exact_calibration;
-use common::{Plan, reference, with_calibration, with_plan};
+use support::rig::{Plan, SMALL, with_calibration};
 
 const PAPER_SPEEDS: [f64; 5] = [40.0, 50.0, 60.0, 70.0, 80.0];
+
+/// One long run at each end of the speed range, at 1 kHz.
+const TWO_SPEEDS: Plan = Plan {
+    speeds: &[40.0, 80.0],
+    torques: &[5.0],
+    offsets: &[0.0],
+    repeats: 1,
+    run_length_s: 6.0,
+    rate_hz: 1000.0,
+    ..SMALL
+};
 
 fn pp(x: f64) -> f64 {
     x * 100.0
@@ -19,20 +29,16 @@ fn pp(x: f64) -> f64 {
 #[test]
 fn noise_free_means_are_within_0_02_points_of_truth() {
     let truth = Truth::noise_free(7, 1000.0);
-    let loaded = with_calibration(
-        with_plan(
-            reference(),
-            &Plan {
-                speeds: &PAPER_SPEEDS,
-                torques: &[5.0, 9.0],
-                offsets: &[0.0, 2.0],
-                repeats: 2,
-                run_length_s: 6.0,
-                rate_hz: 1000.0,
-            },
-        ),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = Plan {
+        speeds: &PAPER_SPEEDS,
+        torques: &[5.0, 9.0],
+        offsets: &[0.0, 2.0],
+        repeats: 2,
+        run_length_s: 6.0,
+        rate_hz: 1000.0,
+        ..SMALL
+    }
+    .calibrated(&truth);
     let (report, truth) = simulate_in_memory(&loaded, truth, SegmentMode::Auto, |_| {}).unwrap();
     assert_eq!(report.conditions.len(), 20);
     assert_eq!(report.runs.len(), 40);
@@ -61,20 +67,16 @@ fn realistic_noise_truth_inside_95_interval_for_about_95_percent() {
     let mut total = 0;
     for seed in 1..=4u64 {
         let truth = Truth::realistic(seed, 200.0);
-        let loaded = with_calibration(
-            with_plan(
-                reference(),
-                &Plan {
-                    speeds: &PAPER_SPEEDS,
-                    torques: &[5.0, 7.0, 9.0],
-                    offsets: &[0.0, 2.0],
-                    repeats: 7,
-                    run_length_s: 3.0,
-                    rate_hz: 200.0,
-                },
-            ),
-            Some(exact_calibration(&truth, "reference-rig")),
-        );
+        let loaded = Plan {
+            speeds: &PAPER_SPEEDS,
+            torques: &[5.0, 7.0, 9.0],
+            offsets: &[0.0, 2.0],
+            repeats: 7,
+            run_length_s: 3.0,
+            rate_hz: 200.0,
+            ..SMALL
+        }
+        .calibrated(&truth);
         let (report, truth) =
             simulate_in_memory(&loaded, truth, SegmentMode::Auto, |_| {}).unwrap();
         for (c, t) in report.conditions.iter().zip(&truth.conditions) {
@@ -102,19 +104,8 @@ fn realistic_noise_truth_inside_95_interval_for_about_95_percent() {
 #[test]
 fn bearing_loss_must_be_subtracted() {
     let truth = Truth::noise_free(3, 1000.0);
-    let plan = Plan {
-        speeds: &[40.0, 80.0],
-        torques: &[5.0],
-        offsets: &[0.0],
-        repeats: 1,
-        run_length_s: 6.0,
-        rate_hz: 1000.0,
-    };
-    let corrected = with_calibration(
-        with_plan(reference(), &plan),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
-    let uncorrected = with_calibration(with_plan(reference(), &plan), None);
+    let corrected = TWO_SPEEDS.calibrated(&truth);
+    let uncorrected = with_calibration(TWO_SPEEDS.loaded(), None);
     let (with, t) =
         simulate_in_memory(&corrected, truth.clone(), SegmentMode::Auto, |_| {}).unwrap();
     let (without, _) = simulate_in_memory(&uncorrected, truth, SegmentMode::Auto, |_| {}).unwrap();
@@ -145,20 +136,7 @@ fn energy_ratio_unbiased_where_mean_of_ratios_is_not() {
     truth.ripple.torque_in = 0.3;
     truth.ripple.torque_out = 0.2;
     truth.ripple.speed_out = 0.02;
-    let loaded = with_calibration(
-        with_plan(
-            reference(),
-            &Plan {
-                speeds: &[40.0, 80.0],
-                torques: &[5.0],
-                offsets: &[0.0],
-                repeats: 1,
-                run_length_s: 6.0,
-                rate_hz: 1000.0,
-            },
-        ),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = TWO_SPEEDS.calibrated(&truth);
     let (report, t) = simulate_in_memory(&loaded, truth, SegmentMode::Auto, |_| {}).unwrap();
     for r in &report.runs {
         let truth = t.conditions[r.condition.index as usize].efficiency;

@@ -1,37 +1,31 @@
 //! candump interoperability: a recording exported to a `candump -l` log and
 //! imported back keeps every frame, and measures the same.
 
-mod common;
+mod support;
 
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::candump::files::{export, import};
-use chainrig::io::mcap::WriterOptions;
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::simulate_to_mcap;
-use chainrig::testing::exact_calibration;
-use common::{Plan, reference, scratch, with_calibration, with_plan};
+use support::cli::scratch;
+use support::rig::{Plan, SMALL, record, reference};
 
 #[test]
 fn candump_round_trip_keeps_frames_and_results() {
     let dir = scratch("candump-roundtrip");
     let truth = Truth::realistic(21, 200.0);
-    let loaded = with_calibration(
-        with_plan(
-            reference(),
-            &Plan {
-                speeds: &[40.0, 70.0],
-                torques: &[6.0],
-                offsets: &[0.0],
-                repeats: 3,
-                run_length_s: 4.0,
-                rate_hz: 200.0,
-            },
-        ),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = Plan {
+        speeds: &[40.0, 70.0],
+        torques: &[6.0],
+        offsets: &[0.0],
+        repeats: 3,
+        run_length_s: 4.0,
+        rate_hz: 200.0,
+        ..SMALL
+    }
+    .calibrated(&truth);
     let rec = dir.join("rec.mcap");
-    simulate_to_mcap(&loaded, truth, &rec, WriterOptions::default(), "test").unwrap();
+    record(&loaded, truth, &rec);
     let log = dir.join("rec.log");
     let n = export(&rec, &log).unwrap();
     let text = std::fs::read_to_string(&log).unwrap();

@@ -1,12 +1,9 @@
 //! Recording format: CDR encoding, MCAP write → read round trips, damage
 //! handling, and interop with the official Python MCAP + ROS 2 libraries.
 
-use std::{
-    collections::BTreeMap,
-    io::Cursor,
-    path::{Path, PathBuf},
-    process::Command,
-};
+mod support;
+
+use std::{collections::BTreeMap, io::Cursor};
 
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::cdr::{self, CdrError};
@@ -15,6 +12,7 @@ use chainrig::io::mcap::{
     Compression, Item, OwnedItem, ReadReport, ReaderOptions, RecordError, RecordingReader,
     RecordingWriter, SkipReason, SkippedKind, WriterOptions,
 };
+use support::cli::{fixture, interop, scratch};
 
 // ---------------------------------------------------------------------------
 // helpers
@@ -633,7 +631,7 @@ fn oversized_chunks_are_refused_with_a_clear_error() {
 
 #[test]
 fn not_an_mcap_file_is_an_error_naming_the_file() {
-    let path = tmp("not-mcap.bin");
+    let path = scratch("record-not-mcap").join("not-mcap.bin");
     std::fs::write(&path, b"this is not an MCAP file at all").unwrap();
     let e = RecordingReader::open(&path)
         .unwrap()
@@ -644,7 +642,6 @@ fn not_an_mcap_file_is_an_error_naming_the_file() {
         msg.contains("not-mcap.bin: at byte 0") && msg.contains("magic"),
         "{msg}"
     );
-    let _ = std::fs::remove_file(&path);
 }
 
 #[test]
@@ -681,13 +678,9 @@ impl From<RecordError> for Stop {
 // files and interop
 // ---------------------------------------------------------------------------
 
-fn tmp(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("record-{}-{name}", std::process::id()))
-}
-
 #[test]
 fn writes_and_reads_a_real_file() {
-    let path = tmp("file.mcap");
+    let path = scratch("record-file").join("file.mcap");
     let mut w = RecordingWriter::create(&path, WriterOptions::default()).unwrap();
     let mut rng = Rng(7);
     for i in 0..10_000 {
@@ -715,13 +708,6 @@ fn writes_and_reads_a_real_file() {
     // Reading twice gives the same answer.
     let again = reader.read(1, |_| Ok::<(), Stop>(())).unwrap();
     assert_eq!(again, report);
-    let _ = std::fs::remove_file(&path);
-}
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
 }
 
 #[test]
@@ -754,46 +740,26 @@ fn foreign_ros2_fixture_reads_as_rx_frames() {
     }
 }
 
-fn python() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let venv_python = std::env::var_os("CHAINRIG_PY_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("target/py-venv"))
-        .join("bin/python");
-    if !venv_python.exists() {
-        let status = Command::new("bash")
-            .arg(root.join("scripts/py/venv.sh"))
-            .status()
-            .expect("cannot run bash for scripts/py/venv.sh");
-        assert!(
-            status.success(),
-            "scripts/py/venv.sh failed: the interop test needs python3 with venv and PyPI"
-        );
-    }
-    venv_python
-}
-
 #[test]
 fn python_mcap_reads_our_recording_and_we_read_theirs() {
-    let py = python();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/interop.py");
-
-    let ours = tmp("interop.mcap");
+    let dir = scratch("record-interop");
+    let ours = dir.join("interop.mcap");
     let (bytes, expected) = mixed_recording(20_000, WriterOptions::default());
     std::fs::write(&ours, &bytes).unwrap();
     let n_json = expected
         .iter()
         .filter(|i| matches!(i, OwnedItem::Json { .. }))
         .count();
-    let out = Command::new(&py)
-        .arg(&script)
-        .arg("check")
-        .arg(&ours)
-        .args(["--expect-frames", &frames_only(&expected).to_string()])
-        .args(["--expect-json", &n_json.to_string()])
-        .args(["--expect-attachments", "2"])
-        .output()
-        .expect("cannot run the interop script");
+    let out = interop([
+        "check",
+        ours.to_str().unwrap(),
+        "--expect-frames",
+        &frames_only(&expected).to_string(),
+        "--expect-json",
+        &n_json.to_string(),
+        "--expect-attachments",
+        "2",
+    ]);
     assert!(
         out.status.success(),
         "interop check failed:\n{}\n{}",
@@ -801,14 +767,13 @@ fn python_mcap_reads_our_recording_and_we_read_theirs() {
         String::from_utf8_lossy(&out.stderr)
     );
 
-    let theirs = tmp("foreign.mcap");
-    let out = Command::new(&py)
-        .arg(&script)
-        .args(["write-foreign"])
-        .arg(&theirs)
-        .args(["--frames", "1000"])
-        .output()
-        .expect("cannot run the interop script");
+    let theirs = dir.join("foreign.mcap");
+    let out = interop([
+        "write-foreign",
+        theirs.to_str().unwrap(),
+        "--frames",
+        "1000",
+    ]);
     assert!(
         out.status.success(),
         "{}",
@@ -821,28 +786,21 @@ fn python_mcap_reads_our_recording_and_we_read_theirs() {
     assert_eq!((report.frames, report.first_problem), (1000, None));
 
     // The committed fixture still reads with the official decoder.
-    let out = Command::new(&py)
-        .arg(&script)
-        .arg("check")
-        .arg(fixture("foreign-ros2.mcap"))
-        .args([
-            "--expect-frames",
-            "400",
-            "--expect-json",
-            "0",
-            "--expect-attachments",
-            "0",
-        ])
-        .output()
-        .expect("cannot run the interop script");
+    let out = interop([
+        "check",
+        fixture("foreign-ros2.mcap").to_str().unwrap(),
+        "--expect-frames",
+        "400",
+        "--expect-json",
+        "0",
+        "--expect-attachments",
+        "0",
+    ]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for p in [ours, theirs] {
-        let _ = std::fs::remove_file(p);
-    }
 }
 
 // ---------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 //! Replay of MCAP recordings end to end: determinism, agreement with what
 //! was computed live, lost frames, sensor faults, steady-state segmentation.
 
-mod common;
+mod support;
 
 use std::path::Path;
 
@@ -11,28 +11,21 @@ use chainrig::io::mcap::layout::RESULTS_TOPIC;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::simulate_to_mcap;
-use chainrig::testing::exact_calibration;
-use common::{Plan, reference, scratch, with_calibration, with_plan};
+use support::cli::scratch;
+use support::recording::count_frames;
+use support::rig::{Plan, SMALL, record};
 
-fn small_plan() -> Plan<'static> {
-    Plan {
-        speeds: &[40.0, 60.0, 80.0],
-        torques: &[5.0],
-        offsets: &[0.0, 2.0],
-        repeats: 3,
-        run_length_s: 4.0,
-        rate_hz: 200.0,
-    }
-}
+/// 3 speeds × 5 N·m × 2 offsets, 3 repeats of 4 s.
+const PLAN: Plan = Plan {
+    torques: &[5.0],
+    run_length_s: 4.0,
+    ..SMALL
+};
 
-fn record(dir: &Path, truth: Truth) -> std::path::PathBuf {
-    let loaded = with_calibration(
-        with_plan(reference(), &small_plan()),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+fn record_campaign(dir: &Path, truth: Truth) -> std::path::PathBuf {
+    let loaded = PLAN.calibrated(&truth);
     let path = dir.join("campaign.mcap");
-    simulate_to_mcap(&loaded, truth, &path, WriterOptions::default(), "test").unwrap();
+    record(&loaded, truth, &path);
     path
 }
 
@@ -52,7 +45,7 @@ fn replay(path: &Path, mode: SegmentMode) -> chainrig::core::campaign::CampaignR
 #[test]
 fn replay_is_byte_identical_and_equals_the_live_results() {
     let dir = scratch("replay-determinism");
-    let path = record(&dir, Truth::realistic(11, 200.0));
+    let path = record_campaign(&dir, Truth::realistic(11, 200.0));
     let a = replay(&path, SegmentMode::Auto);
     chainrig::report::results::write_dir(&a, &dir.join("a")).unwrap();
     let b = replay_file(
@@ -142,7 +135,7 @@ fn copy_without(
 #[test]
 fn removed_frames_are_counted_and_flag_only_their_run() {
     let dir = scratch("replay-lost");
-    let path = record(&dir, Truth::noise_free(12, 200.0));
+    let path = record_campaign(&dir, Truth::noise_free(12, 200.0));
     let full = replay(&path, SegmentMode::Auto);
     assert!(full.runs.iter().all(|r| r.valid && r.lost_frames == 0));
     // Remove 3 % of TorqueIn frames inside the fifth run only.
@@ -178,7 +171,7 @@ fn sensor_fault_invalidates_exactly_the_affected_run() {
     let dir = scratch("replay-fault");
     let mut truth = Truth::noise_free(13, 200.0);
     truth.fault_run = Some((4, 1));
-    let path = record(&dir, truth);
+    let path = record_campaign(&dir, truth);
     let rep = replay(&path, SegmentMode::Auto);
     assert_eq!(rep.runs.len(), 18);
     for r in &rep.runs {
@@ -200,7 +193,7 @@ fn sensor_fault_invalidates_exactly_the_affected_run() {
 fn recording_without_events_is_segmented_by_steady_state() {
     let dir = scratch("replay-steady");
     let truth = Truth::noise_free(14, 200.0);
-    let path = record(&dir, truth.clone());
+    let path = record_campaign(&dir, truth.clone());
     let events = replay(&path, SegmentMode::Auto);
     let steady = replay(&path, SegmentMode::SteadyState);
     assert_eq!(
@@ -241,7 +234,7 @@ fn recording_without_events_is_segmented_by_steady_state() {
 #[test]
 fn a_chunk_cut_off_by_a_crash_reads_as_truncation_after_the_whole_chunks() {
     let dir = scratch("replay-crash");
-    let path = record(&dir, Truth::noise_free(15, 200.0));
+    let path = record_campaign(&dir, Truth::noise_free(15, 200.0));
     let bytes = std::fs::read(&path).unwrap();
     // Keep the magic and records up to the end of the second chunk, then
     // append what the writer leaves behind mid-chunk: a chunk record whose
@@ -261,16 +254,7 @@ fn a_chunk_cut_off_by_a_crash_reads_as_truncation_after_the_whole_chunks() {
     cut.extend_from_slice(&[0x5a; 300]);
     let cut_path = dir.join("crashed.mcap");
     std::fs::write(&cut_path, &cut).unwrap();
-    let mut frames = 0u64;
-    let report = RecordingReader::open(&cut_path)
-        .unwrap()
-        .read(1, |item| -> Result<(), RecordError> {
-            if let Item::Frame { .. } = item {
-                frames += 1;
-            }
-            Ok(())
-        })
-        .unwrap();
+    let (frames, report) = count_frames(&cut_path);
     let t = report.truncated.expect("reported as truncated");
     assert_eq!(t.at_byte, pos as u64);
     assert!(

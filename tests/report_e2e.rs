@@ -2,14 +2,17 @@
 //! binary on small simulated recordings. The numbers are checked against
 //! the model evaluated here, independently of the report's code.
 
-mod report_support;
+mod support;
 
 use std::collections::BTreeMap;
 
 use chainrig::config::RigConfig;
 use chainrig::model::{EfficiencyModel, OperatingPoint, ZhangTak};
 use chainrig::sim::rig::Truth;
-use report_support::*;
+use support::cli::{
+    FIXTURE_PLOTS, chainrig, chainrig_err, chainrig_ok, f, read_csv, report_on_fixtures, s, scratch,
+};
+use support::rig::{Plan, RATE_HZ, SMALL, record, reference};
 
 fn model_of(c: &RigConfig) -> ZhangTak {
     ZhangTak::new(c.chain.clone(), c.model).unwrap()
@@ -25,6 +28,30 @@ fn eta_pct(m: &ZhangTak, speed: f64, torque: f64, offset: f64) -> f64 {
     .unwrap()
     .efficiency
         * 100.0
+}
+
+/// A comparison.csv row's measured operating point: speed, torque, offset.
+fn measured_point(r: &BTreeMap<String, String>) -> (f64, f64, f64) {
+    (
+        f(r, "speed_in_rpm"),
+        f(r, "torque_out_nm"),
+        f(r, "offset_deg"),
+    )
+}
+
+/// `m` at a comparison.csv row's measured point is the row's `column`
+/// (the CSV rounds inputs to 4–5 decimals and η to 4); returns that η.
+fn assert_row_is(m: &ZhangTak, r: &BTreeMap<String, String>, column: &str) -> f64 {
+    let (n, t, g) = measured_point(r);
+    let eta = eta_pct(m, n, t, g);
+    assert!(
+        (eta - f(r, column)).abs() < 2e-4,
+        "{} condition {}: {column} {eta} vs {}",
+        r["campaign"],
+        r["condition"],
+        r[column]
+    );
+    eta
 }
 
 /// min–max |Δ| (points) of the rows grouped by `key`, for sweeps of 2+ rows.
@@ -55,7 +82,7 @@ fn plain(x: &str) -> String {
 #[test]
 fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows() {
     let dir = scratch("report-e2e");
-    let loaded = config(&SMALL, |_| {});
+    let loaded = SMALL.loaded();
     let mut truth = Truth::realistic(11, RATE_HZ);
     truth.fault_run = Some((1, 0));
     let rec = dir.join("campaign.mcap");
@@ -72,19 +99,8 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
     let model = model_of(&loaded.config);
     let mut off_nominal = 0;
     for r in &rows {
-        let (n, t, g) = (
-            f(r, "speed_in_rpm"),
-            f(r, "torque_out_nm"),
-            f(r, "offset_deg"),
-        );
-        let eta = eta_pct(&model, n, t, g);
-        // The CSV rounds inputs to 4–5 decimals and η to 4.
-        assert!(
-            (eta - f(r, "efficiency_model_pct")).abs() < 2e-4,
-            "condition {}: model {eta} vs {}",
-            r["condition"],
-            r["efficiency_model_pct"]
-        );
+        let eta = assert_row_is(&model, r, "efficiency_model_pct");
+        let g = f(r, "offset_deg");
         let delta = f(r, "efficiency_measured_pct") - eta;
         assert!((delta - f(r, "delta_points")).abs() < 3e-4);
         assert!((delta / eta * 100.0 - f(r, "delta_relative_pct")).abs() < 3e-4);
@@ -119,24 +135,18 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
     let torque = ranges(&rows, "speed_nominal_rpm");
     assert_eq!(speed.len(), 4);
     assert_eq!(torque.len(), 6);
-    for ((fixed, g), (lo, hi)) in &speed {
-        let line = format!("| speed sweep, {} N·m, {}° |", plain(fixed), plain(g));
-        let row = md
-            .lines()
-            .find(|l| l.contains(&line))
-            .unwrap_or_else(|| panic!("{line}"));
-        assert!(
-            row.contains(&format!("| {lo:.2}–{hi:.2} |")),
-            "{row} vs {lo:.2}–{hi:.2}"
-        );
-    }
-    for ((fixed, g), (lo, hi)) in &torque {
-        let line = format!("| torque sweep, {} rpm, {}° |", plain(fixed), plain(g));
-        let row = md
-            .lines()
-            .find(|l| l.contains(&line))
-            .unwrap_or_else(|| panic!("{line}"));
-        assert!(row.contains(&format!("| {lo:.2}–{hi:.2} |")), "{row}");
+    for (sweep, unit, found) in [("speed", "N·m", &speed), ("torque", "rpm", &torque)] {
+        for ((fixed, g), (lo, hi)) in found {
+            let line = format!("| {sweep} sweep, {} {unit}, {}° |", plain(fixed), plain(g));
+            let row = md
+                .lines()
+                .find(|l| l.contains(&line))
+                .unwrap_or_else(|| panic!("{line}"));
+            assert!(
+                row.contains(&format!("| {lo:.2}–{hi:.2} |")),
+                "{row} vs {lo:.2}–{hi:.2}"
+            );
+        }
     }
     let all: Vec<f64> = rows.iter().map(|r| f(r, "delta_points").abs()).collect();
     let (lo, hi) = (
@@ -309,8 +319,8 @@ fn report_on_a_recording_compares_at_the_measured_point_and_says_what_it_knows()
 #[test]
 fn two_chains_side_by_side_and_a_results_json_input() {
     let dir = scratch("report-two");
-    let a_cfg = config(&SMALL, |_| {});
-    let b_cfg = config(&SMALL, |c| {
+    let a_cfg = SMALL.loaded();
+    let b_cfg = SMALL.config(|c| {
         c.rig.name = "chain-b-rig".into();
         c.chain.mu1 = 0.12;
         c.chain.mu2 = 0.12;
@@ -333,18 +343,14 @@ fn two_chains_side_by_side_and_a_results_json_input() {
     assert_eq!(rows.len(), 24);
     let (ma, mb) = (model_of(&a_cfg.config), model_of(&b_cfg.config));
     for r in &rows {
-        let (n, t, g) = (
-            f(r, "speed_in_rpm"),
-            f(r, "torque_out_nm"),
-            f(r, "offset_deg"),
-        );
         let (own, other) = match r["campaign"].as_str() {
             "chain-A" => (&ma, &mb),
             "chain-B" => (&mb, &ma),
             x => panic!("unexpected campaign {x}"),
         };
         // Each campaign is compared with its own chain's model.
-        assert!((eta_pct(own, n, t, g) - f(r, "efficiency_model_pct")).abs() < 2e-4);
+        assert_row_is(own, r, "efficiency_model_pct");
+        let (n, t, g) = measured_point(r);
         assert!((eta_pct(other, n, t, g) - f(r, "efficiency_model_pct")).abs() > 0.1);
     }
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
@@ -396,6 +402,27 @@ fn two_chains_side_by_side_and_a_results_json_input() {
     }
 }
 
+/// `chainrig model` with `model` options at the paper's worked point
+/// alone (60 rpm, 7 N·m, 0°, D = 60 N·s/m), written to `out`.
+fn model_at_the_worked_point(model: &[&str], out: &std::path::Path) {
+    let mut args = vec!["model"];
+    args.extend_from_slice(model);
+    args.extend_from_slice(&[
+        "--speeds",
+        "60",
+        "--torques",
+        "7",
+        "--offsets",
+        "0",
+        "--damping",
+        "60",
+        "--out",
+        s(out),
+        "--quiet",
+    ]);
+    chainrig_ok(&args);
+}
+
 #[test]
 fn model_command_writes_the_paper_grid_and_the_map_model() {
     let dir = scratch("model-cmd");
@@ -423,22 +450,7 @@ fn model_command_writes_the_paper_grid_and_the_map_model() {
     assert!((share - 1.0).abs() < 1e-12);
 
     let one = dir.join("one.json");
-    chainrig_ok(&[
-        "model",
-        "--preset",
-        "literal-si",
-        "--speeds",
-        "60",
-        "--torques",
-        "7",
-        "--offsets",
-        "0",
-        "--damping",
-        "60",
-        "--out",
-        s(&one),
-        "--quiet",
-    ]);
+    model_at_the_worked_point(&["--preset", "literal-si"], &one);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&one).unwrap()).unwrap();
     let p = &v["predictions"][0];
@@ -453,22 +465,7 @@ fn model_command_writes_the_paper_grid_and_the_map_model() {
     )
     .unwrap();
     let m = dir.join("map.csv");
-    chainrig_ok(&[
-        "model",
-        "--map",
-        s(&map),
-        "--speeds",
-        "60",
-        "--torques",
-        "7",
-        "--offsets",
-        "0",
-        "--damping",
-        "60",
-        "--out",
-        s(&m),
-        "--quiet",
-    ]);
+    model_at_the_worked_point(&["--map", s(&map)], &m);
     let r = read_csv(&m);
     assert_eq!(r[0]["model"], "efficiency-map:vendor.csv");
     assert!((f(&r[0], "efficiency_pct") - 90.0).abs() < 1e-9);
@@ -490,16 +487,14 @@ fn bad_input_gets_a_clear_error() {
     assert!(e.contains("nope.toml: cannot read"), "{e}");
 
     // A valid results.json without a config: no geometry to compare with.
-    let loaded = config(
-        &SmallPlan {
-            speeds: &[60.0],
-            torques: &[7.0],
-            offsets: &[0.0],
-            repeats: 2,
-            run_length_s: 2.0,
-        },
-        |_| {},
-    );
+    let loaded = Plan {
+        speeds: &[60.0],
+        torques: &[7.0],
+        offsets: &[0.0],
+        repeats: 2,
+        ..SMALL
+    }
+    .loaded();
     let rec = dir.join("one.mcap");
     record(&loaded, Truth::realistic(5, RATE_HZ), &rec);
     let replayed = dir.join("one");
@@ -563,21 +558,21 @@ fn bad_input_gets_a_clear_error() {
 #[test]
 fn report_on_the_committed_fixtures_with_the_fitted_model() {
     let dir = scratch("report-fixtures");
-    let (speed, torque) = ("fixtures/speed-sweep.mcap", "fixtures/torque-sweep.mcap");
     let out = dir.join("out");
-    chainrig_ok(&["report", speed, torque, "--fit", "--out", s(&out)]);
+    report_on_fixtures(&out);
     let rows = read_csv(&out.join("comparison.csv"));
     assert_eq!(
         rows.len(),
         15,
         "5 speeds × 2 offsets + 5 torques × 1 offset"
     );
-    let reference =
-        chainrig::config::LoadedConfig::load(&chainrig::testing::reference_config_path()).unwrap();
-    let model = model_of(&reference.config);
+    let model = model_of(&reference().config);
 
     // `chainrig fit` on each fixture alone is what the report drew.
-    for (label, file) in [("speed-sweep", speed), ("torque-sweep", torque)] {
+    for (label, file) in [
+        ("speed-sweep", "fixtures/speed-sweep.mcap"),
+        ("torque-sweep", "fixtures/torque-sweep.mcap"),
+    ] {
         let fit_json = dir.join(format!("{label}.json"));
         chainrig_ok(&["fit", file, "--out", s(&fit_json)]);
         let fit: serde_json::Value =
@@ -600,19 +595,8 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
         let mut sq_before = 0.0;
         let mut sq_after = 0.0;
         for r in mine {
-            let (n, t, g) = (
-                f(r, "speed_in_rpm"),
-                f(r, "torque_out_nm"),
-                f(r, "offset_deg"),
-            );
-            assert!((eta_pct(&model, n, t, g) - f(r, "efficiency_model_pct")).abs() < 2e-4);
-            let eta_fit = eta_pct(&fitted, n, t, g);
-            assert!(
-                (eta_fit - f(r, "efficiency_fitted_pct")).abs() < 2e-4,
-                "{label} condition {}: fitted {eta_fit} vs {}",
-                r["condition"],
-                r["efficiency_fitted_pct"]
-            );
+            assert_row_is(&model, r, "efficiency_model_pct");
+            assert_row_is(&fitted, r, "efficiency_fitted_pct");
             sq_before += f(r, "delta_points").powi(2);
             sq_after += f(r, "delta_fitted_points").powi(2);
         }
@@ -626,16 +610,7 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
 
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for id in [
-        "eta-speed-5",
-        "delta-speed-5",
-        "eta-torque-60",
-        "delta-torque-60",
-        "bearing-1-input",
-        "bearing-1-input-residuals",
-        "bearing-1-output",
-        "bearing-1-output-residuals",
-    ] {
+    for id in FIXTURE_PLOTS {
         assert!(html.contains(&format!("<svg id=\"{id}\"")), "{id}");
     }
     assert_eq!(html.matches("<svg ").count(), 8);
@@ -646,7 +621,7 @@ fn report_on_the_committed_fixtures_with_the_fitted_model() {
     assert!(md.contains("| torque-sweep | all torque sweeps |"));
 
     let again = dir.join("again");
-    chainrig_ok(&["report", speed, torque, "--fit", "--out", s(&again)]);
+    report_on_fixtures(&again);
     for name in ["report.html", "report.md", "comparison.csv"] {
         assert!(
             std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(),

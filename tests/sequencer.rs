@@ -3,7 +3,7 @@
 //! cause brings the rig to a safe stop, the link can drop and come back.
 //! No sockets here: the same sequencer runs live in `tests/vcan.rs`.
 
-mod common;
+mod support;
 
 use chainrig::config::LoadedConfig;
 use chainrig::core::analyse::Flag;
@@ -16,29 +16,8 @@ use chainrig::io::mcap::{RecordingWriter, WriterOptions};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
 use chainrig::testing::write_output;
-use common::{Plan, reference, scratch, with_plan};
-
-const RATE_HZ: f64 = 200.0;
-
-fn short_plan() -> LoadedConfig {
-    let mut l = with_plan(
-        reference(),
-        &Plan {
-            speeds: &[40.0, 60.0],
-            torques: &[5.0],
-            offsets: &[0.0],
-            repeats: 2,
-            run_length_s: 2.0,
-            rate_hz: RATE_HZ,
-        },
-    );
-    let c = &mut l.config;
-    c.tare.duration_s = 1.0;
-    c.steady.settle_s = 1.0;
-    c.plan.settle_s = 0.5;
-    l.text = toml::to_string(&l.config).unwrap();
-    l
-}
+use support::cli::scratch;
+use support::rig::{RATE_HZ, SHORT, assert_fit_recovers, bench_points};
 
 /// The virtual rig and the sequencer wired together with no delay; the
 /// rig's own watchdog is the bench's (commands lost while the link is down).
@@ -194,6 +173,26 @@ impl Bench {
         .unwrap();
     }
 
+    /// The controller's error frame for bus-off, as the kernel delivers it.
+    fn bus_off_frame(&mut self) {
+        let f = Frame {
+            timestamp_ns: self.now(),
+            id: chainrig::core::sequencer::CAN_ERR_BUSOFF,
+            is_error: true,
+            dlc: 8,
+            ..Frame::default()
+        };
+        self.seq.handle_frame(&f);
+        self.drain();
+    }
+
+    /// An abort from the daemon's edges (a signal, the recorder failing).
+    fn edge_abort(&mut self, cause: AbortCause, message: &str) {
+        let now = self.now();
+        self.seq.handle_abort(now, cause, message.into());
+        self.drain();
+    }
+
     /// Until the first run has gone for `into_s`.
     fn run_into_first_run(&mut self, into_s: f64) -> u64 {
         self.run_until(60.0, |b| {
@@ -231,7 +230,7 @@ fn record_to_file(loaded: &LoadedConfig, outputs: &[Output], path: &std::path::P
 
 #[test]
 fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
-    let loaded = short_plan();
+    let loaded = SHORT.loaded();
     let mut b = Bench::new(&loaded, 21);
     b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
     b.start();
@@ -313,9 +312,8 @@ fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
 
 #[test]
 fn setpoints_ramp_at_the_configured_rates_and_stay_within_the_limits() {
-    let mut loaded = short_plan();
     // Below the plan's 60 rpm on purpose: the command must be clamped.
-    loaded.config.limits.max_speed_rpm = 50.0;
+    let loaded = SHORT.config(|c| c.limits.max_speed_rpm = 50.0);
     let mut b = Bench::new(&loaded, 22);
     b.start();
     b.run_until(120.0, |b| b.runs().len() >= 2);
@@ -348,9 +346,10 @@ fn setpoints_ramp_at_the_configured_rates_and_stay_within_the_limits() {
     assert!((hz - 50.0).abs() < 2.0, "{hz} Hz");
 }
 
-/// Injects a cause a second into the first run and checks the safe stop.
-fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
-    let loaded = short_plan();
+/// Injects a cause a second into the first run and checks the safe stop
+/// and that the abort says `message`.
+fn abort_case(cause: AbortCause, message: &str, inject: impl FnOnce(&mut Bench)) {
+    let loaded = SHORT.loaded();
     let mut b = Bench::new(&loaded, 23);
     b.start();
     b.run_into_first_run(1.0);
@@ -358,10 +357,17 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
     inject(&mut b);
     b.run_until(30.0, |b| b.finished);
     let events = b.events();
-    let (t_abort, _) = events
+    let (t_abort, said) = events
         .iter()
-        .find(|(_, e)| matches!(e, RigEvent::Abort { cause: c, .. } if *c == cause))
+        .find_map(|(t, e)| match e {
+            RigEvent::Abort { cause: c, message } if *c == cause => Some((*t, message)),
+            _ => None,
+        })
         .unwrap_or_else(|| panic!("no abort for {cause:?}: {events:?}"));
+    assert!(
+        said.contains(message),
+        "{cause:?}: the abort says «{said}», not «{message}»"
+    );
     assert!(
         events
             .iter()
@@ -374,7 +380,7 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
     ));
     // Brake to zero in the first command after the abort, within 200 ms.
     let brake = b.brake_commands();
-    let first = brake.iter().find(|c| c.0 >= *t_abort).unwrap();
+    let first = brake.iter().find(|c| c.0 >= t_abort).unwrap();
     assert_eq!((first.1, first.2), (0.0, false), "{cause:?}");
     assert!(
         first.0 - t_fault <= 200_000_000,
@@ -385,7 +391,7 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
     let drive: Vec<_> = b
         .drive_commands()
         .into_iter()
-        .filter(|c| c.0 >= *t_abort)
+        .filter(|c| c.0 >= t_abort)
         .collect();
     for w in drive.windows(2) {
         assert!(
@@ -400,91 +406,46 @@ fn abort_case(cause: AbortCause, inject: impl FnOnce(&mut Bench)) {
     assert!(!runs[0].valid && runs[0].flags.contains(&Flag::Aborted));
 }
 
-#[test]
-fn a_transducer_fault_stops_the_rig() {
-    abort_case(AbortCause::SensorFault, |b| {
-        b.rig.follow_mut().sensor_fault = true
-    });
+/// The abort table: one test per row, named for what it injects, with the
+/// cause and a part of the message the abort must carry. Rig faults are
+/// the follower's state as rig-sim's `--fault` sets it.
+macro_rules! abort_cases {
+    ($($test:ident: $cause:ident, $message:literal, $inject:expr;)+) => {
+        $(
+            #[test]
+            fn $test() {
+                abort_case(AbortCause::$cause, $message, $inject);
+            }
+        )+
+    };
 }
 
-#[test]
-fn an_overload_stops_the_rig() {
-    abort_case(AbortCause::Overload, |b| {
-        b.rig.follow_mut().sensor_overload = true
-    });
-}
-
-#[test]
-fn stale_data_stops_the_rig() {
-    abort_case(AbortCause::Stale, |b| {
-        b.rig.follow_mut().stale_speed_in = true
-    });
-}
-
-#[test]
-fn a_chain_skip_stops_the_rig() {
-    abort_case(AbortCause::SpeedRatio, |b| {
-        b.rig.follow_mut().output_speed_factor = 0.8
-    });
-}
-
-#[test]
-fn a_drive_fault_stops_the_rig() {
-    abort_case(AbortCause::DriveFault, |b| {
-        b.rig.follow_mut().drive_fault = 7
-    });
-}
-
-#[test]
-fn a_brake_fault_stops_the_rig() {
-    abort_case(AbortCause::BrakeFault, |b| {
-        b.rig.follow_mut().brake_fault = 9
-    });
-}
-
-#[test]
-fn a_bus_off_stops_the_rig() {
-    abort_case(AbortCause::BusOff, |b| {
-        let f = Frame {
-            timestamp_ns: b.now(),
-            id: chainrig::core::sequencer::CAN_ERR_BUSOFF,
-            is_error: true,
-            dlc: 8,
-            ..Frame::default()
-        };
-        b.seq.handle_frame(&f);
-        b.drain();
-    });
-}
-
-#[test]
-fn an_operator_abort_stops_the_rig() {
-    abort_case(AbortCause::Operator, |b| b.command(Command::Abort).unwrap());
-}
-
-#[test]
-fn a_signal_stops_the_rig() {
-    abort_case(AbortCause::Signal, |b| {
-        let now = b.now();
-        b.seq
-            .handle_abort(now, AbortCause::Signal, "SIGTERM received".into());
-        b.drain();
-    });
-}
-
-#[test]
-fn a_failed_recording_stops_the_rig() {
-    abort_case(AbortCause::Recording, |b| {
-        let now = b.now();
-        b.seq
-            .handle_abort(now, AbortCause::Recording, "No space left on device".into());
-        b.drain();
-    });
+abort_cases! {
+    a_transducer_fault_stops_the_rig: SensorFault, "transducer reports a fault",
+        |b| b.rig.follow_mut().sensor_fault = true;
+    an_overload_stops_the_rig: Overload, "transducer reports overload",
+        |b| b.rig.follow_mut().sensor_overload = true;
+    stale_data_stops_the_rig: Stale, "no complete transducer cycle",
+        |b| b.rig.follow_mut().stale_speed_in = true;
+    a_chain_skip_stops_the_rig: SpeedRatio, "(chain skip or snap)",
+        |b| b.rig.follow_mut().output_speed_factor = 0.8;
+    a_drive_fault_stops_the_rig: DriveFault, "drive reports fault code 7",
+        |b| b.rig.follow_mut().drive_fault = 7;
+    a_brake_fault_stops_the_rig: BrakeFault, "brake reports fault code 9",
+        |b| b.rig.follow_mut().brake_fault = 9;
+    a_bus_off_stops_the_rig: BusOff, "error frame: CAN controller bus-off",
+        Bench::bus_off_frame;
+    an_operator_abort_stops_the_rig: Operator, "operator abort",
+        |b| b.command(Command::Abort).unwrap();
+    a_signal_stops_the_rig: Signal, "SIGTERM received",
+        |b| b.edge_abort(AbortCause::Signal, "SIGTERM received");
+    a_failed_recording_stops_the_rig: Recording, "No space left on device",
+        |b| b.edge_abort(AbortCause::Recording, "No space left on device");
 }
 
 #[test]
 fn a_link_outage_flags_the_run_and_the_plan_recovers() {
-    let loaded = short_plan();
+    let loaded = SHORT.loaded();
     let mut b = Bench::new(&loaded, 24);
     b.start();
     b.run_into_first_run(0.8);
@@ -524,7 +485,7 @@ fn a_link_outage_flags_the_run_and_the_plan_recovers() {
 
 #[test]
 fn pause_and_resume_redo_the_interrupted_repeat() {
-    let loaded = short_plan();
+    let loaded = SHORT.loaded();
     let mut b = Bench::new(&loaded, 25);
     assert_eq!(
         b.command(Command::Pause),
@@ -551,7 +512,7 @@ fn pause_and_resume_redo_the_interrupted_repeat() {
 
 #[test]
 fn a_zero_beyond_its_limit_refuses_to_start() {
-    let loaded = short_plan();
+    let loaded = SHORT.loaded();
     let mut truth = Truth::realistic(24, RATE_HZ);
     truth.noise.zero_in_nm = 0.8; // limit 0.5 N·m
     let mut b = Bench::with_truth(&loaded, truth);
@@ -589,11 +550,10 @@ fn a_zero_beyond_its_limit_refuses_to_start() {
 
 /// The short plan with a chain-off sweep over four speeds, 3 s holds.
 fn sweep_config() -> LoadedConfig {
-    let mut l = short_plan();
-    l.config.calibration.speeds_rpm = vec![50.0, 126.7, 203.3, 280.0];
-    l.config.calibration.hold_s = 3.0;
-    l.text = toml::to_string(&l.config).unwrap();
-    l
+    SHORT.config(|c| {
+        c.calibration.speeds_rpm = vec![50.0, 126.7, 203.3, 280.0];
+        c.calibration.hold_s = 3.0;
+    })
 }
 
 #[test]
@@ -650,18 +610,7 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
     let dir = scratch("sequencer-calibration");
     let path = dir.join("sweep.mcap");
     record_to_file(&loaded, &b.recorded, &path);
-    let out_pts: Vec<(f64, f64, f64)> = [50.0, 165.0, 280.0]
-        .iter()
-        .map(|&s| {
-            (
-                s,
-                truth
-                    .bearing_out
-                    .torque_nm(chainrig::math::units::rpm_to_rad_s(s)),
-                1.0,
-            )
-        })
-        .collect();
+    let out_pts = bench_points(&truth.bearing_out, &[50.0, 165.0, 280.0]);
     let cal = chainrig::io::calibration::from_recording(
         &path,
         &chainrig::core::calibrate::CalibrateOptions {
@@ -675,7 +624,7 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.input.points.len(), 7);
     let f = &cal.input;
-    common::assert_fit_recovers(f, &truth.bearing_in, 3.0, "daemon sweep, input");
+    assert_fit_recovers(f, &truth.bearing_in, 3.0, "daemon sweep, input");
 }
 
 #[test]

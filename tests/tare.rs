@@ -1,35 +1,31 @@
 //! Tare and the zero re-check: a simulated zero offset is taken out, and a
 //! zero that drifts beyond its limit flags the plan.
 
-mod common;
+mod support;
 
 use chainrig::core::analyse::Flag;
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::simulate_in_memory;
 use chainrig::testing::exact_calibration;
-use common::{Plan, reference, with_calibration, with_plan};
+use support::rig::{Plan, SMALL, with_calibration};
 
-fn plan() -> Plan<'static> {
-    Plan {
-        speeds: &[60.0],
-        torques: &[5.0, 8.0],
-        offsets: &[0.0],
-        repeats: 2,
-        run_length_s: 4.0,
-        rate_hz: 500.0,
-    }
-}
+const PLAN: Plan = Plan {
+    speeds: &[60.0],
+    torques: &[5.0, 8.0],
+    offsets: &[0.0],
+    repeats: 2,
+    run_length_s: 4.0,
+    rate_hz: 500.0,
+    ..SMALL
+};
 
 #[test]
 fn tare_removes_a_zero_offset() {
     let mut truth = Truth::noise_free(31, 500.0);
     truth.noise.zero_in_nm = 0.2;
     truth.noise.zero_out_nm = -0.15;
-    let loaded = with_calibration(
-        with_plan(reference(), &plan()),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = PLAN.calibrated(&truth);
     let (with_tare, t) =
         simulate_in_memory(&loaded, truth.clone(), SegmentMode::Auto, |_| {}).unwrap();
     let tare = with_tare
@@ -65,10 +61,7 @@ fn tare_removes_a_zero_offset() {
 #[test]
 fn zero_drift_beyond_its_limit_flags_the_plan() {
     let mut truth = Truth::noise_free(32, 500.0);
-    let loaded = with_calibration(
-        with_plan(reference(), &plan()),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = PLAN.calibrated(&truth);
     // The plan lasts about 40 s: 3.6 N·m/h is 0.04 N·m, twice the 0.02 limit.
     truth.noise.zero_drift_nm_per_h = 3.6;
     let (r, _) = simulate_in_memory(&loaded, truth.clone(), SegmentMode::Auto, |_| {}).unwrap();
@@ -87,7 +80,7 @@ fn old_calibration_is_flagged_on_every_run() {
     let mut cal = exact_calibration(&truth, "reference-rig");
     // The recording is dated 2026-01-01; a 365-day limit.
     cal.date = "2024-06-30".into();
-    let loaded = with_calibration(with_plan(reference(), &plan()), Some(cal.clone()));
+    let loaded = with_calibration(PLAN.loaded(), Some(cal.clone()));
     let (r, _) = simulate_in_memory(&loaded, truth.clone(), SegmentMode::Auto, |_| {}).unwrap();
     assert!(
         r.runs
@@ -95,7 +88,7 @@ fn old_calibration_is_flagged_on_every_run() {
             .all(|x| x.flags.contains(&Flag::CalibrationOld) && x.valid)
     );
     cal.date = "2025-06-30".into();
-    let loaded = with_calibration(with_plan(reference(), &plan()), Some(cal));
+    let loaded = with_calibration(PLAN.loaded(), Some(cal));
     let (r, _) = simulate_in_memory(&loaded, truth, SegmentMode::Auto, |_| {}).unwrap();
     assert!(
         r.runs

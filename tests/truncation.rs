@@ -1,14 +1,15 @@
 //! A recording cut at any byte (a power loss) still replays: never a panic,
 //! and the runs it reports are a prefix of the full file's runs, bit for bit.
 
-mod common;
+mod support;
 
 use chainrig::io::mcap::WriterOptions;
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::simulate_to_mcap;
-use chainrig::testing::exact_calibration;
-use common::{Plan, reference, scratch, with_calibration, with_plan};
+use support::cli::{interop, scratch};
+use support::recording::count_frames;
+use support::rig::{Plan, SMALL};
 
 /// Two conditions of `repeats` short runs, recorded in small chunks so
 /// that damage lands in many different places.
@@ -18,20 +19,16 @@ fn small_campaign(
     repeats: u32,
 ) -> (chainrig::config::LoadedConfig, std::path::PathBuf) {
     let truth = Truth::realistic(seed, 100.0);
-    let loaded = with_calibration(
-        with_plan(
-            reference(),
-            &Plan {
-                speeds: &[50.0, 70.0],
-                torques: &[6.0],
-                offsets: &[0.0],
-                repeats,
-                run_length_s: 3.0,
-                rate_hz: 100.0,
-            },
-        ),
-        Some(exact_calibration(&truth, "reference-rig")),
-    );
+    let loaded = Plan {
+        speeds: &[50.0, 70.0],
+        torques: &[6.0],
+        offsets: &[0.0],
+        repeats,
+        run_length_s: 3.0,
+        rate_hz: 100.0,
+        ..SMALL
+    }
+    .calibrated(&truth);
     let path = dir.join("full.mcap");
     let opts = WriterOptions {
         chunk_size_bytes: 16 * 1024,
@@ -110,8 +107,6 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
 
 #[test]
 fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
-    use chainrig::io::mcap::{Item, RecordError, RecordingReader};
-    use std::process::Command;
     let dir = scratch("recover");
     let (_, full) = small_campaign(&dir, 42, 2);
     let mut bytes = std::fs::read(&full).unwrap();
@@ -128,42 +123,18 @@ fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
     assert_eq!(r.attachments, 3, "config, DBC and calibration survive");
 
     // Our reader: complete, with a summary, and the same frames again.
-    let mut again = 0;
-    let report = RecordingReader::open(&fixed)
-        .unwrap()
-        .read(1, |item| -> Result<(), RecordError> {
-            if let Item::Frame { .. } = item {
-                again += 1;
-            }
-            Ok(())
-        })
-        .unwrap();
+    let (again, report) = count_frames(&fixed);
     assert!(report.truncated.is_none() && report.skipped.is_empty());
     assert!(report.summary_present && report.footer_present);
     assert_eq!(again, r.frames);
 
     // The official Python reader and ROS 2 decoder read every message.
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let py = root.join("target/py-venv/bin/python");
-    if !py.exists() {
-        assert!(
-            Command::new("bash")
-                .arg(root.join("scripts/py/venv.sh"))
-                .status()
-                .unwrap()
-                .success()
-        );
-    }
-    let out = Command::new(&py)
-        .arg(root.join("scripts/py/interop.py"))
-        .args([
-            "check",
-            fixed.to_str().unwrap(),
-            "--expect-frames",
-            &r.frames.to_string(),
-        ])
-        .output()
-        .expect("python3 runs");
+    let out = interop([
+        "check",
+        fixed.to_str().unwrap(),
+        "--expect-frames",
+        &r.frames.to_string(),
+    ]);
     assert!(
         out.status.success(),
         "official reader refused the recovered file:\n{}\n{}",

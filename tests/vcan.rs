@@ -7,8 +7,7 @@
 //! socket on the same bus (candump-like), not on the wall clock, because the
 //! guest may be several times slower than real hardware.
 
-mod common;
-mod vcan_support;
+mod support;
 
 use std::time::Duration;
 
@@ -16,8 +15,11 @@ use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
 use chainrig::io::replay::{ReplayOptions, replay_file};
-use std::process::Child;
-use vcan_support::*;
+use support::cli::{chainrig_ok, s};
+use support::daemon::{daemon, free_port, http, log, signal};
+use support::recording::events_of;
+use support::rig::{RATE_HZ, assert_fit_recovers, bench_points};
+use support::vcan::*;
 
 #[test]
 fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_changes_nothing() {
@@ -25,7 +27,7 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     let bus = Vcan::new();
     let r = rig("plan", |_| {});
     let cap = Capture::start(&bus.name);
-    let mut sim = rig_sim(&r, &bus.name, &[]);
+    let sim = rig_sim(&r, &bus.name, &[]);
     let port = free_port();
     let mut d = daemon(&r, &bus.name, port, &[]);
     wait_http(&r, port);
@@ -64,8 +66,7 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     assert!(metrics.contains("chainrig_runs_completed{iface=") && metrics.contains("} 4"));
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d, "daemon").success());
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     let frames = cap.finish();
 
     let path = recording(&r);
@@ -143,29 +144,54 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
     );
 }
 
-/// One abort case: rig-sim with `faults`, the daemon started at once;
-/// `trigger` may act on the running daemon (HTTP, signals).
-fn abort_case(
-    name: &str,
-    cause: AbortCause,
-    faults: &[&str],
-    trigger: impl FnOnce(&Rig, u16, &Child) -> Option<u64>,
-) {
+/// What brings an abort case about once the first run is going.
+#[derive(Clone, Copy)]
+enum Trigger {
+    /// rig-sim's `--fault KIND@IN_FIRST_RUN`.
+    Fault(&'static str),
+    /// `POST /plan/abort`, after a wrong token is refused.
+    Operator,
+    /// A signal to the daemon.
+    Signal(i32),
+}
+
+/// rig-sim faults are timed from the drive's first enable: 3 s is inside
+/// the first run of this plan.
+const IN_FIRST_RUN: &str = "3.2";
+
+/// One abort case: rig-sim (with the case's fault) and the daemon started
+/// at once, the trigger pulled in the first run; the abort must have
+/// `cause`, say `message`, leave the rig safe and the recording finished.
+fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
     let _g = serial();
     let bus = Vcan::new();
     let r = rig(name, |_| {});
     let cap = Capture::start(&bus.name);
-    let mut sim = rig_sim(&r, &bus.name, faults);
-    let port = free_port();
-    let mut d = daemon(
-        &r,
-        &bus.name,
-        port,
-        &["--start", "--auto-confirm", "--exit-after-plan"],
-    );
-    wait_http(&r, port);
-    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
-    let t_trigger = trigger(&r, port, &d);
+    let fault = match trigger {
+        Trigger::Fault(kind) => vec![format!("{kind}@{IN_FIRST_RUN}")],
+        _ => Vec::new(),
+    };
+    let faults: Vec<&str> = fault.iter().map(String::as_str).collect();
+    let sim = rig_sim(&r, &bus.name, &faults);
+    let (mut d, port) = unattended(&r, &bus.name, &["--exit-after-plan"]);
+    wait_first_run(&r, port);
+    let t_trigger = match trigger {
+        Trigger::Fault(_) => None,
+        Trigger::Operator => {
+            let t = chainrig::io::can::now_ns();
+            assert_eq!(
+                http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0,
+                401
+            );
+            assert_eq!(http(port, "POST", "/plan/abort", Some(TOKEN)).0, 200);
+            Some(t)
+        }
+        Trigger::Signal(sig) => {
+            let t = chainrig::io::can::now_ns();
+            signal(&d, sig);
+            Some(t)
+        }
+    };
     let status = wait_exit(&r, &mut d, "daemon");
     assert!(
         status.success(),
@@ -174,8 +200,7 @@ fn abort_case(
     );
     // Let the capture see the rig come to rest.
     std::thread::sleep(Duration::from_millis(800));
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     let frames = cap.finish();
     let path = recording(&r);
     let events = events_of(&path);
@@ -187,6 +212,11 @@ fn abort_case(
         })
         .unwrap_or_else(|| panic!("{name}: no abort recorded: {events:?}"));
     assert_eq!(abort.0, cause, "{name}: {}", abort.1);
+    assert!(
+        abort.1.contains(message),
+        "{name}: the abort says «{}», not «{message}»",
+        abort.1
+    );
     assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
     assert!(matches!(
         events.last().unwrap().event,
@@ -245,92 +275,38 @@ fn abort_case(
     );
 }
 
-/// rig-sim faults are timed from the drive's first enable: 3 s is inside
-/// the first run of this plan.
-const IN_FIRST_RUN: &str = "3.2";
-
-#[test]
-fn a_transducer_fault_leaves_the_rig_safe() {
-    abort_case(
-        "sensor",
-        AbortCause::SensorFault,
-        &[&format!("sensor@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
+/// The abort table: one test per row, which runs its cases in turn. A
+/// case is (its rig directory's name, which failures also name; trigger;
+/// cause; a part of the abort's message).
+macro_rules! abort_cases {
+    ($($test:ident: $(($name:literal, $trigger:expr, $cause:ident, $message:literal)),+;)+) => {
+        $(
+            #[test]
+            fn $test() {
+                $(abort_case($name, $trigger, AbortCause::$cause, $message);)+
+            }
+        )+
+    };
 }
 
-#[test]
-fn an_overload_leaves_the_rig_safe() {
-    abort_case(
-        "overload",
-        AbortCause::Overload,
-        &[&format!("overload@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
-}
-
-#[test]
-fn stale_data_leaves_the_rig_safe() {
-    abort_case(
-        "stale",
-        AbortCause::Stale,
-        &[&format!("stale@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
-}
-
-#[test]
-fn a_chain_skip_leaves_the_rig_safe() {
-    abort_case(
-        "chain",
-        AbortCause::SpeedRatio,
-        &[&format!("chain-skip@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
-}
-
-#[test]
-fn a_drive_fault_leaves_the_rig_safe() {
-    abort_case(
-        "drive",
-        AbortCause::DriveFault,
-        &[&format!("drive-fault@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
-}
-
-#[test]
-fn a_bus_off_leaves_the_rig_safe() {
-    abort_case(
-        "busoff",
-        AbortCause::BusOff,
-        &[&format!("bus-off@{IN_FIRST_RUN}")],
-        |_, _, _| None,
-    );
-}
-
-#[test]
-fn an_operator_abort_leaves_the_rig_safe() {
-    abort_case("operator", AbortCause::Operator, &[], |_, port, _| {
-        let t = chainrig::io::can::now_ns();
-        assert_eq!(
-            http(port, "POST", "/plan/abort", Some("bad-bad-bad-bad-bad")).0,
-            401
-        );
-        assert_eq!(http(port, "POST", "/plan/abort", Some(TOKEN)).0, 200);
-        Some(t)
-    });
-}
-
-#[test]
-fn sigterm_and_sigint_leave_the_rig_safe_and_the_recording_finished() {
-    for (name, sig) in [("sigterm", libc::SIGTERM), ("sigint", libc::SIGINT)] {
-        abort_case(name, AbortCause::Signal, &[], |_, _, d| {
-            let t = chainrig::io::can::now_ns();
-            signal(d, sig);
-            Some(t)
-        });
-    }
+abort_cases! {
+    a_transducer_fault_leaves_the_rig_safe:
+        ("sensor", Trigger::Fault("sensor"), SensorFault, "transducer reports a fault");
+    an_overload_leaves_the_rig_safe:
+        ("overload", Trigger::Fault("overload"), Overload, "transducer reports overload");
+    stale_data_leaves_the_rig_safe:
+        ("stale", Trigger::Fault("stale"), Stale, "no complete transducer cycle");
+    a_chain_skip_leaves_the_rig_safe:
+        ("chain", Trigger::Fault("chain-skip"), SpeedRatio, "(chain skip or snap)");
+    a_drive_fault_leaves_the_rig_safe:
+        ("drive", Trigger::Fault("drive-fault"), DriveFault, "drive reports fault code 7");
+    a_bus_off_leaves_the_rig_safe:
+        ("busoff", Trigger::Fault("bus-off"), BusOff, "bus-off");
+    an_operator_abort_leaves_the_rig_safe:
+        ("operator", Trigger::Operator, Operator, "operator abort");
+    sigterm_and_sigint_leave_the_rig_safe_and_the_recording_finished:
+        ("sigterm", Trigger::Signal(libc::SIGTERM), Signal, "SIGTERM received"),
+        ("sigint", Trigger::Signal(libc::SIGINT), Signal, "SIGINT received");
 }
 
 #[test]
@@ -339,9 +315,8 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
     let bus = Vcan::new();
     let r = rig("sigkill", |_| {});
     let cap = Capture::start(&bus.name);
-    let mut sim = rig_sim(&r, &bus.name, &[]);
-    let port = free_port();
-    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm"]);
+    let sim = rig_sim(&r, &bus.name, &[]);
+    let (mut d, port) = unattended(&r, &bus.name, &[]);
     wait_http(&r, port);
     wait_status(&r, port, "the second run", |s| {
         s["plan"]["state"] == "run" && s["plan"]["repeat"] == 1
@@ -351,8 +326,7 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
     d.kill().unwrap();
     let _ = d.wait();
     std::thread::sleep(Duration::from_millis(1500));
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     let frames = cap.finish();
     let dec = Decoded { table: &r.table };
     let last_cmd = frames.iter().rfind(|f| f.id == 0x201).unwrap().timestamp_ns;
@@ -406,23 +380,15 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
     let _g = serial();
     let bus = Vcan::new();
     let r = rig("linkdown", |_| {});
-    let mut sim = rig_sim(&r, &bus.name, &[]);
-    let port = free_port();
-    let mut d = daemon(
-        &r,
-        &bus.name,
-        port,
-        &["--start", "--auto-confirm", "--exit-after-plan"],
-    );
-    wait_http(&r, port);
-    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
+    let sim = rig_sim(&r, &bus.name, &[]);
+    let (mut d, port) = unattended(&r, &bus.name, &["--exit-after-plan"]);
+    wait_first_run(&r, port);
     std::thread::sleep(Duration::from_millis(500));
     bus.down();
     std::thread::sleep(Duration::from_millis(800));
     bus.up();
     let status = wait_exit(&r, &mut d, "daemon");
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     assert!(status.success(), "{}", log(&r, "daemon.log"));
     let path = recording(&r);
     let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
@@ -479,18 +445,11 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
         std::io::Error::last_os_error()
     );
     let cap = Capture::start(&bus.name);
-    let mut sim = rig_sim(&r, &bus.name, &[]);
-    let port = free_port();
-    let mut d = daemon(
-        &r,
-        &bus.name,
-        port,
-        &["--start", "--auto-confirm", "--exit-after-plan"],
-    );
+    let sim = rig_sim(&r, &bus.name, &[]);
+    let (mut d, _) = unattended(&r, &bus.name, &["--exit-after-plan"]);
     let status = wait_exit(&r, &mut d, "daemon");
     std::thread::sleep(Duration::from_millis(800));
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     let frames = cap.finish();
     let dlog = log(&r, "daemon.log");
     assert!(status.success(), "{dlog}");
@@ -536,7 +495,7 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
         c.calibration.speeds_rpm = vec![50.0, 126.7, 203.3, 280.0];
         c.calibration.hold_s = 2.0;
     });
-    let mut sim = rig_sim_with(&r, &bus.name, &["--chain-off"]);
+    let sim = rig_sim_with(&r, &bus.name, &["--chain-off"]);
     let port = free_port();
     let mut d = daemon(
         &r,
@@ -558,8 +517,7 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     });
     assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 409);
     assert!(wait_exit(&r, &mut d, "daemon").success());
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
 
     let path = recording(&r);
     let name = path.file_name().unwrap().to_str().unwrap().to_string();
@@ -578,24 +536,20 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     // from a bench measurement, here rig-sim's own drag law.
     let truth = chainrig::sim::rig::Truth::realistic(1, RATE_HZ);
     let mut csv = String::from("speed_rpm,drag_nm\n");
-    for s in [50.0, 126.7, 203.3, 280.0] {
-        let w = chainrig::math::units::rpm_to_rad_s(s);
-        csv += &format!("{s},{}\n", truth.bearing_out.torque_nm(w));
+    for (speed, drag, _) in bench_points(&truth.bearing_out, &[50.0, 126.7, 203.3, 280.0]) {
+        csv += &format!("{speed},{drag}\n");
     }
-    std::fs::write(r.dir.join("bench.csv"), csv).unwrap();
+    let bench = r.dir.join("bench.csv");
+    std::fs::write(&bench, csv).unwrap();
     let out = r.dir.join("cal.toml");
-    let run = std::process::Command::new(EXE)
-        .args(["calibrate", path.to_str().unwrap(), "--output-csv"])
-        .arg(r.dir.join("bench.csv"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    chainrig_ok(&[
+        "calibrate",
+        s(&path),
+        "--output-csv",
+        s(&bench),
+        "--out",
+        s(&out),
+    ]);
     let cal = chainrig::config::BearingCalibration::from_toml_str(
         &std::fs::read_to_string(&out).unwrap(),
         "cal.toml",
@@ -607,5 +561,5 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     // The standard errors are scaled by the residuals of 7 points (5
     // degrees of freedom), and the guest's timing is not reproducible:
     // |t| > 5 has a chance of 0.4 %.
-    common::assert_fit_recovers(&cal.input, &truth.bearing_in, 5.0, "daemon on vcan, input");
+    assert_fit_recovers(&cal.input, &truth.bearing_in, 5.0, "daemon on vcan, input");
 }

@@ -7,14 +7,16 @@
 //! Run by `scripts/vcan-load` (natively or in the qemu guest; figures from
 //! an emulated guest are upper bounds for real hardware).
 
-mod vcan_support;
+mod support;
 
 use std::time::Instant;
 
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
 use chainrig::io::replay::{ReplayOptions, replay_file};
-use vcan_support::*;
+use support::daemon::signal;
+use support::rig::{Plan, SHORT};
+use support::vcan::*;
 
 /// utime + stime of a process, in seconds.
 fn cpu_s(pid: u32) -> f64 {
@@ -34,32 +36,19 @@ fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
         .ok()
         .map_or(2000.0, |v| v.parse().unwrap());
     let bus = Vcan::new();
-    let r = rig("load", |c| {
-        c.can.transducer_rate_hz = rate_hz;
-        c.plan.speeds_rpm = vec![60.0];
-        c.plan.repeats = 3;
-        c.plan.run_length_s = 20.0;
-        c.safety.stale_abort_ms = 300.0;
-    });
+    let plan = Plan {
+        speeds: &[60.0],
+        repeats: 3,
+        run_length_s: 20.0,
+        rate_hz,
+        ..SHORT
+    };
+    let r = rig_of("load", &plan, |c| c.safety.stale_abort_ms = 300.0);
     let cap = Capture::start(&bus.name);
     // Noise-free: the realistic rig also drops 1e-4 of its frames on purpose.
-    let mut sim = spawn(
-        &r.dir,
-        "rig-sim.log",
-        &[
-            "rig-sim",
-            "--iface",
-            &bus.name,
-            "--config",
-            r.config.to_str().unwrap(),
-            "--noise",
-            "none",
-        ],
-    );
-    let port = free_port();
-    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm"]);
-    wait_http(&r, port);
-    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
+    let sim = rig_sim_with(&r, &bus.name, &["--noise", "none"]);
+    let (mut d, port) = unattended(&r, &bus.name, &[]);
+    wait_first_run(&r, port);
     let (t0, cpu0, sim0) = (Instant::now(), cpu_s(d.id()), cpu_s(sim.id()));
     let f0 = status(port)["bus"]["frames_rx"].as_u64().unwrap();
     wait_status(&r, port, "the end of the plan", |s| {
@@ -75,8 +64,7 @@ fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
     let kernel_drops = st["bus"]["kernel_drops_since_start"].as_u64().unwrap();
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d, "daemon").success());
-    sim.kill().unwrap();
-    let _ = sim.wait();
+    stop_sim(sim);
     let captured = cap.finish();
 
     let path = recording(&r);

@@ -1,28 +1,24 @@
-//! Shared by the vcan test binaries: vcan interfaces, a capture socket,
-//! the daemon and rig-sim as processes, a bare HTTP client.
-#![allow(dead_code)]
+//! The vcan suite's stand: vcan interfaces, a capture socket, rig-sim on
+//! the bus, the daemon's status, and the check that a stop left the rig
+//! safe, judged on kernel timestamps.
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::PathBuf;
+use std::process::Child;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use chainrig::config::{LoadedConfig, RigConfig};
+use chainrig::config::RigConfig;
 use chainrig::core::dbc::DecodeTable;
-use chainrig::core::events::TimedEvent;
 use chainrig::core::frame::Frame;
 use chainrig::io::can::{from_socketcan, open_blocking, system_time_ns};
-use chainrig::io::mcap::layout::EVENTS_TOPIC;
-use chainrig::io::mcap::{Item, RecordError, RecordingReader};
-use chainrig::testing::reference_config_path;
 use socketcan::{CanInterface, Socket};
 
-pub const EXE: &str = env!("CARGO_BIN_EXE_chainrig");
+use super::cli::fresh;
+use super::daemon::{Proc, daemon, free_port, http, log, spawn, wait_listening};
+use super::rig::{Plan, RigDir, SHORT};
+
 pub const TOKEN: &str = "vcan-suite-token-0123456789";
-pub const RATE_HZ: f64 = 200.0;
 /// Emulated guests are slow: waits are long, assertions are on timestamps.
 pub const PATIENCE: Duration = Duration::from_secs(240);
 
@@ -108,98 +104,26 @@ impl Capture {
     }
 }
 
-pub struct Rig {
-    pub dir: PathBuf,
-    pub config: PathBuf,
-    pub data: PathBuf,
-    pub table: DecodeTable,
+/// A test's directory with the [`SHORT`] plan (2 conditions × 2 repeats ×
+/// 2 s), its DBC, bearings and the token; `edit` may change the config.
+pub fn rig(name: &str, edit: impl FnOnce(&mut RigConfig)) -> RigDir {
+    rig_of(name, &SHORT, edit)
 }
 
-/// A test's directory with a config for a short plan (2 conditions × 2
-/// repeats × 2 s), its DBC, bearings and the token.
-pub fn rig(name: &str, edit: impl FnOnce(&mut RigConfig)) -> Rig {
-    let dir = std::env::temp_dir().join(format!("chainrig-vcan-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let src = reference_config_path();
-    let src_dir = src.parent().unwrap();
-    for f in ["reference-rig.dbc", "reference-rig-bearings.toml"] {
-        std::fs::copy(src_dir.join(f), dir.join(f)).unwrap();
-    }
-    let loaded = LoadedConfig::load(&src).unwrap();
-    let mut c = loaded.config.clone();
-    c.can.transducer_rate_hz = RATE_HZ;
-    c.plan.speeds_rpm = vec![40.0, 60.0];
-    c.plan.torques_nm = vec![5.0];
-    c.plan.offsets_deg = vec![0.0];
-    c.plan.repeats = 2;
-    c.plan.run_length_s = 2.0;
-    c.plan.settle_s = 0.5;
-    c.steady.settle_s = 1.0;
-    c.tare.duration_s = 1.0;
-    // Guests under emulation miss a tick now and then.
-    c.safety.stale_abort_ms = 150.0;
-    c.daemon.token_file = Some("token".into());
-    edit(&mut c);
-    let config = dir.join("rig.toml");
-    std::fs::write(&config, toml::to_string(&c).unwrap()).unwrap();
-    std::fs::write(dir.join("token"), format!("{TOKEN}\n")).unwrap();
-    let data = dir.join("data");
-    Rig {
-        table: DecodeTable::from_dbc_str(&loaded.dbc_text, "dbc").unwrap(),
-        dir,
-        config,
-        data,
-    }
+/// [`rig`] with another plan.
+pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> RigDir {
+    // Not under the target dir: the guest shares the repository read-only.
+    let dir =
+        fresh(std::env::temp_dir().join(format!("chainrig-vcan-{name}-{}", std::process::id())));
+    plan.rig_dir(dir, &format!("{TOKEN}\n"), |c| {
+        // Guests under emulation miss a tick now and then.
+        c.safety.stale_abort_ms = 150.0;
+        edit(c);
+    })
 }
 
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A child process that does not outlive a failed test.
-pub struct Proc(Child);
-
-impl std::ops::Deref for Proc {
-    type Target = Child;
-    fn deref(&self) -> &Child {
-        &self.0
-    }
-}
-
-impl std::ops::DerefMut for Proc {
-    fn deref_mut(&mut self) -> &mut Child {
-        &mut self.0
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-pub fn spawn(dir: &Path, log: &str, args: &[&str]) -> Proc {
-    let out = std::fs::File::create(dir.join(log)).unwrap();
-    Proc(
-        Command::new(EXE)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap(),
-    )
-}
-
-pub fn rig_sim(r: &Rig, iface: &str, faults: &[&str]) -> Proc {
+/// rig-sim on `iface` with a `--fault` for each of `faults`.
+pub fn rig_sim(r: &RigDir, iface: &str, faults: &[&str]) -> Proc {
     let mut extra = Vec::new();
     for f in faults {
         extra.push("--fault");
@@ -208,7 +132,7 @@ pub fn rig_sim(r: &Rig, iface: &str, faults: &[&str]) -> Proc {
     rig_sim_with(r, iface, &extra)
 }
 
-pub fn rig_sim_with(r: &Rig, iface: &str, extra: &[&str]) -> Proc {
+pub fn rig_sim_with(r: &RigDir, iface: &str, extra: &[&str]) -> Proc {
     let mut args = vec![
         "rig-sim",
         "--iface",
@@ -220,33 +144,13 @@ pub fn rig_sim_with(r: &Rig, iface: &str, extra: &[&str]) -> Proc {
     spawn(&r.dir, "rig-sim.log", &args)
 }
 
-pub fn daemon(r: &Rig, iface: &str, port: u16, extra: &[&str]) -> Proc {
-    let listen = format!("127.0.0.1:{port}");
-    let mut args = vec![
-        "daemon",
-        "--config",
-        r.config.to_str().unwrap(),
-        "--iface",
-        iface,
-        "--data-dir",
-        r.data.to_str().unwrap(),
-        "--listen",
-        &listen,
-    ];
-    args.extend_from_slice(extra);
-    spawn(&r.dir, "daemon.log", &args)
+/// rig-sim is stopped by the test: it has no end of its own.
+pub fn stop_sim(mut sim: Proc) {
+    sim.kill().unwrap();
+    let _ = sim.wait();
 }
 
-pub fn log(r: &Rig, name: &str) -> String {
-    std::fs::read_to_string(r.dir.join(name)).unwrap_or_default()
-}
-
-pub fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill(2) on our own child's pid.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
-}
-
-pub fn wait_exit(r: &Rig, child: &mut Child, what: &str) -> std::process::ExitStatus {
+pub fn wait_exit(r: &RigDir, child: &mut Child, what: &str) -> std::process::ExitStatus {
     let end = Instant::now() + PATIENCE;
     loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -264,33 +168,23 @@ pub fn wait_exit(r: &Rig, child: &mut Child, what: &str) -> std::process::ExitSt
     }
 }
 
-/// A bare HTTP/1.1 request: (status, body).
-pub fn http(port: u16, method: &str, path: &str, token: Option<&str>) -> (u16, String) {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
-    let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: localhost\r\n{auth}Content-Length: 0\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut resp = String::new();
-    s.read_to_string(&mut resp).unwrap();
-    let status = resp[9..12].parse().unwrap();
-    let body = resp.split_once("\r\n\r\n").map_or("", |x| x.1).to_string();
-    (status, body)
+pub fn wait_http(r: &RigDir, port: u16) {
+    wait_listening(r, port, PATIENCE);
 }
 
-pub fn wait_http(r: &Rig, port: u16) {
-    let end = Instant::now() + PATIENCE;
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            Instant::now() < end,
-            "daemon never listened:\n{}",
-            log(r, "daemon.log")
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+/// The daemon on `iface` and a free port, starting the plan at once and
+/// confirming its prompts itself; `extra` arguments after those.
+pub fn unattended(r: &RigDir, iface: &str, extra: &[&str]) -> (Proc, u16) {
+    let port = free_port();
+    let mut args = vec!["--start", "--auto-confirm"];
+    args.extend_from_slice(extra);
+    (daemon(r, iface, port, &args), port)
+}
+
+/// Until the daemon on `port` is in the plan's first run.
+pub fn wait_first_run(r: &RigDir, port: u16) {
+    wait_http(r, port);
+    wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run");
 }
 
 pub fn status(port: u16) -> serde_json::Value {
@@ -299,7 +193,7 @@ pub fn status(port: u16) -> serde_json::Value {
     serde_json::from_str(&body).unwrap()
 }
 
-pub fn wait_status(r: &Rig, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
+pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
     let end = Instant::now() + PATIENCE;
     loop {
         let s = status(port);
@@ -315,7 +209,7 @@ pub fn wait_status(r: &Rig, port: u16, what: &str, f: impl Fn(&serde_json::Value
     }
 }
 
-pub fn recording(r: &Rig) -> PathBuf {
+pub fn recording(r: &RigDir) -> PathBuf {
     let mut files: Vec<PathBuf> = std::fs::read_dir(&r.data)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -323,22 +217,6 @@ pub fn recording(r: &Rig) -> PathBuf {
         .collect();
     assert_eq!(files.len(), 1, "one recording per plan: {files:?}");
     files.pop().unwrap()
-}
-
-pub fn events_of(path: &Path) -> Vec<TimedEvent> {
-    let mut events = Vec::new();
-    RecordingReader::open(path)
-        .unwrap()
-        .read(1, |item| -> Result<(), RecordError> {
-            if let Item::Json { topic, data, .. } = item
-                && topic == EVENTS_TOPIC
-            {
-                events.push(serde_json::from_slice(data).unwrap());
-            }
-            Ok(())
-        })
-        .unwrap();
-    events
 }
 
 pub struct Decoded<'a> {
@@ -355,7 +233,7 @@ impl Decoded<'_> {
 /// From the capture: the first BrakeCommand after `t_ns` must release the
 /// brake within 200 ms, the drive must then only ramp down and end
 /// disabled, and the rig must end at standstill.
-pub fn assert_safe_after(r: &Rig, cap: &[Frame], t_ns: u64, what: &str) {
+pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
     let d = Decoded { table: &r.table };
     let brake = cap
         .iter()
