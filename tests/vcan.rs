@@ -168,11 +168,10 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
     let r = rig(name, |_| {});
     let cap = Capture::start(&bus.name);
     let fault = match trigger {
-        Trigger::Fault(kind) => vec![format!("{kind}@{IN_FIRST_RUN}")],
-        _ => Vec::new(),
+        Trigger::Fault(kind) => Some(format!("{kind}@{IN_FIRST_RUN}")),
+        _ => None,
     };
-    let faults: Vec<&str> = fault.iter().map(String::as_str).collect();
-    let sim = rig_sim(&r, &bus.name, &faults);
+    let sim = rig_sim(&r, &bus.name, fault.as_deref().as_slice());
     let (mut d, port) = unattended(&r, &bus.name, &["--exit-after-plan"]);
     wait_first_run(&r, port);
     let t_trigger = match trigger {
