@@ -194,6 +194,22 @@ fn find_word(code: &str, word: &str) -> Vec<(usize, usize)> {
     hits
 }
 
+/// Each `path` in the code with the identifier that follows it, by line:
+/// `crate::core::x` gives (line, "core") for the path `crate::`.
+fn names_after(code: &str, path: &str) -> Vec<(usize, String)> {
+    find_word(code, path)
+        .into_iter()
+        .map(|(line, col)| {
+            let l = code.lines().nth(line - 1).expect("find_word's line exists");
+            let name = l[col - 1 + path.len()..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            (line, name)
+        })
+        .collect()
+}
+
 struct Source {
     layer: String,
     rel: String,
@@ -263,12 +279,7 @@ fn layers_import_only_the_layers_below_them() {
             problems.push(format!("src/{}: layer {} is not in LAYERS", s.rel, s.layer));
             continue;
         };
-        for (line, col) in find_word(&s.code, "crate::") {
-            let l = s.code.lines().nth(line - 1).unwrap();
-            let target: String = l[col - 1 + "crate::".len()..]
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
+        for (line, target) in names_after(&s.code, "crate::") {
             let in_tests = s.tests_from_line.is_some_and(|t| line > t);
             if target == "testing" && in_tests {
                 continue;
@@ -381,26 +392,12 @@ fn the_files_of_a_folder_do_not_import_each_other_in_a_circle() {
             continue;
         }
         let prefix = format!("crate::{}::", dir.replace('/', "::"));
-        for (line, col) in find_word(&s.code, &prefix) {
-            let l = s.code.lines().nth(line - 1).unwrap();
-            let sibling: String = l[col - 1 + prefix.len()..]
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            let target = format!("{dir}/{sibling}.rs");
-            if target != s.rel && files.contains(&target) {
-                edges.entry(s.rel.clone()).or_default().insert(target);
-            }
-        }
-        for (line, col) in find_word(&s.code, "super::") {
-            let l = s.code.lines().nth(line - 1).unwrap();
-            let sibling: String = l[col - 1 + "super::".len()..]
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            let target = format!("{dir}/{sibling}.rs");
-            if files.contains(&target) {
-                edges.entry(s.rel.clone()).or_default().insert(target);
+        for path in [prefix.as_str(), "super::"] {
+            for (_, sibling) in names_after(&s.code, path) {
+                let target = format!("{dir}/{sibling}.rs");
+                if target != s.rel && files.contains(&target) {
+                    edges.entry(s.rel.clone()).or_default().insert(target);
+                }
             }
         }
     }
