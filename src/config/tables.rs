@@ -39,8 +39,9 @@ pub fn read_csv_table(text: &str) -> Result<Option<CsvTable>, CsvTableError> {
     // A record's position is where the reader began looking for it, before
     // the empty and comment lines it skipped: step over those to the line
     // the record is really on.
+    let bytes = text.as_bytes();
+    let newlines: Vec<usize> = (0..bytes.len()).filter(|&i| bytes[i] == b'\n').collect();
     let line_at = |byte: u64| {
-        let bytes = text.as_bytes();
         let mut start = usize::try_from(byte).map_or(bytes.len(), |b| b.min(bytes.len()));
         while let Some(&b) = bytes.get(start) {
             start = match b {
@@ -52,7 +53,7 @@ pub fn read_csv_table(text: &str) -> Result<Option<CsvTable>, CsvTableError> {
                 _ => break,
             };
         }
-        1 + bytes[..start].iter().filter(|&&b| b == b'\n').count()
+        1 + newlines.partition_point(|&nl| nl < start)
     };
     let mut records = Vec::new();
     for record in reader.records() {
