@@ -214,6 +214,8 @@ pub struct Pipeline {
     config: RigConfig,
     /// Run results and signal points not yet polled.
     out: VecDeque<Output>,
+    /// Every run finished so far, for the report, polled or not.
+    runs: Vec<RunResult>,
     decoder: Decoder,
     bearings: Option<AppliedCalibration>,
     mode: SegmentMode,
@@ -289,6 +291,7 @@ impl Pipeline {
                 SegmentMode::SteadyState => Some(Segmentation::SteadyState),
             },
             out: VecDeque::with_capacity(16),
+            runs: Vec::new(),
             run: RunAccumulator::default(),
             settings,
             boundaries: Vec::with_capacity(4),
@@ -379,6 +382,21 @@ impl Pipeline {
         self.out.pop_front()
     }
 
+    /// Every run finished so far (valid or not), in order.
+    pub fn runs(&self) -> &[RunResult] {
+        &self.runs
+    }
+
+    /// The finished runs, handed over when the session ends.
+    pub fn take_runs(&mut self) -> Vec<RunResult> {
+        std::mem::take(&mut self.runs)
+    }
+
+    fn emit_run(&mut self, r: RunResult) {
+        self.runs.push(r.clone());
+        self.out.push_back(Output::Run(r));
+    }
+
     fn apply(&mut self, b: Boundary) {
         match b {
             Boundary::Start {
@@ -402,7 +420,7 @@ impl Pipeline {
             Boundary::End => {
                 if self.run.is_active() {
                     let r = self.finish_run(false);
-                    self.out.push_back(Output::Run(r));
+                    self.emit_run(r);
                 }
             }
             Boundary::Abort { reason } => {
@@ -415,7 +433,7 @@ impl Pipeline {
                         crate::core::segment::AbortReason::Sequencer => {
                             // Kept, flagged, excluded: the operator should see it.
                             let r = self.finish_run(true);
-                            self.out.push_back(Output::Run(r));
+                            self.emit_run(r);
                         }
                     }
                 }

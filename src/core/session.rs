@@ -1,8 +1,6 @@
 //! A measurement session: one pipeline and what it has produced so far.
 //! Replay, the virtual rig's recorder and the daemon each hold one.
 
-use std::collections::VecDeque;
-
 use crate::config::LoadedConfig;
 use crate::core::analyse::RunResult;
 use crate::core::campaign::{CampaignReport, summarise};
@@ -24,9 +22,6 @@ pub enum SessionError {
 
 pub struct Session {
     pipeline: Pipeline,
-    runs: Vec<RunResult>,
-    /// Outputs not yet polled.
-    out: VecDeque<Output>,
     events_ignored: u64,
 }
 
@@ -43,8 +38,6 @@ impl Session {
         });
         Ok(Session {
             pipeline: Pipeline::new(loaded.config.clone(), decoder, bearings, mode, emit_signals)?,
-            runs: Vec::new(),
-            out: VecDeque::with_capacity(16),
             events_ignored: 0,
         })
     }
@@ -55,13 +48,11 @@ impl Session {
     pub fn handle_frame(&mut self, dir: Direction, frame: &Frame) {
         if dir == Direction::Rx {
             self.pipeline.handle_frame(frame);
-            self.collect();
         }
     }
 
     pub fn handle_event(&mut self, t_ns: u64, event: &RigEvent) {
         self.pipeline.handle_event(t_ns, event);
-        self.collect();
     }
 
     /// A `/rig/events` message as recorded. Events of kinds this version
@@ -77,42 +68,33 @@ impl Session {
     /// the report whether or not they are polled.
     #[inline]
     pub fn poll_output(&mut self) -> Option<Output> {
-        self.out.pop_front()
-    }
-
-    #[inline]
-    fn collect(&mut self) {
-        while let Some(o) = self.pipeline.poll_output() {
-            if let Output::Run(r) = &o {
-                self.runs.push(r.clone());
-            }
-            self.out.push_back(o);
-        }
+        self.pipeline.poll_output()
     }
 
     pub fn runs(&self) -> &[RunResult] {
-        &self.runs
+        self.pipeline.runs()
     }
 
     /// The report so far, for a live display: open runs stay open.
     pub fn report_so_far(&self) -> CampaignReport {
+        let runs = self.pipeline.runs();
         CampaignReport {
             summary: self.pipeline.summary(),
             events_ignored: self.events_ignored,
-            runs: self.runs.clone(),
-            conditions: summarise(&self.runs),
+            runs: runs.to_vec(),
+            conditions: summarise(runs),
             ..CampaignReport::default()
         }
     }
 
     pub fn finish(mut self) -> CampaignReport {
         let summary = self.pipeline.finish();
-        let conditions = summarise(&self.runs);
+        let runs = self.pipeline.take_runs();
         CampaignReport {
             summary,
             events_ignored: self.events_ignored,
-            runs: self.runs,
-            conditions,
+            conditions: summarise(&runs),
+            runs,
             ..CampaignReport::default()
         }
     }
