@@ -31,6 +31,10 @@ struct Bench {
     last_cmd_ns: u64,
     items: Vec<SimItem>,
     finished: bool,
+    /// DriveStatus State the rig reports instead of its own (fault injection).
+    forced_drive_state: Option<u8>,
+    /// While set, the caller is stalled: frames wait here and no tick comes.
+    held: Option<Vec<Frame>>,
 }
 
 impl Bench {
@@ -52,6 +56,8 @@ impl Bench {
             last_cmd_ns: t0,
             items: Vec::new(),
             finished: false,
+            forced_drive_state: None,
+            held: None,
         }
     }
 
@@ -82,7 +88,10 @@ impl Bench {
             f.drive_enable = false;
             f.brake_enable = false;
         }
-        f.drive_state = u8::from(f.drive_enable);
+        f.drive_state = self.forced_drive_state.unwrap_or(u8::from(f.drive_enable));
+        if f.drive_state > 1 {
+            f.drive_enable = false;
+        }
         f.brake_state = u8::from(f.brake_enable);
         self.items.clear();
         self.rig.step(&mut self.items).unwrap();
@@ -90,11 +99,17 @@ impl Bench {
             if let SimItem::Frame(_, frame) = item
                 && self.link_up
             {
+                if let Some(held) = &mut self.held {
+                    held.push(frame);
+                    continue;
+                }
                 self.seq.handle_frame(&frame);
                 self.drain();
             }
         }
-        if now >= self.next_tick_ns {
+        if self.held.is_some() {
+            self.next_tick_ns = now;
+        } else if now >= self.next_tick_ns {
             self.next_tick_ns += 20_000_000;
             self.seq.handle_timeout(now);
             self.drain();
@@ -191,6 +206,18 @@ impl Bench {
         let now = self.now();
         self.seq.handle_abort(now, cause, message.into());
         self.drain();
+    }
+
+    /// The caller stops for `ms` (a stalled daemon): the rig runs on, its
+    /// frames wait in the socket, then all arrive at once, then a tick.
+    fn stall(&mut self, ms: u64) {
+        let end = self.now() + ms * 1_000_000;
+        self.held = Some(Vec::new());
+        self.run_until(1.0 + ms as f64 * 1e-3, |b| b.now() >= end);
+        for frame in self.held.take().unwrap() {
+            self.seq.handle_frame(&frame);
+            self.drain();
+        }
     }
 
     /// Until the first run has gone for `into_s`.
@@ -433,6 +460,11 @@ abort_cases! {
         |b| b.rig.follow_mut().drive_fault = 7;
     a_brake_fault_stops_the_rig: BrakeFault, "brake reports fault code 9",
         |b| b.rig.follow_mut().brake_fault = 9;
+    a_drive_watchdog_trip_stops_the_rig: DriveWatchdog, "drive reports its command watchdog tripped",
+        |b| b.forced_drive_state = Some(chainrig::core::protocol::STATE_WATCHDOG);
+    a_stalled_caller_stops_the_rig_on_the_command_gap: CommandGap,
+        "limit safety.command_gap_abort_ms = 100 ms",
+        |b| b.stall(415);
     a_bus_off_stops_the_rig: BusOff, "error frame: CAN controller bus-off",
         Bench::bus_off_frame;
     an_operator_abort_stops_the_rig: Operator, "operator abort",

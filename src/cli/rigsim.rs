@@ -13,7 +13,8 @@ pub struct Args {
     #[command(flatten)]
     rig: VirtualRigArgs,
     /// KIND@SECONDS after the drive is first enabled; KIND: sensor,
-    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops.
+    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops,
+    /// drive-watchdog.
     #[arg(long)]
     fault: Vec<String>,
     /// Lateral offset the rig is set to (moved by hand on a real rig).

@@ -286,6 +286,9 @@ pub struct Safety {
     /// DriveCommand/BrakeCommand rate; the drive and brake watchdogs trip
     /// after 200 ms without one.
     pub command_rate_hz: f64,
+    /// Our own commands this late (the daemon stalled) aborts the plan,
+    /// before the actuators' 200 ms watchdogs stop the rig mid-run.
+    pub command_gap_abort_ms: f64,
 }
 
 impl Default for Safety {
@@ -301,6 +304,7 @@ impl Default for Safety {
             stop_timeout_s: 5.0,
             steady_timeout_s: 60.0,
             command_rate_hz: 50.0,
+            command_gap_abort_ms: 100.0,
         }
     }
 }
@@ -316,6 +320,18 @@ pub struct DaemonSection {
     pub listen: String,
     /// Nominal bus bit rate, for the bus-load estimate.
     pub bitrate_bit_s: f64,
+    /// The recorder making no progress for this long while messages wait
+    /// (a stalled disk) aborts the plan safely; what was written stays.
+    pub recorder_stall_abort_ms: f64,
+    /// Concurrent HTTP connections; past it the oldest is closed, so a
+    /// flood of idle connections cannot lock the operator out.
+    pub http_max_connections: u32,
+    /// A request's headers must arrive within this time, and an idle
+    /// keep-alive connection is closed after it.
+    pub http_header_timeout_s: f64,
+    /// Host names (besides IP literals and `localhost`) the API answers
+    /// to; anything else is refused, against DNS rebinding.
+    pub allowed_hosts: Vec<String>,
 }
 
 impl Default for DaemonSection {
@@ -325,6 +341,10 @@ impl Default for DaemonSection {
             data_dir: "/var/lib/chainrig".into(),
             listen: "127.0.0.1:8080".into(),
             bitrate_bit_s: 1_000_000.0,
+            recorder_stall_abort_ms: 2000.0,
+            http_max_connections: 256,
+            http_header_timeout_s: 5.0,
+            allowed_hosts: Vec::new(),
         }
     }
 }
@@ -538,6 +558,14 @@ impl RigConfig {
             ("safety.stop_timeout_s", sf.stop_timeout_s),
             ("safety.steady_timeout_s", sf.steady_timeout_s),
             ("daemon.bitrate_bit_s", self.daemon.bitrate_bit_s),
+            (
+                "daemon.recorder_stall_abort_ms",
+                self.daemon.recorder_stall_abort_ms,
+            ),
+            (
+                "daemon.http_header_timeout_s",
+                self.daemon.http_header_timeout_s,
+            ),
         ] {
             positive(key, v)?;
         }
@@ -549,6 +577,51 @@ impl RigConfig {
                 format!(
                     "expected at least 10 Hz (the watchdogs trip after 200 ms), found {}",
                     sf.command_rate_hz
+                ),
+            );
+        }
+        let period_ms = 1000.0 / sf.command_rate_hz;
+        if !(sf.command_gap_abort_ms.is_finite()
+            && sf.command_gap_abort_ms >= 2.0 * period_ms
+            && sf.command_gap_abort_ms < 200.0)
+        {
+            return bad(
+                "safety.command_gap_abort_ms",
+                format!(
+                    "expected at least two command periods ({:.0} ms) and under the actuators' 200 ms watchdog, found {}",
+                    2.0 * period_ms,
+                    sf.command_gap_abort_ms
+                ),
+            );
+        }
+        if !(8..=65_536).contains(&self.daemon.http_max_connections) {
+            return bad(
+                "daemon.http_max_connections",
+                format!(
+                    "expected 8 to 65536 connections, found {}",
+                    self.daemon.http_max_connections
+                ),
+            );
+        }
+        if let Some(h) = self
+            .daemon
+            .allowed_hosts
+            .iter()
+            .find(|h| !valid_host_name(h))
+        {
+            return bad(
+                "daemon.allowed_hosts",
+                format!(
+                    "expected host names without port or scheme (such as rig-pc.lab), found \"{h}\""
+                ),
+            );
+        }
+        if !safe_stem(&self.rig.name) {
+            return bad(
+                "rig.name",
+                format!(
+                    "expected a file-name stem of 1 to 64 letters, digits, '-', '_' or '.', starting with a letter or digit (recordings are named after it), found \"{}\"",
+                    self.rig.name.escape_debug()
                 ),
             );
         }
@@ -571,6 +644,27 @@ impl RigConfig {
     pub fn speed_ratio(&self) -> f64 {
         self.chain.n_s1 as f64 / self.chain.n_s2 as f64
     }
+}
+
+/// A name that is one path component everywhere: recordings are
+/// `<rig.name>-<stamp>.mcap` in the data directory.
+fn safe_stem(name: &str) -> bool {
+    let b = name.as_bytes();
+    (1..=64).contains(&b.len())
+        && b[0].is_ascii_alphanumeric()
+        && b.iter()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, b'-' | b'_' | b'.'))
+        && !name.contains("..")
+}
+
+fn valid_host_name(h: &str) -> bool {
+    !h.is_empty()
+        && h.len() <= 253
+        && h.split('.').all(|l| {
+            !l.is_empty()
+                && l.len() <= 63
+                && l.bytes().all(|c| c.is_ascii_alphanumeric() || c == b'-')
+        })
 }
 
 #[cfg(test)]
@@ -695,5 +789,42 @@ mod tests {
         );
         let m = error_of(|t| t.replace("bitrate_bit_s = 1000000.0", "bitrate = 1000000.0"));
         assert!(m.contains("rig.toml") && m.contains("bitrate"), "{m}");
+        let m = error_of(|t| {
+            t.replace(
+                "command_gap_abort_ms = 100.0",
+                "command_gap_abort_ms = 250.0",
+            )
+        });
+        assert!(
+            m.contains("safety.command_gap_abort_ms") && m.contains("under the actuators' 200 ms"),
+            "{m}"
+        );
+        let m = error_of(|t| {
+            t.replace(
+                "allowed_hosts = []",
+                "allowed_hosts = [\"http://rig:8080\"]",
+            )
+        });
+        assert!(
+            m.contains("daemon.allowed_hosts") && m.contains("http://rig:8080"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn a_rig_name_that_is_not_a_safe_file_name_stem_is_refused() {
+        for bad in ["../../x", "a/b", "", ".hidden", "x..y", "rig name", "ünï"] {
+            let m =
+                error_of(|t| t.replace("name = \"reference-rig\"", &format!("name = \"{bad}\"")));
+            assert!(
+                m.contains("rig.toml") && m.contains("rig.name") && m.contains("file-name stem"),
+                "{bad}: {m}"
+            );
+        }
+        for good in ["rig-2", "Stand_B.v2", "a"] {
+            let text =
+                reference_text().replace("name = \"reference-rig\"", &format!("name = \"{good}\""));
+            RigConfig::from_toml_str(&text, "rig.toml").unwrap();
+        }
     }
 }

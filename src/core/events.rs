@@ -91,6 +91,11 @@ pub enum AbortCause {
     SpeedRatio,
     DriveFault,
     BrakeFault,
+    /// The drive stopped itself: its command watchdog tripped.
+    DriveWatchdog,
+    BrakeWatchdog,
+    /// Our own commands went out late (the daemon stalled).
+    CommandGap,
     BusOff,
     Operator,
     Signal,
@@ -109,6 +114,9 @@ impl AbortCause {
             AbortCause::SpeedRatio => "speed_ratio",
             AbortCause::DriveFault => "drive_fault",
             AbortCause::BrakeFault => "brake_fault",
+            AbortCause::DriveWatchdog => "drive_watchdog",
+            AbortCause::BrakeWatchdog => "brake_watchdog",
+            AbortCause::CommandGap => "command_gap",
             AbortCause::BusOff => "bus_off",
             AbortCause::Operator => "operator",
             AbortCause::Signal => "signal",

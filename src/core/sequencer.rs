@@ -35,7 +35,7 @@ use crate::core::frame::{
 };
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::{plan_conditions, sweep_conditions};
-use crate::core::protocol::ActuatorSignals;
+use crate::core::protocol::{ActuatorSignals, STATE_DISABLED, STATE_FAULT, STATE_WATCHDOG};
 use crate::core::session::{Session, SessionError};
 use crate::math::units::{MS_PER_NS, NS_PER_MS, NS_PER_S, ms_to_ns, ns_to_s};
 
@@ -716,6 +716,7 @@ impl Sequencer {
             self.out.push_back(Output::RecordRx(*frame));
             self.drain_session(t);
         }
+        self.check_command_gap(t);
         if frame.is_error {
             self.on_error_frame(frame);
         } else if !frame.is_rtr && !frame.is_extended {
@@ -771,15 +772,61 @@ impl Sequencer {
         } else {
             &mut self.brake_status
         };
-        let was = slot.map_or(0, |s| s.1);
+        let was = *slot;
         *slot = Some((state, fault));
-        if fault != 0 && was == 0 && self.active() {
-            let (cause, who) = if drive {
-                (AbortCause::DriveFault, "drive")
+        if !self.active() {
+            return;
+        }
+        let who = if drive { "drive" } else { "brake" };
+        let (was_state, was_fault) = was.unwrap_or((STATE_DISABLED, 0));
+        if fault != 0 && was_fault == 0 {
+            let cause = if drive {
+                AbortCause::DriveFault
             } else {
-                (AbortCause::BrakeFault, "brake")
+                AbortCause::BrakeFault
             };
             self.abort(t, cause, format!("{who} reports fault code {fault}"));
+        } else if state == STATE_WATCHDOG && was_state != STATE_WATCHDOG {
+            let cause = if drive {
+                AbortCause::DriveWatchdog
+            } else {
+                AbortCause::BrakeWatchdog
+            };
+            self.abort(
+                t,
+                cause,
+                format!("{who} reports its command watchdog tripped (State {STATE_WATCHDOG})"),
+            );
+        } else if state == STATE_FAULT && was_state != STATE_FAULT {
+            let cause = if drive {
+                AbortCause::DriveFault
+            } else {
+                AbortCause::BrakeFault
+            };
+            self.abort(
+                t,
+                cause,
+                format!("{who} reports State {STATE_FAULT} (fault)"),
+            );
+        }
+    }
+
+    /// Our own commands are late beyond `safety.command_gap_abort_ms`: the
+    /// caller stalled. Judged on every input, so the first frame stamped
+    /// after the gap catches it, before the actuators' watchdogs do.
+    fn check_command_gap(&mut self, now_ns: u64) {
+        let Some(last) = self.last_cmd_ns else { return };
+        let limit_ns = ms_to_ns(self.cfg.safety.command_gap_abort_ms);
+        if now_ns > last + limit_ns && self.active() {
+            let ms = (now_ns - last) as f64 * MS_PER_NS;
+            self.abort(
+                now_ns,
+                AbortCause::CommandGap,
+                format!(
+                    "no command sent for {ms:.0} ms (limit safety.command_gap_abort_ms = {} ms): the control loop stalled",
+                    self.cfg.safety.command_gap_abort_ms
+                ),
+            );
         }
     }
 
@@ -1010,6 +1057,7 @@ impl Sequencer {
     /// commands at their rate, stale data, the stop sequence. Calls a
     /// little early or late are fine.
     pub fn handle_timeout(&mut self, now_ns: u64) {
+        self.check_command_gap(now_ns);
         let cfg = Arc::clone(&self.cfg);
         let stale_ns = ms_to_ns(cfg.safety.stale_abort_ms);
         if self.watching() {

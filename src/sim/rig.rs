@@ -233,6 +233,10 @@ pub enum Actuator {
     Brake = 1,
 }
 
+/// The virtual drive's own acceleration limit (follower mode): well above
+/// the plan's ramps, so it only shows when the drive restarts.
+pub const DRIVE_ACCEL_RPM_PER_S: f64 = 600.0;
+
 /// The actuators' state when the rig follows DriveCommand and BrakeCommand
 /// (the real-time `rig-sim`), and the faults injected into it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -710,34 +714,42 @@ impl VirtualRig {
     fn physics(&mut self) {
         let dt = self.dt_ns as f64 * S_PER_NS;
         let t = &self.truth;
+        let ramp = |set: &mut f64, target: f64, rate: f64| {
+            let step = rate * dt;
+            *set += (target - *set).clamp(-step, step);
+        };
         if self.phase == Phase::Follow {
-            // The commander ramps; the drive and brake only lag.
+            // The commander ramps; the drive and brake only lag, and the
+            // drive accelerates no faster than its own limit, so one that
+            // comes back on a fresh enable ramps up from rest.
             let f = &self.follow;
-            self.speed_set_rpm = if f.drive_enable {
-                f.speed_setpoint_rpm
+            if f.drive_enable {
+                let target = f.speed_setpoint_rpm;
+                if target > self.speed_set_rpm {
+                    ramp(&mut self.speed_set_rpm, target, DRIVE_ACCEL_RPM_PER_S);
+                } else {
+                    self.speed_set_rpm = target;
+                }
             } else {
-                0.0
-            };
+                self.speed_set_rpm = 0.0;
+            }
             self.torque_set_nm = if f.brake_enable {
                 f.torque_setpoint_nm
             } else {
                 0.0
             };
+        } else {
+            ramp(
+                &mut self.speed_set_rpm,
+                self.target.0,
+                t.speed_ramp_rpm_per_s,
+            );
+            ramp(
+                &mut self.torque_set_nm,
+                self.target.1,
+                t.torque_ramp_nm_per_s,
+            );
         }
-        let ramp = |set: &mut f64, target: f64, rate: f64| {
-            let step = rate * dt;
-            *set += (target - *set).clamp(-step, step);
-        };
-        ramp(
-            &mut self.speed_set_rpm,
-            self.target.0,
-            t.speed_ramp_rpm_per_s,
-        );
-        ramp(
-            &mut self.torque_set_nm,
-            self.target.1,
-            t.torque_ramp_nm_per_s,
-        );
         let w_set = rpm_to_rad_s(self.speed_set_rpm);
         self.omega_in_rad_s += (w_set - self.omega_in_rad_s) * (1.0 - (-dt / t.drive_tau_s).exp());
         self.brake_nm += (self.torque_set_nm - self.brake_nm) * (1.0 - (-dt / t.brake_tau_s).exp());

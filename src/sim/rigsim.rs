@@ -38,11 +38,14 @@ pub enum FaultKind {
     BrakeFault,
     /// 2 % of transducer frames lost from then on.
     Drops,
+    /// The drive's command watchdog trips, as if its commands were lost on
+    /// the wire; it stays stopped until a disabled command re-arms it.
+    DriveWatchdog,
 }
 
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops (e.g. sensor@6.5)"
+    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops, drive-watchdog (e.g. sensor@6.5)"
 )]
 pub struct FaultSpecError {
     pub found: String,
@@ -60,6 +63,7 @@ impl std::str::FromStr for FaultKind {
             "drive-fault" => FaultKind::DriveFault,
             "brake-fault" => FaultKind::BrakeFault,
             "drops" => FaultKind::Drops,
+            "drive-watchdog" => FaultKind::DriveWatchdog,
             _ => return Err(()),
         })
     }
@@ -95,35 +99,46 @@ pub enum RigSimError {
 }
 
 /// The drive's and brake's own watchdogs: each stops its actuator when its
-/// command has not come for more than 200 ms.
+/// command has not come for more than 200 ms, and stays stopped (State 2)
+/// until it is sent a disabled command: a tripped drive restarts only on a
+/// fresh enable, never at the old setpoint by itself.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Watchdogs {
     last: [Option<Instant>; 2],
+    latched: [bool; 2],
+    /// Fault injection: trip as if the commands had been lost on the wire.
+    pub force_trip: [bool; 2],
 }
 
 impl Watchdogs {
-    pub fn on_command(&mut self, a: Actuator, now: Instant) {
-        self.last[a as usize] = Some(now);
+    /// A command for `a`; `enable` is its Enable bit.
+    pub fn on_command(&mut self, a: Actuator, enable: bool, now: Instant) {
+        let k = a as usize;
+        self.last[k] = Some(now);
+        if !enable {
+            self.latched[k] = false;
+        }
     }
 
     /// Sets the actuators' enables and states from commands, faults and
     /// watchdogs; returns (drive state, brake state).
-    pub fn apply(&self, rig: &mut VirtualRig, now: Instant) -> (u8, u8) {
+    pub fn apply(&mut self, rig: &mut VirtualRig, now: Instant) -> (u8, u8) {
+        for k in 0..2 {
+            let late = self.last[k].is_some_and(|l| now.duration_since(l) > WATCHDOG);
+            if late || std::mem::take(&mut self.force_trip[k]) {
+                self.latched[k] = true;
+            }
+        }
         let f = rig.follow_mut();
         let state = |k: usize, fault: u8, enable: bool| {
-            let tripped = self.last[k].is_none_or(|l| now.duration_since(l) > WATCHDOG);
             if fault != 0 {
                 STATE_FAULT
-            } else if tripped {
-                if self.last[k].is_some() {
-                    STATE_WATCHDOG
-                } else {
-                    STATE_DISABLED
-                }
-            } else if enable {
-                STATE_ENABLED
-            } else {
+            } else if self.latched[k] {
+                STATE_WATCHDOG
+            } else if self.last[k].is_none() || !enable {
                 STATE_DISABLED
+            } else {
+                STATE_ENABLED
             }
         };
         let d = state(0, f.drive_fault, f.drive_enable);
@@ -154,6 +169,8 @@ fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
         FaultKind::DriveFault => f.drive_fault = 7,
         FaultKind::BrakeFault => f.brake_fault = 9,
         FaultKind::Drops => f.extra_drop_probability = 0.02,
+        // The caller trips the watchdog itself.
+        FaultKind::DriveWatchdog => {}
         FaultKind::BusOff => {
             return Some(Frame {
                 id: CAN_ERR_BUSOFF,
@@ -201,7 +218,11 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 Ok(f) => {
                     let frame = from_socketcan(&f, 0);
                     if let Some(a) = rig.on_command(&frame) {
-                        watchdogs.on_command(a, now);
+                        let enable = match a {
+                            Actuator::Drive => rig.follow().drive_enable,
+                            Actuator::Brake => rig.follow().brake_enable,
+                        };
+                        watchdogs.on_command(a, enable, now);
                         if a == Actuator::Drive && rig.follow().drive_enable && t0.is_none() {
                             t0 = Some(now);
                             eprintln!("rig-sim: drive enabled: fault clock starts");
@@ -220,6 +241,9 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 if since >= pending[i].1 {
                     let (kind, at) = pending.remove(i);
                     eprintln!("rig-sim: injecting {kind:?} at {at} s");
+                    if kind == FaultKind::DriveWatchdog {
+                        watchdogs.force_trip[Actuator::Drive as usize] = true;
+                    }
                     if let Some(err) = apply(&mut rig, kind) {
                         let _ = sock.write_frame(&to_socketcan(&err));
                     }
@@ -274,5 +298,100 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
         } else if next > now {
             std::thread::sleep(next - now);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::rig::DRIVE_ACCEL_RPM_PER_S;
+    use crate::testing::reference_config_path;
+
+    /// The follower rig and its watchdogs stepped in simulated time; a
+    /// drive command every 20 ms while `commanding`.
+    struct Stand {
+        rig: VirtualRig,
+        dogs: Watchdogs,
+        t0: Instant,
+        items: Vec<SimItem>,
+    }
+
+    impl Stand {
+        fn new() -> Stand {
+            let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+            let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
+            let truth = Truth::realistic(5, loaded.config.can.transducer_rate_hz);
+            Stand {
+                rig: VirtualRig::follower(&loaded.config, table, truth).unwrap(),
+                dogs: Watchdogs::default(),
+                t0: Instant::now(),
+                items: Vec::new(),
+            }
+        }
+
+        fn now(&self) -> Instant {
+            self.t0 + Duration::from_nanos(self.rig.now_ns() - self.rig.truth().start_ns)
+        }
+
+        /// `s` seconds; `cmd` is (enable, rpm) of the drive command, if one is sent.
+        fn run(&mut self, s: f64, cmd: Option<(bool, f64)>) -> u8 {
+            let end = self.rig.now_ns() + (s * 1e9) as u64;
+            let mut next_cmd = self.rig.now_ns();
+            let mut state = 0;
+            while self.rig.now_ns() < end {
+                if let Some((enable, rpm)) = cmd
+                    && self.rig.now_ns() >= next_cmd
+                {
+                    next_cmd += 20_000_000;
+                    let f = self.rig.follow_mut();
+                    f.drive_enable = enable;
+                    f.speed_setpoint_rpm = rpm;
+                    let now = self.now();
+                    self.dogs.on_command(Actuator::Drive, enable, now);
+                    self.dogs.on_command(Actuator::Brake, false, now);
+                }
+                let now = self.now();
+                state = self.dogs.apply(&mut self.rig, now).0;
+                self.items.clear();
+                self.rig.step(&mut self.items).unwrap();
+            }
+            state
+        }
+    }
+
+    #[test]
+    fn a_tripped_drive_stays_stopped_until_a_fresh_enable_and_then_ramps_up() {
+        let mut s = Stand::new();
+        assert_eq!(s.run(3.0, Some((true, 300.0))), STATE_ENABLED);
+        assert!(
+            (s.rig.speed_in_rpm() - 300.0).abs() < 5.0,
+            "{}",
+            s.rig.speed_in_rpm()
+        );
+        // 300 ms without a command: the watchdog trips and the drive stops.
+        assert_eq!(s.run(0.3, None), STATE_WATCHDOG);
+        // Commands come back at the old setpoint: the drive does not follow.
+        assert_eq!(s.run(3.0, Some((true, 300.0))), STATE_WATCHDOG);
+        assert!(s.rig.speed_in_rpm() < 5.0, "{}", s.rig.speed_in_rpm());
+        // A disabled command re-arms it; a fresh enable starts it, ramped.
+        assert_eq!(s.run(0.1, Some((false, 0.0))), STATE_DISABLED);
+        assert_eq!(s.run(0.1, Some((true, 300.0))), STATE_ENABLED);
+        let limit = DRIVE_ACCEL_RPM_PER_S * 0.1;
+        assert!(
+            s.rig.speed_in_rpm() <= limit,
+            "{} rpm after 0.1 s, above the drive's {limit} rpm ramp",
+            s.rig.speed_in_rpm()
+        );
+        s.run(3.0, Some((true, 300.0)));
+        assert!((s.rig.speed_in_rpm() - 300.0).abs() < 5.0);
+    }
+
+    #[test]
+    fn an_injected_watchdog_trip_latches_like_a_lost_command() {
+        let mut s = Stand::new();
+        s.run(1.0, Some((true, 100.0)));
+        s.dogs.force_trip[Actuator::Drive as usize] = true;
+        assert_eq!(s.run(1.0, Some((true, 100.0))), STATE_WATCHDOG);
+        assert!(!s.rig.follow().drive_enable);
     }
 }

@@ -7,7 +7,7 @@ use crate::config::LoadedConfig;
 use crate::core::dbc::DecodeTable;
 use crate::core::frame::Frame;
 use crate::io::can;
-use crate::sim::rig::{SimError, SimItem, Truth, VirtualRig};
+use crate::sim::rig::{Actuator, SimError, SimItem, Truth, VirtualRig};
 use crate::sim::rigsim::Watchdogs;
 
 /// The follower virtual rig stepped in real time inside the daemon, with
@@ -77,7 +77,12 @@ impl VirtualBus {
 
     pub fn send(&mut self, f: &Frame) {
         if let Some(a) = self.rig.on_command(f) {
-            self.watchdogs.on_command(a, std::time::Instant::now());
+            let enable = match a {
+                Actuator::Drive => self.rig.follow().drive_enable,
+                Actuator::Brake => self.rig.follow().brake_enable,
+            };
+            self.watchdogs
+                .on_command(a, enable, std::time::Instant::now());
         }
     }
 }
