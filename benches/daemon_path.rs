@@ -98,6 +98,8 @@ fn main() {
     // Pass 2, timed: what the daemon does with those inputs.
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let path = dir.join("daemon-path.mcap");
+    // The recorder never overwrites a recording.
+    let _ = std::fs::remove_file(&path);
     let mut rec = Recorder::spawn("can0".into(), 1 << 16, WriterOptions::default(), |_| {});
     let mut seq = Sequencer::new(&loaded, true).unwrap();
     let loaded = std::sync::Arc::new(loaded);
@@ -120,7 +122,10 @@ fn main() {
                 }),
                 Output::Send(f) => rec.send(RecMsg::Frame(Direction::Tx, *f)),
                 Output::RecordRx(f) => rec.send(RecMsg::Frame(Direction::Rx, *f)),
-                Output::PlanFinished(_) => rec.send(RecMsg::Close),
+                Output::PlanFinished(_) => {
+                    let drops = rec.drops();
+                    rec.send(RecMsg::Close(drops));
+                }
                 o => {
                     if let Some((topic, t, data)) = json_of(o) {
                         rec.send(RecMsg::Json(topic, t, data));

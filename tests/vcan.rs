@@ -16,7 +16,7 @@ use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
 use chainrig::io::replay::{ReplayOptions, replay_file};
 use support::cli::{chainrig_ok, s};
-use support::daemon::{daemon, free_port, http, log, signal};
+use support::daemon::{confirm_prompts, daemon, free_port, http, log, signal};
 use support::recording::events_of;
 use support::rig::{RATE_HZ, assert_fit_recovers, bench_points};
 use support::vcan::*;
@@ -153,6 +153,8 @@ enum Trigger {
     Operator,
     /// A signal to the daemon.
     Signal(i32),
+    /// The daemon stopped (SIGSTOP) for this many milliseconds.
+    Stall(u64),
 }
 
 /// rig-sim faults are timed from the drive's first enable: 3 s is inside
@@ -188,6 +190,14 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
         Trigger::Signal(sig) => {
             let t = chainrig::io::can::now_ns();
             signal(&d, sig);
+            Some(t)
+        }
+        Trigger::Stall(ms) => {
+            signal(&d, libc::SIGSTOP);
+            std::thread::sleep(Duration::from_millis(ms));
+            // Safe within 200 ms of running again.
+            let t = chainrig::io::can::now_ns();
+            signal(&d, libc::SIGCONT);
             Some(t)
         }
     };
@@ -231,6 +241,18 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
         AbortCause::DriveFault => frames
             .iter()
             .find(|f| f.id == 0x181 && d.get(f, "DriveStatus", "Fault") != 0.0)
+            .map(|f| f.timestamp_ns),
+        AbortCause::BrakeFault => frames
+            .iter()
+            .find(|f| f.id == 0x182 && d.get(f, "BrakeStatus", "Fault") != 0.0)
+            .map(|f| f.timestamp_ns),
+        AbortCause::DriveWatchdog => frames
+            .iter()
+            .find(|f| {
+                f.id == 0x181
+                    && d.get(f, "DriveStatus", "State")
+                        == f64::from(chainrig::core::protocol::STATE_WATCHDOG)
+            })
             .map(|f| f.timestamp_ns),
         AbortCause::BusOff => frames.iter().find(|f| f.is_error).map(|f| f.timestamp_ns),
         AbortCause::SpeedRatio => {
@@ -299,13 +321,22 @@ abort_cases! {
         ("chain", Trigger::Fault("chain-skip"), SpeedRatio, "(chain skip or snap)");
     a_drive_fault_leaves_the_rig_safe:
         ("drive", Trigger::Fault("drive-fault"), DriveFault, "drive reports fault code 7");
+    a_brake_fault_leaves_the_rig_safe:
+        ("brake", Trigger::Fault("brake-fault"), BrakeFault, "brake reports fault code 9");
+    a_drive_watchdog_trip_leaves_the_rig_safe_and_the_drive_stays_stopped:
+        ("drivewd", Trigger::Fault("drive-watchdog"), DriveWatchdog,
+         "drive reports its command watchdog tripped");
+    a_stalled_daemon_aborts_on_its_command_gap_and_leaves_the_rig_safe:
+        ("stall", Trigger::Stall(415), CommandGap, "limit safety.command_gap_abort_ms = 100 ms");
     a_bus_off_leaves_the_rig_safe:
         ("busoff", Trigger::Fault("bus-off"), BusOff, "bus-off");
     an_operator_abort_leaves_the_rig_safe:
         ("operator", Trigger::Operator, Operator, "operator abort");
-    sigterm_and_sigint_leave_the_rig_safe_and_the_recording_finished:
+    sigterm_sigint_sighup_and_sigquit_leave_the_rig_safe_and_the_recording_finished:
         ("sigterm", Trigger::Signal(libc::SIGTERM), Signal, "SIGTERM received"),
-        ("sigint", Trigger::Signal(libc::SIGINT), Signal, "SIGINT received");
+        ("sigint", Trigger::Signal(libc::SIGINT), Signal, "SIGINT received"),
+        ("sighup", Trigger::Signal(libc::SIGHUP), Signal, "SIGHUP received"),
+        ("sigquit", Trigger::Signal(libc::SIGQUIT), Signal, "SIGQUIT received");
 }
 
 #[test]
@@ -473,6 +504,88 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
 }
 
 #[test]
+fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = rig("diskfreed", |_| {});
+    std::fs::create_dir_all(&r.data).unwrap();
+    let target = std::ffi::CString::new(r.data.to_str().unwrap()).unwrap();
+    // SAFETY: plain mount(2) of a tiny tmpfs on our own directory.
+    let rc = unsafe {
+        libc::mount(
+            c"tmpfs".as_ptr(),
+            target.as_ptr(),
+            c"tmpfs".as_ptr(),
+            0,
+            c"size=96k".as_ptr().cast(),
+        )
+    };
+    assert_eq!(
+        rc,
+        0,
+        "mounting a small tmpfs: {}",
+        std::io::Error::last_os_error()
+    );
+    let sim = rig_sim(&r, &bus.name, &[]);
+    let (mut d, port) = unattended(&r, &bus.name, &[]);
+    wait_http(&r, port);
+    wait_status(&r, port, "the abort for the full disk", |s| {
+        s["plan"]["state"] == "idle" && s["plan"]["last_abort"][0] == "recording"
+    });
+    let s = status(port);
+    let said = s["recorder_error"].as_str().unwrap_or_default();
+    assert!(said.contains("No space left on device"), "{s}");
+    // The operator frees the disk (here: a bigger tmpfs) and starts again.
+    // SAFETY: remounting what this test mounted.
+    let rc = unsafe {
+        libc::mount(
+            c"tmpfs".as_ptr(),
+            target.as_ptr(),
+            c"tmpfs".as_ptr(),
+            libc::MS_REMOUNT,
+            c"size=64m".as_ptr().cast(),
+        )
+    };
+    assert_eq!(rc, 0, "remounting: {}", std::io::Error::last_os_error());
+    let (code, body) = http(port, "POST", "/plan/start", Some(TOKEN));
+    assert_eq!(code, 200, "the start after the fix: {body}");
+    wait_status(&r, port, "the second plan's first run", |s| {
+        s["plan"]["state"] == "run"
+    });
+    assert!(
+        status(port)["recorder_error"].is_null(),
+        "cleared by the new plan"
+    );
+    assert_eq!(http(port, "POST", "/plan/abort", Some(TOKEN)).0, 200);
+    wait_status(&r, port, "the second plan's end", |s| {
+        s["plan"]["state"] == "idle"
+    });
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d, "daemon").success());
+    stop_sim(sim);
+    let mut files: Vec<_> = std::fs::read_dir(&r.data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 2, "{files:?}");
+    let rep = replay_file(&files[1], ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    assert!(rep.summary.frames.frames > 1000);
+    let events = events_of(&files[1]);
+    assert!(events.iter().any(|e| matches!(
+        &e.event,
+        RigEvent::Abort {
+            cause: AbortCause::Operator,
+            ..
+        }
+    )));
+    // SAFETY: unmounting what this test mounted.
+    unsafe { libc::umount(target.as_ptr()) };
+}
+
+#[test]
 fn an_unknown_interface_is_refused_naming_it() {
     let _g = serial();
     let r = rig("noiface", |_| {});
@@ -496,12 +609,8 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     });
     let sim = rig_sim_with(&r, &bus.name, &["--chain-off"]);
     let port = free_port();
-    let mut d = daemon(
-        &r,
-        &bus.name,
-        port,
-        &["--auto-confirm", "--exit-after-plan"],
-    );
+    let mut d = daemon(&r, &bus.name, port, &["--exit-after-plan"]);
+    confirm_prompts(port, TOKEN);
     wait_http(&r, port);
     wait_status(&r, port, "live values", |s| !s["live"].is_null());
     assert_eq!(

@@ -6,6 +6,7 @@ use tokio::sync::oneshot;
 
 use crate::core::sequencer::SequencerStatus;
 use crate::daemon::metrics::BusCounters;
+use crate::daemon::recorder::RecorderStats;
 
 /// What the API reads: refreshed by the loop, never computed by a handler.
 #[derive(Default)]
@@ -53,6 +54,9 @@ pub struct StatusDoc<'a> {
     pub bus: BusCounters,
     pub lost_frames: u64,
     pub recording: Option<String>,
+    /// What failed in the current (or last) plan's recording, if anything;
+    /// cleared when the next plan starts.
     pub recorder_error: Option<String>,
+    pub recorder: RecorderStats,
     pub shutting_down: bool,
 }

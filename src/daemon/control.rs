@@ -1,8 +1,13 @@
-//! The control loop: one tokio current-thread loop reads the CAN interface
-//! with kernel receive timestamps, feeds the sans-IO sequencer (frames, a
-//! 50 Hz tick, operator commands, signals), sends the commands it emits and
-//! hands everything to be recorded to the recorder thread.
+//! The control loop: one tokio current-thread loop, on a thread of its own,
+//! reads the CAN interface with kernel receive timestamps, feeds the
+//! sans-IO sequencer (frames, a 50 Hz tick, operator commands, signals),
+//! sends the commands it emits and hands everything to be recorded to the
+//! recorder thread. Nothing here waits on the disk, the HTTP server or
+//! stderr: the recorder and the log take messages without blocking, the
+//! results files are written by the recorder thread, and the HTTP server
+//! runs on another thread and only exchanges messages with this one.
 
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -10,11 +15,13 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 
 use crate::config::LoadedConfig;
-use crate::core::campaign::CampaignReport;
+use crate::core::events::AbortCause;
 use crate::core::sequencer::{Command, Output, Sequencer};
 use crate::daemon::DaemonError;
 use crate::daemon::api::{ApiCommand, ApiRequest, Live, Shared, StatusDoc};
+use crate::daemon::log::log;
 use crate::daemon::metrics::{self, BusCounters, frame_bits};
+use crate::daemon::notify::Notifier;
 use crate::daemon::recorder::{RecMsg, RecNotice, Recorder, json_of};
 use crate::io::can::{self, KernelDrops};
 use crate::io::mcap::attachments::recording_metadata;
@@ -69,10 +76,18 @@ pub(crate) struct Loop {
     pub(super) plans_finished: u32,
     pub(super) command_line: String,
     pub(super) link_down: bool,
+    /// `daemon.recorder_stall_abort_ms`.
+    pub(super) stall_limit: Duration,
+    /// The plan running was already stopped for a stalled recorder.
+    pub(super) stall_aborted: bool,
+    pub(super) messages_dropped_seen: u64,
+    pub(super) notifier: Option<Notifier>,
+    /// Recording names this process gave out (two plans in one second).
+    pub(super) used_names: BTreeSet<String>,
 }
 
 impl Loop {
-    fn new_recording_name(&self, t_ns: u64, suffix: &str) -> String {
+    fn new_recording_name(&mut self, t_ns: u64, suffix: &str) -> String {
         let base = format!(
             "{}-{}{suffix}",
             self.loaded.config.rig.name,
@@ -80,10 +95,13 @@ impl Loop {
         );
         let mut name = format!("{base}.mcap");
         let mut n = 2;
-        while self.data_dir.join(&name).exists() {
+        // The recorder creates it with O_EXCL, so a recording is never
+        // overwritten; this only picks a free name.
+        while self.used_names.contains(&name) || self.data_dir.join(&name).exists() {
             name = format!("{base}-{n}.mcap");
             n += 1;
         }
+        self.used_names.insert(name.clone());
         name
     }
 
@@ -91,8 +109,13 @@ impl Loop {
         let now = can::now_ns();
         let c = match cmd {
             ApiCommand::Start | ApiCommand::StartCalibration => {
-                if self.recorder_error.is_some() && self.recording.is_some() {
-                    return Err("the recorder failed; see recorder_error".into());
+                let stalled = self.recorder.stalled_for();
+                if stalled >= self.stall_limit {
+                    return Err(format!(
+                        "the recorder is {} messages behind: the disk has taken nothing for {} ms; start again once it has caught up (see recorder in /status)",
+                        self.recorder.stats().queued,
+                        stalled.as_millis()
+                    ));
                 }
                 if cmd == ApiCommand::Start {
                     Command::Start {
@@ -119,7 +142,9 @@ impl Loop {
             match &o {
                 Output::PlanStarted { recording, t_ns } => {
                     let path = self.data_dir.join(recording);
+                    // A new plan, a new file: an earlier failure does not carry over.
                     self.recorder_error = None;
+                    self.stall_aborted = false;
                     self.recorder.send(RecMsg::Open {
                         path: path.clone(),
                         loaded: Arc::clone(&self.loaded),
@@ -129,7 +154,7 @@ impl Loop {
                             &self.command_line,
                         ),
                     });
-                    eprintln!("chainrig: plan started, recording {}", path.display());
+                    log!("chainrig: plan started, recording {}", path.display());
                     self.recording = Some(path);
                 }
                 Output::Send(f) => {
@@ -145,7 +170,7 @@ impl Loop {
                         Err(e) => {
                             self.bus.tx_failed += 1;
                             if can::is_link_down(&e) && !self.link_down {
-                                eprintln!("chainrig: {}: {e}", self.iface);
+                                log!("chainrig: {}: {e}", self.iface);
                                 self.link_down = true;
                                 self.seq.handle_link(f.timestamp_ns, false);
                             }
@@ -163,32 +188,22 @@ impl Loop {
                 Output::Event(..) | Output::Run(..) | Output::Signal(..) => {
                     if let Output::Event(t, e) = &o {
                         let line = serde_json::to_string(e).unwrap_or_default();
-                        eprintln!("chainrig: event t={t} {line}");
+                        log!("chainrig: event t={t} {line}");
                     }
                     if let Some((topic, t, data)) = json_of(&o) {
                         self.recorder.send(RecMsg::Json(topic, t, data));
                     }
                 }
                 Output::PlanFinished(report) => {
-                    self.recorder.send(RecMsg::Close);
+                    let drops = self.recorder.drops();
+                    self.recorder.send(RecMsg::Close(drops));
                     self.plans_finished += 1;
-                    self.write_results(report);
+                    self.shared.lock().expect("shared state").results_json = report.to_json();
+                    if let Some(rec) = &self.recording {
+                        let dir = rec.with_extension("results");
+                        self.recorder.send(RecMsg::Results(dir, report.clone()));
+                    }
                 }
-            }
-        }
-    }
-
-    fn write_results(&mut self, report: &CampaignReport) {
-        self.shared.lock().expect("shared state").results_json = report.to_json();
-        if let Some(rec) = &self.recording {
-            let dir = rec.with_extension("results");
-            match crate::report::results::write_dir(report, &dir) {
-                Ok(()) => eprintln!(
-                    "chainrig: plan ended: {} runs; results in {}",
-                    report.runs.len(),
-                    dir.display()
-                ),
-                Err(e) => eprintln!("chainrig: writing results: {e}"),
             }
         }
     }
@@ -211,7 +226,7 @@ impl Loop {
     fn on_notice(&mut self, n: RecNotice) {
         match n {
             RecNotice::Opened(_) => {}
-            RecNotice::Closed(path, stats) => eprintln!(
+            RecNotice::Closed(path, stats) => log!(
                 "chainrig: recording {} closed: {} frames, {} messages, {} chunks",
                 path.display(),
                 stats.frames,
@@ -219,14 +234,57 @@ impl Loop {
                 stats.chunks
             ),
             RecNotice::Failed(path, message) => {
-                eprintln!("chainrig: recording {} failed: {message}", path.display());
+                log!("chainrig: recording {} failed: {message}", path.display());
                 self.recorder_error = Some(format!("{}: {message}", path.display()));
                 self.seq.handle_abort(
                     can::now_ns(),
-                    crate::core::events::AbortCause::Recording,
+                    AbortCause::Recording,
                     format!("recording {} failed: {message}", path.display()),
                 );
             }
+            RecNotice::ResultsWritten(dir, runs) => {
+                log!(
+                    "chainrig: plan ended: {runs} runs; results in {}",
+                    dir.display()
+                );
+            }
+            RecNotice::ResultsFailed(dir, message) => {
+                log!("chainrig: writing results to {}: {message}", dir.display());
+                self.recorder_error = Some(format!("{}: {message}", dir.display()));
+            }
+        }
+    }
+
+    /// Ten times a second: the recorder keeps up, or the plan stops safely
+    /// within `daemon.recorder_stall_abort_ms` of the disk's last progress.
+    fn watch_recorder(&mut self, now: u64) {
+        self.recorder.pump();
+        let stalled = self.recorder.stalled_for();
+        if stalled >= self.stall_limit && !self.seq.is_idle() && !self.stall_aborted {
+            self.stall_aborted = true;
+            let st = self.recorder.stats();
+            let message = format!(
+                "the disk has taken no message for {} ms ({} waiting; limit daemon.recorder_stall_abort_ms = {} ms): stopping the plan safely; what is queued is still written",
+                stalled.as_millis(),
+                st.queued,
+                self.stall_limit.as_millis()
+            );
+            log!("chainrig: recorder: {message}");
+            self.recorder_error = Some(format!("recorder stalled: {message}"));
+            self.seq.handle_abort(now, AbortCause::Recording, message);
+        }
+        let dropped = self.recorder.stats().messages_dropped;
+        if dropped > self.messages_dropped_seen {
+            self.seq.handle_fault(
+                now,
+                "recorder",
+                format!(
+                    "{} messages dropped: the disk fell more than {} messages behind",
+                    dropped - self.messages_dropped_seen,
+                    crate::daemon::recorder::OVERFLOW_MAX
+                ),
+            );
+            self.messages_dropped_seen = dropped;
         }
     }
 
@@ -304,16 +362,11 @@ impl Loop {
                 .and_then(|p| p.file_name())
                 .map(|n| n.to_string_lossy().into_owned()),
             recorder_error: self.recorder_error.clone(),
+            recorder: self.recorder.stats(),
             shutting_down: self.shutting_down,
         };
         let status_json = serde_json::to_string(&doc).expect("status serialises");
-        let metrics = metrics::prometheus(
-            &self.iface,
-            &self.bus,
-            lost,
-            &doc.plan,
-            self.recorder.backpressure,
-        );
+        let metrics = metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder);
         let results = if self.seq.is_idle() {
             None
         } else {
@@ -338,6 +391,13 @@ pub(super) async fn main_loop(
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigterm = signal(SignalKind::terminate()).map_err(DaemonError::Runtime)?;
     let mut sigint = signal(SignalKind::interrupt()).map_err(DaemonError::Runtime)?;
+    // A closed SSH session (SIGHUP) or Ctrl-\ (SIGQUIT) must not kill a
+    // running plan mid-run: both stop the rig safely like SIGTERM.
+    let mut sighup = signal(SignalKind::hangup()).map_err(DaemonError::Runtime)?;
+    let mut sigquit = signal(SignalKind::quit()).map_err(DaemonError::Runtime)?;
+    if let Some(n) = &lp.notifier {
+        n.send("READY=1");
+    }
     // Housekeeping at 10 Hz: the API snapshot, and once a second the
     // rates and kernel counters. The sequencer's own deadline drives control.
     let mut housekeeping = tokio::time::interval(Duration::from_millis(100));
@@ -369,14 +429,14 @@ pub(super) async fn main_loop(
                 Err(e) => {
                     if can::is_link_down(&e) {
                         if !lp.link_down {
-                            eprintln!("chainrig: {}: {e}", lp.iface);
+                            log!("chainrig: {}: {e}", lp.iface);
                             lp.link_down = true;
                             lp.seq.handle_link(can::now_ns(), false);
                         }
                     } else {
                         read_errors += 1;
                         if read_errors <= 3 {
-                            eprintln!("chainrig: {}: read: {e}", lp.iface);
+                            log!("chainrig: {}: read: {e}", lp.iface);
                         }
                     }
                     // Do not spin on a persistent error.
@@ -386,6 +446,8 @@ pub(super) async fn main_loop(
             Some(n) = note_rx.recv() => lp.on_notice(n),
             _ = sigterm.recv() => lp.shutdown("SIGTERM"),
             _ = sigint.recv() => lp.shutdown("SIGINT"),
+            _ = sighup.recv() => lp.shutdown("SIGHUP"),
+            _ = sigquit.recv() => lp.shutdown("SIGQUIT"),
             Some(req) = api_rx.recv() => {
                 let r = lp.command(req.command);
                 let _ = req.reply.send(r);
@@ -397,6 +459,12 @@ pub(super) async fn main_loop(
             }
             _ = housekeeping.tick() => {
                 n_house += 1;
+                lp.watch_recorder(can::now_ns());
+                // The keep-alive comes from this loop, so a stalled loop
+                // is what systemd's watchdog sees.
+                if let Some(n) = &lp.notifier {
+                    n.send("WATCHDOG=1");
+                }
                 if n_house.is_multiple_of(10) {
                     lp.each_second(can::now_ns());
                 }
@@ -406,7 +474,7 @@ pub(super) async fn main_loop(
         lp.process(bus);
         if lp.seq.is_idle() && (lp.shutting_down || (exit_after_plan && lp.plans_finished > 0)) {
             lp.refresh_shared();
-            eprintln!("chainrig: rig safe, exiting");
+            log!("chainrig: rig safe, exiting");
             return Ok(());
         }
     }
@@ -414,11 +482,16 @@ pub(super) async fn main_loop(
 
 impl Loop {
     fn shutdown(&mut self, signal: &str) {
-        eprintln!("chainrig: {signal}: stopping the rig safely");
+        log!("chainrig: {signal}: stopping the rig safely");
+        if !self.shutting_down
+            && let Some(n) = &self.notifier
+        {
+            n.send("STOPPING=1");
+        }
         self.shutting_down = true;
         self.seq.handle_abort(
             can::now_ns(),
-            crate::core::events::AbortCause::Signal,
+            AbortCause::Signal,
             format!("{signal} received"),
         );
     }

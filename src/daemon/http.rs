@@ -59,13 +59,43 @@ fn error(status: StatusCode, message: &str) -> Response {
 
 async fn dashboard() -> Response {
     (
-        [(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("text/html; charset=utf-8"),
-        )],
+        [
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/html; charset=utf-8"),
+            ),
+            (
+                header::CONTENT_SECURITY_POLICY,
+                HeaderValue::from_str(dashboard_csp()).expect("CSP is ASCII"),
+            ),
+        ],
         DASHBOARD_HTML,
     )
         .into_response()
+}
+
+/// The dashboard's Content-Security-Policy: its one inline script and one
+/// inline style by hash, fetches to this origin only, never framed.
+pub fn dashboard_csp() -> &'static str {
+    static CSP: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    CSP.get_or_init(|| {
+        let hash = |open: &str, close: &str| {
+            use base64::Engine as _;
+            use sha2::Digest as _;
+            let start = DASHBOARD_HTML.find(open).expect("dashboard has it") + open.len();
+            let len = DASHBOARD_HTML[start..].find(close).expect("closed");
+            let digest = sha2::Sha256::digest(&DASHBOARD_HTML.as_bytes()[start..start + len]);
+            format!(
+                "'sha256-{}'",
+                base64::engine::general_purpose::STANDARD.encode(digest)
+            )
+        };
+        format!(
+            "default-src 'none'; script-src {}; style-src {}; connect-src 'self'; img-src 'self' data:; base-uri 'none'; form-action 'none'; frame-ancestors 'none'",
+            hash("<script>", "</script>"),
+            hash("<style>", "</style>")
+        )
+    })
 }
 
 async fn status(State(s): State<AppState>) -> Response {
@@ -112,10 +142,12 @@ fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
             "no token is configured (daemon.token_file): control is disabled",
         ));
     };
+    // RFC 7235: the scheme is case-insensitive.
     let given = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
+        .and_then(|v| v.trim_start().split_once(' '))
+        .and_then(|(scheme, cred)| scheme.eq_ignore_ascii_case("bearer").then_some(cred));
     match given {
         Some(g) if same(g.trim().as_bytes(), token.as_bytes()) => Ok(()),
         Some(_) => Err(refuse("wrong token")),

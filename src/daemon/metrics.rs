@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::core::sequencer::SequencerStatus;
+use crate::daemon::recorder::RecorderStats;
 use crate::io::can::KernelDrops;
 
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -30,7 +31,7 @@ pub fn prometheus(
     b: &BusCounters,
     lost: u64,
     plan: &SequencerStatus,
-    recorder_backpressure: u64,
+    rec: &RecorderStats,
 ) -> String {
     use std::fmt::Write as _;
     let mut m = String::with_capacity(2048);
@@ -110,11 +111,32 @@ pub fn prometheus(
         f64::from(u8::from(plan.link_up)),
     );
     metric(
-        "chainrig_recorder_backpressure_total",
-        "counter",
-        "Times the recorder's queue was full.",
+        "chainrig_recorder_queued",
+        "gauge",
+        "Messages handed to the recorder and not yet written.",
         "",
-        recorder_backpressure as f64,
+        rec.queued as f64,
+    );
+    metric(
+        "chainrig_recorder_signals_dropped_total",
+        "counter",
+        "/rig/signals messages dropped because the disk fell behind.",
+        "",
+        rec.signals_dropped as f64,
+    );
+    metric(
+        "chainrig_recorder_messages_dropped_total",
+        "counter",
+        "Frames, events or results dropped past the recorder's memory bound.",
+        "",
+        rec.messages_dropped as f64,
+    );
+    metric(
+        "chainrig_recorder_stalled_seconds",
+        "gauge",
+        "How long the disk has taken no message while some wait.",
+        "",
+        rec.stalled_ms as f64 * 1e-3,
     );
     metric(
         "chainrig_plan_state",

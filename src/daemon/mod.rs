@@ -1,7 +1,10 @@
 //! `chainrig daemon`: the rig PC's service. The control loop (`control`)
-//! drives the sans-IO sequencer from the CAN interface and a 50 Hz tick;
-//! the recorder thread (`recorder`) owns the MCAP file; the HTTP API
-//! (`http`) reads the loop's snapshot and sends it commands (`api`).
+//! drives the sans-IO sequencer from the CAN interface and a 50 Hz tick on
+//! the main thread, with a runtime nothing else uses; the recorder thread
+//! (`recorder`) owns the MCAP file; the HTTP API (`http`, served by
+//! `serve` on a thread and runtime of its own) reads the loop's snapshot
+//! and sends it commands (`api`); log lines go through a thread (`log`);
+//! systemd hears from the loop itself (`notify`).
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -13,9 +16,10 @@ use crate::config::{ConfigError, LoadedConfig};
 use crate::core::sequencer::{Sequencer, SequencerError};
 use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
 use crate::daemon::control::{Bus, Loop, main_loop};
+use crate::daemon::log::log;
 use crate::daemon::metrics::BusCounters;
 use crate::daemon::recorder::{RecNotice, Recorder};
-use crate::daemon::setup::{load_token, prepare_data_dir};
+use crate::daemon::setup::{check_listen, load_token, prepare_data_dir};
 use crate::io::can;
 use crate::io::mcap::WriterOptions;
 use crate::sim::virtual_bus::VirtualBus;
@@ -23,8 +27,11 @@ use crate::sim::virtual_bus::VirtualBus;
 mod api;
 mod control;
 mod http;
+mod log;
 mod metrics;
+mod notify;
 pub mod recorder;
+mod serve;
 mod setup;
 
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +66,14 @@ pub enum DaemonError {
     Interfaces { file: String, found: usize },
     #[error("virtual rig: {0}")]
     Sim(crate::sim::rig::SimError),
+    #[error(
+        "refusing to listen on {addr} (from {origin}): not a loopback address, and the API is plain HTTP, so the bearer token would cross the network readable by anyone on it; pass --allow-remote to accept that (an isolated rig network), or keep 127.0.0.1 and tunnel with `ssh -L 8080:127.0.0.1:8080 rig-pc`"
+    )]
+    Remote { addr: String, origin: String },
+    #[error(
+        "--auto-confirm needs --virtual-rig: it answers the chain-off and offset prompts by itself, which on a real rig only a person at the stand may do; confirm with POST /prompt/confirm or the dashboard instead"
+    )]
+    AutoConfirm,
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
 }
@@ -73,8 +88,13 @@ pub struct DaemonOptions {
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
     /// HTTP address (default: daemon.listen of the config, 127.0.0.1:8080).
+    /// Loopback only, unless --allow-remote.
     #[arg(long)]
     pub listen: Option<SocketAddr>,
+    /// Accept a non-loopback listen address. The API is plain HTTP: the
+    /// token crosses the network unencrypted.
+    #[arg(long)]
+    pub allow_remote: bool,
     /// CAN interface (default: the config's can.interfaces).
     #[arg(long)]
     pub iface: Option<String>,
@@ -88,7 +108,7 @@ pub struct DaemonOptions {
     /// instead of the test plan (also POST /plan/calibration/start).
     #[arg(long, requires = "start")]
     pub calibration: bool,
-    /// Confirm operator prompts automatically (unattended virtual-rig runs only).
+    /// Confirm operator prompts automatically (with --virtual-rig only).
     #[arg(long)]
     pub auto_confirm: bool,
     /// Exit once a plan has ended (tests, one-shot campaigns).
@@ -103,9 +123,12 @@ pub struct DaemonOptions {
     pub command_line: String,
 }
 
-/// Runs the daemon until SIGTERM/SIGINT (or, with `exit_after_plan`, the
-/// plan's end), stopping the rig safely first.
+/// Runs the daemon until SIGTERM, SIGINT, SIGHUP or SIGQUIT (or, with
+/// `exit_after_plan`, the plan's end), stopping the rig safely first.
 pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
+    if opts.auto_confirm && !opts.virtual_rig {
+        return Err(DaemonError::AutoConfirm);
+    }
     let loaded = LoadedConfig::load(&opts.config)?;
     let file = opts.config.display().to_string();
     let config_dir = opts
@@ -158,52 +181,84 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             format!("{file}: daemon.listen"),
         ),
     };
+    check_listen(listen, &listen_origin, opts.allow_remote)?;
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
     let virtual_bus = if opts.virtual_rig {
         Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
     } else {
         None
     };
+    log::start();
+    if token.is_none() {
+        log!(
+            "chainrig: no daemon.token_file configured: the control endpoints refuse every request"
+        );
+    }
+    // The HTTP server: a thread and a runtime of its own, so no request,
+    // however slow or many, is ever scheduled ahead of control.
+    let http_rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .enable_time()
+        .build()
+        .map_err(DaemonError::Runtime)?;
+    let listen_err = |source| DaemonError::Listen {
+        addr: listen.to_string(),
+        origin: listen_origin.clone(),
+        source,
+    };
+    let listener = http_rt
+        .block_on(async {
+            let sock = if listen.is_ipv4() {
+                tokio::net::TcpSocket::new_v4()
+            } else {
+                tokio::net::TcpSocket::new_v6()
+            }?;
+            sock.set_reuseaddr(true)?;
+            sock.bind(listen)?;
+            // Room for a burst of connections; the accept loop drains it.
+            sock.listen(1024)
+        })
+        .map_err(listen_err)?;
+    let bound = listener.local_addr().map_err(DaemonError::Runtime)?;
+    let shared = Arc::new(Mutex::new(Shared::default()));
+    let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
+    let app = crate::daemon::http::router(crate::daemon::http::AppState {
+        shared: Arc::clone(&shared),
+        api: api_tx,
+        token: token.map(Arc::new),
+    });
+    let d = &loaded.config.daemon;
+    let limits = crate::daemon::serve::Limits {
+        max_connections: d.http_max_connections as usize,
+        header_timeout: std::time::Duration::from_secs_f64(d.http_header_timeout_s),
+        allowed_hosts: d.allowed_hosts.clone(),
+        port: bound.port(),
+    };
+    std::thread::Builder::new()
+        .name("chainrig-http".into())
+        .spawn(move || http_rt.block_on(crate::daemon::serve::serve(listener, app, limits)))
+        .map_err(DaemonError::Runtime)?;
+    let stall_limit = std::time::Duration::from_secs_f64(d.recorder_stall_abort_ms * 1e-3);
+    // Control: this thread, and a runtime nothing else uses.
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_io()
         .enable_time()
         .build()
         .map_err(DaemonError::Runtime)?;
-    rt.block_on(async move {
+    let result = rt.block_on(async move {
         let mut bus = match virtual_bus {
             Some(v) => Bus::Virtual(Box::new(v)),
             None => Bus::Can(can::open_async(&iface, &iface_origin)?),
         };
-        let listener = tokio::net::TcpListener::bind(listen)
-            .await
-            .map_err(|source| DaemonError::Listen {
-                addr: listen.to_string(),
-                origin: listen_origin,
-                source,
-            })?;
-        let bound = listener.local_addr().map_err(DaemonError::Runtime)?;
-        if token.is_none() {
-            eprintln!(
-                "chainrig: no daemon.token_file configured: the control endpoints refuse every request"
-            );
-        }
-        let shared = Arc::new(Mutex::new(Shared::default()));
-        let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
-        let app = crate::daemon::http::router(crate::daemon::http::AppState {
-            shared: Arc::clone(&shared),
-            api: api_tx,
-            token: token.map(Arc::new),
-        });
-        tokio::spawn(async move {
-            if let Err(e) = axum::serve(listener, app).await {
-                eprintln!("chainrig: HTTP server stopped: {e}");
-            }
-        });
-        eprintln!("chainrig: daemon on {iface}, HTTP on http://{bound}/, data in {}", data_dir.display());
+        log!(
+            "chainrig: daemon on {iface}, HTTP on http://{bound}/, data in {}",
+            data_dir.display()
+        );
         let (note_tx, note_rx) = mpsc::unbounded_channel::<RecNotice>();
-        let recorder = Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
-            let _ = note_tx.send(n);
-        });
+        let recorder =
+            Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
+                let _ = note_tx.send(n);
+            });
         let mut lp = Loop {
             loaded: Arc::new(loaded),
             iface,
@@ -222,6 +277,11 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             plans_finished: 0,
             command_line: opts.command_line.clone(),
             link_down: false,
+            stall_limit,
+            stall_aborted: false,
+            messages_dropped_seen: 0,
+            notifier: crate::daemon::notify::Notifier::from_env(),
+            used_names: Default::default(),
         };
         lp.refresh_shared();
         let first = if opts.calibration {
@@ -232,11 +292,13 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         if opts.start
             && let Err(e) = lp.command(first)
         {
-            eprintln!("chainrig: cannot start the plan: {e}");
+            log!("chainrig: cannot start the plan: {e}");
         }
         let result = main_loop(&mut lp, &mut bus, api_rx, note_rx, opts.exit_after_plan).await;
         let Loop { recorder, .. } = lp;
         recorder.shutdown();
         result
-    })
+    });
+    log::flush(std::time::Duration::from_secs(2));
+    result
 }

@@ -2,15 +2,27 @@
 //! MCAP writer, fed through a bounded channel so the acquisition loop never
 //! waits on the disk. One file per plan execution. Chunks are closed at
 //! least twice a second of wall time, so a crash loses at most about that.
+//!
+//! Back-pressure never blocks the caller. When the disk falls behind,
+//! `/rig/signals` (the 10 Hz live view, recomputable from the frames) is
+//! dropped first and counted; frames, events and results wait in an
+//! overflow queue in memory. The caller watches [`Recorder::stalled_for`]
+//! and stops the plan safely when the disk has taken nothing for too long.
+//! Only past the overflow's bound is anything else dropped, and then it is
+//! counted, reported, and written into the recording's metadata.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use serde::Serialize;
+
 use crate::config::LoadedConfig;
+use crate::core::campaign::CampaignReport;
 use crate::core::events::TimedEvent;
 use crate::core::frame::{Direction, Frame};
 use crate::core::sequencer::Output;
@@ -21,6 +33,13 @@ use crate::io::mcap::{RecordError, RecordingWriter, WriteStats, WriterOptions};
 /// Wall-clock bound on how long a chunk stays open.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 
+/// The recording's metadata record of what the recorder had to drop.
+pub const RECORDER_METADATA: &str = "chainrig.recorder";
+
+/// Messages held in memory beyond the channel while the disk is behind:
+/// about four minutes of a full reference-rig bus, some 100 MB.
+pub const OVERFLOW_MAX: usize = 1 << 20;
+
 pub enum RecMsg {
     Open {
         path: PathBuf,
@@ -30,7 +49,26 @@ pub enum RecMsg {
     },
     Frame(Direction, Frame),
     Json(&'static str, u64, Vec<u8>),
-    Close,
+    /// Finish the file; what had to be dropped goes into its metadata.
+    Close(Drops),
+    /// After the file is closed: the plan's results directory.
+    Results(PathBuf, Box<CampaignReport>),
+}
+
+impl RecMsg {
+    /// Only the live signals may go: a replay recomputes them from the frames.
+    fn droppable(&self) -> bool {
+        matches!(self, RecMsg::Json(topic, ..) if *topic == SIGNALS_TOPIC)
+    }
+}
+
+/// What the recorder had to drop from one recording.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Drops {
+    /// `/rig/signals` messages, dropped first when the disk falls behind.
+    pub signals: u64,
+    /// Anything else (frames, events, results): only past the overflow bound.
+    pub messages: u64,
 }
 
 /// What the writer thread tells the acquisition loop.
@@ -41,6 +79,8 @@ pub enum RecNotice {
     /// Writing failed (disk full, permissions): the plan must stop. What was
     /// written up to the last whole chunk stays readable.
     Failed(PathBuf, String),
+    ResultsWritten(PathBuf, usize),
+    ResultsFailed(PathBuf, String),
 }
 
 /// The JSON message an output is recorded as, if any.
@@ -61,11 +101,39 @@ pub fn json_of(o: &Output) -> Option<(&'static str, u64, Vec<u8>)> {
     Some((topic, t, v.expect("events, results and signals serialise")))
 }
 
+/// The recorder's state for `/status` and `/metrics`.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RecorderStats {
+    /// Messages handed over and not yet taken by the writer.
+    pub queued: u64,
+    /// Of those, waiting in memory beyond the channel.
+    pub overflow: u64,
+    /// Since the daemon started.
+    pub signals_dropped: u64,
+    pub messages_dropped: u64,
+    /// How long the writer has been stuck on one message while others wait.
+    pub stalled_ms: u64,
+}
+
+/// Written by the writer thread, read by the loop: progress, lock-free.
+#[derive(Default)]
+struct Progress {
+    taken: AtomicU64,
+    /// Wall time (ns since `epoch`) the writer last finished a message.
+    last_done_ns: AtomicU64,
+}
+
 pub struct Recorder {
     tx: Option<SyncSender<RecMsg>>,
     handle: Option<JoinHandle<()>>,
-    /// Messages that found the channel full and had to wait.
-    pub backpressure: u64,
+    capacity: u64,
+    sent: u64,
+    overflow: VecDeque<RecMsg>,
+    progress: Arc<Progress>,
+    epoch: Instant,
+    /// For the recording open now (reset at each Open).
+    drops: Drops,
+    total: Drops,
 }
 
 impl Recorder {
@@ -77,34 +145,122 @@ impl Recorder {
         notify: impl Fn(RecNotice) + Send + 'static,
     ) -> Recorder {
         let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
+        let progress = Arc::new(Progress::default());
+        let epoch = Instant::now();
+        let p = Arc::clone(&progress);
         let handle = std::thread::Builder::new()
             .name("chainrig-recorder".into())
-            .spawn(move || writer_thread(rx, iface, opts, notify))
+            .spawn(move || writer_thread(rx, iface, opts, notify, &p, epoch))
             .expect("spawning the recorder thread");
         Recorder {
             tx: Some(tx),
             handle: Some(handle),
-            backpressure: 0,
+            capacity: capacity as u64,
+            sent: 0,
+            overflow: VecDeque::new(),
+            progress,
+            epoch,
+            drops: Drops::default(),
+            total: Drops::default(),
         }
     }
 
+    fn queued(&self) -> u64 {
+        self.sent - self.progress.taken.load(Ordering::Acquire)
+    }
+
+    /// Hands `msg` to the writer without ever waiting.
     pub fn send(&mut self, msg: RecMsg) {
-        let Some(tx) = &self.tx else { return };
-        match tx.try_send(msg) {
-            Ok(()) => {}
-            Err(TrySendError::Full(msg)) => {
-                // The disk is slower than the bus for a moment: wait rather
-                // than lose a frame; the kernel's socket buffer holds the bus.
-                self.backpressure += 1;
-                let _ = tx.send(msg);
-            }
-            Err(TrySendError::Disconnected(_)) => {}
+        if self.tx.is_none() {
+            return;
+        }
+        if let RecMsg::Open { .. } = msg {
+            self.drops = Drops::default();
+        }
+        // Half the channel full: the disk is behind; the live view goes first.
+        if msg.droppable() && self.queued() >= self.capacity / 2 {
+            self.drops.signals += 1;
+            self.total.signals += 1;
+            return;
+        }
+        self.pump();
+        if !self.overflow.is_empty() {
+            self.hold(msg);
+            return;
+        }
+        match self.tx.as_ref().map(|tx| tx.try_send(msg)) {
+            Some(Ok(())) => self.sent += 1,
+            Some(Err(TrySendError::Full(msg))) => self.hold(msg),
+            Some(Err(TrySendError::Disconnected(_))) | None => {}
         }
     }
 
-    /// Finishes any open file and waits for the thread.
+    fn hold(&mut self, msg: RecMsg) {
+        if msg.droppable() {
+            self.drops.signals += 1;
+            self.total.signals += 1;
+        } else if self.overflow.len() >= OVERFLOW_MAX {
+            self.drops.messages += 1;
+            self.total.messages += 1;
+        } else {
+            self.overflow.push_back(msg);
+        }
+    }
+
+    /// Moves what the channel has room for from the overflow, in order.
+    /// Called on every send and by the loop's housekeeping.
+    pub fn pump(&mut self) {
+        let Some(tx) = &self.tx else { return };
+        while let Some(msg) = self.overflow.pop_front() {
+            match tx.try_send(msg) {
+                Ok(()) => self.sent += 1,
+                Err(TrySendError::Full(msg)) => {
+                    self.overflow.push_front(msg);
+                    return;
+                }
+                Err(TrySendError::Disconnected(_)) => {
+                    self.overflow.clear();
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Messages are waiting and the writer has finished none for this long
+    /// (a stalled disk); zero when it keeps up.
+    pub fn stalled_for(&self) -> Duration {
+        if self.queued() == 0 && self.overflow.is_empty() {
+            return Duration::ZERO;
+        }
+        let done_ns = self.progress.last_done_ns.load(Ordering::Acquire);
+        let now_ns = self.epoch.elapsed().as_nanos() as u64;
+        Duration::from_nanos(now_ns.saturating_sub(done_ns))
+    }
+
+    /// What the open recording has had dropped so far.
+    pub fn drops(&self) -> Drops {
+        self.drops
+    }
+
+    pub fn stats(&self) -> RecorderStats {
+        RecorderStats {
+            queued: self.queued() + self.overflow.len() as u64,
+            overflow: self.overflow.len() as u64,
+            signals_dropped: self.total.signals,
+            messages_dropped: self.total.messages,
+            stalled_ms: self.stalled_for().as_millis() as u64,
+        }
+    }
+
+    /// Finishes any open file (after all that is queued) and waits for the thread.
     pub fn shutdown(mut self) {
-        self.tx.take();
+        if let Some(tx) = self.tx.take() {
+            while let Some(msg) = self.overflow.pop_front() {
+                if tx.send(msg).is_err() {
+                    break;
+                }
+            }
+        }
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }
@@ -116,6 +272,8 @@ fn writer_thread(
     iface: String,
     opts: WriterOptions,
     notify: impl Fn(RecNotice),
+    progress: &Progress,
+    epoch: Instant,
 ) {
     let mut open: Option<(RecordingWriter, PathBuf)> = None;
     let mut last_flush = Instant::now();
@@ -127,8 +285,16 @@ fn writer_thread(
             notify(RecNotice::Failed(path, e.to_string()));
         }
     };
+    let done = || {
+        progress
+            .last_done_ns
+            .store(epoch.elapsed().as_nanos() as u64, Ordering::Release);
+    };
     loop {
         let msg = rx.recv_timeout(FLUSH_EVERY / 4);
+        if msg.is_ok() {
+            progress.taken.fetch_add(1, Ordering::AcqRel);
+        }
         match msg {
             Ok(RecMsg::Open {
                 path,
@@ -140,7 +306,7 @@ fn writer_thread(
                     let _ = w.finish();
                     notify(RecNotice::Failed(p, "superseded by a new plan".into()));
                 }
-                let created = RecordingWriter::create(&path, opts.clone()).and_then(|mut w| {
+                let created = RecordingWriter::create_new(&path, opts.clone()).and_then(|mut w| {
                     write_attachments(&mut w, &loaded, t_ns)?;
                     w.write_metadata(RECORDING_METADATA, metadata)?;
                     Ok(w)
@@ -168,12 +334,29 @@ fn writer_thread(
                     fail(&mut open, e);
                 }
             }
-            Ok(RecMsg::Close) => {
-                if let Some((w, path)) = open.take() {
-                    match w.finish() {
+            Ok(RecMsg::Close(drops)) => {
+                if let Some((mut w, path)) = open.take() {
+                    let noted = if drops == Drops::default() {
+                        Ok(())
+                    } else {
+                        w.write_metadata(
+                            RECORDER_METADATA,
+                            BTreeMap::from([
+                                ("signals_dropped".to_string(), drops.signals.to_string()),
+                                ("messages_dropped".to_string(), drops.messages.to_string()),
+                            ]),
+                        )
+                    };
+                    match noted.and_then(|()| w.finish()) {
                         Ok(stats) => notify(RecNotice::Closed(path, stats)),
                         Err(e) => notify(RecNotice::Failed(path, e.to_string())),
                     }
+                }
+            }
+            Ok(RecMsg::Results(dir, report)) => {
+                match crate::report::results::write_dir(&report, &dir) {
+                    Ok(()) => notify(RecNotice::ResultsWritten(dir, report.runs.len())),
+                    Err(e) => notify(RecNotice::ResultsFailed(dir, e.to_string())),
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
@@ -195,5 +378,117 @@ fn writer_thread(
                 fail(&mut open, e);
             }
         }
+        done();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::mcap::{Item, RecordingReader};
+    use crate::testing::reference_config_path;
+
+    fn frame(i: u64) -> Frame {
+        Frame {
+            timestamp_ns: 1_000_000 + i,
+            id: 0x101,
+            dlc: 8,
+            data: i.to_le_bytes(),
+            ..Frame::default()
+        }
+    }
+
+    /// A writer stuck (here: in its notice of the open file, as it would be
+    /// in a write to a stalled disk) never blocks the sender: the live
+    /// signals are dropped and counted, frames wait in order, and once the
+    /// writer moves again every frame reaches the file, with the drops in
+    /// its metadata.
+    #[test]
+    fn a_stuck_writer_drops_only_signals_and_loses_no_frame() {
+        let dir = std::env::temp_dir().join(format!("chainrig-recorder-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("stuck.mcap");
+        let (release, hold) = std::sync::mpsc::channel::<()>();
+        let hold = std::sync::Mutex::new(hold);
+        let (closed_tx, closed) = std::sync::mpsc::channel();
+        let mut rec = Recorder::spawn(
+            "can0".into(),
+            8,
+            WriterOptions::default(),
+            move |n| match n {
+                RecNotice::Opened(_) => {
+                    let _ = hold.lock().unwrap().recv();
+                }
+                RecNotice::Closed(..) | RecNotice::Failed(..) => {
+                    let _ = closed_tx.send(format!("{n:?}"));
+                }
+                _ => {}
+            },
+        );
+        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
+        rec.send(RecMsg::Open {
+            path: path.clone(),
+            loaded,
+            t_ns: 1_000_000,
+            metadata: BTreeMap::new(),
+        });
+        // Let the writer take the Open and get stuck.
+        while rec.queued() > 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let n_frames = 1000;
+        for i in 0..n_frames {
+            rec.send(RecMsg::Frame(Direction::Rx, frame(i)));
+            rec.send(RecMsg::Json(SIGNALS_TOPIC, 1_000_000 + i, b"{}".to_vec()));
+        }
+        let st = rec.stats();
+        assert_eq!(st.messages_dropped, 0);
+        // At most half the channel of signals got in before the rest were dropped.
+        assert!(
+            st.signals_dropped >= n_frames - 4,
+            "{} signals dropped",
+            st.signals_dropped
+        );
+        assert_eq!(
+            st.queued,
+            n_frames + (n_frames - st.signals_dropped),
+            "{st:?}"
+        );
+        std::thread::sleep(Duration::from_millis(30));
+        assert!(rec.stalled_for() >= Duration::from_millis(30));
+        release.send(()).unwrap();
+        let drops = rec.drops();
+        rec.send(RecMsg::Close(drops));
+        while rec.stats().queued > 0 {
+            rec.pump();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let said = closed.recv_timeout(Duration::from_secs(30)).unwrap();
+        assert!(said.starts_with("Closed"), "{said}");
+        assert_eq!(rec.stalled_for(), Duration::ZERO);
+        rec.shutdown();
+        let mut got = Vec::new();
+        let mut meta = BTreeMap::new();
+        RecordingReader::open(&path)
+            .unwrap()
+            .read(1, |item| -> Result<(), RecordError> {
+                match item {
+                    Item::Frame { frame, .. } => got.push(u64::from_le_bytes(frame.data)),
+                    Item::Metadata { name, map } if name == RECORDER_METADATA => {
+                        meta = map.clone();
+                    }
+                    _ => {}
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(
+            got,
+            (0..n_frames).collect::<Vec<_>>(),
+            "every frame, in order"
+        );
+        assert_eq!(meta["signals_dropped"], drops.signals.to_string());
+        assert_eq!(meta["messages_dropped"], "0");
     }
 }

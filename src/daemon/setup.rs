@@ -16,6 +16,19 @@ pub fn load_token(path: &Path, origin: &str) -> Result<String, DaemonError> {
         message,
     };
     let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let mode = std::os::unix::fs::PermissionsExt::mode(
+        &std::fs::metadata(path)
+            .map_err(|e| err(format!("cannot read: {e}")))?
+            .permissions(),
+    );
+    // Anyone who can read the token can drive the rig.
+    if mode & 0o006 != 0 || mode & 0o020 != 0 {
+        return Err(err(format!(
+            "is readable or writable by other users (mode {:04o}); expected access for its owner (and at most read for its group): run `chmod 600 {}`",
+            mode & 0o7777,
+            path.display()
+        )));
+    }
     let token = text.trim();
     if token.is_empty() {
         return Err(err(format!(
@@ -32,6 +45,28 @@ pub fn load_token(path: &Path, origin: &str) -> Result<String, DaemonError> {
         )));
     }
     Ok(token.to_string())
+}
+
+/// A non-loopback address needs `allow_remote`: the API is plain HTTP, so
+/// the bearer token crosses the network readable by anyone on it.
+pub fn check_listen(
+    addr: std::net::SocketAddr,
+    origin: &str,
+    allow_remote: bool,
+) -> Result<(), DaemonError> {
+    if addr.ip().is_loopback() {
+        return Ok(());
+    }
+    if !allow_remote {
+        return Err(DaemonError::Remote {
+            addr: addr.to_string(),
+            origin: origin.into(),
+        });
+    }
+    crate::daemon::log::log!(
+        "chainrig: warning: listening on {addr} (from {origin}, --allow-remote): the API is plain HTTP, so the bearer token and every reply cross the network unencrypted; use it on an isolated rig network only, or keep 127.0.0.1 and tunnel with `ssh -L`"
+    );
+    Ok(())
 }
 
 /// Creates the data directory if needed and proves it writable.
@@ -75,6 +110,7 @@ mod tests {
             "{m}"
         );
         std::fs::write(d.join("empty"), "\n  \n").unwrap();
+        private(&d.join("empty"));
         let m = load_token(&d.join("empty"), "--token-file")
             .unwrap_err()
             .to_string();
@@ -83,20 +119,58 @@ mod tests {
             "{m}"
         );
         std::fs::write(d.join("short"), "abc\n").unwrap();
+        private(&d.join("short"));
         let m = load_token(&d.join("short"), "--token-file")
             .unwrap_err()
             .to_string();
         assert!(m.contains("at least 16"), "{m}");
         std::fs::write(d.join("two"), "0123456789abcdef\n0123456789abcdef\n").unwrap();
+        private(&d.join("two"));
         let m = load_token(&d.join("two"), "--token-file")
             .unwrap_err()
             .to_string();
         assert!(m.contains("one line"), "{m}");
         std::fs::write(d.join("good"), "  0123456789abcdef0123\n").unwrap();
+        private(&d.join("good"));
         assert_eq!(
             load_token(&d.join("good"), "--token-file").unwrap(),
             "0123456789abcdef0123"
         );
+    }
+
+    fn private(p: &Path) {
+        set_mode(p, 0o600);
+    }
+
+    fn set_mode(p: &Path, mode: u32) {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
+    }
+
+    #[test]
+    fn a_token_file_others_can_read_is_refused_with_the_chmod_that_fixes_it() {
+        let d = scratch("token-mode");
+        let f = d.join("token");
+        std::fs::write(&f, "0123456789abcdef0123\n").unwrap();
+        for mode in [0o644, 0o604, 0o660, 0o666] {
+            set_mode(&f, mode);
+            let m = load_token(&f, "rig.toml: daemon.token_file")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                m.contains(&format!("mode {mode:04o}"))
+                    && m.contains(&format!("chmod 600 {}", f.display()))
+                    && m.contains("daemon.token_file"),
+                "{m}"
+            );
+        }
+        for mode in [0o600, 0o400, 0o640] {
+            set_mode(&f, mode);
+            assert_eq!(
+                load_token(&f, "--token-file").unwrap(),
+                "0123456789abcdef0123"
+            );
+        }
     }
 
     #[test]

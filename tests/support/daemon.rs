@@ -26,6 +26,12 @@ impl std::ops::DerefMut for Proc {
     }
 }
 
+impl From<Child> for Proc {
+    fn from(c: Child) -> Proc {
+        Proc(c)
+    }
+}
+
 impl Drop for Proc {
     fn drop(&mut self) {
         if let Ok(None) = self.0.try_wait() {
@@ -57,6 +63,11 @@ pub fn daemon(r: &RigDir, iface: &str, port: u16, extra: &[&str]) -> Proc {
 /// The daemon on its in-process virtual rig.
 pub fn virtual_daemon(r: &RigDir, port: u16) -> Proc {
     daemon_with(r, &["--virtual-rig"], port, &[])
+}
+
+/// The daemon on its in-process virtual rig, with `extra` arguments.
+pub fn virtual_daemon_with(r: &RigDir, port: u16, extra: &[&str]) -> Proc {
+    daemon_with(r, &["--virtual-rig"], port, extra)
 }
 
 fn daemon_with(r: &RigDir, bus: &[&str], port: u16, extra: &[&str]) -> Proc {
@@ -101,17 +112,63 @@ pub fn wait_listening(r: &RigDir, port: u16, patience: Duration) {
 
 /// A bare HTTP/1.1 request: (status, body).
 pub fn http(port: u16, method: &str, path: &str, token: Option<&str>) -> (u16, String) {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
     let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    let (status, _, body) = try_http(port, method, path, &auth).unwrap();
+    (status, body)
+}
+
+/// A request with `headers` (each ending in CRLF): (status, head, body),
+/// or the error that kept it from an answer.
+pub fn try_http(
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &str,
+) -> std::io::Result<(u16, String, String)> {
+    let mut s = TcpStream::connect(("127.0.0.1", port))?;
+    s.set_read_timeout(Some(Duration::from_secs(30)))?;
+    let host = if headers.to_ascii_lowercase().contains("host:") {
+        ""
+    } else {
+        "Host: localhost\r\n"
+    };
     write!(
         s,
-        "{method} {path} HTTP/1.1\r\nHost: localhost\r\n{auth}Content-Length: 0\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
+        "{method} {path} HTTP/1.1\r\n{host}{headers}Content-Length: 0\r\nConnection: close\r\n\r\n"
+    )?;
     let mut resp = String::new();
-    s.read_to_string(&mut resp).unwrap();
-    let status = resp[9..12].parse().unwrap();
-    let body = resp.split_once("\r\n\r\n").map_or("", |x| x.1).to_string();
-    (status, body)
+    s.read_to_string(&mut resp)?;
+    let status = resp
+        .get(9..12)
+        .and_then(|c| c.parse().ok())
+        .ok_or_else(|| std::io::Error::other(format!("not an HTTP response: {resp:?}")))?;
+    let (head, body) = resp.split_once("\r\n\r\n").unwrap_or((&resp, ""));
+    Ok((status, head.to_string(), body.to_string()))
+}
+
+/// The operator at the stand: confirms each prompt of the daemon on `port`
+/// through the API, as `--auto-confirm` may only do on the virtual rig.
+/// Ends once the daemon has stopped answering.
+pub fn confirm_prompts(port: u16, token: &'static str) {
+    std::thread::spawn(move || {
+        let auth = format!("Authorization: Bearer {token}\r\n");
+        let end = Instant::now() + Duration::from_secs(900);
+        let mut answered = false;
+        let mut failures = 0;
+        while Instant::now() < end && failures < 50 {
+            std::thread::sleep(Duration::from_millis(100));
+            match try_http(port, "GET", "/status", "") {
+                Ok((200, _, body)) => {
+                    answered = true;
+                    failures = 0;
+                    let s: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
+                    if !s["plan"]["prompt"].is_null() {
+                        let _ = try_http(port, "POST", "/prompt/confirm", &auth);
+                    }
+                }
+                _ if answered => failures += 1,
+                _ => {}
+            }
+        }
+    });
 }

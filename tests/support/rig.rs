@@ -118,6 +118,12 @@ impl Plan {
         let config = dir.join("rig.toml");
         std::fs::write(&config, &loaded.text).unwrap();
         std::fs::write(dir.join("token"), token_text).unwrap();
+        // The daemon refuses a token others can read.
+        std::fs::set_permissions(
+            dir.join("token"),
+            std::os::unix::fs::PermissionsExt::from_mode(0o600),
+        )
+        .unwrap();
         RigDir {
             table: DecodeTable::from_dbc_str(&loaded.dbc_text, "dbc").unwrap(),
             data: dir.join("data"),

@@ -15,7 +15,7 @@ use chainrig::io::can::{from_socketcan, open_blocking, system_time_ns};
 use socketcan::{CanInterface, Socket};
 
 use super::cli::fresh;
-use super::daemon::{Proc, daemon, free_port, http, log, spawn, wait_listening};
+use super::daemon::{Proc, confirm_prompts, daemon, free_port, http, log, spawn, wait_listening};
 use super::rig::{Plan, RigDir, SHORT};
 
 pub const TOKEN: &str = "vcan-suite-token-0123456789";
@@ -172,13 +172,16 @@ pub fn wait_http(r: &RigDir, port: u16) {
     wait_listening(r, port, PATIENCE);
 }
 
-/// The daemon on `iface` and a free port, starting the plan at once and
-/// confirming its prompts itself; `extra` arguments after those.
+/// The daemon on `iface` and a free port, starting the plan at once, with
+/// an operator confirming its prompts through the API; `extra` arguments
+/// after those.
 pub fn unattended(r: &RigDir, iface: &str, extra: &[&str]) -> (Proc, u16) {
     let port = free_port();
-    let mut args = vec!["--start", "--auto-confirm"];
+    let mut args = vec!["--start"];
     args.extend_from_slice(extra);
-    (daemon(r, iface, port, &args), port)
+    let d = daemon(r, iface, port, &args);
+    confirm_prompts(port, TOKEN);
+    (d, port)
 }
 
 /// Until the daemon on `port` is in the plan's first run.

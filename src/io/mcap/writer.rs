@@ -132,6 +132,20 @@ impl RecordingWriter<BufWriter<File>> {
         })?;
         Self::with_name(BufWriter::with_capacity(1 << 16, file), path, opts)
     }
+
+    /// Like [`create`](Self::create), but never over an existing file: a
+    /// recording is never overwritten.
+    pub fn create_new(path: &Path, opts: WriterOptions) -> Result<Self, RecordError> {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|source| RecordError::Open {
+                path: path.to_owned(),
+                source,
+            })?;
+        Self::with_name(BufWriter::with_capacity(1 << 16, file), path, opts)
+    }
 }
 
 impl<W: Write + Seek> RecordingWriter<W> {

@@ -1,0 +1,568 @@
+//! The daemon under faults, as the real process on its in-process virtual
+//! rig: a disk that takes 3 s per write, a flood of idle connections under
+//! a 1024-descriptor limit, its own stall, SIGHUP and SIGQUIT, and the
+//! exposure checks (listen address, Host, framing, token, --auto-confirm).
+//! The cases where the CAN bus matters (the drive's watchdog, a full disk
+//! that is then freed) are in tests/vcan.rs.
+
+mod support;
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use chainrig::core::events::{AbortCause, RigEvent};
+use chainrig::core::frame::Direction;
+use chainrig::io::mcap::{Item, RecordError, RecordingReader};
+use chainrig::io::replay::{ReplayOptions, replay_file};
+use support::cli::{EXE, scratch};
+use support::daemon::{
+    Proc, free_port, log, signal, try_http, virtual_daemon_with, wait_listening,
+};
+use support::recording::events_of;
+use support::rig::{Plan, RigDir, SHORT};
+use support::vcan::{recording, status, wait_status};
+
+const TOKEN: &str = "daemon-faults-token-0123456";
+const PATIENCE: Duration = Duration::from_secs(120);
+
+/// A plan long enough to be interrupted: one condition, runs of 60 s.
+fn rig(name: &str) -> RigDir {
+    Plan {
+        speeds: &[40.0],
+        run_length_s: 60.0,
+        ..SHORT
+    }
+    .rig_dir(scratch(name), &format!("{TOKEN}\n"), |_| {})
+}
+
+fn auth() -> String {
+    format!("Authorization: Bearer {TOKEN}\r\n")
+}
+
+/// The daemon on the virtual rig, its plan started and in its first run.
+fn running(r: &RigDir, extra: &[&str]) -> (Proc, u16) {
+    let port = free_port();
+    let mut args = vec!["--start", "--auto-confirm"];
+    args.extend_from_slice(extra);
+    let d = virtual_daemon_with(r, port, &args);
+    wait_listening(r, port, PATIENCE);
+    wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run");
+    (d, port)
+}
+
+fn wait_exit(r: &RigDir, d: &mut Proc) -> std::process::ExitStatus {
+    let end = Instant::now() + PATIENCE;
+    loop {
+        if let Some(s) = d.try_wait().unwrap() {
+            return s;
+        }
+        assert!(
+            Instant::now() < end,
+            "the daemon did not exit:\n{}",
+            log(r, "daemon.log")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The recorder thread's id (the kernel keeps 15 bytes of its name).
+fn recorder_tid(pid: u32) -> u32 {
+    for e in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let e = e.unwrap();
+        let comm = std::fs::read_to_string(e.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() == "chainrig-record" {
+            return e.file_name().to_str().unwrap().parse().unwrap();
+        }
+    }
+    panic!("no chainrig-recorder thread in {pid}");
+}
+
+/// The abort's cause and message, from `/status`.
+fn last_abort(s: &serde_json::Value) -> Option<(String, String)> {
+    let a = s["plan"]["last_abort"].as_array()?;
+    Some((a[0].as_str()?.to_string(), a[1].as_str()?.to_string()))
+}
+
+/// Every recorded received frame, in order, and the largest gap between two.
+fn rx_frames_and_largest_gap_ms(path: &std::path::Path) -> (u64, f64) {
+    let mut last: Option<u64> = None;
+    let mut n = 0;
+    let mut gap_ns = 0;
+    RecordingReader::open(path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Frame {
+                dir: Direction::Rx,
+                frame: f,
+                ..
+            } = item
+                && !f.is_error
+            {
+                n += 1;
+                if let Some(l) = last {
+                    gap_ns = gap_ns.max(f.timestamp_ns.saturating_sub(l));
+                }
+                last = Some(f.timestamp_ns);
+            }
+            Ok(())
+        })
+        .unwrap();
+    (n, gap_ns as f64 * 1e-6)
+}
+
+#[test]
+fn a_disk_that_takes_3_s_per_write_never_stalls_control_and_the_plan_stops_safely() {
+    let r = rig("slow-disk");
+    let (mut d, port) = running(&r, &[]);
+    let tid = recorder_tid(d.id());
+    // Every write(2) of the recorder thread (and only its) waits 3 s.
+    let mut strace = Proc::from(
+        Command::new("strace")
+            .args(["-qq", "-o", "/dev/null", "-p", &tid.to_string()])
+            .args(["-e", "trace=write,writev,pwrite64"])
+            .args(["-e", "inject=write,writev,pwrite64:delay_enter=3000000"])
+            .spawn()
+            .expect("strace (scripts/test installs it)"),
+    );
+    let t0 = Instant::now();
+    let mut samples: Vec<(Duration, u64, serde_json::Value)> = Vec::new();
+    let mut slowest = Duration::ZERO;
+    loop {
+        let asked = Instant::now();
+        let (code, _, body) = try_http(port, "GET", "/status", "").unwrap();
+        let took = asked.elapsed();
+        slowest = slowest.max(took);
+        assert_eq!(code, 200);
+        assert!(
+            took < Duration::from_secs(1),
+            "/status took {took:?} with the disk stalled"
+        );
+        let s: serde_json::Value = serde_json::from_str(&body).unwrap();
+        samples.push((t0.elapsed(), s["bus"]["frames_tx"].as_u64().unwrap(), s));
+        let s = &samples.last().unwrap().2;
+        if s["plan"]["state"] == "idle" && last_abort(s).is_some() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no safe stop 30 s into the stall: {s}\n{}",
+            log(&r, "daemon.log")
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let stopped_after = t0.elapsed();
+    let s = &samples.last().unwrap().2;
+    let (cause, message) = last_abort(s).unwrap();
+    assert_eq!(cause, "recording", "{s}");
+    assert!(
+        message.contains("the disk has taken no message for")
+            && message.contains("daemon.recorder_stall_abort_ms"),
+        "{message}"
+    );
+    assert!(
+        s["recorder_error"].as_str().unwrap().contains("stalled"),
+        "{s}"
+    );
+    assert!(
+        stopped_after < Duration::from_secs(15),
+        "safe stop {stopped_after:?} into the stall"
+    );
+    // Commands went out throughout: every 0.3 s the count of sent frames rose.
+    for w in samples.windows(4) {
+        assert!(
+            w[3].1 > w[0].1,
+            "no command sent between {:?} and {:?}",
+            w[0].0,
+            w[3].0
+        );
+    }
+    let commanded = &s["plan"]["commanded"];
+    assert_eq!(commanded["drive_enable"], false, "{s}");
+    assert_eq!(commanded["brake_enable"], false, "{s}");
+    // The disk recovers: what was queued is written, the file is finished.
+    strace.kill().unwrap();
+    let _ = strace.wait();
+    wait_status(&r, port, "the recorder to catch up", |s| {
+        s["recorder"]["queued"] == 0
+    });
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+    let path = recording(&r);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    let events = events_of(&path);
+    assert!(events.iter().any(|e| matches!(
+        &e.event,
+        RigEvent::Abort {
+            cause: AbortCause::Recording,
+            ..
+        }
+    )));
+    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
+    assert_eq!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: false }
+    );
+    // No frame was dropped while the disk was stalled.
+    let (n, gap_ms) = rx_frames_and_largest_gap_ms(&path);
+    assert!(n > 2000, "{n} frames");
+    assert!(gap_ms < 100.0, "a {gap_ms:.0} ms hole in the recording");
+    eprintln!(
+        "slow disk: safe stop {stopped_after:?} into the stall; slowest /status {slowest:?}; {n} frames, largest gap {gap_ms:.1} ms"
+    );
+}
+
+/// Opens `n` connections, half of them silent, half with half a request.
+fn flood(port: u16, n: usize) -> Vec<TcpStream> {
+    (0..n)
+        .map(|i| {
+            let mut c = TcpStream::connect(("127.0.0.1", port)).unwrap();
+            if i % 2 == 1 {
+                let _ = c.write_all(b"GET /status HTTP/1.1\r\nHost: localhost\r\nX-Slow: ");
+            }
+            c
+        })
+        .collect()
+}
+
+#[test]
+fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_operator_out() {
+    // The test itself holds 1100 sockets.
+    let want = libc::rlimit {
+        rlim_cur: 8192,
+        rlim_max: 8192,
+    };
+    // SAFETY: setrlimit(2) on this process with a valid struct.
+    assert_eq!(unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &want) }, 0);
+    let r = Plan {
+        speeds: &[40.0],
+        run_length_s: 60.0,
+        ..SHORT
+    }
+    .rig_dir(scratch("flood"), &format!("{TOKEN}\n"), |c| {
+        c.daemon.http_header_timeout_s = 2.0;
+    });
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let args = [
+        "daemon",
+        "--config",
+        r.config.to_str().unwrap(),
+        "--virtual-rig",
+        "--data-dir",
+        r.data.to_str().unwrap(),
+        "--listen",
+        &listen,
+        "--start",
+        "--auto-confirm",
+    ];
+    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
+    let mut d = Proc::from(
+        Command::new("prlimit")
+            .arg("--nofile=1024:1024")
+            .arg(EXE)
+            .args(args)
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .unwrap(),
+    );
+    wait_listening(&r, port, PATIENCE);
+    wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
+    let conns = flood(port, 1100);
+    let asked = Instant::now();
+    let (code, _, body) = try_http(port, "POST", "/plan/abort", &auth()).unwrap();
+    let took = asked.elapsed();
+    assert_eq!(code, 200, "{body}");
+    assert!(
+        took < Duration::from_secs(2),
+        "the abort took {took:?} behind 1100 idle connections"
+    );
+    wait_status(&r, port, "the safe stop", |s| s["plan"]["state"] == "idle");
+    let s = status(port);
+    let (cause, _) = last_abort(&s).unwrap();
+    assert_eq!(cause, "operator", "not 'Too many open files': {s}");
+    // A new plan starts and runs meanwhile: no descriptor is missing.
+    let (code, _, body) = try_http(port, "POST", "/plan/start", &auth()).unwrap();
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the second plan's first run", |s| {
+        s["plan"]["state"] == "run"
+    });
+    // Every idle connection is closed: evicted, or timed out after 2 s.
+    let end = Instant::now() + Duration::from_secs(10);
+    let mut open = 0;
+    for mut c in conns {
+        c.set_read_timeout(Some(
+            end.saturating_duration_since(Instant::now())
+                .max(Duration::from_millis(1)),
+        ))
+        .unwrap();
+        let mut buf = [0u8; 512];
+        // EOF, a reset, or a 408 then EOF: closed by the daemon.
+        let closed = loop {
+            match c.read(&mut buf) {
+                Ok(0) => break true,
+                Ok(_) => continue,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break false,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => break false,
+                Err(_) => break true,
+            }
+        };
+        if !closed {
+            open += 1;
+        }
+    }
+    assert_eq!(open, 0, "{open} idle connections still open after 10 s");
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+    assert!(
+        !log(&r, "daemon.log").contains("Too many open files"),
+        "{}",
+        log(&r, "daemon.log")
+    );
+}
+
+#[test]
+fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
+    let r = rig("stall");
+    let (mut d, port) = running(&r, &[]);
+    signal(&d, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(415));
+    signal(&d, libc::SIGCONT);
+    wait_status(&r, port, "the safe stop", |s| {
+        s["plan"]["state"] == "idle" && last_abort(s).is_some()
+    });
+    let (cause, message) = last_abort(&status(port)).unwrap();
+    assert_eq!(cause, "command_gap", "{message}");
+    assert!(
+        message.contains("no command sent for") && message.contains("command_gap_abort_ms"),
+        "{message}"
+    );
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success());
+}
+
+fn signal_case(sig: i32, name: &str) {
+    let r = rig(&format!("signal-{name}"));
+    let (mut d, _) = running(&r, &[]);
+    signal(&d, sig);
+    let st = wait_exit(&r, &mut d);
+    let dlog = log(&r, "daemon.log");
+    assert!(st.success(), "{name}: {st:?}\n{dlog}");
+    assert!(
+        dlog.contains(&format!("{name}: stopping the rig safely")),
+        "{dlog}"
+    );
+    let path = recording(&r);
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(
+        !rep.completeness.truncated,
+        "{name}: the recording is finished"
+    );
+    let events = events_of(&path);
+    assert!(events.iter().any(|e| e.event
+        == RigEvent::Abort {
+            cause: AbortCause::Signal,
+            message: format!("{name} received"),
+        }));
+    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
+}
+
+#[test]
+fn sighup_from_a_closed_session_stops_the_rig_safely_and_finishes_the_recording() {
+    signal_case(libc::SIGHUP, "SIGHUP");
+}
+
+#[test]
+fn sigquit_stops_the_rig_safely_and_finishes_the_recording() {
+    signal_case(libc::SIGQUIT, "SIGQUIT");
+}
+
+/// `chainrig daemon` with `args` that must be refused: its stderr.
+fn refused(r: &RigDir, args: &[&str]) -> String {
+    let mut all = vec![
+        "daemon",
+        "--config",
+        r.config.to_str().unwrap(),
+        "--data-dir",
+        r.data.to_str().unwrap(),
+    ];
+    all.extend_from_slice(args);
+    if !args.contains(&"--listen") {
+        all.extend_from_slice(&["--listen", "127.0.0.1:0"]);
+    }
+    let out = Command::new(EXE).args(&all).output().unwrap();
+    assert!(!out.status.success(), "{args:?} was accepted");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn auto_confirm_is_refused_on_a_real_rig() {
+    let r = rig("auto-confirm");
+    let e = refused(&r, &["--iface", "can0", "--auto-confirm", "--start"]);
+    assert!(
+        e.contains("--auto-confirm needs --virtual-rig") && e.contains("POST /prompt/confirm"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_remote_listen_address_needs_allow_remote_and_then_warns() {
+    let r = rig("remote");
+    let e = refused(&r, &["--virtual-rig", "--listen", "0.0.0.0:0"]);
+    assert!(
+        e.contains("refusing to listen on 0.0.0.0:0 (from --listen)")
+            && e.contains("plain HTTP")
+            && e.contains("--allow-remote"),
+        "{e}"
+    );
+    let port = free_port();
+    let listen = format!("0.0.0.0:{port}");
+    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
+    let mut d = Proc::from(
+        Command::new(EXE)
+            .args([
+                "daemon",
+                "--config",
+                r.config.to_str().unwrap(),
+                "--virtual-rig",
+            ])
+            .args(["--data-dir", r.data.to_str().unwrap()])
+            .args(["--listen", &listen, "--allow-remote"])
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .unwrap(),
+    );
+    wait_listening(&r, port, PATIENCE);
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success());
+    let dlog = log(&r, "daemon.log");
+    assert!(
+        dlog.contains("warning: listening on 0.0.0.0") && dlog.contains("unencrypted"),
+        "{dlog}"
+    );
+}
+
+#[test]
+fn a_token_file_others_can_read_is_refused_with_the_chmod() {
+    let r = rig("token-mode");
+    let token = r.dir.join("token");
+    std::fs::set_permissions(&token, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+    let e = refused(&r, &["--virtual-rig"]);
+    assert!(
+        e.contains(&format!("chmod 600 {}", token.display())) && e.contains("mode 0644"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_rig_name_that_escapes_the_data_directory_is_refused() {
+    let r = Plan { ..SHORT }.rig_dir(scratch("rig-name"), &format!("{TOKEN}\n"), |c| {
+        c.rig.name = "../../x".into();
+    });
+    let e = refused(&r, &["--virtual-rig"]);
+    assert!(
+        e.contains("rig.toml") && e.contains("rig.name") && e.contains("file-name stem"),
+        "{e}"
+    );
+}
+
+#[test]
+fn foreign_hosts_are_refused_the_dashboard_cannot_be_framed_and_the_scheme_is_case_insensitive() {
+    let r = rig("exposure");
+    let port = free_port();
+    let mut d = virtual_daemon_with(&r, port, &[]);
+    wait_listening(&r, port, PATIENCE);
+    // DNS rebinding: a page on evil.example resolved to 127.0.0.1.
+    for path in ["/status", "/results", "/metrics", "/"] {
+        let host = format!("Host: evil.example:{port}\r\n");
+        let (code, _, body) = try_http(port, "GET", path, &host).unwrap();
+        assert_eq!(code, 421, "{path}: {body}");
+        assert!(body.contains("is not this daemon"), "{body}");
+    }
+    let host = format!("Host: 127.0.0.1:{port}\r\n");
+    let (code, head, body) = try_http(port, "GET", "/", &host).unwrap();
+    assert_eq!(code, 200);
+    assert!(body.contains("<script>"));
+    let head = head.to_ascii_lowercase();
+    assert!(head.contains("x-frame-options: deny"), "{head}");
+    let csp = head
+        .lines()
+        .find_map(|l| l.strip_prefix("content-security-policy: "))
+        .expect("a CSP on the dashboard");
+    assert!(csp.contains("frame-ancestors 'none'"), "{csp}");
+    assert!(csp.contains("script-src 'sha256-"), "{csp}");
+    assert!(!csp.contains("unsafe-inline"), "{csp}");
+    let (code, head, _) = try_http(port, "GET", "/status", &host).unwrap();
+    assert_eq!(code, 200);
+    assert!(head.to_ascii_lowercase().contains("frame-ancestors 'none'"));
+    // RFC 7235: "bearer" as well as "Bearer".
+    for scheme in ["bearer", "BEARER", "Bearer"] {
+        let h = format!("Authorization: {scheme} {TOKEN}\r\n");
+        let (code, _, body) = try_http(port, "POST", "/plan/pause", &h).unwrap();
+        assert_eq!(
+            code, 409,
+            "{scheme}: authorised, and nothing to pause: {body}"
+        );
+    }
+    let (code, _, _) =
+        try_http(port, "POST", "/plan/pause", "Authorization: Basic eDp5\r\n").unwrap();
+    assert_eq!(code, 401);
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success());
+}
+
+#[test]
+fn systemd_hears_ready_watchdog_keep_alives_and_stopping_from_the_daemon() {
+    let r = rig("sd-notify");
+    let sock_path = r.dir.join("notify.sock");
+    let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(60)))
+        .unwrap();
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
+    let mut d = Proc::from(
+        Command::new(EXE)
+            .args([
+                "daemon",
+                "--config",
+                r.config.to_str().unwrap(),
+                "--virtual-rig",
+            ])
+            .args(["--data-dir", r.data.to_str().unwrap(), "--listen", &listen])
+            .env("NOTIFY_SOCKET", &sock_path)
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .unwrap(),
+    );
+    let mut buf = [0u8; 256];
+    let mut next = |what: &str| -> String {
+        let n = sock
+            .recv(&mut buf)
+            .unwrap_or_else(|e| panic!("waiting for {what}: {e}\n{}", log(&r, "daemon.log")));
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    };
+    assert_eq!(next("READY"), "READY=1");
+    // The keep-alives come at the loop's 10 Hz housekeeping.
+    let t = Instant::now();
+    for _ in 0..5 {
+        assert_eq!(next("WATCHDOG"), "WATCHDOG=1");
+    }
+    assert!(t.elapsed() < Duration::from_secs(5));
+    signal(&d, libc::SIGTERM);
+    let mut said = Vec::new();
+    loop {
+        let m = next("STOPPING");
+        if m == "STOPPING=1" {
+            break;
+        }
+        said.push(m);
+    }
+    assert!(said.iter().all(|m| m == "WATCHDOG=1"), "{said:?}");
+    assert!(wait_exit(&r, &mut d).success());
+}
