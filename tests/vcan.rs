@@ -327,7 +327,7 @@ abort_cases! {
         ("drivewd", Trigger::Fault("drive-watchdog"), DriveWatchdog,
          "drive reports its command watchdog tripped");
     a_stalled_daemon_aborts_on_its_command_gap_and_leaves_the_rig_safe:
-        ("stall", Trigger::Stall(415), CommandGap, "limit safety.command_gap_abort_ms = 100 ms");
+        ("stall", Trigger::Stall(415), CommandGap, "limit safety.command_gap_abort_ms = 150 ms");
     a_bus_off_leaves_the_rig_safe:
         ("busoff", Trigger::Fault("bus-off"), BusOff, "bus-off");
     an_operator_abort_leaves_the_rig_safe:
@@ -432,7 +432,9 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
     assert_eq!(
         rep.runs.iter().filter(|r| r.valid).count(),
         4,
-        "all repeats done after recovery"
+        "all repeats done after recovery\n--- daemon ---\n{}\n--- rig-sim ---\n{}",
+        log(&r, "daemon.log"),
+        log(&r, "rig-sim.log")
     );
     let events = events_of(&path);
     assert!(

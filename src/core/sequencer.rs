@@ -651,6 +651,11 @@ impl Sequencer {
             return;
         }
         self.link_up = up;
+        if !up {
+            // What the actuators said before the outage says nothing now.
+            self.drive_status = None;
+            self.brake_status = None;
+        }
         if !self.active() {
             return;
         }
@@ -786,6 +791,15 @@ impl Sequencer {
                 AbortCause::BrakeFault
             };
             self.abort(t, cause, format!("{who} reports fault code {fault}"));
+        } else if state == STATE_WATCHDOG && matches!(self.state, State::Recover { .. }) {
+            // Expected with the link down: recovery re-arms it.
+            if was_state != STATE_WATCHDOG {
+                self.fault(
+                    t,
+                    who,
+                    "command watchdog tripped while the interface was down".into(),
+                );
+            }
         } else if state == STATE_WATCHDOG && was_state != STATE_WATCHDOG {
             let cause = if drive {
                 AbortCause::DriveWatchdog
@@ -1034,6 +1048,18 @@ impl Sequencer {
                 repeat,
                 link_up: true,
             } => {
+                // Both actuators must have spoken since the outage (their
+                // status is forgotten when the link goes down), and one whose
+                // watchdog tripped meanwhile restarts only on a fresh enable:
+                // a disabled command first.
+                let heard = self.drive_status.is_some() && self.brake_status.is_some();
+                let tripped =
+                    |st: Option<(u8, u8)>| st.is_some_and(|(state, _)| state == STATE_WATCHDOG);
+                if !heard || tripped(self.drive_status) || tripped(self.brake_status) {
+                    self.commanded.speed_rpm = 0.0;
+                    self.commanded.torque_nm = 0.0;
+                    return;
+                }
                 self.commanded.speed_rpm = s.speed_in_rpm.max(0.0);
                 self.commanded.torque_nm = 0.0;
                 self.enter_settle(t, cond, repeat);

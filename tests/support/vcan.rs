@@ -118,6 +118,7 @@ pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> Rig
     plan.rig_dir(dir, &format!("{TOKEN}\n"), |c| {
         // Guests under emulation miss a tick now and then.
         c.safety.stale_abort_ms = 150.0;
+        c.safety.command_gap_abort_ms = 150.0;
         edit(c);
     })
 }
@@ -199,7 +200,13 @@ pub fn status(port: u16) -> serde_json::Value {
 pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
     let end = Instant::now() + PATIENCE;
     loop {
-        let s = status(port);
+        let s = match super::daemon::try_http(port, "GET", "/status", "") {
+            Ok((200, _, body)) => serde_json::from_str(&body).unwrap(),
+            other => panic!(
+                "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
+                log(r, "daemon.log")
+            ),
+        };
         if f(&s) {
             return;
         }
