@@ -5,6 +5,8 @@
 //! was expected; a typo gets the closest known name.
 
 mod bearings;
+mod canopen;
+pub mod eds;
 mod chain;
 mod loaded;
 mod parse;
@@ -12,6 +14,9 @@ mod rig;
 pub(crate) mod suggest;
 mod tables;
 
+pub use canopen::{
+    ActuatorProtocol, ActuatorsSection, CanopenNode, CanopenSection, Cia402Axis, Cia402Mode, SdoWrite,
+};
 pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
 pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,

@@ -37,6 +37,12 @@ pub struct RigConfig {
     pub safety: Safety,
     #[serde(default)]
     pub daemon: DaemonSection,
+    /// The rig's CANopen nodes (none: the reference protocol's free-running frames).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub canopen: Option<crate::config::canopen::CanopenSection>,
+    /// How the drive and the brake are commanded.
+    #[serde(default)]
+    pub actuators: crate::config::canopen::ActuatorsSection,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -88,6 +94,14 @@ pub struct Channel {
     /// Sign convention of the transducer relative to the rig's (rig config, not code).
     #[serde(default = "one")]
     pub sign: f64,
+    /// The message is sent only when its value changes (a TIM40's TPDO1):
+    /// its last value holds until the next, and it is judged stale by
+    /// `stale_timeout_ms`, not by counters or by the cycle.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub send_on_change: bool,
+    /// How long a send-on-change message may stay silent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stale_timeout_ms: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -564,7 +578,8 @@ impl RigConfig {
         if self.chain.n_s1 == 0 || self.chain.n_s2 == 0 {
             return bad("chain.n_s1", "expected tooth counts of at least 1".into());
         }
-        Ok(())
+        crate::config::canopen::validate(self, file)
+
     }
 
     /// Tooth ratio ω_out/ω_in the chain enforces.

@@ -449,7 +449,7 @@ impl RunAccumulator {
                 flags.push(Flag::LostFrames);
             }
         }
-        if self.stale {
+        if self.stale || self.status & crate::core::decode::STALE != 0 {
             flags.push(Flag::Stale);
         }
         if self.ratio_bad {

@@ -50,6 +50,9 @@ impl Role {
 /// Status bits seen on a sample.
 pub const OVERLOAD: u8 = 1;
 pub const FAULT: u8 = 2;
+/// A send-on-change value held longer than its own stale timeout (or
+/// never received): the sample is not a complete cycle.
+pub const STALE: u8 = 4;
 
 /// One instant of all transducers, in physical units, before tare and
 /// bearing correction.
@@ -108,8 +111,8 @@ pub struct FrameStats {
 
 const NO_COUNTER: usize = usize::MAX;
 
-/// Six roles live in at most six messages.
-pub const MAX_BINDINGS: usize = 6;
+/// Six roles live in at most six messages, each status in at most one more.
+pub const MAX_BINDINGS: usize = 12;
 
 /// (lost, received) per bound message.
 pub type LostCounts = [(u64, u64); MAX_BINDINGS];
@@ -123,10 +126,38 @@ struct Binding {
     values: Vec<(Role, SignalRef, f64)>,
     counter: Option<SignalRef>,
     status: Option<SignalRef>,
+    /// Send on change: held between frames, stale after this long.
+    on_change_stale_ns: Option<u64>,
+    /// Carries only a status signal (a TIM40's TPDO2): its bits hold
+    /// until its next frame; it completes no cycle.
+    status_only: bool,
     // Running state.
     last_counter: usize,
     last_t_ns: u64,
+    /// Received at least once.
+    seen: bool,
+    held_status: u8,
     stats: IdStats,
+}
+
+impl Binding {
+    fn new(slot: u16, table: &DecodeTable, sig: SignalRef) -> Binding {
+        Binding {
+            slot,
+            id: table.message_id(sig),
+            dlc: table.expected_dlc(sig),
+            values: Vec::new(),
+            counter: None,
+            status: None,
+            on_change_stale_ns: None,
+            status_only: true,
+            last_counter: NO_COUNTER,
+            last_t_ns: 0,
+            seen: false,
+            held_status: 0,
+            stats: IdStats::default(),
+        }
+    }
 }
 
 /// Decodes frames into samples.
@@ -170,32 +201,34 @@ impl Decoder {
                 })?;
                 Ok(table.signal(m, sig)?)
             };
-        for (role, ch) in channels {
-            let sig = lookup(role, &ch.signal, &table)?;
+        let index_of = |bindings: &mut Vec<Binding>, sig: SignalRef| -> usize {
             let slot = sig.slot();
-            let idx = match bindings.iter().position(|b| b.slot == slot) {
+            match bindings.iter().position(|b| b.slot == slot) {
                 Some(i) => i,
                 None => {
-                    bindings.push(Binding {
-                        slot,
-                        id: table.message_id(sig),
-                        dlc: table.expected_dlc(sig),
-                        values: Vec::new(),
-                        counter: None,
-                        status: None,
-                        last_counter: NO_COUNTER,
-                        last_t_ns: 0,
-                        stats: IdStats::default(),
-                    });
+                    bindings.push(Binding::new(slot, &table, sig));
                     bindings.len() - 1
                 }
-            };
-            bindings[idx].values.push((role, sig, ch.scale * ch.sign));
+            }
+        };
+        for (role, ch) in channels {
+            let sig = lookup(role, &ch.signal, &table)?;
+            let idx = index_of(&mut bindings, sig);
+            let b = &mut bindings[idx];
+            b.status_only = false;
+            b.values.push((role, sig, ch.scale * ch.sign));
+            if ch.send_on_change {
+                let ms = ch.stale_timeout_ms.unwrap_or(config.validity.stale_timeout_ms);
+                b.on_change_stale_ns = Some((ms * crate::math::units::NS_PER_MS) as u64);
+            }
             if let Some(c) = &ch.counter {
                 bindings[idx].counter = Some(lookup(role, c, &table)?);
             }
             if let Some(st) = &ch.status {
-                bindings[idx].status = Some(lookup(role, st, &table)?);
+                // The status may come in a message of its own.
+                let st = lookup(role, st, &table)?;
+                let si = index_of(&mut bindings, st);
+                bindings[si].status = Some(st);
             }
         }
         let slots = bindings
@@ -207,7 +240,13 @@ impl Decoder {
         for (i, b) in bindings.iter().enumerate() {
             by_slot[b.slot as usize] = i as u8;
         }
-        let all = (1u32 << bindings.len()) - 1;
+        // A cycle is complete when every free-running value message has
+        // come; send-on-change values hold and status-only messages wait.
+        let all = bindings
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| !b.status_only && b.on_change_stale_ns.is_none())
+            .fold(0u32, |m, (i, _)| m | (1 << i));
         Ok(Decoder {
             table,
             by_slot,
@@ -260,6 +299,7 @@ impl Decoder {
             b.stats.out_of_order += 1;
         }
         b.last_t_ns = frame.timestamp_ns;
+        b.seen = true;
         if let Some(c) = b.counter {
             let counter = self.table.decode_bits(c, &frame.data) as usize & 0xff;
             if b.last_counter != NO_COUNTER {
@@ -274,11 +314,17 @@ impl Decoder {
         }
         if let Some(st) = b.status {
             let v = self.table.decode_bits(st, &frame.data) as u8;
+            let mut bits = 0;
             if v & self.status_mask.0 != 0 {
-                self.current.status |= OVERLOAD;
+                bits |= OVERLOAD;
             }
             if v & self.status_mask.1 != 0 {
-                self.current.status |= FAULT;
+                bits |= FAULT;
+            }
+            if b.status_only {
+                b.held_status = bits;
+            } else {
+                self.current.status |= bits;
             }
         }
         for &(role, sig, scale) in &b.values {
@@ -292,10 +338,21 @@ impl Decoder {
                 Role::AngleOut => self.current.angle_out_deg = v,
             }
         }
-        self.fresh |= 1 << bi;
-        if self.fresh == self.all {
+        self.fresh |= (1 << bi) & self.all;
+        if self.fresh == self.all && self.all != 0 {
             self.fresh = 0;
-            self.current.t_ns = frame.timestamp_ns;
+            let t = frame.timestamp_ns;
+            self.current.t_ns = t;
+            for b in &self.bindings {
+                if b.status_only {
+                    self.current.status |= b.held_status;
+                }
+                if let Some(stale_ns) = b.on_change_stale_ns
+                    && (!b.seen || t.saturating_sub(b.last_t_ns) > stale_ns)
+                {
+                    self.current.status |= STALE;
+                }
+            }
             let s = self.current;
             self.current.status = 0;
             Some(s)

@@ -98,6 +98,15 @@ pub enum AbortCause {
     SteadyTimeout,
     /// The torque zero at standstill is beyond its limit: a sensor problem.
     ZeroOutOfLimit,
+    /// CANopen start-up failed: a node did not boot, an SDO write was
+    /// refused or timed out, a value read back differs.
+    Startup,
+    /// A CANopen node's heartbeat is missing.
+    HeartbeatLost,
+    /// A CANopen node rebooted or left operational mid-plan.
+    NodeReset,
+    /// A CANopen emergency message from a transducer.
+    Emergency,
 }
 
 impl AbortCause {
@@ -115,6 +124,10 @@ impl AbortCause {
             AbortCause::Recording => "recording",
             AbortCause::SteadyTimeout => "steady_timeout",
             AbortCause::ZeroOutOfLimit => "zero_out_of_limit",
+            AbortCause::Startup => "startup",
+            AbortCause::HeartbeatLost => "heartbeat_lost",
+            AbortCause::NodeReset => "node_reset",
+            AbortCause::Emergency => "emergency",
         }
     }
 }

@@ -7,6 +7,7 @@
 pub mod analyse;
 pub mod calibrate;
 pub mod campaign;
+pub mod canopen;
 pub mod dbc;
 pub mod decode;
 pub mod events;

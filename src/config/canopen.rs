@@ -1,0 +1,396 @@
+//! `[canopen]` and `[actuators]`: a rig whose transducers, drive and brake
+//! are CANopen nodes. The DBC stays the signal contract (PDO payloads are
+//! decoded by it); this says which node is which, what the master writes
+//! to each at start, the heartbeat periods and SYNC, and how the CiA 402
+//! drive and brake are commanded.
+
+use serde::{Deserialize, Serialize};
+
+/// The master's side of the bus: chainrig's own heartbeat, SYNC, start-up
+/// timeouts and the nodes it manages.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CanopenSection {
+    /// chainrig's own node id: its heartbeat goes out on 0x700 + this id,
+    /// and the drive's heartbeat consumer (0x1016) watches it.
+    #[serde(default = "default_master_id")]
+    pub master_node_id: u8,
+    /// chainrig's heartbeat period (the producer).
+    #[serde(default = "default_master_heartbeat")]
+    pub heartbeat_ms: u16,
+    /// SYNC period for synchronous PDOs; 0: no SYNC.
+    #[serde(default)]
+    pub sync_period_ms: f64,
+    /// After the NMT reset, every node must send its boot-up within this.
+    #[serde(default = "default_boot_timeout")]
+    pub boot_timeout_ms: f64,
+    /// One SDO request without an answer for this long fails the start-up.
+    #[serde(default = "default_sdo_timeout")]
+    pub sdo_timeout_ms: f64,
+    pub nodes: Vec<CanopenNode>,
+}
+
+fn default_master_id() -> u8 {
+    0x7f
+}
+fn default_master_heartbeat() -> u16 {
+    50
+}
+fn default_boot_timeout() -> f64 {
+    3000.0
+}
+fn default_sdo_timeout() -> f64 {
+    500.0
+}
+
+/// One node of the rig.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CanopenNode {
+    /// What chainrig calls it in messages (and `[actuators]` refers to).
+    pub name: String,
+    pub node_id: u8,
+    /// The device's EDS or DCF, relative to the config (for `chainrig
+    /// canopen dbc` and the reader; the master does not need it).
+    #[serde(default)]
+    pub eds: Option<String>,
+    /// The node's heartbeat producer time, written to 0x1017 at start.
+    pub heartbeat_ms: u16,
+    /// No heartbeat from the node for this long aborts the plan.
+    pub heartbeat_timeout_ms: f64,
+    /// When set, 0x1008 (manufacturer device name) is read at start (a
+    /// segmented upload) and must equal this.
+    #[serde(default)]
+    pub device_name: Option<String>,
+    /// Start-up SDO writes, in order (PDO transmission type, event timer,
+    /// inhibit time, mapping …); each is read back and checked afterwards.
+    #[serde(default)]
+    pub sdo: Vec<SdoWrite>,
+}
+
+/// One start-up write: `size` bytes (1, 2 or 4) of `value` to `index:sub`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SdoWrite {
+    pub index: u16,
+    pub sub: u8,
+    pub size: u8,
+    pub value: i64,
+    /// Read back and compare after the writes (off for objects a device
+    /// changes by itself, such as a COB-ID's valid bit).
+    #[serde(default = "yes")]
+    pub check: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl SdoWrite {
+    /// Little-endian bytes of the value at its size.
+    pub fn bytes(&self) -> Vec<u8> {
+        self.value.to_le_bytes()[..self.size as usize].to_vec()
+    }
+}
+
+/// How the drive and the brake are commanded.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ActuatorProtocol {
+    /// DriveCommand/BrakeCommand and DriveStatus/BrakeStatus (DESIGN.md).
+    #[default]
+    Reference,
+    /// CiA 402 nodes: controlword/statusword, a target and an actual value.
+    Cia402,
+}
+
+/// CiA 402 modes of operation (0x6060) chainrig can command.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Cia402Mode {
+    ProfileVelocity,
+    ProfileTorque,
+    CyclicSyncVelocity,
+    CyclicSyncTorque,
+}
+
+impl Cia402Mode {
+    /// The value of 0x6060.
+    pub fn code(self) -> i8 {
+        match self {
+            Cia402Mode::ProfileVelocity => 3,
+            Cia402Mode::ProfileTorque => 4,
+            Cia402Mode::CyclicSyncVelocity => 9,
+            Cia402Mode::CyclicSyncTorque => 10,
+        }
+    }
+    pub fn is_velocity(self) -> bool {
+        matches!(
+            self,
+            Cia402Mode::ProfileVelocity | Cia402Mode::CyclicSyncVelocity
+        )
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorsSection {
+    #[serde(default)]
+    pub protocol: ActuatorProtocol,
+    /// A drive or brake found in Fault at plan start gets a fault reset
+    /// (controlword bit 7); without it, the plan refuses to start.
+    #[serde(default)]
+    pub fault_reset: bool,
+    #[serde(default)]
+    pub drive: Option<Cia402Axis>,
+    #[serde(default)]
+    pub brake: Option<Cia402Axis>,
+}
+
+/// A CiA 402 drive (velocity) or brake (torque) and the DBC signals that
+/// carry its process data (`Message.Signal`, RPDO and TPDO).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Cia402Axis {
+    /// A `[[canopen.nodes]]` name.
+    pub node: String,
+    pub mode: Cia402Mode,
+    /// RPDO: controlword (0x6040) and the target (0x60FF velocity in rpm
+    /// through the DBC, or 0x6071 torque in per mille of rated torque).
+    pub controlword: String,
+    pub target: String,
+    /// TPDO: statusword (0x6041), the actual value, and the error code
+    /// (0x603F) if mapped.
+    pub statusword: String,
+    pub actual: String,
+    #[serde(default)]
+    pub error_code: Option<String>,
+    /// Drive: 0x607F max profile velocity, in rpm (a second layer under
+    /// `limits.max_speed_rpm`), written in the target signal's increments.
+    #[serde(default)]
+    pub max_profile_velocity_rpm: Option<f64>,
+    /// 0x6072 max torque, per mille of rated torque.
+    #[serde(default)]
+    pub max_torque_permille: Option<u16>,
+    /// Brake: the rated torque that 1000 ‰ of 0x6071 means.
+    #[serde(default)]
+    pub rated_torque_nm: Option<f64>,
+    /// 0x1016:01 written at start: the axis stops by itself when
+    /// chainrig's heartbeat is missing this long (the CANopen form of the
+    /// 200 ms watchdog).
+    pub heartbeat_consumer_ms: u16,
+}
+
+impl CanopenSection {
+    pub fn node(&self, name: &str) -> Option<&CanopenNode> {
+        self.nodes.iter().find(|n| n.name == name)
+    }
+}
+
+/// The checks of `[canopen]`, `[actuators]` and the send-on-change
+/// channels, each naming its key.
+pub(crate) fn validate(
+    c: &crate::config::RigConfig,
+    file: &str,
+) -> Result<(), crate::config::ConfigError> {
+    let bad = |key: String, message: String| {
+        Err(crate::config::ConfigError::Invalid {
+            file: file.into(),
+            key,
+            message,
+        })
+    };
+    let s = &c.signals;
+    for (role, ch) in [
+        ("torque_in", &s.torque_in),
+        ("torque_out", &s.torque_out),
+        ("speed_in", &s.speed_in),
+        ("speed_out", &s.speed_out),
+        ("angle_in", &s.angle_in),
+        ("angle_out", &s.angle_out),
+    ] {
+        match ch.stale_timeout_ms {
+            Some(v) if !(v.is_finite() && v > 0.0) => {
+                return bad(
+                    format!("signals.{role}.stale_timeout_ms"),
+                    format!("expected a positive number, found {v}"),
+                );
+            }
+            None if ch.send_on_change => {
+                return bad(
+                    format!("signals.{role}.stale_timeout_ms"),
+                    "a send-on-change channel needs its own stale timeout (ms)".into(),
+                );
+            }
+            _ => {}
+        }
+    }
+    if let Some(co) = &c.canopen {
+        if !(1..=127).contains(&co.master_node_id) {
+            return bad(
+                "canopen.master_node_id".into(),
+                format!("expected 1..=127, found {}", co.master_node_id),
+            );
+        }
+        if co.heartbeat_ms == 0 {
+            return bad(
+                "canopen.heartbeat_ms".into(),
+                "expected a positive period".into(),
+            );
+        }
+        for (key, v, zero_ok) in [
+            ("canopen.sync_period_ms", co.sync_period_ms, true),
+            ("canopen.boot_timeout_ms", co.boot_timeout_ms, false),
+            ("canopen.sdo_timeout_ms", co.sdo_timeout_ms, false),
+        ] {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                return bad(key.into(), format!("expected a positive number, found {v}"));
+            }
+        }
+        if co.nodes.is_empty() {
+            return bad(
+                "canopen.nodes".into(),
+                "expected at least one node".into(),
+            );
+        }
+        for (i, n) in co.nodes.iter().enumerate() {
+            let key = |k: &str| format!("canopen.nodes[{i}].{k}");
+            if !(1..=127).contains(&n.node_id) || n.node_id == co.master_node_id {
+                return bad(
+                    key("node_id"),
+                    format!(
+                        "expected 1..=127 other than canopen.master_node_id ({}), found {}",
+                        co.master_node_id, n.node_id
+                    ),
+                );
+            }
+            if let Some(j) = co.nodes[..i]
+                .iter()
+                .position(|m| m.node_id == n.node_id || m.name == n.name)
+            {
+                return bad(
+                    key("node_id"),
+                    format!(
+                        "node \"{}\" (id {}) repeats node {j} (\"{}\", id {})",
+                        n.name, n.node_id, co.nodes[j].name, co.nodes[j].node_id
+                    ),
+                );
+            }
+            if n.heartbeat_ms == 0
+                || !(n.heartbeat_timeout_ms.is_finite()
+                    && n.heartbeat_timeout_ms > f64::from(n.heartbeat_ms))
+            {
+                return bad(
+                    key("heartbeat_timeout_ms"),
+                    format!(
+                        "expected a heartbeat_ms > 0 and a timeout longer than it, found {} ms and {} ms",
+                        n.heartbeat_ms, n.heartbeat_timeout_ms
+                    ),
+                );
+            }
+            for (k, w) in n.sdo.iter().enumerate() {
+                if ![1, 2, 4].contains(&w.size) {
+                    return bad(
+                        format!("canopen.nodes[{i}].sdo[{k}].size"),
+                        format!("expected 1, 2 or 4 bytes, found {}", w.size),
+                    );
+                }
+                let bits = 8 * u32::from(w.size);
+                let fits = if bits == 32 {
+                    w.value >= i64::from(i32::MIN) && w.value <= i64::from(u32::MAX)
+                } else {
+                    w.value >= -(1 << (bits - 1)) && w.value < (1 << bits)
+                };
+                if !fits {
+                    return bad(
+                        format!("canopen.nodes[{i}].sdo[{k}].value"),
+                        format!("{} does not fit in {} bytes", w.value, w.size),
+                    );
+                }
+            }
+        }
+    }
+    let a = &c.actuators;
+    if a.protocol == ActuatorProtocol::Reference {
+        return Ok(());
+    }
+    let Some(co) = &c.canopen else {
+        return bad(
+            "actuators.protocol".into(),
+            "\"cia402\" needs a [canopen] section with the drive's and brake's nodes".into(),
+        );
+    };
+    for (side, axis, velocity) in [("drive", &a.drive, true), ("brake", &a.brake, false)] {
+        let Some(x) = axis else {
+            return bad(
+                format!("actuators.{side}"),
+                "expected a CiA 402 axis for protocol \"cia402\"".into(),
+            );
+        };
+        let key = |k: &str| format!("actuators.{side}.{k}");
+        if co.node(&x.node).is_none() {
+            let names: Vec<&str> = co.nodes.iter().map(|n| n.name.as_str()).collect();
+            return bad(
+                key("node"),
+                format!(
+                    "no [[canopen.nodes]] is named \"{}\" (nodes: {})",
+                    x.node,
+                    names.join(", ")
+                ),
+            );
+        }
+        if x.mode.is_velocity() != velocity {
+            return bad(
+                key("mode"),
+                format!(
+                    "the {side} needs a {} mode, found {:?}",
+                    if velocity { "velocity" } else { "torque" },
+                    x.mode
+                ),
+            );
+        }
+        if u32::from(x.heartbeat_consumer_ms) < 2 * u32::from(co.heartbeat_ms) {
+            return bad(
+                key("heartbeat_consumer_ms"),
+                format!(
+                    "expected at least twice canopen.heartbeat_ms ({} ms), found {}",
+                    co.heartbeat_ms, x.heartbeat_consumer_ms
+                ),
+            );
+        }
+        if let Some(v) = x.max_profile_velocity_rpm
+            && !(v.is_finite() && v >= c.limits.max_speed_rpm)
+        {
+            return bad(
+                key("max_profile_velocity_rpm"),
+                format!(
+                    "expected at least limits.max_speed_rpm ({}): the drive's limit is the second layer, found {v}",
+                    c.limits.max_speed_rpm
+                ),
+            );
+        }
+        if let Some(p) = x.max_torque_permille
+            && !(1..=5000).contains(&p)
+        {
+            return bad(
+                key("max_torque_permille"),
+                format!("expected 1..=5000 ‰, found {p}"),
+            );
+        }
+        if !velocity {
+            match x.rated_torque_nm {
+                Some(r) if r.is_finite() && r >= c.limits.max_torque_nm => {}
+                found => {
+                    return bad(
+                        key("rated_torque_nm"),
+                        format!(
+                            "expected the brake's rated torque, at least limits.max_torque_nm ({}), found {found:?}",
+                            c.limits.max_torque_nm
+                        ),
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
