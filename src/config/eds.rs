@@ -341,10 +341,6 @@ impl Eds {
         let mut s = format!(
             "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: chainrig {node}\n\n"
         );
-        s += &format!(
-            "CM_ \"PDOs of {} (node {node_id}) from {}\";\n\n",
-            self.product_name, self.file
-        );
         for p in self.pdos(node_id)? {
             let kind = if p.transmit { "Tpdo" } else { "Rpdo" };
             let bits: u32 = p.entries.iter().map(|e| u32::from(e.bits)).sum();
@@ -380,6 +376,10 @@ impl Eds {
             }
             s += "\n";
         }
+        s += &format!(
+            "CM_ \"PDOs of {} (node {node_id}) from {}; raw scaling: set each signal's factor and unit to the device's.\";\n",
+            self.product_name, self.file
+        );
         Ok(s)
     }
 }

@@ -4,6 +4,7 @@
 //! daemon, replay and the virtual rig all drive these same types, which is
 //! why their results agree to the bit.
 
+pub mod actuator;
 pub mod analyse;
 pub mod calibrate;
 pub mod campaign;

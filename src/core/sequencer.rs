@@ -24,10 +24,12 @@ use serde::Serialize;
 
 use crate::config::{LoadedConfig, RigConfig};
 
+use crate::core::actuator::{Actuators, AxisStatus, Demand, Side};
 use crate::core::analyse::{Flag, RunResult};
+use crate::core::canopen::{Master, MasterEvent};
 use crate::core::campaign::CampaignReport;
 use crate::core::dbc::DecodeTable;
-use crate::core::decode::{Decoder, FAULT, OVERLOAD, Sample};
+use crate::core::decode::{Decoder, FAULT, OVERLOAD, STALE, Sample};
 use crate::core::events::{AbortCause, Condition, RigEvent};
 use crate::core::frame::{
     CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE, CAN_ERR_CRTL_TX_PASSIVE,
@@ -35,7 +37,6 @@ use crate::core::frame::{
 };
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::{plan_conditions, sweep_conditions};
-use crate::core::protocol::ActuatorSignals;
 use crate::core::session::{Session, SessionError};
 use crate::math::units::{MS_PER_NS, NS_PER_MS, NS_PER_S, ms_to_ns, ns_to_s};
 
@@ -47,6 +48,8 @@ pub enum SequencerError {
     Dbc(#[from] crate::core::dbc::DbcLoadError),
     #[error("sequencer: signal roles: {0}")]
     Bind(#[from] crate::core::decode::BindError),
+    #[error("sequencer: {0}")]
+    Actuators(#[from] crate::core::actuator::ActuatorError),
 }
 
 /// Why an operator command was refused.
@@ -101,6 +104,9 @@ pub enum Output {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum State {
     Idle,
+    /// CANopen start-up: NMT reset, boot-up wait, SDO configuration and
+    /// read-back, NMT start (the master's work); then the tare.
+    Boot,
     Tare {
         first_ns: Option<u64>,
     },
@@ -140,6 +146,7 @@ impl State {
     fn name(&self) -> &'static str {
         match self {
             State::Idle => "idle",
+            State::Boot => "startup",
             State::Tare { .. } => "tare",
             State::Prompt { .. } => "prompt",
             State::Settle { .. } => "settle",
@@ -158,6 +165,9 @@ pub struct Setpoints {
     pub torque_nm: f64,
     pub drive_enable: bool,
     pub brake_enable: bool,
+    /// A safe stop after an abort: the drive's own quick stop where its
+    /// protocol has one.
+    pub quick_stop: bool,
 }
 
 /// The sequencer's view for `/status`.
@@ -179,9 +189,11 @@ pub struct SequencerStatus {
     pub faults: Vec<String>,
     pub commanded: Setpoints,
     pub drive_state: Option<u8>,
-    pub drive_fault: Option<u8>,
+    pub drive_fault: Option<u16>,
     pub brake_state: Option<u8>,
-    pub brake_fault: Option<u8>,
+    pub brake_fault: Option<u16>,
+    /// CiA 402 states (drive, brake), when the actuators speak CiA 402.
+    pub cia402: Option<[&'static str; 2]>,
     pub link_up: bool,
     pub bus_off: bool,
     pub error_passive: bool,
@@ -222,9 +234,9 @@ pub const CHAIN_OFF_PROMPT: &str = "Take the chain off and confirm: bearing cali
 pub struct Sequencer {
     loaded: LoadedConfig,
     cfg: Arc<RigConfig>,
-    table: DecodeTable,
-    sig: ActuatorSignals,
-    ids: [u32; 4],
+    act: Actuators,
+    /// The CANopen master, when the rig has `[canopen]` nodes.
+    master: Option<Master>,
     monitor: Decoder,
     conditions: Vec<Condition>,
     /// The plan running (or last run) is the bearing calibration.
@@ -239,7 +251,6 @@ pub struct Sequencer {
     // Commands.
     commanded: Setpoints,
     target: (f64, f64),
-    counters: [u8; 2],
     last_cmd_ns: Option<u64>,
     next_cmd_ns: u64,
     command_now: bool,
@@ -251,8 +262,10 @@ pub struct Sequencer {
     zero: (f64, f64),
     steady_block: BlockMean,
     ratio_block: BlockMean,
-    drive_status: Option<(u8, u8)>,
-    brake_status: Option<(u8, u8)>,
+    drive_status: Option<(u8, u16)>,
+    brake_status: Option<(u8, u16)>,
+    /// The last cycle was held back: a send-on-change value had gone stale.
+    held_stale: bool,
     link_up: bool,
     bus_off: bool,
     error_passive: bool,
@@ -266,13 +279,12 @@ pub struct Sequencer {
 impl Sequencer {
     pub fn new(loaded: &LoadedConfig, auto_confirm: bool) -> Result<Sequencer, SequencerError> {
         let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
-        let sig = ActuatorSignals::bind(&table)?;
-        let ids = [
-            table.message_id(sig.drive.setpoint),
-            table.message_id(sig.brake.setpoint),
-            table.message_id(sig.drive_status.state),
-            table.message_id(sig.brake_status.state),
-        ];
+        let act = Actuators::new(&table, &loaded.config, &loaded.source)?;
+        let master = loaded
+            .config
+            .canopen
+            .as_ref()
+            .map(|co| Master::new(co, &act.startup_writes(&loaded.config)));
         let monitor = Decoder::new(table.clone(), &loaded.config, &loaded.source)?;
         // Each plan builds its session at start; any config error shows here, once.
         Session::new(loaded, SegmentMode::Auto, true)?;
@@ -283,9 +295,8 @@ impl Sequencer {
             repeats: loaded.config.plan.repeats,
             run_length_s: loaded.config.plan.run_length_s,
             loaded: loaded.clone(),
-            table,
-            sig,
-            ids,
+            act,
+            master,
             monitor,
             session: None,
             recording: None,
@@ -294,7 +305,6 @@ impl Sequencer {
             out: VecDeque::with_capacity(16),
             commanded: Setpoints::default(),
             target: (0.0, 0.0),
-            counters: [0; 2],
             last_cmd_ns: None,
             next_cmd_ns: 0,
             command_now: false,
@@ -307,6 +317,7 @@ impl Sequencer {
             ratio_block: BlockMean::default(),
             drive_status: None,
             brake_status: None,
+            held_stale: false,
             link_up: true,
             bus_off: false,
             error_passive: false,
@@ -330,7 +341,9 @@ impl Sequencer {
     /// they are judged within one command period.
     pub fn poll_timeout(&self) -> Option<u64> {
         let period_ns = (NS_PER_S / self.cfg.safety.command_rate_hz) as u64;
-        Some(self.last_cmd_ns.map_or(0, |l| l + period_ns))
+        let cmd = self.last_cmd_ns.map_or(0, |l| l + period_ns);
+        let master = self.master.as_ref().and_then(|m| m.poll_timeout());
+        Some(master.map_or(cmd, |m| m.min(cmd)))
     }
 
     /// Watching for stale data: a plan is under way and not already
@@ -338,7 +351,7 @@ impl Sequencer {
     fn watching(&self) -> bool {
         !matches!(
             self.state,
-            State::Idle | State::Recover { .. } | State::Stopping { .. }
+            State::Idle | State::Boot | State::Recover { .. } | State::Stopping { .. }
         )
     }
 
@@ -411,6 +424,7 @@ impl Sequencer {
             drive_fault: self.drive_status.map(|s| s.1),
             brake_state: self.brake_status.map(|s| s.0),
             brake_fault: self.brake_status.map(|s| s.1),
+            cia402: self.act.states_402(),
             link_up: self.link_up,
             bus_off: self.bus_off,
             error_passive: self.error_passive,
@@ -569,9 +583,76 @@ impl Sequencer {
         };
         self.event(now_ns, e);
         self.target = (0.0, 0.0);
+        self.act.begin_plan();
+        if let Some(m) = &mut self.master {
+            m.start(now_ns);
+            self.state = State::Boot;
+            self.drain_master(now_ns);
+        } else {
+            self.enter_tare(now_ns);
+        }
+    }
+
+    fn enter_tare(&mut self, now_ns: u64) {
+        // Stale data is judged from here: the transducers only now send.
+        self.plan_start_ns = now_ns;
+        self.last_sample_ns = None;
         self.state = State::Tare { first_ns: None };
         if !self.loaded.config.tare.enabled {
             self.enter_prompt(now_ns, 0);
+        }
+    }
+
+    /// What the CANopen master has to send and to say.
+    fn drain_master(&mut self, now_ns: u64) {
+        let Some(m) = &mut self.master else {
+            return;
+        };
+        while let Some(f) = m.poll_transmit() {
+            self.out.push_back(Output::Send(f));
+        }
+        let mut events = Vec::new();
+        while let Some(e) = m.poll_event() {
+            events.push(e);
+        }
+        for e in events {
+            match e {
+                MasterEvent::Ready => {
+                    if self.state == State::Boot {
+                        self.enter_tare(now_ns);
+                    }
+                }
+                MasterEvent::Abort { cause, message } => self.abort(now_ns, cause, message),
+                MasterEvent::Emergency { node, emcy } => {
+                    let a = &self.loaded.config.actuators;
+                    let is = |x: &Option<crate::config::Cia402Axis>| {
+                        x.as_ref().is_some_and(|x| x.node == node)
+                    };
+                    let cause = if is(&a.drive) {
+                        AbortCause::DriveFault
+                    } else if is(&a.brake) {
+                        AbortCause::BrakeFault
+                    } else {
+                        AbortCause::Emergency
+                    };
+                    let why = if emcy.code == 0x8130 && cause != AbortCause::Emergency {
+                        " (its heartbeat consumer: chainrig's heartbeat was missing)"
+                    } else {
+                        ""
+                    };
+                    let message = format!("node {} ({node}): {}{why}", emcy.node, emcy.describe());
+                    if self.active() {
+                        self.abort(now_ns, cause, message);
+                    } else {
+                        self.fault(now_ns, "canopen", message);
+                    }
+                }
+            }
+        }
+        if let Some(m) = &mut self.master {
+            while let Some(f) = m.poll_transmit() {
+                self.out.push_back(Output::Send(f));
+            }
         }
     }
 
@@ -630,7 +711,13 @@ impl Sequencer {
             _ => {}
         }
         self.last_abort = Some((cause, message.clone()));
+        let booting = self.state == State::Boot;
         self.event(t_ns, RigEvent::Abort { cause, message });
+        if booting {
+            // Nothing was started, nothing moves: safe as it stands.
+            self.finish_plan(t_ns, Some(cause));
+            return;
+        }
         self.target = (0.0, 0.0);
         self.commanded.torque_nm = 0.0;
         self.commanded.brake_enable = false;
@@ -719,11 +806,19 @@ impl Sequencer {
         if frame.is_error {
             self.on_error_frame(frame);
         } else if !frame.is_rtr && !frame.is_extended {
-            if frame.id == self.ids[2] || frame.id == self.ids[3] {
-                self.on_status_frame(frame);
+            if let Some(m) = &mut self.master {
+                m.handle_frame(frame);
+                self.drain_master(t);
+            }
+            if let Some((side, st)) = self.act.on_frame(frame) {
+                self.on_status(t, side, st);
             }
             if let Some(sample) = self.monitor.on_frame(frame) {
-                self.on_sample(&sample);
+                // A held value gone stale: not a complete cycle.
+                self.held_stale = sample.status & STALE != 0;
+                if !self.held_stale {
+                    self.on_sample(&sample);
+                }
             }
         }
         if !self.link_up {
@@ -757,15 +852,9 @@ impl Sequencer {
         }
     }
 
-    fn on_status_frame(&mut self, frame: &Frame) {
-        let t = frame.timestamp_ns;
-        let drive = frame.id == self.ids[2];
-        let sigs = if drive {
-            self.sig.drive_status
-        } else {
-            self.sig.brake_status
-        };
-        let (state, fault) = sigs.decode(&self.table, &frame.data);
+    fn on_status(&mut self, t: u64, side: Side, st: AxisStatus) {
+        let drive = side == Side::Drive;
+        let AxisStatus { state, fault } = st;
         let slot = if drive {
             &mut self.drive_status
         } else {
@@ -779,7 +868,9 @@ impl Sequencer {
             } else {
                 (AbortCause::BrakeFault, "brake")
             };
-            self.abort(t, cause, format!("{who} reports fault code {fault}"));
+            let _ = who;
+            let message = self.act.fault_text(side, fault);
+            self.abort(t, cause, message);
         }
     }
 
@@ -1010,6 +1101,10 @@ impl Sequencer {
     /// commands at their rate, stale data, the stop sequence. Calls a
     /// little early or late are fine.
     pub fn handle_timeout(&mut self, now_ns: u64) {
+        if let Some(m) = &mut self.master {
+            m.handle_timeout(now_ns);
+            self.drain_master(now_ns);
+        }
         let cfg = Arc::clone(&self.cfg);
         let stale_ns = ms_to_ns(cfg.safety.stale_abort_ms);
         if self.watching() {
@@ -1017,10 +1112,15 @@ impl Sequencer {
             let last = last.max(self.plan_start_ns);
             if now_ns > last + stale_ns {
                 let ms = (now_ns - last) as f64 * MS_PER_NS;
+                let held = if self.held_stale {
+                    " (a send-on-change value is older than its stale_timeout_ms)"
+                } else {
+                    ""
+                };
                 self.abort(
                     now_ns,
                     AbortCause::Stale,
-                    format!("no complete transducer cycle for {ms:.0} ms"),
+                    format!("no complete transducer cycle for {ms:.0} ms{held}"),
                 );
             }
         }
@@ -1055,6 +1155,10 @@ impl Sequencer {
         // The disabled command goes out before the plan's end is recorded,
         // so the recording shows the rig safe.
         self.send_commands(now_ns);
+        if let Some(m) = &mut self.master {
+            m.stop(now_ns);
+            self.drain_master(now_ns);
+        }
         self.event(now_ns, RigEvent::SafeState);
         self.event(
             now_ns,
@@ -1109,7 +1213,7 @@ impl Sequencer {
         .clamp(0.0, lim.max_torque_nm);
         let ramp_done = c.speed_rpm == target.0 && c.torque_nm == target.1;
         let (drive, brake) = match self.state {
-            State::Idle | State::Tare { .. } => (false, false),
+            State::Idle | State::Boot | State::Tare { .. } => (false, false),
             State::Prompt { .. } | State::Paused { .. } | State::Recover { .. } => {
                 (c.speed_rpm > 0.0, c.torque_nm > 0.0)
             }
@@ -1119,6 +1223,7 @@ impl Sequencer {
         };
         c.drive_enable = drive;
         c.brake_enable = brake;
+        c.quick_stop = matches!(self.state, State::Stopping { cause: Some(_), .. });
         match &mut self.state {
             State::Settle { ramp_done_ns, .. } | State::Stopping { ramp_done_ns, .. }
                 if ramp_done && ramp_done_ns.is_none() =>
@@ -1135,15 +1240,14 @@ impl Sequencer {
         self.next_cmd_ns = now_ns + period_ns - period_ns / 4;
         self.last_cmd_ns = Some(now_ns);
         let c = self.commanded;
-        for (k, sigs, value, enable) in [
-            (0, self.sig.drive, c.speed_rpm, c.drive_enable),
-            (1, self.sig.brake, c.torque_nm, c.brake_enable),
-        ] {
-            self.counters[k] = self.counters[k].wrapping_add(1);
-            let frame = Frame {
-                data: sigs.encode(&self.table, value, enable, self.counters[k]),
-                ..self.table.empty_frame(sigs.setpoint, now_ns)
-            };
+        let demand = Demand {
+            speed_rpm: c.speed_rpm,
+            torque_nm: c.torque_nm,
+            drive_enable: c.drive_enable,
+            brake_enable: c.brake_enable,
+            quick_stop: c.quick_stop,
+        };
+        for frame in self.act.commands(now_ns, &demand) {
             self.out.push_back(Output::Send(frame));
         }
     }

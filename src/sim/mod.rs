@@ -4,6 +4,7 @@
 //! the daemon (`virtual_bus`). Its ground truth goes into recordings as
 //! metadata; the measurement path never reads it.
 
+pub mod canopen;
 pub mod rig;
 pub mod rigsim;
 pub mod simulate;
