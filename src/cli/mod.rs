@@ -13,6 +13,7 @@ use chainrig::sim::rig::Truth;
 mod calibrate;
 mod campaigns;
 mod candump;
+mod canopen;
 mod daemon;
 mod fit;
 mod model;
@@ -111,6 +112,9 @@ enum Command {
     Report(report::Args),
     /// Least-squares fit of μ and D_chain to measured conditions (pooled).
     Fit(fit::Args),
+    /// CANopen helpers: `canopen dbc DEVICE.eds` writes the DBC of a device's PDOs.
+    #[command(subcommand)]
+    Canopen(canopen::Command),
 }
 
 /// Runs one parsed command line.
@@ -127,6 +131,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Model(a) => model::run(a),
         Command::Report(a) => report::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Canopen(c) => canopen::run(c),
     }
 }
 

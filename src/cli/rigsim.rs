@@ -13,7 +13,8 @@ pub struct Args {
     #[command(flatten)]
     rig: VirtualRigArgs,
     /// KIND@SECONDS after the drive is first enabled; KIND: sensor,
-    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops.
+    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops;
+    /// with --canopen also emcy, heartbeat-loss, reboot, sdo-abort, overspeed.
     #[arg(long)]
     fault: Vec<String>,
     /// Lateral offset the rig is set to (moved by hand on a real rig).
@@ -26,6 +27,10 @@ pub struct Args {
     /// transducer reads the bearings' drag alone (calibration plan).
     #[arg(long)]
     chain_off: bool,
+    /// The CANopen personality: TIM40-like torque modules, CiA 406
+    /// encoders, a CiA 402 drive and brake (the config needs [canopen]).
+    #[arg(long)]
+    canopen: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -44,6 +49,7 @@ pub fn run(args: Args) -> Result<()> {
             faults,
             offset_deg: args.offset_deg,
             duration_s: args.duration_s,
+            canopen: args.canopen,
         },
     )?;
     Ok(())

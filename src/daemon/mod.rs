@@ -58,7 +58,7 @@ pub enum DaemonError {
     )]
     Interfaces { file: String, found: usize },
     #[error("virtual rig: {0}")]
-    Sim(crate::sim::rig::SimError),
+    Sim(crate::sim::canopen::CanopenSimError),
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
 }

@@ -38,11 +38,22 @@ pub enum FaultKind {
     BrakeFault,
     /// 2 % of transducer frames lost from then on.
     Drops,
+    /// CANopen: torque_in sends an EMCY (0x5000, device hardware).
+    Emcy,
+    /// CANopen: encoder_out's heartbeat stops.
+    HeartbeatLoss,
+    /// CANopen: encoder_in reboots mid-plan.
+    Reboot,
+    /// CANopen: the drive refuses the start-up write of 0x607F (SDO abort);
+    /// in force from the start, whatever the time.
+    SdoAbort,
+    /// CANopen: the drive trips on over-speed (EMCY 0x8400, Fault).
+    Overspeed,
 }
 
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops (e.g. sensor@6.5)"
+    "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops, and with --canopen emcy, heartbeat-loss, reboot, sdo-abort, overspeed (e.g. sensor@6.5)"
 )]
 pub struct FaultSpecError {
     pub found: String,
@@ -60,6 +71,11 @@ impl std::str::FromStr for FaultKind {
             "drive-fault" => FaultKind::DriveFault,
             "brake-fault" => FaultKind::BrakeFault,
             "drops" => FaultKind::Drops,
+            "emcy" => FaultKind::Emcy,
+            "heartbeat-loss" => FaultKind::HeartbeatLoss,
+            "reboot" => FaultKind::Reboot,
+            "sdo-abort" => FaultKind::SdoAbort,
+            "overspeed" => FaultKind::Overspeed,
             _ => return Err(()),
         })
     }
@@ -87,6 +103,8 @@ pub enum RigSimError {
     Sim(#[from] crate::sim::rig::SimError),
     #[error(transparent)]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
+    #[error(transparent)]
+    Canopen(#[from] crate::sim::canopen::CanopenSimError),
     #[error("CAN interface `{iface}`: {source}")]
     Io {
         iface: String,
@@ -142,6 +160,8 @@ pub struct RigSimOptions {
     pub faults: Vec<(FaultKind, f64)>,
     pub offset_deg: f64,
     pub duration_s: Option<f64>,
+    /// The CANopen personality (the config needs `[canopen]`).
+    pub canopen: bool,
 }
 
 fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
@@ -154,6 +174,13 @@ fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
         FaultKind::DriveFault => f.drive_fault = 7,
         FaultKind::BrakeFault => f.brake_fault = 9,
         FaultKind::Drops => f.extra_drop_probability = 0.02,
+        FaultKind::Emcy
+        | FaultKind::HeartbeatLoss
+        | FaultKind::Reboot
+        | FaultKind::SdoAbort
+        | FaultKind::Overspeed => {
+            eprintln!("rig-sim: {kind:?} needs --canopen; ignored");
+        }
         FaultKind::BusOff => {
             return Some(Frame {
                 id: CAN_ERR_BUSOFF,
@@ -168,6 +195,9 @@ fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
 
 /// Runs until `duration_s` (or forever). Reports state changes on stderr.
 pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError> {
+    if opts.canopen {
+        return run_canopen(loaded, opts);
+    }
     let iface = opts.iface.clone();
     let sock = open_blocking(&iface, "--iface")?;
     let io = |source| RigSimError::Io {
@@ -270,6 +300,149 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
         if next + Duration::from_millis(250) < now {
             // Far behind (a stopped process, an overloaded machine): do not
             // replay the missed time in one burst. Less than that is caught up.
+            next = now;
+        } else if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+}
+
+/// Writes a frame, waiting a little on a full send queue (back-pressure,
+/// as on a real controller) rather than losing it.
+fn write_waiting(sock: &socketcan::CanSocket, f: &Frame, tx_full: &mut u64) {
+    let frame = to_socketcan(f);
+    for _ in 0..100 {
+        match sock.write_frame(&frame) {
+            Err(e)
+                if e.kind() == ErrorKind::WouldBlock
+                    || e.raw_os_error() == Some(libc::ENOBUFS) =>
+            {
+                *tx_full += 1;
+                std::thread::sleep(Duration::from_micros(100));
+            }
+            _ => break,
+        }
+    }
+}
+
+/// `rig-sim --canopen`: the CANopen devices in real time. Their own
+/// heartbeat consumers are the watchdogs; faults are timed from the
+/// drive's first "operation enabled".
+fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError> {
+    use crate::sim::canopen::{CanopenFault, CanopenRig};
+    let iface = opts.iface.clone();
+    let sock = open_blocking(&iface, "--iface")?;
+    let io = |source| RigSimError::Io {
+        iface: iface.clone(),
+        source,
+    };
+    sock.set_nonblocking(true).map_err(io)?;
+    let mut truth = opts.truth;
+    truth.start_ns = crate::io::can::now_ns();
+    let dt = Duration::from_nanos((NS_PER_S / truth.rate_hz).round() as u64);
+    let mut rig = CanopenRig::new(&loaded.config, truth, &loaded.source)?;
+    rig.physics().follow_mut().offset_deg = opts.offset_deg;
+    let mut pending: Vec<(FaultKind, f64)> = Vec::new();
+    for (kind, at) in opts.faults {
+        match kind {
+            FaultKind::SdoAbort => {
+                eprintln!("rig-sim: the drive refuses writes of 0x607F:00");
+                rig.refuse_drive_write(0x607F, 0);
+            }
+            k => pending.push((k, at)),
+        }
+    }
+    let start = Instant::now();
+    let mut next = start;
+    let mut t0: Option<Instant> = None;
+    let mut items = Vec::with_capacity(32);
+    let mut answers = Vec::with_capacity(8);
+    let mut states = rig.axis_states();
+    let mut tx_full = 0u64;
+    eprintln!(
+        "rig-sim: CANopen personality on {iface} at {} Hz",
+        NS_PER_S / dt.as_nanos() as f64
+    );
+    loop {
+        let now = Instant::now();
+        loop {
+            match sock.read_frame() {
+                Ok(f) => {
+                    let frame = from_socketcan(&f, rig.now_ns());
+                    answers.clear();
+                    rig.on_frame(&frame, &mut answers);
+                    for a in &answers {
+                        write_waiting(&sock, a, &mut tx_full);
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(_) => break,
+            }
+        }
+        if t0.is_none() && rig.drive_enabled_once {
+            t0 = Some(now);
+            eprintln!("rig-sim: drive operation enabled: fault clock starts");
+        }
+        if let Some(t0) = t0 {
+            let since = now.duration_since(t0).as_secs_f64();
+            let mut i = 0;
+            while i < pending.len() {
+                if since >= pending[i].1 {
+                    let (kind, at) = pending.remove(i);
+                    eprintln!("rig-sim: injecting {kind:?} at {at} s");
+                    let c = match kind {
+                        FaultKind::Emcy => Some(CanopenFault::Emcy),
+                        FaultKind::HeartbeatLoss => Some(CanopenFault::HeartbeatLoss),
+                        FaultKind::Reboot => Some(CanopenFault::Reboot),
+                        FaultKind::Overspeed => Some(CanopenFault::Overspeed),
+                        _ => None,
+                    };
+                    match c {
+                        Some(c) => {
+                            answers.clear();
+                            rig.inject(c, &mut answers);
+                            for a in &answers {
+                                write_waiting(&sock, a, &mut tx_full);
+                            }
+                        }
+                        None => {
+                            if let Some(err) = apply(rig.physics(), kind) {
+                                let _ = sock.write_frame(&to_socketcan(&err));
+                            }
+                        }
+                    }
+                } else {
+                    i += 1;
+                }
+            }
+        }
+        let s = rig.axis_states();
+        if s != states {
+            states = s;
+            eprintln!(
+                "rig-sim: t={:.3} s drive {}, brake {}, {:.1} rpm",
+                start.elapsed().as_secs_f64(),
+                s.0.name(),
+                s.1.name(),
+                rig.speed_in_rpm()
+            );
+        }
+        items.clear();
+        rig.step(&mut items)?;
+        for item in &items {
+            if let SimItem::Frame(_, f) = item {
+                write_waiting(&sock, f, &mut tx_full);
+            }
+        }
+        if let Some(d) = opts.duration_s
+            && start.elapsed().as_secs_f64() >= d
+        {
+            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
+            return Ok(());
+        }
+        next += dt;
+        let now = Instant::now();
+        if next + Duration::from_millis(250) < now {
             next = now;
         } else if next > now {
             std::thread::sleep(next - now);
