@@ -20,6 +20,11 @@ pub fn reference_config_path() -> PathBuf {
 
 /// The calibration that equals the truth's drag law exactly (tests only
 /// need this to separate bearing error from everything else).
+/// `rig-configs/canopen-rig.toml`.
+pub fn canopen_config_path() -> PathBuf {
+    reference_config_path().with_file_name("canopen-rig.toml")
+}
+
 pub fn exact_calibration(truth: &Truth, rig: &str) -> BearingCalibration {
     let fit = |law: &DragLaw| BearingFit {
         form: FitForm::Polynomial,

@@ -10,6 +10,8 @@
 //! - `daemon`: the daemon as a child process and a bare HTTP client.
 //! - `recording`: reading recordings back with our own reader.
 //! - `browser`: headless Chromium driven over the DevTools pipe.
+//! - `stand`: the sequencer and either personality of the virtual rig
+//!   (reference protocol or CANopen) wired together in simulated time.
 //! - `vcan`: vcan interfaces, a capture socket, rig-sim, and the waits and
 //!   safety checks of the vcan suite.
 #![allow(dead_code)]
@@ -19,4 +21,5 @@ pub mod cli;
 pub mod daemon;
 pub mod recording;
 pub mod rig;
+pub mod stand;
 pub mod vcan;

@@ -12,13 +12,18 @@ use chainrig::math::bearing_fit::BearingFit;
 use chainrig::math::units::rpm_to_rad_s;
 use chainrig::sim::rig::{DragLaw, Truth, TruthReport};
 use chainrig::sim::simulate::simulate_to_mcap;
-use chainrig::testing::{exact_calibration, reference_config_path};
+use chainrig::testing::{canopen_config_path, exact_calibration, reference_config_path};
 
 /// The transducer rate of most tests: fast to simulate, enough to measure.
 pub const RATE_HZ: f64 = 200.0;
 
 pub fn reference() -> LoadedConfig {
     LoadedConfig::load(&reference_config_path()).expect("the reference config loads")
+}
+
+/// `rig-configs/canopen-rig.toml`: the same stand with CANopen hardware.
+pub fn canopen() -> LoadedConfig {
+    LoadedConfig::load(&canopen_config_path()).expect("the CANopen config loads")
 }
 
 /// What a test varies of the reference rig's plan. Take the fields a test
@@ -65,7 +70,15 @@ impl Plan {
     /// (another chain, limits, the calibration plan). The text is written
     /// again from the result, so a recording attaches the config the rig ran.
     pub fn config(&self, edit: impl FnOnce(&mut RigConfig)) -> LoadedConfig {
-        let mut loaded = reference();
+        self.config_of(reference(), edit)
+    }
+
+    /// This plan on the CANopen rig's config.
+    pub fn canopen(&self, edit: impl FnOnce(&mut RigConfig)) -> LoadedConfig {
+        self.config_of(canopen(), edit)
+    }
+
+    fn config_of(&self, mut loaded: LoadedConfig, edit: impl FnOnce(&mut RigConfig)) -> LoadedConfig {
         let c = &mut loaded.config;
         c.plan.speeds_rpm = self.speeds.to_vec();
         c.plan.torques_nm = self.torques.to_vec();
@@ -96,6 +109,14 @@ impl Plan {
         )
     }
 
+    /// [`calibrated`](Self::calibrated) on the CANopen rig.
+    pub fn canopen_calibrated(&self, truth: &Truth) -> LoadedConfig {
+        with_calibration(
+            self.canopen(|_| {}),
+            Some(exact_calibration(truth, "canopen-rig")),
+        )
+    }
+
     /// `dir` (fresh) made into what the daemon and rig-sim run from: this
     /// plan's config as `rig.toml` with the reference DBC and bearings
     /// beside it, and the control token read from the file `token`, which
@@ -106,12 +127,33 @@ impl Plan {
         token_text: &str,
         edit: impl FnOnce(&mut RigConfig),
     ) -> RigDir {
+        self.dir_of("reference-rig", dir, token_text, edit)
+    }
+
+    /// [`rig_dir`](Self::rig_dir) for the CANopen rig (`canopen-rig.toml`).
+    pub fn canopen_rig_dir(
+        &self,
+        dir: PathBuf,
+        token_text: &str,
+        edit: impl FnOnce(&mut RigConfig),
+    ) -> RigDir {
+        self.dir_of("canopen-rig", dir, token_text, edit)
+    }
+
+    fn dir_of(
+        &self,
+        rig: &str,
+        dir: PathBuf,
+        token_text: &str,
+        edit: impl FnOnce(&mut RigConfig),
+    ) -> RigDir {
         let src = reference_config_path();
         let src_dir = src.parent().unwrap();
-        for f in ["reference-rig.dbc", "reference-rig-bearings.toml"] {
-            std::fs::copy(src_dir.join(f), dir.join(f)).unwrap();
+        for f in [format!("{rig}.dbc"), format!("{rig}-bearings.toml")] {
+            std::fs::copy(src_dir.join(&f), dir.join(&f)).unwrap();
         }
-        let loaded = self.config(|c| {
+        let base = if rig == "canopen-rig" { canopen() } else { reference() };
+        let loaded = self.config_of(base, |c| {
             c.daemon.token_file = Some("token".into());
             edit(c);
         });
