@@ -13,8 +13,9 @@ pub struct Args {
     #[command(flatten)]
     rig: VirtualRigArgs,
     /// KIND@SECONDS after the drive is first enabled; KIND: sensor,
-    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops;
-    /// with --canopen also emcy, heartbeat-loss, reboot, sdo-abort, overspeed.
+    /// overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops,
+    /// drive-watchdog; with --canopen also emcy, heartbeat-loss, reboot,
+    /// sdo-abort, overspeed.
     #[arg(long)]
     fault: Vec<String>,
     /// Lateral offset the rig is set to (moved by hand on a real rig).

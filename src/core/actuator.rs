@@ -384,6 +384,20 @@ impl Actuators {
         }
     }
 
+    /// The abort message when an actuator stopped itself on its watchdog.
+    pub fn watchdog_text(&self, side: Side) -> String {
+        match &self.kind {
+            Kind::Reference { .. } => format!(
+                "{} reports its command watchdog tripped (State {STATE_WATCHDOG})",
+                side.name()
+            ),
+            Kind::Cia402 { .. } => format!(
+                "{} stopped by its heartbeat consumer (0x1016, error code 0x8130): chainrig's heartbeat was missing",
+                side.name()
+            ),
+        }
+    }
+
     /// The CiA 402 state of each axis, for the status page.
     pub fn states_402(&self) -> Option<[&'static str; 2]> {
         match &self.kind {

@@ -37,6 +37,7 @@ use crate::core::frame::{
 };
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::{plan_conditions, sweep_conditions};
+use crate::core::protocol::{STATE_DISABLED, STATE_FAULT, STATE_WATCHDOG};
 use crate::core::session::{Session, SessionError};
 use crate::math::units::{MS_PER_NS, NS_PER_MS, NS_PER_S, ms_to_ns, ns_to_s};
 
@@ -628,14 +629,17 @@ impl Sequencer {
                     let is = |x: &Option<crate::config::Cia402Axis>| {
                         x.as_ref().is_some_and(|x| x.node == node)
                     };
-                    let cause = if is(&a.drive) {
-                        AbortCause::DriveFault
-                    } else if is(&a.brake) {
-                        AbortCause::BrakeFault
-                    } else {
-                        AbortCause::Emergency
+                    // 0x8130 from an actuator: its heartbeat consumer stopped
+                    // it, the CANopen form of the command watchdog.
+                    let watchdog = emcy.code == 0x8130;
+                    let cause = match (is(&a.drive), is(&a.brake), watchdog) {
+                        (true, _, true) => AbortCause::DriveWatchdog,
+                        (true, _, false) => AbortCause::DriveFault,
+                        (_, true, true) => AbortCause::BrakeWatchdog,
+                        (_, true, false) => AbortCause::BrakeFault,
+                        _ => AbortCause::Emergency,
                     };
-                    let why = if emcy.code == 0x8130 && cause != AbortCause::Emergency {
+                    let why = if watchdog && cause != AbortCause::Emergency {
                         " (its heartbeat consumer: chainrig's heartbeat was missing)"
                     } else {
                         ""
@@ -803,6 +807,7 @@ impl Sequencer {
             self.out.push_back(Output::RecordRx(*frame));
             self.drain_session(t);
         }
+        self.check_command_gap(t);
         if frame.is_error {
             self.on_error_frame(frame);
         } else if !frame.is_rtr && !frame.is_extended {
@@ -860,17 +865,62 @@ impl Sequencer {
         } else {
             &mut self.brake_status
         };
-        let was = slot.map_or(0, |s| s.1);
+        let was = *slot;
         *slot = Some((state, fault));
-        if fault != 0 && was == 0 && self.active() {
-            let (cause, who) = if drive {
-                (AbortCause::DriveFault, "drive")
+        if !self.active() {
+            return;
+        }
+        let who = if drive { "drive" } else { "brake" };
+        let (was_state, was_fault) = was.unwrap_or((STATE_DISABLED, 0));
+        if fault != 0 && was_fault == 0 {
+            let cause = if drive {
+                AbortCause::DriveFault
             } else {
-                (AbortCause::BrakeFault, "brake")
+                AbortCause::BrakeFault
             };
-            let _ = who;
             let message = self.act.fault_text(side, fault);
             self.abort(t, cause, message);
+        } else if state == STATE_WATCHDOG && was_state != STATE_WATCHDOG {
+            let cause = if drive {
+                AbortCause::DriveWatchdog
+            } else {
+                AbortCause::BrakeWatchdog
+            };
+            self.abort(
+                t,
+                cause,
+                self.act.watchdog_text(side),
+            );
+        } else if state == STATE_FAULT && was_state != STATE_FAULT {
+            let cause = if drive {
+                AbortCause::DriveFault
+            } else {
+                AbortCause::BrakeFault
+            };
+            self.abort(
+                t,
+                cause,
+                format!("{who} reports State {STATE_FAULT} (fault)"),
+            );
+        }
+    }
+
+    /// Our own commands are late beyond `safety.command_gap_abort_ms`: the
+    /// caller stalled. Judged on every input, so the first frame stamped
+    /// after the gap catches it, before the actuators' watchdogs do.
+    fn check_command_gap(&mut self, now_ns: u64) {
+        let Some(last) = self.last_cmd_ns else { return };
+        let limit_ns = ms_to_ns(self.cfg.safety.command_gap_abort_ms);
+        if now_ns > last + limit_ns && self.active() {
+            let ms = (now_ns - last) as f64 * MS_PER_NS;
+            self.abort(
+                now_ns,
+                AbortCause::CommandGap,
+                format!(
+                    "no command sent for {ms:.0} ms (limit safety.command_gap_abort_ms = {} ms): the control loop stalled",
+                    self.cfg.safety.command_gap_abort_ms
+                ),
+            );
         }
     }
 
@@ -1101,6 +1151,7 @@ impl Sequencer {
     /// commands at their rate, stale data, the stop sequence. Calls a
     /// little early or late are fine.
     pub fn handle_timeout(&mut self, now_ns: u64) {
+        self.check_command_gap(now_ns);
         if let Some(m) = &mut self.master {
             m.handle_timeout(now_ns);
             self.drain_master(now_ns);

@@ -9,7 +9,7 @@ use crate::core::dbc::DecodeTable;
 use crate::core::frame::Frame;
 use crate::io::can;
 use crate::sim::canopen::{CanopenRig, CanopenSimError};
-use crate::sim::rig::{SimError, SimItem, Truth, VirtualRig};
+use crate::sim::rig::{Actuator, SimError, SimItem, Truth, VirtualRig};
 use crate::sim::rigsim::Watchdogs;
 
 enum Rig {
@@ -110,7 +110,11 @@ impl VirtualBus {
         match &mut self.rig {
             Rig::Reference { rig, watchdogs } => {
                 if let Some(a) = rig.on_command(f) {
-                    watchdogs.on_command(a, std::time::Instant::now());
+                    let enable = match a {
+                        Actuator::Drive => rig.follow().drive_enable,
+                        Actuator::Brake => rig.follow().brake_enable,
+                    };
+                    watchdogs.on_command(a, enable, std::time::Instant::now());
                 }
             }
             Rig::Canopen(rig) => {
