@@ -8,8 +8,8 @@ mod support;
 
 use chainrig::config::LoadedConfig;
 use chainrig::core::analyse::Flag;
-use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::dbc::DecodeTable;
+use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::sequencer::Output;
 use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::{RecordingWriter, WriterOptions};
@@ -131,10 +131,16 @@ fn a_canopen_plan_starts_its_nodes_and_its_recording_replays_to_the_same_bytes()
         .filter(|f| (0x701..=0x706).contains(&f.id) && f.data[0] == 0)
         .count();
     assert_eq!(boot_ups, 6);
-    let sdo_requests = sent.iter().filter(|f| (0x601..=0x606).contains(&f.id)).count();
+    let sdo_requests = sent
+        .iter()
+        .filter(|f| (0x601..=0x606).contains(&f.id))
+        .count();
     assert!(sdo_requests > 40, "{sdo_requests} SDO requests");
     assert!(sent.iter().filter(|f| f.id == 0x080).count() > 100, "SYNC");
-    assert!(sent.iter().filter(|f| f.id == 0x77F).count() > 100, "heartbeat");
+    assert!(
+        sent.iter().filter(|f| f.id == 0x77F).count() > 100,
+        "heartbeat"
+    );
     let live = s
         .recorded
         .iter()
@@ -196,7 +202,11 @@ fn assert_safe_402(s: &Stand, table: &DecodeTable, t_fault: u64, t_abort: u64, w
         assert!(w[1].2 <= w[0].2, "{what}: drive target rose while stopping");
     }
     assert_eq!(drive.last().unwrap().1, 0x0000, "{what}: ends disabled");
-    assert!(s.speed_in_rpm().abs() < 1.0, "{what}: {} rpm", s.speed_in_rpm());
+    assert!(
+        s.speed_in_rpm().abs() < 1.0,
+        "{what}: {} rpm",
+        s.speed_in_rpm()
+    );
 }
 
 /// A CANopen fault a second into the first run (or, with `inject` None,
@@ -242,7 +252,10 @@ fn canopen_case(
         })
         .unwrap_or_else(|| panic!("{name}: no abort for {cause:?}: {events:?}"));
     eprintln!("{name}: {said}");
-    assert!(said.contains(message), "{name}: the abort says «{said}», not «{message}»");
+    assert!(
+        said.contains(message),
+        "{name}: the abort says «{said}», not «{message}»"
+    );
     assert!(matches!(
         events.last().unwrap().1,
         RigEvent::PlanEnd { completed: false }
@@ -254,7 +267,10 @@ fn canopen_case(
         }
         assert_safe_402(&s, &table, t_fault, t_abort, name);
         let runs = s.runs();
-        assert!(runs.iter().any(|r| r.flags.contains(&Flag::Aborted)), "{name}");
+        assert!(
+            runs.iter().any(|r| r.flags.contains(&Flag::Aborted)),
+            "{name}"
+        );
     } else {
         // Refused at start-up: the drive was never enabled, nothing turned.
         assert!(s.runs().is_empty());
@@ -333,7 +349,8 @@ fn a_drive_over_speed_fault_stops_the_rig_and_the_drive_refuses_to_restart_witho
     assert_eq!(s.canopen().axis_states().0, State402::Fault);
     // A fault reset (bit 7's rising edge) clears it; then it enables.
     for (k, cw) in [0x80u16, 0x06, 0x07, 0x0F].into_iter().enumerate() {
-        s.canopen().on_frame(&rpdo(cw, t + 10 + k as u64), &mut answers);
+        s.canopen()
+            .on_frame(&rpdo(cw, t + 10 + k as u64), &mut answers);
     }
     assert_eq!(s.canopen().axis_states().0, State402::OperationEnabled);
 }
@@ -358,7 +375,12 @@ fn the_drive_stops_by_itself_when_chainrigs_heartbeat_stops() {
     let t = s.now() + 500_000_000;
     s.run_until(5.0, |s| s.now() >= t);
     assert!(s.speed_in_rpm() > 30.0);
-    let last_hb = s.sent().filter(|f| f.id == 0x77F).last().unwrap().timestamp_ns;
+    let last_hb = s
+        .sent()
+        .filter(|f| f.id == 0x77F)
+        .last()
+        .unwrap()
+        .timestamp_ns;
     // chainrig dies: nothing more from it.
     s.alive = false;
     let mut emcy_at = None;
@@ -375,12 +397,25 @@ fn the_drive_stops_by_itself_when_chainrigs_heartbeat_stops() {
             });
         }
     }
-    let after_ms = (emcy_at.expect("the drive's heartbeat consumer tripped") - last_hb) as f64 * 1e-6;
+    let after_ms =
+        (emcy_at.expect("the drive's heartbeat consumer tripped") - last_hb) as f64 * 1e-6;
     eprintln!("drive stopped itself {after_ms:.0} ms after chainrig's last heartbeat");
-    let consumer_ms = f64::from(loaded.config.actuators.drive.as_ref().unwrap().heartbeat_consumer_ms);
+    let consumer_ms = f64::from(
+        loaded
+            .config
+            .actuators
+            .drive
+            .as_ref()
+            .unwrap()
+            .heartbeat_consumer_ms,
+    );
     assert!(
         after_ms >= consumer_ms && after_ms <= consumer_ms + 10.0,
         "tripped {after_ms:.0} ms after the last heartbeat (consumer time {consumer_ms} ms)"
     );
-    assert!(s.speed_in_rpm().abs() < 1.0, "still at {} rpm", s.speed_in_rpm());
+    assert!(
+        s.speed_in_rpm().abs() < 1.0,
+        "still at {} rpm",
+        s.speed_in_rpm()
+    );
 }

@@ -562,3 +562,329 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
     // |t| > 5 has a chance of 0.4 %.
     assert_fit_recovers(&cal.input, &truth.bearing_in, 5.0, "daemon on vcan, input");
 }
+
+// ---- The CANopen rig: rig-sim --canopen and the daemon on canopen-rig.toml.
+
+/// A test's directory with the [`SHORT`](support::rig::SHORT) plan on the CANopen rig.
+fn canopen_rig(name: &str) -> support::rig::RigDir {
+    let dir = support::cli::fresh(
+        std::env::temp_dir().join(format!("chainrig-vcan-co-{name}-{}", std::process::id())),
+    );
+    support::rig::SHORT.canopen_rig_dir(dir, &format!("{TOKEN}\n"), |c| {
+        // Guests under emulation miss a tick now and then.
+        c.safety.stale_abort_ms = 150.0;
+        c.safety.command_gap_abort_ms = 150.0;
+    })
+}
+
+/// rig-sim --canopen on `iface`, once its devices have powered up (their
+/// boot-up messages are on the bus): a master that resets nodes nobody
+/// runs yet would wait for boot-ups in vain.
+fn canopen_sim(
+    r: &support::rig::RigDir,
+    cap: &Capture,
+    iface: &str,
+    faults: &[String],
+) -> support::daemon::Proc {
+    let mut args = vec!["--canopen".to_string()];
+    for f in faults {
+        args.push("--fault".into());
+        args.push(f.clone());
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let sim = rig_sim_with(r, iface, &args);
+    cap.wait_for("the virtual devices' boot-ups", |f| {
+        f.id == 0x706 && f.data[0] == 0
+    });
+    sim
+}
+
+/// From the capture, on the CANopen rig: after `t_ns` the brake's first
+/// RPDO releases it (controlword 0, target 0) within 200 ms; the drive
+/// gets only quick stop or disable voltage, its target never rises, it
+/// ends disabled; the output shaft ends at rest.
+fn assert_safe_402_after(r: &support::rig::RigDir, cap: &[Frame], t_ns: u64, what: &str) {
+    let d = Decoded { table: &r.table };
+    let brake = cap
+        .iter()
+        .find(|f| {
+            f.id == 0x206 && f.timestamp_ns >= t_ns && d.get(f, "BrakeRpdo1", "Controlword") == 0.0
+        })
+        .unwrap_or_else(|| panic!("{what}: no brake release after the fault"));
+    assert_eq!(d.get(brake, "BrakeRpdo1", "TargetTorque"), 0.0, "{what}");
+    let ms = (brake.timestamp_ns - t_ns) as f64 * 1e-6;
+    assert!(
+        ms <= 200.0,
+        "{what}: brake released {ms:.1} ms after the fault"
+    );
+    let drive: Vec<&Frame> = cap
+        .iter()
+        .filter(|f| f.id == 0x205 && f.timestamp_ns >= brake.timestamp_ns)
+        .collect();
+    for f in &drive {
+        let cw = d.get(f, "DriveRpdo1", "Controlword");
+        assert!(
+            cw == 2.0 || cw == 0.0,
+            "{what}: drive controlword {cw} while stopping"
+        );
+    }
+    for w in drive.windows(2) {
+        assert!(
+            d.get(w[1], "DriveRpdo1", "TargetVelocity")
+                <= d.get(w[0], "DriveRpdo1", "TargetVelocity"),
+            "{what}: drive target rose during the safe stop"
+        );
+    }
+    let last = drive
+        .last()
+        .unwrap_or_else(|| panic!("{what}: no drive command after the fault"));
+    assert_eq!(
+        d.get(last, "DriveRpdo1", "Controlword"),
+        0.0,
+        "{what}: ends disabled"
+    );
+    let speed = cap
+        .iter()
+        .rev()
+        .find(|f| f.id == 0x184)
+        .map_or(0.0, |f| d.get(f, "EncoderOutTpdo1", "Speed"));
+    assert!(speed.abs() < 1.0, "{what}: still at {speed} rpm");
+    eprintln!("{what}: brake released {ms:.1} ms after the fault");
+}
+
+#[test]
+fn a_plan_on_the_canopen_rig_completes_and_replays_to_the_same_bytes() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = canopen_rig("plan");
+    let cap = Capture::start(&bus.name);
+    let sim = canopen_sim(&r, &cap, &bus.name, &[]);
+    let port = free_port();
+    let mut d = daemon(&r, &bus.name, port, &["--start", "--auto-confirm"]);
+    wait_http(&r, port);
+    wait_status(&r, port, "the end of the plan", |s| {
+        s["plan"]["state"] == "idle" && s["plan"]["runs_done"] == 4
+    });
+    let (code, live) = http(port, "GET", "/results", None);
+    assert_eq!(code, 200);
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d, "daemon").success());
+    stop_sim(sim);
+    let frames = cap.finish();
+    let path = recording(&r);
+    let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert_eq!(replayed.runs.len(), 4);
+    assert!(replayed.runs.iter().all(|r| r.valid), "{:?}", replayed.runs);
+    assert_eq!(
+        replayed.to_json(),
+        live,
+        "live results = replayed results, byte for byte"
+    );
+    // The start-up on the bus: NMT reset of each node, their boot-ups, the
+    // SDO configuration, NMT start; NMT stop at the end.
+    let nmt: Vec<(u8, u8)> = frames
+        .iter()
+        .filter(|f| f.id == 0)
+        .map(|f| (f.data[0], f.data[1]))
+        .collect();
+    let expect: Vec<(u8, u8)> = [0x81u8, 0x01, 0x02]
+        .iter()
+        .flat_map(|&c| (1..=6).map(move |n| (c, n)))
+        .collect();
+    assert_eq!(nmt, expect);
+    let reset = frames
+        .iter()
+        .find(|f| f.id == 0 && f.data[0] == 0x81)
+        .unwrap()
+        .timestamp_ns;
+    assert_eq!(
+        frames
+            .iter()
+            .filter(|f| f.timestamp_ns > reset
+                && (0x701..=0x706).contains(&f.id)
+                && f.dlc == 1
+                && f.data[0] == 0)
+            .count(),
+        6,
+        "one boot-up per node after the reset"
+    );
+    assert!(frames.iter().any(|f| f.id == 0x080), "SYNC");
+    assert!(
+        frames.iter().any(|f| f.id == 0x585),
+        "the drive answers SDO"
+    );
+    let events = events_of(&path);
+    assert!(matches!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: true }
+    ));
+}
+
+/// What brings a CANopen abort about: a rig-sim fault in the first run,
+/// or at start-up.
+fn canopen_abort_case(name: &str, fault: &str, cause: AbortCause, message: &str) {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = canopen_rig(name);
+    let cap = Capture::start(&bus.name);
+    let sim = canopen_sim(&r, &cap, &bus.name, &[format!("{fault}@{IN_FIRST_RUN}")]);
+    let (mut d, _) = unattended(&r, &bus.name, &["--exit-after-plan"]);
+    let status = wait_exit(&r, &mut d, "daemon");
+    assert!(
+        status.success(),
+        "{name}: daemon {status}\n{}",
+        log(&r, "daemon.log")
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    stop_sim(sim);
+    let frames = cap.finish();
+    let path = recording(&r);
+    let events = events_of(&path);
+    let abort = events
+        .iter()
+        .find_map(|e| match &e.event {
+            RigEvent::Abort { cause: c, message } => Some((*c, message.clone(), e.t_ns)),
+            _ => None,
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "{name}: no abort recorded: {events:?}\n{}",
+                log(&r, "daemon.log")
+            )
+        });
+    assert_eq!(abort.0, cause, "{name}: {}", abort.1);
+    assert!(
+        abort.1.contains(message),
+        "{name}: the abort says «{}», not «{message}»",
+        abort.1
+    );
+    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
+    assert!(matches!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: false }
+    ));
+    let emcy = |node: u32, code: u16| {
+        frames
+            .iter()
+            .find(|f| f.id == 0x080 + node && f.data[..2] == code.to_le_bytes())
+            .map(|f| f.timestamp_ns)
+    };
+    let started = frames
+        .iter()
+        .rfind(|f| f.id == 0 && f.data[0] == 0x01)
+        .map_or(0, |f| f.timestamp_ns);
+    let t_fault = match fault {
+        "emcy" => emcy(1, 0x5000),
+        "overspeed" => emcy(5, 0x8400),
+        "reboot" => frames
+            .iter()
+            .find(|f| f.id == 0x703 && f.data[0] == 0 && f.timestamp_ns > started)
+            .map(|f| f.timestamp_ns),
+        // Detected only once its timeout is over.
+        _ => Some(abort.2),
+    }
+    .unwrap_or_else(|| panic!("{name}: the fault is not on the bus"));
+    if fault == "sdo-abort" {
+        assert!(
+            frames.iter().any(|f| f.id == 0x585 && f.data[0] == 0x80),
+            "{name}: the drive's SDO abort is on the bus"
+        );
+        let dec = Decoded { table: &r.table };
+        assert!(
+            frames.iter().filter(|f| f.id == 0x205).all(|f| dec.get(
+                f,
+                "DriveRpdo1",
+                "Controlword"
+            ) == 0.0),
+            "{name}: the drive was never enabled"
+        );
+        assert!(
+            !frames.iter().any(|f| f.id == 0 && f.data[0] == 0x01),
+            "{name}: no node started"
+        );
+    } else {
+        assert_safe_402_after(&r, &frames, t_fault, name);
+    }
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(
+        !rep.completeness.truncated,
+        "{name}: {:?}",
+        rep.completeness
+    );
+}
+
+#[test]
+fn canopen_faults_leave_the_rig_safe_with_their_own_reasons() {
+    for (name, fault, cause, message) in [
+        (
+            "emcy",
+            "emcy",
+            AbortCause::Emergency,
+            "node 1 (torque_in): EMCY 0x5000 (device hardware)",
+        ),
+        (
+            "hbloss",
+            "heartbeat-loss",
+            AbortCause::HeartbeatLost,
+            "node 4 (encoder_out): no heartbeat for",
+        ),
+        (
+            "reboot",
+            "reboot",
+            AbortCause::NodeReset,
+            "node 3 (encoder_in) rebooted mid-plan",
+        ),
+        (
+            "overspeed",
+            "overspeed",
+            AbortCause::DriveFault,
+            "node 5 (drive): EMCY 0x8400",
+        ),
+        (
+            "sdoabort",
+            "sdo-abort",
+            AbortCause::Startup,
+            "node 5 (drive): writing 0x2bf20 to 0x607F:00 refused: SDO abort 0x06090031",
+        ),
+    ] {
+        canopen_abort_case(name, fault, cause, message);
+    }
+}
+
+#[test]
+fn sigkill_on_the_canopen_rig_and_the_drive_stops_by_its_heartbeat_consumer() {
+    let _g = serial();
+    let bus = Vcan::new();
+    let r = canopen_rig("sigkill");
+    let cap = Capture::start(&bus.name);
+    let sim = canopen_sim(&r, &cap, &bus.name, &[]);
+    let (mut d, port) = unattended(&r, &bus.name, &[]);
+    wait_http(&r, port);
+    wait_status(&r, port, "the second run", |s| {
+        s["plan"]["state"] == "run" && s["plan"]["repeat"] == 1
+    });
+    d.kill().unwrap();
+    let _ = d.wait();
+    std::thread::sleep(Duration::from_millis(2500));
+    stop_sim(sim);
+    let frames = cap.finish();
+    let last_hb = frames.iter().rfind(|f| f.id == 0x77F).unwrap().timestamp_ns;
+    let tripped = frames
+        .iter()
+        .find(|f| f.id == 0x085 && f.timestamp_ns > last_hb && f.data[..2] == [0x30, 0x81])
+        .expect("the drive's heartbeat consumer tripped (EMCY 0x8130)");
+    let after_ms = (tripped.timestamp_ns - last_hb) as f64 * 1e-6;
+    assert!(
+        (200.0..1000.0).contains(&after_ms),
+        "the drive stopped {after_ms:.0} ms after chainrig's last heartbeat (consumer time 200 ms)"
+    );
+    let dec = Decoded { table: &r.table };
+    let speed = frames
+        .iter()
+        .rev()
+        .find(|f| f.id == 0x183)
+        .map(|f| dec.get(f, "EncoderInTpdo1", "Speed"))
+        .unwrap();
+    assert!(speed.abs() < 1.0, "the drive stopped itself: {speed} rpm");
+    eprintln!("canopen sigkill: drive stopped itself {after_ms:.0} ms after the last heartbeat");
+}

@@ -42,8 +42,9 @@ pub fn run(cmd: Command) -> Result<()> {
             }
             let dbc = eds.dbc(node, &a.prefix)?;
             match a.out {
-                Some(p) => std::fs::write(&p, dbc)
-                    .with_context(|| format!("writing {}", p.display()))?,
+                Some(p) => {
+                    std::fs::write(&p, dbc).with_context(|| format!("writing {}", p.display()))?
+                }
                 None => print!("{dbc}"),
             }
             Ok(())

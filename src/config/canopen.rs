@@ -248,10 +248,7 @@ pub(crate) fn validate(
             }
         }
         if co.nodes.is_empty() {
-            return bad(
-                "canopen.nodes".into(),
-                "expected at least one node".into(),
-            );
+            return bad("canopen.nodes".into(), "expected at least one node".into());
         }
         for (i, n) in co.nodes.iter().enumerate() {
             let key = |k: &str| format!("canopen.nodes[{i}].{k}");

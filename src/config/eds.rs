@@ -142,7 +142,14 @@ fn parse_int(text: &str, node_id: u8) -> Option<i64> {
     if let Some(rest) = lower.strip_prefix("$nodeid") {
         let rest = rest.trim();
         let rest = rest.strip_prefix('+').unwrap_or(rest).trim();
-        return Some(i64::from(node_id) + if rest.is_empty() { 0 } else { parse_int(rest, node_id)? });
+        return Some(
+            i64::from(node_id)
+                + if rest.is_empty() {
+                    0
+                } else {
+                    parse_int(rest, node_id)?
+                },
+        );
     }
     if let Some(base) = lower.find("+$nodeid") {
         return Some(parse_int(&t[..base], node_id)? + i64::from(node_id));
@@ -189,7 +196,9 @@ impl Eds {
         }
         let get = |sec: &str, key: &str| sections.get(sec).and_then(|s| s.get(key)).cloned();
         let product_name = get("deviceinfo", "productname").unwrap_or_default();
-        let node_id = get("devicecomissioning", "nodeid").and_then(|v| parse_int(&v, 0)).map(|v| v as u8);
+        let node_id = get("devicecomissioning", "nodeid")
+            .and_then(|v| parse_int(&v, 0))
+            .map(|v| v as u8);
         let mut objects = BTreeMap::new();
         for (name, keys) in &sections {
             // Object sections: "1018", "1018sub2".
@@ -211,7 +220,11 @@ impl Eds {
             };
             let object_type = keys
                 .get("objecttype")
-                .map(|v| parse_int(v, 0).ok_or_else(|| value_err("ObjectType", format!("expected a number, found \"{v}\""))))
+                .map(|v| {
+                    parse_int(v, 0).ok_or_else(|| {
+                        value_err("ObjectType", format!("expected a number, found \"{v}\""))
+                    })
+                })
                 .transpose()?
                 .unwrap_or(7);
             // Records and arrays (8, 9) are containers: their sub-indices carry the data.
@@ -223,17 +236,33 @@ impl Eds {
                 .ok_or_else(|| value_err("DataType", "missing".into()))?;
             let data_type = parse_int(dt_text, 0)
                 .and_then(|c| DataType::from_code(c as u16))
-                .ok_or_else(|| value_err("DataType", format!("expected a CiA 301 type code such as 0x0007, found \"{dt_text}\"")))?;
-            let acc = keys.get("accesstype").map(|s| s.to_ascii_lowercase()).unwrap_or_else(|| "rw".into());
+                .ok_or_else(|| {
+                    value_err(
+                        "DataType",
+                        format!("expected a CiA 301 type code such as 0x0007, found \"{dt_text}\""),
+                    )
+                })?;
+            let acc = keys
+                .get("accesstype")
+                .map(|s| s.to_ascii_lowercase())
+                .unwrap_or_else(|| "rw".into());
             let access = match acc.as_str() {
                 "ro" => Access::ReadOnly,
                 "wo" => Access::WriteOnly,
                 "rw" | "rww" | "rwr" => Access::ReadWrite,
                 "const" => Access::Const,
-                other => return Err(value_err("AccessType", format!("expected ro, wo, rw, rww, rwr or const, found \"{other}\""))),
+                other => {
+                    return Err(value_err(
+                        "AccessType",
+                        format!("expected ro, wo, rw, rww, rwr or const, found \"{other}\""),
+                    ));
+                }
             };
             let pdo_mapping = keys.get("pdomapping").is_some_and(|v| v.trim() == "1");
-            let value = keys.get("parametervalue").or_else(|| keys.get("defaultvalue")).cloned();
+            let value = keys
+                .get("parametervalue")
+                .or_else(|| keys.get("defaultvalue"))
+                .cloned();
             objects.insert(
                 (index, sub),
                 EdsObject {
@@ -267,7 +296,10 @@ impl Eds {
         let o = self.objects.get(&(index, sub))?;
         match o.data_type.size() {
             Some(n) => {
-                let v = o.value.as_deref().map_or(Some(0), |v| parse_int(v, node_id))?;
+                let v = o
+                    .value
+                    .as_deref()
+                    .map_or(Some(0), |v| parse_int(v, node_id))?;
                 Some(v.to_le_bytes()[..n].to_vec())
             }
             None => Some(o.value.clone().unwrap_or_default().into_bytes()),
@@ -338,13 +370,15 @@ impl Eds {
     /// `{prefix}Rpdo{n}`; signal names are the objects' names in CamelCase.
     pub fn dbc(&self, node_id: u8, prefix: &str) -> Result<String, EdsError> {
         let node = if prefix.is_empty() { "device" } else { prefix };
-        let mut s = format!(
-            "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: chainrig {node}\n\n"
-        );
+        let mut s = format!("VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: chainrig {node}\n\n");
         for p in self.pdos(node_id)? {
             let kind = if p.transmit { "Tpdo" } else { "Rpdo" };
             let bits: u32 = p.entries.iter().map(|e| u32::from(e.bits)).sum();
-            let (tx, rx) = if p.transmit { (node, "chainrig") } else { ("chainrig", node) };
+            let (tx, rx) = if p.transmit {
+                (node, "chainrig")
+            } else {
+                ("chainrig", node)
+            };
             s += &format!(
                 "BO_ {} {prefix}{kind}{}: {} {tx}\n",
                 p.cob_id,
@@ -473,7 +507,10 @@ PDOMapping=1
         assert_eq!(p.len(), 1);
         assert_eq!(p[0].cob_id, 0x185);
         assert_eq!(
-            p[0].entries.iter().map(|e| (e.index, e.bits)).collect::<Vec<_>>(),
+            p[0].entries
+                .iter()
+                .map(|e| (e.index, e.bits))
+                .collect::<Vec<_>>(),
             [(0x2010, 32), (0x2011, 8)]
         );
     }
@@ -483,7 +520,10 @@ PDOMapping=1
         let e = Eds::parse(SMALL, "demo.eds").unwrap();
         let dbc = e.dbc(5, "Tq").unwrap();
         assert!(dbc.contains("BO_ 389 TqTpdo1: 5 Tq"), "{dbc}");
-        assert!(dbc.contains(" SG_ TorqueValue : 0|32@1- (1,0) [-2147483648|2147483647] \"\" chainrig"), "{dbc}");
+        assert!(
+            dbc.contains(" SG_ TorqueValue : 0|32@1- (1,0) [-2147483648|2147483647] \"\" chainrig"),
+            "{dbc}"
+        );
         assert!(dbc.contains(" SG_ Status : 32|8@1+ (1,0) [0|255]"), "{dbc}");
     }
 
@@ -495,10 +535,18 @@ PDOMapping=1
             "x.eds:2: expected `[section]`, `key=value` or a `;` comment, found \"this is not a key\""
         );
         let e = Eds::parse("[2000]\nDataType=0x0099\n", "x.eds").unwrap_err();
-        assert!(e.to_string().starts_with("x.eds: [2000] DataType: expected a CiA 301 type code"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("x.eds: [2000] DataType: expected a CiA 301 type code"),
+            "{e}"
+        );
         let text = SMALL.replace("DefaultValue=0x20110008", "DefaultValue=0x30000008");
         let e = Eds::parse(&text, "x.eds").unwrap().pdos(5).unwrap_err();
-        assert!(e.to_string().contains("maps 0x3000:00, which the file does not define"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("maps 0x3000:00, which the file does not define"),
+            "{e}"
+        );
         let e = Eds::parse("[2000]\nDataType=0x0007\nAccessType=rx\n", "x.eds").unwrap_err();
         assert!(e.to_string().contains("AccessType: expected ro"), "{e}");
     }

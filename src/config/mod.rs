@@ -6,18 +6,19 @@
 
 mod bearings;
 mod canopen;
-pub mod eds;
 mod chain;
+pub mod eds;
 mod loaded;
 mod parse;
 mod rig;
 pub(crate) mod suggest;
 mod tables;
 
-pub use canopen::{
-    ActuatorProtocol, ActuatorsSection, CanopenNode, CanopenSection, Cia402Axis, Cia402Mode, SdoWrite,
-};
 pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
+pub use canopen::{
+    ActuatorProtocol, ActuatorsSection, CanopenNode, CanopenSection, Cia402Axis, Cia402Mode,
+    SdoWrite,
+};
 pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,
 };

@@ -652,7 +652,6 @@ impl RigConfig {
             return bad("chain.n_s1", "expected tooth counts of at least 1".into());
         }
         crate::config::canopen::validate(self, file)
-
     }
 
     /// Tooth ratio ω_out/ω_in the chain enforces.

@@ -133,7 +133,11 @@ fn bind(
 }
 
 impl Actuators {
-    pub fn new(table: &DecodeTable, config: &RigConfig, file: &str) -> Result<Actuators, ActuatorError> {
+    pub fn new(
+        table: &DecodeTable,
+        config: &RigConfig,
+        file: &str,
+    ) -> Result<Actuators, ActuatorError> {
         let a = &config.actuators;
         let kind = match a.protocol {
             ActuatorProtocol::Reference => {
@@ -226,7 +230,8 @@ impl Actuators {
             if let Some(r) = x.rated_torque_nm {
                 out.push((node.clone(), w(0x6076, 0, 4, (r * 1000.0).round() as i64)));
             }
-            let consumer = (i64::from(co.master_node_id) << 16) | i64::from(x.heartbeat_consumer_ms);
+            let consumer =
+                (i64::from(co.master_node_id) << 16) | i64::from(x.heartbeat_consumer_ms);
             out.push((node, w(0x1016, 1, 4, consumer)));
         }
         out
@@ -344,7 +349,11 @@ impl Actuators {
                 } else if faulted {
                     AxisStatus {
                         state: STATE_FAULT,
-                        fault: if a.error_code == 0 { 0xFFFF } else { a.error_code },
+                        fault: if a.error_code == 0 {
+                            0xFFFF
+                        } else {
+                            a.error_code
+                        },
                     }
                 } else if a.state == State402::OperationEnabled {
                     AxisStatus {
@@ -378,7 +387,11 @@ impl Actuators {
                 format!(
                     "{} reports CiA 402 state fault, {what}{}",
                     side.name(),
-                    if *fault_reset { "" } else { " (actuators.fault_reset = false: not reset)" }
+                    if *fault_reset {
+                        ""
+                    } else {
+                        " (actuators.fault_reset = false: not reset)"
+                    }
                 )
             }
         }

@@ -218,7 +218,9 @@ impl Decoder {
             b.status_only = false;
             b.values.push((role, sig, ch.scale * ch.sign));
             if ch.send_on_change {
-                let ms = ch.stale_timeout_ms.unwrap_or(config.validity.stale_timeout_ms);
+                let ms = ch
+                    .stale_timeout_ms
+                    .unwrap_or(config.validity.stale_timeout_ms);
                 b.on_change_stale_ns = Some((ms * crate::math::units::NS_PER_MS) as u64);
             }
             if let Some(c) = &ch.counter {

@@ -26,8 +26,8 @@ use crate::config::{LoadedConfig, RigConfig};
 
 use crate::core::actuator::{Actuators, AxisStatus, Demand, Side};
 use crate::core::analyse::{Flag, RunResult};
-use crate::core::canopen::{Master, MasterEvent};
 use crate::core::campaign::CampaignReport;
+use crate::core::canopen::{Master, MasterEvent};
 use crate::core::dbc::DecodeTable;
 use crate::core::decode::{Decoder, FAULT, OVERLOAD, STALE, Sample};
 use crate::core::events::{AbortCause, Condition, RigEvent};
@@ -886,11 +886,7 @@ impl Sequencer {
             } else {
                 AbortCause::BrakeWatchdog
             };
-            self.abort(
-                t,
-                cause,
-                self.act.watchdog_text(side),
-            );
+            self.abort(t, cause, self.act.watchdog_text(side));
         } else if state == STATE_FAULT && was_state != STATE_FAULT {
             let cause = if drive {
                 AbortCause::DriveFault

@@ -218,7 +218,11 @@ fn frame(id: u32, data: [u8; 8], dlc: u8, t_ns: u64) -> Frame {
 }
 
 impl CanopenRig {
-    pub fn new(config: &RigConfig, truth: Truth, file: &str) -> Result<CanopenRig, CanopenSimError> {
+    pub fn new(
+        config: &RigConfig,
+        truth: Truth,
+        file: &str,
+    ) -> Result<CanopenRig, CanopenSimError> {
         let co: &CanopenSection = config.canopen.as_ref().ok_or(CanopenSimError::NoCanopen)?;
         let ref_table = DecodeTable::from_dbc_str(REFERENCE_DBC, "reference-rig.dbc")?;
         let tx = TransducerSignals::bind(&ref_table)?;
@@ -324,8 +328,14 @@ impl CanopenRig {
         let t = f.timestamp_ns + 100_000;
         if f.id == NMT_ID && f.dlc >= 2 {
             let (cmd, node) = (f.data[0], f.data[1]);
-            for d in self.devices.iter_mut().filter(|d| node == 0 || d.id == node) {
-                if d.boot_at_ns.is_some() && !matches!(cmd, NMT_RESET_NODE | NMT_RESET_COMMUNICATION) {
+            for d in self
+                .devices
+                .iter_mut()
+                .filter(|d| node == 0 || d.id == node)
+            {
+                if d.boot_at_ns.is_some()
+                    && !matches!(cmd, NMT_RESET_NODE | NMT_RESET_COMMUNICATION)
+                {
                     continue;
                 }
                 match cmd {
@@ -520,7 +530,11 @@ impl CanopenRig {
             State402::QuickStopActive => {
                 a.ramp_rpm = (a.ramp_rpm - decel * dt_s).max(0.0);
                 if a.ramp_rpm <= 0.0 {
-                    a.state = if tripped { State402::Fault } else { State402::SwitchOnDisabled };
+                    a.state = if tripped {
+                        State402::Fault
+                    } else {
+                        State402::SwitchOnDisabled
+                    };
                 }
                 (true, a.ramp_rpm)
             }
@@ -540,7 +554,11 @@ impl CanopenRig {
             State402::OperationEnabled => (true, if brake_mode_ok { torque_nm } else { 0.0 }),
             State402::QuickStopActive => {
                 // A brake's quick stop releases it.
-                ba.state = if brake_tripped { State402::Fault } else { State402::SwitchOnDisabled };
+                ba.state = if brake_tripped {
+                    State402::Fault
+                } else {
+                    State402::SwitchOnDisabled
+                };
                 (false, 0.0)
             }
             _ => (false, 0.0),
@@ -550,7 +568,10 @@ impl CanopenRig {
         f.speed_setpoint_rpm = setpoint;
         f.brake_enable = brake_enable;
         f.torque_setpoint_nm = brake_nm;
-        let sw = [self.axes[0].state.statusword(), self.axes[1].state.statusword()];
+        let sw = [
+            self.axes[0].state.statusword(),
+            self.axes[1].state.statusword(),
+        ];
         let dd = &mut self.devices[DRIVE];
         dd.od.set(0x6041, 0, i64::from(sw[0]));
         dd.od.set(0x606C, 0, (speed / 0.01).round() as i64);
@@ -558,7 +579,11 @@ impl CanopenRig {
         dd.od.set(0x6061, 0, m);
         let bd = &mut self.devices[BRAKE];
         bd.od.set(0x6041, 0, i64::from(sw[1]));
-        let actual_pm = if rated_nm > 0.0 { brake_nm / rated_nm * 1000.0 } else { 0.0 };
+        let actual_pm = if rated_nm > 0.0 {
+            brake_nm / rated_nm * 1000.0
+        } else {
+            0.0
+        };
         bd.od.set(0x6077, 0, actual_pm.round() as i64);
         let m = bd.od.get(0x6060, 0);
         bd.od.set(0x6061, 0, m);

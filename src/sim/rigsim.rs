@@ -338,8 +338,7 @@ fn write_waiting(sock: &socketcan::CanSocket, f: &Frame, tx_full: &mut u64) {
     for _ in 0..100 {
         match sock.write_frame(&frame) {
             Err(e)
-                if e.kind() == ErrorKind::WouldBlock
-                    || e.raw_os_error() == Some(libc::ENOBUFS) =>
+                if e.kind() == ErrorKind::WouldBlock || e.raw_os_error() == Some(libc::ENOBUFS) =>
             {
                 *tx_full += 1;
                 std::thread::sleep(Duration::from_micros(100));

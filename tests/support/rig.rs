@@ -78,7 +78,11 @@ impl Plan {
         self.config_of(canopen(), edit)
     }
 
-    fn config_of(&self, mut loaded: LoadedConfig, edit: impl FnOnce(&mut RigConfig)) -> LoadedConfig {
+    fn config_of(
+        &self,
+        mut loaded: LoadedConfig,
+        edit: impl FnOnce(&mut RigConfig),
+    ) -> LoadedConfig {
         let c = &mut loaded.config;
         c.plan.speeds_rpm = self.speeds.to_vec();
         c.plan.torques_nm = self.torques.to_vec();
@@ -152,7 +156,11 @@ impl Plan {
         for f in [format!("{rig}.dbc"), format!("{rig}-bearings.toml")] {
             std::fs::copy(src_dir.join(&f), dir.join(&f)).unwrap();
         }
-        let base = if rig == "canopen-rig" { canopen() } else { reference() };
+        let base = if rig == "canopen-rig" {
+            canopen()
+        } else {
+            reference()
+        };
         let loaded = self.config_of(base, |c| {
             c.daemon.token_file = Some("token".into());
             edit(c);

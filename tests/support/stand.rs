@@ -15,7 +15,10 @@ use chainrig::sim::canopen::CanopenRig;
 use chainrig::sim::rig::{SimItem, Truth, TruthReport, VirtualRig};
 
 pub enum Rig {
-    Reference { rig: Box<VirtualRig>, last_cmd_ns: u64 },
+    Reference {
+        rig: Box<VirtualRig>,
+        last_cmd_ns: u64,
+    },
     Canopen(Box<CanopenRig>),
 }
 
@@ -41,11 +44,9 @@ impl Stand {
                 CanopenRig::new(&loaded.config, truth, "rig.toml").unwrap(),
             ))
         } else {
-            let table = chainrig::core::dbc::DecodeTable::from_dbc_str(
-                &loaded.dbc_text,
-                &loaded.dbc_name,
-            )
-            .unwrap();
+            let table =
+                chainrig::core::dbc::DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)
+                    .unwrap();
             let rig = VirtualRig::follower(&loaded.config, table, truth).unwrap();
             let t0 = rig.now_ns();
             Rig::Reference {

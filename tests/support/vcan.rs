@@ -97,6 +97,15 @@ impl Capture {
             handle: Some(handle),
         }
     }
+    /// Until a frame that `pred` accepts has been captured.
+    pub fn wait_for(&self, what: &str, pred: impl Fn(&Frame) -> bool) {
+        let end = Instant::now() + PATIENCE;
+        while !self.frames.lock().unwrap().iter().any(&pred) {
+            assert!(Instant::now() < end, "waiting for {what} on the bus");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     pub fn finish(mut self) -> Vec<Frame> {
         self.stop.store(true, Ordering::SeqCst);
         self.handle.take().unwrap().join().unwrap();

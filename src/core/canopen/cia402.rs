@@ -145,16 +145,27 @@ mod tests {
     #[test]
     fn the_enable_sequence_is_shutdown_switch_on_enable_operation() {
         use State402::*;
-        let seq: Vec<u16> = [SwitchOnDisabled, ReadyToSwitchOn, SwitchedOn, OperationEnabled]
-            .iter()
-            .map(|&s| controlword(s, Want::Enabled, false, 0))
-            .collect();
+        let seq: Vec<u16> = [
+            SwitchOnDisabled,
+            ReadyToSwitchOn,
+            SwitchedOn,
+            OperationEnabled,
+        ]
+        .iter()
+        .map(|&s| controlword(s, Want::Enabled, false, 0))
+        .collect();
         assert_eq!(seq, [0x06, 0x07, 0x0F, 0x0F]);
         // A fault stays a fault unless the config allows a reset; the reset is an edge.
         assert_eq!(controlword(Fault, Want::Enabled, false, 0), 0x00);
         assert_eq!(controlword(Fault, Want::Enabled, true, 0x00), 0x80);
         assert_eq!(controlword(Fault, Want::Enabled, true, 0x80), 0x00);
-        assert_eq!(controlword(OperationEnabled, Want::QuickStop, false, 0x0F), 0x02);
-        assert_eq!(controlword(OperationEnabled, Want::Disabled, false, 0x0F), 0x00);
+        assert_eq!(
+            controlword(OperationEnabled, Want::QuickStop, false, 0x0F),
+            0x02
+        );
+        assert_eq!(
+            controlword(OperationEnabled, Want::Disabled, false, 0x0F),
+            0x00
+        );
     }
 }

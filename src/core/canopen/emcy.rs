@@ -89,7 +89,11 @@ impl Emergency {
             self.code,
             code_text(self.code),
             self.register,
-            if bits.is_empty() { "none".to_string() } else { bits.join(", ") }
+            if bits.is_empty() {
+                "none".to_string()
+            } else {
+                bits.join(", ")
+            }
         );
         if self.vendor != [0; 5] {
             s += &format!(", vendor data {:02x?}", self.vendor);

@@ -151,7 +151,12 @@ impl Master {
                     check: true,
                 }];
                 writes.extend(n.sdo.iter().copied());
-                writes.extend(extra.iter().filter(|(name, _)| *name == n.name).map(|e| e.1));
+                writes.extend(
+                    extra
+                        .iter()
+                        .filter(|(name, _)| *name == n.name)
+                        .map(|e| e.1),
+                );
                 let mut steps: Vec<Step> = writes
                     .iter()
                     .map(|w| Step::Write(w.index, w.sub, w.bytes()))
@@ -180,7 +185,7 @@ impl Master {
         Master {
             master_id: cfg.master_node_id,
             heartbeat_ns: u64::from(cfg.heartbeat_ms) * NS_PER_MS as u64,
-            sync_ns: (cfg.sync_period_ms > 0.0).then(|| (cfg.sync_period_ms * NS_PER_MS) as u64),
+            sync_ns: (cfg.sync_period_ms > 0.0).then_some((cfg.sync_period_ms * NS_PER_MS) as u64),
             boot_timeout_ns: (cfg.boot_timeout_ms * NS_PER_MS) as u64,
             sdo_timeout_ns: (cfg.sdo_timeout_ms * NS_PER_MS) as u64,
             nodes,
@@ -198,7 +203,10 @@ impl Master {
     }
 
     pub fn is_starting(&self) -> bool {
-        matches!(self.phase, Phase::Booting { .. } | Phase::Configuring { .. })
+        matches!(
+            self.phase,
+            Phase::Booting { .. } | Phase::Configuring { .. }
+        )
     }
 
     /// The node with this name's id.
@@ -396,13 +404,11 @@ impl Master {
             };
             let state = f.data[0] & 0x7F;
             match self.phase {
-                Phase::Booting { .. } => {
-                    if state == HB_BOOT_UP {
-                        self.nodes[i].booted = true;
-                        if self.nodes.iter().all(|n| n.booted) {
-                            self.phase = Phase::Configuring { node: 0, step: 0 };
-                            self.issue(t);
-                        }
+                Phase::Booting { .. } if state == HB_BOOT_UP => {
+                    self.nodes[i].booted = true;
+                    if self.nodes.iter().all(|n| n.booted) {
+                        self.phase = Phase::Configuring { node: 0, step: 0 };
+                        self.issue(t);
                     }
                 }
                 Phase::Operational => {
@@ -431,7 +437,10 @@ impl Master {
                 && e.code != 0
             {
                 let name = self.nodes[i].name.clone();
-                self.events.push_back(MasterEvent::Emergency { node: name, emcy: e });
+                self.events.push_back(MasterEvent::Emergency {
+                    node: name,
+                    emcy: e,
+                });
             }
             return;
         }
@@ -453,7 +462,11 @@ impl Master {
                     let mut g = got.clone();
                     g.resize(want.len(), 0);
                     (g != *want || got.len() > want.len()).then(|| {
-                        format!("read back {i:#06X}:{s:02X} = {}, wrote {}", hex(&got), hex(want))
+                        format!(
+                            "read back {i:#06X}:{s:02X} = {}, wrote {}",
+                            hex(&got),
+                            hex(want)
+                        )
                     })
                 }
                 (SdoOutcome::Done(got), Step::Name(want)) => {

@@ -43,7 +43,12 @@ impl ObjectDictionary {
     fn entry(&self, index: u16, sub: u8) -> Result<&Entry, u32> {
         match self.entries.get(&(index, sub)) {
             Some(e) => Ok(e),
-            None if self.entries.range((index, 0)..=(index, 255)).next().is_some() => {
+            None if self
+                .entries
+                .range((index, 0)..=(index, 255))
+                .next()
+                .is_some() =>
+            {
                 Err(0x0609_0011)
             }
             None => Err(0x0602_0000),
@@ -142,7 +147,11 @@ impl ObjectDictionary {
         let mut word = 0u64;
         for (i, s, len) in self.mapping(0x1A00 + n) {
             let v = self.get(i, s) as u64;
-            let mask = if len >= 64 { u64::MAX } else { (1u64 << len) - 1 };
+            let mask = if len >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << len) - 1
+            };
             if bits + u32::from(len) > 64 {
                 return None;
             }
@@ -167,7 +176,11 @@ impl ObjectDictionary {
         let word = u64::from_le_bytes(*data);
         let mut at = 0u32;
         for (i, s, len) in map {
-            let mask = if len >= 64 { u64::MAX } else { (1u64 << len) - 1 };
+            let mask = if len >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << len) - 1
+            };
             let raw = (word >> at) & mask;
             at += u32::from(len);
             let signed = self

@@ -20,7 +20,9 @@ pub fn abort_text(code: u32) -> &'static str {
         0x0601_0002 => "attempt to write a read-only object",
         0x0602_0000 => "object does not exist in the object dictionary",
         0x0604_0041 => "object cannot be mapped to the PDO",
-        0x0604_0042 => "the number and length of the objects to be mapped would exceed the PDO length",
+        0x0604_0042 => {
+            "the number and length of the objects to be mapped would exceed the PDO length"
+        }
         0x0604_0043 => "general parameter incompatibility",
         0x0606_0000 => "access failed due to a hardware error",
         0x0607_0010 => "data type does not match, length of service parameter does not match",
@@ -69,10 +71,21 @@ pub enum SdoOutcome {
 enum ClientState {
     Idle,
     /// Waiting for the initiate-download answer; then segments if `seg`.
-    DownloadInit { data: Vec<u8>, expedited: bool },
-    DownloadSeg { data: Vec<u8>, pos: usize, toggle: bool },
+    DownloadInit {
+        data: Vec<u8>,
+        expedited: bool,
+    },
+    DownloadSeg {
+        data: Vec<u8>,
+        pos: usize,
+        toggle: bool,
+    },
     UploadInit,
-    UploadSeg { buf: Vec<u8>, size: Option<usize>, toggle: bool },
+    UploadSeg {
+        buf: Vec<u8>,
+        size: Option<usize>,
+        toggle: bool,
+    },
 }
 
 /// One SDO client towards one server node; one transfer at a time.
@@ -185,7 +198,13 @@ impl SdoClient {
             ClientState::Idle => (None, None),
             ClientState::DownloadInit { data, expedited } => {
                 if scs != 3 || !same_mux {
-                    return fail(self, format!("expected an initiate-download answer, got command byte {:#04x}", d[0]));
+                    return fail(
+                        self,
+                        format!(
+                            "expected an initiate-download answer, got command byte {:#04x}",
+                            d[0]
+                        ),
+                    );
                 }
                 if expedited {
                     return (None, Some(SdoOutcome::Done(Vec::new())));
@@ -199,7 +218,14 @@ impl SdoClient {
             }
             ClientState::DownloadSeg { data, pos, toggle } => {
                 if scs != 1 || (d[0] >> 4) & 1 != u8::from(toggle) {
-                    return fail(self, format!("expected a download-segment answer with toggle {}, got {:#04x}", u8::from(toggle), d[0]));
+                    return fail(
+                        self,
+                        format!(
+                            "expected a download-segment answer with toggle {}, got {:#04x}",
+                            u8::from(toggle),
+                            d[0]
+                        ),
+                    );
                 }
                 let sent = (data.len() - pos).min(7);
                 if pos + sent >= data.len() {
@@ -214,12 +240,22 @@ impl SdoClient {
             }
             ClientState::UploadInit => {
                 if scs != 2 || !same_mux {
-                    return fail(self, format!("expected an initiate-upload answer, got command byte {:#04x}", d[0]));
+                    return fail(
+                        self,
+                        format!(
+                            "expected an initiate-upload answer, got command byte {:#04x}",
+                            d[0]
+                        ),
+                    );
                 }
                 let expedited = d[0] & 0x02 != 0;
                 let sized = d[0] & 0x01 != 0;
                 if expedited {
-                    let n = if sized { 4 - ((d[0] >> 2) & 3) as usize } else { 4 };
+                    let n = if sized {
+                        4 - ((d[0] >> 2) & 3) as usize
+                    } else {
+                        4
+                    };
                     return (None, Some(SdoOutcome::Done(d[4..4 + n].to_vec())));
                 }
                 let size = sized.then(|| u32::from_le_bytes([d[4], d[5], d[6], d[7]]) as usize);
@@ -237,7 +273,14 @@ impl SdoClient {
                 toggle,
             } => {
                 if scs != 0 || (d[0] >> 4) & 1 != u8::from(toggle) {
-                    return fail(self, format!("expected an upload segment with toggle {}, got {:#04x}", u8::from(toggle), d[0]));
+                    return fail(
+                        self,
+                        format!(
+                            "expected an upload segment with toggle {}, got {:#04x}",
+                            u8::from(toggle),
+                            d[0]
+                        ),
+                    );
                 }
                 let n = 7 - ((d[0] >> 1) & 7) as usize;
                 buf.extend_from_slice(&d[1..1 + n]);
@@ -245,7 +288,13 @@ impl SdoClient {
                     if let Some(s) = size
                         && s != buf.len()
                     {
-                        return (None, Some(SdoOutcome::Protocol(format!("upload announced {s} bytes, sent {}", buf.len()))));
+                        return (
+                            None,
+                            Some(SdoOutcome::Protocol(format!(
+                                "upload announced {s} bytes, sent {}",
+                                buf.len()
+                            ))),
+                        );
                     }
                     return (None, Some(SdoOutcome::Done(buf)));
                 }
@@ -278,8 +327,18 @@ impl SdoClient {
 #[derive(Debug, Clone, PartialEq)]
 enum ServerState {
     Idle,
-    Download { index: u16, sub: u8, buf: Vec<u8>, size: usize, toggle: bool },
-    Upload { data: Vec<u8>, pos: usize, toggle: bool },
+    Download {
+        index: u16,
+        sub: u8,
+        buf: Vec<u8>,
+        size: usize,
+        toggle: bool,
+    },
+    Upload {
+        data: Vec<u8>,
+        pos: usize,
+        toggle: bool,
+    },
 }
 
 /// The SDO server of a (virtual) device over its object dictionary.
@@ -327,7 +386,11 @@ impl SdoServer {
             (1, _) => {
                 let expedited = d[0] & 0x02 != 0;
                 if expedited {
-                    let n = if d[0] & 1 != 0 { 4 - ((d[0] >> 2) & 3) as usize } else { 4 };
+                    let n = if d[0] & 1 != 0 {
+                        4 - ((d[0] >> 2) & 3) as usize
+                    } else {
+                        4
+                    };
                     match od.write(index, sub, &d[4..4 + n]) {
                         Ok(()) => Some((frame(id, mux(0x60, index, sub), now), Some((index, sub)))),
                         Err(code) => Some((abort(index, sub, code), None)),
@@ -362,7 +425,11 @@ impl SdoServer {
                 }
                 let n = 7 - ((d[0] >> 1) & 7) as usize;
                 buf.extend_from_slice(&d[1..1 + n]);
-                let ack = frame(id, [0x20 | (u8::from(toggle) << 4), 0, 0, 0, 0, 0, 0, 0], now);
+                let ack = frame(
+                    id,
+                    [0x20 | (u8::from(toggle) << 4), 0, 0, 0, 0, 0, 0, 0],
+                    now,
+                );
                 if d[0] & 1 != 0 {
                     if buf.len() != size {
                         return Some((abort(index, sub, 0x0607_0010), None));
