@@ -4,9 +4,11 @@
 //! daemon, replay and the virtual rig all drive these same types, which is
 //! why their results agree to the bit.
 
+pub mod actuator;
 pub mod analyse;
 pub mod calibrate;
 pub mod campaign;
+pub mod canopen;
 pub mod dbc;
 pub mod decode;
 pub mod events;
