@@ -315,6 +315,7 @@ fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_ope
         }
     }
     assert_eq!(open, 0, "{open} idle connections still open after 10 s");
+    eprintln!("flood: the abort got through in {took:?} behind 1100 idle connections");
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
     assert!(

@@ -327,7 +327,7 @@ abort_cases! {
         ("drivewd", Trigger::Fault("drive-watchdog"), DriveWatchdog,
          "drive reports its command watchdog tripped");
     a_stalled_daemon_aborts_on_its_command_gap_and_leaves_the_rig_safe:
-        ("stall", Trigger::Stall(415), CommandGap, "limit safety.command_gap_abort_ms = 150 ms");
+        ("stall", Trigger::Stall(1000), CommandGap, "limit safety.command_gap_abort_ms = 400 ms");
     a_bus_off_leaves_the_rig_safe:
         ("busoff", Trigger::Fault("bus-off"), BusOff, "bus-off");
     an_operator_abort_leaves_the_rig_safe:
@@ -371,8 +371,8 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
         .expect("the drive's watchdog tripped");
     let after_ms = (tripped.timestamp_ns - last_cmd) as f64 * 1e-6;
     assert!(
-        (200.0..1000.0).contains(&after_ms),
-        "watchdog tripped {after_ms:.0} ms after the last command"
+        (600.0..1400.0).contains(&after_ms),
+        "watchdog (600 ms in the guest's rig) tripped {after_ms:.0} ms after the last command"
     );
     let speed = frames
         .iter()

@@ -301,8 +301,11 @@ pub struct Safety {
     /// after 200 ms without one.
     pub command_rate_hz: f64,
     /// Our own commands this late (the daemon stalled) aborts the plan,
-    /// before the actuators' 200 ms watchdogs stop the rig mid-run.
+    /// before the actuators' watchdogs stop the rig mid-run.
     pub command_gap_abort_ms: f64,
+    /// The drive's and brake's own command watchdog (the reference rig's:
+    /// 200 ms); the virtual rig models the one configured here.
+    pub actuator_watchdog_ms: f64,
 }
 
 impl Default for Safety {
@@ -319,6 +322,7 @@ impl Default for Safety {
             steady_timeout_s: 60.0,
             command_rate_hz: 50.0,
             command_gap_abort_ms: 100.0,
+            actuator_watchdog_ms: 200.0,
         }
     }
 }
@@ -595,15 +599,26 @@ impl RigConfig {
             );
         }
         let period_ms = 1000.0 / sf.command_rate_hz;
+        if !(sf.actuator_watchdog_ms.is_finite() && sf.actuator_watchdog_ms >= 4.0 * period_ms) {
+            return bad(
+                "safety.actuator_watchdog_ms",
+                format!(
+                    "expected at least four command periods ({:.0} ms), found {}",
+                    4.0 * period_ms,
+                    sf.actuator_watchdog_ms
+                ),
+            );
+        }
         if !(sf.command_gap_abort_ms.is_finite()
             && sf.command_gap_abort_ms >= 2.0 * period_ms
-            && sf.command_gap_abort_ms < 200.0)
+            && sf.command_gap_abort_ms < sf.actuator_watchdog_ms)
         {
             return bad(
                 "safety.command_gap_abort_ms",
                 format!(
-                    "expected at least two command periods ({:.0} ms) and under the actuators' 200 ms watchdog, found {}",
+                    "expected at least two command periods ({:.0} ms) and under the actuators' {} ms watchdog (safety.actuator_watchdog_ms), found {}",
                     2.0 * period_ms,
+                    sf.actuator_watchdog_ms,
                     sf.command_gap_abort_ms
                 ),
             );
@@ -810,7 +825,8 @@ mod tests {
             )
         });
         assert!(
-            m.contains("safety.command_gap_abort_ms") && m.contains("under the actuators' 200 ms"),
+            m.contains("safety.command_gap_abort_ms")
+                && m.contains("under the actuators' 200 ms watchdog"),
             "{m}"
         );
         let m = error_of(|t| {

@@ -18,6 +18,7 @@ use crate::io::can::{from_socketcan, open_blocking, to_socketcan};
 use crate::math::units::NS_PER_S;
 use crate::sim::rig::{Actuator, SimItem, Truth, VirtualRig};
 
+/// The reference rig's drive and brake watchdog (`safety.actuator_watchdog_ms`).
 pub const WATCHDOG: Duration = Duration::from_millis(200);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,15 +121,43 @@ pub enum RigSimError {
 /// command has not come for more than 200 ms, and stays stopped (State 2)
 /// until it is sent a disabled command: a tripped drive restarts only on a
 /// fresh enable, never at the old setpoint by itself.
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 pub struct Watchdogs {
+    /// `safety.actuator_watchdog_ms`: what the rig's drive and brake have.
+    limit: Duration,
     last: [Option<Instant>; 2],
     latched: [bool; 2],
     /// Fault injection: trip as if the commands had been lost on the wire.
     pub force_trip: [bool; 2],
 }
 
+impl Default for Watchdogs {
+    fn default() -> Self {
+        Watchdogs::new(WATCHDOG)
+    }
+}
+
 impl Watchdogs {
+    pub fn new(limit: Duration) -> Watchdogs {
+        Watchdogs {
+            limit,
+            last: [None; 2],
+            latched: [false; 2],
+            force_trip: [false; 2],
+        }
+    }
+
+    /// The configured watchdog of `config`'s actuators.
+    pub fn of(config: &crate::config::RigConfig) -> Watchdogs {
+        Watchdogs::new(Duration::from_secs_f64(
+            config.safety.actuator_watchdog_ms * 1e-3,
+        ))
+    }
+
+    pub fn limit(&self) -> Duration {
+        self.limit
+    }
+
     /// A command for `a`; `enable` is its Enable bit.
     pub fn on_command(&mut self, a: Actuator, enable: bool, now: Instant) {
         let k = a as usize;
@@ -142,7 +171,7 @@ impl Watchdogs {
     /// watchdogs; returns (drive state, brake state).
     pub fn apply(&mut self, rig: &mut VirtualRig, now: Instant) -> (u8, u8) {
         for k in 0..2 {
-            let late = self.last[k].is_some_and(|l| now.duration_since(l) > WATCHDOG);
+            let late = self.last[k].is_some_and(|l| now.duration_since(l) > self.limit);
             if late || std::mem::take(&mut self.force_trip[k]) {
                 self.latched[k] = true;
             }
@@ -230,7 +259,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     rig.follow_mut().offset_deg = opts.offset_deg;
     let start = Instant::now();
     let mut next = start;
-    let mut watchdogs = Watchdogs::default();
+    let mut watchdogs = Watchdogs::of(&loaded.config);
     let mut t0: Option<Instant> = None;
     let mut pending: Vec<(FaultKind, f64)> = opts.faults.clone();
     let mut items = Vec::with_capacity(16);
@@ -239,7 +268,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     eprintln!(
         "rig-sim: on {iface} at {} Hz, watchdogs {} ms",
         NS_PER_S / dt.as_nanos() as f64,
-        WATCHDOG.as_millis()
+        watchdogs.limit().as_millis()
     );
     loop {
         let now = Instant::now();

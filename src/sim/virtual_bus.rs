@@ -52,7 +52,7 @@ impl VirtualBus {
                 .map_err(SimError::from)?;
             Rig::Reference {
                 rig: Box::new(VirtualRig::follower(&loaded.config, table, truth)?),
-                watchdogs: Default::default(),
+                watchdogs: Watchdogs::of(&loaded.config),
             }
         };
         Ok(VirtualBus {

@@ -127,7 +127,11 @@ pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> Rig
     plan.rig_dir(dir, &format!("{TOKEN}\n"), |c| {
         // Guests under emulation miss a tick now and then.
         c.safety.stale_abort_ms = 150.0;
-        c.safety.command_gap_abort_ms = 150.0;
+        // Emulation pauses the whole guest now and then, for up to a few
+        // hundred ms: the virtual actuators' watchdog and our gap limit are
+        // scaled for it (on a rig: 200 ms and 100 ms).
+        c.safety.actuator_watchdog_ms = 600.0;
+        c.safety.command_gap_abort_ms = 400.0;
         edit(c);
     })
 }
