@@ -52,6 +52,30 @@ fn running(r: &RigDir, extra: &[&str]) -> (Proc, u16) {
     (d, port)
 }
 
+/// `chainrig daemon` on the virtual rig of `r` at `listen`, with `extra`.
+fn daemon_args<'a>(r: &'a RigDir, listen: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "daemon",
+        "--config",
+        r.config.to_str().unwrap(),
+        "--virtual-rig",
+    ];
+    args.extend_from_slice(&["--data-dir", r.data.to_str().unwrap(), "--listen", listen]);
+    args.extend_from_slice(extra);
+    args
+}
+
+/// `cmd` with its stdout and stderr in `daemon.log`.
+fn spawn_logged(r: &RigDir, mut cmd: Command) -> Proc {
+    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
+    Proc::from(
+        cmd.stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .unwrap(),
+    )
+}
+
 fn wait_exit(r: &RigDir, d: &mut Proc) -> std::process::ExitStatus {
     let end = Instant::now() + PATIENCE;
     loop {
@@ -246,29 +270,13 @@ fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_ope
     });
     let port = free_port();
     let listen = format!("127.0.0.1:{port}");
-    let args = [
-        "daemon",
-        "--config",
-        r.config.to_str().unwrap(),
-        "--virtual-rig",
-        "--data-dir",
-        r.data.to_str().unwrap(),
-        "--listen",
+    let mut cmd = Command::new("prlimit");
+    cmd.arg("--nofile=1024:1024").arg(EXE).args(daemon_args(
+        &r,
         &listen,
-        "--start",
-        "--auto-confirm",
-    ];
-    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
-    let mut d = Proc::from(
-        Command::new("prlimit")
-            .arg("--nofile=1024:1024")
-            .arg(EXE)
-            .args(args)
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap(),
-    );
+        &["--start", "--auto-confirm"],
+    ));
+    let mut d = spawn_logged(&r, cmd);
     wait_listening(&r, port, PATIENCE);
     wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
     let conns = flood(port, 1100);
@@ -421,22 +429,9 @@ fn a_remote_listen_address_needs_allow_remote_and_then_warns() {
     );
     let port = free_port();
     let listen = format!("0.0.0.0:{port}");
-    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
-    let mut d = Proc::from(
-        Command::new(EXE)
-            .args([
-                "daemon",
-                "--config",
-                r.config.to_str().unwrap(),
-                "--virtual-rig",
-            ])
-            .args(["--data-dir", r.data.to_str().unwrap()])
-            .args(["--listen", &listen, "--allow-remote"])
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap(),
-    );
+    let mut cmd = Command::new(EXE);
+    cmd.args(daemon_args(&r, &listen, &["--allow-remote"]));
+    let mut d = spawn_logged(&r, cmd);
     wait_listening(&r, port, PATIENCE);
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
@@ -525,22 +520,10 @@ fn systemd_hears_ready_watchdog_keep_alives_and_stopping_from_the_daemon() {
         .unwrap();
     let port = free_port();
     let listen = format!("127.0.0.1:{port}");
-    let out = std::fs::File::create(r.dir.join("daemon.log")).unwrap();
-    let mut d = Proc::from(
-        Command::new(EXE)
-            .args([
-                "daemon",
-                "--config",
-                r.config.to_str().unwrap(),
-                "--virtual-rig",
-            ])
-            .args(["--data-dir", r.data.to_str().unwrap(), "--listen", &listen])
-            .env("NOTIFY_SOCKET", &sock_path)
-            .stdout(out.try_clone().unwrap())
-            .stderr(out)
-            .spawn()
-            .unwrap(),
-    );
+    let mut cmd = Command::new(EXE);
+    cmd.args(daemon_args(&r, &listen, &[]))
+        .env("NOTIFY_SOCKET", &sock_path);
+    let mut d = spawn_logged(&r, cmd);
     let mut buf = [0u8; 256];
     let mut next = |what: &str| -> String {
         let n = sock

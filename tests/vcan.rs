@@ -458,24 +458,7 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
     let _g = serial();
     let bus = Vcan::new();
     let r = rig("diskfull", |_| {});
-    std::fs::create_dir_all(&r.data).unwrap();
-    let target = std::ffi::CString::new(r.data.to_str().unwrap()).unwrap();
-    // SAFETY: plain mount(2) of a tiny tmpfs on our own directory.
-    let rc = unsafe {
-        libc::mount(
-            c"tmpfs".as_ptr(),
-            target.as_ptr(),
-            c"tmpfs".as_ptr(),
-            0,
-            c"size=96k".as_ptr().cast(),
-        )
-    };
-    assert_eq!(
-        rc,
-        0,
-        "mounting a small tmpfs: {}",
-        std::io::Error::last_os_error()
-    );
+    let disk = Tmpfs::mount(&r.data, c"size=96k");
     let cap = Capture::start(&bus.name);
     let sim = rig_sim(&r, &bus.name, &[]);
     let (mut d, _) = unattended(&r, &bus.name, &["--exit-after-plan"]);
@@ -501,8 +484,7 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
         .and_then(|t| t.parse::<u64>().ok())
         .unwrap_or_else(|| panic!("no recording abort in the log:\n{dlog}"));
     assert_safe_after(&r, &frames, t_abort, "full disk");
-    // SAFETY: unmounting what this test mounted.
-    unsafe { libc::umount(target.as_ptr()) };
+    drop(disk);
 }
 
 #[test]
@@ -510,24 +492,7 @@ fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() 
     let _g = serial();
     let bus = Vcan::new();
     let r = rig("diskfreed", |_| {});
-    std::fs::create_dir_all(&r.data).unwrap();
-    let target = std::ffi::CString::new(r.data.to_str().unwrap()).unwrap();
-    // SAFETY: plain mount(2) of a tiny tmpfs on our own directory.
-    let rc = unsafe {
-        libc::mount(
-            c"tmpfs".as_ptr(),
-            target.as_ptr(),
-            c"tmpfs".as_ptr(),
-            0,
-            c"size=96k".as_ptr().cast(),
-        )
-    };
-    assert_eq!(
-        rc,
-        0,
-        "mounting a small tmpfs: {}",
-        std::io::Error::last_os_error()
-    );
+    let disk = Tmpfs::mount(&r.data, c"size=96k");
     let sim = rig_sim(&r, &bus.name, &[]);
     let (mut d, port) = unattended(&r, &bus.name, &[]);
     wait_http(&r, port);
@@ -538,17 +503,7 @@ fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() 
     let said = s["recorder_error"].as_str().unwrap_or_default();
     assert!(said.contains("No space left on device"), "{s}");
     // The operator frees the disk (here: a bigger tmpfs) and starts again.
-    // SAFETY: remounting what this test mounted.
-    let rc = unsafe {
-        libc::mount(
-            c"tmpfs".as_ptr(),
-            target.as_ptr(),
-            c"tmpfs".as_ptr(),
-            libc::MS_REMOUNT,
-            c"size=64m".as_ptr().cast(),
-        )
-    };
-    assert_eq!(rc, 0, "remounting: {}", std::io::Error::last_os_error());
+    disk.remount(c"size=64m");
     let (code, body) = http(port, "POST", "/plan/start", Some(TOKEN));
     assert_eq!(code, 200, "the start after the fix: {body}");
     wait_status(&r, port, "the second plan's first run", |s| {
@@ -583,8 +538,7 @@ fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() 
             ..
         }
     )));
-    // SAFETY: unmounting what this test mounted.
-    unsafe { libc::umount(target.as_ptr()) };
+    drop(disk);
 }
 
 #[test]

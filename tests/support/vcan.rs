@@ -299,3 +299,44 @@ pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
     );
     eprintln!("{what}: brake released {ms:.1} ms after the fault");
 }
+
+/// A small tmpfs on `dir` (the guest runs the suite as root): a disk that
+/// fills up. Unmounted when dropped.
+pub struct Tmpfs {
+    target: std::ffi::CString,
+}
+
+impl Tmpfs {
+    pub fn mount(dir: &std::path::Path, options: &std::ffi::CStr) -> Tmpfs {
+        std::fs::create_dir_all(dir).unwrap();
+        let target = std::ffi::CString::new(dir.to_str().unwrap()).unwrap();
+        Tmpfs::call(&target, 0, options, "mounting a small tmpfs");
+        Tmpfs { target }
+    }
+
+    /// Another size, what was written kept: the disk freed.
+    pub fn remount(&self, options: &std::ffi::CStr) {
+        Tmpfs::call(&self.target, libc::MS_REMOUNT, options, "remounting");
+    }
+
+    fn call(target: &std::ffi::CStr, flags: libc::c_ulong, options: &std::ffi::CStr, what: &str) {
+        // SAFETY: mount(2) of a tmpfs on the test's own directory.
+        let rc = unsafe {
+            libc::mount(
+                c"tmpfs".as_ptr(),
+                target.as_ptr(),
+                c"tmpfs".as_ptr(),
+                flags,
+                options.as_ptr().cast(),
+            )
+        };
+        assert_eq!(rc, 0, "{what}: {}", std::io::Error::last_os_error());
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        // SAFETY: unmounting what this value mounted.
+        unsafe { libc::umount(self.target.as_ptr()) };
+    }
+}
