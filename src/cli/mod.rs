@@ -16,6 +16,7 @@ mod candump;
 mod daemon;
 mod fit;
 mod model;
+mod multibody;
 mod recover;
 mod replay;
 mod report;
@@ -107,6 +108,9 @@ enum Command {
     RigSim(rigsim::Args),
     /// Model predictions over a grid (default: the paper's grid).
     Model(model::Args),
+    /// The multibody chain-drive model (seed 001) at a point or over a grid;
+    /// `multibody merge` joins sharded results.
+    Multibody(multibody::Args),
     /// Compare campaigns with the model: report.html, report.md, comparison.csv.
     Report(report::Args),
     /// Least-squares fit of μ and D_chain to measured conditions (pooled).
@@ -125,6 +129,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Daemon(a) => daemon::run(a),
         Command::RigSim(a) => rigsim::run(a),
         Command::Model(a) => model::run(a),
+        Command::Multibody(a) => multibody::run(a),
         Command::Report(a) => report::run(a),
         Command::Fit(a) => fit::run(a),
     }

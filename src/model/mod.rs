@@ -19,6 +19,7 @@ pub mod compare;
 pub mod fit;
 pub mod grid;
 mod map;
+pub mod multibody;
 mod zhang_tak;
 
 pub use map::{EfficiencyMap, MapCsvError};
@@ -172,6 +173,8 @@ pub enum ModelError {
          otherwise sin(β − θ) in eq. (8) is not positive"
     )]
     BetaNotAboveTheta { beta_deg: f64, theta_rad: f64 },
+    #[error("{0}")]
+    Multibody(String),
     #[error(
         "operating point: torque_in_nm = {torque_in_nm} at {speed_in_rpm} rpm gives \
          {power_in_w} W, less than the predicted loss of {loss_w} W"

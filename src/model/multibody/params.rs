@@ -1,0 +1,339 @@
+//! The multibody model's parameters (MULTIBODY.md §4, §6), in SI units,
+//! and the two presets: the seed's drive and the reference rig.
+
+use serde::{Deserialize, Serialize};
+
+use super::MultibodyError;
+use super::geometry;
+use crate::config::ChainGeometry;
+
+/// The seed's "k_c = 10⁵ kN/mm" with h = 2.2 has no consistent unit; the
+/// two readings MULTIBODY.md §4 supports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum KcReading {
+    /// 10⁸ N/mm^h: δ ≈ 12 µm at 5.9 kN, Hertz order.
+    #[serde(rename = "A")]
+    A,
+    /// 10⁵ N/mm^h, Adams' default: δ ≈ 0.28 mm.
+    #[serde(rename = "B")]
+    B,
+}
+
+impl KcReading {
+    /// k_c in N/m^h for exponent h.
+    pub fn si(self, h: f64) -> f64 {
+        let per_mm = match self {
+            KcReading::A => 1e8,
+            KcReading::B => 1e5,
+        };
+        per_mm * 1000f64.powf(h)
+    }
+}
+
+/// How the input sprocket is driven.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Drive {
+    /// A constant torque.
+    Torque { torque_nm: f64 },
+    /// PI control of ω₁ on a set speed.
+    Speed { rpm: f64, kp_nm_s: f64, ki_nm: f64 },
+}
+
+/// What loads the output sprocket.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Load {
+    /// T_L = k·ω₂|ω₂| (the seed's aerodynamic load).
+    Quadratic { k_nm_s2: f64 },
+    /// A constant brake torque.
+    Brake { torque_nm: f64 },
+}
+
+/// Coulomb friction in the articulations, for the rig's scale (§6).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoulombFriction {
+    /// Pin–bush μ₁ and inner bush radius r_bi: torque μ₁·r_bi·|F| per pin.
+    pub mu_pin: f64,
+    pub r_bi_m: f64,
+    /// Roller–bush μ₂ and inner roller radius R_bo: torque μ₂·R_bo·F_N per
+    /// engaged roller, between the inner link and the sprocket.
+    pub mu_bush: f64,
+    pub r_bo_m: f64,
+    /// Relative angular speed over which sgn is regularised (rad/s).
+    pub eps_rad_s: f64,
+}
+
+/// How steady state is detected and η averaged (§3).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteadyOptions {
+    /// Periods per window; steady when two successive windows' η agree.
+    pub window_periods: u32,
+    /// Agreement needed, in efficiency points (percent).
+    pub tolerance_points: f64,
+    /// Averaging time after steady state, rounded up to whole periods.
+    pub average_s: f64,
+    /// Give up (error) if not steady by this simulated time.
+    pub max_settle_s: f64,
+    /// Never declare steady before this (the start transient).
+    pub min_settle_s: f64,
+}
+
+/// Every parameter of one multibody run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MultibodyParams {
+    pub pitch_m: f64,
+    /// Nominal roller diameter D_r (sets the seat radius and the roller).
+    pub roller_diameter_m: f64,
+    pub link_mass_kg: f64,
+    pub links: u32,
+    /// Link (bushing) stiffness K_tx and damping c_tx.
+    pub k_tx_n_per_m: f64,
+    pub c_tx_ns_per_m: f64,
+    /// Torsional damper between adjacent links.
+    pub c_rz_nms_per_rad: f64,
+    pub teeth: [u32; 2],
+    pub alpha_deg: [f64; 2],
+    pub inertia_kg_m2: [f64; 2],
+    pub centre_distance_m: f64,
+    /// Contact: k_c in N/m^h, h, c_c, the damping ramp depth d.
+    pub k_c_si: f64,
+    pub h: f64,
+    pub c_c_ns_per_m: f64,
+    pub d_m: f64,
+    pub mu: f64,
+    /// Friction regularisation speed v_s.
+    pub v_s_m_s: f64,
+    pub coulomb: Option<CoulombFriction>,
+    pub drive: Drive,
+    pub load: Load,
+    /// Speed the run starts at (and the PI's set point if speed-driven).
+    pub start_rpm: f64,
+    /// The tension the tight span is pre-stretched by at the start.
+    pub start_tension_n: f64,
+    /// Fixed step; `None` derives it from the parameters (§5).
+    pub dt_s: Option<f64>,
+    pub steady: SteadyOptions,
+    /// |ledger residual| / E_in above this is an error.
+    pub ledger_tolerance: f64,
+}
+
+/// Safety factor on the explicit stability limit when Δt is derived.
+pub const DT_SAFETY: f64 = 2.0 / 3.0;
+
+impl MultibodyParams {
+    /// The seed's drive (§4): 16/40, 520 chain, 120 links at C = 727.6 mm,
+    /// 240 N·m at 6000 rpm, quadratic load, reading A, c_rz fitted on
+    /// Table 6 "Normal" (see [`SEED_C_RZ`]).
+    pub fn seed() -> MultibodyParams {
+        let torque = 240.0;
+        let rpm = 6000.0;
+        let teeth = [16, 40];
+        let pitch = 15.875e-3;
+        let w2 = rpm * std::f64::consts::PI / 30.0 * f64::from(teeth[0]) / f64::from(teeth[1]);
+        // The load is set so the drive runs at 6000 rpm with the seed's η.
+        let t_out = torque * f64::from(teeth[1]) / f64::from(teeth[0]) * 0.9769;
+        MultibodyParams {
+            pitch_m: pitch,
+            roller_diameter_m: 0.400 * 0.0254,
+            link_mass_kg: 15.03e-3,
+            links: 120,
+            k_tx_n_per_m: 136.8e6,
+            c_tx_ns_per_m: 10e3,
+            c_rz_nms_per_rad: SEED_C_RZ,
+            teeth,
+            alpha_deg: [62.80, 65.19],
+            inertia_kg_m2: [2e-3, 2e-2],
+            centre_distance_m: 727.6e-3,
+            k_c_si: KcReading::A.si(2.2),
+            h: 2.2,
+            c_c_ns_per_m: 1e3,
+            d_m: 0.1e-3,
+            mu: 0.35,
+            v_s_m_s: 0.1,
+            coulomb: None,
+            drive: Drive::Torque { torque_nm: torque },
+            load: Load::Quadratic {
+                k_nm_s2: t_out / (w2 * w2),
+            },
+            start_rpm: rpm,
+            start_tension_n: torque / geometry::pitch_radius_m(pitch, teeth[0]),
+            dt_s: None,
+            steady: SteadyOptions {
+                window_periods: 8,
+                tolerance_points: 0.02,
+                average_s: 1.0,
+                max_settle_s: 2.0,
+                min_settle_s: 0.2,
+            },
+            ledger_tolerance: 1e-3,
+        }
+    }
+
+    /// The Zhang–Tak stand (§6) built from `[chain]`: 32/32 teeth, 12.7 mm
+    /// pitch, Coulomb pin and roller friction with the rig's μ₁, μ₂, r_bi,
+    /// R_bo; speed-driven (PI) with a constant brake of `torque_out_nm`.
+    /// Assumed where `[chain]` is silent: roller 7.75 mm, K_tx 80 kN/mm,
+    /// 88 links, c_tx at 5 % of a link's critical damping, no c_rz.
+    pub fn reference_rig(chain: &ChainGeometry, rpm: f64, torque_out_nm: f64) -> MultibodyParams {
+        let pitch = chain.pitch_m;
+        let teeth = [chain.n_s1, chain.n_s2];
+        let m = chain.link_mass_kg;
+        let k = 80e6;
+        let links = 88;
+        let centre = geometry::centre_for_clearance_m(pitch, teeth[0], teeth[1], links, 0.010);
+        MultibodyParams {
+            pitch_m: pitch,
+            roller_diameter_m: 7.75e-3,
+            link_mass_kg: m,
+            links,
+            k_tx_n_per_m: k,
+            c_tx_ns_per_m: 0.05 * 2.0 * (m * k).sqrt(),
+            c_rz_nms_per_rad: 0.0,
+            teeth,
+            alpha_deg: [62.0, 62.0],
+            inertia_kg_m2: [2e-3, 2e-3],
+            centre_distance_m: centre,
+            k_c_si: KcReading::A.si(2.2),
+            h: 2.2,
+            c_c_ns_per_m: 50.0,
+            d_m: 0.1e-3,
+            mu: chain.mu2,
+            v_s_m_s: 0.01,
+            coulomb: Some(CoulombFriction {
+                mu_pin: chain.mu1,
+                r_bi_m: chain.r_bi_m,
+                mu_bush: chain.mu2,
+                r_bo_m: chain.r_bo_m,
+                eps_rad_s: 0.05,
+            }),
+            drive: Drive::Speed {
+                rpm,
+                kp_nm_s: 20.0,
+                ki_nm: 400.0,
+            },
+            load: Load::Brake {
+                torque_nm: torque_out_nm,
+            },
+            start_rpm: rpm,
+            start_tension_n: torque_out_nm / geometry::pitch_radius_m(pitch, teeth[1]),
+            dt_s: None,
+            steady: SteadyOptions {
+                window_periods: 2,
+                tolerance_points: 0.02,
+                average_s: 2.0,
+                max_settle_s: 8.0,
+                min_settle_s: 0.5,
+            },
+            ledger_tolerance: 2e-3,
+        }
+    }
+
+    /// The seed drive at another input speed and torque: the quadratic load
+    /// is rescaled so the drive runs near `rpm` with the seed's η.
+    pub fn at_seed_point(mut self, rpm: f64, torque_in_nm: f64) -> MultibodyParams {
+        let ratio = f64::from(self.teeth[1]) / f64::from(self.teeth[0]);
+        let w2 = rpm * std::f64::consts::PI / 30.0 / ratio;
+        self.drive = Drive::Torque { torque_nm: torque_in_nm };
+        self.load = Load::Quadratic {
+            k_nm_s2: torque_in_nm * ratio * 0.9769 / (w2 * w2),
+        };
+        self.start_rpm = rpm;
+        self.start_tension_n = torque_in_nm / geometry::pitch_radius_m(self.pitch_m, self.teeth[0]);
+        self
+    }
+
+    /// The rig at another set speed and brake torque.
+    pub fn at_rig_point(mut self, rpm: f64, torque_out_nm: f64) -> MultibodyParams {
+        if let Drive::Speed { kp_nm_s, ki_nm, .. } = self.drive {
+            self.drive = Drive::Speed { rpm, kp_nm_s, ki_nm };
+        }
+        self.load = Load::Brake { torque_nm: torque_out_nm };
+        self.start_rpm = rpm;
+        self.start_tension_n = torque_out_nm / geometry::pitch_radius_m(self.pitch_m, self.teeth[1]);
+        self
+    }
+
+    pub(crate) fn check(&self) -> Result<(), MultibodyError> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(MultibodyError::Parameter {
+                    name,
+                    value: v,
+                    expected: "a finite value > 0".into(),
+                })
+            }
+        };
+        let nonneg = |name: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(MultibodyError::Parameter {
+                    name,
+                    value: v,
+                    expected: "a finite value >= 0".into(),
+                })
+            }
+        };
+        pos("pitch_m", self.pitch_m)?;
+        pos("roller_diameter_m", self.roller_diameter_m)?;
+        pos("link_mass_kg", self.link_mass_kg)?;
+        pos("k_tx_n_per_m", self.k_tx_n_per_m)?;
+        nonneg("c_tx_ns_per_m", self.c_tx_ns_per_m)?;
+        nonneg("c_rz_nms_per_rad", self.c_rz_nms_per_rad)?;
+        pos("inertia_kg_m2[0]", self.inertia_kg_m2[0])?;
+        pos("inertia_kg_m2[1]", self.inertia_kg_m2[1])?;
+        pos("centre_distance_m", self.centre_distance_m)?;
+        pos("k_c_si", self.k_c_si)?;
+        pos("h", self.h)?;
+        nonneg("c_c_ns_per_m", self.c_c_ns_per_m)?;
+        pos("d_m", self.d_m)?;
+        nonneg("mu", self.mu)?;
+        pos("v_s_m_s", self.v_s_m_s)?;
+        pos("start_rpm", self.start_rpm)?;
+        nonneg("start_tension_n", self.start_tension_n)?;
+        pos("steady.average_s", self.steady.average_s)?;
+        pos("steady.max_settle_s", self.steady.max_settle_s)?;
+        pos("ledger_tolerance", self.ledger_tolerance)?;
+        if self.links < 20 || self.links % 2 != 0 {
+            return Err(MultibodyError::Parameter {
+                name: "links",
+                value: f64::from(self.links),
+                expected: "an even number of links >= 20 (inner and outer alternate)".into(),
+            });
+        }
+        if self.steady.window_periods == 0 {
+            return Err(MultibodyError::Parameter {
+                name: "steady.window_periods",
+                value: 0.0,
+                expected: "at least 1 period".into(),
+            });
+        }
+        let sum = geometry::pitch_radius_m(self.pitch_m, self.teeth[0])
+            + geometry::pitch_radius_m(self.pitch_m, self.teeth[1]);
+        if self.centre_distance_m <= sum {
+            return Err(MultibodyError::Parameter {
+                name: "centre_distance_m",
+                value: self.centre_distance_m,
+                expected: format!("more than the sum of the pitch radii, {sum} m"),
+            });
+        }
+        if let Some(c) = &self.coulomb {
+            nonneg("coulomb.mu_pin", c.mu_pin)?;
+            nonneg("coulomb.r_bi_m", c.r_bi_m)?;
+            nonneg("coulomb.mu_bush", c.mu_bush)?;
+            nonneg("coulomb.r_bo_m", c.r_bo_m)?;
+            pos("coulomb.eps_rad_s", c.eps_rad_s)?;
+        }
+        Ok(())
+    }
+}
+
+/// c_rz fitted on Table 6 "Normal" (N·m·s/rad); `tests/multibody_validation.rs`
+/// refits it and checks this value.
+pub const SEED_C_RZ: f64 = 2.58e-3;

@@ -1,0 +1,229 @@
+//! MULTIBODY.md §7: c_rz fitted on Table 6 "Normal" only, every other
+//! target of seed 001 held out and checked against its pass column.
+//! Each point is a full simulation (1–3 s simulated); they run on two
+//! threads. The figures are printed so the issue note can quote them.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use chainrig::model::multibody::geometry::centre_for_clearance_m;
+use chainrig::model::multibody::{Integrator, MultibodyParams, PointResult, SEED_C_RZ, run};
+
+/// The 4267 N preload row runs explicit: IMEX diverges in its start
+/// transient (reported in the issue note), and its settling is slower.
+fn integrator_for(name: &str) -> Integrator {
+    if name == "C 729.6 mm" { Integrator::Explicit } else { Integrator::Imex }
+}
+
+fn run_all(jobs: &[(String, MultibodyParams)]) -> Vec<Option<PointResult>> {
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<PointResult>>> = Mutex::new(vec![None; jobs.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= jobs.len() {
+                        break;
+                    }
+                    let r = match run::run(&jobs[i].1, integrator_for(&jobs[i].0), None) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            eprintln!("{:<28} ERROR {e}", jobs[i].0);
+                            continue;
+                        }
+                    };
+                    eprintln!(
+                        "{:<28} η {:.3} %  loss {:.0} W (rot {:.0}, long {:.0}, fric+contact {:.0})  ledger {:.1e}  settle {:.2} s",
+                        jobs[i].0,
+                        r.efficiency * 100.0,
+                        r.losses.total_w(),
+                        r.losses.rotation_w,
+                        r.losses.longitudinal_w,
+                        r.losses.friction_w + r.losses.contact_damping_w,
+                        r.ledger_residual,
+                        r.settle_s
+                    );
+                    out.lock().unwrap()[i] = Some(r);
+                }
+            });
+        }
+    });
+    out.into_inner().unwrap()
+}
+
+fn pct(r: &PointResult) -> f64 {
+    r.efficiency * 100.0
+}
+
+/// c_rz by secant on Table 6 "Normal"'s total loss (3483.4 W): the
+/// rotation loss is close to proportional to c_rz.
+fn fit_c_rz() -> (f64, PointResult) {
+    let target_w = 3483.4;
+    let run_at = |c: f64| {
+        let mut p = MultibodyParams::seed();
+        p.c_rz_nms_per_rad = c;
+        let r = run::run(&p, Integrator::Imex, None).unwrap();
+        eprintln!("fit: c_rz {c:.4e} → loss {:.1} W, η {:.3} %", r.losses.total_w(), pct(&r));
+        r
+    };
+    let (mut c0, mut c1) = (SEED_C_RZ, SEED_C_RZ * 1.1);
+    let (mut r0, mut r1) = (run_at(c0), run_at(c1));
+    for _ in 0..2 {
+        let (l0, l1) = (r0.losses.total_w(), r1.losses.total_w());
+        if (l1 - target_w).abs() < 5.0 {
+            break;
+        }
+        let c2 = c1 + (target_w - l1) * (c1 - c0) / (l1 - l0);
+        c0 = c1;
+        r0 = r1;
+        c1 = c2;
+        r1 = run_at(c1);
+    }
+    let _ = (c0, r0);
+    (c1, r1)
+}
+
+#[test]
+fn seed_001_held_out_targets_of_multibody_md_section_7() {
+    let (c_rz, normal) = fit_c_rz();
+    let mut fails = Vec::new();
+    let mut check = |what: &str, ok: bool, detail: String| {
+        eprintln!("{} {what}: {detail}", if ok { "PASS" } else { "FAIL" });
+        if !ok {
+            fails.push(format!("{what}: {detail}"));
+        }
+    };
+    check(
+        "fitted c_rz matches the preset",
+        (c_rz - SEED_C_RZ).abs() / SEED_C_RZ < 0.15,
+        format!("{c_rz:.3e} vs SEED_C_RZ {SEED_C_RZ:.3e} N·m·s/rad"),
+    );
+    let base = || {
+        let mut p = MultibodyParams::seed();
+        p.c_rz_nms_per_rad = c_rz;
+        p
+    };
+    let p = 15.875e-3;
+    let mut jobs: Vec<(String, MultibodyParams)> = Vec::new();
+    let mut job = |name: &str, f: &dyn Fn(&mut MultibodyParams)| {
+        let mut q = base();
+        f(&mut q);
+        jobs.push((name.to_string(), q));
+    };
+    job("friction off", &|q| q.mu = 0.0);
+    job("c_rz/80", &|q| q.c_rz_nms_per_rad /= 80.0);
+    job("c_tx/1000", &|q| q.c_tx_ns_per_m /= 1000.0);
+    job("c_c/100", &|q| q.c_c_ns_per_m /= 100.0);
+    for links in [122u32, 124] {
+        job(&format!("{links} links, 20 mm"), &|q| {
+            q.links = links;
+            q.centre_distance_m = centre_for_clearance_m(p, 16, 40, links, 0.020);
+        });
+    }
+    for c in [725.6, 726.6, 727.7, 728.0, 728.6] {
+        job(&format!("C {c} mm"), &|q| q.centre_distance_m = c * 1e-3);
+    }
+    job("C 729.6 mm", &|q| {
+        q.centre_distance_m = 729.6e-3;
+        q.steady.max_settle_s = 3.0;
+    });
+    job("4000 rpm 240 N·m", &|q| *q = q.clone().at_seed_point(4000.0, 240.0));
+    job("4000 rpm 120 N·m", &|q| *q = q.clone().at_seed_point(4000.0, 120.0));
+    job("α1 −1°", &|q| q.alpha_deg[0] = 61.8);
+    job("α1 +1°", &|q| q.alpha_deg[0] = 63.8);
+    let r = run_all(&jobs);
+    let by = |name: &str| {
+        r[jobs.iter().position(|j| j.0 == name).unwrap()]
+            .as_ref()
+            .unwrap_or_else(|| panic!("{name}: the run failed (see above)"))
+    };
+
+    // Table 6 "Normal" (the fit's own row: η follows from the loss).
+    let eta = pct(&normal);
+    check("Normal η", (eta - 97.69).abs() <= 0.15, format!("{eta:.3} % vs 97.69 ± 0.15"));
+    let loss = normal.losses.total_w();
+    check("Normal loss", (loss - 3483.4).abs() / 3483.4 <= 0.10, format!("{loss:.0} W vs 3483 ± 10 %"));
+    let l = &normal.losses;
+    check(
+        "longitudinal channel within ×4",
+        l.longitudinal_w / 49.9 <= 4.0 && l.longitudinal_w / 49.9 >= 0.25,
+        format!("{:.0} W vs 49.9 W (×{:.1})", l.longitudinal_w, l.longitudinal_w / 49.9),
+    );
+    let fc = l.friction_w + l.contact_damping_w;
+    check("friction + contact ±20 %", (fc - 1931.9).abs() / 1931.9 <= 0.20, format!("{fc:.0} W vs 1932"));
+
+    // Ablations: signs, ranking, sizes ±50 %.
+    let seed_gain = [("friction off", 98.55), ("c_rz/80", 98.58), ("c_tx/1000", 97.71), ("c_c/100", 97.74)];
+    let mut ours: Vec<(f64, &str)> = Vec::new();
+    let mut seeds: Vec<(f64, &str)> = Vec::new();
+    for (name, seed_eta) in seed_gain {
+        let d = pct(by(name)) - eta;
+        let ds = seed_eta - 97.69;
+        ours.push((d, name));
+        seeds.push((ds, name));
+        check(&format!("ablation {name} sign"), d > 0.0, format!("Δη {d:+.3} vs seed {ds:+.2}"));
+        // Sizes ±50 % for the two large effects; the small ones (±0.05) are
+        // below the steady state's ±0.01–0.03 wander, so sign and rank only.
+        if ds.abs() > 0.5 {
+            check(
+                &format!("ablation {name} size ±50 %"),
+                (d - ds).abs() <= 0.5 * ds.abs(),
+                format!("Δη {d:+.3} vs seed {ds:+.2}"),
+            );
+        }
+    }
+    ours.sort_by(|a, b| b.0.total_cmp(&a.0));
+    seeds.sort_by(|a, b| b.0.total_cmp(&a.0));
+    // The two large ones rank above the two small ones.
+    fn top<'a>(v: &[(f64, &'a str)]) -> Vec<&'a str> {
+        let mut t = vec![v[0].1, v[1].1];
+        t.sort();
+        t
+    }
+    check(
+        "ablation ranking (large pair above small pair)",
+        top(&ours) == top(&seeds),
+        format!("ours {:?} seed {:?}", ours.iter().map(|x| x.1).collect::<Vec<_>>(), seeds.iter().map(|x| x.1).collect::<Vec<_>>()),
+    );
+
+    // Table 4: flat in link count within 0.1 points.
+    let t4 = [eta, pct(by("122 links, 20 mm")), pct(by("124 links, 20 mm"))];
+    let spread = t4.iter().cloned().fold(f64::MIN, f64::max) - t4.iter().cloned().fold(f64::MAX, f64::min);
+    check("Table 4 flat", spread <= 0.1, format!("{t4:.3?}, spread {spread:.3} points"));
+
+    // Table 5 at 6000 rpm: a gentle trend, then the drop at 4267 N.
+    let t5: Vec<f64> = ["C 725.6 mm", "C 726.6 mm", "C 727.7 mm", "C 728.0 mm", "C 728.6 mm"]
+        .iter()
+        .map(|n| pct(by(n)))
+        .collect();
+    let high = pct(by("C 729.6 mm"));
+    let drop = high - pct(by("C 728.6 mm"));
+    check("Table 5 drop at 4267 N", (drop + 1.0).abs() <= 0.3, format!("{drop:+.3} points vs −1.0 ± 0.3 (rows {t5:.3?}, then {high:.3})"));
+    // The seed falls by 0.19 points from 78 mm clearance to 1994 N preload.
+    let fall = t5[0] - t5[4];
+    check("Table 5 trend before the drop", fall > 0.0 && (fall - 0.19).abs() <= 0.5 * 0.19, format!("falls by {fall:.3} points (seed 0.19 ± 50 %)"));
+
+    // Table 5 at 4000 rpm.
+    let a = pct(by("4000 rpm 240 N·m"));
+    let b = pct(by("4000 rpm 120 N·m"));
+    check("4000 rpm 240 N·m", (a - 98.10).abs() <= 0.25, format!("{a:.3} % vs 98.10 ± 0.25"));
+    check("4000 rpm 120 N·m", (b - 97.53).abs() <= 0.25, format!("{b:.3} % vs 97.53 ± 0.25"));
+    check("4000 rpm ordering", a > b, format!("{a:.3} > {b:.3}"));
+
+    // Tooth profile ±1°: ≤ 0.05 % effect.
+    for name in ["α1 −1°", "α1 +1°"] {
+        let d = pct(by(name)) - eta;
+        check(&format!("profile {name}"), d.abs() <= 0.05, format!("Δη {d:+.3} points"));
+    }
+
+    // Rotation loss ∝ speed², independent of torque.
+    let rot_ratio = normal.losses.rotation_w / by("4000 rpm 240 N·m").losses.rotation_w;
+    check("rotation ∝ speed²", (rot_ratio - 2.25).abs() / 2.25 <= 0.1, format!("ratio {rot_ratio:.3} vs (6000/4000)² = 2.25"));
+    let tq = by("4000 rpm 120 N·m").losses.rotation_w / by("4000 rpm 240 N·m").losses.rotation_w;
+    check("rotation independent of torque", (tq - 1.0).abs() <= 0.1, format!("120/240 N·m ratio {tq:.3}"));
+
+    // Reported, not gated: the seed's −0.82 points at 120 N·m / 631 N.
+    eprintln!("note: Table 5's 96.68 % at 120 N·m, 4000 rpm, 631 N is not simulated as a gate (MULTIBODY.md §7)");
+    assert!(fails.is_empty(), "§7 targets failed:\n{}", fails.join("\n"));
+}
