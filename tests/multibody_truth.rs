@@ -97,6 +97,7 @@ fn longitudinal_and_transverse_wave_speeds() {
     let t = period_of(&mut sim, 0, rest, dt, 20_000);
     let c_long = 2.0 * length / t;
     let truth = (K * P / m_per_m).sqrt();
+    eprintln!("longitudinal {c_long:.1} m/s vs {truth:.1}");
     assert!((c_long - truth).abs() / truth < 0.005, "longitudinal {c_long:.1} m/s vs √(K p/m′) = {truth:.1}");
 
     // Transverse: under tension T the first mode travels at √(T/m′).
@@ -108,6 +109,7 @@ fn longitudinal_and_transverse_wave_speeds() {
     let t = period_of(&mut sim, 1, 0.0, dt, 400_000);
     let c_trans = 2.0 * length / t;
     let truth = (tension / m_per_m).sqrt();
+    eprintln!("transverse {c_trans:.3} m/s vs {truth:.3}");
     assert!((c_trans - truth).abs() / truth < 0.005, "transverse {c_trans:.2} m/s vs √(T/m′) = {truth:.2}");
 }
 
@@ -133,6 +135,7 @@ fn lossless_drive_keeps_its_energy() {
         }
     }
     let e0 = e0.unwrap();
+    eprintln!("lossless drift {worst:e}");
     assert!(worst < 1e-5, "energy drift {worst:e} of {e0:.1} J over 0.05 s");
 }
 
@@ -166,6 +169,7 @@ fn static_tight_span_tension_is_torque_over_pitch_radius() {
     }
     let mean = sum / count as f64;
     let truth = torque / pitch_radius_m(P, 16);
+    eprintln!("static tight span {mean:.2} N vs T/R_p {truth:.2} N");
     assert!((mean - truth).abs() / truth < 0.005, "tight span {mean:.1} N vs T/R_p = {truth:.1} N");
 }
 
@@ -174,19 +178,26 @@ fn polygonal_speed_ripple_of_one_sprocket_pulling_a_straight_span() {
     let z = 16;
     let r_p = pitch_radius_m(P, z);
     let step = 2.0 * PI / f64::from(z);
-    // Wrap of 8 pins on the upper left, then a straight span along y = r_p.
+    // A slack span along y = −r_p (pulled back by 200 N), half a turn of
+    // wrap on the left, and the pulled span along y = r_p.
     let wrap = 8;
     let span = 30;
+    let omega = 2.0 * PI; // 60 rpm: quasi-static
     let mut pos = Vec::new();
+    let mut vel = Vec::new();
+    for k in (1..=span).rev() {
+        pos.push([k as f64 * P, -r_p]);
+        vel.push([omega * r_p, 0.0]);
+    }
     for j in (1..=wrap).rev() {
         let a = PI / 2.0 + j as f64 * step;
         pos.push([r_p * a.cos(), r_p * a.sin()]);
+        vel.push([-omega * r_p * a.sin(), omega * r_p * a.cos()]);
     }
     for k in 0..=span {
         pos.push([k as f64 * P, r_p]);
+        vel.push([-omega * r_p, 0.0]);
     }
-    let omega = 2.0 * PI; // 60 rpm: quasi-static
-    let vel: Vec<[f64; 2]> = pos.iter().map(|q| [-omega * q[1], omega * q[0]]).collect();
     let mut s1 = sprocket([0.0, 0.0], z, true);
     s1.prescribed = true;
     s1.theta_rad = PI / 2.0;
@@ -194,10 +205,11 @@ fn polygonal_speed_ripple_of_one_sprocket_pulling_a_straight_span() {
     let s2 = sprocket([1e3, 1e3], z, false);
     let mut sim = Sim::new(false, P, M, K, 10e3, 0.0, 0.0, pos, vel, [s1, s2], law(0.0));
     sim.end_force = [2000.0, 0.0];
+    sim.start_force = [200.0, 0.0];
     let last = sim.n - 1;
     let dt = 0.5e-6;
     let tooth_s = 1.0 / 16.0;
-    let settle = (0.5 * tooth_s / dt) as usize;
+    let settle = (tooth_s / dt) as usize;
     let window = (tooth_s / dt) as usize;
     let bins = 64;
     let per_bin = window / bins;
@@ -217,6 +229,7 @@ fn polygonal_speed_ripple_of_one_sprocket_pulling_a_straight_span() {
     let min = speeds.iter().cloned().fold(f64::MAX, f64::min);
     let ripple = (max - min) / max;
     let truth = 1.0 - (PI / f64::from(z)).cos();
+    eprintln!("ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %", ripple * 100.0, truth * 100.0);
     assert!((ripple - truth).abs() / truth < 0.02, "ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %", ripple * 100.0, truth * 100.0);
     let mean = speeds.iter().sum::<f64>() / bins as f64;
     let chain_speed = P * f64::from(z) * omega / (2.0 * PI);
@@ -234,6 +247,7 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
     let p = short(MultibodyParams::seed());
     let r = run::run(&p, Integrator::Explicit, None).unwrap();
     // The ledger sums the four channels independently of η's integrals.
+    eprintln!("ledger residual explicit {:e}", r.ledger_residual);
     assert!(r.ledger_residual.abs() < 1e-4, "explicit residual {:e}", r.ledger_residual);
     let from_powers = r.power_in_w - r.power_out_w;
     assert!(
@@ -242,6 +256,7 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
         r.losses.total_w()
     );
     let r = run::run(&p, Integrator::Imex, None).unwrap();
+    eprintln!("ledger residual IMEX {:e}", r.ledger_residual);
     assert!(r.ledger_residual.abs() < 5e-4, "IMEX residual {:e}", r.ledger_residual);
     let mut strict = p.clone();
     strict.ledger_tolerance = 1e-9;
@@ -255,14 +270,15 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
 
 #[test]
 fn halving_the_step_moves_efficiency_by_under_a_hundredth_of_a_point() {
+    // The explicit (symplectic) build at its derived step and at half of it.
     let mut p = MultibodyParams::seed();
-    let limit = run::choose_step(&p, Integrator::Imex).unwrap();
+    let limit = run::choose_step(&p, Integrator::Explicit).unwrap();
     p.dt_s = Some(limit.dt_s);
-    let a = run::run(&p, Integrator::Imex, None).unwrap();
+    let a = run::run(&p, Integrator::Explicit, None).unwrap();
     p.dt_s = Some(limit.dt_s / 2.0);
-    let b = run::run(&p, Integrator::Imex, None).unwrap();
+    let b = run::run(&p, Integrator::Explicit, None).unwrap();
     let d = (a.efficiency - b.efficiency) * 100.0;
-    eprintln!("Δt {:.2e}: {:.4} %, Δt/2: {:.4} %", limit.dt_s, a.efficiency * 100.0, b.efficiency * 100.0);
+    eprintln!("Δt {:.3e} s: {:.4} %, Δt/2: {:.4} %", limit.dt_s, a.efficiency * 100.0, b.efficiency * 100.0);
     assert!(d.abs() < 0.01, "Δt vs Δt/2 differ by {d:.4} points");
 }
 

@@ -67,8 +67,12 @@ fn fit_c_rz() -> (f64, PointResult) {
         eprintln!("fit: c_rz {c:.4e} → loss {:.1} W, η {:.3} %", r.losses.total_w(), pct(&r));
         r
     };
-    let (mut c0, mut c1) = (SEED_C_RZ, SEED_C_RZ * 1.1);
-    let (mut r0, mut r1) = (run_at(c0), run_at(c1));
+    let (mut c0, mut r0) = (SEED_C_RZ, run_at(SEED_C_RZ));
+    if (r0.losses.total_w() - target_w).abs() < 5.0 {
+        return (c0, r0);
+    }
+    let mut c1 = SEED_C_RZ * 1.1;
+    let mut r1 = run_at(c1);
     for _ in 0..2 {
         let (l0, l1) = (r0.losses.total_w(), r1.losses.total_w());
         if (l1 - target_w).abs() < 5.0 {
@@ -193,7 +197,7 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     check("Table 4 flat", spread <= 0.1, format!("{t4:.3?}, spread {spread:.3} points"));
 
     // Table 5 at 6000 rpm: a gentle trend, then the drop at 4267 N.
-    let t5: Vec<f64> = ["C 725.6 mm", "C 726.6 mm", "C 727.7 mm", "C 728.0 mm", "C 728.6 mm"]
+    let t5: Vec<f64> = ["C 725.6 mm", "C 726.6 mm", "C 727.7 mm", "C 728 mm", "C 728.6 mm"]
         .iter()
         .map(|n| pct(by(n)))
         .collect();

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{Beta, LoadedConfig, ModelOptions, Preset, TensionFrom, file_name};
+use chainrig::config::{Beta, LoadedConfig, ModelKind, ModelOptions, Preset, TensionFrom, file_name};
+use chainrig::model::multibody::MultibodyModel;
 use chainrig::model::grid::{self, GridSpec, parse_axis};
 use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};
 
@@ -49,6 +50,9 @@ pub struct Args {
 /// The reading of the Zhang–Tak model, overriding the config's [model].
 #[derive(clap::Args)]
 struct Reading {
+    /// analytical | map | multibody (overrides [model] kind)
+    #[arg(long)]
+    kind: Option<String>,
     /// zhang-tak-2020 | literal-si | per-revolution
     #[arg(long)]
     preset: Option<String>,
@@ -68,6 +72,9 @@ struct Reading {
 
 impl Reading {
     fn apply(&self, o: &mut ModelOptions) -> Result<()> {
+        if let Some(k) = &self.kind {
+            o.kind = parse_enum(k, "--kind", "analytical, map or multibody")?;
+        }
         if let Some(p) = &self.preset {
             o.preset = p.parse::<Preset>().context("--preset")?;
         }
@@ -120,7 +127,16 @@ pub fn run(args: Args) -> Result<()> {
         dampings_ns_per_m: axis(&args.damping, "--damping", paper.dampings_ns_per_m)?,
         torque_is_input: options.tension_from == TensionFrom::Input,
     };
+    if options.kind == ModelKind::Map && args.map.is_none() {
+        bail!("{}: [model] kind = \"map\" needs --map FILE", config.display());
+    }
     let model: Box<dyn EfficiencyModel> = match &args.map {
+        None if options.kind == ModelKind::Multibody => {
+            // One simulation per point: seconds each (see `chainrig multibody`
+            // for a parallel, sharded grid of the same model).
+            let zt = ZhangTak::new(geometry, options).with_context(|| format!("{}", config.display()))?;
+            Box::new(MultibodyModel::reference_rig(zt))
+        }
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))?;
@@ -136,7 +152,7 @@ pub fn run(args: Args) -> Result<()> {
         println!(
             "model {}{} over {} points",
             model.name(),
-            if args.map.is_none() {
+            if args.map.is_none() && options.kind == ModelKind::Analytical {
                 format!(", preset {}", options.preset)
             } else {
                 String::new()

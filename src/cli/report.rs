@@ -2,10 +2,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 
+use chainrig::config::{ModelKind, file_name};
+use chainrig::model::EfficiencyMap;
 use chainrig::model::fit::fit_reports;
-use chainrig::report::{self, CampaignInput, ReportOptions};
+use chainrig::report::{self, CampaignInput, ReportOptions, SecondModel};
 
 use super::campaigns::Campaigns;
 
@@ -21,6 +23,14 @@ pub struct Args {
     /// Also fit the model (--free) to each campaign and draw the fitted model.
     #[arg(long)]
     fit: bool,
+    /// Predictions of the second model named by `[model] kind` (map or
+    /// multibody) as a speed × torque CSV: an efficiency map, or the --out
+    /// of `chainrig multibody --preset reference-rig`. Drawn beside Zhang–Tak.
+    #[arg(long)]
+    model_table: Option<PathBuf>,
+    /// The second model's kind when the config does not say: map | multibody.
+    #[arg(long)]
+    model_kind: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -35,9 +45,38 @@ pub fn run(args: Args) -> Result<()> {
         None => default_labels(inputs),
     };
     let fit_options = args.fit.then(|| args.campaigns.fit_options()).transpose()?;
+    let kind_override: Option<ModelKind> = args
+        .model_kind
+        .as_deref()
+        .map(|k| super::parse_enum(k, "--model-kind", "analytical, map or multibody"))
+        .transpose()?;
     let mut campaigns = Vec::new();
     for (c, label) in args.campaigns.load()?.into_iter().zip(labels) {
         let model = args.campaigns.model_of(&c)?;
+        let kind = kind_override.unwrap_or(model.options.kind);
+        let second_model = match (kind, &args.model_table) {
+            (ModelKind::Analytical, None) => None,
+            (ModelKind::Analytical, Some(p)) => bail!(
+                "--model-table {}: [model] kind is analytical; say --model-kind map or multibody",
+                p.display()
+            ),
+            (k, None) => bail!(
+                "{label}: [model] kind = \"{}\" needs its predictions: --model-table FILE \
+                 (for multibody, the --out CSV of `chainrig multibody --preset reference-rig \
+                 --speeds … --torques …`)",
+                k.as_str()
+            ),
+            (k, Some(p)) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("{}: cannot read", p.display()))?;
+                let name = file_name(p);
+                Some(SecondModel {
+                    kind: k,
+                    map: EfficiencyMap::from_csv_str(&text, &name)?,
+                    source: name,
+                })
+            }
+        };
         let mut fit_error = None;
         let fit = match &fit_options {
             Some(opts) => match fit_reports(&model, &[&c.results], opts) {
@@ -60,6 +99,7 @@ pub fn run(args: Args) -> Result<()> {
             calibration: c.calibration,
             fit,
             fit_error,
+            second_model,
         });
     }
     let report = report::build(

@@ -210,11 +210,35 @@ pub enum TensionFrom {
     Input,
 }
 
+/// Which predictor the comparison uses: the Zhang–Tak equations, an
+/// efficiency map (a table), or the multibody simulation (MULTIBODY.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    #[default]
+    Analytical,
+    Map,
+    Multibody,
+}
+
+impl ModelKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelKind::Analytical => "analytical",
+            ModelKind::Map => "map",
+            ModelKind::Multibody => "multibody",
+        }
+    }
+}
+
 /// The reading of the model: a preset plus the switches of MODEL.md
 /// "Further switches". Every key is optional in config.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelOptions {
+    /// The predictor (`kind = "analytical" | "map" | "multibody"`); the
+    /// other keys are the analytical model's reading.
+    pub kind: ModelKind,
     pub preset: Preset,
     pub contact_factor: ContactFactor,
     pub theta_from: ThetaFrom,
@@ -257,6 +281,7 @@ mod tests {
         assert_eq!(
             all,
             ModelOptions {
+                kind: ModelKind::Analytical,
                 preset: Preset::PerRevolution,
                 contact_factor: ContactFactor::Square,
                 theta_from: ThetaFrom::TwoPiOverN,

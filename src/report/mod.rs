@@ -8,7 +8,7 @@ use std::path::Path;
 
 use crate::config::{BearingCalibration, Transducers};
 use crate::core::campaign::CampaignReport;
-use crate::model::ZhangTak;
+use crate::model::{EfficiencyMap, ZhangTak};
 use crate::model::compare::{CompareOptions, Comparison, compare};
 use crate::model::fit::FitResult;
 
@@ -56,6 +56,19 @@ pub struct CampaignInput {
     pub fit: Option<FitResult>,
     /// Why a requested fit could not be made (stated in the notes).
     pub fit_error: Option<String>,
+    /// A second predictor drawn beside Zhang–Tak: its kind (`[model] kind`)
+    /// and its predictions as a speed × torque map (for the multibody model
+    /// the CSV of `chainrig multibody --preset reference-rig`).
+    pub second_model: Option<SecondModel>,
+}
+
+/// A predictor other than Zhang–Tak, as a table of its predictions.
+#[derive(Debug, Clone)]
+pub struct SecondModel {
+    pub kind: crate::config::ModelKind,
+    /// The file it came from (name only).
+    pub source: String,
+    pub map: EfficiencyMap,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -168,6 +181,7 @@ mod tests {
             transducers: None,
             fit: None,
             fit_error: None,
+            second_model: None,
         };
         let report = build(&[input], &ReportOptions::default()).unwrap();
         let mut rows = csv::Reader::from_reader(report.csv.as_bytes());

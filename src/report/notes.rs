@@ -132,6 +132,36 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
     );
     sections.push(("Model".to_string(), model));
 
+    // Which losses each predictor carries (MULTIBODY.md §6).
+    let mut losses = vec![
+        "Zhang–Tak (analytical) carries pin–bush friction (μ1·R_bi, eq. 4 or 6), bush–roller \
+         friction (μ2·R_bo, eq. 10), the span damper D_chain (eq. 11) and the lateral offset γ \
+         (eq. 13); not roller–tooth sliding, impacts, link inertia, lubricant churning or the \
+         bearings (those are calibrated out of the measurement)."
+            .to_string(),
+    ];
+    if let Some(sm) = campaigns.iter().find_map(|c| c.input.second_model.as_ref()) {
+        match sm.kind {
+            crate::config::ModelKind::Multibody => losses.push(format!(
+                "The multibody model ({}) carries Coulomb pin friction (μ1·r_bi·|F| per \
+                 articulation), roller–bush friction (μ2·R_bo·F_N per engaged roller), \
+                 roller–tooth friction and contact damping, and the links' longitudinal \
+                 damping; it has no D_chain span damper and, being planar, no lateral offset \
+                 (its curve is drawn at γ = 0). Its links articulate once per tooth per \
+                 revolution, so its count of articulations sides with the `per-revolution` \
+                 preset (N_s1·ω1/2π), not with `zhang-tak-2020`, which counts 2π times as many. \
+                 It does not explain a measured η below its own on its own: offset, \
+                 lubrication, bearings and measurement are outside it.",
+                sm.source
+            )),
+            crate::config::ModelKind::Map | crate::config::ModelKind::Analytical => losses.push(format!(
+                "The efficiency map ({}) carries whatever its source measured; it separates no loss.",
+                sm.source
+            )),
+        }
+    }
+    sections.push(("Losses in each model".to_string(), losses));
+
     let mut trend = Vec::new();
     for c in campaigns {
         let (n, t) = reference_point(c);

@@ -235,6 +235,40 @@ pub(super) fn sweep_plots(
                 }
             }
         }
+        // A second predictor (map or multibody), once per plot: planar, so
+        // at γ = 0 only.
+        if let Some((second, span_x)) = campaigns.iter().filter(|c| in_plot(c)).find_map(|c| {
+            let sm = c.input.second_model.as_ref()?;
+            let xs = c
+                .cmp
+                .sweeps
+                .iter()
+                .filter(|s| s.kind == kind && fixed_of(s) == f)
+                .flat_map(|s| s.members.iter().map(|&i| nominal_of(&c.cmp.conditions[i])));
+            Some((sm, span(xs)?))
+        }) {
+            let (lo, hi) = span_x;
+            let pts: Vec<(f64, f64)> = (0..=60)
+                .filter_map(|i| {
+                    let x = lo + (hi - lo) * i as f64 / 60.0;
+                    let (speed, torque) = match kind {
+                        SweepKind::Speed => (x, f),
+                        SweepKind::Torque => (f, x),
+                    };
+                    second
+                        .map
+                        .predict(&OperatingPoint::new(speed, torque, 0.0, 0.0))
+                        .ok()
+                        .map(|p| (x, p.efficiency * 100.0))
+                })
+                .collect();
+            let black = RGBColor(40, 40, 40);
+            eta.lines.push(Line { pts, color: black, dash: Dash::Dashed, width: 2 });
+            eta.legend.push((
+                Sample::Line(black, Dash::Dashed),
+                format!("{} model γ = 0° ({})", second.kind.as_str(), second.source),
+            ));
+        }
         let fig = match kind {
             SweepKind::Speed => "cf. the paper's Fig. 9",
             SweepKind::Torque => "cf. the paper's Fig. 11",

@@ -157,8 +157,10 @@ pub struct Sim {
     fy: Vec<f64>,
     /// Pins that do not move (tests: fixed ends).
     pub fixed: Vec<bool>,
-    /// A constant force on the last pin (tests: an open span pulled).
+    /// Constant forces on the last and the first pin of an open chain
+    /// (tests: spans pulled from outside).
     pub end_force: [f64; 2],
+    pub start_force: [f64; 2],
     // per link
     ex: Vec<f64>,
     ey: Vec<f64>,
@@ -213,6 +215,7 @@ impl Sim {
             fy: vec![0.0; n],
             fixed: vec![false; n],
             end_force: [0.0; 2],
+            start_force: [0.0; 2],
             ex: vec![0.0; nl],
             ey: vec![0.0; nl],
             len: vec![0.0; nl],
@@ -379,6 +382,8 @@ impl Sim {
         if !self.closed {
             self.fx[n - 1] += self.end_force[0];
             self.fy[n - 1] += self.end_force[1];
+            self.fx[0] += self.start_force[0];
+            self.fy[0] += self.start_force[1];
         }
     }
 

@@ -143,7 +143,9 @@ pub struct Row {
 
 /// CSV columns after the varied parameters.
 const RESULT_COLUMNS: [&str; 18] = [
-    "efficiency_pct",
+    // The name an efficiency map reads: a speeds × torques CSV of this
+    // model is also an `EfficiencyMap`.
+    "efficiency_percent",
     "power_in_w",
     "power_out_w",
     "loss_rotation_w",
