@@ -194,7 +194,7 @@ impl MultibodyParams {
             c_tx_ns_per_m: 0.05 * 2.0 * (m * k).sqrt(),
             c_rz_nms_per_rad: 0.0,
             teeth,
-            alpha_deg: [62.0, 62.0],
+            alpha_deg: [alpha_for(teeth[0]), alpha_for(teeth[1])],
             inertia_kg_m2: [2e-3, 2e-3],
             centre_distance_m: centre,
             k_c_si: KcReading::A.si(2.2),
@@ -208,7 +208,9 @@ impl MultibodyParams {
                 r_bi_m: chain.r_bi_m,
                 mu_bush: chain.mu2,
                 r_bo_m: chain.r_bo_m,
-                eps_rad_s: 0.05,
+                // Articulations turn at about ω₁ (6 rad/s at 60 rpm); ε = 1
+                // rad/s keeps the explicit Coulomb terms at a ~5 µs step.
+                eps_rad_s: 1.0,
             }),
             drive: Drive::Speed {
                 rpm,
@@ -222,10 +224,10 @@ impl MultibodyParams {
             start_tension_n: torque_out_nm / geometry::pitch_radius_m(pitch, teeth[1]),
             dt_s: None,
             steady: SteadyOptions {
-                window_periods: 2,
+                window_periods: 1,
                 tolerance_points: 0.02,
-                average_s: 2.0,
-                max_settle_s: 8.0,
+                average_s: 1.0,
+                max_settle_s: 6.0,
                 min_settle_s: 0.5,
             },
             ledger_tolerance: 2e-3,
@@ -332,6 +334,12 @@ impl MultibodyParams {
         }
         Ok(())
     }
+}
+
+/// Tooth-side angle by tooth count, linear through the seed's Table 2
+/// (Z16: 62.80°, Z40: 65.19°); for other counts an assumption.
+pub fn alpha_for(teeth: u32) -> f64 {
+    62.80 + (f64::from(teeth) - 16.0) * (65.19 - 62.80) / 24.0
 }
 
 /// c_rz fitted on Table 6 "Normal" (N·m·s/rad); `tests/multibody_validation.rs`

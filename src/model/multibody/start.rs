@@ -39,10 +39,16 @@ pub fn build(
     // Sprocket 1: pin 0 at the upper tangent point, then CCW to the lower one.
     let mut wrap1 = Vec::new();
     let a_end1 = 3.0 * PI / 2.0 - beta;
+    // Up to the first seat past the lower tangent point, so the slack span
+    // leaves from a pin the other sprocket can see (its chord clears the disc).
     let mut k = 0;
-    while a0 + f64::from(k) * step1 <= a_end1 + 1e-12 {
-        wrap1.push(a0 + f64::from(k) * step1);
+    loop {
+        let a = a0 + f64::from(k) * step1;
+        wrap1.push(a);
         k += 1;
+        if a > a_end1 {
+            break;
+        }
     }
     let p0 = on(c1, r1, a0);
     // Tight span: n_t links from sprocket 2 to pin 0, meeting sprocket 2's
@@ -60,9 +66,13 @@ pub fn build(
     let a_start2 = -PI / 2.0 - beta;
     let mut wrap2 = Vec::new();
     let mut k = 0;
-    while ax - f64::from(k) * step2 >= a_start2 - 1e-12 {
-        wrap2.push(ax - f64::from(k) * step2);
+    loop {
+        let a = ax - f64::from(k) * step2;
+        wrap2.push(a);
         k += 1;
+        if a < a_start2 {
+            break;
+        }
     }
     wrap2.reverse();
     let n1 = wrap1.len();
