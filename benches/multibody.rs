@@ -39,7 +39,10 @@ fn main() {
     let imex = point_seconds(&p, Integrator::Imex, 1.5);
     println!("seed point, 1.5 s simulated, one core:");
     println!("  explicit (straightforward): {explicit:.2} s");
-    println!("  IMEX:                       {imex:.2} s  (explicit/IMEX = {:.2}×)", explicit / imex);
+    println!(
+        "  IMEX:                       {imex:.2} s  (explicit/IMEX = {:.2}×)",
+        explicit / imex
+    );
 
     // A grid of 4 points at 0.3 s simulated each: one thread, then two.
     let grid: Vec<MultibodyParams> = [4000.0, 5000.0, 6000.0, 7000.0]
@@ -48,16 +51,29 @@ fn main() {
         .collect();
     let sim_s = 0.3;
     let timed = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let t0 = Instant::now();
-        let _: Vec<f64> = pool.install(|| grid.par_iter().map(|q| point_seconds(q, Integrator::Imex, sim_s)).collect());
+        let _: Vec<f64> = pool.install(|| {
+            grid.par_iter()
+                .map(|q| point_seconds(q, Integrator::Imex, sim_s))
+                .collect()
+        });
         t0.elapsed().as_secs_f64()
     };
     let one = timed(1);
     let two = timed(2);
     let per_point_explicit = explicit * sim_s / 1.5;
-    println!("grid of {} points, {sim_s} s simulated each, IMEX:", grid.len());
-    println!("  one thread {one:.2} s, two threads {two:.2} s: speed-up {:.2}×", one / two);
+    println!(
+        "grid of {} points, {sim_s} s simulated each, IMEX:",
+        grid.len()
+    );
+    println!(
+        "  one thread {one:.2} s, two threads {two:.2} s: speed-up {:.2}×",
+        one / two
+    );
     println!(
         "  throughput against the explicit build on one core: {:.2}× (one thread), {:.2}× (two)",
         per_point_explicit * grid.len() as f64 / one,

@@ -18,10 +18,18 @@ fn dir(name: &str) -> PathBuf {
 /// A cheap grid: 3 speeds of the seed drive, short averaging.
 fn grid(extra: &[&str], out: &PathBuf) {
     let mut c = chainrig();
-    c.args(["multibody", "--preset", "seed", "--speeds", "4000,5000,6000", "--torques", "240"])
-        .args(["--average-s", "0.1", "--quiet", "--out"])
-        .arg(out)
-        .args(extra);
+    c.args([
+        "multibody",
+        "--preset",
+        "seed",
+        "--speeds",
+        "4000,5000,6000",
+        "--torques",
+        "240",
+    ])
+    .args(["--average-s", "0.1", "--quiet", "--out"])
+    .arg(out)
+    .args(extra);
     let o = c.output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
@@ -39,7 +47,12 @@ fn grid_is_identical_for_any_thread_count_and_three_shards_merge_to_it() {
     assert_eq!(text.lines().count(), 4, "{text}");
     // η of every point is a plausible seed-drive value.
     let mut rows = csv::Reader::from_reader(text.as_bytes());
-    let col = rows.headers().unwrap().iter().position(|h| h == "efficiency_percent").unwrap();
+    let col = rows
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == "efficiency_percent")
+        .unwrap();
     for r in rows.records() {
         let eta: f64 = r.unwrap()[col].parse().unwrap();
         assert!((97.0..99.0).contains(&eta), "η {eta}");
@@ -59,7 +72,11 @@ fn grid_is_identical_for_any_thread_count_and_three_shards_merge_to_it() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(std::fs::read(&merged).unwrap(), a, "merged shards differ from the unsharded run");
+    assert_eq!(
+        std::fs::read(&merged).unwrap(),
+        a,
+        "merged shards differ from the unsharded run"
+    );
 
     // A missing shard is named.
     let o = chainrig()
@@ -69,7 +86,11 @@ fn grid_is_identical_for_any_thread_count_and_three_shards_merge_to_it() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("point 1 is missing"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("point 1 is missing"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -79,11 +100,18 @@ fn bad_options_are_refused_with_the_option_named() {
         (&["--shard", "4/3"], "--shard '4/3': expected 1 <= K <= N"),
         (&["--shard", "x"], "--shard 'x': expected K/N"),
         (&["--param", "q=1"], "unknown parameter 'q'"),
-        (&["--out", "x.txt"], "expected a file ending in .csv or .json"),
+        (
+            &["--out", "x.txt"],
+            "expected a file ending in .csv or .json",
+        ),
         (&["--dt-s", "1e-3"], "is unstable: k_c_si limits the step"),
     ];
     for (args, want) in cases {
-        let o = chainrig().args(["multibody", "--quiet"]).args(args).output().unwrap();
+        let o = chainrig()
+            .args(["multibody", "--quiet"])
+            .args(args)
+            .output()
+            .unwrap();
         assert!(!o.status.success(), "{args:?} succeeded");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains(want), "{args:?}: {e}");

@@ -98,7 +98,10 @@ fn longitudinal_and_transverse_wave_speeds() {
     let c_long = 2.0 * length / t;
     let truth = (K * P / m_per_m).sqrt();
     eprintln!("longitudinal {c_long:.1} m/s vs {truth:.1}");
-    assert!((c_long - truth).abs() / truth < 0.005, "longitudinal {c_long:.1} m/s vs √(K p/m′) = {truth:.1}");
+    assert!(
+        (c_long - truth).abs() / truth < 0.005,
+        "longitudinal {c_long:.1} m/s vs √(K p/m′) = {truth:.1}"
+    );
 
     // Transverse: under tension T the first mode travels at √(T/m′).
     let tension = 2000.0;
@@ -110,7 +113,10 @@ fn longitudinal_and_transverse_wave_speeds() {
     let c_trans = 2.0 * length / t;
     let truth = (tension / m_per_m).sqrt();
     eprintln!("transverse {c_trans:.3} m/s vs {truth:.3}");
-    assert!((c_trans - truth).abs() / truth < 0.005, "transverse {c_trans:.2} m/s vs √(T/m′) = {truth:.2}");
+    assert!(
+        (c_trans - truth).abs() / truth < 0.005,
+        "transverse {c_trans:.2} m/s vs √(T/m′) = {truth:.2}"
+    );
 }
 
 #[test]
@@ -136,7 +142,10 @@ fn lossless_drive_keeps_its_energy() {
     }
     let e0 = e0.unwrap();
     eprintln!("lossless drift {worst:e}");
-    assert!(worst < 1e-5, "energy drift {worst:e} of {e0:.1} J over 0.05 s");
+    assert!(
+        worst < 1e-5,
+        "energy drift {worst:e} of {e0:.1} J over 0.05 s"
+    );
 }
 
 #[test]
@@ -170,7 +179,10 @@ fn static_tight_span_tension_is_torque_over_pitch_radius() {
     let mean = sum / count as f64;
     let truth = torque / pitch_radius_m(P, 16);
     eprintln!("static tight span {mean:.2} N vs T/R_p {truth:.2} N");
-    assert!((mean - truth).abs() / truth < 0.005, "tight span {mean:.1} N vs T/R_p = {truth:.1} N");
+    assert!(
+        (mean - truth).abs() / truth < 0.005,
+        "tight span {mean:.1} N vs T/R_p = {truth:.1} N"
+    );
 }
 
 #[test]
@@ -229,11 +241,23 @@ fn polygonal_speed_ripple_of_one_sprocket_pulling_a_straight_span() {
     let min = speeds.iter().cloned().fold(f64::MAX, f64::min);
     let ripple = (max - min) / max;
     let truth = 1.0 - (PI / f64::from(z)).cos();
-    eprintln!("ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %", ripple * 100.0, truth * 100.0);
-    assert!((ripple - truth).abs() / truth < 0.02, "ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %", ripple * 100.0, truth * 100.0);
+    eprintln!(
+        "ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %",
+        ripple * 100.0,
+        truth * 100.0
+    );
+    assert!(
+        (ripple - truth).abs() / truth < 0.02,
+        "ripple {:.4} % vs 1 − cos(π/Z) = {:.4} %",
+        ripple * 100.0,
+        truth * 100.0
+    );
     let mean = speeds.iter().sum::<f64>() / bins as f64;
     let chain_speed = P * f64::from(z) * omega / (2.0 * PI);
-    assert!((mean - chain_speed).abs() / chain_speed < 0.005, "mean {mean:.5} vs p·Z·n {chain_speed:.5} m/s");
+    assert!(
+        (mean - chain_speed).abs() / chain_speed < 0.005,
+        "mean {mean:.5} vs p·Z·n {chain_speed:.5} m/s"
+    );
 }
 
 fn short(mut p: MultibodyParams) -> MultibodyParams {
@@ -248,7 +272,11 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
     let r = run::run(&p, Integrator::Explicit, None).unwrap();
     // The ledger sums the four channels independently of η's integrals.
     eprintln!("ledger residual explicit {:e}", r.ledger_residual);
-    assert!(r.ledger_residual.abs() < 1e-4, "explicit residual {:e}", r.ledger_residual);
+    assert!(
+        r.ledger_residual.abs() < 1e-4,
+        "explicit residual {:e}",
+        r.ledger_residual
+    );
     let from_powers = r.power_in_w - r.power_out_w;
     assert!(
         (from_powers - r.losses.total_w()).abs() / r.losses.total_w() < 0.05,
@@ -257,11 +285,19 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
     );
     let r = run::run(&p, Integrator::Imex, None).unwrap();
     eprintln!("ledger residual IMEX {:e}", r.ledger_residual);
-    assert!(r.ledger_residual.abs() < 5e-4, "IMEX residual {:e}", r.ledger_residual);
+    assert!(
+        r.ledger_residual.abs() < 5e-4,
+        "IMEX residual {:e}",
+        r.ledger_residual
+    );
     let mut strict = p.clone();
     strict.ledger_tolerance = 1e-9;
     match run::run(&strict, Integrator::Imex, None) {
-        Err(MultibodyError::LedgerOpen { residual, tolerance, .. }) => {
+        Err(MultibodyError::LedgerOpen {
+            residual,
+            tolerance,
+            ..
+        }) => {
             assert!(residual.abs() > tolerance);
         }
         other => panic!("expected LedgerOpen, got {other:?}"),
@@ -278,7 +314,12 @@ fn halving_the_step_moves_efficiency_by_under_a_hundredth_of_a_point() {
     p.dt_s = Some(limit.dt_s / 2.0);
     let b = run::run(&p, Integrator::Explicit, None).unwrap();
     let d = (a.efficiency - b.efficiency) * 100.0;
-    eprintln!("Δt {:.3e} s: {:.4} %, Δt/2: {:.4} %", limit.dt_s, a.efficiency * 100.0, b.efficiency * 100.0);
+    eprintln!(
+        "Δt {:.3e} s: {:.4} %, Δt/2: {:.4} %",
+        limit.dt_s,
+        a.efficiency * 100.0,
+        b.efficiency * 100.0
+    );
     assert!(d.abs() < 0.01, "Δt vs Δt/2 differ by {d:.4} points");
 }
 
@@ -289,9 +330,17 @@ fn unstable_and_invalid_settings_are_refused_with_the_parameter_named() {
     let e = run::run(&p, Integrator::Explicit, None).unwrap_err();
     assert_eq!(
         e,
-        MultibodyError::Unstable { dt_s: 0.8e-6, parameter: "c_tx_ns_per_m", limit_s: 2.0 * M / (4.0 * 10e3) }
+        MultibodyError::Unstable {
+            dt_s: 0.8e-6,
+            parameter: "c_tx_ns_per_m",
+            limit_s: 2.0 * M / (4.0 * 10e3)
+        }
     );
-    assert!(e.to_string().contains("c_tx_ns_per_m limits the step to below 0.0000007515 s"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("c_tx_ns_per_m limits the step to below 0.0000007515 s"),
+        "{e}"
+    );
     let mut p = MultibodyParams::seed();
     p.links = 121;
     let e = run::run(&p, Integrator::Explicit, None).unwrap_err();

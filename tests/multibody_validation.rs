@@ -3,8 +3,8 @@
 //! Each point is a full simulation (1–3 s simulated); they run on two
 //! threads. The figures are printed so the issue note can quote them.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use chainrig::model::multibody::geometry::centre_for_clearance_m;
 use chainrig::model::multibody::{Integrator, MultibodyParams, PointResult, SEED_C_RZ, run};
@@ -12,7 +12,11 @@ use chainrig::model::multibody::{Integrator, MultibodyParams, PointResult, SEED_
 /// The 4267 N preload row runs explicit: IMEX diverges in its start
 /// transient (reported in the issue note), and its settling is slower.
 fn integrator_for(name: &str) -> Integrator {
-    if name == "C 729.6 mm" { Integrator::Explicit } else { Integrator::Imex }
+    if name == "C 729.6 mm" {
+        Integrator::Explicit
+    } else {
+        Integrator::Imex
+    }
 }
 
 fn run_all(jobs: &[(String, MultibodyParams)]) -> Vec<Option<PointResult>> {
@@ -64,7 +68,11 @@ fn fit_c_rz() -> (f64, PointResult) {
         let mut p = MultibodyParams::seed();
         p.c_rz_nms_per_rad = c;
         let r = run::run(&p, Integrator::Imex, None).unwrap();
-        eprintln!("fit: c_rz {c:.4e} → loss {:.1} W, η {:.3} %", r.losses.total_w(), pct(&r));
+        eprintln!(
+            "fit: c_rz {c:.4e} → loss {:.1} W, η {:.3} %",
+            r.losses.total_w(),
+            pct(&r)
+        );
         r
     };
     let (mut c0, mut r0) = (SEED_C_RZ, run_at(SEED_C_RZ));
@@ -102,12 +110,15 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     let mut fails = Vec::new();
     let mut check = |what: &str, ok: bool, detail: String| {
         let known = KNOWN_MISSES.contains(&what);
-        eprintln!("{} {what}: {detail}", match (ok, known) {
-            (true, false) => "PASS",
-            (false, false) => "FAIL",
-            (false, true) => "MISS (known, reported)",
-            (true, true) => "PASS (listed as a known miss: update KNOWN_MISSES)",
-        });
+        eprintln!(
+            "{} {what}: {detail}",
+            match (ok, known) {
+                (true, false) => "PASS",
+                (false, false) => "FAIL",
+                (false, true) => "MISS (known, reported)",
+                (true, true) => "PASS (listed as a known miss: update KNOWN_MISSES)",
+            }
+        );
         if ok == known {
             fails.push(format!("{what}: {detail}"));
         }
@@ -146,8 +157,12 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
         q.centre_distance_m = 729.6e-3;
         q.steady.max_settle_s = 3.0;
     });
-    job("4000 rpm 240 N·m", &|q| *q = q.clone().at_seed_point(4000.0, 240.0));
-    job("4000 rpm 120 N·m", &|q| *q = q.clone().at_seed_point(4000.0, 120.0));
+    job("4000 rpm 240 N·m", &|q| {
+        *q = q.clone().at_seed_point(4000.0, 240.0)
+    });
+    job("4000 rpm 120 N·m", &|q| {
+        *q = q.clone().at_seed_point(4000.0, 120.0)
+    });
     job("α1 −1°", &|q| q.alpha_deg[0] = 61.8);
     job("α1 +1°", &|q| q.alpha_deg[0] = 63.8);
     let r = run_all(&jobs);
@@ -159,20 +174,41 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
 
     // Table 6 "Normal" (the fit's own row: η follows from the loss).
     let eta = pct(&normal);
-    check("Normal η", (eta - 97.69).abs() <= 0.15, format!("{eta:.3} % vs 97.69 ± 0.15"));
+    check(
+        "Normal η",
+        (eta - 97.69).abs() <= 0.15,
+        format!("{eta:.3} % vs 97.69 ± 0.15"),
+    );
     let loss = normal.losses.total_w();
-    check("Normal loss", (loss - 3483.4).abs() / 3483.4 <= 0.10, format!("{loss:.0} W vs 3483 ± 10 %"));
+    check(
+        "Normal loss",
+        (loss - 3483.4).abs() / 3483.4 <= 0.10,
+        format!("{loss:.0} W vs 3483 ± 10 %"),
+    );
     let l = &normal.losses;
     check(
         "longitudinal channel within ×4",
         l.longitudinal_w / 49.9 <= 4.0 && l.longitudinal_w / 49.9 >= 0.25,
-        format!("{:.0} W vs 49.9 W (×{:.1})", l.longitudinal_w, l.longitudinal_w / 49.9),
+        format!(
+            "{:.0} W vs 49.9 W (×{:.1})",
+            l.longitudinal_w,
+            l.longitudinal_w / 49.9
+        ),
     );
     let fc = l.friction_w + l.contact_damping_w;
-    check("friction + contact ±20 %", (fc - 1931.9).abs() / 1931.9 <= 0.20, format!("{fc:.0} W vs 1932"));
+    check(
+        "friction + contact ±20 %",
+        (fc - 1931.9).abs() / 1931.9 <= 0.20,
+        format!("{fc:.0} W vs 1932"),
+    );
 
     // Ablations: signs, ranking, sizes ±50 %.
-    let seed_gain = [("friction off", 98.55), ("c_rz/80", 98.58), ("c_tx/1000", 97.71), ("c_c/100", 97.74)];
+    let seed_gain = [
+        ("friction off", 98.55),
+        ("c_rz/80", 98.58),
+        ("c_tx/1000", 97.71),
+        ("c_c/100", 97.74),
+    ];
     let mut ours: Vec<(f64, &str)> = Vec::new();
     let mut seeds: Vec<(f64, &str)> = Vec::new();
     for (name, seed_eta) in seed_gain {
@@ -180,7 +216,11 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
         let ds = seed_eta - 97.69;
         ours.push((d, name));
         seeds.push((ds, name));
-        check(&format!("ablation {name} sign"), d > 0.0, format!("Δη {d:+.3} vs seed {ds:+.2}"));
+        check(
+            &format!("ablation {name} sign"),
+            d > 0.0,
+            format!("Δη {d:+.3} vs seed {ds:+.2}"),
+        );
         // Sizes ±50 % for the two large effects; the small ones (±0.05) are
         // below the steady state's ±0.01–0.03 wander, so sign and rank only.
         if ds.abs() > 0.5 {
@@ -202,46 +242,95 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     check(
         "ablation ranking (large pair above small pair)",
         top(&ours) == top(&seeds),
-        format!("ours {:?} seed {:?}", ours.iter().map(|x| x.1).collect::<Vec<_>>(), seeds.iter().map(|x| x.1).collect::<Vec<_>>()),
+        format!(
+            "ours {:?} seed {:?}",
+            ours.iter().map(|x| x.1).collect::<Vec<_>>(),
+            seeds.iter().map(|x| x.1).collect::<Vec<_>>()
+        ),
     );
 
     // Table 4: flat in link count within 0.1 points.
-    let t4 = [eta, pct(by("122 links, 20 mm")), pct(by("124 links, 20 mm"))];
-    let spread = t4.iter().cloned().fold(f64::MIN, f64::max) - t4.iter().cloned().fold(f64::MAX, f64::min);
-    check("Table 4 flat", spread <= 0.1, format!("{t4:.3?}, spread {spread:.3} points"));
+    let t4 = [
+        eta,
+        pct(by("122 links, 20 mm")),
+        pct(by("124 links, 20 mm")),
+    ];
+    let spread =
+        t4.iter().cloned().fold(f64::MIN, f64::max) - t4.iter().cloned().fold(f64::MAX, f64::min);
+    check(
+        "Table 4 flat",
+        spread <= 0.1,
+        format!("{t4:.3?}, spread {spread:.3} points"),
+    );
 
     // Table 5 at 6000 rpm: a gentle trend, then the drop at 4267 N.
-    let t5: Vec<f64> = ["C 725.6 mm", "C 726.6 mm", "C 727.7 mm", "C 728 mm", "C 728.6 mm"]
-        .iter()
-        .map(|n| pct(by(n)))
-        .collect();
+    let t5: Vec<f64> = [
+        "C 725.6 mm",
+        "C 726.6 mm",
+        "C 727.7 mm",
+        "C 728 mm",
+        "C 728.6 mm",
+    ]
+    .iter()
+    .map(|n| pct(by(n)))
+    .collect();
     let high = pct(by("C 729.6 mm"));
     let drop = high - pct(by("C 728.6 mm"));
-    check("Table 5 drop at 4267 N", (drop + 1.0).abs() <= 0.3, format!("{drop:+.3} points vs −1.0 ± 0.3 (rows {t5:.3?}, then {high:.3})"));
+    check(
+        "Table 5 drop at 4267 N",
+        (drop + 1.0).abs() <= 0.3,
+        format!("{drop:+.3} points vs −1.0 ± 0.3 (rows {t5:.3?}, then {high:.3})"),
+    );
     // The seed falls by 0.19 points from 78 mm clearance to 1994 N preload.
     let fall = t5[0] - t5[4];
-    check("Table 5 trend before the drop", fall > 0.0 && (fall - 0.19).abs() <= 0.5 * 0.19, format!("falls by {fall:.3} points (seed 0.19 ± 50 %)"));
+    check(
+        "Table 5 trend before the drop",
+        fall > 0.0 && (fall - 0.19).abs() <= 0.5 * 0.19,
+        format!("falls by {fall:.3} points (seed 0.19 ± 50 %)"),
+    );
 
     // Table 5 at 4000 rpm.
     let a = pct(by("4000 rpm 240 N·m"));
     let b = pct(by("4000 rpm 120 N·m"));
-    check("4000 rpm 240 N·m", (a - 98.10).abs() <= 0.25, format!("{a:.3} % vs 98.10 ± 0.25"));
-    check("4000 rpm 120 N·m", (b - 97.53).abs() <= 0.25, format!("{b:.3} % vs 97.53 ± 0.25"));
+    check(
+        "4000 rpm 240 N·m",
+        (a - 98.10).abs() <= 0.25,
+        format!("{a:.3} % vs 98.10 ± 0.25"),
+    );
+    check(
+        "4000 rpm 120 N·m",
+        (b - 97.53).abs() <= 0.25,
+        format!("{b:.3} % vs 97.53 ± 0.25"),
+    );
     check("4000 rpm ordering", a > b, format!("{a:.3} > {b:.3}"));
 
     // Tooth profile ±1°: ≤ 0.05 % effect.
     for name in ["α1 −1°", "α1 +1°"] {
         let d = pct(by(name)) - eta;
-        check(&format!("profile {name}"), d.abs() <= 0.05, format!("Δη {d:+.3} points"));
+        check(
+            &format!("profile {name}"),
+            d.abs() <= 0.05,
+            format!("Δη {d:+.3} points"),
+        );
     }
 
     // Rotation loss ∝ speed², independent of torque.
     let rot_ratio = normal.losses.rotation_w / by("4000 rpm 240 N·m").losses.rotation_w;
-    check("rotation ∝ speed²", (rot_ratio - 2.25).abs() / 2.25 <= 0.1, format!("ratio {rot_ratio:.3} vs (6000/4000)² = 2.25"));
+    check(
+        "rotation ∝ speed²",
+        (rot_ratio - 2.25).abs() / 2.25 <= 0.1,
+        format!("ratio {rot_ratio:.3} vs (6000/4000)² = 2.25"),
+    );
     let tq = by("4000 rpm 120 N·m").losses.rotation_w / by("4000 rpm 240 N·m").losses.rotation_w;
-    check("rotation independent of torque", (tq - 1.0).abs() <= 0.1, format!("120/240 N·m ratio {tq:.3}"));
+    check(
+        "rotation independent of torque",
+        (tq - 1.0).abs() <= 0.1,
+        format!("120/240 N·m ratio {tq:.3}"),
+    );
 
     // Reported, not gated: the seed's −0.82 points at 120 N·m / 631 N.
-    eprintln!("note: Table 5's 96.68 % at 120 N·m, 4000 rpm, 631 N is not simulated as a gate (MULTIBODY.md §7)");
+    eprintln!(
+        "note: Table 5's 96.68 % at 120 N·m, 4000 rpm, 631 N is not simulated as a gate (MULTIBODY.md §7)"
+    );
     assert!(fails.is_empty(), "§7 targets failed:\n{}", fails.join("\n"));
 }

@@ -4,9 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{Beta, LoadedConfig, ModelKind, ModelOptions, Preset, TensionFrom, file_name};
-use chainrig::model::multibody::MultibodyModel;
+use chainrig::config::{
+    Beta, LoadedConfig, ModelKind, ModelOptions, Preset, TensionFrom, file_name,
+};
 use chainrig::model::grid::{self, GridSpec, parse_axis};
+use chainrig::model::multibody::MultibodyModel;
 use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};
 
 use super::parse_enum;
@@ -128,13 +130,17 @@ pub fn run(args: Args) -> Result<()> {
         torque_is_input: options.tension_from == TensionFrom::Input,
     };
     if options.kind == ModelKind::Map && args.map.is_none() {
-        bail!("{}: [model] kind = \"map\" needs --map FILE", config.display());
+        bail!(
+            "{}: [model] kind = \"map\" needs --map FILE",
+            config.display()
+        );
     }
     let model: Box<dyn EfficiencyModel> = match &args.map {
         None if options.kind == ModelKind::Multibody => {
             // One simulation per point: seconds each (see `chainrig multibody`
             // for a parallel, sharded grid of the same model).
-            let zt = ZhangTak::new(geometry, options).with_context(|| format!("{}", config.display()))?;
+            let zt = ZhangTak::new(geometry, options)
+                .with_context(|| format!("{}", config.display()))?;
             Box::new(MultibodyModel::reference_rig(zt))
         }
         Some(p) => {

@@ -113,7 +113,8 @@ pub fn run(args: Args) -> Result<()> {
 fn merge(m: MergeArgs) -> Result<()> {
     let mut files = Vec::new();
     for p in &m.shards {
-        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
         files.push((p.display().to_string(), text));
     }
     let merged = sweep::merge_csv(&files)?;
@@ -156,12 +157,15 @@ fn point_params(args: &RunArgs, base: &MultibodyParams, pt: &GridPoint) -> Resul
 fn parse_params(specs: &[String]) -> Result<Vec<(SweepParam, Vec<f64>)>> {
     let mut out = Vec::new();
     for s in specs {
-        let (name, values) = s
-            .split_once('=')
-            .ok_or_else(|| anyhow::anyhow!("--param '{s}': expected NAME=values, e.g. mu=0,0.35"))?;
+        let (name, values) = s.split_once('=').ok_or_else(|| {
+            anyhow::anyhow!("--param '{s}': expected NAME=values, e.g. mu=0,0.35")
+        })?;
         let param = SweepParam::parse(name.trim()).ok_or_else(|| {
             let names: Vec<&str> = SweepParam::ALL.iter().map(|(n, _)| *n).collect();
-            anyhow::anyhow!("--param '{s}': unknown parameter '{name}', expected one of {}", names.join(", "))
+            anyhow::anyhow!(
+                "--param '{s}': unknown parameter '{name}', expected one of {}",
+                names.join(", ")
+            )
         })?;
         if out.iter().any(|(p, _)| *p == param) {
             bail!("--param '{s}': {name} is given twice");
@@ -178,7 +182,10 @@ fn run_grid(args: RunArgs) -> Result<()> {
         PresetArg::ReferenceRig => ("60", "7"),
     };
     let speeds = parse_axis(args.speeds.as_deref().unwrap_or(speed_default), "--speeds")?;
-    let torques = parse_axis(args.torques.as_deref().unwrap_or(torque_default), "--torques")?;
+    let torques = parse_axis(
+        args.torques.as_deref().unwrap_or(torque_default),
+        "--torques",
+    )?;
     let varied = parse_params(&args.params)?;
     let mut points = sweep::grid(&speeds, &torques, &varied);
     if let Some(s) = &args.shard {
@@ -188,7 +195,10 @@ fn run_grid(args: RunArgs) -> Result<()> {
     if let Some(p) = &args.out {
         match p.extension().and_then(|e| e.to_str()) {
             Some("csv") | Some("json") => {}
-            _ => bail!("--out {}: expected a file ending in .csv or .json", p.display()),
+            _ => bail!(
+                "--out {}: expected a file ending in .csv or .json",
+                p.display()
+            ),
         }
     }
     // Refuse bad parameters before any thread starts.
@@ -200,20 +210,25 @@ fn run_grid(args: RunArgs) -> Result<()> {
         IntegratorArg::Imex => Integrator::Imex,
         IntegratorArg::Explicit => Integrator::Explicit,
     };
-    let series = args.mcap.as_ref().map(|_| SeriesOptions { sample_hz: 2000.0 });
+    let series = args
+        .mcap
+        .as_ref()
+        .map(|_| SeriesOptions { sample_hz: 2000.0 });
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {
         let b = indicatif::ProgressBar::new(points.len() as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} points, {elapsed} elapsed, ~{eta} left")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} points, {elapsed} elapsed, ~{eta} left",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b
     };
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    });
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -234,7 +249,12 @@ fn run_grid(args: RunArgs) -> Result<()> {
     let mut rows = Vec::with_capacity(points.len());
     for (pt, r) in points.into_iter().zip(results) {
         let result = r.map_err(|e| {
-            anyhow::anyhow!("point {} ({} rpm, {} N·m): {e}", pt.index, pt.speed_rpm, pt.torque_nm)
+            anyhow::anyhow!(
+                "point {} ({} rpm, {} N·m): {e}",
+                pt.index,
+                pt.speed_rpm,
+                pt.torque_nm
+            )
         })?;
         rows.push(Row { point: pt, result });
     }
@@ -271,7 +291,10 @@ fn print_table(names: &[SweepParam], rows: &[Row]) {
     for r in rows {
         let x = &r.result;
         let l = &x.losses;
-        let mut s = format!("{:>5} {:>8} {:>8}", r.point.index, r.point.speed_rpm, r.point.torque_nm);
+        let mut s = format!(
+            "{:>5} {:>8} {:>8}",
+            r.point.index, r.point.speed_rpm, r.point.torque_nm
+        );
         for (_, v) in &r.point.values {
             s.push_str(&format!(" {v:>10}"));
         }

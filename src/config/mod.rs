@@ -14,7 +14,8 @@ mod tables;
 
 pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
 pub use chain::{
-    Beta, ChainGeometry, ContactFactor, ModelKind, ModelOptions, Preset, TensionFrom, ThetaFrom, UnknownPreset,
+    Beta, ChainGeometry, ContactFactor, ModelKind, ModelOptions, Preset, TensionFrom, ThetaFrom,
+    UnknownPreset,
 };
 pub use loaded::{LoadedCalibration, LoadedConfig, file_name, load_calibration_file};
 pub use parse::{ConfigError, line_col, parse_toml};

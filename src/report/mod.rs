@@ -8,9 +8,9 @@ use std::path::Path;
 
 use crate::config::{BearingCalibration, Transducers};
 use crate::core::campaign::CampaignReport;
-use crate::model::{EfficiencyMap, ZhangTak};
 use crate::model::compare::{CompareOptions, Comparison, compare};
 use crate::model::fit::FitResult;
+use crate::model::{EfficiencyMap, ZhangTak};
 
 mod charts;
 mod comparison;

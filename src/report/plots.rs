@@ -263,7 +263,12 @@ pub(super) fn sweep_plots(
                 })
                 .collect();
             let black = RGBColor(40, 40, 40);
-            eta.lines.push(Line { pts, color: black, dash: Dash::Dashed, width: 2 });
+            eta.lines.push(Line {
+                pts,
+                color: black,
+                dash: Dash::Dashed,
+                width: 2,
+            });
             eta.legend.push((
                 Sample::Line(black, Dash::Dashed),
                 format!("{} model γ = 0° ({})", second.kind.as_str(), second.source),

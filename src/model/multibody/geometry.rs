@@ -81,11 +81,12 @@ impl ToothProfile {
             -1.4 * roller_diameter_m * half.sin(),
         ];
         // Outside circle: centre (0, −r_p) in this frame.
-        let top = circle_intersection([0.0, -r_p], r_o, b, f)
-            .ok_or_else(|| MultibodyError::Geometry(format!(
+        let top = circle_intersection([0.0, -r_p], r_o, b, f).ok_or_else(|| {
+            MultibodyError::Geometry(format!(
                 "Z{teeth}: the ANSI topping curve (F = {:.3} mm) does not reach the outside circle",
                 f * 1e3
-            )))?;
+            ))
+        })?;
         let alpha = alpha_deg.to_radians();
         if !(alpha_deg > 0.0 && alpha_deg < 90.0) {
             return Err(MultibodyError::Parameter {
@@ -263,8 +264,16 @@ mod tests {
             let got = prof.flank_radius_m * 1e3;
             let rel = (got - rt).abs() / rt;
             // Tables 2–3 pass band: ±1 % for Table 2, within 2 % for Table 3.
-            let band = if (a - 62.80f64).abs() < 1e-9 || (a - 65.19f64).abs() < 1e-9 { 0.01 } else { 0.02 };
-            assert!(rel < band, "Z{z} α {a}: RT {got:.2} mm vs seed {rt} ({:.2} %)", rel * 100.0);
+            let band = if (a - 62.80f64).abs() < 1e-9 || (a - 65.19f64).abs() < 1e-9 {
+                0.01
+            } else {
+                0.02
+            };
+            assert!(
+                rel < band,
+                "Z{z} α {a}: RT {got:.2} mm vs seed {rt} ({:.2} %)",
+                rel * 100.0
+            );
         }
     }
 
@@ -274,21 +283,28 @@ mod tests {
         // Table 4: constant 20 mm clearance.
         for (links, c_seed) in [(122, 743.5), (124, 759.5)] {
             let c = centre_for_clearance_m(P, 16, 40, links, 0.020) * 1e3;
-            assert!((c - c_seed).abs() / c_seed < 0.01 && (c - c_seed).abs() < 0.2,
-                "{links} links: C {c:.2} mm vs {c_seed}");
+            assert!(
+                (c - c_seed).abs() / c_seed < 0.01 && (c - c_seed).abs() < 0.2,
+                "{links} links: C {c:.2} mm vs {c_seed}"
+            );
         }
         // Table 5: 120 links.
         for (c, clearance) in [(725.6, 78.3), (726.6, 57.0), (727.6, 18.8)] {
             let m = mounting(P, 16, 40, 120, c * 1e-3, k);
             let got = m.clearance_m * 1e3;
-            assert!((got - clearance).abs() < 0.2 + 0.01 * clearance,
-                "C {c}: clearance {got:.2} vs {clearance}");
+            assert!(
+                (got - clearance).abs() < 0.2 + 0.01 * clearance,
+                "C {c}: clearance {got:.2} vs {clearance}"
+            );
             assert_eq!(m.preload_n, 0.0);
         }
         for (c, preload) in [(728.0, 631.0), (728.6, 1994.0), (729.6, 4267.0)] {
             let m = mounting(P, 16, 40, 120, c * 1e-3, k);
-            assert!((m.preload_n - preload).abs() / preload < 0.01,
-                "C {c}: preload {:.0} vs {preload}", m.preload_n);
+            assert!(
+                (m.preload_n - preload).abs() / preload < 0.01,
+                "C {c}: preload {:.0} vs {preload}",
+                m.preload_n
+            );
         }
         let zero = zero_slack_centre_m(P, 16, 40, 120) * 1e3;
         assert!((zero - 727.72).abs() < 0.01, "{zero}");

@@ -25,7 +25,9 @@ pub mod sim;
 mod start;
 pub mod sweep;
 
-pub use params::{CoulombFriction, Drive, KcReading, Load, MultibodyParams, SEED_C_RZ, SteadyOptions};
+pub use params::{
+    CoulombFriction, Drive, KcReading, Load, MultibodyParams, SEED_C_RZ, SteadyOptions,
+};
 pub use run::{PointResult, Series, SeriesOptions, StepLimit, choose_step};
 pub use sim::{Channels, Integrator};
 
@@ -48,7 +50,9 @@ pub enum MultibodyError {
         parameter: &'static str,
         limit_s: f64,
     },
-    #[error("multibody run diverged at t = {t_s} s with dt_s = {dt_s} s (step bound by {parameter})")]
+    #[error(
+        "multibody run diverged at t = {t_s} s with dt_s = {dt_s} s (step bound by {parameter})"
+    )]
     Diverged {
         t_s: f64,
         dt_s: f64,
@@ -155,7 +159,12 @@ impl EfficiencyModel for MultibodyModel {
         let mut efficiency = r.efficiency;
         if let (Some(zt), true) = (&self.offset_term, op.offset_deg != 0.0) {
             // Planar model: add the analytical offset term (eq. 13 − eq. 12).
-            let at = |offset: f64| zt.predict(&OperatingPoint { offset_deg: offset, ..*op });
+            let at = |offset: f64| {
+                zt.predict(&OperatingPoint {
+                    offset_deg: offset,
+                    ..*op
+                })
+            };
             let with = at(op.offset_deg)?;
             let without = at(0.0)?;
             if let (Some(a), Some(b)) = (&with.breakdown, &without.breakdown) {

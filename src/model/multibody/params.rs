@@ -239,7 +239,9 @@ impl MultibodyParams {
     pub fn at_seed_point(mut self, rpm: f64, torque_in_nm: f64) -> MultibodyParams {
         let ratio = f64::from(self.teeth[1]) / f64::from(self.teeth[0]);
         let w2 = rpm * std::f64::consts::PI / 30.0 / ratio;
-        self.drive = Drive::Torque { torque_nm: torque_in_nm };
+        self.drive = Drive::Torque {
+            torque_nm: torque_in_nm,
+        };
         self.load = Load::Quadratic {
             k_nm_s2: torque_in_nm * ratio * 0.9769 / (w2 * w2),
         };
@@ -251,11 +253,18 @@ impl MultibodyParams {
     /// The rig at another set speed and brake torque.
     pub fn at_rig_point(mut self, rpm: f64, torque_out_nm: f64) -> MultibodyParams {
         if let Drive::Speed { kp_nm_s, ki_nm, .. } = self.drive {
-            self.drive = Drive::Speed { rpm, kp_nm_s, ki_nm };
+            self.drive = Drive::Speed {
+                rpm,
+                kp_nm_s,
+                ki_nm,
+            };
         }
-        self.load = Load::Brake { torque_nm: torque_out_nm };
+        self.load = Load::Brake {
+            torque_nm: torque_out_nm,
+        };
         self.start_rpm = rpm;
-        self.start_tension_n = torque_out_nm / geometry::pitch_radius_m(self.pitch_m, self.teeth[1]);
+        self.start_tension_n =
+            torque_out_nm / geometry::pitch_radius_m(self.pitch_m, self.teeth[1]);
         self
     }
 
@@ -302,7 +311,7 @@ impl MultibodyParams {
         pos("steady.average_s", self.steady.average_s)?;
         pos("steady.max_settle_s", self.steady.max_settle_s)?;
         pos("ledger_tolerance", self.ledger_tolerance)?;
-        if self.links < 20 || self.links % 2 != 0 {
+        if self.links < 20 || !self.links.is_multiple_of(2) {
             return Err(MultibodyError::Parameter {
                 name: "links",
                 value: f64::from(self.links),

@@ -5,11 +5,11 @@ use std::f64::consts::PI;
 
 use serde::Serialize;
 
+use super::MultibodyError;
 use super::geometry::{self, ToothProfile};
 use super::params::{DT_SAFETY, Drive, Load, MultibodyParams};
 use super::sim::{Channels, ContactLaw, Integrator, Sim, Sprocket};
 use super::start;
-use super::MultibodyError;
 use crate::math::filter::{Butterworth, CausalFilter};
 
 /// The step limits of §5, each with the parameter that sets it.
@@ -34,7 +34,15 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
     // The largest steady link force: the tight span's tension, any mounting
     // preload (twice: it adds to both spans' share) and m′v².
     let v = p.start_rpm * PI / 30.0 * geometry::pitch_radius_m(p.pitch_m, p.teeth[0]);
-    let preload = geometry::mounting(p.pitch_m, p.teeth[0], p.teeth[1], p.links, p.centre_distance_m, p.k_tx_n_per_m).preload_n;
+    let preload = geometry::mounting(
+        p.pitch_m,
+        p.teeth[0],
+        p.teeth[1],
+        p.links,
+        p.centre_distance_m,
+        p.k_tx_n_per_m,
+    )
+    .preload_n;
     let f = (p.start_tension_n + 2.0 * preload + m / p.pitch_m * v * v).max(1.0);
     let k_eff = p.h * p.k_c_si.powf(1.0 / p.h) * f.powf((p.h - 1.0) / p.h);
     out.push(("k_c_si", 2.0 / ((k_eff + 4.0 * p.k_tx_n_per_m) / m).sqrt()));
@@ -49,7 +57,10 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
     if let Some(c) = &p.coulomb {
         let inertia = m * p.pitch_m * p.pitch_m / 4.0;
         if c.mu_pin * c.r_bi_m > 0.0 {
-            out.push(("coulomb.eps_rad_s", inertia * c.eps_rad_s / (c.mu_pin * c.r_bi_m * f)));
+            out.push((
+                "coulomb.eps_rad_s",
+                inertia * c.eps_rad_s / (c.mu_pin * c.r_bi_m * f),
+            ));
         }
         if c.mu_bush * c.r_bo_m > 0.0 {
             out.push((
@@ -62,7 +73,10 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
 }
 
 /// Δt for a run: derived, or the given one if it is under the limit.
-pub fn choose_step(p: &MultibodyParams, integrator: Integrator) -> Result<StepLimit, MultibodyError> {
+pub fn choose_step(
+    p: &MultibodyParams,
+    integrator: Integrator,
+) -> Result<StepLimit, MultibodyError> {
     let limits = step_limits(p, integrator);
     let (name, limit) = limits
         .iter()
@@ -165,7 +179,12 @@ pub fn build(p: &MultibodyParams) -> Result<Sim, MultibodyError> {
     )?;
     let roller_r = p.roller_diameter_m / 2.0;
     let mut s1 = Sprocket::new([0.0, 0.0], p.inertia_kg_m2[0], prof[0], roller_r);
-    let mut s2 = Sprocket::new([p.centre_distance_m, 0.0], p.inertia_kg_m2[1], prof[1], roller_r);
+    let mut s2 = Sprocket::new(
+        [p.centre_distance_m, 0.0],
+        p.inertia_kg_m2[1],
+        prof[1],
+        roller_r,
+    );
     s1.theta_rad = st.theta[0];
     s2.theta_rad = st.theta[1];
     s1.omega_rad_s = st.omega[0];
@@ -258,12 +277,10 @@ pub fn run(
     let mut out_series = series.map(|_| Series::default());
     let mut filter = match series {
         Some(s) => Some(CausalFilter::new(
-            &Butterworth::lowpass(3, 10.0, s.sample_hz).map_err(|e| {
-                MultibodyError::Parameter {
-                    name: "series.sample_hz",
-                    value: s.sample_hz,
-                    expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
-                }
+            &Butterworth::lowpass(3, 10.0, s.sample_hz).map_err(|e| MultibodyError::Parameter {
+                name: "series.sample_hz",
+                value: s.sample_hz,
+                expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
             })?,
         )),
         None => None,
@@ -298,7 +315,11 @@ pub fn run(
         let w2 = sim.sprockets[1].omega_rad_s;
         let t_in = match p.drive {
             Drive::Torque { torque_nm } => torque_nm,
-            Drive::Speed { rpm, kp_nm_s, ki_nm } => {
+            Drive::Speed {
+                rpm,
+                kp_nm_s,
+                ki_nm,
+            } => {
                 let e = rpm * PI / 30.0 - w1;
                 integral += ki_nm * e * dt;
                 t_ff + kp_nm_s * e + integral
@@ -312,11 +333,11 @@ pub fn run(
         let at_mark = steady_at.is_some() && (window_start.is_none() || ledger_due);
         let snap = if at_mark { Some(sim.snapshot()) } else { None };
         let ch = sim.step(dt, [t_in, -t_load], integrator);
-        let e_now = snap.as_ref().map_or(0.0, |b| sim.kinetic_mid_j(b) + sim.potential_j);
-        if ledger_due {
-            if let Some(e1) = snap.as_ref().map(|_| e_now) {
-                ledger_end = Some(e1);
-            }
+        let e_now = snap
+            .as_ref()
+            .map_or(0.0, |b| sim.kinetic_mid_j(b) + sim.potential_j);
+        if ledger_due && snap.is_some() {
+            ledger_end = Some(e_now);
         }
         step_no += 1;
         let w1n = sim.sprockets[0].omega_rad_s;
@@ -324,10 +345,11 @@ pub fn run(
         let pin = t_in * 0.5 * (w1 + w1n);
         let pout = t_load * 0.5 * (w2 + w2n);
         // A new averaging window opens at the state before this step.
-        if let Some(at) = steady_at {
-            if window_start.is_none() && periods.len() == at {
-                window_start = Some((step_no - 1, e_now));
-            }
+        if let Some(at) = steady_at
+            && window_start.is_none()
+            && periods.len() == at
+        {
+            window_start = Some((step_no - 1, e_now));
         }
         if let Some((_, _)) = window_start {
             w_ein += pin * dt;
@@ -338,7 +360,7 @@ pub fn run(
             w_speed[0] += w1n * dt;
             w_speed[1] += w2n * dt;
             w_contacts += sim.active_contacts as f64 * dt;
-            if step_no % 16 == 0 {
+            if step_no.is_multiple_of(16) {
                 let (a, b) = span_tensions(&sim, centre);
                 w_tension[0] += a;
                 w_tension[1] += b;
@@ -347,8 +369,10 @@ pub fn run(
         }
         p_ein += pin * dt;
         p_eout += pout * dt;
-        if let (Some(s), Some(f)) = (out_series.as_mut(), filter.as_mut()) {
-            if step_no % sample_every == 0 {
+        if let (Some(s), Some(f)) = (out_series.as_mut(), filter.as_mut())
+            && step_no.is_multiple_of(sample_every)
+        {
+            {
                 let (a, b) = span_tensions(&sim, centre);
                 let eta = if pin != 0.0 { pout / pin } else { 0.0 };
                 if !filter_primed {
@@ -395,12 +419,16 @@ pub fn run(
                         steady_at = Some(k);
                         settle_s = tn;
                         let dur = (periods[k - 1].2 - periods[k - w - 1].2) / w as f64;
-                        avg_periods_needed = (p.steady.average_s / dur - 1e-9).ceil().max(1.0) as usize;
+                        avg_periods_needed =
+                            (p.steady.average_s / dur - 1e-9).ceil().max(1.0) as usize;
                     }
                 }
             }
-            if let (Some(at), Some(_)) = (steady_at, window_start) {
-                if periods.len() >= at + avg_periods_needed && !ledger_due {
+            if let (Some(at), Some(_)) = (steady_at, window_start)
+                && periods.len() >= at + avg_periods_needed
+                && !ledger_due
+            {
+                {
                     // The window ends here; the next step's start gives E.
                     ledger_due = true;
                     window_end_step = step_no;
@@ -423,7 +451,7 @@ pub fn run(
                     let step_no = window_end_step;
                     let span = (step_no - s0) as f64 * dt;
                     let residual = (w_ein - w_eout - (e1 - e0) - w_loss.total_w()) / w_ein;
-                    if !(residual.abs() <= p.ledger_tolerance) {
+                    if residual.is_nan() || residual.abs() > p.ledger_tolerance {
                         return Err(MultibodyError::LedgerOpen {
                             residual,
                             tolerance: p.ledger_tolerance,
@@ -460,7 +488,10 @@ pub fn run(
         }
         if steady_at.is_none() && step_no as f64 * dt > p.steady.max_settle_s {
             let k = periods.len();
-            let last: Vec<f64> = periods[k.saturating_sub(4)..].iter().map(|q| q.1 / q.0 * 100.0).collect();
+            let last: Vec<f64> = periods[k.saturating_sub(4)..]
+                .iter()
+                .map(|q| q.1 / q.0 * 100.0)
+                .collect();
             return Err(MultibodyError::NotSteady {
                 max_settle_s: p.steady.max_settle_s,
                 last_periods_pct: last,
@@ -474,4 +505,3 @@ pub fn run(
         }
     }
 }
-

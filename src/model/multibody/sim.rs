@@ -41,7 +41,12 @@ pub struct Sprocket {
 }
 
 impl Sprocket {
-    pub fn new(centre: [f64; 2], inertia_kg_m2: f64, profile: ToothProfile, roller_r: f64) -> Sprocket {
+    pub fn new(
+        centre: [f64; 2],
+        inertia_kg_m2: f64,
+        profile: ToothProfile,
+        roller_r: f64,
+    ) -> Sprocket {
         let z = profile.teeth as usize;
         let gap_dir = (0..z)
             .map(|j| {
@@ -79,8 +84,8 @@ pub struct ContactLaw {
     /// Roller–bush Coulomb torque factor μ₂·R_bo (0 = off), and its ε.
     pub bush_mu_r: f64,
     pub eps_rad_s: f64,
-    /// > 0: friction by a local implicit update with this effective
-    /// tangential mass (IMEX); 0: explicit.
+    /// Effective tangential mass for friction by a local implicit update
+    /// (IMEX); zero means explicit friction.
     pub implicit_friction_mass: f64,
     /// The step, for the implicit friction update.
     pub dt_s: f64,
@@ -268,7 +273,7 @@ impl Sim {
     #[inline]
     fn inner(&self, i: usize) -> usize {
         let nl = self.links();
-        let l = if i % 2 == 0 { i } else { i - 1 };
+        let l = if i.is_multiple_of(2) { i } else { i - 1 };
         l.min(nl - 1)
     }
 
@@ -423,8 +428,14 @@ impl Sim {
             let reach2 = sp.reach2;
             let tan_half = sp.tan_half;
             let (sa, ca) = prof.alpha_rad.sin_cos();
-            let tc = [prof.top[0] - prof.flank_centre[0], prof.top[1] - prof.flank_centre[1]];
-            let pjc = [prof.p_j[0] - prof.flank_centre[0], prof.p_j[1] - prof.flank_centre[1]];
+            let tc = [
+                prof.top[0] - prof.flank_centre[0],
+                prof.top[1] - prof.flank_centre[1],
+            ];
+            let pjc = [
+                prof.p_j[0] - prof.flank_centre[0],
+                prof.p_j[1] - prof.flank_centre[1],
+            ];
             let sigma = tc[0] * pjc[1] - tc[1] * pjc[0];
             for i in 0..self.n {
                 let dx = self.x[i] - cx;
@@ -562,8 +573,8 @@ impl Sim {
         if law.implicit_friction_mass > 0.0 {
             self.implicit_friction(&mut torque);
         }
-        for k in 0..2 {
-            self.sprockets[k].chain_torque_nm = torque[k];
+        for (sp, t) in self.sprockets.iter_mut().zip(torque) {
+            sp.chain_torque_nm = t;
         }
         self.contact_force_n = fsum;
         self.active_contacts = self.active.len();
@@ -604,7 +615,11 @@ impl Sim {
                     let u = ((v + law.v_s) / (2.0 * law.v_s)).clamp(0.0, 1.0);
                     let dstep = 6.0 * u * (1.0 - u) / law.v_s;
                     let next = f - gf / (1.0 + cap * dstep * b);
-                    let next = if next > lo && next < hi { next } else { 0.5 * (lo + hi) };
+                    let next = if next > lo && next < hi {
+                        next
+                    } else {
+                        0.5 * (lo + hi)
+                    };
                     let done = (next - f).abs() <= 1e-9 * cap;
                     f = next;
                     if done {
@@ -805,14 +820,34 @@ impl Tridiag {
             let b = if l + 1 == n { 0 } else { l + 1 };
             let (ia, ib) = (im(a), im(b));
             self.diag[l] = 1.0 + g * (ia + ib);
-            let next = if l + 1 == nl { if closed { 0 } else { usize::MAX } } else { l + 1 };
-            let prev = if l == 0 { if closed { nl - 1 } else { usize::MAX } } else { l - 1 };
-            self.sup[l] = if next == usize::MAX { 0.0 } else { -g * ib * (ex[l] * ex[next] + ey[l] * ey[next]) };
-            self.sub[l] = if prev == usize::MAX { 0.0 } else { -g * ia * (ex[prev] * ex[l] + ey[prev] * ey[l]) };
+            let next = if l + 1 == nl {
+                if closed { 0 } else { usize::MAX }
+            } else {
+                l + 1
+            };
+            let prev = if l == 0 {
+                if closed { nl - 1 } else { usize::MAX }
+            } else {
+                l - 1
+            };
+            self.sup[l] = if next == usize::MAX {
+                0.0
+            } else {
+                -g * ib * (ex[l] * ex[next] + ey[l] * ey[next])
+            };
+            self.sub[l] = if prev == usize::MAX {
+                0.0
+            } else {
+                -g * ia * (ex[prev] * ex[l] + ey[prev] * ey[l])
+            };
             self.x[l] = ex[l] * (vx[b] - vx[a]) + ey[l] * (vy[b] - vy[a]);
         }
         let cyclic = closed && nl == n;
-        let (alpha, beta) = if cyclic { (self.sub[0], self.sup[nl - 1]) } else { (0.0, 0.0) };
+        let (alpha, beta) = if cyclic {
+            (self.sub[0], self.sup[nl - 1])
+        } else {
+            (0.0, 0.0)
+        };
         let gamma = -self.diag[0];
         self.z.fill(0.0);
         if cyclic {

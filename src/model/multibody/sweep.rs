@@ -37,7 +37,10 @@ impl SweepParam {
     ];
 
     pub fn name(self) -> &'static str {
-        Self::ALL.iter().find(|(_, p)| *p == self).map_or("?", |(n, _)| n)
+        Self::ALL
+            .iter()
+            .find(|(_, p)| *p == self)
+            .map_or("?", |(n, _)| n)
     }
 
     pub fn parse(s: &str) -> Option<SweepParam> {
@@ -121,8 +124,14 @@ impl Shard {
         let (a, b) = s
             .split_once('/')
             .ok_or_else(|| format!("--shard '{s}': expected K/N, e.g. 2/8"))?;
-        let k: usize = a.trim().parse().map_err(|_| format!("--shard '{s}': K '{a}' is not a whole number"))?;
-        let n: usize = b.trim().parse().map_err(|_| format!("--shard '{s}': N '{b}' is not a whole number"))?;
+        let k: usize = a
+            .trim()
+            .parse()
+            .map_err(|_| format!("--shard '{s}': K '{a}' is not a whole number"))?;
+        let n: usize = b
+            .trim()
+            .parse()
+            .map_err(|_| format!("--shard '{s}': N '{b}' is not a whole number"))?;
         if n == 0 || k == 0 || k > n {
             return Err(format!("--shard '{s}': expected 1 <= K <= N"));
         }
@@ -130,7 +139,10 @@ impl Shard {
     }
 
     pub fn select(self, points: Vec<GridPoint>) -> Vec<GridPoint> {
-        points.into_iter().filter(|p| p.index % self.n == self.k - 1).collect()
+        points
+            .into_iter()
+            .filter(|p| p.index % self.n == self.k - 1)
+            .collect()
     }
 }
 
@@ -183,7 +195,10 @@ pub fn csv_header(params: &[SweepParam]) -> String {
 /// One CSV line. Floats in Rust's shortest round-trip form, so the text
 /// is a function of the bits.
 pub fn csv_line(r: &Row) -> String {
-    let mut s = format!("{},{},{}", r.point.index, r.point.speed_rpm, r.point.torque_nm);
+    let mut s = format!(
+        "{},{},{}",
+        r.point.index, r.point.speed_rpm, r.point.torque_nm
+    );
     for (_, v) in &r.point.values {
         let _ = write!(s, ",{v}");
     }
@@ -275,7 +290,9 @@ pub fn merge_csv(files: &[(String, String)]) -> Result<String, MergeError> {
         match header {
             None => header = Some(h),
             Some(first) if first != h => {
-                return Err(MergeError::Mismatch(format!("{name} has header '{h}', expected '{first}'")));
+                return Err(MergeError::Mismatch(format!(
+                    "{name} has header '{h}', expected '{first}'"
+                )));
             }
             _ => {}
         }
@@ -283,12 +300,14 @@ pub fn merge_csv(files: &[(String, String)]) -> Result<String, MergeError> {
             if line.is_empty() {
                 continue;
             }
-            let idx = line.split(',').next().and_then(|f| f.parse::<usize>().ok()).ok_or_else(|| {
-                MergeError::Bad {
+            let idx = line
+                .split(',')
+                .next()
+                .and_then(|f| f.parse::<usize>().ok())
+                .ok_or_else(|| MergeError::Bad {
                     file: name.clone(),
                     message: format!("line {}: expected an index in the first column", i + 2),
-                }
-            })?;
+                })?;
             rows.push((idx, line));
         }
     }
