@@ -117,3 +117,61 @@ fn bad_options_are_refused_with_the_option_named() {
         assert!(e.contains(want), "{args:?}: {e}");
     }
 }
+
+#[test]
+fn the_report_draws_the_multibody_model_beside_zhang_tak_and_says_what_it_carries() {
+    let d = dir("report");
+    // A multibody CSV as `chainrig multibody --preset reference-rig` writes
+    // it (its columns; values from such a run at 40–80 rpm, 5 and 9 N·m).
+    let table = d.join("rig-multibody.csv");
+    let mut csv = String::from("index,speed_rpm,torque_nm,efficiency_percent,power_in_w\n");
+    for (i, (n, t, e)) in [
+        (40, 5, 99.254),
+        (40, 9, 99.259),
+        (60, 5, 99.243),
+        (60, 9, 99.252),
+        (80, 5, 99.244),
+        (80, 9, 99.250),
+    ]
+    .iter()
+    .enumerate()
+    {
+        csv.push_str(&format!("{i},{n},{t},{e},0\n"));
+    }
+    std::fs::write(&table, csv).unwrap();
+    let fixture = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/torque-sweep.mcap");
+    let out = d.join("out");
+    let o = chainrig()
+        .arg("report")
+        .arg(&fixture)
+        .args(["--model-kind", "multibody", "--model-table"])
+        .arg(&table)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("multibody model γ = 0° (rig-multibody.csv)"),
+        "no multibody curve"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("sides with the `per-revolution` preset"),
+        "{md}"
+    );
+    // kind = multibody without its predictions is refused with the fix named.
+    let o = chainrig()
+        .arg("report")
+        .arg(&fixture)
+        .args(["--model-kind", "multibody", "--out"])
+        .arg(d.join("x"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("needs its predictions: --model-table FILE")
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -306,8 +306,13 @@ fn the_energy_ledger_closes_and_an_open_one_is_an_error() {
 
 #[test]
 fn halving_the_step_moves_efficiency_by_under_a_hundredth_of_a_point() {
-    // The explicit (symplectic) build at its derived step and at half of it.
+    // The explicit (symplectic) build at its derived step and at half of it,
+    // averaged over the same whole periods (steady state declared at the
+    // first check after 0.8 s): otherwise the detector may pick windows a
+    // period apart and the slack span's ±0.03-point wander swamps Δt.
     let mut p = MultibodyParams::seed();
+    p.steady.min_settle_s = 0.8;
+    p.steady.tolerance_points = 100.0;
     let limit = run::choose_step(&p, Integrator::Explicit).unwrap();
     p.dt_s = Some(limit.dt_s);
     let a = run::run(&p, Integrator::Explicit, None).unwrap();
