@@ -5,7 +5,9 @@
 //! was expected; a typo gets the closest known name.
 
 mod bearings;
+mod canopen;
 mod chain;
+pub mod eds;
 mod loaded;
 mod parse;
 mod rig;
@@ -13,6 +15,10 @@ pub(crate) mod suggest;
 mod tables;
 
 pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
+pub use canopen::{
+    ActuatorProtocol, ActuatorsSection, CanopenNode, CanopenSection, Cia402Axis, Cia402Mode,
+    SdoWrite,
+};
 pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelKind, ModelOptions, Preset, TensionFrom, ThetaFrom,
     UnknownPreset,

@@ -65,7 +65,7 @@ pub enum DaemonError {
     )]
     Interfaces { file: String, found: usize },
     #[error("virtual rig: {0}")]
-    Sim(crate::sim::rig::SimError),
+    Sim(crate::sim::canopen::CanopenSimError),
     #[error(
         "refusing to listen on {addr} (from {origin}): not a loopback address, and the API is plain HTTP, so the bearer token would cross the network readable by anyone on it; pass --allow-remote to accept that (an isolated rig network), or keep 127.0.0.1 and tunnel with `ssh -L 8080:127.0.0.1:8080 rig-pc`"
     )]
