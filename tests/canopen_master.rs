@@ -243,6 +243,37 @@ fn a_missing_heartbeat_aborts_once_its_timeout_is_over_naming_the_node() {
 }
 
 #[test]
+fn a_heartbeat_sent_before_the_nmt_start_took_is_no_reset_but_one_after_it_is() {
+    let mut m = Master::new(&one_node(300.0), &[]);
+    let t = started(&mut m);
+    // In flight as the start went out: still pre-operational.
+    m.handle_frame(&f(0x703, &[0x7F], t + MS));
+    m.handle_timeout(t + 2 * MS);
+    assert!(drain(&mut m).1.is_empty());
+    m.handle_frame(&f(0x703, &[0x05], t + 100 * MS));
+    m.handle_frame(&f(0x703, &[0x7F], t + 200 * MS));
+    let (_, events) = drain(&mut m);
+    assert!(
+        matches!(&events[..], [MasterEvent::Abort { cause: AbortCause::NodeReset, message }]
+            if message == "node 3 (encoder_in) left operational: its heartbeat says pre-operational"),
+        "{events:?}"
+    );
+    // A node that never takes the start.
+    let mut m = Master::new(&one_node(300.0), &[]);
+    let t = started(&mut m);
+    for k in 1..=3 {
+        m.handle_frame(&f(0x703, &[0x7F], t + k * 100 * MS));
+        m.handle_timeout(t + k * 100 * MS + MS);
+    }
+    let (_, events) = drain(&mut m);
+    assert!(
+        matches!(&events[..], [MasterEvent::Abort { cause: AbortCause::NodeReset, message }]
+            if message == "node 3 (encoder_in) did not become operational within 300 ms of NMT start (heartbeat_timeout_ms)"),
+        "{events:?}"
+    );
+}
+
+#[test]
 fn start_up_failures_name_the_node_and_what_it_did() {
     // No boot-up.
     let mut m = Master::new(&one_node(300.0), &[]);

@@ -101,6 +101,9 @@ struct Node {
     hb_timeout_ns: u64,
     last_hb_ns: u64,
     booted: bool,
+    /// Its heartbeat has said operational since NMT start: a heartbeat
+    /// sent before the node took the start may still say pre-operational.
+    started: bool,
     steps: Vec<Step>,
 }
 
@@ -123,6 +126,8 @@ pub struct Master {
     sdo: Option<SdoClient>,
     next_hb_ns: u64,
     next_sync_ns: u64,
+    /// When NMT start went out.
+    started_ns: u64,
     out: VecDeque<Frame>,
     events: VecDeque<MasterEvent>,
 }
@@ -178,6 +183,7 @@ impl Master {
                     hb_timeout_ns: (n.heartbeat_timeout_ms * NS_PER_MS) as u64,
                     last_hb_ns: 0,
                     booted: false,
+                    started: false,
                     steps,
                 }
             })
@@ -193,6 +199,7 @@ impl Master {
             sdo: None,
             next_hb_ns: 0,
             next_sync_ns: 0,
+            started_ns: 0,
             out: VecDeque::with_capacity(16),
             events: VecDeque::new(),
         }
@@ -299,6 +306,19 @@ impl Master {
                 if let Some(i) = self
                     .nodes
                     .iter()
+                    .position(|n| !n.started && now_ns > self.started_ns + n.hb_timeout_ns)
+                {
+                    let message = format!(
+                        "{} did not become operational within {:.0} ms of NMT start (heartbeat_timeout_ms)",
+                        self.label(i),
+                        self.nodes[i].hb_timeout_ns as f64 * MS_PER_NS
+                    );
+                    // Once: the abort is what matters.
+                    self.nodes[i].started = true;
+                    self.abort(AbortCause::NodeReset, message);
+                } else if let Some(i) = self
+                    .nodes
+                    .iter()
                     .position(|n| now_ns > n.last_hb_ns + n.hb_timeout_ns)
                 {
                     let n = &self.nodes[i];
@@ -357,7 +377,9 @@ impl Master {
             if node == self.nodes.len() {
                 for n in &mut self.nodes {
                     n.last_hb_ns = now_ns;
+                    n.started = false;
                 }
+                self.started_ns = now_ns;
                 for n in &self.nodes {
                     self.out.push_back(nmt_frame(NMT_START, n.id, now_ns));
                 }
@@ -413,7 +435,12 @@ impl Master {
                 }
                 Phase::Operational => {
                     self.nodes[i].last_hb_ns = t;
-                    if state == HB_BOOT_UP {
+                    if state == HB_OPERATIONAL {
+                        self.nodes[i].started = true;
+                    } else if !self.nodes[i].started && state == HB_PRE_OPERATIONAL {
+                        // Sent before it took the NMT start; judged by the
+                        // start timeout in `handle_timeout`.
+                    } else if state == HB_BOOT_UP {
                         let m = format!("{} rebooted mid-plan (boot-up message)", self.label(i));
                         self.abort(AbortCause::NodeReset, m);
                     } else if state != HB_OPERATIONAL {
