@@ -876,15 +876,15 @@ impl Sequencer {
             return;
         }
         let who = if drive { "drive" } else { "brake" };
+        let (fault_cause, watchdog_cause) = if drive {
+            (AbortCause::DriveFault, AbortCause::DriveWatchdog)
+        } else {
+            (AbortCause::BrakeFault, AbortCause::BrakeWatchdog)
+        };
         let (was_state, was_fault) = was.unwrap_or((STATE_DISABLED, 0));
         if fault != 0 && was_fault == 0 {
-            let cause = if drive {
-                AbortCause::DriveFault
-            } else {
-                AbortCause::BrakeFault
-            };
             let message = self.act.fault_text(side, fault);
-            self.abort(t, cause, message);
+            self.abort(t, fault_cause, message);
         } else if state == STATE_WATCHDOG && matches!(self.state, State::Recover { .. }) {
             // Expected with the link down: recovery re-arms it.
             if was_state != STATE_WATCHDOG {
@@ -895,21 +895,11 @@ impl Sequencer {
                 );
             }
         } else if state == STATE_WATCHDOG && was_state != STATE_WATCHDOG {
-            let cause = if drive {
-                AbortCause::DriveWatchdog
-            } else {
-                AbortCause::BrakeWatchdog
-            };
-            self.abort(t, cause, self.act.watchdog_text(side));
+            self.abort(t, watchdog_cause, self.act.watchdog_text(side));
         } else if state == STATE_FAULT && was_state != STATE_FAULT {
-            let cause = if drive {
-                AbortCause::DriveFault
-            } else {
-                AbortCause::BrakeFault
-            };
             self.abort(
                 t,
-                cause,
+                fault_cause,
                 format!("{who} reports State {STATE_FAULT} (fault)"),
             );
         }
