@@ -333,6 +333,83 @@ fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_ope
     );
 }
 
+/// A client that connects while the daemon is still starting waits in the
+/// listen backlog and then gets a whole status document: never a 200 with
+/// an empty body, which a monitoring script would fail to parse. Every
+/// thread start of the daemon is slowed by 500 ms so that the start-up
+/// takes long enough for the poller to be early.
+#[test]
+fn a_client_polling_from_the_first_moment_only_ever_gets_whole_status_documents() {
+    let r = rig("early-poll");
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let mut cmd = Command::new("strace");
+    cmd.args(["-f", "-qq", "-o", "/dev/null"])
+        .args(["-e", "trace=clone,clone3"])
+        .args(["-e", "inject=clone,clone3:delay_enter=500000"])
+        .arg(EXE)
+        .args(daemon_args(&r, &listen, &[]));
+    let mut d = spawn_logged(&r, cmd);
+    let daemon = StraceChild::of(&d);
+    let end = Instant::now() + PATIENCE;
+    let mut documents = 0;
+    while documents < 20 {
+        assert!(
+            Instant::now() < end,
+            "no status documents:\n{}",
+            log(&r, "daemon.log")
+        );
+        match try_http(port, "GET", "/status", "") {
+            Ok((code, _, body)) => {
+                assert_eq!(code, 200, "{body}");
+                let s: serde_json::Value = serde_json::from_str(&body).unwrap_or_else(|e| {
+                    panic!("/status answered 200 with {body:?}, not a document: {e}")
+                });
+                assert_eq!(s["plan"]["state"], "idle", "{s}");
+                assert!(s["rig"].is_string() && s["bus"].is_object(), "{s}");
+                documents += 1;
+            }
+            // Not bound yet: the process is still being exec'd under strace.
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+            Err(e) => panic!("/status: {e}\n{}", log(&r, "daemon.log")),
+        }
+    }
+    daemon.signal(libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+}
+
+/// The process strace started: strace 6.1 leaves it running when strace
+/// itself is killed, so a failed test kills it here.
+struct StraceChild(i32);
+
+impl StraceChild {
+    fn of(strace: &Proc) -> StraceChild {
+        let end = Instant::now() + PATIENCE;
+        loop {
+            let path = format!("/proc/{0}/task/{0}/children", strace.id());
+            let children = std::fs::read_to_string(path).unwrap_or_default();
+            if let Some(pid) = children.split_whitespace().next() {
+                return StraceChild(pid.parse().unwrap());
+            }
+            assert!(Instant::now() < end, "strace started no process");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our child's own child, which is alive until
+        // strace (our child) has been reaped.
+        assert_eq!(unsafe { libc::kill(self.0, sig) }, 0);
+    }
+}
+
+impl Drop for StraceChild {
+    fn drop(&mut self) {
+        // SAFETY: as in `signal`; ESRCH once it has exited is fine.
+        unsafe { libc::kill(self.0, libc::SIGKILL) };
+    }
+}
+
 #[test]
 fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
     let r = rig("stall");

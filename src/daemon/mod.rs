@@ -234,10 +234,16 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         allowed_hosts: d.allowed_hosts.clone(),
         port: bound.port(),
     };
-    std::thread::Builder::new()
-        .name("chainrig-http".into())
-        .spawn(move || http_rt.block_on(crate::daemon::serve::serve(listener, app, limits)))
-        .map_err(DaemonError::Runtime)?;
+    // The port is bound now, so clients queue in its backlog; the server
+    // starts only once the loop has published a first status, so no
+    // request ever sees an empty document.
+    let start_http = move || {
+        std::thread::Builder::new()
+            .name("chainrig-http".into())
+            .spawn(move || http_rt.block_on(crate::daemon::serve::serve(listener, app, limits)))
+            .map(drop)
+            .map_err(DaemonError::Runtime)
+    };
     let stall_limit = std::time::Duration::from_secs_f64(d.recorder_stall_abort_ms * 1e-3);
     // Control: this thread, and a runtime nothing else uses.
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -284,6 +290,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             used_names: Default::default(),
         };
         lp.refresh_shared();
+        start_http()?;
         let first = if opts.calibration {
             ApiCommand::StartCalibration
         } else {

@@ -214,7 +214,8 @@ pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Va
     let end = Instant::now() + PATIENCE;
     loop {
         let s = match super::daemon::try_http(port, "GET", "/status", "") {
-            Ok((200, _, body)) => serde_json::from_str(&body).unwrap(),
+            Ok((200, _, body)) => serde_json::from_str(&body)
+                .unwrap_or_else(|e| panic!("waiting for {what}: /status gave {body:?}: {e}")),
             other => panic!(
                 "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
                 log(r, "daemon.log")
