@@ -363,3 +363,59 @@ fn unstable_and_invalid_settings_are_refused_with_the_parameter_named() {
     let e = run::run(&p, Integrator::Explicit, None).unwrap_err();
     assert!(e.to_string().contains("k_tx_n_per_m = -1"), "{e}");
 }
+
+#[test]
+fn imex_runs_the_4267_n_preload_row_at_its_own_derived_step() {
+    // Table 5's highest preload (C = 729.6 mm, 4263 N here). IMEX's step is
+    // bound by the contact at the largest steady link force, the tight
+    // span's T/R_p + 2 × preload + m′v² (the preload adds to both spans'
+    // share), with k_eff = h·k_c^(1/h)·F^((h−1)/h) beside the link's 4K.
+    let mut p = short(MultibodyParams::seed());
+    p.centre_distance_m = 729.6e-3;
+    let preload = chainrig::model::multibody::geometry::mounting(P, 16, 40, 120, 729.6e-3, K)
+        .preload_n;
+    assert!((preload - 4267.0).abs() / 4267.0 < 0.01, "preload {preload}");
+    let r1 = pitch_radius_m(P, 16);
+    let v = 6000.0 * PI / 30.0 * r1;
+    let f = 240.0 / r1 + 2.0 * preload + M / P * v * v;
+    let k_c = 1e8 * 1000f64.powf(2.2);
+    let k_eff = 2.2 * k_c.powf(1.0 / 2.2) * f.powf(1.2 / 2.2);
+    let by_hand = 2.0 / ((k_eff + 4.0 * K) / M).sqrt();
+    let limit = run::choose_step(&p, Integrator::Imex).unwrap();
+    assert_eq!(limit.bound_by, "k_c_si");
+    assert!(
+        (limit.limit_s - by_hand).abs() / by_hand < 1e-9,
+        "limit {:e} vs by hand {by_hand:e} s",
+        limit.limit_s
+    );
+    // A given step over the limit is refused, naming k_c_si and the limit.
+    let mut over = p.clone();
+    over.dt_s = Some(1.01 * by_hand);
+    match run::run(&over, Integrator::Imex, None) {
+        Err(MultibodyError::Unstable {
+            parameter, limit_s, ..
+        }) => {
+            assert_eq!(parameter, "k_c_si");
+            assert_eq!(limit_s, limit.limit_s);
+        }
+        other => panic!("expected Unstable, got {other:?}"),
+    }
+    // At its own step IMEX settles, closes its ledger and reads what the
+    // explicit build reads (c_tx-bound, 0.27 µs here) within IMEX's
+    // first-order offset: +0.07 points on Table 6 "Normal" at 4 µs, plus
+    // the slack span's ±0.03-point wander.
+    let imex = run::run(&p, Integrator::Imex, None).unwrap();
+    let explicit = run::run(&p, Integrator::Explicit, None).unwrap();
+    let d = (imex.efficiency - explicit.efficiency) * 100.0;
+    eprintln!(
+        "4267 N row: IMEX {:.4} % at {:.3e} s, explicit {:.4} % at {:.3e} s, Δ {d:+.4} points; ledger {:.1e} / {:.1e}",
+        imex.efficiency * 100.0,
+        imex.dt_s,
+        explicit.efficiency * 100.0,
+        explicit.dt_s,
+        imex.ledger_residual,
+        explicit.ledger_residual
+    );
+    assert_eq!(imex.dt_s, limit.dt_s);
+    assert!(d.abs() <= 0.1, "IMEX vs explicit {d:+.4} points");
+}

@@ -1,59 +1,43 @@
 //! MULTIBODY.md §7: c_rz fitted on Table 6 "Normal" only, every other
 //! target of seed 001 held out and checked against its pass column.
-//! Each point is a full simulation (1–3 s simulated); they run on two
-//! threads. The figures are printed so the issue note can quote them.
+//! Each point is a full simulation (1–3 s simulated), all with IMEX at
+//! its derived step; they run in parallel (rayon). The figures are printed so the issue note can quote them.
 
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use rayon::prelude::*;
 
 use chainrig::model::multibody::geometry::centre_for_clearance_m;
-use chainrig::model::multibody::{Integrator, MultibodyParams, PointResult, SEED_C_RZ, run};
+use chainrig::model::multibody::{
+    Integrator, KcReading, MultibodyParams, PointResult, SEED_C_RZ, run,
+};
 
-/// The 4267 N preload row runs explicit: IMEX diverges in its start
-/// transient (reported in the issue note), and its settling is slower.
-fn integrator_for(name: &str) -> Integrator {
-    if name == "C 729.6 mm" {
-        Integrator::Explicit
-    } else {
-        Integrator::Imex
-    }
-}
-
+/// Every row with IMEX at its own derived step (the 4267 N preload row
+/// included: tests/multibody_truth.rs checks it against explicit), in
+/// parallel on rayon's pool; results keep the rows' order.
 fn run_all(jobs: &[(String, MultibodyParams)]) -> Vec<Option<PointResult>> {
-    let next = AtomicUsize::new(0);
-    let out: Mutex<Vec<Option<PointResult>>> = Mutex::new(vec![None; jobs.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    if i >= jobs.len() {
-                        break;
-                    }
-                    let r = match run::run(&jobs[i].1, integrator_for(&jobs[i].0), None) {
-                        Ok(r) => r,
-                        Err(e) => {
-                            eprintln!("{:<28} ERROR {e}", jobs[i].0);
-                            continue;
-                        }
-                    };
-                    eprintln!(
-                        "{:<28} η {:.3} %  loss {:.0} W (rot {:.0}, long {:.0}, fric+contact {:.0})  ledger {:.1e}  settle {:.2} s",
-                        jobs[i].0,
-                        r.efficiency * 100.0,
-                        r.losses.total_w(),
-                        r.losses.rotation_w,
-                        r.losses.longitudinal_w,
-                        r.losses.friction_w + r.losses.contact_damping_w,
-                        r.ledger_residual,
-                        r.settle_s
-                    );
-                    out.lock().unwrap()[i] = Some(r);
-                }
-            });
-        }
-    });
-    out.into_inner().unwrap()
+    jobs.par_iter()
+        .map(|(name, p)| match run::run(p, Integrator::Imex, None) {
+            Ok(r) => {
+                eprintln!(
+                    "{:<28} η {:.3} %  loss {:.0} W (rot {:.0}, long {:.0}, fric+contact {:.0})  ledger {:.1e}  settle {:.2} s  Δt {:.2e} s ({})",
+                    name,
+                    r.efficiency * 100.0,
+                    r.losses.total_w(),
+                    r.losses.rotation_w,
+                    r.losses.longitudinal_w,
+                    r.losses.friction_w + r.losses.contact_damping_w,
+                    r.ledger_residual,
+                    r.settle_s,
+                    r.dt_s,
+                    r.step_bound_by
+                );
+                Some(r)
+            }
+            Err(e) => {
+                eprintln!("{name:<28} ERROR {e}");
+                None
+            }
+        })
+        .collect()
 }
 
 fn pct(r: &PointResult) -> f64 {
@@ -153,10 +137,7 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     for c in [725.6, 726.6, 727.7, 728.0, 728.6] {
         job(&format!("C {c} mm"), &|q| q.centre_distance_m = c * 1e-3);
     }
-    job("C 729.6 mm", &|q| {
-        q.centre_distance_m = 729.6e-3;
-        q.steady.max_settle_s = 3.0;
-    });
+    job("C 729.6 mm", &|q| q.centre_distance_m = 729.6e-3);
     job("4000 rpm 240 N·m", &|q| {
         *q = q.clone().at_seed_point(4000.0, 240.0)
     });
@@ -165,6 +146,12 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     });
     job("α1 −1°", &|q| q.alpha_deg[0] = 61.8);
     job("α1 +1°", &|q| q.alpha_deg[0] = 63.8);
+    // Sensitivities to what the seed does not give (MULTIBODY.md §2, §4).
+    job("v_s 0.01 m/s", &|q| q.v_s_m_s = 0.01);
+    job("v_s 1 m/s", &|q| q.v_s_m_s = 1.0);
+    job("k_c reading B", &|q| q.k_c_si = KcReading::B.si(q.h));
+    job("d 0.01 mm", &|q| q.d_m = 0.01e-3);
+    job("d 1 mm", &|q| q.d_m = 1e-3);
     let r = run_all(&jobs);
     let by = |name: &str| {
         r[jobs.iter().position(|j| j.0 == name).unwrap()]
@@ -326,6 +313,67 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
         "rotation independent of torque",
         (tq - 1.0).abs() <= 0.1,
         format!("120/240 N·m ratio {tq:.3}"),
+    );
+
+    // v_s (MULTIBODY.md §2): expected 97.76 / 97.80 / 97.96 % at 0.01 /
+    // 0.1 / 1 m/s, i.e. shifts of −0.04 and +0.16 points from the default
+    // 0.1 m/s (the exploratory build's absolute level sits at its own c_rz,
+    // so the shifts are the target). Sign and size ±50 %, as the ablations.
+    for (name, expected) in [("v_s 0.01 m/s", 97.76 - 97.80), ("v_s 1 m/s", 97.96 - 97.80)] {
+        let d = pct(by(name)) - eta;
+        check(
+            &format!("{name} shift sign"),
+            d * expected > 0.0,
+            format!("Δη {d:+.3} vs expected {expected:+.2} points"),
+        );
+        check(
+            &format!("{name} shift size ±50 %"),
+            (d - expected).abs() <= 0.5 * expected.abs(),
+            format!("Δη {d:+.3} vs expected {expected:+.2} points"),
+        );
+    }
+    // Reading B (k_c = 10⁵ N/mm^2.2, δ ≈ 0.28 mm) and d have no figure in
+    // §7: their shifts are reported. What is checked is what §2 and §4 do
+    // say: reading B's penetration is ~0.28 mm, so its contact sits deep in
+    // the STEP ramp (d = 0.1 mm) and must carry more contact damping than
+    // reading A (δ ≈ 12 µm, ~4 % of c_c); and a deeper ramp (d = 1 mm) must
+    // damp less than the default, a shallower one (0.01 mm) more.
+    let b = by("k_c reading B");
+    eprintln!(
+        "sensitivity: reading B η {:.3} % (Δη {:+.3}), contact damping {:.1} W vs A {:.1} W, Δt {:.2e} s",
+        pct(b),
+        pct(b) - eta,
+        b.losses.contact_damping_w,
+        normal.losses.contact_damping_w,
+        b.dt_s
+    );
+    check(
+        "reading B damps more at contact than A",
+        b.losses.contact_damping_w > normal.losses.contact_damping_w,
+        format!(
+            "{:.1} W vs {:.1} W",
+            b.losses.contact_damping_w, normal.losses.contact_damping_w
+        ),
+    );
+    let (d_lo, d_hi) = (by("d 0.01 mm"), by("d 1 mm"));
+    eprintln!(
+        "sensitivity: d 0.01 / 0.1 / 1 mm: η {:.3} / {eta:.3} / {:.3} %, contact damping {:.1} / {:.1} / {:.1} W",
+        pct(d_lo),
+        pct(d_hi),
+        d_lo.losses.contact_damping_w,
+        normal.losses.contact_damping_w,
+        d_hi.losses.contact_damping_w
+    );
+    check(
+        "contact damping falls as the ramp d deepens",
+        d_lo.losses.contact_damping_w > normal.losses.contact_damping_w
+            && normal.losses.contact_damping_w > d_hi.losses.contact_damping_w,
+        format!(
+            "{:.1} > {:.1} > {:.1} W",
+            d_lo.losses.contact_damping_w,
+            normal.losses.contact_damping_w,
+            d_hi.losses.contact_damping_w
+        ),
     );
 
     // Reported, not gated: the seed's −0.82 points at 120 N·m / 631 N.

@@ -10,6 +10,16 @@
       Write a recording as a ROS 2 socketcan driver would (mcap_ros2.writer,
       topic /from_can_bus, frame_id can0), with the reference rig protocol,
       so chainrig's reader can be tested against a producer it did not write.
+
+  interop.py multibody PATH
+      Read a `chainrig multibody --mcap` time series with make_reader: every
+      channel must be JSON with a jsonschema schema (what Foxglove plots);
+      every message is validated against its schema (an object with exactly
+      the declared properties, "required" present, integer/number types);
+      log_time is monotonic per topic and equals publish_time and the
+      message's own t_s in ns. Prints a JSON summary (per topic: schema
+      name and encodings, property names, message count, first/last
+      log_time) on stdout. Exit 1 on any problem.
 """
 
 import argparse
@@ -224,6 +234,85 @@ def write_foreign(path, n_frames):
     return 0
 
 
+def json_type_ok(kind, value):
+    if kind == "integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "number":
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return False
+
+
+def multibody(path):
+    problems = []
+    topics = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            problems.append("no summary section with statistics")
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            topic = channel.topic
+            t = topics.get(topic)
+            if t is None:
+                if schema is None:
+                    problems.append(f"{topic}: no schema")
+                    continue
+                try:
+                    doc = json.loads(schema.data)
+                except ValueError as e:
+                    problems.append(f"{topic}: schema is not JSON: {e}")
+                    continue
+                t = topics[topic] = {
+                    "topic": topic,
+                    "schema_name": schema.name,
+                    "schema_encoding": schema.encoding,
+                    "message_encoding": channel.message_encoding,
+                    "properties": sorted(doc.get("properties", {})),
+                    "required": sorted(doc.get("required", [])),
+                    "count": 0,
+                    "first_log_time": None,
+                    "last_log_time": None,
+                    "_types": {k: v.get("type") for k, v in doc.get("properties", {}).items()},
+                }
+                if doc.get("type") != "object":
+                    problems.append(f"{topic}: schema type {doc.get('type')!r}, expected 'object'")
+            where = f"{topic} seq {message.sequence}"
+            try:
+                msg = json.loads(message.data)
+            except ValueError as e:
+                problems.append(f"{where}: bad JSON: {e}")
+                continue
+            if not isinstance(msg, dict):
+                problems.append(f"{where}: not a JSON object")
+                continue
+            types = t["_types"]
+            for key in t["required"]:
+                if key not in msg:
+                    problems.append(f"{where}: missing required {key!r}")
+            for key, value in msg.items():
+                if key not in types:
+                    problems.append(f"{where}: {key!r} is not in the schema")
+                elif not json_type_ok(types[key], value):
+                    problems.append(f"{where}: {key!r} = {value!r} is not a {types[key]}")
+            last = t["last_log_time"]
+            if last is not None and message.log_time <= last:
+                problems.append(f"{where}: log_time {message.log_time} not after {last}")
+            if message.publish_time != message.log_time:
+                problems.append(f"{where}: publish_time {message.publish_time} != log_time")
+            if "t_s" in msg and round(msg["t_s"] * 1e9) != message.log_time:
+                problems.append(f"{where}: t_s {msg['t_s']} but log_time {message.log_time}")
+            if t["first_log_time"] is None:
+                t["first_log_time"] = message.log_time
+            t["last_log_time"] = message.log_time
+            t["count"] += 1
+    for t in topics.values():
+        del t["_types"]
+    for p in problems[:20]:
+        print(f"PROBLEM: {p}", file=sys.stderr)
+    print(json.dumps({"topics": sorted(topics.values(), key=lambda t: t["topic"]), "problems": len(problems)}))
+    return 1 if problems else 0
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="mode", required=True)
@@ -235,7 +324,11 @@ def main():
     w = sub.add_parser("write-foreign")
     w.add_argument("path")
     w.add_argument("--frames", type=int, default=400)
+    mb = sub.add_parser("multibody")
+    mb.add_argument("path")
     args = parser.parse_args()
+    if args.mode == "multibody":
+        return multibody(args.path)
     if args.mode == "check":
         return check(args.path, args.expect_frames, args.expect_json, args.expect_attachments)
     return write_foreign(args.path, args.frames)

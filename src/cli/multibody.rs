@@ -71,7 +71,7 @@ struct RunArgs {
     #[arg(long)]
     torques: Option<String>,
     /// A varied parameter, NAME=values (c_rz, c_tx, c_c, mu, v_s, centre_mm,
-    /// links, alpha1_deg), e.g. --param mu=0,0.35. Repeatable.
+    /// links, alpha1_deg, d_mm), e.g. --param mu=0,0.35. Repeatable.
     #[arg(long = "param")]
     params: Vec<String>,
     /// Contact stiffness reading of the seed's k_c (MULTIBODY.md §4).
@@ -92,6 +92,10 @@ struct RunArgs {
     /// sprocket speeds, η and its 10 Hz Butterworth) as MCAP for Foxglove.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    /// Sample rate of the --mcap series in Hz (each sample is the mean over
+    /// its interval).
+    #[arg(long, default_value_t = 2000.0)]
+    series_hz: f64,
     /// Run only shard K of N of the grid (points with index ≡ K−1 mod N).
     #[arg(long)]
     shard: Option<String>,
@@ -213,7 +217,15 @@ fn run_grid(args: RunArgs) -> Result<()> {
     let series = args
         .mcap
         .as_ref()
-        .map(|_| SeriesOptions { sample_hz: 2000.0 });
+        .map(|_| SeriesOptions {
+            sample_hz: args.series_hz,
+        });
+    if series.is_some() && !(args.series_hz.is_finite() && args.series_hz > 0.0) {
+        bail!(
+            "--series-hz {}: expected a positive rate in Hz",
+            args.series_hz
+        );
+    }
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -320,9 +332,15 @@ const SERIES_SCHEMA: &str = r#"{"type":"object","properties":{
 "contact_force_in_n":{"type":"number"},"contact_force_out_n":{"type":"number"},
 "speed_in_rpm":{"type":"number"},"speed_out_rpm":{"type":"number"},
 "torque_in_nm":{"type":"number"},
-"efficiency_pct":{"type":"number"},"efficiency_filtered_pct":{"type":"number"}}}"#;
+"power_in_w":{"type":"number"},"power_out_w":{"type":"number"},
+"efficiency_pct":{"type":"number"},"efficiency_filtered_pct":{"type":"number"}},
+"required":["point","t_s","tight_tension_n","slack_tension_n","contact_force_in_n",
+"contact_force_out_n","speed_in_rpm","speed_out_rpm","torque_in_nm","power_in_w",
+"power_out_w","efficiency_pct","efficiency_filtered_pct"]}"#;
 
-/// One topic per point, `/multibody/point_<index>`, log time = simulated time.
+/// One topic per point, `/multibody/point_<index>`, log time = simulated
+/// time. deploy/foxglove-multibody.json plots these fields (tests/multibody_cli.rs
+/// checks its paths against this schema).
 fn write_mcap(path: &Path, rows: &[Row]) -> Result<()> {
     let mut w = RecordingWriter::create(path, WriterOptions::default())?;
     for r in rows {
@@ -352,6 +370,8 @@ fn write_series<W: std::io::Write + std::io::Seek>(
             "speed_in_rpm": s.speed_rpm[0][i],
             "speed_out_rpm": s.speed_rpm[1][i],
             "torque_in_nm": s.torque_in_nm[i],
+            "power_in_w": s.power_in_w[i],
+            "power_out_w": s.power_out_w[i],
             "efficiency_pct": s.efficiency[i] * 100.0,
             "efficiency_filtered_pct": s.efficiency_filtered[i] * 100.0,
         });

@@ -116,8 +116,12 @@ pub struct Series {
     pub contact_force_n: [Vec<f64>; 2],
     pub speed_rpm: [Vec<f64>; 2],
     pub torque_in_nm: Vec<f64>,
-    /// Instantaneous P_out/P_in (fraction), and its 10 Hz 3rd-order
-    /// Butterworth (the seed's signal).
+    /// Mean input and output power over each sample's interval.
+    pub power_in_w: Vec<f64>,
+    pub power_out_w: Vec<f64>,
+    /// P_out/P_in over each sample's interval (fraction: an interval mean,
+    /// not a point sample, so the 1.6 kHz mesh ripple cannot alias into
+    /// it), and its 10 Hz 3rd-order Butterworth (the seed's signal).
     pub efficiency: Vec<f64>,
     pub efficiency_filtered: Vec<f64>,
 }
@@ -142,6 +146,9 @@ pub struct PointResult {
     pub dt_s: f64,
     pub step_bound_by: &'static str,
     pub steps: u64,
+    /// Simulated time of the whole run (settling, window and the one step
+    /// after it that closes the ledger): what the time series covers.
+    pub simulated_s: f64,
     pub settle_s: f64,
     pub average_s: f64,
     pub periods_averaged: u32,
@@ -271,11 +278,19 @@ pub fn run(
     };
     let t_ff = guess_out / ratio;
     let mut integral = 0.0;
-    let sample_every = series
-        .map(|s| ((1.0 / s.sample_hz) / dt).round().max(1.0) as u64)
-        .unwrap_or(0);
+    // Sample k closes at the first step end at or after k/sample_hz, so the
+    // mean rate is sample_hz exactly whatever Δt is.
+    let mut next_sample: u64 = 1;
+    let (mut s_ein, mut s_eout, mut s_dur) = (0.0, 0.0, 0.0);
     let mut out_series = series.map(|_| Series::default());
     let mut filter = match series {
+        Some(s) if !(s.sample_hz.is_finite() && s.sample_hz > 0.0 && s.sample_hz * dt <= 1.0) => {
+            return Err(MultibodyError::Parameter {
+                name: "series.sample_hz",
+                value: s.sample_hz,
+                expected: format!("a rate in (0, 1/Δt = {:.0} Hz]", 1.0 / dt),
+            });
+        }
         Some(s) => Some(CausalFilter::new(
             &Butterworth::lowpass(3, 10.0, s.sample_hz).map_err(|e| MultibodyError::Parameter {
                 name: "series.sample_hz",
@@ -369,12 +384,19 @@ pub fn run(
         }
         p_ein += pin * dt;
         p_eout += pout * dt;
-        if let (Some(s), Some(f)) = (out_series.as_mut(), filter.as_mut())
-            && step_no.is_multiple_of(sample_every)
+        s_ein += pin * dt;
+        s_eout += pout * dt;
+        s_dur += dt;
+        if let (Some(s), Some(f), Some(o)) = (out_series.as_mut(), filter.as_mut(), series)
+            && step_no as f64 * dt >= next_sample as f64 / o.sample_hz
         {
             {
+                next_sample += 1;
                 let (a, b) = span_tensions(&sim, centre);
-                let eta = if pin != 0.0 { pout / pin } else { 0.0 };
+                let eta = if s_ein != 0.0 { s_eout / s_ein } else { 0.0 };
+                s.power_in_w.push(s_ein / s_dur);
+                s.power_out_w.push(s_eout / s_dur);
+                (s_ein, s_eout, s_dur) = (0.0, 0.0, 0.0);
                 if !filter_primed {
                     f.reset_to_steady(eta);
                     filter_primed = true;
@@ -448,6 +470,7 @@ pub fn run(
                     w_speed[0] -= w1n * dt;
                     w_speed[1] -= w2n * dt;
                     w_contacts -= sim.active_contacts as f64 * dt;
+                    let simulated_s = step_no as f64 * dt;
                     let step_no = window_end_step;
                     let span = (step_no - s0) as f64 * dt;
                     let residual = (w_ein - w_eout - (e1 - e0) - w_loss.total_w()) / w_ein;
@@ -476,6 +499,7 @@ pub fn run(
                         dt_s: dt,
                         step_bound_by: limit.bound_by,
                         steps: step_no,
+                        simulated_s,
                         settle_s,
                         average_s: span,
                         periods_averaged: avg_periods_needed as u32,

@@ -22,10 +22,12 @@ pub enum SweepParam {
     CentreDistanceMm,
     Links,
     Alpha1Deg,
+    /// The IMPACT damping ramp depth d, in mm (not in the seed).
+    DMm,
 }
 
 impl SweepParam {
-    pub const ALL: [(&'static str, SweepParam); 8] = [
+    pub const ALL: [(&'static str, SweepParam); 9] = [
         ("c_rz", SweepParam::CRz),
         ("c_tx", SweepParam::CTx),
         ("c_c", SweepParam::CC),
@@ -34,6 +36,7 @@ impl SweepParam {
         ("centre_mm", SweepParam::CentreDistanceMm),
         ("links", SweepParam::Links),
         ("alpha1_deg", SweepParam::Alpha1Deg),
+        ("d_mm", SweepParam::DMm),
     ];
 
     pub fn name(self) -> &'static str {
@@ -66,6 +69,7 @@ impl SweepParam {
                 p.links = v as u32;
             }
             SweepParam::Alpha1Deg => p.alpha_deg[0] = v,
+            SweepParam::DMm => p.d_m = v * 1e-3,
         }
         Ok(())
     }
