@@ -484,6 +484,20 @@ fn refused(r: &RigDir, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// The interface is opened after the HTTP port is bound and its thread
+/// waits; failing there must end the daemon with the error, not a panic
+/// from tearing that thread's runtime down in the wrong place.
+#[test]
+fn an_interface_that_cannot_be_opened_is_refused_cleanly() {
+    let r = rig("no-iface");
+    let e = refused(&r, &["--iface", "nosuchcan7"]);
+    assert!(
+        e.contains("CAN interface `nosuchcan7` (from --iface)"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+}
+
 #[test]
 fn auto_confirm_is_refused_on_a_real_rig() {
     let r = rig("auto-confirm");

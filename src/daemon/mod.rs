@@ -236,14 +236,17 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     };
     // The port is bound now, so clients queue in its backlog; the server
     // starts only once the loop has published a first status, so no
-    // request ever sees an empty document.
-    let start_http = move || {
-        std::thread::Builder::new()
-            .name("chainrig-http".into())
-            .spawn(move || http_rt.block_on(crate::daemon::serve::serve(listener, app, limits)))
-            .map(drop)
-            .map_err(DaemonError::Runtime)
-    };
+    // request ever sees an empty document. If the loop never gets there
+    // (the interface cannot be opened), the thread ends without serving.
+    let (http_go, http_wait) = std::sync::mpsc::channel::<()>();
+    std::thread::Builder::new()
+        .name("chainrig-http".into())
+        .spawn(move || {
+            if http_wait.recv().is_ok() {
+                http_rt.block_on(crate::daemon::serve::serve(listener, app, limits));
+            }
+        })
+        .map_err(DaemonError::Runtime)?;
     let stall_limit = std::time::Duration::from_secs_f64(d.recorder_stall_abort_ms * 1e-3);
     // Control: this thread, and a runtime nothing else uses.
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -290,7 +293,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             used_names: Default::default(),
         };
         lp.refresh_shared();
-        start_http()?;
+        let _ = http_go.send(());
         let first = if opts.calibration {
             ApiCommand::StartCalibration
         } else {
