@@ -318,15 +318,12 @@ fn the_time_series_mcap_reads_back_for_foxglove_and_agrees_with_the_result() {
         }
         // log_time: strictly increasing, and the sample's own time in ns.
         let t_s = c.col("t_s");
-        for i in 0..c.rows.len() {
+        assert_eq!(t_s.len(), c.log_times.len());
+        for (i, (log_time, t)) in c.log_times.iter().zip(&t_s).enumerate() {
             if i > 0 {
-                assert!(c.log_times[i] > c.log_times[i - 1], "{topic} message {i}");
+                assert!(*log_time > c.log_times[i - 1], "{topic} message {i}");
             }
-            assert_eq!(
-                c.log_times[i],
-                (t_s[i] * 1e9).round() as u64,
-                "{topic} message {i}"
-            );
+            assert_eq!(*log_time, (t * 1e9).round() as u64, "{topic} message {i}");
         }
         let r = &results[k]["result"];
         let simulated_s = r["simulated_s"].as_f64().unwrap();
@@ -361,15 +358,20 @@ fn the_time_series_mcap_reads_back_for_foxglove_and_agrees_with_the_result() {
         let start = |j: usize| if j == 0 { 0.0 } else { t_s[j - 1] };
         // Interval energies; samples wholly inside the window, and the (at
         // most two) samples that straddle its ends.
-        let e_in: Vec<f64> = (0..t_s.len()).map(|j| p_in[j] * (t_s[j] - start(j))).collect();
-        let e_out: Vec<f64> = (0..t_s.len()).map(|j| p_out[j] * (t_s[j] - start(j))).collect();
+        let e_in: Vec<f64> = (0..t_s.len())
+            .map(|j| p_in[j] * (t_s[j] - start(j)))
+            .collect();
+        let e_out: Vec<f64> = (0..t_s.len())
+            .map(|j| p_out[j] * (t_s[j] - start(j)))
+            .collect();
         let tol = 0.5 * dt_s;
         let inside: Vec<usize> = (0..t_s.len())
             .filter(|&j| start(j) >= t0 - tol && t_s[j] <= t1 + tol)
             .collect();
         let straddle: Vec<usize> = (0..t_s.len())
             .filter(|&j| {
-                (start(j) < t0 - tol && t_s[j] > t0 + tol) || (start(j) < t1 - tol && t_s[j] > t1 + tol)
+                (start(j) < t0 - tol && t_s[j] > t0 + tol)
+                    || (start(j) < t1 - tol && t_s[j] > t1 + tol)
             })
             .collect();
         assert!(straddle.len() <= 2, "{topic}: {straddle:?}");
@@ -537,8 +539,12 @@ fn the_time_series_mcap_reads_back_for_foxglove_and_agrees_with_the_result() {
     }
     let mut placed = BTreeSet::new();
     leaves(&layout["layout"], &mut placed);
-    let configured: BTreeSet<String> =
-        layout["configById"].as_object().unwrap().keys().cloned().collect();
+    let configured: BTreeSet<String> = layout["configById"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect();
     assert_eq!(placed, configured);
     std::fs::remove_dir_all(&d).ok();
 }

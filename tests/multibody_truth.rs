@@ -372,9 +372,12 @@ fn imex_runs_the_4267_n_preload_row_at_its_own_derived_step() {
     // share), with k_eff = h·k_c^(1/h)·F^((h−1)/h) beside the link's 4K.
     let mut p = short(MultibodyParams::seed());
     p.centre_distance_m = 729.6e-3;
-    let preload = chainrig::model::multibody::geometry::mounting(P, 16, 40, 120, 729.6e-3, K)
-        .preload_n;
-    assert!((preload - 4267.0).abs() / 4267.0 < 0.01, "preload {preload}");
+    let preload =
+        chainrig::model::multibody::geometry::mounting(P, 16, 40, 120, 729.6e-3, K).preload_n;
+    assert!(
+        (preload - 4267.0).abs() / 4267.0 < 0.01,
+        "preload {preload}"
+    );
     let r1 = pitch_radius_m(P, 16);
     let v = 6000.0 * PI / 30.0 * r1;
     let f = 240.0 / r1 + 2.0 * preload + M / P * v * v;

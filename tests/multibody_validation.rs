@@ -319,7 +319,10 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
     // 0.1 / 1 m/s, i.e. shifts of −0.04 and +0.16 points from the default
     // 0.1 m/s (the exploratory build's absolute level sits at its own c_rz,
     // so the shifts are the target). Sign and size ±50 %, as the ablations.
-    for (name, expected) in [("v_s 0.01 m/s", 97.76 - 97.80), ("v_s 1 m/s", 97.96 - 97.80)] {
+    for (name, expected) in [
+        ("v_s 0.01 m/s", 97.76 - 97.80),
+        ("v_s 1 m/s", 97.96 - 97.80),
+    ] {
         let d = pct(by(name)) - eta;
         check(
             &format!("{name} shift sign"),

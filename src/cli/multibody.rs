@@ -214,12 +214,9 @@ fn run_grid(args: RunArgs) -> Result<()> {
         IntegratorArg::Imex => Integrator::Imex,
         IntegratorArg::Explicit => Integrator::Explicit,
     };
-    let series = args
-        .mcap
-        .as_ref()
-        .map(|_| SeriesOptions {
-            sample_hz: args.series_hz,
-        });
+    let series = args.mcap.as_ref().map(|_| SeriesOptions {
+        sample_hz: args.series_hz,
+    });
     if series.is_some() && !(args.series_hz.is_finite() && args.series_hz > 0.0) {
         bail!(
             "--series-hz {}: expected a positive rate in Hz",
