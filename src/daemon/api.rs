@@ -6,7 +6,9 @@ use tokio::sync::oneshot;
 
 use crate::core::sequencer::SequencerStatus;
 use crate::daemon::metrics::BusCounters;
+use crate::daemon::live::FaultEntry;
 use crate::daemon::recorder::RecorderStats;
+use crate::daemon::reports::PlanFiles;
 
 /// What the API reads: refreshed by the loop, never computed by a handler.
 #[derive(Default)]
@@ -14,6 +16,8 @@ pub struct Shared {
     pub status_json: String,
     pub results_json: String,
     pub metrics: String,
+    /// The strip charts' last minute of points (JSON), oldest first.
+    pub history: std::collections::VecDeque<std::sync::Arc<str>>,
 }
 
 #[derive(Debug)]
@@ -59,4 +63,11 @@ pub struct StatusDoc<'a> {
     pub recorder_error: Option<String>,
     pub recorder: RecorderStats,
     pub shutting_down: bool,
+    /// How long the prompt in `plan.prompt` has waited for the operator.
+    pub prompt_waiting_s: Option<f64>,
+    /// Every abort and fault since the daemon started, oldest first.
+    pub fault_history: &'a std::collections::VecDeque<FaultEntry>,
+    pub fault_history_dropped: u64,
+    /// The last finished plan's recording, results and report.
+    pub files: Option<&'a PlanFiles>,
 }

@@ -19,10 +19,12 @@ use crate::core::events::AbortCause;
 use crate::core::sequencer::{Command, Output, Sequencer};
 use crate::daemon::DaemonError;
 use crate::daemon::api::{ApiCommand, ApiRequest, Live, Shared, StatusDoc};
+use crate::daemon::live::{FaultHistory, HISTORY_POINTS, LiveFeed, LivePoint, PromptClock};
 use crate::daemon::log::log;
 use crate::daemon::metrics::{self, BusCounters, frame_bits};
 use crate::daemon::notify::Notifier;
 use crate::daemon::recorder::{RecMsg, RecNotice, Recorder, json_of};
+use crate::daemon::reports::{PlanFiles, ReportJob, ReportNotice};
 use crate::io::can::{self, KernelDrops};
 use crate::io::mcap::attachments::recording_metadata;
 use crate::math::dates::utc_stamp;
@@ -84,6 +86,18 @@ pub(crate) struct Loop {
     pub(super) notifier: Option<Notifier>,
     /// Recording names this process gave out (two plans in one second).
     pub(super) used_names: BTreeSet<String>,
+    pub(super) live: LiveFeed,
+    pub(super) fault_history: FaultHistory,
+    pub(super) prompt_clock: PromptClock,
+    /// The report thread's queue; a send never waits.
+    pub(super) reporter: std::sync::mpsc::Sender<ReportJob>,
+    /// The finished plan's results, until its results directory exists.
+    pub(super) pending_report: Option<Box<crate::core::campaign::CampaignReport>>,
+    /// The last finished plan's files, for the dashboard's links.
+    pub(super) plan_files: Option<PlanFiles>,
+    /// (runs done, state, plans finished) when the results were last sent:
+    /// the results JSON is made again only when one of them moves.
+    pub(super) results_key: Option<(usize, &'static str, u32)>,
 }
 
 impl Loop {
@@ -202,6 +216,15 @@ impl Loop {
                     if let Some(rec) = &self.recording {
                         let dir = rec.with_extension("results");
                         self.recorder.send(RecMsg::Results(dir, report.clone()));
+                        self.plan_files = Some(PlanFiles {
+                            recording: files_path(&self.data_dir, rec),
+                            results: None,
+                            report_html: None,
+                            report_md: None,
+                            comparison_csv: None,
+                            report_error: None,
+                        });
+                        self.pending_report = Some(report.clone());
                     }
                 }
             }
@@ -247,6 +270,36 @@ impl Loop {
                     "chainrig: plan ended: {runs} runs; results in {}",
                     dir.display()
                 );
+                if let Some(f) = &mut self.plan_files {
+                    f.results = Some(files_path(&self.data_dir, &dir.join("results.json")));
+                }
+                if let (Some(report), Some(rec)) = (self.pending_report.take(), &self.recording) {
+                    let recording = rec
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    let _ = self.reporter.send(ReportJob {
+                        dir,
+                        recording,
+                        report,
+                        loaded: Arc::clone(&self.loaded),
+                    });
+                }
+            }
+            RecNotice::Report(ReportNotice::Written(dir)) => {
+                log!("chainrig: report written to {}", dir.display());
+                if let Some(f) = &mut self.plan_files {
+                    f.report_html = Some(files_path(&self.data_dir, &dir.join("report.html")));
+                    f.report_md = Some(files_path(&self.data_dir, &dir.join("report.md")));
+                    f.comparison_csv =
+                        Some(files_path(&self.data_dir, &dir.join("comparison.csv")));
+                }
+            }
+            RecNotice::Report(ReportNotice::Failed(dir, message)) => {
+                log!("chainrig: report in {}: {message}", dir.display());
+                if let Some(f) = &mut self.plan_files {
+                    f.report_error = Some(message);
+                }
             }
             RecNotice::ResultsFailed(dir, message) => {
                 log!("chainrig: writing results to {}: {message}", dir.display());
@@ -349,10 +402,49 @@ impl Loop {
                 efficiency: self.seq.last_signal().map(|p| p.efficiency),
             }
         });
+        let plan = self.seq.status();
+        self.fault_history.observe(&plan, || {
+            crate::math::dates::utc_rfc3339(can::now_ns())
+        });
+        let prompt_waiting_s = self
+            .prompt_clock
+            .waiting_s(plan.prompt.as_deref(), std::time::Instant::now());
+        let point = live.as_ref().map(|l| {
+            let holding = plan.condition.is_some()
+                && matches!(plan.state, "settle" | "run" | "recover");
+            let steady = &self.loaded.config.steady;
+            let set = plan.commanded;
+            LivePoint {
+                t_s: can::now_ns() as f64 * S_PER_NS,
+                speed_in_rpm: l.speed_in_rpm,
+                speed_out_rpm: l.speed_out_rpm,
+                torque_in_nm: l.torque_in_nm,
+                torque_out_nm: l.torque_out_nm,
+                efficiency: l.efficiency,
+                set_speed_rpm: holding.then_some(set.speed_rpm),
+                set_torque_nm: holding.then_some(set.torque_nm),
+                speed_band_rpm: holding.then(|| steady.speed_band(set.speed_rpm)),
+                torque_band_nm: holding.then(|| steady.torque_band(set.torque_nm)),
+                in_run: plan.state == "run",
+            }
+        });
+        let key = (plan.runs_done, plan.state, self.plans_finished);
+        let results = if self.results_key == Some(key) {
+            None
+        } else {
+            self.results_key = Some(key);
+            if self.seq.is_idle() {
+                // The finished plan's results were set at PlanFinished.
+                Some(None)
+            } else {
+                Some(self.seq.report().map(|r| r.to_json()))
+            }
+        };
         let doc = StatusDoc {
             rig: &self.loaded.config.rig.name,
             iface: &self.iface,
-            plan: self.seq.status(),
+            plan,
+            prompt_waiting_s,
             live,
             bus: self.bus,
             lost_frames: lost,
@@ -364,21 +456,54 @@ impl Loop {
             recorder_error: self.recorder_error.clone(),
             recorder: self.recorder.stats(),
             shutting_down: self.shutting_down,
+            fault_history: &self.fault_history.entries,
+            fault_history_dropped: self.fault_history.dropped,
+            files: self.plan_files.as_ref(),
         };
         let status_json = serde_json::to_string(&doc).expect("status serialises");
         let metrics = metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder);
-        let results = if self.seq.is_idle() {
-            None
-        } else {
-            self.seq.report().map(|r| r.to_json())
+        let point_json: Option<Arc<str>> =
+            point.map(|p| serde_json::to_string(&p).expect("point serialises").into());
+        let status_arc: Arc<str> = Arc::from(status_json.as_str());
+        let results_arc = {
+            let mut sh = self.shared.lock().expect("shared state");
+            sh.status_json = status_json;
+            sh.metrics = metrics;
+            if let Some(p) = &point_json {
+                if sh.history.len() == HISTORY_POINTS {
+                    sh.history.pop_front();
+                }
+                sh.history.push_back(Arc::clone(p));
+            }
+            match results {
+                Some(Some(r)) => {
+                    sh.results_json = r;
+                    Some(Arc::from(sh.results_json.as_str()))
+                }
+                Some(None) if !sh.results_json.is_empty() => {
+                    Some(Arc::from(sh.results_json.as_str()))
+                }
+                _ => None,
+            }
         };
-        let mut sh = self.shared.lock().expect("shared state");
-        sh.status_json = status_json;
-        sh.metrics = metrics;
-        if let Some(r) = results {
-            sh.results_json = r;
+        self.live.publish("status", status_arc);
+        if let Some(p) = point_json {
+            self.live.publish("point", p);
+        }
+        if let Some(r) = results_arc {
+            self.live.publish("results", r);
         }
     }
+}
+
+/// The `/files/` path of a file in the data directory.
+fn files_path(data_dir: &std::path::Path, p: &std::path::Path) -> String {
+    let rel = p.strip_prefix(data_dir).unwrap_or(p);
+    let parts: Vec<String> = rel
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    format!("/files/{}", parts.join("/"))
 }
 
 pub(super) async fn main_loop(

@@ -13,6 +13,7 @@ use axum::routing::{MethodRouter, get, post};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
+use crate::daemon::live::StreamMsg;
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
 
@@ -21,6 +22,10 @@ pub struct AppState {
     pub shared: Arc<Mutex<Shared>>,
     pub api: mpsc::Sender<ApiRequest>,
     pub token: Option<Arc<String>>,
+    /// `/stream` subscribes here; the loop publishes.
+    pub stream: tokio::sync::broadcast::Sender<StreamMsg>,
+    /// What `/files/` serves, read-only.
+    pub data_dir: Arc<std::path::PathBuf>,
 }
 
 pub fn router(state: AppState) -> Router {
@@ -29,6 +34,9 @@ pub fn router(state: AppState) -> Router {
         .route("/status", get(status))
         .route("/results", get(results))
         .route("/metrics", get(metrics))
+        .route("/stream", get(crate::daemon::files::stream))
+        .route("/files/", get(crate::daemon::files::index))
+        .route("/files/{*path}", get(crate::daemon::files::file))
         .route("/plan/start", control_route(ApiCommand::Start))
         .route(
             "/plan/calibration/start",
@@ -41,7 +49,7 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-fn json(status: StatusCode, body: String) -> Response {
+pub(super) fn json(status: StatusCode, body: String) -> Response {
     (
         status,
         [(
@@ -53,7 +61,7 @@ fn json(status: StatusCode, body: String) -> Response {
         .into_response()
 }
 
-fn error(status: StatusCode, message: &str) -> Response {
+pub(super) fn error(status: StatusCode, message: &str) -> Response {
     json(status, serde_json::json!({ "error": message }).to_string())
 }
 

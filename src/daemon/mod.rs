@@ -26,11 +26,14 @@ use crate::sim::virtual_bus::VirtualBus;
 
 mod api;
 mod control;
+mod files;
 mod http;
+mod live;
 mod log;
 mod metrics;
 mod notify;
 pub mod recorder;
+mod reports;
 mod serve;
 mod setup;
 
@@ -222,10 +225,13 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     let bound = listener.local_addr().map_err(DaemonError::Runtime)?;
     let shared = Arc::new(Mutex::new(Shared::default()));
     let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
+    let live = crate::daemon::live::LiveFeed::new();
     let app = crate::daemon::http::router(crate::daemon::http::AppState {
         shared: Arc::clone(&shared),
         api: api_tx,
         token: token.map(Arc::new),
+        stream: live.tx.clone(),
+        data_dir: Arc::new(data_dir.clone()),
     });
     let d = &loaded.config.daemon;
     let limits = crate::daemon::serve::Limits {
@@ -261,10 +267,14 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             data_dir.display()
         );
         let (note_tx, note_rx) = mpsc::unbounded_channel::<RecNotice>();
+        let report_tx = note_tx.clone();
         let recorder =
             Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
                 let _ = note_tx.send(n);
             });
+        let reporter = crate::daemon::reports::spawn(move |n| {
+            let _ = report_tx.send(RecNotice::Report(n));
+        });
         let mut lp = Loop {
             loaded: Arc::new(loaded),
             iface,
@@ -288,6 +298,13 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             messages_dropped_seen: 0,
             notifier: crate::daemon::notify::Notifier::from_env(),
             used_names: Default::default(),
+            live,
+            fault_history: Default::default(),
+            prompt_clock: Default::default(),
+            reporter,
+            pending_report: None,
+            plan_files: None,
+            results_key: None,
         };
         lp.refresh_shared();
         start_http()?;

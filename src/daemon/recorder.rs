@@ -81,6 +81,8 @@ pub enum RecNotice {
     Failed(PathBuf, String),
     ResultsWritten(PathBuf, usize),
     ResultsFailed(PathBuf, String),
+    /// From the report thread, through the same channel.
+    Report(crate::daemon::reports::ReportNotice),
 }
 
 /// The JSON message an output is recorded as, if any.

@@ -33,9 +33,23 @@ pub fn utc_stamp(t_ns: u64) -> String {
     timestamp(t_ns).strftime("%Y%m%dT%H%M%SZ").to_string()
 }
 
+/// `YYYY-MM-DDTHH:MM:SS.mmmZ` (RFC 3339, UTC, milliseconds) of a timestamp.
+pub fn utc_rfc3339(t_ns: u64) -> String {
+    timestamp(t_ns).strftime("%Y-%m-%dT%H:%M:%S%.3fZ").to_string()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rfc3339_stamps_are_utc_with_milliseconds() {
+        // 1 767 225 600 s = 2026-01-01T00:00:00Z; 1.5 s and 7 ns later.
+        assert_eq!(
+            utc_rfc3339(1_767_225_601_500_000_007),
+            "2026-01-01T00:00:01.500Z"
+        );
+    }
 
     #[test]
     fn dates_count_days_like_the_calendar() {
