@@ -5,8 +5,8 @@ use serde::Serialize;
 use tokio::sync::oneshot;
 
 use crate::core::sequencer::SequencerStatus;
-use crate::daemon::metrics::BusCounters;
 use crate::daemon::live::FaultEntry;
+use crate::daemon::metrics::BusCounters;
 use crate::daemon::recorder::RecorderStats;
 use crate::daemon::reports::PlanFiles;
 

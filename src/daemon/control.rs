@@ -403,15 +403,14 @@ impl Loop {
             }
         });
         let plan = self.seq.status();
-        self.fault_history.observe(&plan, || {
-            crate::math::dates::utc_rfc3339(can::now_ns())
-        });
+        self.fault_history
+            .observe(&plan, || crate::math::dates::utc_rfc3339(can::now_ns()));
         let prompt_waiting_s = self
             .prompt_clock
             .waiting_s(plan.prompt.as_deref(), std::time::Instant::now());
         let point = live.as_ref().map(|l| {
-            let holding = plan.condition.is_some()
-                && matches!(plan.state, "settle" | "run" | "recover");
+            let holding =
+                plan.condition.is_some() && matches!(plan.state, "settle" | "run" | "recover");
             let steady = &self.loaded.config.steady;
             let set = plan.commanded;
             LivePoint {

@@ -81,8 +81,8 @@ pub fn spawn(notify: impl Fn(ReportNotice) + Send + 'static) -> std_mpsc::Sender
         .name("chainrig-report".into())
         .spawn(move || {
             for job in rx {
-                let written = build(&job)
-                    .and_then(|r| r.write_dir(&job.dir).map_err(|e| e.to_string()));
+                let written =
+                    build(&job).and_then(|r| r.write_dir(&job.dir).map_err(|e| e.to_string()));
                 notify(match written {
                     Ok(()) => ReportNotice::Written(job.dir),
                     Err(e) => ReportNotice::Failed(job.dir, e),

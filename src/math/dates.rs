@@ -35,7 +35,9 @@ pub fn utc_stamp(t_ns: u64) -> String {
 
 /// `YYYY-MM-DDTHH:MM:SS.mmmZ` (RFC 3339, UTC, milliseconds) of a timestamp.
 pub fn utc_rfc3339(t_ns: u64) -> String {
-    timestamp(t_ns).strftime("%Y-%m-%dT%H:%M:%S%.3fZ").to_string()
+    timestamp(t_ns)
+        .strftime("%Y-%m-%dT%H:%M:%S%.3fZ")
+        .to_string()
 }
 
 #[cfg(test)]
