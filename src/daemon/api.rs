@@ -70,4 +70,12 @@ pub struct StatusDoc<'a> {
     pub fault_history_dropped: u64,
     /// The last finished plan's recording, results and report.
     pub files: Option<&'a PlanFiles>,
+    pub foxglove: Option<FoxgloveStatus>,
+}
+
+/// `--foxglove`: where it serves, and what it had to drop.
+#[derive(Serialize)]
+pub struct FoxgloveStatus {
+    pub addr: String,
+    pub dropped: u64,
 }

@@ -98,6 +98,8 @@ pub(crate) struct Loop {
     /// (runs done, state, plans finished) when the results were last sent:
     /// the results JSON is made again only when one of them moves.
     pub(super) results_key: Option<(usize, &'static str, u32)>,
+    /// `--foxglove`: everything the recording gets, offered live.
+    pub(super) foxglove: Option<crate::daemon::foxglove::FoxgloveLive>,
 }
 
 impl Loop {
@@ -194,6 +196,9 @@ impl Loop {
                         self.recorder
                             .send(RecMsg::Frame(crate::core::frame::Direction::Tx, *f));
                     }
+                    if let Some(fx) = &self.foxglove {
+                        fx.frame(crate::core::frame::Direction::Tx, f);
+                    }
                 }
                 Output::RecordRx(f) => {
                     self.recorder
@@ -205,6 +210,9 @@ impl Loop {
                         log!("chainrig: event t={t} {line}");
                     }
                     if let Some((topic, t, data)) = json_of(&o) {
+                        if let Some(fx) = &self.foxglove {
+                            fx.json(topic, t, data.clone());
+                        }
                         self.recorder.send(RecMsg::Json(topic, t, data));
                     }
                 }
@@ -238,6 +246,9 @@ impl Loop {
 
     fn on_frame(&mut self, f: &crate::core::frame::Frame) {
         self.bus.frames_rx += 1;
+        if let Some(fx) = &self.foxglove {
+            fx.frame(crate::core::frame::Direction::Rx, f);
+        }
         if f.is_error {
             self.bus.error_frames += 1;
         } else {
@@ -455,6 +466,13 @@ impl Loop {
             recorder_error: self.recorder_error.clone(),
             recorder: self.recorder.stats(),
             shutting_down: self.shutting_down,
+            foxglove: self
+                .foxglove
+                .as_ref()
+                .map(|f| crate::daemon::api::FoxgloveStatus {
+                    addr: f.addr.to_string(),
+                    dropped: f.dropped(),
+                }),
             fault_history: &self.fault_history.entries,
             fault_history_dropped: self.fault_history.dropped,
             files: self.plan_files.as_ref(),

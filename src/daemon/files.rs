@@ -48,15 +48,13 @@ pub async fn stream(
         v
     };
     let live = stream::unfold(rx, |mut rx| async move {
-        loop {
-            match rx.recv().await {
-                Ok(m) => return Some((event(&m), rx)),
-                Err(RecvError::Lagged(n)) => {
-                    let e = Event::default().event("lagged").data(n.to_string());
-                    return Some((e, rx));
-                }
-                Err(RecvError::Closed) => return None,
+        match rx.recv().await {
+            Ok(m) => Some((event(&m), rx)),
+            Err(RecvError::Lagged(n)) => {
+                let e = Event::default().event("lagged").data(n.to_string());
+                Some((e, rx))
             }
+            Err(RecvError::Closed) => None,
         }
     });
     Sse::new(stream::iter(first).chain(live).map(Ok)).keep_alive(KeepAlive::default())
@@ -168,10 +166,10 @@ pub async fn file(State(s): State<AppState>, UrlPath(rel): UrlPath<String>) -> R
             "default-src 'none'; style-src 'unsafe-inline'; img-src data:; sandbox",
         ),
     );
-    if content_type(name) == "application/octet-stream" {
-        if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{name}\"")) {
-            h.insert(header::CONTENT_DISPOSITION, v);
-        }
+    if content_type(name) == "application/octet-stream"
+        && let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{name}\""))
+    {
+        h.insert(header::CONTENT_DISPOSITION, v);
     }
     r
 }

@@ -27,6 +27,7 @@ use crate::sim::virtual_bus::VirtualBus;
 mod api;
 mod control;
 mod files;
+mod foxglove;
 mod http;
 mod live;
 mod log;
@@ -79,6 +80,8 @@ pub enum DaemonError {
     AutoConfirm,
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
+    #[error("Foxglove live on {addr} (from --foxglove): {message}")]
+    Foxglove { addr: String, message: String },
 }
 
 /// The daemon's command line (`chainrig daemon --help`); the config's
@@ -117,6 +120,10 @@ pub struct DaemonOptions {
     /// Exit once a plan has ended (tests, one-shot campaigns).
     #[arg(long)]
     pub exit_after_plan: bool,
+    /// Serve Foxglove's WebSocket protocol here (e.g. 127.0.0.1:8765) with
+    /// the recording's channels, live. Loopback only, unless --allow-remote.
+    #[arg(long)]
+    pub foxglove: Option<SocketAddr>,
     /// Drive the in-process virtual rig instead of the CAN interface (a demo
     /// and the dashboard test; the vcan suite uses `rig-sim` on a real socket).
     #[arg(long)]
@@ -185,6 +192,9 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         ),
     };
     check_listen(listen, &listen_origin, opts.allow_remote)?;
+    if let Some(a) = opts.foxglove {
+        check_listen(a, "--foxglove", opts.allow_remote)?;
+    }
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
     let virtual_bus = if opts.virtual_rig {
         Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
@@ -275,6 +285,14 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
                 let _ = note_tx.send(n);
             });
+        let foxglove = match opts.foxglove {
+            Some(a) => {
+                let f = crate::daemon::foxglove::FoxgloveLive::start(a, &iface)?;
+                log!("chainrig: Foxglove live on ws://{}", f.addr);
+                Some(f)
+            }
+            None => None,
+        };
         let reporter = crate::daemon::reports::spawn(move |n| {
             let _ = report_tx.send(RecNotice::Report(n));
         });
@@ -308,6 +326,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             pending_report: None,
             plan_files: None,
             results_key: None,
+            foxglove,
         };
         lp.refresh_shared();
         let _ = http_go.send(());

@@ -44,37 +44,26 @@ pub const RESULTS_JSON_SCHEMA: &str = r#"{
   "additionalProperties": true
 }"#;
 
-/// Shafts are spelled out (no `$ref`) so that Foxglove's Plot panel, which
-/// reads the schema to offer paths, sees every field.
+/// The fields as the messages carry them, flat (`SignalPoint`), so that
+/// Foxglove's Plot panel, which reads the schema to offer paths, offers the
+/// paths that exist.
 pub const SIGNALS_JSON_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "chainrig decoded signals",
-  "description": "Decoded per-shaft values, decimated to about 100 Hz.",
+  "description": "Tared, bearing-corrected sprocket values, decimated to about 100 Hz.",
   "type": "object",
   "properties": {
-    "t_s": { "type": "number", "description": "seconds since the Unix epoch" },
-    "input": {
-      "type": "object",
-      "properties": {
-        "torque_nm": { "type": "number" },
-        "speed_rpm": { "type": "number" },
-        "power_w": { "type": "number" }
-      },
-      "additionalProperties": true
-    },
-    "output": {
-      "type": "object",
-      "properties": {
-        "torque_nm": { "type": "number" },
-        "speed_rpm": { "type": "number" },
-        "power_w": { "type": "number" }
-      },
-      "additionalProperties": true
-    },
-    "efficiency": { "type": "number", "description": "live P_out / P_in" }
+    "t_s": { "type": "number", "description": "seconds since the session's first frame (the message's log time is absolute)" },
+    "torque_in_nm": { "type": "number" },
+    "torque_out_nm": { "type": "number" },
+    "speed_in_rpm": { "type": "number" },
+    "speed_out_rpm": { "type": "number" },
+    "power_in_w": { "type": "number" },
+    "power_out_w": { "type": "number" },
+    "efficiency": { "type": "number", "description": "causal 10 Hz Butterworth of P_out / P_in, as a ratio" }
   },
-  "required": ["t_s"],
-  "additionalProperties": true
+  "required": ["t_s", "torque_in_nm", "torque_out_nm", "speed_in_rpm", "speed_out_rpm", "power_in_w", "power_out_w", "efficiency"],
+  "additionalProperties": false
 }"#;
 
 pub(super) const KNOWN_JSON_TOPICS: [(&str, &str, &str); 3] = [
