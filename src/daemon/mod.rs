@@ -26,11 +26,15 @@ use crate::sim::virtual_bus::VirtualBus;
 
 mod api;
 mod control;
+mod files;
+mod foxglove;
 mod http;
+mod live;
 mod log;
 mod metrics;
 mod notify;
 pub mod recorder;
+mod reports;
 mod serve;
 mod setup;
 
@@ -76,6 +80,8 @@ pub enum DaemonError {
     AutoConfirm,
     #[error("tokio runtime: {0}")]
     Runtime(std::io::Error),
+    #[error("Foxglove live on {addr} (from --foxglove): {message}")]
+    Foxglove { addr: String, message: String },
 }
 
 /// The daemon's command line (`chainrig daemon --help`); the config's
@@ -114,6 +120,10 @@ pub struct DaemonOptions {
     /// Exit once a plan has ended (tests, one-shot campaigns).
     #[arg(long)]
     pub exit_after_plan: bool,
+    /// Serve Foxglove's WebSocket protocol here (e.g. 127.0.0.1:8765) with
+    /// the recording's channels, live. Loopback only, unless --allow-remote.
+    #[arg(long)]
+    pub foxglove: Option<SocketAddr>,
     /// Drive the in-process virtual rig instead of the CAN interface (a demo
     /// and the dashboard test; the vcan suite uses `rig-sim` on a real socket).
     #[arg(long)]
@@ -182,6 +192,9 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         ),
     };
     check_listen(listen, &listen_origin, opts.allow_remote)?;
+    if let Some(a) = opts.foxglove {
+        check_listen(a, "--foxglove", opts.allow_remote)?;
+    }
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
     let virtual_bus = if opts.virtual_rig {
         Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
@@ -222,10 +235,13 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     let bound = listener.local_addr().map_err(DaemonError::Runtime)?;
     let shared = Arc::new(Mutex::new(Shared::default()));
     let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
+    let live = crate::daemon::live::LiveFeed::new();
     let app = crate::daemon::http::router(crate::daemon::http::AppState {
         shared: Arc::clone(&shared),
         api: api_tx,
         token: token.map(Arc::new),
+        stream: live.tx.clone(),
+        data_dir: Arc::new(data_dir.clone()),
     });
     let d = &loaded.config.daemon;
     let limits = crate::daemon::serve::Limits {
@@ -264,10 +280,22 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             data_dir.display()
         );
         let (note_tx, note_rx) = mpsc::unbounded_channel::<RecNotice>();
+        let report_tx = note_tx.clone();
         let recorder =
             Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
                 let _ = note_tx.send(n);
             });
+        let foxglove = match opts.foxglove {
+            Some(a) => {
+                let f = crate::daemon::foxglove::FoxgloveLive::start(a, &iface)?;
+                log!("chainrig: Foxglove live on ws://{}", f.addr);
+                Some(f)
+            }
+            None => None,
+        };
+        let reporter = crate::daemon::reports::spawn(move |n| {
+            let _ = report_tx.send(RecNotice::Report(n));
+        });
         let mut lp = Loop {
             loaded: Arc::new(loaded),
             iface,
@@ -291,6 +319,14 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             messages_dropped_seen: 0,
             notifier: crate::daemon::notify::Notifier::from_env(),
             used_names: Default::default(),
+            live,
+            fault_history: Default::default(),
+            prompt_clock: Default::default(),
+            reporter,
+            pending_report: None,
+            plan_files: None,
+            results_key: None,
+            foxglove,
         };
         lp.refresh_shared();
         let _ = http_go.send(());
