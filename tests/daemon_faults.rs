@@ -426,6 +426,47 @@ fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
         message.contains("no command sent for") && message.contains("command_gap_abort_ms"),
         "{message}"
     );
+    // The fault history keeps it, with its time, across the next plan.
+    let (code, _, body) = try_http(port, "POST", "/plan/start", &auth()).unwrap();
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the second plan's run", |s| {
+        s["plan"]["state"] == "run"
+    });
+    let (code, _, body) = try_http(port, "POST", "/plan/abort", &auth()).unwrap();
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the second abort", |s| {
+        s["plan"]["state"] == "idle" && last_abort(s).is_some_and(|(c, _)| c == "operator")
+    });
+    let s = status(port);
+    let history: Vec<(String, String, String)> = s["fault_history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["kind"].as_str().unwrap().to_string(),
+                e["time"].as_str().unwrap().to_string(),
+                e["recording"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    // The aborts, in order; between them the drive's own watchdog, which
+    // the 415 ms stall tripped (its limit is 200 ms), is kept as a fault.
+    let aborts: Vec<&(String, String, String)> =
+        history.iter().filter(|h| h.0 != "fault").collect();
+    let kinds: Vec<&str> = aborts.iter().map(|h| h.0.as_str()).collect();
+    assert_eq!(kinds, ["command_gap", "operator"], "{s}");
+    for f in s["fault_history"].as_array().unwrap() {
+        if f["kind"] == "fault" {
+            assert!(f["message"].as_str().unwrap().contains("watchdog"), "{f}");
+        }
+    }
+    // Times are RFC 3339 UTC and in order; each names its own plan's recording.
+    for h in &history {
+        assert!(h.1.ends_with('Z') && h.1.len() == 24, "{history:?}");
+    }
+    assert!(history.windows(2).all(|w| w[0].1 <= w[1].1), "{history:?}");
+    assert_ne!(aborts[0].2, aborts[1].2, "{history:?}");
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
 }

@@ -15,8 +15,17 @@ use axum::response::{IntoResponse, Response};
 use futures_util::stream::{self, Stream, StreamExt};
 use tokio::sync::broadcast::error::RecvError;
 
-use crate::daemon::http::{AppState, error, json};
+use crate::daemon::api::Shared;
 use crate::daemon::live::StreamMsg;
+use crate::daemon::respond::{error, json};
+
+/// What these handlers read (a part of the HTTP API's state).
+#[derive(Clone)]
+pub struct FeedState {
+    pub shared: Arc<std::sync::Mutex<Shared>>,
+    pub stream: tokio::sync::broadcast::Sender<StreamMsg>,
+    pub data_dir: Arc<PathBuf>,
+}
 
 /// A read of `/files/` streams in pieces of this size.
 const CHUNK_BYTES: usize = 256 * 1024;
@@ -29,7 +38,7 @@ fn event(m: &StreamMsg) -> Event {
 /// and results, then everything the loop publishes. A client that falls
 /// behind is told how many messages it lost and carries on.
 pub async fn stream(
-    State(s): State<AppState>,
+    State(s): State<FeedState>,
 ) -> Sse<impl Stream<Item = Result<Event, std::convert::Infallible>>> {
     let rx = s.stream.subscribe();
     let first: Vec<Event> = {
@@ -116,7 +125,7 @@ fn resolve(data_dir: &Path, rel: &str) -> Result<PathBuf, (StatusCode, String)> 
 }
 
 /// `GET /files/PATH`: a file of the data directory, streamed.
-pub async fn file(State(s): State<AppState>, UrlPath(rel): UrlPath<String>) -> Response {
+pub async fn file(State(s): State<FeedState>, UrlPath(rel): UrlPath<String>) -> Response {
     let path = match resolve(&s.data_dir, &rel) {
         Ok(p) => p,
         Err((code, m)) => return error(code, &m),
@@ -175,7 +184,7 @@ pub async fn file(State(s): State<AppState>, UrlPath(rel): UrlPath<String>) -> R
 }
 
 /// `GET /files/`: the data directory's recordings and results directories.
-pub async fn index(State(s): State<AppState>) -> Response {
+pub async fn index(State(s): State<FeedState>) -> Response {
     let dir = Arc::clone(&s.data_dir);
     let listed = tokio::task::spawn_blocking(move || -> std::io::Result<Vec<serde_json::Value>> {
         let mut v = Vec::new();

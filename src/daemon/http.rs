@@ -13,7 +13,9 @@ use axum::routing::{MethodRouter, get, post};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
+use crate::daemon::files::FeedState;
 use crate::daemon::live::StreamMsg;
+use crate::daemon::respond::{error, json};
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
 
@@ -49,20 +51,14 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-pub(super) fn json(status: StatusCode, body: String) -> Response {
-    (
-        status,
-        [(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/json"),
-        )],
-        body,
-    )
-        .into_response()
-}
-
-pub(super) fn error(status: StatusCode, message: &str) -> Response {
-    json(status, serde_json::json!({ "error": message }).to_string())
+impl axum::extract::FromRef<AppState> for FeedState {
+    fn from_ref(s: &AppState) -> FeedState {
+        FeedState {
+            shared: Arc::clone(&s.shared),
+            stream: s.stream.clone(),
+            data_dir: Arc::clone(&s.data_dir),
+        }
+    }
 }
 
 async fn dashboard() -> Response {

@@ -35,6 +35,7 @@ mod metrics;
 mod notify;
 pub mod recorder;
 mod reports;
+mod respond;
 mod serve;
 mod setup;
 
