@@ -42,7 +42,9 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
     };
     let e = from_recording(&rec, &opts(None)).unwrap_err().to_string();
     assert!(
-        e.contains("the output shaft did not turn") && e.contains("--output-csv"),
+        e.contains("the output shaft turned in only 0 of the sweep's 19 holds")
+            && e.contains("at least 3")
+            && e.contains("--output-csv"),
         "{e}"
     );
     // Its points come from a bench measurement instead (here: the truth law).
@@ -97,4 +99,49 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
     // The chain-off holds are runs of the sweep; points_from_runs used them all.
     let rep = chainrig::io::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
     assert_eq!(points_from_runs(&rep.runs, false).0.len(), 19);
+}
+
+#[test]
+fn extrapolated_tolerates_a_mean_within_the_steady_band_of_the_bound() {
+    // The reference calibration covers 50..280 rpm; the steady speed band is
+    // max(0.5 rpm, 1 %): 0.5 rpm at 50, 2.8 rpm at 280.
+    let loaded = Plan {
+        speeds: &[40.0, 50.0, 280.0, 285.0],
+        torques: &[5.0],
+        offsets: &[0.0],
+        repeats: 2,
+        run_length_s: 2.0,
+        ..SMALL
+    }
+    .loaded();
+    let (r, _) = simulate_in_memory(
+        &loaded,
+        Truth::realistic(61, 200.0),
+        SegmentMode::Auto,
+        |_| {},
+    )
+    .unwrap();
+    let flagged: Vec<(f64, bool)> = r
+        .conditions
+        .iter()
+        .map(|c| {
+            (
+                c.condition.speed_rpm,
+                c.flags
+                    .contains(&chainrig::core::analyse::Flag::Extrapolated),
+            )
+        })
+        .collect();
+    assert_eq!(
+        flagged,
+        vec![(40.0, true), (50.0, false), (280.0, false), (285.0, true)]
+    );
+    // The 50 rpm runs really measure around the bound, some below it.
+    let at_50: Vec<f64> = r
+        .runs
+        .iter()
+        .filter(|x| x.condition.speed_rpm == 50.0)
+        .map(|x| x.speed_in_rpm)
+        .collect();
+    assert!(at_50.iter().all(|s| (s - 50.0).abs() < 0.5), "{at_50:?}");
 }

@@ -4,14 +4,14 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use chainrig::config::LoadedConfig;
 use chainrig::io::candump::files;
 
 #[derive(clap::Args)]
 pub struct ImportArgs {
     log: PathBuf,
-    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
-    config: PathBuf,
+    /// Rig config to attach [default: the reference rig, compiled in].
+    #[arg(long)]
+    config: Option<PathBuf>,
     #[arg(long)]
     out: PathBuf,
 }
@@ -19,7 +19,7 @@ pub struct ImportArgs {
 pub fn import(args: ImportArgs) -> Result<()> {
     let ImportArgs { log, config, out } = args;
 
-    let loaded = LoadedConfig::load(&config)?;
+    let loaded = super::config_or_reference(config.as_deref())?;
     let n = files::import(&log, &loaded, &out)?;
     eprintln!("wrote {}: {n} frames", out.display());
     Ok(())

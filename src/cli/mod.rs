@@ -16,6 +16,7 @@ mod candump;
 mod canopen;
 mod daemon;
 mod fit;
+mod init;
 mod model;
 mod multibody;
 mod recover;
@@ -52,8 +53,9 @@ enum NoiseLevel {
 /// noise and transducer rate.
 #[derive(clap::Args)]
 struct VirtualRigArgs {
-    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
-    config: PathBuf,
+    /// Rig config [default: the reference rig, compiled in].
+    #[arg(long)]
+    config: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     #[arg(long, value_enum, default_value = "realistic")]
@@ -66,7 +68,7 @@ struct VirtualRigArgs {
 impl VirtualRigArgs {
     /// The config with the rate applied, and the rig's truth at that rate.
     fn load(&self) -> Result<(LoadedConfig, Truth)> {
-        let mut loaded = LoadedConfig::load(&self.config)?;
+        let mut loaded = config_or_reference(self.config.as_deref())?;
         if let Some(r) = self.rate_hz {
             loaded.config.can.transducer_rate_hz = r;
         }
@@ -119,6 +121,9 @@ enum Command {
     /// CANopen helpers: `canopen dbc DEVICE.eds` writes the DBC of a device's PDOs.
     #[command(subcommand)]
     Canopen(canopen::Command),
+    /// Write the reference rig's config, DBC and bearing calibration into
+    /// DIR, as the start of a new rig's config (never overwrites).
+    Init(init::Args),
 }
 
 /// Runs one parsed command line.
@@ -137,6 +142,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(a) => report::run(a),
         Command::Fit(a) => fit::run(a),
         Command::Canopen(c) => canopen::run(c),
+        Command::Init(a) => init::run(a),
     }
 }
 
@@ -151,6 +157,15 @@ pub(crate) fn parse_enum<T: serde::de::DeserializeOwned>(
         value.into_deserializer();
     T::deserialize(de)
         .map_err(|_| anyhow::anyhow!("{option}: unknown value '{value}', expected {expected}"))
+}
+
+/// `--config` when given, else the compiled-in reference rig: the commands
+/// that default to it work from any folder.
+pub(crate) fn config_or_reference(path: Option<&std::path::Path>) -> Result<LoadedConfig> {
+    Ok(match path {
+        Some(p) => LoadedConfig::load(p)?,
+        None => LoadedConfig::reference(),
+    })
 }
 
 pub(crate) fn threads(n: Option<usize>) -> usize {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use chainrig::config::{
-    Beta, LoadedConfig, ModelKind, ModelOptions, Preset, TensionFrom, file_name,
+    Beta, ModelKind, ModelOptions, Preset, TensionFrom, file_name,
 };
 use chainrig::model::grid::{self, GridSpec, parse_axis};
 use chainrig::model::multibody::MultibodyModel;
@@ -15,8 +15,9 @@ use super::parse_enum;
 
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
-    config: PathBuf,
+    /// Rig config [default: the reference rig, compiled in].
+    #[arg(long)]
+    config: Option<PathBuf>,
     #[command(flatten)]
     reading: Reading,
     /// Input speeds: a list (40,60,80) or start:stop:step [default: 40:80:10].
@@ -104,8 +105,8 @@ impl Reading {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let config = &args.config;
-    let loaded = LoadedConfig::load(config)?;
+    let loaded = super::config_or_reference(args.config.as_deref())?;
+    let config = std::path::PathBuf::from(&loaded.source);
     let mut options = loaded.config.model;
     args.reading.apply(&mut options)?;
     let mut geometry = loaded.config.chain.clone();

@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
-use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::{RecordingWriter, WriterOptions};
 use chainrig::model::grid::parse_axis;
 use chainrig::model::multibody::sweep::{self, GridPoint, Row, Shard, SweepParam};
@@ -61,8 +60,9 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "seed")]
     preset: PresetArg,
     /// Rig config for the reference-rig preset's [chain].
-    #[arg(long, default_value = "rig-configs/reference-rig.toml")]
-    config: PathBuf,
+    /// [default: the reference rig, compiled in]
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Input speeds in rpm [seed: 6000; reference-rig: 60].
     #[arg(long)]
     speeds: Option<String>,
@@ -128,7 +128,7 @@ fn base(args: &RunArgs) -> Result<MultibodyParams> {
     let mut p = match args.preset {
         PresetArg::Seed => MultibodyParams::seed(),
         PresetArg::ReferenceRig => {
-            let loaded = LoadedConfig::load(&args.config)?;
+            let loaded = super::config_or_reference(args.config.as_deref())?;
             MultibodyParams::reference_rig(&loaded.config.chain, 60.0, 7.0)
         }
     };

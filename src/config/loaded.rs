@@ -106,6 +106,43 @@ impl LoadedConfig {
     }
 }
 
+/// The reference rig's files, compiled in: `simulate`, `model` and
+/// `daemon --virtual-rig` run from any folder without `--config`, and
+/// `chainrig init` writes them out as the start of a new rig's config.
+/// (file name, text), the config first; the config names the other two.
+pub const REFERENCE_FILES: [(&str, &str); 3] = [
+    (
+        "reference-rig.toml",
+        include_str!("../../rig-configs/reference-rig.toml"),
+    ),
+    (
+        "reference-rig.dbc",
+        include_str!("../../rig-configs/reference-rig.dbc"),
+    ),
+    (
+        "reference-rig-bearings.toml",
+        include_str!("../../rig-configs/reference-rig-bearings.toml"),
+    ),
+];
+
+impl LoadedConfig {
+    /// The compiled-in reference rig, as [`load`](Self::load) would read it
+    /// from `rig-configs/`.
+    pub fn reference() -> LoadedConfig {
+        let [(cfg_name, cfg), (dbc_name, dbc), (cal_name, cal)] = REFERENCE_FILES;
+        let loaded = LoadedConfig::from_parts(
+            cfg_name.into(),
+            cfg.into(),
+            dbc_name.into(),
+            dbc.into(),
+            Some((cal_name.into(), cal.into())),
+        )
+        .expect("the compiled-in reference config is valid (a unit test loads it)");
+        debug_assert_eq!(loaded.config.can.dbc, dbc_name);
+        loaded
+    }
+}
+
 /// Load a bearing calibration; `referrer` names the config that pointed at it.
 pub fn load_calibration_file(
     path: &Path,
@@ -131,4 +168,25 @@ pub fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_compiled_in_reference_equals_the_files_on_disk() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml");
+        let disk = LoadedConfig::load(&root).unwrap();
+        let built_in = LoadedConfig::reference();
+        assert_eq!(built_in.config, disk.config);
+        assert_eq!(built_in.text, disk.text);
+        assert_eq!(
+            (built_in.dbc_name.as_str(), built_in.dbc_text.as_str()),
+            (disk.dbc_name.as_str(), disk.dbc_text.as_str())
+        );
+        let (a, b) = (built_in.bearings.unwrap(), disk.bearings.unwrap());
+        assert_eq!((a.name, a.text), (b.name, b.text));
+        assert_eq!(built_in.config.bearings.calibration.as_deref(), Some(REFERENCE_FILES[2].0));
+    }
 }

@@ -165,8 +165,9 @@ pub fn from_report(
             return Err(CalibrateError::Input {
                 file: file.clone(),
                 message: format!(
-                    "the {} shaft did not turn in {turned} of the sweep's holds (chain off?): give its points with --{}-csv",
+                    "the {} shaft turned in only {turned} of the sweep's {} holds, and a fit needs at least 3 (with the chain off it stands still): give its points with --{}-csv",
                     if output { "output" } else { "input" },
+                    pts.len(),
                     if output { "output" } else { "input" }
                 ),
             });

@@ -599,8 +599,16 @@ impl Pipeline {
                     }
                     let wi = rpm_to_rad_s(r.speed_in_rpm);
                     let wo = rpm_to_rad_s(r.speed_out_rpm);
-                    if !cal.input.covers_rpm(r.speed_in_rpm)
-                        || !cal.output.covers_rpm(r.speed_out_rpm)
+                    // A run held at the calibration's end speed measures a
+                    // mean that wanders within the steady band around it: that
+                    // is the bound, not past it.
+                    let covers = |fit: &crate::math::bearing_fit::BearingFit, rpm: f64| {
+                        let s = rpm.abs();
+                        let lo = fit.speed_min_rpm;
+                        let hi = fit.speed_max_rpm;
+                        s >= lo - cfg.steady.speed_band(lo) && s <= hi + cfg.steady.speed_band(hi)
+                    };
+                    if !covers(&cal.input, r.speed_in_rpm) || !covers(&cal.output, r.speed_out_rpm)
                     {
                         flags.push(Flag::Extrapolated);
                     }

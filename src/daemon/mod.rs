@@ -82,8 +82,11 @@ pub enum DaemonError {
 /// `[daemon]` section fills what is not given.
 #[derive(clap::Args)]
 pub struct DaemonOptions {
-    #[arg(long)]
-    pub config: PathBuf,
+    /// Rig config; with --virtual-rig it defaults to the compiled-in
+    /// reference rig (relative paths in it are then relative to the
+    /// working directory).
+    #[arg(long, required_unless_present = "virtual_rig")]
+    pub config: Option<PathBuf>,
     /// Where recordings go (default: daemon.data_dir of the config).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
@@ -129,13 +132,18 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     if opts.auto_confirm && !opts.virtual_rig {
         return Err(DaemonError::AutoConfirm);
     }
-    let loaded = LoadedConfig::load(&opts.config)?;
-    let file = opts.config.display().to_string();
-    let config_dir = opts
-        .config
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
+    let (loaded, file, config_dir) = match &opts.config {
+        Some(p) => (
+            LoadedConfig::load(p)?,
+            p.display().to_string(),
+            p.parent().map(Path::to_path_buf).unwrap_or_default(),
+        ),
+        None => {
+            let loaded = LoadedConfig::reference();
+            let file = format!("{} (compiled in)", loaded.source);
+            (loaded, file, std::path::PathBuf::new())
+        }
+    };
     let iface = match &opts.iface {
         Some(i) => i.clone(),
         None => {
