@@ -6,7 +6,7 @@ use anyhow::{Result, bail};
 
 use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayOptions, replay_file_explained};
 use chainrig::math::units::S_PER_NS;
 use chainrig::report::results;
 
@@ -33,6 +33,17 @@ pub struct Args {
     /// No progress bar and no table.
     #[arg(long)]
     quiet: bool,
+    /// Steady-state detection: seconds of each run (instead of the config's
+    /// plan.run_length_s).
+    #[arg(long)]
+    run_length_s: Option<f64>,
+    /// Steady-state detection: seconds in band before a run starts (instead
+    /// of the config's steady.settle_s).
+    #[arg(long)]
+    settle_s: Option<f64>,
+    /// Finding no run is not an error (exit 0).
+    #[arg(long)]
+    allow_empty: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -47,6 +58,16 @@ pub fn run(args: Args) -> Result<()> {
         .as_deref()
         .map(|p| load_calibration_file(p, "--bearings"))
         .transpose()?;
+    for (flag, v) in [
+        ("--run-length-s", args.run_length_s),
+        ("--settle-s", args.settle_s),
+    ] {
+        if let Some(v) = v
+            && !(v.is_finite() && v > 0.0)
+        {
+            bail!("{flag}: expected a positive number of seconds, found {v}");
+        }
+    }
     let size = std::fs::metadata(file)?.len();
     let bar = if quiet || size < (64 << 20) {
         indicatif::ProgressBar::hidden()
@@ -56,7 +77,7 @@ pub fn run(args: Args) -> Result<()> {
         b
     };
     let mut first: Option<u64> = None;
-    let report = replay_file(
+    let (report, why) = replay_file_explained(
         file,
         ReplayOptions {
             config,
@@ -67,6 +88,8 @@ pub fn run(args: Args) -> Result<()> {
                 Segment::SteadyState => SegmentMode::SteadyState,
             },
             threads: threads(args.threads),
+            run_length_s: args.run_length_s,
+            settle_s: args.settle_s,
         },
         &mut |t_ns| {
             let t0 = *first.get_or_insert(t_ns);
@@ -115,6 +138,27 @@ pub fn run(args: Args) -> Result<()> {
                 .summary
                 .segmentation
                 .map_or("none".into(), |s| format!("{s:?}").to_lowercase())
+        );
+    }
+    let reasons = why.reasons();
+    if report.runs.is_empty() && !args.allow_empty {
+        let because = if reasons.is_empty() {
+            format!(
+                "no plateau held its level for steady.settle_s and the run length, and {} carries no run events",
+                why.events_topic
+            )
+        } else {
+            reasons.join("\n  ")
+        };
+        bail!(
+            "{}: no runs found (pass --allow-empty to accept that):\n  {because}",
+            file.display()
+        );
+    }
+    for r in &reasons {
+        eprintln!(
+            "warning: {} run(s) found, the recording suggests more: {r}",
+            report.runs.len()
         );
     }
     if let Some(dir) = &args.out {

@@ -43,6 +43,61 @@ pub struct RigConfig {
     /// How the drive and the brake are commanded.
     #[serde(default)]
     pub actuators: crate::config::canopen::ActuatorsSection,
+    /// Another tool's run events, mapped to ours (none: chainrig's own
+    /// `/rig/events`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub events: Option<EventsMapping>,
+}
+
+/// `[events]`: how another recorder's JSON run events read as ours. Each
+/// `*_field` names a top-level field of its messages.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EventsMapping {
+    /// The JSON channel carrying them.
+    pub topic: String,
+    /// The field holding the event's kind, and the kinds that start and end a run.
+    pub kind_field: String,
+    pub start: String,
+    pub end: String,
+    /// A kind that discards the run in progress (kept flagged `aborted`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub abort: Option<String>,
+    /// The event's time; without it, the message's log time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_field: Option<String>,
+    #[serde(default)]
+    pub time_unit: TimeUnit,
+    /// Integer identifying the condition (runs of one condition share it).
+    pub condition_field: String,
+    /// The repeat number; without it, repeats are counted per condition.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repeat_field: Option<String>,
+    /// The set points the run is held to.
+    pub speed_rpm_field: String,
+    pub torque_nm_field: String,
+}
+
+/// Unit of `[events] time_field`: nanoseconds to seconds since the Unix epoch.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeUnit {
+    #[default]
+    Ns,
+    Us,
+    Ms,
+    S,
+}
+
+impl TimeUnit {
+    pub fn ns_per_unit(self) -> f64 {
+        match self {
+            TimeUnit::Ns => 1.0,
+            TimeUnit::Us => 1e3,
+            TimeUnit::Ms => 1e6,
+            TimeUnit::S => 1e9,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -499,6 +554,41 @@ impl RigConfig {
         positive("grouping.torque_round_nm", self.grouping.torque_round_nm)?;
         positive("limits.max_speed_rpm", self.limits.max_speed_rpm)?;
         positive("limits.max_torque_nm", self.limits.max_torque_nm)?;
+        if let Some(e) = &self.events {
+            for (key, v) in [
+                ("events.topic", Some(&e.topic)),
+                ("events.kind_field", Some(&e.kind_field)),
+                ("events.start", Some(&e.start)),
+                ("events.end", Some(&e.end)),
+                ("events.abort", e.abort.as_ref()),
+                ("events.time_field", e.time_field.as_ref()),
+                ("events.condition_field", Some(&e.condition_field)),
+                ("events.repeat_field", e.repeat_field.as_ref()),
+                ("events.speed_rpm_field", Some(&e.speed_rpm_field)),
+                ("events.torque_nm_field", Some(&e.torque_nm_field)),
+            ] {
+                if v.is_some_and(|v| v.trim().is_empty()) {
+                    return bad(key, "expected a non-empty name".into());
+                }
+            }
+            if e.start == e.end {
+                return bad(
+                    "events.end",
+                    format!(
+                        "expected a kind other than events.start, found \"{}\" for both",
+                        e.end
+                    ),
+                );
+            }
+            if let Some(a) = &e.abort
+                && (*a == e.start || *a == e.end)
+            {
+                return bad(
+                    "events.abort",
+                    format!("expected a kind other than events.start and events.end, found \"{a}\""),
+                );
+            }
+        }
         let p = &self.plan;
         if p.repeats == 0 {
             return bad("plan.repeats", "expected at least 1 repeat, found 0".into());

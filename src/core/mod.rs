@@ -12,6 +12,7 @@ pub mod canopen;
 pub mod dbc;
 pub mod decode;
 pub mod events;
+pub mod foreign;
 pub mod frame;
 pub mod pipeline;
 pub(crate) mod plan;

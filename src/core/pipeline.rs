@@ -382,6 +382,11 @@ impl Pipeline {
         self.out.pop_front()
     }
 
+    /// Plateaus steady-state detection saw end before one run was complete.
+    pub fn short_plateaus(&self) -> crate::core::segment::ShortPlateaus {
+        self.detector.short_plateaus()
+    }
+
     /// Every run finished so far (valid or not), in order.
     pub fn runs(&self) -> &[RunResult] {
         &self.runs

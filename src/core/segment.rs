@@ -55,6 +55,33 @@ pub struct SteadyDetector {
     in_run: bool,
     /// Conditions met so far, by rounded nominal point, in order of appearance.
     conditions: Vec<(Condition, u32)>,
+    /// Runs the current plateau has completed.
+    plateau_runs: u32,
+    short: ShortPlateaus,
+}
+
+/// Plateaus that settled but ended before one run was complete: what the
+/// replay explains when it found fewer runs than the recording holds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShortPlateaus {
+    pub count: u32,
+    pub shortest_s: f64,
+    pub longest_s: f64,
+    /// What a plateau must last for one run: a block to set its level,
+    /// `steady.settle_s`, then the run length.
+    pub needed_s: f64,
+    pub settle_s: f64,
+    pub run_length_s: f64,
+    pub block_s: f64,
+}
+
+impl ShortPlateaus {
+    /// The longest run length that fits in every short plateau, in whole blocks.
+    pub fn run_length_that_fits_s(&self) -> f64 {
+        let settle_blocks = (self.settle_s / self.block_s).ceil().max(1.0);
+        let blocks = (self.shortest_s / self.block_s).round() - 1.0 - settle_blocks;
+        (blocks * self.block_s).max(0.0)
+    }
 }
 
 impl SteadyDetector {
@@ -72,7 +99,21 @@ impl SteadyDetector {
             run_blocks: 0,
             in_run: false,
             conditions: Vec::new(),
+            plateau_runs: 0,
+            short: ShortPlateaus {
+                needed_s: bands.block_s
+                    * f64::from(1 + ((bands.settle_s / bands.block_s).ceil().max(1.0) as u32) + blocks_per_run),
+                settle_s: bands.settle_s,
+                run_length_s,
+                block_s: bands.block_s,
+                ..ShortPlateaus::default()
+            },
         }
+    }
+
+    /// The plateaus so far that were too short for one run.
+    pub fn short_plateaus(&self) -> ShortPlateaus {
+        self.short
     }
 
     fn nominal(&mut self, speed_rpm: f64, torque_nm: f64) -> (Condition, u32) {
@@ -135,7 +176,20 @@ impl SteadyDetector {
                     reason: AbortReason::PlateauEnded,
                 });
                 self.in_run = false;
+                if self.plateau_runs == 0 {
+                    // The block that set the level, then every block in band.
+                    let len_s = f64::from(self.in_band_blocks + 1) * self.bands.block_s;
+                    let sh = &mut self.short;
+                    if sh.count == 0 {
+                        sh.shortest_s = len_s;
+                        sh.longest_s = len_s;
+                    }
+                    sh.count += 1;
+                    sh.shortest_s = sh.shortest_s.min(len_s);
+                    sh.longest_s = sh.longest_s.max(len_s);
+                }
             }
+            self.plateau_runs = 0;
             self.plateau = moving.then_some((s, t));
             self.in_band_blocks = 0;
             return;
@@ -146,6 +200,7 @@ impl SteadyDetector {
             if self.run_blocks >= self.blocks_per_run {
                 out.push(Boundary::End);
                 self.in_run = false;
+                self.plateau_runs += 1;
             }
         }
         if !self.in_run && self.in_band_blocks >= self.blocks_to_settle {

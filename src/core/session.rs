@@ -8,7 +8,12 @@ use crate::core::dbc::DecodeTable;
 use crate::core::decode::Decoder;
 use crate::core::events::{RigEvent, TimedEvent};
 use crate::core::frame::{Direction, Frame};
+use crate::core::foreign::{EventMapper, NotMapped, UnreadEvents, own_shape};
 use crate::core::pipeline::{Output, Pipeline, SegmentMode};
+use crate::core::segment::ShortPlateaus;
+
+/// Where chainrig's own recorders put their events.
+pub const OWN_EVENTS_TOPIC: &str = "/rig/events";
 
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -23,6 +28,76 @@ pub enum SessionError {
 pub struct Session {
     pipeline: Pipeline,
     events_ignored: u64,
+    mode: SegmentMode,
+    /// The rig config's `[events]`: another tool's events read as ours.
+    mapper: Option<EventMapper>,
+    /// Mapped events with a time of their own, applied before the first
+    /// frame at or after it (oldest first).
+    pending: std::collections::VecDeque<(u64, RigEvent)>,
+    timed_events: bool,
+    events_seen: u64,
+    run_starts: u64,
+    unread: UnreadEvents,
+}
+
+/// Why segmentation found what it found, for a replay that found fewer
+/// runs than the recording holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Explanation {
+    pub runs: usize,
+    pub mode: SegmentMode,
+    pub events_topic: String,
+    /// Whether `[events]` mapped the events.
+    pub mapped: bool,
+    /// Messages on the events topic, and the run starts read from them.
+    pub events_seen: u64,
+    pub run_starts: u64,
+    pub unread: UnreadEvents,
+    pub short: ShortPlateaus,
+}
+
+impl Explanation {
+    /// One sentence per reason, with its numbers and what fixes it; empty
+    /// when nothing suggests runs were missed.
+    pub fn reasons(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let u = &self.unread;
+        if u.count > 0 {
+            let fix = if self.mapped {
+                "check the rig config's [events] mapping against them"
+            } else {
+                "map them with an [events] section in the rig config (topic, kind_field, start, end, time_field, time_unit, condition_field, repeat_field, speed_rpm_field, torque_nm_field)"
+            };
+            out.push(format!(
+                "{}: {} of {} event messages are in a shape chainrig does not read: expected the fields {}; found {}; {fix}",
+                self.events_topic,
+                u.count,
+                self.events_seen,
+                u.expected.join(", "),
+                u.found.join(", "),
+            ));
+        } else if self.mode == SegmentMode::Events && self.events_seen == 0 {
+            out.push(format!(
+                "--segment events: the recording has no messages on {}",
+                self.events_topic
+            ));
+        }
+        let sh = &self.short;
+        if sh.count > 0 {
+            out.push(format!(
+                "{} plateaus lasted {:.1} to {:.1} s, shorter than the {:.1} s one run needs (a {:.1} s block to find the level, steady.settle_s = {:.1} s, run length {:.1} s): pass --run-length-s {:.1} (or less), or a shorter --settle-s",
+                sh.count,
+                sh.shortest_s,
+                sh.longest_s,
+                sh.needed_s,
+                sh.block_s,
+                sh.settle_s,
+                sh.run_length_s,
+                sh.run_length_that_fits_s(),
+            ));
+        }
+        out
+    }
 }
 
 impl Session {
@@ -36,16 +111,55 @@ impl Session {
         let bearings = loaded.bearings.as_ref().map(|b| {
             crate::core::pipeline::AppliedCalibration::new(&b.name, &b.text, b.calibration.clone())
         });
+        let map = loaded.config.events.as_ref();
         Ok(Session {
             pipeline: Pipeline::new(loaded.config.clone(), decoder, bearings, mode, emit_signals)?,
             events_ignored: 0,
+            mode,
+            mapper: map.map(EventMapper::new),
+            pending: std::collections::VecDeque::new(),
+            timed_events: map.is_some_and(|m| m.time_field.is_some()),
+            events_seen: 0,
+            run_starts: 0,
+            unread: UnreadEvents::default(),
         })
+    }
+
+    /// The JSON channel this session reads run events from.
+    pub fn events_topic(&self) -> &str {
+        self.mapper.as_ref().map_or(OWN_EVENTS_TOPIC, |m| m.topic())
+    }
+
+    /// What segmentation found and what suggests it missed runs.
+    pub fn explanation(&self) -> Explanation {
+        Explanation {
+            runs: self.pipeline.runs().len(),
+            mode: self.mode,
+            events_topic: self.events_topic().to_string(),
+            mapped: self.mapper.is_some(),
+            events_seen: self.events_seen,
+            run_starts: self.run_starts,
+            unread: self.unread.clone(),
+            short: self.pipeline.short_plateaus(),
+        }
+    }
+
+    fn apply_pending(&mut self, until_ns: u64) {
+        while let Some(&(t, _)) = self.pending.front()
+            && t <= until_ns
+        {
+            let (t, e) = self.pending.pop_front().expect("front exists");
+            self.pipeline.handle_event(t, &e);
+        }
     }
 
     /// Feed a frame. Transmitted frames are ours (commands): recorded, not
     /// measured. What it completes waits in [`poll_output`](Self::poll_output).
     #[inline]
     pub fn handle_frame(&mut self, dir: Direction, frame: &Frame) {
+        if !self.pending.is_empty() {
+            self.apply_pending(frame.timestamp_ns);
+        }
         if dir == Direction::Rx {
             self.pipeline.handle_frame(frame);
         }
@@ -57,10 +171,50 @@ impl Session {
 
     /// A `/rig/events` message as recorded. Events of kinds this version
     /// does not know are counted, not fatal: newer recorders may add some.
+    /// With `[events]`, the message is another tool's, read through the
+    /// mapping; a message that lacks its fields is counted for the
+    /// explanation.
     pub fn handle_event_json(&mut self, t_ns: u64, json: &[u8]) {
+        self.events_seen += 1;
+        if let Some(m) = &mut self.mapper {
+            match m.map(t_ns, json) {
+                Ok(Some((t, e))) => {
+                    if matches!(e, RigEvent::RunStart { .. }) {
+                        self.run_starts += 1;
+                    }
+                    if self.timed_events {
+                        let at = self.pending.partition_point(|(p, _)| *p <= t);
+                        self.pending.insert(at, (t, e));
+                    } else {
+                        self.handle_event(t, &e);
+                    }
+                }
+                Ok(None) => {}
+                Err(NotMapped) => {
+                    let expected = m.expected();
+                    self.unread.note(expected, json);
+                }
+            }
+            return;
+        }
         match serde_json::from_slice::<TimedEvent>(json) {
-            Ok(e) => self.handle_event(t_ns, &e.event),
-            Err(_) => self.events_ignored += 1,
+            Ok(e) => {
+                if matches!(e.event, RigEvent::RunStart { .. }) {
+                    self.run_starts += 1;
+                }
+                self.handle_event(t_ns, &e.event)
+            }
+            Err(_) => {
+                self.events_ignored += 1;
+                // A kind a newer recorder added carries our "type"; anything
+                // else is another tool's shape.
+                let ours = serde_json::from_slice::<serde_json::Value>(json)
+                    .ok()
+                    .is_some_and(|v| v.get("type").is_some_and(|t| t.is_string()));
+                if !ours {
+                    self.unread.note(own_shape(), json);
+                }
+            }
         }
     }
 
@@ -87,7 +241,17 @@ impl Session {
         }
     }
 
+    /// The report and why it holds the runs it does.
+    pub fn finish_explained(mut self) -> (CampaignReport, Explanation) {
+        self.apply_pending(u64::MAX);
+        let mut why = self.explanation();
+        let report = self.finish();
+        why.runs = report.runs.len();
+        (report, why)
+    }
+
     pub fn finish(mut self) -> CampaignReport {
+        self.apply_pending(u64::MAX);
         let summary = self.pipeline.finish();
         let runs = self.pipeline.take_runs();
         CampaignReport {

@@ -9,7 +9,7 @@ use std::path::Path;
 use crate::config::{ConfigError, LoadedCalibration, LoadedConfig};
 use crate::core::campaign::{CampaignReport, Completeness};
 use crate::core::pipeline::SegmentMode;
-use crate::core::session::{Session, SessionError};
+use crate::core::session::{Explanation, Session, SessionError};
 use crate::io::mcap::attachments::{Attached, CONFIG_MEDIA_TYPE};
 use crate::io::mcap::layout::EVENTS_TOPIC;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
@@ -41,6 +41,9 @@ pub struct ReplayOptions {
     pub bearings: Option<LoadedCalibration>,
     pub mode: SegmentMode,
     pub threads: usize,
+    /// Steady-state cutting: overrides `plan.run_length_s` and `steady.settle_s`.
+    pub run_length_s: Option<f64>,
+    pub settle_s: Option<f64>,
 }
 
 /// Replay one recording into a campaign report. `progress` is told the
@@ -50,12 +53,29 @@ pub fn replay_file(
     opts: ReplayOptions,
     progress: &mut dyn FnMut(u64),
 ) -> Result<CampaignReport, ReplayError> {
+    replay_file_explained(path, opts, progress).map(|(r, _)| r)
+}
+
+/// [`replay_file`], with why it found the runs it did.
+pub fn replay_file_explained(
+    path: &Path,
+    opts: ReplayOptions,
+    progress: &mut dyn FnMut(u64),
+) -> Result<(CampaignReport, Explanation), ReplayError> {
     let file = crate::config::file_name(path);
     let mut reader = RecordingReader::open(path)?;
     let mut attached = Attached::default();
     let mut session: Option<Session> = None;
     let mut config_name = opts.config.as_ref().map(|c| c.source.clone());
     let mut count: u64 = 0;
+    // Before the session exists, the topic `--config` maps (attached configs
+    // are read when the session is built).
+    let mapped_topic = opts
+        .config
+        .as_ref()
+        .and_then(|c| c.config.events.as_ref())
+        .map_or(EVENTS_TOPIC, |e| e.topic.as_str())
+        .to_string();
     let build = |attached: &mut Attached,
                  config_name: &mut Option<String>|
      -> Result<Session, ReplayError> {
@@ -71,6 +91,12 @@ pub fn replay_file(
         };
         if let Some(b) = &opts.bearings {
             loaded.bearings = Some(b.clone());
+        }
+        if let Some(v) = opts.run_length_s {
+            loaded.config.plan.run_length_s = v;
+        }
+        if let Some(v) = opts.settle_s {
+            loaded.config.steady.settle_s = v;
         }
         Ok(Session::new(&loaded, opts.mode, false)?)
     };
@@ -95,13 +121,19 @@ pub fn replay_file(
                     topic,
                     log_time_ns,
                     data,
-                } if topic == EVENTS_TOPIC => {
+                } if session.as_ref().map_or(
+                    topic == EVENTS_TOPIC || topic == mapped_topic,
+                    |s| topic == s.events_topic(),
+                ) =>
+                {
                     let s = match &mut session {
                         Some(s) => s,
                         None => session.insert(build(&mut attached, &mut config_name)?),
                     };
-                    s.handle_event_json(log_time_ns, data);
-                    while s.poll_output().is_some() {}
+                    if topic == s.events_topic() {
+                        s.handle_event_json(log_time_ns, data);
+                        while s.poll_output().is_some() {}
+                    }
                 }
                 Item::Attachment {
                     name,
@@ -124,7 +156,7 @@ pub fn replay_file(
         Some(s) => s,
         None => build(&mut attached, &mut config_name)?,
     };
-    let mut report = session.finish();
+    let (mut report, why) = session.finish_explained();
     report.recording = Some(file);
     report.config = config_name;
     report.completeness = Completeness {
@@ -142,5 +174,5 @@ pub fn replay_file(
             .map(|s| format!("byte {}: {}", s.at_byte, s.reason))
             .collect(),
     };
-    Ok(report)
+    Ok((report, why))
 }
