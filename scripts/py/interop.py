@@ -10,6 +10,16 @@
       Write a recording as a ROS 2 socketcan driver would (mcap_ros2.writer,
       topic /from_can_bus, frame_id can0), with the reference rig protocol,
       so chainrig's reader can be tested against a producer it did not write.
+
+  interop.py write-campaign PATH --spec JSON
+      Write another tool's ROS 2 campaign with the official mcap Writer:
+      can_msgs/msg/Frame (CDR) at --rate-hz on the rig's 4 ids, and run
+      events as JSON on /rig/events in that tool's own shape ({"event":
+      "run_start", "t_ns", "run", "condition", "repeat", "speed_rpm",
+      "torque_nm"}). SPEC: {"lead_s", "gap_s", "repeats", "run_margin_s",
+      "conditions": [[id, speed_rpm, torque_out_raw, torque_in_raw,
+      plateau_s], ...]}; torques in the DBC's 0.0001 N·m steps, so the test
+      knows each run's efficiency exactly (out_raw / in_raw at equal speeds).
 """
 
 import argparse
@@ -224,6 +234,84 @@ def write_foreign(path, n_frames):
     return 0
 
 
+def frame_cdr(t, can_id, data):
+    """can_msgs/msg/Frame in CDR (little endian), frame_id "can0"."""
+    return (
+        b"\x00\x01\x00\x00"
+        + struct.pack("<iII5s", t // 1_000_000_000, t % 1_000_000_000, 5, b"can0\x00")
+        + b"\x00\x00\x00"  # align id to 4
+        + struct.pack("<I???B", can_id, False, False, False, 8)
+        + data
+    )
+
+
+def write_campaign(path, spec, rate_hz):
+    from mcap.writer import Writer, CompressionType
+
+    period = int(round(1e9 / rate_hz))
+    t0 = 1_700_000_000_000_000_000
+    frames = 0
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="interop.py write-campaign")
+        fs = w.register_schema(name="can_msgs/msg/Frame", encoding="ros2msg", data=FOREIGN_FRAME_MSGDEF.encode())
+        fc = w.register_channel(topic="/from_can_bus", message_encoding="cdr", schema_id=fs)
+        es = w.register_schema(name="other_tool/RunEvent", encoding="jsonschema", data=b'{"type": "object"}')
+        ec = w.register_channel(topic="/rig/events", message_encoding="json", schema_id=es)
+        # The timeline: (duration_s, speed_rpm, out_raw, in_raw, events).
+        segments = [(spec["lead_s"], 0.0, 0, 0, None)]
+        run = 0
+        for cond in spec["conditions"]:
+            cid, speed, out_raw, in_raw, plateau_s = cond
+            for r in range(spec["repeats"]):
+                segments.append((plateau_s, speed, out_raw, in_raw, (run, cid, r)))
+                segments.append((spec["gap_s"], 0.0, 0, 0, None))
+                run += 1
+        t = t0
+        k = 0
+        angle_rev = 0.0
+        seq = 0
+        for dur, speed, out_raw, in_raw, ev in segments:
+            n = int(round(dur * rate_hz))
+            seg_t0 = t
+            if ev is not None:
+                _, cid, r = ev
+                ts = seg_t0 + int(spec["run_margin_s"] * 1e9)
+                te = seg_t0 + n * period - int(spec["run_margin_s"] * 1e9)
+                start = {"event": "run_start", "t_ns": ts, "run": ev[0], "condition": cid, "repeat": r,
+                         "speed_rpm": speed, "torque_nm": out_raw / 10000.0}
+                end = {"event": "run_end", "t_ns": te, "run": ev[0]}
+            pending = [] if ev is None else [(ts, start), (te, end)]
+            for i in range(n):
+                while pending and pending[0][0] <= t:
+                    et, e = pending.pop(0)
+                    w.add_message(channel_id=ec, log_time=et, publish_time=et, sequence=seq, data=json.dumps(e).encode())
+                    seq += 1
+                c = k % 256
+                raw_angle = int(angle_rev % 1.0 * 65536) % 65536
+                speed_raw = int(round(speed * 1000))
+                payloads = (
+                    (0x101, struct.pack("<iBBxx", in_raw, c, 0)),
+                    (0x102, struct.pack("<iBBxx", out_raw, c, 0)),
+                    (0x111, struct.pack("<iHBB", speed_raw, raw_angle, c, 0)),
+                    (0x112, struct.pack("<iHBB", speed_raw, raw_angle, c, 0)),
+                )
+                for j, (can_id, data) in enumerate(payloads):
+                    tj = t + j * 5_000
+                    w.add_message(channel_id=fc, log_time=tj, publish_time=tj, sequence=seq, data=frame_cdr(tj, can_id, data))
+                    seq += 1
+                    frames += 1
+                angle_rev += speed / 60.0 / rate_hz
+                k += 1
+                t += period
+            for et, e in pending:
+                w.add_message(channel_id=ec, log_time=et, publish_time=et, sequence=seq, data=json.dumps(e).encode())
+                seq += 1
+        w.finish()
+    print(json.dumps({"frames": frames, "runs": run}))
+    return 0
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="mode", required=True)
@@ -235,7 +323,13 @@ def main():
     w = sub.add_parser("write-foreign")
     w.add_argument("path")
     w.add_argument("--frames", type=int, default=400)
+    wc = sub.add_parser("write-campaign")
+    wc.add_argument("path")
+    wc.add_argument("--spec", required=True)
+    wc.add_argument("--rate-hz", type=float, default=1000.0)
     args = parser.parse_args()
+    if args.mode == "write-campaign":
+        return write_campaign(args.path, json.loads(args.spec), args.rate_hz)
     if args.mode == "check":
         return check(args.path, args.expect_frames, args.expect_json, args.expect_attachments)
     return write_foreign(args.path, args.frames)

@@ -110,14 +110,18 @@ pub fn f(row: &BTreeMap<String, String>, key: &str) -> f64 {
         .unwrap_or_else(|_| panic!("{key} = '{}' is not a number", row[key]))
 }
 
-/// The venv's python, made by `scripts/py/venv.sh` on first use.
+/// The venv's python, made (or brought up to date with
+/// requirements.txt) by `scripts/py/venv.sh` once per test binary.
 pub fn python() -> PathBuf {
+    static CHECKED: std::sync::Mutex<bool> = std::sync::Mutex::new(false);
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let venv_python = std::env::var_os("CHAINRIG_PY_VENV")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target/py-venv"))
         .join("bin/python");
-    if !venv_python.exists() {
+    let mut checked = CHECKED.lock().unwrap_or_else(|e| e.into_inner());
+    if !*checked {
+        *checked = true;
         let status = Command::new("bash")
             .arg(root.join("scripts/py/venv.sh"))
             .status()

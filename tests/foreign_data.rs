@@ -1,0 +1,360 @@
+//! Other tools' data in: a ROS 2 campaign written by the official Python
+//! `mcap` writer in another recorder's shape (frames on /from_can_bus, its
+//! own JSON run events), replayed as a new user would: first without a
+//! mapping (an error that says why, with numbers), then with
+//! `--run-length-s`, then with an `[events]` mapping. And the embedded
+//! defaults, from an empty folder.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use chainrig::config::{LoadedConfig, RigConfig};
+use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::replay::{ReplayOptions, replay_file_explained};
+use support::cli::{EXE, interop, s, scratch};
+
+/// The other tool's event mapping, as the README shows it.
+const EVENTS: &str = r#"
+[events]
+topic = "/rig/events"
+kind_field = "event"
+start = "run_start"
+end = "run_end"
+time_field = "t_ns"
+time_unit = "ns"
+condition_field = "condition"
+repeat_field = "repeat"
+speed_rpm_field = "speed_rpm"
+torque_nm_field = "torque_nm"
+"#;
+
+/// One condition of the generated campaign: the other tool's id, the
+/// speed, and both torques in the DBC's 0.0001 N·m steps.
+struct Cond {
+    id: u32,
+    speed_rpm: f64,
+    out_raw: i32,
+    in_raw: i32,
+}
+
+impl Cond {
+    /// Both shafts turn at the same speed (32/32 sprockets), so the energy
+    /// ratio is the torque ratio of the integers on the bus.
+    fn efficiency(&self) -> f64 {
+        f64::from(self.out_raw) / f64::from(self.in_raw)
+    }
+}
+
+/// 5 speeds × 2 torques, efficiencies 0.90 … 0.99.
+fn conditions() -> Vec<Cond> {
+    let mut v = Vec::new();
+    for (i, speed) in [120.0, 180.0, 240.0, 300.0, 360.0].into_iter().enumerate() {
+        for (j, out_raw) in [50_000, 90_000].into_iter().enumerate() {
+            let k = (2 * i + j) as u32;
+            let eta = 0.90 + 0.01 * f64::from(k);
+            v.push(Cond {
+                id: 55 + k,
+                speed_rpm: speed,
+                out_raw,
+                in_raw: (f64::from(out_raw) / eta).round() as i32,
+            });
+        }
+    }
+    v
+}
+
+/// Writes the recording with the Python writer: `plateau_s` per condition.
+fn write_campaign(path: &Path, conds: &[(&Cond, f64)], repeats: u32) {
+    let spec = serde_json::json!({
+        "lead_s": 3.0,
+        "gap_s": 1.0,
+        "repeats": repeats,
+        "run_margin_s": 0.5,
+        "conditions": conds
+            .iter()
+            .map(|(c, p)| serde_json::json!([c.id, c.speed_rpm, c.out_raw, c.in_raw, p]))
+            .collect::<Vec<_>>(),
+    });
+    let out = interop(["write-campaign", s(path), "--spec", &spec.to_string()]);
+    assert!(
+        out.status.success(),
+        "write-campaign: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The reference rig without a bearing calibration (the generator's
+/// shafts have no drag, so η is the torque ratio), with `extra` appended.
+fn config_dir(dir: &Path, extra: &str) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs");
+    std::fs::copy(root.join("reference-rig.dbc"), dir.join("reference-rig.dbc")).unwrap();
+    let text = std::fs::read_to_string(root.join("reference-rig.toml")).unwrap();
+    let line = "calibration = \"reference-rig-bearings.toml\"\n";
+    assert!(text.contains(line));
+    let p = dir.join(if extra.is_empty() { "plain.toml" } else { "mapped.toml" });
+    std::fs::write(&p, text.replace(line, "") + extra).unwrap();
+    p
+}
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(EXE)
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The number after `flag ` in `text`.
+fn number_after(text: &str, flag: &str) -> f64 {
+    let at = text.find(flag).unwrap_or_else(|| panic!("no {flag} in {text}")) + flag.len();
+    text[at..]
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn another_tools_70_run_campaign_replays_with_its_own_events() {
+    let dir = scratch("foreign-campaign");
+    let rec = dir.join("other-tool.mcap");
+    let conds = conditions();
+    let plan: Vec<(&Cond, f64)> = conds.iter().map(|c| (c, 4.0)).collect();
+    write_campaign(&rec, &plan, 7);
+    let plain = config_dir(&dir, "");
+    let mapped = config_dir(&dir, EVENTS);
+
+    // 1. As the issue found it: the default run length (20 s) does not fit
+    // in 4 s plateaus, and the events are in a shape of their own. An
+    // error, with the numbers.
+    let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&plain), "--quiet"]);
+    assert!(!ok, "zero runs must fail:\n{err}");
+    assert!(err.contains("no runs found (pass --allow-empty to accept that)"), "{err}");
+    assert!(
+        err.contains(
+            "/rig/events: 140 of 140 event messages are in a shape chainrig does not read: \
+             expected the fields type (\"run_start\", \"run_end\", …), t_ns, condition {index, speed_rpm, torque_nm}, repeat; \
+             found event, t_ns, run, condition, repeat, speed_rpm, torque_nm; map them with an [events] section"
+        ),
+        "{err}"
+    );
+    // The plateaus are 4 s of frames; the detector sees whole 0.5 s blocks
+    // inside them, the first of which sets the level.
+    let plateaus = "70 plateaus lasted 3.5 to 3.5 s, shorter than the 22.5 s one run needs \
+                    (a 0.5 s block to find the level, steady.settle_s = 2.0 s, run length 20.0 s): \
+                    pass --run-length-s 1.0 (or less)";
+    assert!(err.contains(plateaus), "{err}");
+    let fits = number_after(&err, "--run-length-s");
+    assert_eq!(fits, 3.5 - 0.5 - 2.0);
+    // --allow-empty accepts it.
+    let (ok, _, _) = run(&["replay", s(&rec), "--config", s(&plain), "--quiet", "--allow-empty"]);
+    assert!(ok);
+
+    // 2. The flag the message names finds the 70 runs by steady state,
+    // and still warns that the events were not read.
+    let (ok, _, err) = run(&[
+        "replay",
+        s(&rec),
+        "--config",
+        s(&plain),
+        "--run-length-s",
+        &fits.to_string(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning: 70 run(s) found, the recording suggests more: /rig/events: 140 of 140"),
+        "{err}"
+    );
+    let opts = |config: &Path, mode, run_length_s| ReplayOptions {
+        config: Some(LoadedConfig::load(config).unwrap()),
+        mode,
+        threads: 2,
+        run_length_s,
+        ..ReplayOptions::default()
+    };
+    let (steady, why) =
+        replay_file_explained(&rec, opts(&plain, SegmentMode::Auto, Some(fits)), &mut |_| {})
+            .unwrap();
+    assert_eq!((steady.runs.len(), why.short.count), (70, 0));
+    for (i, r) in steady.runs.iter().enumerate() {
+        let truth = &conds[i / 7];
+        assert!(r.valid, "run {i}: {:?}", r.flags);
+        // A block at the plateau's edge may hold a few standstill samples
+        // and still be in band: the mean speed is then within the band, and
+        // η (zero power in both shafts there) exact.
+        assert!(
+            (r.speed_in_rpm - truth.speed_rpm).abs() < 0.01 * truth.speed_rpm,
+            "run {i}: {} rpm",
+            r.speed_in_rpm
+        );
+        assert!(
+            (r.efficiency - truth.efficiency()).abs() < 1e-6,
+            "run {i}: η {} against {}",
+            r.efficiency,
+            truth.efficiency()
+        );
+    }
+
+    // 3. With the [events] mapping, default segmentation and --segment
+    // events both read the other tool's runs: 70, with its condition ids
+    // and repeats, 3 s each.
+    for mode in [SegmentMode::Auto, SegmentMode::Events] {
+        let (report, why) =
+            replay_file_explained(&rec, opts(&mapped, mode, None), &mut |_| {}).unwrap();
+        assert_eq!(why.reasons(), Vec::<String>::new(), "{mode:?}");
+        assert_eq!((why.events_seen, why.run_starts), (140, 70));
+        assert_eq!(report.runs.len(), 70, "{mode:?}");
+        assert_eq!(report.conditions.len(), 10);
+        for (i, r) in report.runs.iter().enumerate() {
+            let truth = &conds[i / 7];
+            assert_eq!(
+                (r.condition.index, r.repeat, r.valid),
+                (truth.id, (i % 7) as u32, true),
+                "{mode:?} run {i}: {:?}",
+                r.flags
+            );
+            // Between the events, cut to whole input revolutions: at most
+            // one revolution shorter than the 3 s the events bracket.
+            let d = r.t_end_s - r.t_start_s;
+            let rev_s = 60.0 / truth.speed_rpm;
+            assert!(d <= 3.0 + 1e-3 && d >= 3.0 - rev_s - 1e-3, "run {i}: {d} s");
+            assert!(
+                (r.efficiency - truth.efficiency()).abs() < 1e-6,
+                "{mode:?} run {i}: η {} against {}",
+                r.efficiency,
+                truth.efficiency()
+            );
+        }
+        for (c, truth) in report.conditions.iter().zip(&conds) {
+            assert_eq!(c.condition.index, truth.id);
+            assert_eq!(c.runs_valid, 7);
+            assert!((c.efficiency_mean - truth.efficiency()).abs() < 1e-6);
+        }
+    }
+    for segment in ["auto", "events"] {
+        let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&mapped), "--segment", segment]);
+        assert!(ok, "{err}");
+        assert!(err.contains("70 runs (70 valid), 10 conditions, segmentation: events"), "{err}");
+        assert!(!err.contains("warning"), "{err}");
+    }
+}
+
+#[test]
+fn fewer_runs_than_plateaus_warns_with_their_lengths() {
+    let dir = scratch("foreign-short");
+    let rec = dir.join("mixed.mcap");
+    let conds = conditions();
+    // One 7 s plateau fits a 3 s run, one 4 s plateau does not.
+    write_campaign(&rec, &[(&conds[0], 7.0), (&conds[3], 4.0)], 1);
+    let plain = config_dir(&dir, "");
+    let (ok, _, err) = run(&[
+        "replay",
+        s(&rec),
+        "--config",
+        s(&plain),
+        "--run-length-s",
+        "3",
+        "--settle-s",
+        "1",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(
+            "warning: 1 run(s) found, the recording suggests more: 1 plateaus lasted 3.5 to 3.5 s, \
+             shorter than the 4.5 s one run needs (a 0.5 s block to find the level, steady.settle_s = 1.0 s, \
+             run length 3.0 s): pass --run-length-s 2.0 (or less)"
+        ),
+        "{err}"
+    );
+    let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&plain), "--run-length-s=-1"]);
+    assert!(!ok && err.contains("--run-length-s: expected a positive number of seconds, found -1"), "{err}");
+}
+
+#[test]
+fn events_mapping_errors_name_the_key() {
+    let base = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml"),
+    )
+    .unwrap();
+    let check = |events: &str, key: &str, what: &str| {
+        let e = RigConfig::from_toml_str(&format!("{base}{events}"), "rig.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rig.toml") && e.contains(key) && e.contains(what), "{e}");
+    };
+    check(
+        &EVENTS.replace("end = \"run_end\"", "end = \"run_start\""),
+        "events.end",
+        "expected a kind other than events.start, found \"run_start\" for both",
+    );
+    check(
+        &EVENTS.replace("time_unit = \"ns\"", "time_unit = \"minutes\""),
+        "events.time_unit",
+        "minutes",
+    );
+    check(&EVENTS.replace("kind_field", "kind"), "events", "kind");
+    check(
+        &EVENTS.replace("condition_field = \"condition\"", "condition_field = \" \""),
+        "events.condition_field",
+        "expected a non-empty name",
+    );
+    // The mapping loads as written.
+    let c = RigConfig::from_toml_str(&format!("{base}{EVENTS}"), "rig.toml").unwrap();
+    assert_eq!(c.events.unwrap().speed_rpm_field, "speed_rpm");
+}
+
+#[test]
+fn simulate_model_and_init_work_from_an_empty_folder() {
+    let dir = scratch("empty-folder");
+    let in_dir = |args: &[&str]| {
+        let out = Command::new(EXE)
+            .args(args)
+            .current_dir(&dir)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    // simulate with the compiled-in reference rig: 2 runs recorded, and the
+    // attached config is the reference one.
+    let (ok, _, err) = in_dir(&[
+        "simulate", "--out", "x.mcap", "--speeds", "60", "--offsets", "0", "--repeats", "2",
+        "--run-length-s", "2", "--rate-hz", "200",
+    ]);
+    assert!(ok, "{err}");
+    assert!(err.contains("wrote x.mcap: 2 runs in 1 conditions"), "{err}");
+    let report = chainrig::io::replay::replay_file(&dir.join("x.mcap"), Default::default(), &mut |_| {})
+        .unwrap();
+    assert_eq!(report.runs.len(), 2);
+    assert_eq!(report.summary.rig.as_deref(), Some("reference-rig"));
+    assert!(report.summary.bearing_calibration.is_some(), "the compiled-in calibration applies");
+    // model: the paper's grid from the compiled-in config.
+    let (ok, out, err) = in_dir(&["model", "--speeds", "60", "--torques", "5", "--offsets", "0", "--quiet", "--out", "m.csv"]);
+    assert!(ok, "{out}{err}");
+    // init writes the three files, which load; a second init refuses and names them.
+    let (ok, _, err) = in_dir(&["init", "newrig"]);
+    assert!(ok, "{err}");
+    let loaded = LoadedConfig::load(&dir.join("newrig/reference-rig.toml")).unwrap();
+    assert_eq!(loaded.config, LoadedConfig::reference().config);
+    let (ok, _, err) = in_dir(&["init", "newrig"]);
+    assert!(!ok);
+    for f in ["reference-rig.toml", "reference-rig.dbc", "reference-rig-bearings.toml"] {
+        assert!(err.contains(&format!("newrig/{f}")), "{err}");
+    }
+    assert!(err.contains("refusing to overwrite"), "{err}");
+    // --config still overrides: a config that does not exist is an error naming it.
+    let (ok, _, err) = in_dir(&["simulate", "--out", "y.mcap", "--config", "nope.toml"]);
+    assert!(!ok && err.contains("nope.toml"), "{err}");
+}
