@@ -358,3 +358,102 @@ fn simulate_model_and_init_work_from_an_empty_folder() {
     let (ok, _, err) = in_dir(&["simulate", "--out", "y.mcap", "--config", "nope.toml"]);
     assert!(!ok && err.contains("nope.toml"), "{err}");
 }
+
+/// The reference DBC as a production one would have it: the input torque
+/// message carries a page switch, the torque on page 0 and a temperature
+/// on page 1, with the counter and status plain.
+fn multiplexed_dbc() -> String {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.dbc"),
+    )
+    .unwrap();
+    let head = "BO_ 257 TorqueIn: 8 InputTorqueSensor\n";
+    let old = " SG_ Torque : 0|32@1- (0.0001,0) [-214748.3648|214748.3647] \"N.m\" Chainrig\n";
+    assert!(text.contains(&format!("{head}{old}")), "the reference DBC changed");
+    text.replacen(
+        &format!("{head}{old}"),
+        &format!(
+            "{head} SG_ Page M : 48|8@1+ (1,0) [0|255] \"\" Chainrig\n\
+             \x20SG_ Torque m0 : 0|32@1- (0.0001,0) [-214748.3648|214748.3647] \"N.m\" Chainrig\n\
+             \x20SG_ Temperature m1 : 0|16@1- (0.1,0) [-3276.8|3276.7] \"degC\" Chainrig\n"
+        ),
+        1,
+    )
+}
+
+#[test]
+fn a_multiplexed_production_dbc_decodes_the_rig() {
+    use chainrig::core::dbc::DecodeTable;
+    use chainrig::core::decode::Decoder;
+    use chainrig::core::frame::Frame;
+
+    let dir = scratch("foreign-mux");
+    let plain = support::rig::Plan {
+        speeds: &[60.0],
+        torques: &[5.0, 9.0],
+        offsets: &[0.0],
+        repeats: 2,
+        ..support::rig::SMALL
+    }
+    .loaded();
+    let rec = dir.join("campaign.mcap");
+    support::rig::record(&plain, chainrig::sim::rig::Truth::realistic(7, 200.0), &rec);
+    let mut muxed = plain.clone();
+    muxed.dbc_text = multiplexed_dbc();
+    let replay = |loaded: &LoadedConfig| {
+        chainrig::io::replay::replay_file(
+            &rec,
+            ReplayOptions {
+                config: Some(loaded.clone()),
+                threads: 1,
+                ..ReplayOptions::default()
+            },
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    // The rig sends page 0 only: the role bound to the m0 signal, and the
+    // plain counter and status beside it, decode exactly as before.
+    let (a, b) = (replay(&plain), replay(&muxed));
+    assert_eq!(a.runs.len(), 4);
+    assert_eq!(a.runs, b.runs);
+    assert_eq!(a.summary.frames, b.summary.frames);
+
+    // A page-1 frame updates no torque: the role keeps its page-0 value
+    // until the next page-0 frame.
+    let table = DecodeTable::from_dbc_str(&muxed.dbc_text, "mux.dbc").unwrap();
+    let mut d = Decoder::new(table, &muxed.config, "rig.toml").unwrap();
+    let frame = |t: u64, id: u32, data: [u8; 8]| Frame {
+        timestamp_ns: t,
+        id,
+        dlc: 8,
+        data,
+        ..Frame::default()
+    };
+    let torque = |nm_e4: i32, page: u8, counter: u8| {
+        let b = nm_e4.to_le_bytes();
+        [b[0], b[1], b[2], b[3], counter, 0, page, 0]
+    };
+    let speed = |counter: u8| {
+        let b = 60_000i32.to_le_bytes();
+        [b[0], b[1], b[2], b[3], 0, 0, counter, 0]
+    };
+    let mut cycle = |k: u8, torque_in: [u8; 8]| {
+        let t = u64::from(k) * 1_000_000;
+        let mut out = None;
+        for (id, data) in [
+            (0x101, torque_in),
+            (0x102, torque(40_000, 0, k)),
+            (0x111, speed(k)),
+            (0x112, speed(k)),
+        ] {
+            out = d.on_frame(&frame(t, id, data)).or(out);
+        }
+        out.expect("every message of the cycle arrived")
+    };
+    assert_eq!(cycle(0, torque(52_000, 0, 0)).torque_in_nm, 5.2);
+    // Page 1 carries 23.5 °C where page 0 has the torque.
+    assert_eq!(cycle(1, torque(235, 1, 1)).torque_in_nm, 5.2);
+    assert_eq!(cycle(2, torque(53_000, 0, 2)).torque_in_nm, 5.3);
+    assert_eq!(d.stats().by_id[&0x101].lost, 0, "the plain counter counts every page");
+}

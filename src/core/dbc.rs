@@ -117,7 +117,7 @@ pub enum DbcLoadError {
     },
     /// `culprit` is the signal that makes the message multiplexed; it differs
     /// from `signal` when a plain signal of a multiplexed message was asked for.
-    #[error("{file}: message {message} ({id}): {}; chainrig does not decode multiplexed signals", mux_reason(.signal, .culprit, .indicator))]
+    #[error("{file}: message {message} ({id}): {}; the message uses extended multiplexing (SG_MUL_VAL_, a second switch, or a switch that is itself multiplexed), which chainrig does not decode: only simple multiplexing (one M switch, m<k> signals)", mux_reason(.signal, .culprit, .indicator))]
     Multiplexed {
         file: String,
         message: String,
@@ -200,12 +200,23 @@ fn mux_reason(signal: &str, culprit: &str, indicator: &MultiplexIndicator) -> St
 pub struct SignalRef {
     slot: u16,
     signal: u32,
+    /// Index into `DecodeTable::mux_conditions`, or `NO_MUX`.
+    mux: u32,
 }
+
+/// A plain signal's `SignalRef::mux`.
+const NO_MUX: u32 = u32::MAX;
 
 impl SignalRef {
     /// The message slot, to compare with [`DecodeTable::slot`] of a frame.
     pub fn slot(self) -> u16 {
         self.slot
+    }
+
+    /// An `m<k>` signal: a frame carries it only when the switch reads k.
+    #[inline]
+    pub fn is_multiplexed(self) -> bool {
+        self.mux != NO_MUX
     }
 }
 
@@ -360,8 +371,8 @@ struct HotMessage {
 struct MessageInfo {
     name: String,
     id: CanId,
-    /// The first signal that makes this message multiplexed.
-    mux: Option<(String, MultiplexIndicator)>,
+    /// Why the message's multiplexing is extended (not decoded), if it is.
+    extended_mux: Option<(String, MultiplexIndicator)>,
     signals: Vec<SignalInfo>,
 }
 
@@ -370,6 +381,9 @@ struct SignalInfo {
     name: String,
     unit: String,
     indicator: MultiplexIndicator,
+    /// Index into `DecodeTable::mux_conditions` for an `m<k>` signal of
+    /// simple multiplexing, else `NO_MUX`.
+    mux: u32,
     /// Index into `DecodeTable::extractors`, or why the signal cannot be
     /// decoded. Kept as a reason rather than failing the whole file, so a DBC
     /// shared with other tools (CAN FD frames, odd layouts in messages the rig
@@ -388,6 +402,8 @@ pub struct DecodeTable {
     extended: Vec<(u32, u16)>,
     hot: Vec<HotMessage>,
     extractors: Vec<Extractor>,
+    /// (switch extractor, mux value) of each bound `m<k>` signal.
+    mux_conditions: Vec<(u32, u64)>,
     messages: Vec<MessageInfo>,
 }
 
@@ -428,12 +444,16 @@ impl DecodeTable {
                 available: names,
             });
         };
-        // The signal's own indicator makes the clearer message when it has one.
-        let mux = match sig.indicator {
-            MultiplexIndicator::Plain => info.mux.as_ref().map(|(name, ind)| (name, *ind)),
-            own => Some((&sig.name, own)),
-        };
-        if let Some((culprit, indicator)) = mux {
+        // Extended multiplexing is refused for the switches and multiplexed
+        // signals; plain signals of the message decode as usual.
+        if let Some((culprit, indicator)) = &info.extended_mux
+            && sig.indicator != MultiplexIndicator::Plain
+        {
+            // The signal's own indicator makes the clearer message.
+            let (culprit, indicator) = match sig.indicator {
+                MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => (&sig.name, sig.indicator),
+                _ => (culprit, *indicator),
+            };
             return Err(DbcLoadError::Multiplexed {
                 file: self.file.clone(),
                 message: info.name.clone(),
@@ -443,11 +463,13 @@ impl DecodeTable {
                 indicator,
             });
         }
+        let mux = sig.mux;
         match &sig.compiled {
             Ok(index) => Ok(SignalRef {
                 // Slots are checked to fit in u16 when the table is built.
                 slot: slot as u16,
                 signal: *index,
+                mux,
             }),
             Err(reason) => Err(DbcLoadError::SignalUnusable {
                 file: self.file.clone(),
@@ -513,6 +535,17 @@ impl DecodeTable {
         }
     }
 
+    /// Hot path: whether a frame carries the signal: always for a plain
+    /// signal, when the switch reads its value for an `m<k>` one.
+    #[inline]
+    pub fn carries(&self, sig: SignalRef, data: &[u8; 8]) -> bool {
+        if sig.mux == NO_MUX {
+            return true;
+        }
+        let (switch, value) = self.mux_conditions[sig.mux as usize];
+        self.extractors[switch as usize].bits(data) == value
+    }
+
     /// Hot path: the physical value (`raw * factor + offset`).
     #[inline]
     pub fn decode(&self, sig: SignalRef, data: &[u8; 8]) -> f64 {
@@ -549,7 +582,8 @@ impl DecodeTable {
             && !frame.is_error
             && frame.id == hot.id
             && frame.is_extended == hot.is_extended
-            && frame.dlc >= hot.dlc;
+            && frame.dlc >= hot.dlc
+            && self.carries(sig, &frame.data);
         carries.then(|| self.decode(sig, &frame.data))
     }
 
@@ -636,6 +670,7 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
         extended: Vec::new(),
         hot: Vec::new(),
         extractors: Vec::new(),
+        mux_conditions: Vec::new(),
         messages: Vec::new(),
     };
 
@@ -685,11 +720,6 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
             });
         }
 
-        let mux = message.signals.iter().find_map(|s| {
-            (s.multiplexer_indicator != MultiplexIndicator::Plain)
-                .then(|| (s.name.clone(), s.multiplexer_indicator))
-        });
-
         let mut signals = Vec::with_capacity(message.signals.len());
         for signal in &message.signals {
             if signals.iter().any(|s: &SignalInfo| s.name == signal.name) {
@@ -712,8 +742,66 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
                 name: signal.name.clone(),
                 unit: signal.unit.clone(),
                 indicator: signal.multiplexer_indicator,
+                mux: NO_MUX,
                 compiled,
             });
+        }
+        // Simple multiplexing is one switch (M) selecting m<k> signals.
+        // SG_MUL_VAL_, a second switch or a multiplexed switch (m<k>M) make
+        // it extended.
+        let switches: Vec<usize> = (0..signals.len())
+            .filter(|&i| signals[i].indicator == MultiplexIndicator::Multiplexor)
+            .collect();
+        let extended_mux = if let Some(e) = dbc
+            .extended_multiplex
+            .iter()
+            .find(|e| e.message_id == message.id)
+        {
+            Some((
+                e.signal_name.clone(),
+                signals
+                    .iter()
+                    .find(|s| s.name == e.signal_name)
+                    .map_or(MultiplexIndicator::Plain, |s| s.indicator),
+            ))
+        } else if let Some(s) = signals.iter().find(|s| {
+            matches!(
+                s.indicator,
+                MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
+            )
+        }) {
+            Some((s.name.clone(), s.indicator))
+        } else if switches.len() > 1 {
+            Some((signals[switches[1]].name.clone(), MultiplexIndicator::Multiplexor))
+        } else {
+            None
+        };
+        let has_muxed = signals
+            .iter()
+            .any(|s| matches!(s.indicator, MultiplexIndicator::MultiplexedSignal(_)));
+        if extended_mux.is_none() && has_muxed {
+            let switch = switches.first().map(|&i| signals[i].compiled.clone());
+            for sig in &mut signals {
+                let MultiplexIndicator::MultiplexedSignal(k) = sig.indicator else {
+                    continue;
+                };
+                match &switch {
+                    Some(Ok(sw)) => {
+                        table.mux_conditions.push((*sw, k));
+                        sig.mux = (table.mux_conditions.len() - 1) as u32;
+                    }
+                    Some(Err(reason)) => {
+                        sig.compiled = Err(format!(
+                            "its multiplexor switch cannot be decoded: {reason}"
+                        ));
+                    }
+                    None => {
+                        sig.compiled = Err(format!(
+                            "it is multiplexed (m{k}) but the message has no multiplexor switch (M)"
+                        ));
+                    }
+                }
+            }
         }
 
         if id.is_extended {
@@ -731,7 +819,7 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
         table.messages.push(MessageInfo {
             name: message.name.clone(),
             id,
-            mux,
+            extended_mux,
             signals,
         });
     }
@@ -1469,26 +1557,54 @@ mod tests {
     }
 
     #[test]
-    fn multiplexed_signals_are_refused_when_bound() {
+    fn simple_multiplexing_decodes_switch_muxed_and_plain_signals() {
         let t = DecodeTable::from_dbc_str(&mux_dbc(), "mux.dbc").expect("the file itself loads");
-        let err = t.signal("TorqueIn", "X").unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "mux.dbc: message TorqueIn (0x101): signal X is multiplexed (m1); \
-             chainrig does not decode multiplexed signals"
-        );
-        assert_eq!(
-            t.signal("TorqueIn", "Mux").unwrap_err().to_string(),
-            "mux.dbc: message TorqueIn (0x101): signal Mux is the multiplexor switch (M); \
-             chainrig does not decode multiplexed signals"
-        );
-        assert_eq!(
-            t.signal("TorqueIn", "Plain").unwrap_err().to_string(),
-            "mux.dbc: message TorqueIn (0x101): signal Plain shares the message with signal \
-             Mux, which is the multiplexor switch (M); chainrig does not decode multiplexed signals"
-        );
-        // Other messages of the same file are unaffected.
+        let x = t.signal("TorqueIn", "X").unwrap();
+        let mux = t.signal("TorqueIn", "Mux").unwrap();
+        let plain = t.signal("TorqueIn", "Plain").unwrap();
+        assert!(x.is_multiplexed() && !mux.is_multiplexed() && !plain.is_multiplexed());
+        let frame = |switch: u8| Frame {
+            id: 0x101,
+            dlc: 8,
+            // X = 0x1234 little-endian at bit 8, Plain = 0x56 at byte 7.
+            data: [switch, 0x34, 0x12, 0, 0, 0, 0, 0x56],
+            ..Frame::default()
+        };
+        assert_eq!(t.decode_frame(x, &frame(1)), Some(f64::from(0x1234)));
+        assert_eq!(t.decode_frame(x, &frame(2)), None, "mux value 2 does not carry X");
+        assert_eq!(t.decode_frame(mux, &frame(2)), Some(2.0));
+        assert_eq!(t.decode_frame(plain, &frame(2)), Some(f64::from(0x56)));
         assert!(t.signal("TorqueOut", "Torque").is_ok());
+    }
+
+    #[test]
+    fn extended_multiplexing_is_refused_for_its_multiplexed_signals() {
+        let text = format!(
+            "{}BO_ 257 TorqueIn: 8 Node\n\
+             \x20SG_ Mux M : 0|8@1+ (1,0) [0|255] \"\" Node\n\
+             \x20SG_ Sub m1M : 8|8@1+ (1,0) [0|255] \"\" Node\n\
+             \x20SG_ X m2 : 16|16@1+ (1,0) [0|0] \"\" Node\n\
+             \x20SG_ Plain : 56|8@1+ (1,0) [0|0] \"\" Node\n\n\
+             SG_MUL_VAL_ 257 X Sub 2-2;\n",
+            header()
+        );
+        let t = DecodeTable::from_dbc_str(&text, "ext.dbc").expect("the file itself loads");
+        assert_eq!(
+            t.signal("TorqueIn", "X").unwrap_err().to_string(),
+            "ext.dbc: message TorqueIn (0x101): signal X shares the message with signal X, \
+             which is multiplexed (m2); the message uses extended multiplexing (SG_MUL_VAL_, a second \
+             switch, or a switch that is itself multiplexed), which chainrig does not decode: only \
+             simple multiplexing (one M switch, m<k> signals)"
+                .replace("signal X shares the message with signal X, which is", "signal X is")
+        );
+        assert!(
+            t.signal("TorqueIn", "Sub")
+                .unwrap_err()
+                .to_string()
+                .contains("signal Sub is multiplexed (m1M); the message uses extended multiplexing")
+        );
+        // Its plain signals still decode.
+        assert!(t.signal("TorqueIn", "Plain").is_ok());
     }
 
     #[test]

@@ -330,6 +330,11 @@ impl Decoder {
             }
         }
         for &(role, sig, scale) in &b.values {
+            // An m<k> signal is in the frame only when the switch reads k;
+            // otherwise its role keeps the value its last such frame gave.
+            if sig.is_multiplexed() && !self.table.carries(sig, &frame.data) {
+                continue;
+            }
             let v = self.table.decode(sig, &frame.data) * scale;
             match role {
                 Role::TorqueIn => self.current.torque_in_nm = v,
