@@ -89,11 +89,19 @@ fn write_campaign(path: &Path, conds: &[(&Cond, f64)], repeats: u32) {
 /// shafts have no drag, so η is the torque ratio), with `extra` appended.
 fn config_dir(dir: &Path, extra: &str) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs");
-    std::fs::copy(root.join("reference-rig.dbc"), dir.join("reference-rig.dbc")).unwrap();
+    std::fs::copy(
+        root.join("reference-rig.dbc"),
+        dir.join("reference-rig.dbc"),
+    )
+    .unwrap();
     let text = std::fs::read_to_string(root.join("reference-rig.toml")).unwrap();
     let line = "calibration = \"reference-rig-bearings.toml\"\n";
     assert!(text.contains(line));
-    let p = dir.join(if extra.is_empty() { "plain.toml" } else { "mapped.toml" });
+    let p = dir.join(if extra.is_empty() {
+        "plain.toml"
+    } else {
+        "mapped.toml"
+    });
     std::fs::write(&p, text.replace(line, "") + extra).unwrap();
     p
 }
@@ -113,7 +121,10 @@ fn run(args: &[&str]) -> (bool, String, String) {
 
 /// The number after `flag ` in `text`.
 fn number_after(text: &str, flag: &str) -> f64 {
-    let at = text.find(flag).unwrap_or_else(|| panic!("no {flag} in {text}")) + flag.len();
+    let at = text
+        .find(flag)
+        .unwrap_or_else(|| panic!("no {flag} in {text}"))
+        + flag.len();
     text[at..]
         .split_whitespace()
         .next()
@@ -137,7 +148,10 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     // error, with the numbers.
     let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&plain), "--quiet"]);
     assert!(!ok, "zero runs must fail:\n{err}");
-    assert!(err.contains("no runs found (pass --allow-empty to accept that)"), "{err}");
+    assert!(
+        err.contains("no runs found (pass --allow-empty to accept that)"),
+        "{err}"
+    );
     assert!(
         err.contains(
             "/rig/events: 140 of 140 event messages are in a shape chainrig does not read: \
@@ -155,7 +169,14 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     let fits = number_after(&err, "--run-length-s");
     assert_eq!(fits, 3.5 - 0.5 - 2.0);
     // --allow-empty accepts it.
-    let (ok, _, _) = run(&["replay", s(&rec), "--config", s(&plain), "--quiet", "--allow-empty"]);
+    let (ok, _, _) = run(&[
+        "replay",
+        s(&rec),
+        "--config",
+        s(&plain),
+        "--quiet",
+        "--allow-empty",
+    ]);
     assert!(ok);
 
     // 2. The flag the message names finds the 70 runs by steady state,
@@ -170,7 +191,9 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     ]);
     assert!(ok, "{err}");
     assert!(
-        err.contains("warning: 70 run(s) found, the recording suggests more: /rig/events: 140 of 140"),
+        err.contains(
+            "warning: 70 run(s) found, the recording suggests more: /rig/events: 140 of 140"
+        ),
         "{err}"
     );
     let opts = |config: &Path, mode, run_length_s| ReplayOptions {
@@ -180,9 +203,12 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
         run_length_s,
         ..ReplayOptions::default()
     };
-    let (steady, why) =
-        replay_file_explained(&rec, opts(&plain, SegmentMode::Auto, Some(fits)), &mut |_| {})
-            .unwrap();
+    let (steady, why) = replay_file_explained(
+        &rec,
+        opts(&plain, SegmentMode::Auto, Some(fits)),
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!((steady.runs.len(), why.short.count), (70, 0));
     for (i, r) in steady.runs.iter().enumerate() {
         let truth = &conds[i / 7];
@@ -240,9 +266,19 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
         }
     }
     for segment in ["auto", "events"] {
-        let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&mapped), "--segment", segment]);
+        let (ok, _, err) = run(&[
+            "replay",
+            s(&rec),
+            "--config",
+            s(&mapped),
+            "--segment",
+            segment,
+        ]);
         assert!(ok, "{err}");
-        assert!(err.contains("70 runs (70 valid), 10 conditions, segmentation: events"), "{err}");
+        assert!(
+            err.contains("70 runs (70 valid), 10 conditions, segmentation: events"),
+            "{err}"
+        );
         assert!(!err.contains("warning"), "{err}");
     }
 }
@@ -274,8 +310,17 @@ fn fewer_runs_than_plateaus_warns_with_their_lengths() {
         ),
         "{err}"
     );
-    let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&plain), "--run-length-s=-1"]);
-    assert!(!ok && err.contains("--run-length-s: expected a positive number of seconds, found -1"), "{err}");
+    let (ok, _, err) = run(&[
+        "replay",
+        s(&rec),
+        "--config",
+        s(&plain),
+        "--run-length-s=-1",
+    ]);
+    assert!(
+        !ok && err.contains("--run-length-s: expected a positive number of seconds, found -1"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -288,7 +333,10 @@ fn events_mapping_errors_name_the_key() {
         let e = RigConfig::from_toml_str(&format!("{base}{events}"), "rig.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("rig.toml") && e.contains(key) && e.contains(what), "{e}");
+        assert!(
+            e.contains("rig.toml") && e.contains(key) && e.contains(what),
+            "{e}"
+        );
     };
     check(
         &EVENTS.replace("end = \"run_end\"", "end = \"run_start\""),
@@ -330,18 +378,47 @@ fn simulate_model_and_init_work_from_an_empty_folder() {
     // simulate with the compiled-in reference rig: 2 runs recorded, and the
     // attached config is the reference one.
     let (ok, _, err) = in_dir(&[
-        "simulate", "--out", "x.mcap", "--speeds", "60", "--offsets", "0", "--repeats", "2",
-        "--run-length-s", "2", "--rate-hz", "200",
+        "simulate",
+        "--out",
+        "x.mcap",
+        "--speeds",
+        "60",
+        "--offsets",
+        "0",
+        "--repeats",
+        "2",
+        "--run-length-s",
+        "2",
+        "--rate-hz",
+        "200",
     ]);
     assert!(ok, "{err}");
-    assert!(err.contains("wrote x.mcap: 2 runs in 1 conditions"), "{err}");
-    let report = chainrig::io::replay::replay_file(&dir.join("x.mcap"), Default::default(), &mut |_| {})
-        .unwrap();
+    assert!(
+        err.contains("wrote x.mcap: 2 runs in 1 conditions"),
+        "{err}"
+    );
+    let report =
+        chainrig::io::replay::replay_file(&dir.join("x.mcap"), Default::default(), &mut |_| {})
+            .unwrap();
     assert_eq!(report.runs.len(), 2);
     assert_eq!(report.summary.rig.as_deref(), Some("reference-rig"));
-    assert!(report.summary.bearing_calibration.is_some(), "the compiled-in calibration applies");
+    assert!(
+        report.summary.bearing_calibration.is_some(),
+        "the compiled-in calibration applies"
+    );
     // model: the paper's grid from the compiled-in config.
-    let (ok, out, err) = in_dir(&["model", "--speeds", "60", "--torques", "5", "--offsets", "0", "--quiet", "--out", "m.csv"]);
+    let (ok, out, err) = in_dir(&[
+        "model",
+        "--speeds",
+        "60",
+        "--torques",
+        "5",
+        "--offsets",
+        "0",
+        "--quiet",
+        "--out",
+        "m.csv",
+    ]);
     assert!(ok, "{out}{err}");
     // init writes the three files, which load; a second init refuses and names them.
     let (ok, _, err) = in_dir(&["init", "newrig"]);
@@ -350,7 +427,11 @@ fn simulate_model_and_init_work_from_an_empty_folder() {
     assert_eq!(loaded.config, LoadedConfig::reference().config);
     let (ok, _, err) = in_dir(&["init", "newrig"]);
     assert!(!ok);
-    for f in ["reference-rig.toml", "reference-rig.dbc", "reference-rig-bearings.toml"] {
+    for f in [
+        "reference-rig.toml",
+        "reference-rig.dbc",
+        "reference-rig-bearings.toml",
+    ] {
         assert!(err.contains(&format!("newrig/{f}")), "{err}");
     }
     assert!(err.contains("refusing to overwrite"), "{err}");
@@ -369,7 +450,10 @@ fn multiplexed_dbc() -> String {
     .unwrap();
     let head = "BO_ 257 TorqueIn: 8 InputTorqueSensor\n";
     let old = " SG_ Torque : 0|32@1- (0.0001,0) [-214748.3648|214748.3647] \"N.m\" Chainrig\n";
-    assert!(text.contains(&format!("{head}{old}")), "the reference DBC changed");
+    assert!(
+        text.contains(&format!("{head}{old}")),
+        "the reference DBC changed"
+    );
     text.replacen(
         &format!("{head}{old}"),
         &format!(
@@ -455,5 +539,55 @@ fn a_multiplexed_production_dbc_decodes_the_rig() {
     // Page 1 carries 23.5 °C where page 0 has the torque.
     assert_eq!(cycle(1, torque(235, 1, 1)).torque_in_nm, 5.2);
     assert_eq!(cycle(2, torque(53_000, 0, 2)).torque_in_nm, 5.3);
-    assert_eq!(d.stats().by_id[&0x101].lost, 0, "the plain counter counts every page");
+    assert_eq!(
+        d.stats().by_id[&0x101].lost,
+        0,
+        "the plain counter counts every page"
+    );
+}
+
+#[test]
+fn daemon_virtual_rig_runs_from_an_empty_folder_without_config() {
+    use support::daemon::{Proc, free_port, http, signal};
+    let dir = scratch("empty-folder-daemon");
+    let port = free_port();
+    let log = std::fs::File::create(dir.join("daemon.log")).unwrap();
+    let mut child: Proc = Command::new(EXE)
+        .args([
+            "daemon",
+            "--virtual-rig",
+            "--data-dir",
+            "data",
+            "--listen",
+            &format!("127.0.0.1:{port}"),
+        ])
+        .current_dir(&dir)
+        .stdin(std::process::Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap()
+        .into();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            std::time::Instant::now() < deadline && child.try_wait().unwrap().is_none(),
+            "the daemon never listened:\n{}",
+            std::fs::read_to_string(dir.join("daemon.log")).unwrap_or_default()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let (status, body) = http(port, "GET", "/status", None);
+    assert_eq!(status, 200, "{body}");
+    // The compiled-in reference plan: 5 speeds × 2 offsets × 7 repeats.
+    assert!(
+        body.contains("\"rig\":\"reference-rig\"") && body.contains("\"runs_total\":70"),
+        "{body}"
+    );
+    signal(&child, libc::SIGTERM);
+    assert!(child.wait().unwrap().success());
+    assert!(dir.join("data").is_dir());
+    // Without --virtual-rig the config is still required.
+    let (ok, _, err) = run(&["daemon", "--data-dir", s(&dir.join("data"))]);
+    assert!(!ok && err.contains("--config"), "{err}");
 }

@@ -4,9 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{
-    Beta, ModelKind, ModelOptions, Preset, TensionFrom, file_name,
-};
+use chainrig::config::{Beta, ModelKind, ModelOptions, Preset, TensionFrom, file_name};
 use chainrig::model::grid::{self, GridSpec, parse_axis};
 use chainrig::model::multibody::MultibodyModel;
 use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};

@@ -187,6 +187,9 @@ mod tests {
         );
         let (a, b) = (built_in.bearings.unwrap(), disk.bearings.unwrap());
         assert_eq!((a.name, a.text), (b.name, b.text));
-        assert_eq!(built_in.config.bearings.calibration.as_deref(), Some(REFERENCE_FILES[2].0));
+        assert_eq!(
+            built_in.config.bearings.calibration.as_deref(),
+            Some(REFERENCE_FILES[2].0)
+        );
     }
 }

@@ -29,8 +29,7 @@ pub use loaded::{
 pub use parse::{ConfigError, line_col, parse_toml};
 pub use rig::{
     AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,
-    EventsMapping, TimeUnit,
-    Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits, SteadyBands,
-    TareConfig, TestPlan, Transducers, ValidityLimits,
+    EventsMapping, Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits,
+    SteadyBands, TareConfig, TestPlan, TimeUnit, Transducers, ValidityLimits,
 };
 pub use tables::{CsvTable, CsvTableError, read_csv_table};

@@ -585,7 +585,9 @@ impl RigConfig {
             {
                 return bad(
                     "events.abort",
-                    format!("expected a kind other than events.start and events.end, found \"{a}\""),
+                    format!(
+                        "expected a kind other than events.start and events.end, found \"{a}\""
+                    ),
                 );
             }
         }

@@ -451,7 +451,9 @@ impl DecodeTable {
         {
             // The signal's own indicator makes the clearer message.
             let (culprit, indicator) = match sig.indicator {
-                MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => (&sig.name, sig.indicator),
+                MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+                    (&sig.name, sig.indicator)
+                }
                 _ => (culprit, *indicator),
             };
             return Err(DbcLoadError::Multiplexed {
@@ -772,7 +774,10 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
         }) {
             Some((s.name.clone(), s.indicator))
         } else if switches.len() > 1 {
-            Some((signals[switches[1]].name.clone(), MultiplexIndicator::Multiplexor))
+            Some((
+                signals[switches[1]].name.clone(),
+                MultiplexIndicator::Multiplexor,
+            ))
         } else {
             None
         };
@@ -1571,7 +1576,11 @@ mod tests {
             ..Frame::default()
         };
         assert_eq!(t.decode_frame(x, &frame(1)), Some(f64::from(0x1234)));
-        assert_eq!(t.decode_frame(x, &frame(2)), None, "mux value 2 does not carry X");
+        assert_eq!(
+            t.decode_frame(x, &frame(2)),
+            None,
+            "mux value 2 does not carry X"
+        );
         assert_eq!(t.decode_frame(mux, &frame(2)), Some(2.0));
         assert_eq!(t.decode_frame(plain, &frame(2)), Some(f64::from(0x56)));
         assert!(t.signal("TorqueOut", "Torque").is_ok());
@@ -1601,7 +1610,9 @@ mod tests {
             t.signal("TorqueIn", "Sub")
                 .unwrap_err()
                 .to_string()
-                .contains("signal Sub is multiplexed (m1M); the message uses extended multiplexing")
+                .contains(
+                    "signal Sub is multiplexed (m1M); the message uses extended multiplexing"
+                )
         );
         // Its plain signals still decode.
         assert!(t.signal("TorqueIn", "Plain").is_ok());

@@ -115,10 +115,17 @@ impl EventMapper {
 
     /// One message: `Ok(None)` for kinds that are not run boundaries,
     /// `Err(NotMapped)` when it does not have the mapped fields.
-    pub fn map(&mut self, log_time_ns: u64, json: &[u8]) -> Result<Option<(u64, RigEvent)>, NotMapped> {
+    pub fn map(
+        &mut self,
+        log_time_ns: u64,
+        json: &[u8],
+    ) -> Result<Option<(u64, RigEvent)>, NotMapped> {
         let v: serde_json::Value = serde_json::from_slice(json).map_err(|_| NotMapped)?;
         let m = &self.map;
-        let kind = v.get(&m.kind_field).and_then(|k| k.as_str()).ok_or(NotMapped)?;
+        let kind = v
+            .get(&m.kind_field)
+            .and_then(|k| k.as_str())
+            .ok_or(NotMapped)?;
         let t_ns = match &m.time_field {
             None => log_time_ns,
             Some(f) => {
@@ -248,7 +255,10 @@ mod tests {
         assert_eq!(m.map(7, br#"{"event": "heartbeat", "t_ns": 1}"#), Ok(None));
         // A start without its set point is not read.
         assert_eq!(
-            m.map(8, br#"{"event": "run_start", "t_ns": 1, "condition": 1, "repeat": 0}"#),
+            m.map(
+                8,
+                br#"{"event": "run_start", "t_ns": 1, "condition": 1, "repeat": 0}"#
+            ),
             Err(NotMapped)
         );
     }
@@ -273,7 +283,10 @@ mod tests {
     #[test]
     fn unread_fields_in_document_order() {
         let mut u = UnreadEvents::default();
-        u.note(own_shape(), br#"{"event": "run_start", "t_ns": 1, "condition": 5}"#);
+        u.note(
+            own_shape(),
+            br#"{"event": "run_start", "t_ns": 1, "condition": 5}"#,
+        );
         u.note(own_shape(), b"not json");
         assert_eq!(u.count, 2);
         assert_eq!(u.found, ["event", "t_ns", "condition"]);

@@ -102,7 +102,10 @@ impl SteadyDetector {
             plateau_runs: 0,
             short: ShortPlateaus {
                 needed_s: bands.block_s
-                    * f64::from(1 + ((bands.settle_s / bands.block_s).ceil().max(1.0) as u32) + blocks_per_run),
+                    * f64::from(
+                        1 + ((bands.settle_s / bands.block_s).ceil().max(1.0) as u32)
+                            + blocks_per_run,
+                    ),
                 settle_s: bands.settle_s,
                 run_length_s,
                 block_s: bands.block_s,

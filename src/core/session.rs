@@ -7,8 +7,8 @@ use crate::core::campaign::{CampaignReport, summarise};
 use crate::core::dbc::DecodeTable;
 use crate::core::decode::Decoder;
 use crate::core::events::{RigEvent, TimedEvent};
-use crate::core::frame::{Direction, Frame};
 use crate::core::foreign::{EventMapper, NotMapped, UnreadEvents, own_shape};
+use crate::core::frame::{Direction, Frame};
 use crate::core::pipeline::{Output, Pipeline, SegmentMode};
 use crate::core::segment::ShortPlateaus;
 

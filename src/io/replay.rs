@@ -121,10 +121,11 @@ pub fn replay_file_explained(
                     topic,
                     log_time_ns,
                     data,
-                } if session.as_ref().map_or(
-                    topic == EVENTS_TOPIC || topic == mapped_topic,
-                    |s| topic == s.events_topic(),
-                ) =>
+                } if session
+                    .as_ref()
+                    .map_or(topic == EVENTS_TOPIC || topic == mapped_topic, |s| {
+                        topic == s.events_topic()
+                    }) =>
                 {
                     let s = match &mut session {
                         Some(s) => s,
