@@ -93,7 +93,7 @@ fn every_bad_input_is_refused_with_its_message() {
         ("role names a missing signal", binding_error(c("signal = \"TorqueIn.Torque\"", "signal = \"TorqueIn.Torq\""), DBC.into()), vec!["Torq".into(), "Did you mean \"Torque\"?".into()]),
         ("role names a missing message", binding_error(c("signal = \"TorqueIn.Torque\"", "signal = \"TorqeIn.Torque\""), DBC.into()), vec!["TorqeIn".into(), "TorqueIn".into()]),
         ("role without a dot", binding_error(c("signal = \"TorqueIn.Torque\"", "signal = \"Torque\""), DBC.into()), vec!["key `signals.torque_in.signal`: expected `Message.Signal`, found \"Torque\"".into()]),
-        ("multiplexed message", binding_error(CONFIG.into(), d(" SG_ Counter : 32|8@1+ (1,0) [0|255] \"\" Chainrig\n SG_ Status : 40|8@1+", " SG_ Counter M : 32|8@1+ (1,0) [0|255] \"\" Chainrig\n SG_ Status m1 : 40|8@1+")), vec!["multiplex".into(), "TorqueIn".into()]),
+        ("extended multiplexing", binding_error(CONFIG.into(), d(" SG_ Counter : 32|8@1+ (1,0) [0|255] \"\" Chainrig\n SG_ Status : 40|8@1+", " SG_ Counter M : 32|8@1+ (1,0) [0|255] \"\" Chainrig\n SG_ Status m1M : 40|8@1+")), vec!["message TorqueIn (0x101)".into(), "extended multiplexing (SG_MUL_VAL_".into(), "only simple multiplexing".into()]),
         ("signal beyond the DLC", binding_error(CONFIG.into(), d("BO_ 257 TorqueIn: 8", "BO_ 257 TorqueIn: 4")), vec!["TorqueIn".into(), "exceed".into()]),
         // Bearing calibrations.
         ("calibration format", calibration_error(b("chainrig-bearings/1", "chainrig-bearings/9")), vec!["cal.toml: key `format`: expected \"chainrig-bearings/1\", found \"chainrig-bearings/9\"".into()]),
