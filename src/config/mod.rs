@@ -23,11 +23,13 @@ pub use chain::{
     Beta, ChainGeometry, ContactFactor, ModelKind, ModelOptions, Preset, TensionFrom, ThetaFrom,
     UnknownPreset,
 };
-pub use loaded::{LoadedCalibration, LoadedConfig, file_name, load_calibration_file};
+pub use loaded::{
+    LoadedCalibration, LoadedConfig, REFERENCE_FILES, file_name, load_calibration_file,
+};
 pub use parse::{ConfigError, line_col, parse_toml};
 pub use rig::{
     AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,
-    Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits, SteadyBands,
-    TareConfig, TestPlan, Transducers, ValidityLimits,
+    EventsMapping, Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits,
+    SteadyBands, TareConfig, TestPlan, TimeUnit, Transducers, ValidityLimits,
 };
 pub use tables::{CsvTable, CsvTableError, read_csv_table};
