@@ -107,11 +107,17 @@ fn config_dir(dir: &Path, extra: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(EXE)
-        .args(args)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .unwrap();
+    run_in(None, args)
+}
+
+/// The binary with `args`, in `dir` if given: success, stdout, stderr.
+fn run_in(dir: Option<&std::path::Path>, args: &[&str]) -> (bool, String, String) {
+    let mut cmd = Command::new(EXE);
+    cmd.args(args).env("RUST_BACKTRACE", "0");
+    if let Some(d) = dir {
+        cmd.current_dir(d);
+    }
+    let out = cmd.output().unwrap();
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -362,19 +368,7 @@ fn events_mapping_errors_name_the_key() {
 #[test]
 fn simulate_model_and_init_work_from_an_empty_folder() {
     let dir = scratch("empty-folder");
-    let in_dir = |args: &[&str]| {
-        let out = Command::new(EXE)
-            .args(args)
-            .current_dir(&dir)
-            .env("RUST_BACKTRACE", "0")
-            .output()
-            .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
-    };
+    let in_dir = |args: &[&str]| run_in(Some(&dir), args);
     // simulate with the compiled-in reference rig: 2 runs recorded, and the
     // attached config is the reference one.
     let (ok, _, err) = in_dir(&[
