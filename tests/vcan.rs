@@ -778,10 +778,15 @@ fn a_plan_on_the_canopen_rig_completes_and_replays_to_the_same_bytes() {
         "the drive answers SDO"
     );
     let events = events_of(&path);
-    assert!(matches!(
-        events.last().unwrap().event,
-        RigEvent::PlanEnd { completed: true }
-    ));
+    assert!(
+        matches!(
+            events.last().unwrap().event,
+            RigEvent::PlanEnd { completed: true }
+        ),
+        "the last events: {:?}\n--- daemon ---\n{}",
+        &events[events.len().saturating_sub(4)..],
+        log(&r, "daemon.log")
+    );
 }
 
 /// What brings a CANopen abort about: a rig-sim fault in the first run,
