@@ -13,7 +13,8 @@ use crate::daemon::reports::PlanFiles;
 /// What the API reads: refreshed by the loop, never computed by a handler.
 #[derive(Default)]
 pub struct Shared {
-    pub status_json: String,
+    /// Made once per refresh; `/status` and `/stream` share it.
+    pub status_json: std::sync::Arc<str>,
     pub results_json: String,
     pub metrics: String,
     /// The strip charts' last minute of points (JSON), oldest first.

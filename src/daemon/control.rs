@@ -477,14 +477,15 @@ impl Loop {
             fault_history_dropped: self.fault_history.dropped,
             files: self.plan_files.as_ref(),
         };
-        let status_json = serde_json::to_string(&doc).expect("status serialises");
+        let status_json: Arc<str> = serde_json::to_string(&doc)
+            .expect("status serialises")
+            .into();
         let metrics = metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder);
         let point_json: Option<Arc<str>> =
             point.map(|p| serde_json::to_string(&p).expect("point serialises").into());
-        let status_arc: Arc<str> = Arc::from(status_json.as_str());
         let results_arc = {
             let mut sh = self.shared.lock().expect("shared state");
-            sh.status_json = status_json;
+            sh.status_json = Arc::clone(&status_json);
             sh.metrics = metrics;
             if let Some(p) = &point_json {
                 if sh.history.len() == HISTORY_POINTS {
@@ -503,7 +504,7 @@ impl Loop {
                 _ => None,
             }
         };
-        self.live.publish("status", status_arc);
+        self.live.publish("status", status_json);
         if let Some(p) = point_json {
             self.live.publish("point", p);
         }

@@ -49,7 +49,7 @@ pub async fn stream(
             .map(|p| Event::default().event("point").data(&**p))
             .collect();
         if !sh.status_json.is_empty() {
-            v.push(Event::default().event("status").data(&sh.status_json));
+            v.push(Event::default().event("status").data(&*sh.status_json));
         }
         if !sh.results_json.is_empty() {
             v.push(Event::default().event("results").data(&sh.results_json));

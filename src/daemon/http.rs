@@ -103,7 +103,12 @@ pub fn dashboard_csp() -> &'static str {
 }
 
 async fn status(State(s): State<AppState>) -> Response {
-    let body = s.shared.lock().expect("shared state").status_json.clone();
+    let body = s
+        .shared
+        .lock()
+        .expect("shared state")
+        .status_json
+        .to_string();
     json(StatusCode::OK, body)
 }
 
