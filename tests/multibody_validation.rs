@@ -1,5 +1,7 @@
 //! MULTIBODY.md §7: c_rz fitted on Table 6 "Normal" only, every other
-//! target of seed 001 held out and checked against its pass column.
+//! target of seed 001 held out and checked against its pass column, for
+//! both link models (§1): point masses at the pins and rigid links, each
+//! with its own fit.
 //! Each point is a full simulation (1–3 s simulated), all with IMEX at
 //! its derived step; they run in parallel (rayon). The figures are printed so the issue note can quote them.
 
@@ -7,7 +9,7 @@ use rayon::prelude::*;
 
 use chainrig::model::multibody::geometry::centre_for_clearance_m;
 use chainrig::model::multibody::{
-    Integrator, KcReading, MultibodyParams, PointResult, SEED_C_RZ, run,
+    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, SEED_C_RZ, run,
 };
 
 /// Every row with IMEX at its own derived step (the 4267 N preload row
@@ -18,7 +20,8 @@ fn run_all(jobs: &[(String, MultibodyParams)]) -> Vec<Option<PointResult>> {
         .map(|(name, p)| match run::run(p, Integrator::Imex, None) {
             Ok(r) => {
                 eprintln!(
-                    "{:<28} η {:.3} %  loss {:.0} W (rot {:.0}, long {:.0}, fric+contact {:.0})  ledger {:.1e}  settle {:.2} s  Δt {:.2e} s ({})",
+                    "[{:?}] {:<28} η {:.3} %  loss {:.0} W (rot {:.0}, long {:.0}, fric+contact {:.0})  ledger {:.1e}  settle {:.2} s  Δt {:.2e} s ({})",
+                    p.link_model,
                     name,
                     r.efficiency * 100.0,
                     r.losses.total_w(),
@@ -46,14 +49,15 @@ fn pct(r: &PointResult) -> f64 {
 
 /// c_rz by secant on Table 6 "Normal"'s total loss (3483.4 W): the
 /// rotation loss is close to proportional to c_rz.
-fn fit_c_rz() -> (f64, PointResult) {
+fn fit_c_rz(model: LinkModel) -> (f64, PointResult) {
     let target_w = 3483.4;
     let run_at = |c: f64| {
         let mut p = MultibodyParams::seed();
+        p.link_model = model;
         p.c_rz_nms_per_rad = c;
         let r = run::run(&p, Integrator::Imex, None).unwrap();
         eprintln!(
-            "fit: c_rz {c:.4e} → loss {:.1} W, η {:.3} %",
+            "fit ({model:?}): c_rz {c:.4e} → loss {:.1} W, η {:.3} %",
             r.losses.total_w(),
             pct(&r)
         );
@@ -82,20 +86,38 @@ fn fit_c_rz() -> (f64, PointResult) {
 
 #[test]
 fn seed_001_held_out_targets_of_multibody_md_section_7() {
-    let (c_rz, normal) = fit_c_rz();
     // Targets this build misses with the physics as MULTIBODY.md specifies
     // it (no parameter tuned to hide them; the issue note says why). They
     // are reported, and must still miss: a pass means this list is stale.
-    const KNOWN_MISSES: [&str; 3] = [
-        "longitudinal channel within ×4",
-        "ablation c_rz/80 size ±50 %",
-        "ablation c_c/100 sign",
-    ];
+    validate(
+        LinkModel::PointMass,
+        &[
+            "longitudinal channel within ×4",
+            "ablation c_rz/80 size ±50 %",
+            "ablation c_c/100 sign",
+        ],
+    );
+}
+
+#[test]
+fn seed_001_held_out_targets_with_rigid_links() {
+    validate(
+        LinkModel::Rigid,
+        &[
+            "longitudinal channel within ×4",
+            "ablation c_rz/80 size ±50 %",
+            "ablation c_c/100 sign",
+        ],
+    );
+}
+
+fn validate(model: LinkModel, known_misses: &[&str]) {
+    let (c_rz, normal) = fit_c_rz(model);
     let mut fails = Vec::new();
     let mut check = |what: &str, ok: bool, detail: String| {
-        let known = KNOWN_MISSES.contains(&what);
+        let known = known_misses.contains(&what);
         eprintln!(
-            "{} {what}: {detail}",
+            "[{model:?}] {} {what}: {detail}",
             match (ok, known) {
                 (true, false) => "PASS",
                 (false, false) => "FAIL",
@@ -107,13 +129,22 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
             fails.push(format!("{what}: {detail}"));
         }
     };
+    if model == LinkModel::PointMass {
+        check(
+            "fitted c_rz matches the preset",
+            (c_rz - SEED_C_RZ).abs() / SEED_C_RZ < 0.15,
+            format!("{c_rz:.3e} vs SEED_C_RZ {SEED_C_RZ:.3e} N·m·s/rad"),
+        );
+    }
+    // MULTIBODY.md §4: Table 6 implies c_rz ≈ 1.6–2.6·10⁻³ N·m·s/rad.
     check(
-        "fitted c_rz matches the preset",
-        (c_rz - SEED_C_RZ).abs() / SEED_C_RZ < 0.15,
-        format!("{c_rz:.3e} vs SEED_C_RZ {SEED_C_RZ:.3e} N·m·s/rad"),
+        "fitted c_rz within Table 6's implied range",
+        (1.6e-3..=2.6e-3).contains(&c_rz),
+        format!("{c_rz:.3e} N·m·s/rad vs 1.6–2.6e-3"),
     );
     let base = || {
         let mut p = MultibodyParams::seed();
+        p.link_model = model;
         p.c_rz_nms_per_rad = c_rz;
         p
     };

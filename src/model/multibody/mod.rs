@@ -20,13 +20,14 @@ use crate::model::{EfficiencyModel, ModelError, OperatingPoint, Prediction, Zhan
 
 pub mod geometry;
 pub mod params;
+pub mod rigid;
 pub mod run;
 pub mod sim;
 mod start;
 pub mod sweep;
 
 pub use params::{
-    CoulombFriction, Drive, KcReading, Load, MultibodyParams, SEED_C_RZ, SteadyOptions,
+    CoulombFriction, Drive, KcReading, LinkModel, Load, MultibodyParams, SEED_C_RZ, SteadyOptions,
 };
 pub use run::{PointResult, Series, SeriesOptions, StepLimit, choose_step};
 pub use sim::{Channels, Integrator};

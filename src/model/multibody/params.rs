@@ -30,6 +30,27 @@ impl KcReading {
     }
 }
 
+/// What a link is (MULTIBODY.md §1): a rigid body (x, y, φ) with bushings
+/// at its pins, or point masses at the pins, the cheaper variant the
+/// validation was fitted on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinkModel {
+    #[default]
+    PointMass,
+    Rigid,
+}
+
+impl LinkModel {
+    pub fn parse(s: &str) -> Option<LinkModel> {
+        match s {
+            "point-mass" => Some(LinkModel::PointMass),
+            "rigid" => Some(LinkModel::Rigid),
+            _ => None,
+        }
+    }
+}
+
 /// How the input sprocket is driven.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -90,6 +111,14 @@ pub struct MultibodyParams {
     pub roller_diameter_m: f64,
     pub link_mass_kg: f64,
     pub links: u32,
+    /// Rigid links or point masses at the pins.
+    #[serde(default)]
+    pub link_model: LinkModel,
+    /// A rigid link's inertia about its centre; `None` is §1's m·p²/4, the
+    /// inertia the point-mass variant gives a link (half of each pin's mass
+    /// at ±p/2).
+    #[serde(default)]
+    pub link_inertia_kg_m2: Option<f64>,
     /// Link (bushing) stiffness K_tx and damping c_tx.
     pub k_tx_n_per_m: f64,
     pub c_tx_ns_per_m: f64,
@@ -125,6 +154,12 @@ pub struct MultibodyParams {
 pub const DT_SAFETY: f64 = 2.0 / 3.0;
 
 impl MultibodyParams {
+    /// A link's inertia about its centre (rigid links).
+    pub fn link_inertia(&self) -> f64 {
+        self.link_inertia_kg_m2
+            .unwrap_or(self.link_mass_kg * self.pitch_m * self.pitch_m / 4.0)
+    }
+
     /// The seed's drive (§4): 16/40, 520 chain, 120 links at C = 727.6 mm,
     /// 240 N·m at 6000 rpm, quadratic load, reading A, c_rz fitted on
     /// Table 6 "Normal" (see [`SEED_C_RZ`]).
@@ -170,6 +205,8 @@ impl MultibodyParams {
                 min_settle_s: 0.2,
             },
             ledger_tolerance: 1e-3,
+            link_model: LinkModel::PointMass,
+            link_inertia_kg_m2: None,
         }
     }
 
@@ -231,6 +268,8 @@ impl MultibodyParams {
                 min_settle_s: 0.5,
             },
             ledger_tolerance: 2e-3,
+            link_model: LinkModel::PointMass,
+            link_inertia_kg_m2: None,
         }
     }
 
@@ -295,6 +334,9 @@ impl MultibodyParams {
         pos("roller_diameter_m", self.roller_diameter_m)?;
         pos("link_mass_kg", self.link_mass_kg)?;
         pos("k_tx_n_per_m", self.k_tx_n_per_m)?;
+        if let Some(i) = self.link_inertia_kg_m2 {
+            pos("link_inertia_kg_m2", i)?;
+        }
         nonneg("c_tx_ns_per_m", self.c_tx_ns_per_m)?;
         nonneg("c_rz_nms_per_rad", self.c_rz_nms_per_rad)?;
         pos("inertia_kg_m2[0]", self.inertia_kg_m2[0])?;

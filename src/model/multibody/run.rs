@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use super::MultibodyError;
 use super::geometry::{self, ToothProfile};
-use super::params::{DT_SAFETY, Drive, Load, MultibodyParams};
+use super::params::{DT_SAFETY, Drive, LinkModel, Load, MultibodyParams};
 use super::sim::{Channels, ContactLaw, Integrator, Sim, Sprocket};
 use super::start;
 use crate::math::filter::{Butterworth, CausalFilter};
@@ -24,12 +24,37 @@ pub struct StepLimit {
 /// All limits for `integrator`; the smallest binds.
 pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static str, f64)> {
     let m = p.link_mass_kg;
+    let rigid = p.link_model == LinkModel::Rigid;
+    let inertia = p.link_inertia();
+    // Rigid links: a bushing's modes run at K·(4 sin²(q/2)/m + p²cos²(q/2)/I)
+    // over the wavenumber q (a rank-one Bloch form), so the top one is
+    // K·max(4/m, p²/I); two rollers on one link give a contact mode of
+    // k·max(2/m, p²/(2I)). With I = m p²/4 both reduce to point masses'.
+    let bush = 4.0_f64.max(p.pitch_m * p.pitch_m * m / inertia) / m;
+    let roll = 2.0_f64.max(p.pitch_m * p.pitch_m * m / (2.0 * inertia)) / m;
     let mut out = Vec::new();
     if integrator == Integrator::Explicit && p.c_tx_ns_per_m > 0.0 {
-        out.push(("c_tx_ns_per_m", 2.0 * m / (4.0 * p.c_tx_ns_per_m)));
+        out.push((
+            "c_tx_ns_per_m",
+            if rigid {
+                2.0 / (p.c_tx_ns_per_m * bush)
+            } else {
+                2.0 * m / (4.0 * p.c_tx_ns_per_m)
+            },
+        ));
+    }
+    if rigid && integrator == Integrator::Explicit && p.c_rz_nms_per_rad > 0.0 {
+        out.push(("c_rz_nms_per_rad", 2.0 * inertia / (4.0 * p.c_rz_nms_per_rad)));
     }
     // Top chain mode ω = 2√(K/m).
-    out.push(("k_tx_n_per_m", 1.0 / (p.k_tx_n_per_m / m).sqrt()));
+    out.push((
+        "k_tx_n_per_m",
+        if rigid {
+            2.0 / (p.k_tx_n_per_m * bush).sqrt()
+        } else {
+            1.0 / (p.k_tx_n_per_m / m).sqrt()
+        },
+    ));
     // Contact at the design load: k_eff = h·k_c^(1/h)·F^((h−1)/h).
     // The largest steady link force: the tight span's tension, any mounting
     // preload (twice: it adds to both spans' share) and m′v².
@@ -45,17 +70,44 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
     .preload_n;
     let f = (p.start_tension_n + 2.0 * preload + m / p.pitch_m * v * v).max(1.0);
     let k_eff = p.h * p.k_c_si.powf(1.0 / p.h) * f.powf((p.h - 1.0) / p.h);
-    out.push(("k_c_si", 2.0 / ((k_eff + 4.0 * p.k_tx_n_per_m) / m).sqrt()));
+    if rigid {
+        out.push((
+            "k_c_si",
+            2.0 / (k_eff * roll + p.k_tx_n_per_m * bush).sqrt(),
+        ));
+    } else {
+        out.push(("k_c_si", 2.0 / ((k_eff + 4.0 * p.k_tx_n_per_m) / m).sqrt()));
+    }
     if p.c_c_ns_per_m > 0.0 {
-        out.push(("c_c_ns_per_m", 2.0 * m / p.c_c_ns_per_m));
+        out.push((
+            "c_c_ns_per_m",
+            if rigid {
+                2.0 / (p.c_c_ns_per_m * roll)
+            } else {
+                2.0 * m / p.c_c_ns_per_m
+            },
+        ));
     }
     let r = p.roller_diameter_m / 2.0;
     let m_eff = 1.0 / (1.0 / m + r * r / (m * p.pitch_m * p.pitch_m / 4.0));
     if integrator == Integrator::Explicit && p.mu > 0.0 {
-        out.push(("v_s_m_s", 2.0 * m_eff * p.v_s_m_s / (p.mu * f)));
+        out.push((
+            "v_s_m_s",
+            if rigid {
+                // Both rollers of a link sliding, each at the lever p/2 + r.
+                let lever = p.pitch_m / 2.0 + r;
+                p.v_s_m_s / (p.mu * f * (1.0 / m + lever * lever / inertia))
+            } else {
+                2.0 * m_eff * p.v_s_m_s / (p.mu * f)
+            },
+        ));
     }
     if let Some(c) = &p.coulomb {
-        let inertia = m * p.pitch_m * p.pitch_m / 4.0;
+        let inertia = if rigid {
+            inertia
+        } else {
+            m * p.pitch_m * p.pitch_m / 4.0
+        };
         if c.mu_pin * c.r_bi_m > 0.0 {
             out.push((
                 "coulomb.eps_rad_s",
@@ -213,7 +265,7 @@ pub fn build(p: &MultibodyParams) -> Result<Sim, MultibodyError> {
         implicit_friction_mass: 0.0,
         dt_s: 0.0,
     };
-    Ok(Sim::new(
+    let sim = Sim::new(
         true,
         p.pitch_m,
         p.link_mass_kg,
@@ -225,7 +277,11 @@ pub fn build(p: &MultibodyParams) -> Result<Sim, MultibodyError> {
         st.vel,
         [s1, s2],
         law,
-    ))
+    );
+    Ok(match p.link_model {
+        LinkModel::PointMass => sim,
+        LinkModel::Rigid => sim.with_rigid_links(p.link_inertia()),
+    })
 }
 
 /// Mean tension of the links in the upper (tight) and lower (slack) spans.

@@ -3,6 +3,9 @@
 //! profile and regularised Coulomb friction. Structure of arrays; one fixed
 //! step; every sum in a fixed order, so the same inputs give the same bits.
 //!
+//! Links are point masses at the pins here, or rigid bodies (rigid.rs);
+//! both share the contact code and the channels' bookkeeping.
+//!
 //! Two integrators share the force code: symplectic Euler (explicit, the
 //! straightforward build) and IMEX, where the links' longitudinal dampers
 //! are implicit (a cyclic block-tridiagonal solve per step, O(N)) so the
@@ -11,6 +14,7 @@
 use std::f64::consts::PI;
 
 use super::geometry::ToothProfile;
+use super::rigid::RigidLinks;
 
 /// Which integrator runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -126,20 +130,20 @@ impl Channels {
 /// One active roller–tooth contact, kept for the loss power at the new
 /// velocities (so the ledger closes to O(Δt²)).
 #[derive(Clone, Copy, Debug, Default)]
-struct Active {
-    pin: u32,
-    sprocket: u8,
-    n: [f64; 2],
-    rc: [f64; 2],
-    rs: [f64; 2],
-    f_n: f64,
-    f_el: f64,
-    f_t: f64,
-    ddelta: f64,
-    v_t: f64,
-    bush_t: f64,
-    dw: f64,
-    w_old: f64,
+pub(super) struct Active {
+    pub(super) pin: u32,
+    pub(super) sprocket: u8,
+    pub(super) n: [f64; 2],
+    pub(super) rc: [f64; 2],
+    pub(super) rs: [f64; 2],
+    pub(super) f_n: f64,
+    pub(super) f_el: f64,
+    pub(super) f_t: f64,
+    pub(super) ddelta: f64,
+    pub(super) v_t: f64,
+    pub(super) bush_t: f64,
+    pub(super) dw: f64,
+    pub(super) w_old: f64,
 }
 
 /// The whole mechanical state plus scratch arrays.
@@ -158,8 +162,8 @@ pub struct Sim {
     pub y: Vec<f64>,
     pub vx: Vec<f64>,
     pub vy: Vec<f64>,
-    fx: Vec<f64>,
-    fy: Vec<f64>,
+    pub(super) fx: Vec<f64>,
+    pub(super) fy: Vec<f64>,
     /// Pins that do not move (tests: fixed ends).
     pub fixed: Vec<bool>,
     /// Constant forces on the last and the first pin of an open chain
@@ -167,23 +171,36 @@ pub struct Sim {
     pub end_force: [f64; 2],
     pub start_force: [f64; 2],
     // per link
-    ex: Vec<f64>,
-    ey: Vec<f64>,
-    len: Vec<f64>,
-    phidot: Vec<f64>,
+    pub(super) ex: Vec<f64>,
+    pub(super) ey: Vec<f64>,
+    pub(super) len: Vec<f64>,
+    pub(super) phidot: Vec<f64>,
     pub tension: Vec<f64>,
     ldot: Vec<f64>,
-    joint_visc: Vec<f64>,
-    joint_coul: Vec<f64>,
+    pub(super) joint_visc: Vec<f64>,
+    pub(super) joint_coul: Vec<f64>,
     pub sprockets: [Sprocket; 2],
     pub contact: ContactLaw,
     gap_cache: Vec<[u32; 2]>,
-    active: Vec<Active>,
+    pub(super) active: Vec<Active>,
     pub potential_j: f64,
     /// Sum of normal contact forces per sprocket, last evaluation.
     pub contact_force_n: [f64; 2],
     pub active_contacts: usize,
     imex: Option<Tridiag>,
+    /// Rigid links instead of point masses: the pins' arrays then hold the
+    /// rollers (the inner links' ends), rebuilt from the links every step.
+    pub rigid: Option<RigidLinks>,
+}
+
+/// The rates at one step, for [`Sim::kinetic_mid_j`] after the next.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    vx: Vec<f64>,
+    vy: Vec<f64>,
+    /// Rigid links' rates (empty for point masses).
+    w: Vec<f64>,
+    omega: [f64; 2],
 }
 
 impl Sim {
@@ -237,6 +254,7 @@ impl Sim {
             contact_force_n: [0.0; 2],
             active_contacts: 0,
             imex: None,
+            rigid: None,
         };
         s.init_gap_cache();
         s
@@ -271,15 +289,18 @@ impl Sim {
 
     /// Inner link of pin i (the roller is rigid with it).
     #[inline]
-    fn inner(&self, i: usize) -> usize {
+    pub(super) fn inner(&self, i: usize) -> usize {
         let nl = self.links();
         let l = if i.is_multiple_of(2) { i } else { i - 1 };
         l.min(nl - 1)
     }
 
     pub fn kinetic_j(&self) -> f64 {
-        let mut e = 0.0;
+        let mut e = self.rigid.as_ref().map_or(0.0, RigidLinks::kinetic_j);
         for i in 0..self.n {
+            if self.rigid.is_some() {
+                break;
+            }
             if !self.fixed[i] {
                 e += 0.5 * self.pin_mass_kg * (self.vx[i] * self.vx[i] + self.vy[i] * self.vy[i]);
             }
@@ -291,29 +312,42 @@ impl Sim {
     }
 
     /// Velocities now, for [`Sim::kinetic_mid_j`] after the next step.
-    pub fn snapshot(&self) -> (Vec<f64>, Vec<f64>, [f64; 2]) {
-        (
-            self.vx.clone(),
-            self.vy.clone(),
-            [self.sprockets[0].omega_rad_s, self.sprockets[1].omega_rad_s],
-        )
+    pub fn snapshot(&self) -> Snapshot {
+        let omega = [self.sprockets[0].omega_rad_s, self.sprockets[1].omega_rad_s];
+        match &self.rigid {
+            Some(r) => Snapshot {
+                vx: r.vx.clone(),
+                vy: r.vy.clone(),
+                w: r.w_rad_s.clone(),
+                omega,
+            },
+            None => Snapshot {
+                vx: self.vx.clone(),
+                vy: self.vy.clone(),
+                w: Vec::new(),
+                omega,
+            },
+        }
     }
 
     /// Kinetic energy at the positions the last step started from. The
     /// stepped velocities are half-step velocities (kick–drift is
     /// leapfrog), so the energy at x_n takes their mean around it; E =
     /// this + the potential of that step is second-order accurate.
-    pub fn kinetic_mid_j(&self, before: &(Vec<f64>, Vec<f64>, [f64; 2])) -> f64 {
+    pub fn kinetic_mid_j(&self, before: &Snapshot) -> f64 {
         let mut e = 0.0;
+        if let Some(r) = &self.rigid {
+            e += r.kinetic_mid_j(&before.vx, &before.vy, &before.w);
+        }
         for i in 0..self.n {
-            if !self.fixed[i] {
-                let vx = 0.5 * (self.vx[i] + before.0[i]);
-                let vy = 0.5 * (self.vy[i] + before.1[i]);
+            if self.rigid.is_none() && !self.fixed[i] {
+                let vx = 0.5 * (self.vx[i] + before.vx[i]);
+                let vy = 0.5 * (self.vy[i] + before.vy[i]);
                 e += 0.5 * self.pin_mass_kg * (vx * vx + vy * vy);
             }
         }
         for (k, sp) in self.sprockets.iter().enumerate() {
-            let w = 0.5 * (sp.omega_rad_s + before.2[k]);
+            let w = 0.5 * (sp.omega_rad_s + before.omega[k]);
             e += 0.5 * sp.inertia_kg_m2 * w * w;
         }
         e
@@ -393,7 +427,11 @@ impl Sim {
     }
 
     #[inline]
-    fn apply_link_torque(&mut self, l: usize, t: f64) {
+    pub(super) fn apply_link_torque(&mut self, l: usize, t: f64) {
+        if let Some(r) = self.rigid.as_mut() {
+            r.tau[l] += t;
+            return;
+        }
         let n = self.n;
         let a = l;
         let b = if l + 1 == n { 0 } else { l + 1 };
@@ -407,7 +445,7 @@ impl Sim {
         self.fy[a] -= ny;
     }
 
-    fn contacts(&mut self) {
+    pub(super) fn contacts(&mut self) {
         self.active.clear();
         let law = self.contact;
         let mut torque = [0.0f64; 2];
@@ -571,7 +609,11 @@ impl Sim {
             }
         }
         if law.implicit_friction_mass > 0.0 {
-            self.implicit_friction(&mut torque);
+            if self.rigid.is_some() {
+                self.implicit_friction_rigid(&mut torque);
+            } else {
+                self.implicit_friction(&mut torque);
+            }
         }
         for (sp, t) in self.sprockets.iter_mut().zip(torque) {
             sp.chain_torque_nm = t;
@@ -596,38 +638,7 @@ impl Sim {
             if cap == 0.0 {
                 continue;
             }
-            let f = if v_pred.abs() - b * cap >= law.v_s {
-                // Sliding through the whole step: the full Coulomb force.
-                -cap * v_pred.signum()
-            } else {
-                let g = |f: f64| f + cap * step(v_pred + b * f, -law.v_s, -1.0, law.v_s, 1.0);
-                // g is increasing in f; the root lies in [−cap, cap].
-                let (mut lo, mut hi) = (-cap, cap);
-                let mut f = (-cap * step(v_pred, -law.v_s, -1.0, law.v_s, 1.0)).clamp(lo, hi);
-                for _ in 0..6 {
-                    let gf = g(f);
-                    if gf > 0.0 {
-                        hi = f
-                    } else {
-                        lo = f
-                    }
-                    let v = v_pred + b * f;
-                    let u = ((v + law.v_s) / (2.0 * law.v_s)).clamp(0.0, 1.0);
-                    let dstep = 6.0 * u * (1.0 - u) / law.v_s;
-                    let next = f - gf / (1.0 + cap * dstep * b);
-                    let next = if next > lo && next < hi {
-                        next
-                    } else {
-                        0.5 * (lo + hi)
-                    };
-                    let done = (next - f).abs() <= 1e-9 * cap;
-                    f = next;
-                    if done {
-                        break;
-                    }
-                }
-                f
-            };
+            let f = implicit_coulomb(v_pred, b, cap, law.v_s);
             let fv = [f * t[0], f * t[1]];
             self.fx[i] += fv[0];
             self.fy[i] += fv[1];
@@ -639,9 +650,49 @@ impl Sim {
         }
     }
 
+    pub(super) fn kick_sprockets(&mut self, dt: f64, t_ext: [f64; 2]) {
+        for (k, sp) in self.sprockets.iter_mut().enumerate() {
+            if !sp.prescribed {
+                sp.omega_rad_s += dt * (t_ext[k] + sp.chain_torque_nm) / sp.inertia_kg_m2;
+            }
+        }
+    }
+
+    /// Contact damping, friction and roller–bush power of the step's
+    /// contacts at the mean of old and new rates (`phidot` holds the links'
+    /// mean rates, the pins' velocities are the new ones).
+    pub(super) fn contact_channels(&self) -> (f64, f64, f64) {
+        let mut damp = 0.0;
+        let mut fric = 0.0;
+        let mut bush = 0.0;
+        for a in &self.active {
+            let i = a.pin as usize;
+            let k = a.sprocket as usize;
+            let w = self.phidot[self.inner(i)];
+            // Mean pin velocity: the old relative motion is (ddelta, v_t) in
+            // (−n, t); the new one is rebuilt from the new pin velocity.
+            let w_new = 2.0 * w - a.w_old;
+            let om_new = self.sprockets[k].omega_rad_s;
+            let vrx = self.vx[i] - w_new * a.rc[1] + om_new * a.rs[1];
+            let vry = self.vy[i] + w_new * a.rc[0] - om_new * a.rs[0];
+            let dd1 = -(vrx * a.n[0] + vry * a.n[1]);
+            let vt1 = -vrx * a.n[1] + vry * a.n[0];
+            damp += (a.f_n - a.f_el) * 0.5 * (a.ddelta + dd1);
+            fric += -a.f_t * 0.5 * (a.v_t + vt1);
+            if a.bush_t != 0.0 {
+                bush += a.bush_t * 0.5 * (a.dw + (w_new - om_new));
+            }
+        }
+        (damp, fric, bush)
+    }
+
     /// The potential energy at the current positions: one force evaluation,
     /// the state unchanged.
     pub fn potential_at_current(&mut self) -> f64 {
+        if self.rigid.is_some() {
+            self.forces_rigid(false);
+            return self.potential_j;
+        }
         self.forces(false);
         self.potential_j
     }
@@ -650,6 +701,9 @@ impl Sim {
     /// Returns the loss power per channel, each taken with the step's mean
     /// of old and new rates (so the ledger closes to O(Δt²)).
     pub fn step(&mut self, dt: f64, t_ext: [f64; 2], integrator: Integrator) -> Channels {
+        if self.rigid.is_some() {
+            return self.step_rigid(dt, t_ext, integrator);
+        }
         let implicit = integrator == Integrator::Imex && self.c_tx > 0.0;
         self.contact.dt_s = dt;
         self.forces(implicit);
@@ -676,13 +730,7 @@ impl Sim {
                 &mut self.vy,
             );
         }
-        let mut omega_old = [0.0; 2];
-        for (k, sp) in self.sprockets.iter_mut().enumerate() {
-            omega_old[k] = sp.omega_rad_s;
-            if !sp.prescribed {
-                sp.omega_rad_s += dt * (t_ext[k] + sp.chain_torque_nm) / sp.inertia_kg_m2;
-            }
-        }
+        self.kick_sprockets(dt, t_ext);
         let mut ch = Channels::default();
         let mut long = 0.0;
         for l in 0..nl {
@@ -712,29 +760,7 @@ impl Sim {
         }
         ch.rotation_w = rot;
         ch.pin_friction_w = pinf;
-        let mut damp = 0.0;
-        let mut fric = 0.0;
-        let mut bush = 0.0;
-        for a in &self.active {
-            let i = a.pin as usize;
-            let k = a.sprocket as usize;
-            let w = self.phidot[self.inner(i)];
-            let om = 0.5 * (omega_old[k] + self.sprockets[k].omega_rad_s);
-            // Mean pin velocity: the old relative motion is (ddelta, v_t) in
-            // (−n, t); the new one is rebuilt from the new pin velocity.
-            let w_new = 2.0 * w - a.w_old;
-            let om_new = self.sprockets[k].omega_rad_s;
-            let vrx = self.vx[i] - w_new * a.rc[1] + om_new * a.rs[1];
-            let vry = self.vy[i] + w_new * a.rc[0] - om_new * a.rs[0];
-            let dd1 = -(vrx * a.n[0] + vry * a.n[1]);
-            let vt1 = -vrx * a.n[1] + vry * a.n[0];
-            damp += (a.f_n - a.f_el) * 0.5 * (a.ddelta + dd1);
-            fric += -a.f_t * 0.5 * (a.v_t + vt1);
-            if a.bush_t != 0.0 {
-                bush += a.bush_t * 0.5 * (a.dw + (w_new - om_new));
-            }
-            let _ = om;
-        }
+        let (damp, fric, bush) = self.contact_channels();
         ch.contact_damping_w = damp;
         ch.friction_w = fric;
         ch.bush_friction_w = bush;
@@ -749,6 +775,45 @@ impl Sim {
             sp.theta_rad += dt * sp.omega_rad_s;
         }
         ch
+    }
+}
+
+/// Backward Euler of one contact's tangential slip: the force F that solves
+/// F = −cap·STEP(v_pred + b·F) over ±v_s, with v_pred the slip the other
+/// forces give and b = Δt/m_eff; safeguarded Newton (g is increasing in F,
+/// the root lies in [−cap, cap]).
+pub(super) fn implicit_coulomb(v_pred: f64, b: f64, cap: f64, v_s: f64) -> f64 {
+    if v_pred.abs() - b * cap >= v_s {
+        // Sliding through the whole step: the full Coulomb force.
+        -cap * v_pred.signum()
+    } else {
+        let g = |f: f64| f + cap * step(v_pred + b * f, -v_s, -1.0, v_s, 1.0);
+        // g is increasing in f; the root lies in [−cap, cap].
+        let (mut lo, mut hi) = (-cap, cap);
+        let mut f = (-cap * step(v_pred, -v_s, -1.0, v_s, 1.0)).clamp(lo, hi);
+        for _ in 0..6 {
+            let gf = g(f);
+            if gf > 0.0 {
+                hi = f
+            } else {
+                lo = f
+            }
+            let v = v_pred + b * f;
+            let u = ((v + v_s) / (2.0 * v_s)).clamp(0.0, 1.0);
+            let dstep = 6.0 * u * (1.0 - u) / v_s;
+            let next = f - gf / (1.0 + cap * dstep * b);
+            let next = if next > lo && next < hi {
+                next
+            } else {
+                0.5 * (lo + hi)
+            };
+            let done = (next - f).abs() <= 1e-9 * cap;
+            f = next;
+            if done {
+                break;
+            }
+        }
+        f
     }
 }
 

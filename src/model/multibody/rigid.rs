@@ -1,0 +1,611 @@
+//! Rigid links (MULTIBODY.md §1): every link a body (x, y, φ) of mass m and
+//! inertia I, every pin an isotropic 2-D bushing F = K_tx·d + c_tx·ḋ between
+//! P⁺ of one link and P⁻ of the next (±p/2 from their centres).
+//!
+//! The point-mass variant in sim.rs has no transverse stiffness at a pin and
+//! takes a link's rate from its two pins; here both are the bodies' own. The
+//! rollers sit on the inner links' ends: sim.rs's contact code sees them as
+//! the pins it knows, and their forces come back here as a force and a
+//! torque on the inner link, so both variants share one contact law.
+//!
+//! The IMEX variant makes the bushing dampers implicit: a cyclic 2×2-block
+//! tridiagonal solve in the bushings' relative velocities, O(N).
+
+use super::sim::{Channels, Integrator, Sim, implicit_coulomb, smooth_sign};
+
+/// 2×2 matrices, row-major.
+type M2 = [f64; 4];
+
+#[inline]
+fn m2_mul(a: &M2, b: &M2) -> M2 {
+    [
+        a[0] * b[0] + a[1] * b[2],
+        a[0] * b[1] + a[1] * b[3],
+        a[2] * b[0] + a[3] * b[2],
+        a[2] * b[1] + a[3] * b[3],
+    ]
+}
+
+#[inline]
+fn m2_vec(a: &M2, v: [f64; 2]) -> [f64; 2] {
+    [a[0] * v[0] + a[1] * v[1], a[2] * v[0] + a[3] * v[1]]
+}
+
+#[inline]
+fn m2_inv(a: &M2) -> M2 {
+    let det = a[0] * a[3] - a[1] * a[2];
+    let k = 1.0 / det;
+    [a[3] * k, -a[1] * k, -a[2] * k, a[0] * k]
+}
+
+#[inline]
+fn m2_sub(a: &M2, b: &M2) -> M2 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3]]
+}
+
+/// The links' state, forces and scratch.
+#[derive(Clone, Debug)]
+pub struct RigidLinks {
+    pub mass_kg: f64,
+    pub inertia_kg_m2: f64,
+    /// p/2: the pins' distance from the link's centre.
+    pub half_pitch_m: f64,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub phi_rad: Vec<f64>,
+    pub vx: Vec<f64>,
+    pub vy: Vec<f64>,
+    pub w_rad_s: Vec<f64>,
+    /// Links that do not move (tests: an open chain held at its ends).
+    pub fixed: Vec<bool>,
+    pub(super) fx: Vec<f64>,
+    pub(super) fy: Vec<f64>,
+    pub(super) tau: Vec<f64>,
+    pub(super) cos: Vec<f64>,
+    pub(super) sin: Vec<f64>,
+    /// Per pin: the bushing's whole force (elastic and damping) on P⁺, and
+    /// its relative velocity ḋ at the step's start.
+    pub(super) bf: Vec<[f64; 2]>,
+    pub(super) dd: Vec<[f64; 2]>,
+    pub(super) w_old: Vec<f64>,
+    pub(super) solver: Option<BushingSolve>,
+}
+
+impl RigidLinks {
+    /// Links between consecutive pins: centred between them, along them, at
+    /// their mean velocity and their relative rate. Pins spaced more than p
+    /// apart leave the excess in the bushings, so a pre-stretched start
+    /// carries the same tension in both variants.
+    pub fn from_pins(
+        closed: bool,
+        pitch_m: f64,
+        mass_kg: f64,
+        inertia_kg_m2: f64,
+        x: &[f64],
+        y: &[f64],
+        vx: &[f64],
+        vy: &[f64],
+    ) -> RigidLinks {
+        let n = x.len();
+        let nl = if closed { n } else { n - 1 };
+        let mut r = RigidLinks {
+            mass_kg,
+            inertia_kg_m2,
+            half_pitch_m: pitch_m / 2.0,
+            x: vec![0.0; nl],
+            y: vec![0.0; nl],
+            phi_rad: vec![0.0; nl],
+            vx: vec![0.0; nl],
+            vy: vec![0.0; nl],
+            w_rad_s: vec![0.0; nl],
+            fixed: vec![false; nl],
+            fx: vec![0.0; nl],
+            fy: vec![0.0; nl],
+            tau: vec![0.0; nl],
+            cos: vec![0.0; nl],
+            sin: vec![0.0; nl],
+            bf: vec![[0.0; 2]; n],
+            dd: vec![[0.0; 2]; n],
+            w_old: vec![0.0; nl],
+            solver: None,
+        };
+        for l in 0..nl {
+            let (a, b) = (l, if l + 1 == n { 0 } else { l + 1 });
+            let (dx, dy) = (x[b] - x[a], y[b] - y[a]);
+            let len2 = dx * dx + dy * dy;
+            r.x[l] = 0.5 * (x[a] + x[b]);
+            r.y[l] = 0.5 * (y[a] + y[b]);
+            r.phi_rad[l] = dy.atan2(dx);
+            r.vx[l] = 0.5 * (vx[a] + vx[b]);
+            r.vy[l] = 0.5 * (vy[a] + vy[b]);
+            r.w_rad_s[l] = (dx * (vy[b] - vy[a]) - dy * (vx[b] - vx[a])) / len2;
+        }
+        r
+    }
+
+    pub fn links(&self) -> usize {
+        self.x.len()
+    }
+
+    #[inline]
+    fn inv_mass(&self, l: usize) -> (f64, f64) {
+        if self.fixed[l] {
+            (0.0, 0.0)
+        } else {
+            (1.0 / self.mass_kg, 1.0 / self.inertia_kg_m2)
+        }
+    }
+
+    /// End of link `l` at ±p/2 (`s` = ±1): position and velocity, with the
+    /// orientation of the step's start.
+    #[inline]
+    pub(super) fn end(&self, l: usize, s: f64) -> ([f64; 2], [f64; 2]) {
+        let h = s * self.half_pitch_m;
+        let (c, sn) = (self.cos[l], self.sin[l]);
+        let w = self.w_rad_s[l];
+        (
+            [self.x[l] + h * c, self.y[l] + h * sn],
+            [self.vx[l] - h * w * sn, self.vy[l] + h * w * c],
+        )
+    }
+
+    /// A force at the point `lever` from link `l`'s centre.
+    #[inline]
+    pub(super) fn push(&mut self, l: usize, lever: [f64; 2], f: [f64; 2]) {
+        self.fx[l] += f[0];
+        self.fy[l] += f[1];
+        self.tau[l] += lever[0] * f[1] - lever[1] * f[0];
+    }
+
+    pub(super) fn orient(&mut self) {
+        for l in 0..self.links() {
+            let (s, c) = self.phi_rad[l].sin_cos();
+            self.cos[l] = c;
+            self.sin[l] = s;
+        }
+    }
+
+    pub fn kinetic_j(&self) -> f64 {
+        let mut e = 0.0;
+        for l in 0..self.links() {
+            if !self.fixed[l] {
+                e += 0.5 * self.mass_kg * (self.vx[l] * self.vx[l] + self.vy[l] * self.vy[l])
+                    + 0.5 * self.inertia_kg_m2 * self.w_rad_s[l] * self.w_rad_s[l];
+            }
+        }
+        e
+    }
+
+    /// The kinetic energy at the mean of `before`'s rates and the current
+    /// ones (see `Sim::kinetic_mid_j`).
+    pub fn kinetic_mid_j(&self, vx: &[f64], vy: &[f64], w: &[f64]) -> f64 {
+        let mut e = 0.0;
+        for l in 0..self.links() {
+            if !self.fixed[l] {
+                let a = 0.5 * (self.vx[l] + vx[l]);
+                let b = 0.5 * (self.vy[l] + vy[l]);
+                let c = 0.5 * (self.w_rad_s[l] + w[l]);
+                e += 0.5 * self.mass_kg * (a * a + b * b) + 0.5 * self.inertia_kg_m2 * c * c;
+            }
+        }
+        e
+    }
+
+    /// Backward Euler on the bushing dampers for the pins `first..last`
+    /// (pin i joins P⁺ of link `prev(i)` and P⁻ of link i), after the
+    /// explicit kick. With g = Δt·c_tx the impulse of bushing i is g·ḋᵢ',
+    /// and the new relative velocities solve
+    /// ḋᵢ' + g(A⁻⁻ᵢ + A⁺⁺ₚᵣₑᵥ)ḋᵢ' − g·A⁻⁺ᵢ·ḋᵢ₊₁' − g·A⁺⁻ₚᵣₑᵥ·ḋᵢ₋₁' = ḋᵢ*,
+    /// A = J M⁻¹ Jᵀ of the link ends: I/m ± (p/2)²/I·e⊥e⊥ᵀ.
+    pub(super) fn implicit_dampers(&mut self, closed: bool, first: usize, last: usize, g: f64) {
+        let nl = self.links();
+        let nb = last - first;
+        if nb == 0 {
+            return;
+        }
+        let h2 = self.half_pitch_m * self.half_pitch_m;
+        let mut solver = self.solver.take().unwrap_or_else(|| BushingSolve::new(nb));
+        // Per-link blocks: same end (A⁺⁺ = A⁻⁻) and across the link (A⁻⁺).
+        let blocks = |r: &RigidLinks, l: usize| -> (M2, M2) {
+            let (im, ii) = r.inv_mass(l);
+            let (px, py) = (-r.sin[l], r.cos[l]);
+            let k = ii * h2;
+            let rot = [k * px * px, k * px * py, k * px * py, k * py * py];
+            (
+                [im + rot[0], rot[1], rot[2], im + rot[3]],
+                [im - rot[0], -rot[1], -rot[2], im - rot[3]],
+            )
+        };
+        for k in 0..nb {
+            let i = first + k;
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let (same_p, cross_p) = blocks(self, lp);
+            let (same_n, cross_n) = blocks(self, i);
+            solver.d[k] = [
+                1.0 + g * (same_p[0] + same_n[0]),
+                g * (same_p[1] + same_n[1]),
+                g * (same_p[2] + same_n[2]),
+                1.0 + g * (same_p[3] + same_n[3]),
+            ];
+            let has_next = closed || k + 1 < nb;
+            let has_prev = closed || k > 0;
+            solver.u[k] = if has_next {
+                cross_n.map(|v| -g * v)
+            } else {
+                [0.0; 4]
+            };
+            solver.l[k] = if has_prev {
+                cross_p.map(|v| -g * v)
+            } else {
+                [0.0; 4]
+            };
+            let (_, vp) = self.end(lp, 1.0);
+            let (_, vn) = self.end(i, -1.0);
+            solver.rhs[k] = [vn[0] - vp[0], vn[1] - vp[1]];
+        }
+        solver.solve(closed && nb == nl);
+        let h = self.half_pitch_m;
+        for k in 0..nb {
+            let i = first + k;
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let j = [g * solver.rhs[k][0], g * solver.rhs[k][1]];
+            // +j at P⁺ of the previous link, −j at P⁻ of this one; both
+            // torques are (p/2)·e × j.
+            for (l, s) in [(lp, 1.0), (i, -1.0)] {
+                let (im, ii) = self.inv_mass(l);
+                self.vx[l] += s * j[0] * im;
+                self.vy[l] += s * j[1] * im;
+                self.w_rad_s[l] += ii * h * (self.cos[l] * j[1] - self.sin[l] * j[0]);
+            }
+        }
+        self.solver = Some(solver);
+    }
+}
+
+/// Scratch of the block solve, allocated once per run.
+#[derive(Clone, Debug)]
+pub(super) struct BushingSolve {
+    d: Vec<M2>,
+    u: Vec<M2>,
+    l: Vec<M2>,
+    /// The right-hand side in, the solution out.
+    rhs: Vec<[f64; 2]>,
+    z: Vec<M2>,
+    cp: Vec<M2>,
+}
+
+impl BushingSolve {
+    fn new(nb: usize) -> BushingSolve {
+        BushingSolve {
+            d: vec![[0.0; 4]; nb],
+            u: vec![[0.0; 4]; nb],
+            l: vec![[0.0; 4]; nb],
+            rhs: vec![[0.0; 2]; nb],
+            z: vec![[0.0; 4]; nb],
+            cp: vec![[0.0; 4]; nb],
+        }
+    }
+
+    /// Block Thomas; for a loop, Woodbury on the two corner blocks: with
+    /// Γ = −D₀, A = A' + U·Vᵀ where U = (Γ, 0…, U_{N−1}) and
+    /// Vᵀ = (I, 0…, Γ⁻¹L₀), so x = y − Z(I + VᵀZ)⁻¹Vᵀy with A'y = b, A'Z = U.
+    fn solve(&mut self, cyclic: bool) {
+        let nb = self.d.len();
+        let mut gamma_inv_l0 = [0.0; 4];
+        if cyclic {
+            let gamma = self.d[0].map(|v| -v);
+            gamma_inv_l0 = m2_mul(&m2_inv(&gamma), &self.l[0]);
+            let corner = m2_mul(&self.u[nb - 1], &gamma_inv_l0);
+            self.d[nb - 1] = m2_sub(&self.d[nb - 1], &corner);
+            self.d[0] = m2_sub(&self.d[0], &gamma);
+            self.z.fill([0.0; 4]);
+            self.z[0] = gamma;
+            self.z[nb - 1] = self.u[nb - 1];
+        }
+        // Forward: D'ᵢ = Dᵢ − Lᵢ C'ᵢ₋₁, C'ᵢ = D'ᵢ⁻¹Uᵢ.
+        let inv = m2_inv(&self.d[0]);
+        self.cp[0] = m2_mul(&inv, &self.u[0]);
+        self.rhs[0] = m2_vec(&inv, self.rhs[0]);
+        if cyclic {
+            self.z[0] = m2_mul(&inv, &self.z[0]);
+        }
+        for i in 1..nb {
+            let s = m2_sub(&self.d[i], &m2_mul(&self.l[i], &self.cp[i - 1]));
+            let inv = m2_inv(&s);
+            self.cp[i] = m2_mul(&inv, &self.u[i]);
+            let lb = m2_vec(&self.l[i], self.rhs[i - 1]);
+            self.rhs[i] = m2_vec(&inv, [self.rhs[i][0] - lb[0], self.rhs[i][1] - lb[1]]);
+            if cyclic {
+                let lz = m2_mul(&self.l[i], &self.z[i - 1]);
+                self.z[i] = m2_mul(&inv, &m2_sub(&self.z[i], &lz));
+            }
+        }
+        for i in (0..nb - 1).rev() {
+            let cx = m2_vec(&self.cp[i], self.rhs[i + 1]);
+            self.rhs[i] = [self.rhs[i][0] - cx[0], self.rhs[i][1] - cx[1]];
+            if cyclic {
+                let cz = m2_mul(&self.cp[i], &self.z[i + 1]);
+                self.z[i] = m2_sub(&self.z[i], &cz);
+            }
+        }
+        if cyclic {
+            let vy_last = m2_vec(&gamma_inv_l0, self.rhs[nb - 1]);
+            let vy = [self.rhs[0][0] + vy_last[0], self.rhs[0][1] + vy_last[1]];
+            let vz_last = m2_mul(&gamma_inv_l0, &self.z[nb - 1]);
+            let vz = [
+                1.0 + self.z[0][0] + vz_last[0],
+                self.z[0][1] + vz_last[1],
+                self.z[0][2] + vz_last[2],
+                1.0 + self.z[0][3] + vz_last[3],
+            ];
+            let k = m2_vec(&m2_inv(&vz), vy);
+            for i in 0..nb {
+                let zk = m2_vec(&self.z[i], k);
+                self.rhs[i] = [self.rhs[i][0] - zk[0], self.rhs[i][1] - zk[1]];
+            }
+        }
+    }
+}
+
+impl Sim {
+    /// The same chain with rigid links of inertia `inertia_kg_m2` between
+    /// its pins (each link of mass `pin_mass_kg`: one per pitch either way).
+    pub fn with_rigid_links(mut self, inertia_kg_m2: f64) -> Sim {
+        let r = RigidLinks::from_pins(
+            self.closed,
+            self.pitch_m,
+            self.pin_mass_kg,
+            inertia_kg_m2,
+            &self.x,
+            &self.y,
+            &self.vx,
+            &self.vy,
+        );
+        self.rigid = Some(r);
+        if let Some(r) = self.rigid.as_mut() {
+            r.orient();
+        }
+        self.sync_pins();
+        self
+    }
+
+    /// Pin i's roller: the end of its inner link (P⁻ of an even link i, P⁺
+    /// of link i − 1 otherwise), with the lever from that link's centre.
+    #[inline]
+    fn roller_end(&self, i: usize) -> (usize, f64) {
+        let il = self.inner(i);
+        (il, if il == i { -1.0 } else { 1.0 })
+    }
+
+    fn sync_pins(&mut self) {
+        for i in 0..self.n {
+            let (il, s) = self.roller_end(i);
+            let r = self.rigid.as_ref().expect("rigid links");
+            let (p, v) = r.end(il, s);
+            self.x[i] = p[0];
+            self.y[i] = p[1];
+            self.vx[i] = v[0];
+            self.vy[i] = v[1];
+        }
+    }
+
+    /// The contact forces gathered on the pins, moved to the inner links.
+    fn map_pin_forces(&mut self) {
+        for i in 0..self.n {
+            let f = [self.fx[i], self.fy[i]];
+            if f == [0.0, 0.0] {
+                continue;
+            }
+            let (il, s) = self.roller_end(i);
+            let r = self.rigid.as_mut().expect("rigid links");
+            let h = s * r.half_pitch_m;
+            let lever = [h * r.cos[il], h * r.sin[il]];
+            r.push(il, lever, f);
+            self.fx[i] = 0.0;
+            self.fy[i] = 0.0;
+        }
+    }
+
+    /// The bushings, the joint torques and the contacts at the current state.
+    pub(super) fn forces_rigid(&mut self, implicit_damping: bool) {
+        let n = self.n;
+        let (first, last) = if self.closed { (0, n) } else { (1, n - 1) };
+        let c_tx = if implicit_damping { 0.0 } else { self.c_tx };
+        let (k_tx, c_full, c_rz, pin_mu_r, eps) = (
+            self.k_tx,
+            self.c_tx,
+            self.c_rz,
+            self.pin_mu_r,
+            self.contact.eps_rad_s,
+        );
+        let r = self.rigid.as_mut().expect("rigid links");
+        let nl = r.links();
+        r.orient();
+        r.fx.fill(0.0);
+        r.fy.fill(0.0);
+        r.tau.fill(0.0);
+        let h = r.half_pitch_m;
+        let mut pe = 0.0;
+        for i in first..last {
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let (pp, vp) = r.end(lp, 1.0);
+            let (pn, vn) = r.end(i, -1.0);
+            let d = [pn[0] - pp[0], pn[1] - pp[1]];
+            let dd = [vn[0] - vp[0], vn[1] - vp[1]];
+            pe += 0.5 * k_tx * (d[0] * d[0] + d[1] * d[1]);
+            let f = [k_tx * d[0] + c_tx * dd[0], k_tx * d[1] + c_tx * dd[1]];
+            r.push(lp, [h * r.cos[lp], h * r.sin[lp]], f);
+            r.push(i, [-h * r.cos[i], -h * r.sin[i]], [-f[0], -f[1]]);
+            let whole = [k_tx * d[0] + c_full * dd[0], k_tx * d[1] + c_full * dd[1]];
+            r.bf[i] = whole;
+            r.dd[i] = dd;
+            let dw = r.w_rad_s[i] - r.w_rad_s[lp];
+            let visc = c_rz * dw;
+            let coul = if pin_mu_r > 0.0 {
+                pin_mu_r * (whole[0] * whole[0] + whole[1] * whole[1]).sqrt() * smooth_sign(dw, eps)
+            } else {
+                0.0
+            };
+            self.joint_visc[i] = visc;
+            self.joint_coul[i] = coul;
+            // +t on the previous link, −t on the next, as for point masses.
+            r.tau[lp] += visc + coul;
+            r.tau[i] -= visc + coul;
+        }
+        // A link's tension: the pull of its two bushings along it.
+        for l in 0..nl {
+            let (c, s) = (r.cos[l], r.sin[l]);
+            let next = if l + 1 == n { 0 } else { l + 1 };
+            let mut sum = 0.0;
+            let mut k = 0.0;
+            if l >= first || self.closed {
+                sum += c * r.bf[l][0] + s * r.bf[l][1];
+                k += 1.0;
+            }
+            if next < last && (next >= first || self.closed) {
+                sum += c * r.bf[next][0] + s * r.bf[next][1];
+                k += 1.0;
+            }
+            self.tension[l] = sum / f64::max(k, 1.0);
+            self.phidot[l] = r.w_rad_s[l];
+            self.ex[l] = c;
+            self.ey[l] = s;
+            self.len[l] = 2.0 * h;
+            r.w_old[l] = r.w_rad_s[l];
+        }
+        self.potential_j = pe;
+        self.sync_pins();
+        self.fx.fill(0.0);
+        self.fy.fill(0.0);
+        self.contacts();
+        self.map_pin_forces();
+        let r = self.rigid.as_mut().expect("rigid links");
+        if !self.closed {
+            let (c0, s0) = (r.cos[0], r.sin[0]);
+            r.push(0, [-h * c0, -h * s0], self.start_force);
+            let e = nl - 1;
+            let (ce, se) = (r.cos[e], r.sin[e]);
+            r.push(e, [h * ce, h * se], self.end_force);
+        }
+        for l in 0..nl {
+            if r.fixed[l] {
+                r.fx[l] = 0.0;
+                r.fy[l] = 0.0;
+                r.tau[l] = 0.0;
+            }
+        }
+    }
+
+    /// [`Sim::implicit_friction`] for rigid links: the slip's prediction and
+    /// its effective mass come from the inner link's force, torque and
+    /// inertia about the contact point.
+    pub(super) fn implicit_friction_rigid(&mut self, torque: &mut [f64; 2]) {
+        self.map_pin_forces();
+        let law = self.contact;
+        for idx in 0..self.active.len() {
+            let a = self.active[idx];
+            let i = a.pin as usize;
+            let (il, s) = self.roller_end(i);
+            let r = self.rigid.as_mut().expect("rigid links");
+            if r.fixed[il] {
+                continue;
+            }
+            let h = s * r.half_pitch_m;
+            let rho = [h * r.cos[il] + a.rc[0], h * r.sin[il] + a.rc[1]];
+            let t = [-a.n[1], a.n[0]];
+            // ω × ρ along t.
+            let tr = t[0] * -rho[1] + t[1] * rho[0];
+            let (im, ii) = (1.0 / r.mass_kg, 1.0 / r.inertia_kg_m2);
+            let accel = (r.fx[il] * t[0] + r.fy[il] * t[1]) * im + r.tau[il] * ii * tr;
+            let v_pred = a.v_t + law.dt_s * accel;
+            let cap = law.mu * a.f_n;
+            if cap == 0.0 {
+                continue;
+            }
+            let b = law.dt_s * (im + tr * tr * ii);
+            let f = implicit_coulomb(v_pred, b, cap, law.v_s);
+            let fv = [f * t[0], f * t[1]];
+            r.push(il, rho, fv);
+            torque[a.sprocket as usize] -= a.rs[0] * fv[1] - a.rs[1] * fv[0];
+            self.active[idx].f_t = f;
+        }
+    }
+
+    /// [`Sim::step`] for rigid links: kick, the implicit bushing dampers if
+    /// IMEX, the channels at the step's mean rates, drift.
+    pub(super) fn step_rigid(
+        &mut self,
+        dt: f64,
+        t_ext: [f64; 2],
+        integrator: Integrator,
+    ) -> Channels {
+        let implicit = integrator == Integrator::Imex && self.c_tx > 0.0;
+        self.contact.dt_s = dt;
+        self.forces_rigid(implicit);
+        let n = self.n;
+        let (first, last) = if self.closed { (0, n) } else { (1, n - 1) };
+        let (closed, c_tx) = (self.closed, self.c_tx);
+        let r = self.rigid.as_mut().expect("rigid links");
+        let nl = r.links();
+        for l in 0..nl {
+            if r.fixed[l] {
+                continue;
+            }
+            r.vx[l] += dt * r.fx[l] / r.mass_kg;
+            r.vy[l] += dt * r.fy[l] / r.mass_kg;
+            r.w_rad_s[l] += dt * r.tau[l] / r.inertia_kg_m2;
+        }
+        if implicit {
+            r.implicit_dampers(closed, first, last, dt * c_tx);
+        }
+        let mut ch = Channels::default();
+        let mut long = 0.0;
+        for i in first..last {
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let (_, vp) = r.end(lp, 1.0);
+            let (_, vn) = r.end(i, -1.0);
+            let d1 = [vn[0] - vp[0], vn[1] - vp[1]];
+            let d0 = r.dd[i];
+            let mean = [0.5 * (d0[0] + d1[0]), 0.5 * (d0[1] + d1[1])];
+            // The implicit damper acts with the new rate.
+            let acting = if implicit { d1 } else { d0 };
+            long += c_tx * (acting[0] * mean[0] + acting[1] * mean[1]);
+        }
+        ch.longitudinal_w = long;
+        for l in 0..nl {
+            self.phidot[l] = 0.5 * (r.w_old[l] + r.w_rad_s[l]);
+        }
+        let mut rot = 0.0;
+        let mut pinf = 0.0;
+        for i in first..last {
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let dw = self.phidot[i] - self.phidot[lp];
+            rot += self.joint_visc[i] * dw;
+            pinf += self.joint_coul[i] * dw;
+        }
+        ch.rotation_w = rot;
+        ch.pin_friction_w = pinf;
+        self.kick_sprockets(dt, t_ext);
+        // The rollers' new velocities, on the step's start orientation.
+        self.sync_pins();
+        let (damp, fric, bush) = self.contact_channels();
+        ch.contact_damping_w = damp;
+        ch.friction_w = fric;
+        ch.bush_friction_w = bush;
+        let r = self.rigid.as_mut().expect("rigid links");
+        for l in 0..nl {
+            if r.fixed[l] {
+                continue;
+            }
+            r.x[l] += dt * r.vx[l];
+            r.y[l] += dt * r.vy[l];
+            r.phi_rad[l] += dt * r.w_rad_s[l];
+        }
+        r.orient();
+        for sp in &mut self.sprockets {
+            sp.theta_rad += dt * sp.omega_rad_s;
+        }
+        self.sync_pins();
+        ch
+    }
+}

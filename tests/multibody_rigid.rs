@@ -1,0 +1,243 @@
+//! The rigid-link variant of the multibody model (MULTIBODY.md §1: links as
+//! bodies x, y, φ with bushings at their pins), stage by stage against
+//! independent truth: lossless energy drift, wave speeds, static tension,
+//! the step limits it derives, and the seed's Table 6 "Normal" row.
+
+use std::f64::consts::PI;
+
+use chainrig::model::multibody::geometry::{ToothProfile, pitch_radius_m};
+use chainrig::model::multibody::sim::{ContactLaw, Sim, Sprocket};
+use chainrig::model::multibody::{Integrator, LinkModel, MultibodyError, MultibodyParams, run};
+
+const P: f64 = 15.875e-3;
+const DR: f64 = 0.400 * 0.0254;
+const M: f64 = 15.03e-3;
+const K: f64 = 136.8e6;
+
+fn law() -> ContactLaw {
+    ContactLaw {
+        k_c: 1e8 * 1000f64.powf(2.2),
+        h: 2.2,
+        c_c: 1e3,
+        d_m: 1e-4,
+        mu: 0.0,
+        v_s: 0.1,
+        roller_r: DR / 2.0,
+        bush_mu_r: 0.0,
+        eps_rad_s: 1.0,
+        implicit_friction_mass: 0.0,
+        dt_s: 0.0,
+    }
+}
+
+fn far_sprocket(centre: [f64; 2]) -> Sprocket {
+    let prof = ToothProfile::new(P, DR, 16, 62.8).unwrap();
+    let mut s = Sprocket::new(centre, 1e-2, prof, DR / 2.0);
+    s.enabled = false;
+    s
+}
+
+fn rigid(mut p: MultibodyParams) -> MultibodyParams {
+    p.link_model = LinkModel::Rigid;
+    p
+}
+
+/// An open, straight chain of `links` rigid links along x, stretched to
+/// `tension_n`, the first and the last link held: N = links − 1 bushings
+/// and N − 1 free links between them.
+fn straight(links: usize, tension_n: f64) -> Sim {
+    let pitch = P + tension_n / K;
+    let pos: Vec<[f64; 2]> = (0..=links).map(|i| [i as f64 * pitch, 0.0]).collect();
+    let vel = vec![[0.0, 0.0]; links + 1];
+    let mut s = Sim::new(
+        false,
+        P,
+        M,
+        K,
+        0.0,
+        0.0,
+        0.0,
+        pos,
+        vel,
+        [far_sprocket([1e3, 1e3]), far_sprocket([-1e3, 1e3])],
+        law(),
+    )
+    .with_rigid_links(M * P * P / 4.0);
+    let r = s.rigid.as_mut().unwrap();
+    r.fixed[0] = true;
+    r.fixed[links - 1] = true;
+    s
+}
+
+/// Period of the middle link's centre in `coord` (0 = x, 1 = y), from its
+/// upward crossings of `rest`.
+fn period_of(sim: &mut Sim, coord: usize, rest: f64, dt: f64, steps: usize) -> f64 {
+    let mid = sim.rigid.as_ref().unwrap().links() / 2;
+    let mut crossings = Vec::new();
+    let mut prev = 0.0;
+    for k in 0..steps {
+        sim.step(dt, [0.0, 0.0], Integrator::Explicit);
+        let r = sim.rigid.as_ref().unwrap();
+        let u = if coord == 0 { r.x[mid] } else { r.y[mid] } - rest;
+        if k > 0 && prev < 0.0 && u >= 0.0 {
+            crossings.push((k as f64 - u / (u - prev)) * dt);
+        }
+        prev = u;
+    }
+    assert!(crossings.len() >= 3, "only {} crossings", crossings.len());
+    (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64
+}
+
+#[test]
+fn rigid_links_carry_longitudinal_and_transverse_waves_at_their_speeds() {
+    let links = 102;
+    let n = links - 1;
+    let m_per_m = M / P;
+    let mut sim = straight(links, 2000.0);
+    let pitch = P + 2000.0 / K;
+    // N springs and N − 1 masses: the first mode's ω = 2√(K/m)·sin(π/2N),
+    // a string of length N·pitch in the continuum limit.
+    let length = n as f64 * pitch;
+    let mid = links / 2;
+    let rest = sim.rigid.as_ref().unwrap().x[mid];
+    {
+        let r = sim.rigid.as_mut().unwrap();
+        for l in 1..links - 1 {
+            r.x[l] += 1e-5 * (PI * l as f64 / n as f64).sin();
+        }
+    }
+    let dt = 2e-6;
+    let t = period_of(&mut sim, 0, rest, dt, 20_000);
+    let c_long = 2.0 * length / t;
+    let truth = (K * P / m_per_m).sqrt();
+    eprintln!("rigid longitudinal {c_long:.1} m/s vs {truth:.1}");
+    assert!(
+        (c_long - truth).abs() / truth < 0.005,
+        "longitudinal {c_long:.1} m/s vs √(K p/m′) = {truth:.1}"
+    );
+
+    // Transversely the held links' inner pins are fixed points (a link is
+    // rigid, its bushing stiff), and a rigid link of inertia m·p²/4 is
+    // dynamically two masses m/2 at its pins: a beaded string of length
+    // (links − 2)·pitch from pin 1 to pin links − 1.
+    let tension = 2000.0;
+    let mut sim = straight(links, tension);
+    let span = (links - 2) as f64;
+    let length = span * pitch;
+    {
+        let r = sim.rigid.as_mut().unwrap();
+        let a = 2e-4;
+        for l in 1..links - 1 {
+            // The link's centre sits at pin l + ½.
+            let s = PI * (l as f64 - 0.5) / span;
+            r.y[l] += a * s.sin();
+            // Along the shape, so no bushing starts sheared.
+            r.phi_rad[l] = (a * PI / length * s.cos()).atan();
+        }
+    }
+    let t = period_of(&mut sim, 1, 0.0, dt, 400_000);
+    let c_trans = 2.0 * length / t;
+    let truth = (tension / m_per_m).sqrt();
+    eprintln!("rigid transverse {c_trans:.3} m/s vs {truth:.3}");
+    assert!(
+        (c_trans - truth).abs() / truth < 0.005,
+        "transverse {c_trans:.2} m/s vs √(T/m′) = {truth:.2}"
+    );
+}
+
+#[test]
+fn a_lossless_rigid_link_drive_keeps_its_energy() {
+    let mut p = rigid(MultibodyParams::seed());
+    p.c_tx_ns_per_m = 0.0;
+    p.c_rz_nms_per_rad = 0.0;
+    p.c_c_ns_per_m = 0.0;
+    p.mu = 0.0;
+    let mut sim = run::build(&p).unwrap();
+    assert!(sim.rigid.is_some());
+    let dt = 0.25e-6;
+    let mut e0 = None;
+    let mut worst: f64 = 0.0;
+    for k in 0..200_000 {
+        let before = sim.snapshot();
+        sim.step(dt, [0.0, 0.0], Integrator::Explicit);
+        if k % 100 == 0 {
+            let e = sim.kinetic_mid_j(&before) + sim.potential_j;
+            let e0 = *e0.get_or_insert(e);
+            worst = worst.max((e - e0).abs() / e0);
+        }
+    }
+    let e0 = e0.unwrap();
+    eprintln!("rigid lossless drift {worst:e} of {e0:.1} J");
+    assert!(
+        worst < 1e-5,
+        "energy drift {worst:e} of {e0:.1} J over 0.05 s"
+    );
+}
+
+#[test]
+fn the_rigid_static_tight_span_carries_torque_over_pitch_radius() {
+    let mut p = rigid(MultibodyParams::seed());
+    p.mu = 0.0;
+    p.start_rpm = 1e-6;
+    let torque = 240.0;
+    p.start_tension_n = torque / pitch_radius_m(P, 16);
+    let mut sim = run::build(&p).unwrap();
+    sim.sprockets[1].prescribed = true;
+    sim.sprockets[1].omega_rad_s = 0.0;
+    let dt = 0.5e-6;
+    let n = sim.n;
+    let (mut sum, mut count) = (0.0, 0u64);
+    for k in 0..200_000 {
+        sim.step(dt, [torque, 0.0], Integrator::Explicit);
+        if k >= 100_000 && k % 10 == 0 {
+            for l in 0..n {
+                let b = (l + 1) % n;
+                let mx = 0.5 * (sim.x[l] + sim.x[b]);
+                let my = 0.5 * (sim.y[l] + sim.y[b]);
+                if my > 0.0 && mx > 0.25 * p.centre_distance_m && mx < 0.75 * p.centre_distance_m {
+                    sum += sim.tension[l];
+                    count += 1;
+                }
+            }
+        }
+    }
+    let mean = sum / count as f64;
+    let truth = torque / pitch_radius_m(P, 16);
+    eprintln!("rigid static tight span {mean:.2} N vs T/R_p {truth:.2} N");
+    assert!(
+        (mean - truth).abs() / truth < 0.005,
+        "tight span {mean:.1} N vs T/R_p = {truth:.1} N"
+    );
+}
+
+#[test]
+fn rigid_links_on_table_6_normal() {
+    let p = rigid(MultibodyParams::seed());
+    let pm = MultibodyParams::seed();
+    let (r, q) = rayon::join(
+        || run::run(&p, Integrator::Imex, None).unwrap(),
+        || run::run(&pm, Integrator::Imex, None).unwrap(),
+    );
+    eprintln!(
+        "rigid: η {:.4} %, loss {:.0} W (rot {:.0}, long {:.0}, damp {:.0}, fric {:.0}), ledger {:.1e}, Δt {:.3e} ({}); point masses: η {:.4} %, loss {:.0} W (rot {:.0}, long {:.0}, damp {:.0}, fric {:.0})",
+        r.efficiency * 100.0,
+        r.losses.total_w(),
+        r.losses.rotation_w,
+        r.losses.longitudinal_w,
+        r.losses.contact_damping_w,
+        r.losses.friction_w,
+        r.ledger_residual,
+        r.dt_s,
+        r.step_bound_by,
+        q.efficiency * 100.0,
+        q.losses.total_w(),
+        q.losses.rotation_w,
+        q.losses.longitudinal_w,
+        q.losses.contact_damping_w,
+        q.losses.friction_w,
+    );
+    let _ = MultibodyError::NotSteady {
+        max_settle_s: 0.0,
+        last_periods_pct: Vec::new(),
+    };
+}
