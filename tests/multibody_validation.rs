@@ -36,7 +36,7 @@ fn run_all(jobs: &[(String, MultibodyParams)]) -> Vec<Option<PointResult>> {
                 Some(r)
             }
             Err(e) => {
-                eprintln!("{name:<28} ERROR {e}");
+                eprintln!("[{:?}] {name:<28} ERROR {e}", p.link_model);
                 None
             }
         })
@@ -156,7 +156,13 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
         jobs.push((name.to_string(), q));
     };
     job("friction off", &|q| q.mu = 0.0);
-    job("c_rz/80", &|q| q.c_rz_nms_per_rad /= 80.0);
+    // The least damped row: with c_rz/80 rigid links' slack span wanders
+    // ±0.05 points a period, so the detector gets more time (point masses
+    // settle before 2 s either way, so their figure is unchanged).
+    job("c_rz/80", &|q| {
+        q.c_rz_nms_per_rad /= 80.0;
+        q.steady.max_settle_s = 4.0;
+    });
     job("c_tx/1000", &|q| q.c_tx_ns_per_m /= 1000.0);
     job("c_c/100", &|q| q.c_c_ns_per_m /= 100.0);
     for links in [122u32, 124] {

@@ -13,7 +13,7 @@ use chainrig::io::mcap::{RecordingWriter, WriterOptions};
 use chainrig::model::grid::parse_axis;
 use chainrig::model::multibody::sweep::{self, GridPoint, Row, Shard, SweepParam};
 use chainrig::model::multibody::{
-    Integrator, KcReading, MultibodyParams, PointResult, Series, SeriesOptions, run,
+    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, Series, SeriesOptions, run,
 };
 
 #[derive(clap::Args)]
@@ -74,6 +74,12 @@ struct RunArgs {
     /// links, alpha1_deg, d_mm), e.g. --param mu=0,0.35. Repeatable.
     #[arg(long = "param")]
     params: Vec<String>,
+    /// Links as rigid bodies (x, y, φ, bushings at the pins) or as point
+    /// masses at the pins (MULTIBODY.md §1). The seed preset takes each
+    /// model's own fitted c_rz. [default: the config's [model]
+    /// multibody_links for the reference rig, else point-mass]
+    #[arg(long, value_parser = ["point-mass", "rigid"])]
+    link_model: Option<String>,
     /// Contact stiffness reading of the seed's k_c (MULTIBODY.md §4).
     #[arg(long, value_parser = ["A", "B"])]
     kc_reading: Option<String>,
@@ -129,11 +135,14 @@ fn merge(m: MergeArgs) -> Result<()> {
 
 /// The base parameters of a preset.
 fn base(args: &RunArgs) -> Result<MultibodyParams> {
+    let flag = args.link_model.as_deref().and_then(LinkModel::parse);
     let mut p = match args.preset {
-        PresetArg::Seed => MultibodyParams::seed(),
+        PresetArg::Seed => MultibodyParams::seed_with(flag.unwrap_or_default()),
         PresetArg::ReferenceRig => {
             let loaded = super::config_or_reference(args.config.as_deref())?;
-            MultibodyParams::reference_rig(&loaded.config.chain, 60.0, 7.0)
+            let mut p = MultibodyParams::reference_rig(&loaded.config.chain, 60.0, 7.0);
+            p.link_model = flag.unwrap_or(loaded.config.model.multibody_links);
+            p
         }
     };
     if let Some(r) = &args.kc_reading {

@@ -231,6 +231,34 @@ impl ModelKind {
     }
 }
 
+/// What a link is (MULTIBODY.md §1): a rigid body (x, y, φ) with bushings
+/// at its pins, or point masses at the pins, the cheaper variant the
+/// validation was fitted on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinkModel {
+    #[default]
+    PointMass,
+    Rigid,
+}
+
+impl LinkModel {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LinkModel::PointMass => "point-mass",
+            LinkModel::Rigid => "rigid",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<LinkModel> {
+        match s {
+            "point-mass" => Some(LinkModel::PointMass),
+            "rigid" => Some(LinkModel::Rigid),
+            _ => None,
+        }
+    }
+}
+
 /// The reading of the model: a preset plus the switches of MODEL.md
 /// "Further switches". Every key is optional in config.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -244,6 +272,9 @@ pub struct ModelOptions {
     pub theta_from: ThetaFrom,
     pub beta: Beta,
     pub tension_from: TensionFrom,
+    /// The multibody model's links (`multibody_links = "point-mass" |
+    /// "rigid"`), when `kind = "multibody"`.
+    pub multibody_links: LinkModel,
 }
 
 #[cfg(test)]
@@ -276,6 +307,7 @@ mod tests {
             ("theta_from", "two_pi_over_n"),
             ("beta", "max_pressure_angle"),
             ("tension_from", "input"),
+            ("multibody_links", "rigid"),
         ])
         .unwrap();
         assert_eq!(
@@ -287,7 +319,13 @@ mod tests {
                 theta_from: ThetaFrom::TwoPiOverN,
                 beta: Beta::MaxPressureAngle,
                 tension_from: TensionFrom::Input,
+                multibody_links: LinkModel::Rigid,
             }
+        );
+        let e = options(vec![("multibody_links", "rigid-body")]).unwrap_err();
+        assert!(
+            e.to_string().contains("expected `point-mass` or `rigid`"),
+            "multibody_links error names the choices: {e}"
         );
         let defaults = options(vec![
             ("contact_factor", "sqrt"),

@@ -20,8 +20,8 @@ pub use canopen::{
     SdoWrite,
 };
 pub use chain::{
-    Beta, ChainGeometry, ContactFactor, ModelKind, ModelOptions, Preset, TensionFrom, ThetaFrom,
-    UnknownPreset,
+    Beta, ChainGeometry, ContactFactor, LinkModel, ModelKind, ModelOptions, Preset, TensionFrom,
+    ThetaFrom, UnknownPreset,
 };
 pub use loaded::{
     LoadedCalibration, LoadedConfig, REFERENCE_FILES, file_name, load_calibration_file,

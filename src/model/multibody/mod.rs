@@ -27,7 +27,7 @@ mod start;
 pub mod sweep;
 
 pub use params::{
-    CoulombFriction, Drive, KcReading, LinkModel, Load, MultibodyParams, SEED_C_RZ, SteadyOptions,
+    CoulombFriction, Drive, KcReading, LinkModel, Load, MultibodyParams, SEED_C_RZ, SEED_C_RZ_RIGID, SteadyOptions,
 };
 pub use run::{PointResult, Series, SeriesOptions, StepLimit, choose_step};
 pub use sim::{Channels, Integrator};
@@ -117,7 +117,8 @@ impl MultibodyModel {
     /// The reference rig from its `[chain]`; `zhang_tak` supplies the
     /// offset term.
     pub fn reference_rig(zhang_tak: ZhangTak) -> MultibodyModel {
-        let base = MultibodyParams::reference_rig(&zhang_tak.geometry, 60.0, 7.0);
+        let mut base = MultibodyParams::reference_rig(&zhang_tak.geometry, 60.0, 7.0);
+        base.link_model = zhang_tak.options.multibody_links;
         MultibodyModel {
             base,
             scale: Scale::ReferenceRig,

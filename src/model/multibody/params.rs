@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::MultibodyError;
 use super::geometry;
+pub use crate::config::LinkModel;
 use crate::config::ChainGeometry;
 
 /// The seed's "k_c = 10⁵ kN/mm" with h = 2.2 has no consistent unit; the
@@ -27,27 +28,6 @@ impl KcReading {
             KcReading::B => 1e5,
         };
         per_mm * 1000f64.powf(h)
-    }
-}
-
-/// What a link is (MULTIBODY.md §1): a rigid body (x, y, φ) with bushings
-/// at its pins, or point masses at the pins, the cheaper variant the
-/// validation was fitted on.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LinkModel {
-    #[default]
-    PointMass,
-    Rigid,
-}
-
-impl LinkModel {
-    pub fn parse(s: &str) -> Option<LinkModel> {
-        match s {
-            "point-mass" => Some(LinkModel::PointMass),
-            "rigid" => Some(LinkModel::Rigid),
-            _ => None,
-        }
     }
 }
 
@@ -154,6 +134,16 @@ pub struct MultibodyParams {
 pub const DT_SAFETY: f64 = 2.0 / 3.0;
 
 impl MultibodyParams {
+    /// The seed's drive with `model` links, at that model's fitted c_rz.
+    pub fn seed_with(model: LinkModel) -> MultibodyParams {
+        let mut p = MultibodyParams::seed();
+        p.link_model = model;
+        if model == LinkModel::Rigid {
+            p.c_rz_nms_per_rad = SEED_C_RZ_RIGID;
+        }
+        p
+    }
+
     /// A link's inertia about its centre (rigid links).
     pub fn link_inertia(&self) -> f64 {
         self.link_inertia_kg_m2
@@ -396,3 +386,8 @@ pub fn alpha_for(teeth: u32) -> f64 {
 /// c_rz fitted on Table 6 "Normal" (N·m·s/rad); `tests/multibody_validation.rs`
 /// refits it and checks this value.
 pub const SEED_C_RZ: f64 = 2.58e-3;
+
+/// c_rz fitted on Table 6 "Normal" with rigid links (N·m·s/rad): they lose
+/// more in the bushings (transverse damping, which point masses lack), so
+/// less is left for the rotation channel. Checked the same way.
+pub const SEED_C_RZ_RIGID: f64 = 2.01e-3;

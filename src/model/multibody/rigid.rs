@@ -609,3 +609,98 @@ impl Sim {
         ch
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A loop (or an open chain) of links on a circle with seeded
+    /// pseudo-random rates, some links held.
+    fn ring(closed: bool, n: usize, seed: u64) -> RigidLinks {
+        let mut state = seed;
+        let mut rnd = || {
+            // SplitMix64: enough for test data, no dependency.
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let p = 15.875e-3;
+        let radius = n as f64 * p / (2.0 * std::f64::consts::PI);
+        let pins = if closed { n } else { n + 1 };
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for i in 0..pins {
+            let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64 * 0.9;
+            x.push(radius * a.cos() + 1e-5 * rnd());
+            y.push(radius * a.sin() + 1e-5 * rnd());
+        }
+        let vx: Vec<f64> = (0..pins).map(|_| rnd()).collect();
+        let vy: Vec<f64> = (0..pins).map(|_| rnd()).collect();
+        let mut r = RigidLinks::from_pins(closed, p, 15e-3, 1.1e-6, &x, &y, &vx, &vy);
+        for l in 0..r.links() {
+            r.w_rad_s[l] += 50.0 * rnd();
+            r.phi_rad[l] += 0.05 * rnd();
+        }
+        r.fixed[3] = true;
+        r.orient();
+        r
+    }
+
+    fn rates(r: &RigidLinks, closed: bool, first: usize, last: usize) -> Vec<[f64; 2]> {
+        let nl = r.links();
+        (first..last)
+            .map(|i| {
+                let lp = if i == 0 { nl - 1 } else { i - 1 };
+                let (_, vp) = r.end(lp, 1.0);
+                let (_, vn) = r.end(i, -1.0);
+                let _ = closed;
+                [vn[0] - vp[0], vn[1] - vp[1]]
+            })
+            .collect()
+    }
+
+    /// Backward Euler by definition: the new rates q' must satisfy
+    /// q' = q* + M⁻¹·Σ Jᵀ(g·ḋ(q')), with ḋ(q') the bushings' relative
+    /// velocities at q' itself. Checked link by link, independently of the
+    /// block solve.
+    #[test]
+    fn the_bushing_solve_is_backward_euler_on_loops_and_open_chains() {
+        for (closed, n) in [(true, 40), (true, 120), (false, 30)] {
+            let mut r = ring(closed, n, 7 + n as u64);
+            let (first, last) = if closed { (0, n) } else { (1, n) };
+            let g = 3e-6 * 1e4;
+            let before = (r.vx.clone(), r.vy.clone(), r.w_rad_s.clone());
+            r.implicit_dampers(closed, first, last, g);
+            let dd = rates(&r, closed, first, last);
+            let nl = r.links();
+            let h = r.half_pitch_m;
+            let mut expect = before.clone();
+            for (k, i) in (first..last).enumerate() {
+                let lp = if i == 0 { nl - 1 } else { i - 1 };
+                let j = [g * dd[k][0], g * dd[k][1]];
+                for (l, s) in [(lp, 1.0), (i, -1.0)] {
+                    let (im, ii) = r.inv_mass(l);
+                    expect.0[l] += s * j[0] * im;
+                    expect.1[l] += s * j[1] * im;
+                    expect.2[l] += ii * h * (r.cos[l] * j[1] - r.sin[l] * j[0]);
+                }
+            }
+            let mut worst: f64 = 0.0;
+            for l in 0..nl {
+                worst = worst
+                    .max((expect.0[l] - r.vx[l]).abs())
+                    .max((expect.1[l] - r.vy[l]).abs())
+                    .max((expect.2[l] - r.w_rad_s[l]).abs() * h);
+            }
+            assert!(
+                worst < 1e-11,
+                "closed {closed}, {n} links: backward Euler residual {worst:e} m/s"
+            );
+            // The held link did not move, and the solve damped something.
+            assert_eq!(r.vx[3], before.0[3]);
+            assert!(r.vx.iter().zip(&before.0).any(|(a, b)| (a - b).abs() > 1e-3));
+        }
+    }
+}
