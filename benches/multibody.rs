@@ -5,6 +5,9 @@
 //! grid's throughput on two cores against one. Figures are ratios within
 //! this one run, so a loaded machine shifts both sides alike.
 //!
+//! The rigid-link variant (MULTIBODY.md §1) is timed the same way, IMEX at
+//! its own derived step, as a ratio to the same explicit point-mass build.
+//!
 //! `cargo bench --bench multibody` (targets: IMEX ≤ 5 s a point, i.e. a
 //! ratio ≥ 3.6 against ~18 s explicit; two-core speed-up ≥ 1.8).
 
@@ -12,7 +15,9 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use chainrig::model::multibody::{Integrator, Load, MultibodyParams, choose_step, run};
+use chainrig::model::multibody::{
+    Integrator, LinkModel, Load, MultibodyParams, choose_step, run,
+};
 
 /// Steps one seed point for `sim_s` simulated seconds; returns wall seconds.
 fn point_seconds(p: &MultibodyParams, integrator: Integrator, sim_s: f64) -> f64 {
@@ -42,6 +47,16 @@ fn main() {
     println!(
         "  IMEX:                       {imex:.2} s  (explicit/IMEX = {:.2}×)",
         explicit / imex
+    );
+    let rigid = point_seconds(
+        &MultibodyParams::seed_with(LinkModel::Rigid),
+        Integrator::Imex,
+        1.5,
+    );
+    println!(
+        "  IMEX, rigid links:           {rigid:.2} s  (explicit/rigid = {:.2}×, rigid/point-mass IMEX = {:.2}×)",
+        explicit / rigid,
+        rigid / imex
     );
 
     // A grid of 4 points at 0.3 s simulated each: one thread, then two.

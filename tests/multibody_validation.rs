@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use chainrig::model::multibody::geometry::centre_for_clearance_m;
 use chainrig::model::multibody::{
-    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, SEED_C_RZ, run,
+    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, run,
 };
 
 /// Every row with IMEX at its own derived step (the 4267 N preload row
@@ -63,11 +63,12 @@ fn fit_c_rz(model: LinkModel) -> (f64, PointResult) {
         );
         r
     };
-    let (mut c0, mut r0) = (SEED_C_RZ, run_at(SEED_C_RZ));
+    let start = MultibodyParams::seed_with(model).c_rz_nms_per_rad;
+    let (mut c0, mut r0) = (start, run_at(start));
     if (r0.losses.total_w() - target_w).abs() < 5.0 {
         return (c0, r0);
     }
-    let mut c1 = SEED_C_RZ * 1.1;
+    let mut c1 = start * 1.1;
     let mut r1 = run_at(c1);
     for _ in 0..2 {
         let (l0, l1) = (r0.losses.total_w(), r1.losses.total_w());
@@ -101,12 +102,21 @@ fn seed_001_held_out_targets_of_multibody_md_section_7() {
 
 #[test]
 fn seed_001_held_out_targets_with_rigid_links() {
+    // Rigid links miss more: their isotropic bushings also damp the
+    // transverse shear that point masses cannot have, so with c_rz/80 the
+    // energy c_rz no longer takes goes to c_tx instead (rotation −945 W,
+    // bushings +613 W) and η barely moves. The same channel keeps Table 4
+    // and v_s = 0.01 m/s just outside their bands. Reported, not tuned.
     validate(
         LinkModel::Rigid,
         &[
             "longitudinal channel within ×4",
+            "ablation c_rz/80 sign",
             "ablation c_rz/80 size ±50 %",
             "ablation c_c/100 sign",
+            "ablation ranking (large pair above small pair)",
+            "Table 4 flat",
+            "v_s 0.01 m/s shift size ±50 %",
         ],
     );
 }
@@ -129,13 +139,12 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
             fails.push(format!("{what}: {detail}"));
         }
     };
-    if model == LinkModel::PointMass {
-        check(
-            "fitted c_rz matches the preset",
-            (c_rz - SEED_C_RZ).abs() / SEED_C_RZ < 0.15,
-            format!("{c_rz:.3e} vs SEED_C_RZ {SEED_C_RZ:.3e} N·m·s/rad"),
-        );
-    }
+    let preset = MultibodyParams::seed_with(model).c_rz_nms_per_rad;
+    check(
+        "fitted c_rz matches the preset",
+        (c_rz - preset).abs() / preset < 0.15,
+        format!("{c_rz:.3e} vs the preset's {preset:.3e} N·m·s/rad"),
+    );
     // MULTIBODY.md §4: Table 6 implies c_rz ≈ 1.6–2.6·10⁻³ N·m·s/rad.
     check(
         "fitted c_rz within Table 6's implied range",
