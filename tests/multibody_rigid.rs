@@ -211,33 +211,125 @@ fn the_rigid_static_tight_span_carries_torque_over_pitch_radius() {
 }
 
 #[test]
-fn rigid_links_on_table_6_normal() {
-    let p = rigid(MultibodyParams::seed());
-    let pm = MultibodyParams::seed();
-    let (r, q) = rayon::join(
-        || run::run(&p, Integrator::Imex, None).unwrap(),
+fn at_the_rigs_scale_both_link_models_lose_one_articulation_per_tooth() {
+    // MULTIBODY.md §6: 32/32 teeth at 60 rpm and 7 N·m; η ≈ 99.3 % with
+    // a pin loss of ≈ 0.25 W. By hand: every link articulates by 2π/Z
+    // under the tight span's tension T twice a lap (onto the driver, off the
+    // driven sprocket), Z·f links a second at each, so
+    // P_pin = μ₁·r_bi·T·(2π/Z)·2·Z·f = 4π·μ₁·r_bi·T·f.
+    let chain = chainrig::config::LoadedConfig::reference().config.chain;
+    let pm = MultibodyParams::reference_rig(&chain, 60.0, 7.0);
+    let rg = rigid(pm.clone());
+    let (a, b) = rayon::join(
         || run::run(&pm, Integrator::Imex, None).unwrap(),
+        || run::run(&rg, Integrator::Imex, None).unwrap(),
     );
-    eprintln!(
-        "rigid: η {:.4} %, loss {:.0} W (rot {:.0}, long {:.0}, damp {:.0}, fric {:.0}), ledger {:.1e}, Δt {:.3e} ({}); point masses: η {:.4} %, loss {:.0} W (rot {:.0}, long {:.0}, damp {:.0}, fric {:.0})",
-        r.efficiency * 100.0,
-        r.losses.total_w(),
-        r.losses.rotation_w,
-        r.losses.longitudinal_w,
-        r.losses.contact_damping_w,
-        r.losses.friction_w,
-        r.ledger_residual,
-        r.dt_s,
-        r.step_bound_by,
-        q.efficiency * 100.0,
-        q.losses.total_w(),
-        q.losses.rotation_w,
-        q.losses.longitudinal_w,
-        q.losses.contact_damping_w,
-        q.losses.friction_w,
+    let c = pm.coulomb.unwrap();
+    let tension = 7.0 / pitch_radius_m(pm.pitch_m, pm.teeth[1]);
+    let by_hand = 4.0 * PI * c.mu_pin * c.r_bi_m * tension * 1.0;
+    for (name, r) in [("point masses", &a), ("rigid links", &b)] {
+        eprintln!(
+            "rig scale, {name}: η {:.4} %, pin loss {:.4} W (by hand {by_hand:.4} W), Δt {:.2e} s ({})",
+            r.efficiency * 100.0,
+            r.losses.pin_friction_w,
+            r.dt_s,
+            r.step_bound_by
+        );
+        // The regularised sign (ε) and the tension's fall across the tooth
+        // gap both lower the figure a little: 10 %.
+        assert!(
+            (r.losses.pin_friction_w - by_hand).abs() / by_hand < 0.10,
+            "{name}: pin loss {:.4} W vs 4π·μ₁·r_bi·T·f = {by_hand:.4} W",
+            r.losses.pin_friction_w
+        );
+        assert!(
+            (99.1..99.5).contains(&(r.efficiency * 100.0)),
+            "{name}: η {:.4} % vs ≈ 99.3 %",
+            r.efficiency * 100.0
+        );
+    }
+    assert!(
+        (a.efficiency - b.efficiency).abs() * 100.0 < 0.05,
+        "the link models differ by {:.4} points at the rig's scale",
+        (a.efficiency - b.efficiency) * 100.0
     );
-    let _ = MultibodyError::NotSteady {
-        max_settle_s: 0.0,
-        last_periods_pct: Vec::new(),
+}
+
+#[test]
+fn rigid_step_limits_follow_the_link_inertia() {
+    let of = |p: &MultibodyParams, name: &str| {
+        run::step_limits(p, Integrator::Explicit)
+            .iter()
+            .find(|l| l.0 == name)
+            .unwrap_or_else(|| panic!("no {name} limit"))
+            .1
     };
+    // At I = m p²/4 a rigid link is dynamically two masses m/2 at its pins:
+    // the bushing's modes are point masses' (top mode 4K/m, damping 4c/m).
+    let pm = MultibodyParams::seed();
+    let q = rigid(MultibodyParams::seed());
+    for name in ["c_tx_ns_per_m", "k_tx_n_per_m"] {
+        assert!(
+            (of(&q, name) - of(&pm, name)).abs() / of(&pm, name) < 1e-12,
+            "{name}: rigid {:e} vs point masses {:e}",
+            of(&q, name),
+            of(&pm, name)
+        );
+    }
+    // With I = m p²/12 (a uniform bar) the top mode is K·p²/I = 12K/m, so
+    // the c_tx limit falls to 2/(12c/m) and the stiffness limit to
+    // 2/√(12K/m); friction's to v_s/(μ·F·(1/m + r²/I)).
+    let mut p = rigid(MultibodyParams::seed());
+    let inertia = M * P * P / 12.0;
+    p.link_inertia_kg_m2 = Some(inertia);
+    let c = p.c_tx_ns_per_m;
+    for (name, by_hand) in [
+        ("c_tx_ns_per_m", 2.0 * M / (12.0 * c)),
+        ("k_tx_n_per_m", 2.0 / (12.0 * K / M).sqrt()),
+    ] {
+        assert!(
+            (of(&p, name) - by_hand).abs() / by_hand < 1e-12,
+            "{name}: {:e} vs by hand {by_hand:e}",
+            of(&p, name)
+        );
+    }
+    // A given step over the smallest limit is refused by that limit's name.
+    let limit = run::choose_step(&p, Integrator::Explicit).unwrap();
+    eprintln!("rigid, I = m p²/12: {limit:?}");
+    p.dt_s = Some(1.01 * limit.limit_s);
+    match run::run(&p, Integrator::Explicit, None) {
+        Err(MultibodyError::Unstable { parameter, .. }) => assert_eq!(parameter, limit.bound_by),
+        other => panic!("expected Unstable, got {other:?}"),
+    }
+    let mut bad = rigid(MultibodyParams::seed());
+    bad.link_inertia_kg_m2 = Some(-1.0);
+    let e = run::run(&bad, Integrator::Imex, None).unwrap_err();
+    assert!(e.to_string().contains("link_inertia_kg_m2 = -1"), "{e}");
+}
+
+#[test]
+fn rigid_links_read_the_same_with_imex_and_explicit() {
+    // IMEX's first-order offset on Table 6 "Normal" is +0.07 points for
+    // point masses, plus the slack span's ±0.03 wander: 0.1 points. Both
+    // close their ledgers.
+    let mut p = MultibodyParams::seed_with(LinkModel::Rigid);
+    p.steady.average_s = 0.3;
+    p.steady.max_settle_s = 1.5;
+    let (a, b) = rayon::join(
+        || run::run(&p, Integrator::Imex, None).unwrap(),
+        || run::run(&p, Integrator::Explicit, None).unwrap(),
+    );
+    let d = (a.efficiency - b.efficiency) * 100.0;
+    eprintln!(
+        "rigid: IMEX {:.4} % at {:.2e} s ({}), explicit {:.4} % at {:.2e} s ({}), Δ {d:+.4}; ledger {:.1e} / {:.1e}",
+        a.efficiency * 100.0,
+        a.dt_s,
+        a.step_bound_by,
+        b.efficiency * 100.0,
+        b.dt_s,
+        b.step_bound_by,
+        a.ledger_residual,
+        b.ledger_residual
+    );
+    assert!(d.abs() <= 0.1, "IMEX vs explicit {d:+.4} points");
 }

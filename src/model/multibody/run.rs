@@ -94,9 +94,10 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
         out.push((
             "v_s_m_s",
             if rigid {
-                // Both rollers of a link sliding, each at the lever p/2 + r.
-                let lever = p.pitch_m / 2.0 + r;
-                p.v_s_m_s / (p.mu * f * (1.0 / m + lever * lever / inertia))
+                // An inner link carries two rollers, each at the lever r
+                // about the contact's tangent (the link's own arm p/2 lies
+                // along it): twice the friction stiffness on its mass.
+                p.v_s_m_s / (p.mu * f * (1.0 / m + r * r / inertia))
             } else {
                 2.0 * m_eff * p.v_s_m_s / (p.mu * f)
             },
