@@ -15,9 +15,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use chainrig::model::multibody::{
-    Integrator, LinkModel, Load, MultibodyParams, choose_step, run,
-};
+use chainrig::model::multibody::{Integrator, LinkModel, Load, MultibodyParams, choose_step, run};
 
 /// Steps one seed point for `sim_s` simulated seconds; returns wall seconds.
 fn point_seconds(p: &MultibodyParams, integrator: Integrator, sim_s: f64) -> f64 {

@@ -134,6 +134,7 @@ fn rigid_links_carry_longitudinal_and_transverse_waves_at_their_speeds() {
             // Along the shape, so no bushing starts sheared.
             r.phi_rad[l] = (a * PI / length * s.cos()).atan();
         }
+        r.orient();
     }
     let t = period_of(&mut sim, 1, 0.0, dt, 400_000);
     let c_trans = 2.0 * length / t;

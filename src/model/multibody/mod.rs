@@ -27,7 +27,8 @@ mod start;
 pub mod sweep;
 
 pub use params::{
-    CoulombFriction, Drive, KcReading, LinkModel, Load, MultibodyParams, SEED_C_RZ, SEED_C_RZ_RIGID, SteadyOptions,
+    CoulombFriction, Drive, KcReading, LinkModel, Load, MultibodyParams, SEED_C_RZ,
+    SEED_C_RZ_RIGID, SteadyOptions,
 };
 pub use run::{PointResult, Series, SeriesOptions, StepLimit, choose_step};
 pub use sim::{Channels, Integrator};

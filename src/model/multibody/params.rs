@@ -5,8 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use super::MultibodyError;
 use super::geometry;
-pub use crate::config::LinkModel;
 use crate::config::ChainGeometry;
+pub use crate::config::LinkModel;
 
 /// The seed's "k_c = 10⁵ kN/mm" with h = 2.2 has no consistent unit; the
 /// two readings MULTIBODY.md §4 supports.

@@ -52,6 +52,9 @@ pub struct RigidLinks {
     pub half_pitch_m: f64,
     pub x: Vec<f64>,
     pub y: Vec<f64>,
+    /// The links' angles. The orientation the forces use is (cos, sin),
+    /// advanced by an exact rotation each step; after setting `phi_rad` by
+    /// hand, call [`RigidLinks::orient`].
     pub phi_rad: Vec<f64>,
     pub vx: Vec<f64>,
     pub vy: Vec<f64>,
@@ -138,7 +141,7 @@ impl RigidLinks {
 
     /// End of link `l` at ±p/2 (`s` = ±1): position and velocity, with the
     /// orientation of the step's start.
-    #[inline]
+    #[inline(always)]
     pub(super) fn end(&self, l: usize, s: f64) -> ([f64; 2], [f64; 2]) {
         let h = s * self.half_pitch_m;
         let (c, sn) = (self.cos[l], self.sin[l]);
@@ -150,19 +153,42 @@ impl RigidLinks {
     }
 
     /// A force at the point `lever` from link `l`'s centre.
-    #[inline]
+    #[inline(always)]
     pub(super) fn push(&mut self, l: usize, lever: [f64; 2], f: [f64; 2]) {
         self.fx[l] += f[0];
         self.fy[l] += f[1];
         self.tau[l] += lever[0] * f[1] - lever[1] * f[0];
     }
 
-    pub(super) fn orient(&mut self) {
+    /// (cos, sin) from `phi_rad`.
+    pub fn orient(&mut self) {
         for l in 0..self.links() {
             let (s, c) = self.phi_rad[l].sin_cos();
             self.cos[l] = c;
             self.sin[l] = s;
         }
+    }
+
+    /// Turns link `l`'s (cos, sin) by `a` rad. A step turns a link by
+    /// ~10⁻³ rad, where the series to a⁷ is exact to rounding and costs a
+    /// fraction of a sincos; the norm is restored to first order so it
+    /// cannot drift over millions of steps.
+    #[inline(always)]
+    fn rotate(&mut self, l: usize, a: f64) {
+        let (sa, ca) = if a.abs() < 0.05 {
+            let a2 = a * a;
+            (
+                a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
+                1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+            )
+        } else {
+            a.sin_cos()
+        };
+        let (c, s) = (self.cos[l], self.sin[l]);
+        let (c, s) = (c * ca - s * sa, s * ca + c * sa);
+        let k = 1.5 - 0.5 * (c * c + s * s);
+        self.cos[l] = c * k;
+        self.sin[l] = s * k;
     }
 
     pub fn kinetic_j(&self) -> f64 {
@@ -204,23 +230,24 @@ impl RigidLinks {
             return;
         }
         let h2 = self.half_pitch_m * self.half_pitch_m;
-        let mut solver = self.solver.take().unwrap_or_else(|| BushingSolve::new(nb));
+        let mut solver = self
+            .solver
+            .take()
+            .unwrap_or_else(|| BushingSolve::new(nb, nl));
         // Per-link blocks: same end (A⁺⁺ = A⁻⁻) and across the link (A⁻⁺).
-        let blocks = |r: &RigidLinks, l: usize| -> (M2, M2) {
-            let (im, ii) = r.inv_mass(l);
-            let (px, py) = (-r.sin[l], r.cos[l]);
+        for l in 0..nl {
+            let (im, ii) = self.inv_mass(l);
+            let (px, py) = (-self.sin[l], self.cos[l]);
             let k = ii * h2;
             let rot = [k * px * px, k * px * py, k * px * py, k * py * py];
-            (
-                [im + rot[0], rot[1], rot[2], im + rot[3]],
-                [im - rot[0], -rot[1], -rot[2], im - rot[3]],
-            )
-        };
+            solver.same[l] = [im + rot[0], rot[1], rot[2], im + rot[3]];
+            solver.cross[l] = [im - rot[0], -rot[1], -rot[2], im - rot[3]];
+        }
         for k in 0..nb {
             let i = first + k;
             let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let (same_p, cross_p) = blocks(self, lp);
-            let (same_n, cross_n) = blocks(self, i);
+            let (same_p, cross_p) = (solver.same[lp], solver.cross[lp]);
+            let (same_n, cross_n) = (solver.same[i], solver.cross[i]);
             solver.d[k] = [
                 1.0 + g * (same_p[0] + same_n[0]),
                 g * (same_p[1] + same_n[1]),
@@ -272,11 +299,16 @@ pub(super) struct BushingSolve {
     rhs: Vec<[f64; 2]>,
     z: Vec<M2>,
     cp: Vec<M2>,
+    /// Per link: J M⁻¹ Jᵀ at one end, and across the link.
+    same: Vec<M2>,
+    cross: Vec<M2>,
 }
 
 impl BushingSolve {
-    fn new(nb: usize) -> BushingSolve {
+    fn new(nb: usize, nl: usize) -> BushingSolve {
         BushingSolve {
+            same: vec![[0.0; 4]; nl],
+            cross: vec![[0.0; 4]; nl],
             d: vec![[0.0; 4]; nb],
             u: vec![[0.0; 4]; nb],
             l: vec![[0.0; 4]; nb],
@@ -378,14 +410,35 @@ impl Sim {
     }
 
     fn sync_pins(&mut self) {
+        self.sync_pin_velocities();
+        self.sync_pin_positions();
+    }
+
+    fn sync_pin_positions(&mut self) {
+        let r = self.rigid.as_ref().expect("rigid links");
         for i in 0..self.n {
-            let (il, s) = self.roller_end(i);
-            let r = self.rigid.as_ref().expect("rigid links");
-            let (p, v) = r.end(il, s);
-            self.x[i] = p[0];
-            self.y[i] = p[1];
-            self.vx[i] = v[0];
-            self.vy[i] = v[1];
+            let il = self.inner(i);
+            let h = if il == i {
+                -r.half_pitch_m
+            } else {
+                r.half_pitch_m
+            };
+            self.x[i] = r.x[il] + h * r.cos[il];
+            self.y[i] = r.y[il] + h * r.sin[il];
+        }
+    }
+
+    fn sync_pin_velocities(&mut self) {
+        let r = self.rigid.as_ref().expect("rigid links");
+        for i in 0..self.n {
+            let il = self.inner(i);
+            let hw = if il == i {
+                -r.half_pitch_m
+            } else {
+                r.half_pitch_m
+            } * r.w_rad_s[il];
+            self.vx[i] = r.vx[il] - hw * r.sin[il];
+            self.vy[i] = r.vy[il] + hw * r.cos[il];
         }
     }
 
@@ -420,7 +473,6 @@ impl Sim {
         );
         let r = self.rigid.as_mut().expect("rigid links");
         let nl = r.links();
-        r.orient();
         r.fx.fill(0.0);
         r.fy.fill(0.0);
         r.tau.fill(0.0);
@@ -587,7 +639,7 @@ impl Sim {
         ch.pin_friction_w = pinf;
         self.kick_sprockets(dt, t_ext);
         // The rollers' new velocities, on the step's start orientation.
-        self.sync_pins();
+        self.sync_pin_velocities();
         let (damp, fric, bush) = self.contact_channels();
         ch.contact_damping_w = damp;
         ch.friction_w = fric;
@@ -599,13 +651,16 @@ impl Sim {
             }
             r.x[l] += dt * r.vx[l];
             r.y[l] += dt * r.vy[l];
-            r.phi_rad[l] += dt * r.w_rad_s[l];
+            let a = dt * r.w_rad_s[l];
+            r.phi_rad[l] += a;
+            r.rotate(l, a);
         }
-        r.orient();
         for sp in &mut self.sprockets {
             sp.theta_rad += dt * sp.omega_rad_s;
         }
-        self.sync_pins();
+        // For readers between steps (span tensions, plots); the next step
+        // rebuilds both from the links.
+        self.sync_pin_positions();
         ch
     }
 }
@@ -700,7 +755,11 @@ mod tests {
             );
             // The held link did not move, and the solve damped something.
             assert_eq!(r.vx[3], before.0[3]);
-            assert!(r.vx.iter().zip(&before.0).any(|(a, b)| (a - b).abs() > 1e-3));
+            assert!(
+                r.vx.iter()
+                    .zip(&before.0)
+                    .any(|(a, b)| (a - b).abs() > 1e-3)
+            );
         }
     }
 }

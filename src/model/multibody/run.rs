@@ -44,7 +44,10 @@ pub fn step_limits(p: &MultibodyParams, integrator: Integrator) -> Vec<(&'static
         ));
     }
     if rigid && integrator == Integrator::Explicit && p.c_rz_nms_per_rad > 0.0 {
-        out.push(("c_rz_nms_per_rad", 2.0 * inertia / (4.0 * p.c_rz_nms_per_rad)));
+        out.push((
+            "c_rz_nms_per_rad",
+            2.0 * inertia / (4.0 * p.c_rz_nms_per_rad),
+        ));
     }
     // Top chain mode ω = 2√(K/m).
     out.push((
