@@ -9,6 +9,7 @@ mod support;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
+use std::os::unix::process::CommandExt;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -344,11 +345,24 @@ fn a_client_polling_from_the_first_moment_only_ever_gets_whole_status_documents(
     let port = free_port();
     let listen = format!("127.0.0.1:{port}");
     let mut cmd = Command::new("strace");
+    // setpriv makes the daemon die with strace, and strace dies with this
+    // test's thread: a test killed from outside (a timeout, ^C) leaves no
+    // daemon behind holding its port and inherited descriptors.
     cmd.args(["-f", "-qq", "-o", "/dev/null"])
         .args(["-e", "trace=clone,clone3"])
         .args(["-e", "inject=clone,clone3:delay_enter=500000"])
+        .args(["setpriv", "--pdeathsig", "KILL", "--"])
         .arg(EXE)
         .args(daemon_args(&r, &listen, &[]));
+    // SAFETY: prctl(2) only, between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
     let mut d = spawn_logged(&r, cmd);
     let daemon = StraceChild::of(&d);
     let end = Instant::now() + PATIENCE;
@@ -378,20 +392,28 @@ fn a_client_polling_from_the_first_moment_only_ever_gets_whole_status_documents(
     assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
 }
 
-/// The process strace started: strace 6.1 leaves it running when strace
+/// The daemon strace started: strace 6.1 leaves it running when strace
 /// itself is killed, so a failed test kills it here.
 struct StraceChild(i32);
 
 impl StraceChild {
+    /// strace's child running our binary. strace also forks short-lived
+    /// children of its own at start-up (to probe ptrace), so the first child
+    /// is not necessarily the daemon: it is the one whose executable is
+    /// ours, once setpriv has exec'd it.
     fn of(strace: &Proc) -> StraceChild {
         let end = Instant::now() + PATIENCE;
+        let ours = std::fs::canonicalize(EXE).unwrap();
         loop {
             let path = format!("/proc/{0}/task/{0}/children", strace.id());
             let children = std::fs::read_to_string(path).unwrap_or_default();
-            if let Some(pid) = children.split_whitespace().next() {
-                return StraceChild(pid.parse().unwrap());
+            for pid in children.split_whitespace() {
+                let exe = std::fs::read_link(format!("/proc/{pid}/exe"));
+                if exe.is_ok_and(|e| e == ours) {
+                    return StraceChild(pid.parse().unwrap());
+                }
             }
-            assert!(Instant::now() < end, "strace started no process");
+            assert!(Instant::now() < end, "strace started no daemon");
             std::thread::sleep(Duration::from_millis(10));
         }
     }
