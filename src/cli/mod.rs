@@ -15,6 +15,7 @@ mod campaigns;
 mod candump;
 mod canopen;
 mod daemon;
+mod decode;
 mod fit;
 mod init;
 mod model;
@@ -97,6 +98,9 @@ enum Command {
     Calibrate(calibrate::Args),
     /// Rewrite a damaged recording into a valid, indexed MCAP file.
     Recover(recover::Args),
+    /// Decode every frame of a recording or candump log through any DBC into
+    /// a CSV or Parquet table of signal values.
+    Decode(decode::Args),
     /// Turn a can-utils `candump -l` log into a chainrig recording.
     Import(candump::ImportArgs),
     /// Write a recording's frames as a can-utils `candump -l` log.
@@ -132,6 +136,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Recover(a) => recover::run(a),
+        Command::Decode(a) => decode::run(a),
         Command::Import(a) => candump::import(a),
         Command::Export(a) => candump::export(a),
         Command::Simulate(a) => simulate::run(a),

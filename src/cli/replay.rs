@@ -102,8 +102,12 @@ pub fn run(args: Args) -> Result<()> {
         },
     )?;
     bar.finish_and_clear();
-    if !quiet {
+    // Zero runs refused: the explanation alone, not an empty table above it.
+    let refused = report.runs.is_empty() && !args.allow_empty;
+    if !quiet && !refused {
         print!("{}", results::table(&report));
+    }
+    if !quiet {
         let c = &report.completeness;
         if c.truncated {
             let s = &report.summary;
@@ -141,7 +145,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let reasons = why.reasons();
-    if report.runs.is_empty() && !args.allow_empty {
+    if refused {
         let because = if reasons.is_empty() {
             format!(
                 "no plateau held its level for steady.settle_s and the run length, and {} carries no run events",

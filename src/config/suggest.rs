@@ -31,3 +31,17 @@ fn edit_distance(a: &str, b: &str) -> usize {
     }
     row[b.len()]
 }
+
+/// Up to `max` candidates near `wanted`, nearest first (the same distance
+/// rule as [`closest`]), for an error that lists the close names.
+pub fn close_names(wanted: &str, candidates: &[String], max: usize) -> Vec<String> {
+    let wanted_lower = wanted.to_lowercase();
+    let limit = (wanted.chars().count() / 3).max(2);
+    let mut near: Vec<(usize, &String)> = candidates
+        .iter()
+        .map(|c| (edit_distance(&wanted_lower, &c.to_lowercase()), c))
+        .filter(|&(d, _)| d <= limit)
+        .collect();
+    near.sort_by_key(|&(d, _)| d);
+    near.into_iter().take(max).map(|(_, c)| c.clone()).collect()
+}

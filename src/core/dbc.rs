@@ -384,6 +384,12 @@ struct SignalInfo {
     /// Index into `DecodeTable::mux_conditions` for an `m<k>` signal of
     /// simple multiplexing, else `NO_MUX`.
     mux: u32,
+    /// The DBC's factor and offset as written, for `chainrig decode`'s
+    /// cantools-exact arithmetic (the extractor holds the replay form).
+    factor: f64,
+    offset: f64,
+    /// The signal's value table (`VAL_`): raw value → label, sorted by value.
+    labels: Vec<(i64, String)>,
     /// Index into `DecodeTable::extractors`, or why the signal cannot be
     /// decoded. Kept as a reason rather than failing the whole file, so a DBC
     /// shared with other tools (CAN FD frames, odd layouts in messages the rig
@@ -509,6 +515,66 @@ impl DecodeTable {
     /// The unit string exactly as written in the DBC (e.g. "N.m", "rpm").
     pub fn unit(&self, sig: SignalRef) -> &str {
         &self.signal_info(sig).unit
+    }
+
+    /// Every (message, signal) name pair in file order, decodable or not:
+    /// what `chainrig decode` offers (each bound with [`signal`](Self::signal)).
+    pub fn signal_names(&self) -> impl Iterator<Item = (&str, &str)> {
+        self.messages.iter().flat_map(|m| {
+            m.signals
+                .iter()
+                .map(move |s| (m.name.as_str(), s.name.as_str()))
+        })
+    }
+
+    /// The message name of a frame's slot (from [`slot`](Self::slot)).
+    pub fn slot_message_name(&self, slot: u16) -> &str {
+        &self.messages[usize::from(slot)].name
+    }
+
+    /// The factor and offset exactly as the DBC writes them.
+    pub fn factor_offset(&self, sig: SignalRef) -> (f64, f64) {
+        let info = self.signal_info(sig);
+        (info.factor, info.offset)
+    }
+
+    /// The signal's value table (`VAL_`), sorted by raw value.
+    pub fn labels(&self, sig: SignalRef) -> &[(i64, String)] {
+        &self.signal_info(sig).labels
+    }
+
+    /// An IEEE float or double signal (`SIG_VALTYPE_` 1 or 2).
+    pub fn is_float(&self, sig: SignalRef) -> bool {
+        matches!(
+            self.extractors[sig.signal as usize].kind,
+            Kind::F32 | Kind::F64
+        )
+    }
+
+    /// How many data bytes a frame needs to carry the whole signal: a frame
+    /// with a smaller DLC holds only part of it (or none).
+    pub fn bytes_needed(&self, sig: SignalRef) -> u8 {
+        let x = &self.extractors[sig.signal as usize];
+        if x.big_endian {
+            // The LSB sits at word bit `shift` of the big-endian view, i.e.
+            // in frame byte 7 - shift/8, the signal's last byte.
+            8 - x.shift / 8
+        } else {
+            (x.shift + x.size).div_ceil(8)
+        }
+    }
+
+    /// The `m<k>` signal's switch, whose bytes a frame also needs.
+    pub fn mux_switch_bytes_needed(&self, sig: SignalRef) -> u8 {
+        if sig.mux == NO_MUX {
+            return 0;
+        }
+        let (switch, _) = self.mux_conditions[sig.mux as usize];
+        self.bytes_needed(SignalRef {
+            slot: sig.slot,
+            signal: switch,
+            mux: NO_MUX,
+        })
     }
 
     fn signal_info(&self, sig: SignalRef) -> &SignalInfo {
@@ -740,9 +806,22 @@ fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
                 table.extractors.push(x);
                 (table.extractors.len() - 1) as u32
             });
+            let mut labels: Vec<(i64, String)> = dbc
+                .value_descriptions_for_signal(message.id, &signal.name)
+                .unwrap_or_default()
+                .iter()
+                .map(|v| (v.id, v.description.clone()))
+                .collect();
+            // A value listed twice keeps its last label, as in cantools' dict.
+            labels.reverse();
+            labels.sort_by_key(|&(v, _)| v);
+            labels.dedup_by_key(|&mut (v, _)| v);
             signals.push(SignalInfo {
                 name: signal.name.clone(),
                 unit: signal.unit.clone(),
+                factor: signal.factor,
+                offset: signal.offset,
+                labels,
                 indicator: signal.multiplexer_indicator,
                 mux: NO_MUX,
                 compiled,

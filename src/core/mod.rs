@@ -20,3 +20,4 @@ pub mod protocol;
 pub(crate) mod segment;
 pub mod sequencer;
 pub mod session;
+pub mod signals;

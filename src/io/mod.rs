@@ -1,11 +1,14 @@
 //! The edges where bytes meet the core: MCAP recordings, `can_msgs/msg/Frame`
-//! CDR, SocketCAN, can-utils candump logs, recovery of damaged files, and
-//! replay (a recording through the core) with what is built on it.
+//! CDR, SocketCAN, can-utils candump logs, recovery of damaged files,
+//! replay (a recording through the core) with what is built on it, and
+//! `decode` (any DBC's signals into CSV or Parquet tables).
 
 pub mod calibration;
 pub mod can;
 pub mod candump;
 pub mod cdr;
+pub mod decode;
 pub mod mcap;
 pub mod recover;
 pub mod replay;
+pub mod table;

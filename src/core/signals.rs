@@ -1,0 +1,431 @@
+//! Every signal of any DBC out of every frame: the sans-IO heart of
+//! `chainrig decode`. Fed frames one at a time, it returns the
+//! (column, value, label) cells the frame carries and counts the frames too
+//! short for a signal; reading the recording and writing the table are the
+//! IO layer's.
+//!
+//! The scaled value is computed **exactly as cantools does** (its
+//! `BaseConversion.factory` and `raw_to_scaled`, cantools 45): scale 1 and
+//! offset 0 give the raw value itself; an integer signal with integer scale
+//! and offset is scaled in exact integer arithmetic and rounded once; every
+//! other signal is `f64(raw) * factor + offset`, two IEEE roundings, no
+//! fused multiply-add. The replay decoder (`DecodeTable::decode`) divides
+//! by the exact integer for decimal factors instead (see `dbc::Scale`), so
+//! the two can differ in the last bit; replay keeps its arithmetic (its
+//! outputs are fixed by the fixtures) and `decode` matches the tool users
+//! check it against.
+
+use std::fmt;
+
+use crate::config::suggest::close_names;
+use crate::core::dbc::{CanId, DbcLoadError, DecodeTable, RawValue, SignalRef};
+use crate::core::frame::Frame;
+
+/// How many close names an unknown `--signals` entry lists.
+const MAX_CLOSE_NAMES: usize = 8;
+/// Integer scale and offset beyond this magnitude are scaled in f64 (the
+/// exact product would not fit in i128); no real DBC comes near it.
+const EXACT_INTEGER_LIMIT: f64 = 9.223_372_036_854_776e18;
+
+/// cantools' conversion classes, chosen by the same rule.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Conversion {
+    /// Factor 1 and offset 0: the raw value (an integer rounded to f64 once).
+    Identity,
+    /// Integer signal, integer factor and offset: exact, then one rounding.
+    Integer { factor: i128, offset: i128 },
+    /// `f64(raw) * factor + offset`.
+    Linear { factor: f64, offset: f64 },
+}
+
+impl Conversion {
+    pub fn new(factor: f64, offset: f64, is_float: bool) -> Conversion {
+        let integral = |x: f64| x.fract() == 0.0 && x.abs() < EXACT_INTEGER_LIMIT;
+        if factor == 1.0 && offset == 0.0 {
+            Conversion::Identity
+        } else if !is_float && integral(factor) && integral(offset) {
+            Conversion::Integer {
+                factor: factor as i128,
+                offset: offset as i128,
+            }
+        } else {
+            Conversion::Linear { factor, offset }
+        }
+    }
+
+    #[inline]
+    pub fn apply(self, raw: RawValue) -> f64 {
+        let raw_f64 = || match raw {
+            RawValue::Unsigned(u) => u as f64,
+            RawValue::Signed(i) => i as f64,
+            RawValue::Float(f) => f,
+        };
+        match self {
+            Conversion::Identity => raw_f64(),
+            Conversion::Integer { factor, offset } => {
+                let raw = match raw {
+                    RawValue::Unsigned(u) => i128::from(u),
+                    RawValue::Signed(i) => i128::from(i),
+                    // Float signals never get an Integer conversion.
+                    RawValue::Float(f) => return f * factor as f64 + offset as f64,
+                };
+                // |raw| < 2^64 and |factor| < 2^63: the product fits in i128;
+                // only the offset's addition can overflow.
+                (raw * factor)
+                    .checked_add(offset)
+                    .map_or_else(|| raw_f64() * factor as f64 + offset as f64, |x| x as f64)
+            }
+            Conversion::Linear { factor, offset } => raw_f64() * factor + offset,
+        }
+    }
+}
+
+/// One output column: a decodable signal of the DBC.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    pub message: String,
+    pub signal: String,
+    pub unit: String,
+    pub id: CanId,
+    /// The signal has a value table (`VAL_`).
+    pub has_labels: bool,
+}
+
+impl Column {
+    /// `Message.Signal`, the wide table's column name.
+    pub fn qualified(&self) -> String {
+        format!("{}.{}", self.message, self.signal)
+    }
+}
+
+/// One decoded signal of one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cell {
+    /// Index into [`SignalDecoder::columns`].
+    pub column: u32,
+    pub value: f64,
+    /// Index into the column's value table when the raw value has a label.
+    pub label: Option<u32>,
+}
+
+#[derive(Clone, Debug)]
+struct Planned {
+    sig: SignalRef,
+    column: u32,
+    conversion: Conversion,
+    /// Bytes a frame needs for the signal (and its switch, if multiplexed).
+    bytes_needed: u8,
+}
+
+/// Frames too short for some of their signals: those signals were left out
+/// of the table rather than decoded from bytes the frame does not have.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ShortFrames {
+    pub frames: u64,
+    pub values: u64,
+    /// The first such frame: its index among all frames read (from 0).
+    pub first_index: u64,
+    pub first_id: CanId,
+    pub first_message: String,
+    pub first_signal: String,
+    pub first_dlc: u8,
+    pub first_needed: u8,
+}
+
+impl fmt::Display for ShortFrames {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} frame(s) were shorter than a signal needs; {} signal value(s) were left out \
+             instead of being decoded from missing bytes. The first: frame {} (counting from 0), \
+             id {} ({}), DLC {}, signal {} needs {} bytes",
+            self.frames,
+            self.values,
+            self.first_index,
+            self.first_id,
+            self.first_message,
+            self.first_dlc,
+            self.first_signal,
+            self.first_needed
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SelectError {
+    #[error("{file}: --signals: no signal named \"{name}\"; {}", close_list(.close))]
+    Unknown {
+        file: String,
+        name: String,
+        close: Vec<String>,
+    },
+    #[error("--signals {name}: {source}")]
+    Unusable {
+        name: String,
+        #[source]
+        source: DbcLoadError,
+    },
+    #[error("{file}: no signal of the DBC can be decoded{}", reasons(.skipped))]
+    Nothing {
+        file: String,
+        skipped: Vec<DbcLoadError>,
+    },
+}
+
+fn close_list(close: &[String]) -> String {
+    if close.is_empty() {
+        "no name is close (names are Signal or Message.Signal, case-sensitive)".to_string()
+    } else {
+        format!("close names: {}", close.join(", "))
+    }
+}
+
+fn reasons(skipped: &[DbcLoadError]) -> String {
+    skipped.iter().map(|e| format!("\n  {e}")).collect()
+}
+
+/// The DBC, the chosen columns, and the short-frame count of one decode.
+#[derive(Debug)]
+pub struct SignalDecoder {
+    table: DecodeTable,
+    columns: Vec<Column>,
+    labels: Vec<Vec<(i64, String)>>,
+    /// Per message slot, the chosen signals in file order.
+    by_slot: Vec<Vec<Planned>>,
+    short: Option<ShortFrames>,
+}
+
+impl SignalDecoder {
+    /// Chooses the columns: every decodable signal, or those `wanted` names
+    /// (`Signal`, matching that name in any message, or `Message.Signal`).
+    /// Without `wanted`, signals that cannot be decoded are returned as
+    /// warnings; a wanted one that cannot be is an error.
+    pub fn new(
+        table: DecodeTable,
+        wanted: Option<&[String]>,
+    ) -> Result<(SignalDecoder, Vec<DbcLoadError>), SelectError> {
+        let pairs: Vec<(String, String)> = table
+            .signal_names()
+            .map(|(m, s)| (m.to_string(), s.to_string()))
+            .collect();
+        let mut chosen = vec![wanted.is_none(); pairs.len()];
+        if let Some(wanted) = wanted {
+            for name in wanted {
+                let mut found = false;
+                for (i, (m, s)) in pairs.iter().enumerate() {
+                    let hit = match name.split_once('.') {
+                        Some((wm, ws)) if wm == m && ws == s => true,
+                        _ => name == s,
+                    };
+                    if hit {
+                        chosen[i] = true;
+                        found = true;
+                        if let Err(source) = table.signal(m, s) {
+                            return Err(SelectError::Unusable {
+                                name: name.clone(),
+                                source,
+                            });
+                        }
+                    }
+                }
+                if !found {
+                    let mut candidates: Vec<String> =
+                        pairs.iter().map(|(m, s)| format!("{m}.{s}")).collect();
+                    candidates.extend(pairs.iter().map(|(_, s)| s.clone()));
+                    let mut close = close_names(name, &candidates, MAX_CLOSE_NAMES * 2);
+                    close.dedup();
+                    close.truncate(MAX_CLOSE_NAMES);
+                    return Err(SelectError::Unknown {
+                        file: table.source().to_string(),
+                        name: name.clone(),
+                        close,
+                    });
+                }
+            }
+        }
+
+        let mut skipped = Vec::new();
+        let mut columns = Vec::new();
+        let mut labels = Vec::new();
+        let mut planned: Vec<(u16, Planned)> = Vec::new();
+        for ((m, s), _) in pairs.iter().zip(&chosen).filter(|(_, c)| **c) {
+            let sig = match table.signal(m, s) {
+                Ok(sig) => sig,
+                Err(e) => {
+                    skipped.push(e);
+                    continue;
+                }
+            };
+            let (factor, offset) = table.factor_offset(sig);
+            let column = columns.len() as u32;
+            let value_table = table.labels(sig).to_vec();
+            columns.push(Column {
+                message: m.clone(),
+                signal: s.clone(),
+                unit: table.unit(sig).to_string(),
+                id: CanId {
+                    id: table.message_id(sig),
+                    is_extended: table.is_extended(sig),
+                },
+                has_labels: !value_table.is_empty(),
+            });
+            labels.push(value_table);
+            planned.push((
+                sig.slot(),
+                Planned {
+                    sig,
+                    column,
+                    conversion: Conversion::new(factor, offset, table.is_float(sig)),
+                    bytes_needed: table
+                        .bytes_needed(sig)
+                        .max(table.mux_switch_bytes_needed(sig)),
+                },
+            ));
+        }
+        if columns.is_empty() {
+            return Err(SelectError::Nothing {
+                file: table.source().to_string(),
+                skipped,
+            });
+        }
+        let slots = usize::from(planned.iter().map(|(s, _)| *s).max().unwrap_or(0)) + 1;
+        let mut by_slot = vec![Vec::new(); slots];
+        for (slot, p) in planned {
+            by_slot[usize::from(slot)].push(p);
+        }
+        Ok((
+            SignalDecoder {
+                table,
+                columns,
+                labels,
+                by_slot,
+                short: None,
+            },
+            skipped,
+        ))
+    }
+
+    pub fn columns(&self) -> &[Column] {
+        &self.columns
+    }
+
+    /// The label of a [`Cell`].
+    pub fn label(&self, cell: &Cell) -> Option<&str> {
+        cell.label
+            .map(|i| self.labels[cell.column as usize][i as usize].1.as_str())
+    }
+
+    /// The DBC file the columns come from.
+    pub fn source(&self) -> &str {
+        self.table.source()
+    }
+
+    /// Decodes one frame into `out` (cleared first): the chosen signals it
+    /// carries, in file order. An `m<k>` signal is carried only when the
+    /// switch reads k. `index` is the frame's position in its input, for
+    /// the short-frame report. Returns the message slot (see
+    /// [`message_name`](Self::message_name)) when at least one cell was
+    /// written; remote, error and unknown-id frames give none.
+    pub fn handle_frame(&mut self, index: u64, frame: &Frame, out: &mut Vec<Cell>) -> Option<u16> {
+        out.clear();
+        if frame.is_rtr || frame.is_error {
+            return None;
+        }
+        let slot = self.table.slot(frame.id, frame.is_extended)?;
+        let planned = self.by_slot.get(usize::from(slot))?;
+        let mut short_here = 0u64;
+        for p in planned {
+            if frame.dlc < p.bytes_needed {
+                short_here += 1;
+                if self.short.is_none() {
+                    self.short = Some(ShortFrames {
+                        frames: 0,
+                        values: 0,
+                        first_index: index,
+                        first_id: CanId {
+                            id: frame.id,
+                            is_extended: frame.is_extended,
+                        },
+                        first_message: self.columns[p.column as usize].message.clone(),
+                        first_signal: self.columns[p.column as usize].signal.clone(),
+                        first_dlc: frame.dlc,
+                        first_needed: p.bytes_needed,
+                    });
+                }
+                continue;
+            }
+            if !self.table.carries(p.sig, &frame.data) {
+                continue;
+            }
+            let raw = self.table.decode_raw(p.sig, &frame.data);
+            let label = match raw {
+                RawValue::Unsigned(u) => i64::try_from(u).ok(),
+                RawValue::Signed(i) => Some(i),
+                RawValue::Float(_) => None,
+            }
+            .and_then(|key| {
+                self.labels[p.column as usize]
+                    .binary_search_by_key(&key, |&(v, _)| v)
+                    .ok()
+            })
+            .map(|i| i as u32);
+            out.push(Cell {
+                column: p.column,
+                value: p.conversion.apply(raw),
+                label,
+            });
+        }
+        if short_here > 0 {
+            let s = self.short.as_mut().expect("set above");
+            s.frames += 1;
+            s.values += short_here;
+        }
+        (!out.is_empty()).then_some(slot)
+    }
+
+    /// The message name of a slot [`handle_frame`](Self::handle_frame) returned.
+    pub fn message_name(&self, slot: u16) -> &str {
+        self.table.slot_message_name(slot)
+    }
+
+    /// The frames too short for some signal, if any.
+    pub fn short_frames(&self) -> Option<&ShortFrames> {
+        self.short.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conversion_follows_cantools_classes() {
+        assert_eq!(Conversion::new(1.0, 0.0, false), Conversion::Identity);
+        assert_eq!(Conversion::new(1.0, 0.0, true), Conversion::Identity);
+        assert_eq!(
+            Conversion::new(2.0, -40.0, false),
+            Conversion::Integer {
+                factor: 2,
+                offset: -40
+            }
+        );
+        assert!(matches!(
+            Conversion::new(2.0, -40.0, true),
+            Conversion::Linear { .. }
+        ));
+        assert!(matches!(
+            Conversion::new(0.1, 0.0, false),
+            Conversion::Linear { .. }
+        ));
+        // (2^53 + 1) * 2 + 1 = 2^54 + 3 rounds once to 2^54 + 4 (Python's
+        // int arithmetic); through f64 it would round twice to 2^54.
+        let c = Conversion::new(2.0, 1.0, false);
+        let raw = (1u64 << 53) + 1;
+        assert_eq!(c.apply(RawValue::Unsigned(raw)), ((1u64 << 54) + 4) as f64);
+        assert_ne!(raw as f64 * 2.0 + 1.0, ((1u64 << 54) + 4) as f64);
+        // −123456 × 0.0001 in f64 is one ulp off −12.3456: cantools' value.
+        let c = Conversion::new(0.0001, 0.0, false);
+        assert_eq!(c.apply(RawValue::Signed(-123_456)), -123_456.0 * 0.0001);
+        assert_ne!(c.apply(RawValue::Signed(-123_456)), -12.3456);
+    }
+}
