@@ -67,10 +67,7 @@ pub enum TableError {
     #[error("{}: {source}", path.display())]
     Csv { path: PathBuf, source: csv::Error },
     #[error("{}: writing Parquet: {source}", path.display())]
-    Parquet {
-        path: PathBuf,
-        source: ParquetError,
-    },
+    Parquet { path: PathBuf, source: ParquetError },
 }
 
 /// What every row says about its frame.
@@ -141,8 +138,14 @@ struct ParquetBuf {
 }
 
 enum WideColumn {
-    Number { values: Vec<f64>, def: Vec<i16> },
-    Text { values: Vec<ByteArray>, def: Vec<i16> },
+    Number {
+        values: Vec<f64>,
+        def: Vec<i16>,
+    },
+    Text {
+        values: Vec<ByteArray>,
+        def: Vec<i16>,
+    },
 }
 
 impl TableWriter {
@@ -259,9 +262,11 @@ impl TableWriter {
                         };
                     }
                     let head = [&time, meta.channel, meta.dir, &id, meta.message];
-                    w.write_record(head.iter().map(|s| s.as_bytes()).chain(
-                        row.iter().map(|s| s.as_bytes()),
-                    ))
+                    w.write_record(
+                        head.iter()
+                            .map(|s| s.as_bytes())
+                            .chain(row.iter().map(|s| s.as_bytes())),
+                    )
                     .map_err(csv_err)?;
                     for c in cells {
                         row[c.column as usize].clear();
