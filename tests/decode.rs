@@ -174,7 +174,8 @@ fn write_candump(frames: &[Generated], path: &Path) {
 }
 
 /// (frame index, message, signal) → (value bits, label).
-type Decoded = BTreeMap<(u64, String, String), (u64, String)>;
+type Key = (u64, String, String);
+type Decoded = BTreeMap<Key, (u64, String)>;
 
 /// cantools' decoding of `input`, and the frames it counted short.
 fn cantools(dbc: &Path, input: &Path) -> (Decoded, u64) {
@@ -258,7 +259,7 @@ fn assert_agree(ours: &Decoded, truth: &Decoded) {
         missing.is_empty() && extra.is_empty(),
         "rows differ: missing (cantools has, we lack) {missing:?}; extra {extra:?}"
     );
-    let mut worst: Option<(u64, &(u64, String, String), f64, f64)> = None;
+    let mut worst: Option<(u64, &Key, f64, f64)> = None;
     let mut differing = 0;
     for (k, (theirs, label)) in truth {
         let (mine, my_label) = &ours[k];
@@ -543,6 +544,16 @@ fn parquet_and_wide_tables_hold_the_same_values_as_the_long_csv() {
         let b = !w["Muxed.B"].is_empty();
         assert!(!(a && b), "{w:?}");
     }
+
+    // --channel keeps one interface's frames.
+    let can1 = read_csv(&run(&["--channel", "can1"], "can1.csv"));
+    let want = long.iter().filter(|r| r["channel"] == "can1").count();
+    assert!(
+        want > 1000 && can1.len() == want,
+        "{} of {want}",
+        can1.len()
+    );
+    assert!(can1.iter().all(|r| r["channel"] == "can1"));
 
     // --signals picks by name or Message.Signal; columns in file order.
     let picked = run(&["--wide", "--signals", "Muxed.B,Gear"], "picked.csv");

@@ -104,7 +104,7 @@ fn sniff(path: &Path) -> Result<InputKind, DecodeError> {
         .take(4096)
         .read_to_end(&mut head)
         .map_err(io)?;
-    if head.starts_with(&mcap::MAGIC[..]) {
+    if head.starts_with(mcap::MAGIC) {
         return Ok(InputKind::Mcap);
     }
     let text = String::from_utf8_lossy(&head);

@@ -165,6 +165,10 @@ impl TableWriter {
             path: out.to_owned(),
             source,
         };
+        // Like replay's --out directory, a missing folder is made.
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
         let file = BufWriter::with_capacity(1 << 20, File::create(&temp).map_err(io)?);
         // From here on, dropping the guard removes the temporary file.
         let guard = TempFile {
