@@ -99,7 +99,7 @@ const MESSAGES: [(u32, bool, u8); 8] = [
 ];
 
 struct Generated {
-    iface: &'static str,
+    iface: String,
     dir: Direction,
     frame: Frame,
 }
@@ -122,7 +122,7 @@ fn random_frames(seed: u64) -> Vec<Generated> {
                 len
             };
             Generated {
-                iface: if i % 7 == 0 { "can1" } else { "can0" },
+                iface: if i % 7 == 0 { "can1" } else { "can0" }.to_string(),
                 dir: if i % 5 == 0 {
                     Direction::Tx
                 } else {
@@ -144,7 +144,7 @@ fn random_frames(seed: u64) -> Vec<Generated> {
 fn write_mcap(frames: &[Generated], path: &Path) {
     let mut w = RecordingWriter::create(path, WriterOptions::default()).unwrap();
     for g in frames {
-        w.write_frame(g.iface, g.dir, &g.frame).unwrap();
+        w.write_frame(&g.iface, g.dir, &g.frame).unwrap();
     }
     w.finish().unwrap();
 }
@@ -179,6 +179,10 @@ type Decoded = BTreeMap<Key, (u64, String)>;
 
 /// cantools' decoding of `input`, and the frames it counted short.
 fn cantools(dbc: &Path, input: &Path) -> (Decoded, u64) {
+    cantools_n(dbc, input, FRAMES)
+}
+
+fn cantools_n(dbc: &Path, input: &Path, frames: usize) -> (Decoded, u64) {
     let out = Command::new(python())
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/cantools_decode.py"))
         .arg(dbc)
@@ -198,7 +202,7 @@ fn cantools(dbc: &Path, input: &Path) -> (Decoded, u64) {
             let parts: Vec<&str> = rest.split(' ').collect();
             assert_eq!(
                 parts[0].parse::<usize>().unwrap(),
-                FRAMES,
+                frames,
                 "python read every frame"
             );
             short = Some(parts[2].parse().unwrap());
@@ -566,6 +570,49 @@ fn parquet_and_wide_tables_hold_the_same_values_as_the_long_csv() {
     );
     let csv_head = std::fs::read_to_string(&picked).unwrap();
     assert!(csv_head.starts_with("time_ns,channel,dir,can_id,message,Muxed.B,Gear.Gear\n"));
+}
+
+/// Another tool's ROS 2 recording (the committed fixture, written by the
+/// official mcap_ros2 writer on `/from_can_bus`) decodes like cantools.
+#[test]
+fn a_foreign_ros2_recording_decodes_like_cantools() {
+    let dir = scratch("decode-foreign");
+    let rec = support::cli::fixture("foreign-ros2.mcap");
+    let dbc = Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.dbc");
+    let mut frames = Vec::new();
+    chainrig::io::mcap::RecordingReader::open(&rec)
+        .unwrap()
+        .read(1, |item| -> Result<(), chainrig::io::mcap::RecordError> {
+            if let chainrig::io::mcap::Item::Frame { iface, dir, frame } = item {
+                frames.push(Generated {
+                    iface: iface.to_string(),
+                    dir,
+                    frame,
+                });
+            }
+            Ok(())
+        })
+        .unwrap();
+    let stamps: std::collections::BTreeSet<u64> =
+        frames.iter().map(|g| g.frame.timestamp_ns).collect();
+    assert_eq!(stamps.len(), frames.len(), "timestamps name the frames");
+    let out = dir.join("foreign.csv");
+    let err = decode_ok(&[
+        "decode",
+        s(&rec),
+        "--dbc",
+        s(&dbc),
+        "--labels",
+        "--out",
+        s(&out),
+    ]);
+    let (truth, _) = cantools_n(&dbc, &rec, frames.len());
+    assert!(truth.len() > 1000, "{} values", truth.len());
+    assert_agree(&ours_long_csv(&out, &frames, true), &truth);
+    assert!(
+        err.contains(&format!("of {} frames (MCAP)", frames.len())),
+        "{err}"
+    );
 }
 
 #[test]

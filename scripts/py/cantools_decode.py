@@ -4,7 +4,7 @@ same frames, read by libraries chainrig shares no code with.
 
   cantools_decode.py DBC INPUT
       INPUT is an MCAP recording (read with mcap.reader.make_reader, every
-      /can/<iface>/rx|tx message decoded with mcap_ros2's DecoderFactory) or
+      can_msgs/msg/Frame message decoded with mcap_ros2's DecoderFactory) or
       a candump -l log (python-can's CanutilsLogReader). Every data frame
       of a DBC message is decoded with cantools (decode_choices=False,
       scaling=True, allow_truncated=True: a frame shorter than a signal
@@ -48,7 +48,7 @@ def frames_of(path):
             for _schema, channel, _message, frame in reader.iter_decoded_messages(
                 log_time_order=False
             ):
-                if not channel.topic.startswith("/can/"):
+                if _schema is None or _schema.name != "can_msgs/msg/Frame":
                     continue
                 data = bytes(frame.data)[: frame.dlc]
                 yield frame.is_extended, frame.id, frame.is_rtr or frame.is_error, data
