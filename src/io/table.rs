@@ -7,6 +7,7 @@
 //! The table is written to a hidden temporary file beside OUT and renamed
 //! over it only when complete, so a decode that fails leaves no half file.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -115,7 +116,24 @@ enum Sink {
     Parquet {
         w: Option<SerializedFileWriter<BufWriter<File>>>,
         buf: ParquetBuf,
+        strings: Strings,
     },
+}
+
+/// Each distinct name or label is one shared buffer: a `ByteArray` clone
+/// is a reference count, not an allocation per row.
+#[derive(Default)]
+struct Strings(BTreeMap<String, ByteArray>);
+
+impl Strings {
+    fn get(&mut self, s: &str) -> ByteArray {
+        if let Some(b) = self.0.get(s) {
+            return b.clone();
+        }
+        let b = ByteArray::from(s);
+        self.0.insert(s.to_string(), b.clone());
+        b
+    }
 }
 
 /// One row group's columns, in schema order.
@@ -216,7 +234,11 @@ impl TableWriter {
                         .map(|c| WideColumn::empty(labels && c.has_labels))
                         .collect();
                 }
-                Sink::Parquet { w: Some(w), buf }
+                Sink::Parquet {
+                    w: Some(w),
+                    buf,
+                    strings: Strings::default(),
+                }
             }
         };
         Ok(TableWriter {
@@ -298,13 +320,16 @@ impl TableWriter {
                     }
                 }
             }
-            Sink::Parquet { buf, .. } => {
+            Sink::Parquet { buf, strings, .. } => {
+                let channel = strings.get(meta.channel);
+                let dir = strings.get(meta.dir);
+                let message = strings.get(meta.message);
                 let frame_cols = |buf: &mut ParquetBuf| {
                     buf.time_ns.push(meta.time_ns as i64);
-                    buf.channel.push(meta.channel.into());
-                    buf.dir.push(meta.dir.into());
+                    buf.channel.push(channel.clone());
+                    buf.dir.push(dir.clone());
                     buf.can_id.push(i64::from(meta.can_id));
-                    buf.message.push(meta.message.into());
+                    buf.message.push(message.clone());
                     buf.rows += 1;
                 };
                 if wide {
@@ -319,7 +344,7 @@ impl TableWriter {
                             }
                             (WideColumn::Text { values, def }, Some(c)) => {
                                 values.push(match label(c) {
-                                    Some(t) => t.into(),
+                                    Some(t) => strings.get(t),
                                     None => format_value(c.value).as_str().into(),
                                 });
                                 def.push(1);
@@ -336,13 +361,13 @@ impl TableWriter {
                     for c in cells {
                         let col = &self.columns[c.column as usize];
                         frame_cols(buf);
-                        buf.signal.push(col.signal.as_str().into());
+                        buf.signal.push(strings.get(&col.signal));
                         buf.value.push(c.value);
-                        buf.unit.push(col.unit.as_str().into());
+                        buf.unit.push(strings.get(&col.unit));
                         if labels {
                             match label(c) {
                                 Some(t) => {
-                                    buf.label.push(t.into());
+                                    buf.label.push(strings.get(t));
                                     buf.label_def.push(1);
                                 }
                                 None => buf.label_def.push(0),
@@ -365,7 +390,10 @@ impl TableWriter {
     }
 
     fn flush_row_group(&mut self) -> Result<(), TableError> {
-        let Sink::Parquet { w: Some(w), buf } = &mut self.sink else {
+        let Sink::Parquet {
+            w: Some(w), buf, ..
+        } = &mut self.sink
+        else {
             return Ok(());
         };
         if buf.rows == 0 {
