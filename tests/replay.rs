@@ -9,9 +9,9 @@ use chainrig::core::analyse::Flag;
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::mcap::layout::RESULTS_TOPIC;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
 use chainrig::sim::rig::Truth;
-use support::cli::scratch;
+use support::cli::{chainrig_err, chainrig_ok, fixture, s, scratch};
 use support::recording::count_frames;
 use support::rig::{Plan, SMALL, record};
 
@@ -84,6 +84,82 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
         .map(|r| serde_json::to_string(r).unwrap())
         .collect();
     assert_eq!(live, replayed);
+}
+
+/// A replay that streams each run's series as the run finishes (how
+/// `replay --out` keeps memory flat) hands over exactly the series a replay
+/// that keeps them holds, in run order, and its report keeps none; the CLI's
+/// series.csv equals the one written from the kept series.
+#[test]
+fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
+    let dir = scratch("replay-streamed-series");
+    let path = record_campaign(&dir, Truth::realistic(12, 200.0));
+    let kept = replay(&path, SegmentMode::Auto);
+    let mut streamed = Vec::new();
+    let (report, _) = replay_file_streamed(
+        &path,
+        ReplayOptions {
+            threads: 2,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+        &mut |r| streamed.push((r.condition.index, r.repeat, r.series.clone())),
+    )
+    .unwrap();
+    assert_eq!(kept.runs.len(), 18);
+    assert_eq!(streamed.len(), kept.runs.len());
+    for ((c, rep, series), k) in streamed.iter().zip(&kept.runs) {
+        assert_eq!((*c, *rep), (k.condition.index, k.repeat));
+        // From the run's start over at least its whole-revolution window.
+        assert!((series[0].0 - k.t_start_s).abs() < 0.011);
+        let last = series.last().unwrap().0;
+        assert!(
+            last >= k.t_end_s - 0.02,
+            "{last} s, window ends {}",
+            k.t_end_s
+        );
+        // The first sample at or after each 10 ms step (200 Hz samples, jittered).
+        for p in series.windows(2) {
+            let d = p[1].0 - p[0].0;
+            assert!((0.01 - 1e-6..0.0175).contains(&d), "{p:?}");
+        }
+        assert_eq!(series, &k.series);
+    }
+    assert!(report.runs.iter().all(|r| r.series.is_empty()));
+    let mut without = kept.clone();
+    for r in &mut without.runs {
+        r.series.clear();
+    }
+    assert_eq!(report, without);
+
+    chainrig::report::results::write_dir(&kept, &dir.join("kept")).unwrap();
+    chainrig_ok(&["replay", s(&path), "--quiet", "--out", s(&dir.join("cli"))]);
+    for f in ["results.json", "runs.csv", "conditions.csv", "series.csv"] {
+        let x = std::fs::read(dir.join("kept").join(f)).unwrap();
+        let y = std::fs::read(dir.join("cli").join(f)).unwrap();
+        assert_eq!(x, y, "{f}: the CLI's differs from write_dir's");
+    }
+    let names: Vec<_> = std::fs::read_dir(dir.join("cli"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(names.len(), 4, "{names:?}");
+}
+
+/// series.csv is written while the replay runs; a replay that fails leaves
+/// no output folder it created, and no partial file in one that existed.
+#[test]
+fn a_failed_replay_with_out_leaves_nothing_behind() {
+    let dir = scratch("replay-failed-out");
+    let foreign = fixture("foreign-ros2.mcap");
+    let out = dir.join("new");
+    let err = chainrig_err(&["replay", s(&foreign), "--out", s(&out)]);
+    assert!(err.contains("no rig config attachment"), "{err}");
+    assert!(!out.exists(), "{} was left behind", out.display());
+    let existing = dir.join("existing");
+    std::fs::create_dir_all(&existing).unwrap();
+    chainrig_err(&["replay", s(&foreign), "--out", s(&existing)]);
+    assert_eq!(std::fs::read_dir(&existing).unwrap().count(), 0);
 }
 
 /// Copy a recording, dropping the frames `drop` picks.

@@ -6,9 +6,9 @@ use anyhow::{Result, bail};
 
 use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
-use chainrig::io::replay::{ReplayOptions, replay_file_explained};
+use chainrig::io::replay::{ReplayOptions, replay_file_streamed};
 use chainrig::math::units::S_PER_NS;
-use chainrig::report::results;
+use chainrig::report::results::{self, SeriesWriter, WriteError};
 
 use super::{Segment, threads};
 
@@ -77,7 +77,15 @@ pub fn run(args: Args) -> Result<()> {
         b
     };
     let mut first: Option<u64> = None;
-    let (report, why) = replay_file_explained(
+    // series.csv is written as runs finish (memory stays flat with the
+    // number of runs), under a temporary name until the replay succeeded.
+    let mut series = args
+        .out
+        .as_deref()
+        .map(StreamedSeries::create)
+        .transpose()?;
+    let mut series_err: Option<WriteError> = None;
+    let (report, why) = replay_file_streamed(
         file,
         ReplayOptions {
             config,
@@ -100,7 +108,18 @@ pub fn run(args: Args) -> Result<()> {
             ));
             bar.tick();
         },
+        &mut |run| {
+            if let Some(w) = series.as_mut().and_then(|s| s.writer.as_mut())
+                && series_err.is_none()
+                && let Err(e) = w.write_run(run)
+            {
+                series_err = Some(e);
+            }
+        },
     )?;
+    if let Some(e) = series_err {
+        return Err(e.into());
+    }
     bar.finish_and_clear();
     if !quiet {
         print!("{}", results::table(&report));
@@ -161,8 +180,9 @@ pub fn run(args: Args) -> Result<()> {
             report.runs.len()
         );
     }
-    if let Some(dir) = &args.out {
-        results::write_dir(&report, dir)?;
+    if let (Some(dir), Some(series)) = (&args.out, series) {
+        results::write_dir_without_series(&report, dir)?;
+        series.finish()?;
         if !quiet {
             eprintln!(
                 "wrote {}/{{results.json,runs.csv,conditions.csv,series.csv}}",
@@ -171,4 +191,57 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// series.csv while the replay runs: `series.csv.partial` in the output
+/// folder, renamed when everything else is written, removed (with the folder
+/// if the replay created it) when the replay fails, so a failed replay
+/// leaves what it found.
+struct StreamedSeries {
+    dir: std::path::PathBuf,
+    created_dir: bool,
+    partial: std::path::PathBuf,
+    writer: Option<SeriesWriter>,
+}
+
+impl StreamedSeries {
+    fn create(dir: &std::path::Path) -> Result<StreamedSeries, WriteError> {
+        let created_dir = !dir.exists();
+        std::fs::create_dir_all(dir).map_err(|source| WriteError::Io {
+            file: dir.display().to_string(),
+            source,
+        })?;
+        let partial = dir.join("series.csv.partial");
+        let mut s = StreamedSeries {
+            dir: dir.to_path_buf(),
+            created_dir,
+            partial,
+            writer: None,
+        };
+        s.writer = Some(SeriesWriter::create(&s.partial)?);
+        Ok(s)
+    }
+
+    fn finish(mut self) -> Result<(), WriteError> {
+        if let Some(w) = self.writer.take() {
+            w.finish()?;
+        }
+        let done = self.dir.join("series.csv");
+        std::fs::rename(&self.partial, &done).map_err(|source| WriteError::Io {
+            file: done.display().to_string(),
+            source,
+        })?;
+        self.created_dir = false;
+        Ok(())
+    }
+}
+
+impl Drop for StreamedSeries {
+    fn drop(&mut self) {
+        self.writer = None;
+        let _ = std::fs::remove_file(&self.partial);
+        if self.created_dir {
+            let _ = std::fs::remove_dir(&self.dir);
+        }
+    }
 }

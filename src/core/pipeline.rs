@@ -216,6 +216,9 @@ pub struct Pipeline {
     out: VecDeque<Output>,
     /// Every run finished so far, for the report, polled or not.
     runs: Vec<RunResult>,
+    /// Whether `runs` keep their filtered series; without it the series
+    /// leaves only with [`Output::Run`], so memory does not grow with runs.
+    keep_series: bool,
     decoder: Decoder,
     bearings: Option<AppliedCalibration>,
     mode: SegmentMode,
@@ -292,6 +295,7 @@ impl Pipeline {
             },
             out: VecDeque::with_capacity(16),
             runs: Vec::new(),
+            keep_series: true,
             run: RunAccumulator::default(),
             settings,
             boundaries: Vec::with_capacity(4),
@@ -397,8 +401,20 @@ impl Pipeline {
         std::mem::take(&mut self.runs)
     }
 
-    fn emit_run(&mut self, r: RunResult) {
-        self.runs.push(r.clone());
+    /// Keep finished runs' series only in [`Output::Run`] (the caller
+    /// writes them as they come), not in [`runs`](Self::runs) too.
+    pub fn set_keep_series(&mut self, keep: bool) {
+        self.keep_series = keep;
+    }
+
+    fn emit_run(&mut self, mut r: RunResult) {
+        let series = std::mem::take(&mut r.series);
+        let mut kept = r.clone();
+        if self.keep_series {
+            kept.series = series.clone();
+        }
+        r.series = series;
+        self.runs.push(kept);
         self.out.push_back(Output::Run(r));
     }
 

@@ -125,6 +125,20 @@ impl Session {
         })
     }
 
+    /// Finished runs' series leave only through [`poll_output`](Self::poll_output)
+    /// ([`Output::Run`]): the report's runs carry none, so a caller that
+    /// writes them as they come holds memory flat however many runs there are.
+    pub fn stream_series(&mut self) {
+        self.pipeline.set_keep_series(false);
+    }
+
+    /// Apply the mapped events still waiting for a later frame (the
+    /// recording has ended): the runs they close can then be polled before
+    /// [`finish`](Self::finish).
+    pub fn flush_events(&mut self) {
+        self.apply_pending(u64::MAX);
+    }
+
     /// The JSON channel this session reads run events from.
     pub fn events_topic(&self) -> &str {
         self.mapper.as_ref().map_or(OWN_EVENTS_TOPIC, |m| m.topic())

@@ -7,8 +7,9 @@
 use std::path::Path;
 
 use crate::config::{ConfigError, LoadedCalibration, LoadedConfig};
+use crate::core::analyse::RunResult;
 use crate::core::campaign::{CampaignReport, Completeness};
-use crate::core::pipeline::SegmentMode;
+use crate::core::pipeline::{Output, SegmentMode};
 use crate::core::session::{Explanation, Session, SessionError};
 use crate::io::mcap::attachments::{Attached, CONFIG_MEDIA_TYPE};
 use crate::io::mcap::layout::EVENTS_TOPIC;
@@ -62,6 +63,38 @@ pub fn replay_file_explained(
     opts: ReplayOptions,
     progress: &mut dyn FnMut(u64),
 ) -> Result<(CampaignReport, Explanation), ReplayError> {
+    replay(path, opts, progress, None)
+}
+
+/// [`replay_file_explained`] that hands each run to `on_run` as it
+/// finishes, with its filtered series; the report's runs then carry no
+/// series, so memory stays flat however many runs the recording holds.
+pub fn replay_file_streamed(
+    path: &Path,
+    opts: ReplayOptions,
+    progress: &mut dyn FnMut(u64),
+    on_run: &mut dyn FnMut(&RunResult),
+) -> Result<(CampaignReport, Explanation), ReplayError> {
+    replay(path, opts, progress, Some(on_run))
+}
+
+/// Take what the session completed: the runs go to `on_run`, if any.
+#[inline]
+fn drain(s: &mut Session, on_run: &mut Option<&mut dyn FnMut(&RunResult)>) {
+    while let Some(o) = s.poll_output() {
+        if let (Output::Run(r), Some(f)) = (&o, on_run.as_mut()) {
+            f(r);
+        }
+    }
+}
+
+fn replay(
+    path: &Path,
+    opts: ReplayOptions,
+    progress: &mut dyn FnMut(u64),
+    mut on_run: Option<&mut dyn FnMut(&RunResult)>,
+) -> Result<(CampaignReport, Explanation), ReplayError> {
+    let streamed = on_run.is_some();
     let file = crate::config::file_name(path);
     let mut reader = RecordingReader::open(path)?;
     let mut attached = Attached::default();
@@ -98,7 +131,11 @@ pub fn replay_file_explained(
         if let Some(v) = opts.settle_s {
             loaded.config.steady.settle_s = v;
         }
-        Ok(Session::new(&loaded, opts.mode, false)?)
+        let mut s = Session::new(&loaded, opts.mode, false)?;
+        if streamed {
+            s.stream_series();
+        }
+        Ok(s)
     };
     let read = reader.read(
         opts.threads.max(1),
@@ -111,7 +148,7 @@ pub fn replay_file_explained(
                     };
                     s.handle_frame(dir, &frame);
                     // Replay keeps only what the session collects itself.
-                    while s.poll_output().is_some() {}
+                    drain(s, &mut on_run);
                     count += 1;
                     if count & 0x3_ffff == 0 {
                         progress(frame.timestamp_ns);
@@ -133,7 +170,7 @@ pub fn replay_file_explained(
                     };
                     if topic == s.events_topic() {
                         s.handle_event_json(log_time_ns, data);
-                        while s.poll_output().is_some() {}
+                        drain(s, &mut on_run);
                     }
                 }
                 Item::Attachment {
@@ -154,7 +191,11 @@ pub fn replay_file_explained(
         },
     )?;
     let session = match session {
-        Some(s) => s,
+        Some(mut s) => {
+            s.flush_events();
+            drain(&mut s, &mut on_run);
+            s
+        }
         None => build(&mut attached, &mut config_name)?,
     };
     let (mut report, why) = session.finish_explained();

@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::core::analyse::Flag;
+use crate::core::analyse::{Flag, RunResult};
 use crate::core::campaign::CampaignReport;
 
 fn pct(x: f64) -> String {
@@ -51,6 +51,17 @@ pub enum WriteError {
 
 /// Write results.json, runs.csv, conditions.csv and series.csv into `dir`.
 pub fn write_dir(report: &CampaignReport, dir: &Path) -> Result<(), WriteError> {
+    write_dir_without_series(report, dir)?;
+    let mut series = SeriesWriter::create(&dir.join("series.csv"))?;
+    for r in &report.runs {
+        series.write_run(r)?;
+    }
+    series.finish()
+}
+
+/// [`write_dir`] for a replay that streamed series.csv already (see
+/// [`SeriesWriter`]): results.json, runs.csv and conditions.csv.
+pub fn write_dir_without_series(report: &CampaignReport, dir: &Path) -> Result<(), WriteError> {
     let io = |file: &Path| {
         let file = file.display().to_string();
         move |source| WriteError::Io { file, source }
@@ -59,9 +70,7 @@ pub fn write_dir(report: &CampaignReport, dir: &Path) -> Result<(), WriteError> 
     let p = dir.join("results.json");
     std::fs::write(&p, report.to_json()).map_err(io(&p))?;
     write_csv(report, &dir.join("runs.csv"), runs_rows)?;
-    write_csv(report, &dir.join("conditions.csv"), condition_rows)?;
-    write_csv(report, &dir.join("series.csv"), series_rows)?;
-    Ok(())
+    write_csv(report, &dir.join("conditions.csv"), condition_rows)
 }
 
 fn write_csv(
@@ -196,24 +205,85 @@ fn condition_rows(r: &CampaignReport) -> Vec<Vec<String>> {
     rows
 }
 
-fn series_rows(r: &CampaignReport) -> Vec<Vec<String>> {
-    let mut rows = vec![vec![
-        "condition".to_string(),
-        "repeat".into(),
-        "t_s".into(),
-        "efficiency_filtered_pct".into(),
-    ]];
-    for x in &r.runs {
-        for &(t, e) in &x.series {
-            rows.push(vec![
-                x.condition.index.to_string(),
-                x.repeat.to_string(),
-                num(t, 3),
-                pct(e),
-            ]);
-        }
+/// series.csv, written a run at a time: a replay streams each run's series
+/// here as the run finishes instead of keeping it for the report, so memory
+/// does not grow with the number of runs.
+pub struct SeriesWriter {
+    file: String,
+    w: csv::Writer<std::fs::File>,
+    t: String,
+    e: String,
+    condition: String,
+    repeat: String,
+}
+
+impl SeriesWriter {
+    pub fn create(path: &Path) -> Result<SeriesWriter, WriteError> {
+        let file = path.display().to_string();
+        let w = csv::Writer::from_path(path).map_err(|source| WriteError::Csv {
+            file: file.clone(),
+            source,
+        })?;
+        let mut s = SeriesWriter {
+            file,
+            w,
+            t: String::new(),
+            e: String::new(),
+            condition: String::new(),
+            repeat: String::new(),
+        };
+        s.record(["condition", "repeat", "t_s", "efficiency_filtered_pct"])?;
+        Ok(s)
     }
-    rows
+
+    fn record(&mut self, fields: [&str; 4]) -> Result<(), WriteError> {
+        self.w
+            .write_record(fields)
+            .map_err(|source| WriteError::Csv {
+                file: self.file.clone(),
+                source,
+            })
+    }
+
+    /// One run's rows, formatted as [`num`] (t, 3 digits) and [`pct`]
+    /// would, into buffers reused across rows.
+    pub fn write_run(&mut self, x: &RunResult) -> Result<(), WriteError> {
+        let SeriesWriter {
+            file,
+            w,
+            t,
+            e,
+            condition,
+            repeat,
+        } = self;
+        condition.clear();
+        let _ = write!(condition, "{}", x.condition.index);
+        repeat.clear();
+        let _ = write!(repeat, "{}", x.repeat);
+        for &(ts, eta) in &x.series {
+            t.clear();
+            if ts.is_finite() {
+                let _ = write!(t, "{ts:.3}");
+            }
+            e.clear();
+            if eta.is_finite() {
+                let _ = write!(e, "{:.4}", eta * 100.0);
+            }
+            w.write_record([&**condition, repeat, t, e])
+                .map_err(|source| WriteError::Csv {
+                    file: file.clone(),
+                    source,
+                })?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<(), WriteError> {
+        self.w.flush().map_err(|source| WriteError::Io {
+            file: self.file.clone(),
+            source,
+        })
+    }
 }
 
 /// The per-condition table for the terminal.
