@@ -131,6 +131,19 @@ fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
         r.series.clear();
     }
     assert_eq!(report, without);
+    // Without series at all (replay without --out, report, calibrate), every
+    // other result is the same.
+    let skipped = replay_file(
+        &path,
+        ReplayOptions {
+            threads: 2,
+            skip_series: true,
+            ..ReplayOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(skipped, without);
 
     chainrig::report::results::write_dir(&kept, &dir.join("kept")).unwrap();
     chainrig_ok(&["replay", s(&path), "--quiet", "--out", s(&dir.join("cli"))]);

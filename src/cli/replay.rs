@@ -98,6 +98,7 @@ pub fn run(args: Args) -> Result<()> {
             threads: threads(args.threads),
             run_length_s: args.run_length_s,
             settle_s: args.settle_s,
+            skip_series: args.out.is_none(),
         },
         &mut |t_ns| {
             let t0 = *first.get_or_insert(t_ns);

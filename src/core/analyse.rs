@@ -232,6 +232,8 @@ pub struct RunAccumulator {
     lost_at_start: crate::core::decode::LostCounts,
     /// (t s, P_in,s W, P_out,s W) for the filtered series.
     powers: Vec<(f64, f64, f64)>,
+    /// Whether runs keep `powers` and make the series (kept across runs).
+    series: bool,
 }
 
 impl Default for RunAccumulator {
@@ -260,6 +262,7 @@ impl Default for RunAccumulator {
             ratio_bad: false,
             lost_at_start: [(0, 0); crate::core::decode::MAX_BINDINGS],
             powers: Vec::new(),
+            series: true,
         }
     }
 }
@@ -275,6 +278,12 @@ impl RunAccumulator {
 
     pub fn repeat(&self) -> u32 {
         self.repeat
+    }
+
+    /// Without the series nobody reads, a run keeps no per-sample powers
+    /// and [`finish`](Self::finish) does not filter them.
+    pub fn set_series(&mut self, on: bool) {
+        self.series = on;
     }
 
     /// Begin a run. `reference` is (speed rpm, output torque N·m) the band
@@ -297,10 +306,13 @@ impl RunAccumulator {
             reference,
             lost_at_start: lost,
             powers,
+            series: self.series,
             ..RunAccumulator::default()
         };
         self.powers.clear();
-        self.powers.reserve(expected_samples);
+        if self.series {
+            self.powers.reserve(expected_samples);
+        }
     }
 
     /// Drop the run in progress (not a run after all), keeping the buffers.
@@ -327,7 +339,9 @@ impl RunAccumulator {
         self.status |= c.status;
         let p_in = c.torque_in_s_nm * c.speed_in_rad_s;
         let p_out = c.torque_out_s_nm * c.speed_out_rad_s;
-        self.powers.push((ns_to_s(c.t_ns), p_in, p_out));
+        if self.series {
+            self.powers.push((ns_to_s(c.t_ns), p_in, p_out));
+        }
         if p_in.abs() > f64::EPSILON {
             self.sums.ratio_sum += p_out / p_in;
             self.sums.ratio_n += 1;
@@ -506,7 +520,9 @@ impl RunAccumulator {
         flags.dedup();
         r.valid = !flags.iter().any(|f| f.invalidates()) && r.efficiency.is_finite();
         r.flags = flags;
-        series(&self.powers, &mut r.series);
+        if self.series {
+            series(&self.powers, &mut r.series);
+        }
         r
     }
 }

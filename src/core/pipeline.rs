@@ -407,6 +407,13 @@ impl Pipeline {
         self.keep_series = keep;
     }
 
+    /// Make no filtered series at all (nobody writes series.csv): the zero-
+    /// phase filter over every run's samples is the pipeline's costliest step
+    /// per run. Every other result is the same.
+    pub fn set_series(&mut self, on: bool) {
+        self.run.set_series(on);
+    }
+
     fn emit_run(&mut self, mut r: RunResult) {
         let series = std::mem::take(&mut r.series);
         let mut kept = r.clone();

@@ -132,6 +132,12 @@ impl Session {
         self.pipeline.set_keep_series(false);
     }
 
+    /// Runs carry no filtered series (nothing writes series.csv); every
+    /// other result is the same.
+    pub fn without_series(&mut self) {
+        self.pipeline.set_series(false);
+    }
+
     /// Apply the mapped events still waiting for a later frame (the
     /// recording has ended): the runs they close can then be polled before
     /// [`finish`](Self::finish).

@@ -29,6 +29,7 @@ pub fn from_recording(
         ReplayOptions {
             mode: SegmentMode::Events,
             threads: 2,
+            skip_series: true,
             ..ReplayOptions::default()
         },
         &mut |_| {},

@@ -45,6 +45,9 @@ pub struct ReplayOptions {
     /// Steady-state cutting: overrides `plan.run_length_s` and `steady.settle_s`.
     pub run_length_s: Option<f64>,
     pub settle_s: Option<f64>,
+    /// Make no filtered series (nothing will write series.csv): saves the
+    /// zero-phase filter per run; every other result is the same.
+    pub skip_series: bool,
 }
 
 /// Replay one recording into a campaign report. `progress` is told the
@@ -134,6 +137,9 @@ fn replay(
         let mut s = Session::new(&loaded, opts.mode, false)?;
         if streamed {
             s.stream_series();
+        }
+        if opts.skip_series {
+            s.without_series();
         }
         Ok(s)
     };

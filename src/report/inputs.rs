@@ -130,6 +130,8 @@ pub fn load_campaign(
                 ReplayOptions {
                     config: config.cloned(),
                     threads: threads.max(1),
+                    // The report plots results, not the per-run series.
+                    skip_series: true,
                     ..ReplayOptions::default()
                 },
                 &mut |_| {},
