@@ -1,155 +1,119 @@
 //! Replay throughput: MCAP read + zstd + CDR + DBC decode + the core, in
-//! frames per second, over a 1 kHz recording of more than 5 M frames.
+//! frames per second, over a 1 kHz recording of more than 5 M frames, and
+//! over the same frames as another ROS 2 recorder writes them (one topic,
+//! frame_id "can0", message indexes, steady-state segmentation).
 //!
 //! Figures are printed as ratios to plain zstd decompression of the same
 //! chunks, measured in the same run, because this machine is shared and
-//! absolute times drift. Run: `cargo bench --bench replay_throughput`.
+//! absolute times drift. "replay" is what `chainrig replay FILE` does (the
+//! results, no per-run series); "replay --out" adds the outputs (the runs'
+//! filtered series, series.csv streamed as runs finish, results.json and the
+//! CSVs) and prints their cost over the plain replay. Run: `cargo bench --bench replay_throughput`.
 
-use std::path::{Path, PathBuf};
+#[path = "common/mod.rs"]
+mod common;
+
+use std::path::Path;
 use std::time::Instant;
 
 use chainrig::config::LoadedConfig;
-use chainrig::io::mcap::{Compression, Item, RecordError, RecordingReader, WriterOptions};
-use chainrig::io::replay::{ReplayOptions, replay_file};
-use chainrig::sim::rig::Truth;
-use chainrig::sim::simulate::simulate_to_mcap;
-use chainrig::testing::reference_config_path;
+use chainrig::io::mcap::Compression;
+use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
+use chainrig::report::results::{SeriesWriter, write_dir_without_series};
+use common::{best, count_frames, foreign_recording, recording, reference_config, zstd_only};
 
-fn recording(compression: Compression, name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let path = dir.join(name);
-    if path.exists() {
-        return path;
+fn opts(threads: usize, config: Option<&LoadedConfig>) -> ReplayOptions {
+    ReplayOptions {
+        threads,
+        config: config.cloned(),
+        ..ReplayOptions::default()
     }
-    // The reference plan at 1 kHz: 10 conditions × 7 repeats × 20 s.
-    let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
-    let t = Instant::now();
-    simulate_to_mcap(
-        &loaded,
-        Truth::realistic(1, 1000.0),
-        &path,
-        WriterOptions {
-            compression,
-            ..WriterOptions::default()
-        },
-        "bench",
-    )
-    .unwrap();
-    eprintln!(
-        "generated {} in {:.1} s",
-        path.display(),
-        t.elapsed().as_secs_f64()
-    );
-    path
 }
 
-fn count_frames(path: &Path) -> u64 {
-    let mut n = 0;
-    RecordingReader::open(path)
-        .unwrap()
-        .read(2, |item| -> Result<(), RecordError> {
-            if let Item::Frame { .. } = item {
-                n += 1;
-            }
-            Ok(())
-        })
-        .unwrap();
-    n
-}
-
-/// The decompression limit: every chunk's bytes through zstd alone, one core.
-fn zstd_only(path: &Path) -> f64 {
-    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    let data = std::fs::read(path).unwrap();
-    let mut reader =
-        LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
-    let mut chunks: Vec<(Vec<u8>, usize)> = Vec::new();
-    let mut pos = 0;
-    while let Some(ev) = reader.next_event() {
-        match ev.unwrap() {
-            LinearReadEvent::ReadRequest(n) => {
-                let n = n.min(data.len() - pos);
-                reader.insert(n).copy_from_slice(&data[pos..pos + n]);
-                reader.notify_read(n);
-                pos += n;
-            }
-            LinearReadEvent::Record { data, opcode } => {
-                if let Ok(mcap::records::Record::Chunk { header, data }) =
-                    mcap::parse_record(opcode, data)
-                {
-                    chunks.push((data.into_owned(), header.uncompressed_size as usize));
-                }
-            }
-        }
-    }
-    let mut out = Vec::new();
-    let mut d = zstd::bulk::Decompressor::new().unwrap();
+/// What `chainrig replay FILE` does: results, no series.csv.
+fn replay_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> (f64, usize) {
     let t = Instant::now();
-    for (c, n) in &chunks {
-        out.clear();
-        out.reserve(*n);
-        d.decompress_to_buffer(c, &mut out).unwrap();
-    }
-    t.elapsed().as_secs_f64()
-}
-
-fn replay_secs(path: &Path, threads: usize) -> (f64, usize) {
-    let t = Instant::now();
-    let r = replay_file(
-        path,
-        ReplayOptions {
-            threads,
-            ..ReplayOptions::default()
-        },
-        &mut |_| {},
-    )
-    .unwrap();
+    let o = ReplayOptions {
+        skip_series: true,
+        ..opts(threads, config)
+    };
+    let r = replay_file(path, o, &mut |_| {}).unwrap();
     (t.elapsed().as_secs_f64(), r.runs.len())
 }
 
-fn best(reps: usize, mut f: impl FnMut() -> f64) -> f64 {
-    (0..reps).map(|_| f()).fold(f64::INFINITY, f64::min)
+/// What `replay --out DIR` does: series.csv written as runs finish, the
+/// rest at the end.
+fn replay_out_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> f64 {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-replay-out");
+    std::fs::create_dir_all(&dir).unwrap();
+    let t = Instant::now();
+    let mut w = SeriesWriter::create(&dir.join("series.csv")).unwrap();
+    let (report, _) = replay_file_streamed(path, opts(threads, config), &mut |_| {}, &mut |r| {
+        w.write_run(r).unwrap()
+    })
+    .unwrap();
+    w.finish().unwrap();
+    write_dir_without_series(&report, &dir).unwrap();
+    t.elapsed().as_secs_f64()
 }
 
-fn main() {
-    let path = recording(Compression::Zstd { level: 3 }, "bench-1khz-zstd3.mcap");
-    let frames = count_frames(&path);
-    let size = std::fs::metadata(&path).unwrap().len();
+fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, u64) {
+    let frames = count_frames(path);
+    let size = std::fs::metadata(path).unwrap().len();
     assert!(
         frames >= 5_000_000,
         "the benchmark needs at least 5 M frames, has {frames}"
     );
     println!(
-        "recording: {frames} frames, {:.1} MB ({:.1} B/frame)",
+        "{label}: {frames} frames, {:.1} MB ({:.1} B/frame)",
         size as f64 / 1e6,
         size as f64 / frames as f64
     );
     let mfps = |secs: f64| frames as f64 / secs / 1e6;
-    let z = best(3, || zstd_only(&path));
-    let (r1, runs) = replay_secs(&path, 1);
-    let r1 = r1.min(best(2, || replay_secs(&path, 1).0));
-    let r2 = best(3, || replay_secs(&path, 2).0);
+    let z = best(3, || zstd_only(path));
+    let (r1, runs) = replay_secs(path, 1, config);
+    let r1 = r1.min(best(2, || replay_secs(path, 1, config).0));
+    let r2 = best(3, || replay_secs(path, 2, config).0);
+    let o2 = best(3, || replay_out_secs(path, 2, config));
     println!(
-        "zstd -d of the chunks alone, 1 core: {:6.2} M frames/s",
+        "  zstd -d of the chunks alone, 1 core: {:6.2} M frames/s",
         mfps(z)
     );
     println!(
-        "replay, 1 thread:                    {:6.2} M frames/s  ({:.2} × zstd alone)",
+        "  replay, 1 thread:                    {:6.2} M frames/s  ({:.2} × zstd alone)",
         mfps(r1),
         z / r1
     );
     println!(
-        "replay, 2 threads:                   {:6.2} M frames/s  ({:.2} × zstd alone, {:.2} × 1 thread)",
+        "  replay, 2 threads:                   {:6.2} M frames/s  ({:.2} × zstd alone, {:.2} × 1 thread)",
         mfps(r2),
         z / r2,
         r1 / r2
     );
-    println!("({runs} runs found)");
+    println!(
+        "  replay --out, 2 threads:             {:6.2} M frames/s  (outputs cost {:+.1} % of the replay)",
+        mfps(o2),
+        (o2 / r2 - 1.0) * 100.0
+    );
+    println!("  ({runs} runs found)");
+    (frames, size)
+}
+
+fn main() {
+    let ours = recording(Compression::Zstd { level: 3 }, "bench-1khz-zstd3.mcap");
+    let (frames, size) = throughput("ours (1 kHz, zstd-3)", &ours, None);
+    let foreign = foreign_recording(&ours, "bench-1khz-foreign.mcap");
+    throughput(
+        "foreign-style (/from_can_bus, frame_id can0, message indexes)",
+        &foreign,
+        Some(&reference_config()),
+    );
 
     let lz = recording(Compression::Lz4, "bench-1khz-lz4.mcap");
     let lz_size = std::fs::metadata(&lz).unwrap().len();
-    let l1 = best(3, || replay_secs(&lz, 1).0);
-    let l2 = best(3, || replay_secs(&lz, 2).0);
+    let mfps = |secs: f64| frames as f64 / secs / 1e6;
+    let l1 = best(3, || replay_secs(&lz, 1, None).0);
+    let l2 = best(3, || replay_secs(&lz, 2, None).0);
     println!(
         "lz4 chunks: {:.1} MB ({:.2} × zstd-3 size); replay 1 thread {:.2} M frames/s, 2 threads {:.2} M frames/s",
         lz_size as f64 / 1e6,
