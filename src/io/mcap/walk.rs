@@ -24,7 +24,12 @@ use crate::io::cdr::{self, FRAME_SCHEMA_NAME};
 #[derive(Debug)]
 pub(super) enum ChanKind {
     OwnFrame { iface: String, dir: Direction },
-    ForeignFrame { fallback_iface: String },
+    ForeignFrame {
+        fallback_iface: String,
+        /// The last `frame_id`, already checked as UTF-8: a recorder names
+        /// the same interface in every message, so it is checked once.
+        last_id: String,
+    },
     Json,
     Other,
 }
@@ -517,6 +522,7 @@ impl WalkCtx {
                 },
                 None => ChanKind::ForeignFrame {
                     fallback_iface: c.topic.trim_start_matches('/').to_owned(),
+                    last_id: String::new(),
                 },
             }
         } else if c.message_encoding == JSON_MESSAGE_ENCODING {
@@ -672,7 +678,7 @@ impl WalkCtx {
         F: FnMut(Item<'_>) -> Result<(), E>,
     {
         let report = &mut self.report;
-        let Some(Some(chan)) = self.channels.get(usize::from(channel_id)) else {
+        let Some(Some(Chan { topic, kind })) = self.channels.get_mut(usize::from(channel_id)) else {
             report.unknown_channel_messages += 1;
             if report.first_problem.is_none() {
                 report.first_problem = Some(format!(
@@ -689,11 +695,11 @@ impl WalkCtx {
                 report.first_problem = Some(format!(
                     "{}: message on {} in record at byte {at}: {e}",
                     self.path.display(),
-                    chan.topic
+                    topic
                 ));
             }
         };
-        match &chan.kind {
+        match kind {
             ChanKind::OwnFrame { iface, dir } => {
                 match decoded.map_or_else(|| cdr::decode_frame(data).map(|(f, _)| f), Ok) {
                     Ok(mut frame) => {
@@ -708,30 +714,42 @@ impl WalkCtx {
                     Err(e) => bad(report, &e),
                 }
             }
-            ChanKind::ForeignFrame { fallback_iface } => match cdr::decode_frame(data) {
-                Ok((mut frame, frame_id)) => match std::str::from_utf8(frame_id) {
-                    Ok(id) => {
-                        frame.timestamp_ns = log_time;
-                        report.frames += 1;
-                        let iface = if id.is_empty() {
-                            fallback_iface.as_str()
-                        } else {
-                            id
-                        };
-                        visit(Item::Frame {
-                            iface,
-                            dir: Direction::Rx,
-                            frame,
-                        })?;
+            ChanKind::ForeignFrame {
+                fallback_iface,
+                last_id,
+            } => match cdr::decode_frame(data) {
+                Ok((mut frame, frame_id)) => {
+                    if frame_id != last_id.as_bytes() {
+                        match std::str::from_utf8(frame_id) {
+                            Ok(id) => {
+                                last_id.clear();
+                                last_id.push_str(id);
+                            }
+                            Err(e) => {
+                                bad(report, &format!("frame_id is not UTF-8: {e}"));
+                                return Ok(());
+                            }
+                        }
                     }
-                    Err(e) => bad(report, &format!("frame_id is not UTF-8: {e}")),
-                },
+                    frame.timestamp_ns = log_time;
+                    report.frames += 1;
+                    let iface = if last_id.is_empty() {
+                        fallback_iface.as_str()
+                    } else {
+                        last_id.as_str()
+                    };
+                    visit(Item::Frame {
+                        iface,
+                        dir: Direction::Rx,
+                        frame,
+                    })?;
+                }
                 Err(e) => bad(report, &e),
             },
             ChanKind::Json => {
                 report.json_messages += 1;
                 visit(Item::Json {
-                    topic: &chan.topic,
+                    topic,
                     log_time_ns: log_time,
                     data,
                 })?;
@@ -739,7 +757,7 @@ impl WalkCtx {
             ChanKind::Other => {
                 report.other_messages += 1;
                 visit(Item::Other {
-                    topic: &chan.topic,
+                    topic,
                     log_time_ns: log_time,
                 })?;
             }
