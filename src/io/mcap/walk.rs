@@ -23,7 +23,10 @@ use crate::io::cdr::{self, FRAME_SCHEMA_NAME};
 
 #[derive(Debug)]
 pub(super) enum ChanKind {
-    OwnFrame { iface: String, dir: Direction },
+    OwnFrame {
+        iface: String,
+        dir: Direction,
+    },
     ForeignFrame {
         fallback_iface: String,
         /// The last `frame_id`, already checked as UTF-8: a recorder names
@@ -678,7 +681,8 @@ impl WalkCtx {
         F: FnMut(Item<'_>) -> Result<(), E>,
     {
         let report = &mut self.report;
-        let Some(Some(Chan { topic, kind })) = self.channels.get_mut(usize::from(channel_id)) else {
+        let Some(Some(Chan { topic, kind })) = self.channels.get_mut(usize::from(channel_id))
+        else {
             report.unknown_channel_messages += 1;
             if report.first_problem.is_none() {
                 report.first_problem = Some(format!(
