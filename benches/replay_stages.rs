@@ -118,8 +118,11 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
     let n = frames.len() as f64;
     let ns = |secs: f64| secs * 1e9 / n;
     let mut messages = 0u64;
-    let z = best(3, || decompress_each(&c, |_| {}));
-    let w = best(3, || {
+    // One pass first: the first decompression of a process ran ~1.6 × slower
+    // here (page faults, clock ramp), which made the walk come out negative.
+    decompress_each(&c, |_| {});
+    let z = best(5, || decompress_each(&c, |_| {}));
+    let w = best(5, || {
         messages = 0;
         decompress_each(&c, |chunk| {
             records(chunk, |op, body| {
@@ -130,7 +133,7 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
             })
         })
     });
-    let cdr = best(3, || {
+    let cdr = best(5, || {
         decompress_each(&c, |chunk| {
             records(chunk, |op, body| {
                 if op == OP_MESSAGE

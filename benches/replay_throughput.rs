@@ -70,6 +70,8 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
         size as f64 / frames as f64
     );
     let mfps = |secs: f64| frames as f64 / secs / 1e6;
+    // A pass first: the first decompression of a process runs slower.
+    zstd_only(path);
     let z = best(3, || zstd_only(path));
     let (r1, runs) = replay_secs(path, 1, config);
     let r1 = r1.min(best(2, || replay_secs(path, 1, config).0));
