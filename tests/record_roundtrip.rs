@@ -1013,3 +1013,81 @@ fn a_chunk_of_tiny_records_is_walked_the_same_by_any_thread_count() {
         assert_eq!(many_report, report, "threads = {threads}");
     }
 }
+
+/// Another recorder's frames name their interface in `frame_id`: each
+/// message keeps its own name when it changes (the UTF-8 check is done once
+/// per name, not per message), an empty one falls back to the topic, and a
+/// name that is not UTF-8 drops that message, counted and named.
+#[test]
+fn foreign_frame_ids_name_each_message_and_bad_ones_are_counted() {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    let schema = w
+        .add_schema(
+            cdr::FRAME_SCHEMA_NAME,
+            "ros2msg",
+            cdr::FRAME_SCHEMA_TEXT.as_bytes(),
+        )
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/from_can_bus", "cdr", &BTreeMap::new())
+        .unwrap();
+    let ids: [&[u8]; 7] = [b"can0", b"can0", b"can1", b"", b"can\xff", b"can1", b"can0"];
+    for (i, id) in ids.iter().enumerate() {
+        let frame = Frame {
+            timestamp_ns: 1_000 + i as u64,
+            id: 0x100 + i as u32,
+            dlc: 8,
+            data: [i as u8; 8],
+            ..Frame::default()
+        };
+        // encode_frame takes a &str: write a same-length name, then patch
+        // in the bytes (4 after the 16-byte head).
+        let mut buf = Vec::new();
+        let placeholder = "x".repeat(id.len());
+        cdr::encode_frame(&frame, &placeholder, &mut buf);
+        buf[16..16 + id.len()].copy_from_slice(id);
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i as u32,
+                log_time: frame.timestamp_ns,
+                publish_time: frame.timestamp_ns,
+            },
+            &buf,
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let bytes = w.into_inner().into_inner();
+    for threads in [1, 2] {
+        let (items, report) = read_bytes(&bytes, threads);
+        let got: Vec<(String, u32)> = items
+            .iter()
+            .filter_map(|it| match it {
+                OwnedItem::Frame { iface, frame, .. } => Some((iface.clone(), frame.id)),
+                _ => None,
+            })
+            .collect();
+        let want: Vec<(String, u32)> = [
+            ("can0", 0x100),
+            ("can0", 0x101),
+            ("can1", 0x102),
+            ("from_can_bus", 0x103),
+            ("can1", 0x105),
+            ("can0", 0x106),
+        ]
+        .iter()
+        .map(|(n, id)| (n.to_string(), *id))
+        .collect();
+        assert_eq!(got, want, "{threads} thread(s)");
+        assert_eq!(report.malformed_messages, 1);
+        let p = report.first_problem.as_deref().unwrap();
+        assert!(
+            p.contains("/from_can_bus") && p.contains("frame_id is not UTF-8"),
+            "{p}"
+        );
+    }
+}
