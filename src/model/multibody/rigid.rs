@@ -84,10 +84,8 @@ impl RigidLinks {
         pitch_m: f64,
         mass_kg: f64,
         inertia_kg_m2: f64,
-        x: &[f64],
-        y: &[f64],
-        vx: &[f64],
-        vy: &[f64],
+        [x, y]: [&[f64]; 2],
+        [vx, vy]: [&[f64]; 2],
     ) -> RigidLinks {
         let n = x.len();
         let nl = if closed { n } else { n - 1 };
@@ -388,10 +386,8 @@ impl Sim {
             self.pitch_m,
             self.pin_mass_kg,
             inertia_kg_m2,
-            &self.x,
-            &self.y,
-            &self.vx,
-            &self.vy,
+            [&self.x, &self.y],
+            [&self.vx, &self.vy],
         );
         self.rigid = Some(r);
         if let Some(r) = self.rigid.as_mut() {
@@ -693,7 +689,7 @@ mod tests {
         }
         let vx: Vec<f64> = (0..pins).map(|_| rnd()).collect();
         let vy: Vec<f64> = (0..pins).map(|_| rnd()).collect();
-        let mut r = RigidLinks::from_pins(closed, p, 15e-3, 1.1e-6, &x, &y, &vx, &vy);
+        let mut r = RigidLinks::from_pins(closed, p, 15e-3, 1.1e-6, [&x, &y], [&vx, &vy]);
         for l in 0..r.links() {
             r.w_rad_s[l] += 50.0 * rnd();
             r.phi_rad[l] += 0.05 * rnd();
