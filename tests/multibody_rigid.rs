@@ -5,6 +5,8 @@
 
 use std::f64::consts::PI;
 
+mod support;
+
 use chainrig::model::multibody::geometry::{ToothProfile, pitch_radius_m};
 use chainrig::model::multibody::sim::{ContactLaw, Sim, Sprocket};
 use chainrig::model::multibody::{Integrator, LinkModel, MultibodyError, MultibodyParams, run};
@@ -148,26 +150,9 @@ fn rigid_links_carry_longitudinal_and_transverse_waves_at_their_speeds() {
 
 #[test]
 fn a_lossless_rigid_link_drive_keeps_its_energy() {
-    let mut p = rigid(MultibodyParams::seed());
-    p.c_tx_ns_per_m = 0.0;
-    p.c_rz_nms_per_rad = 0.0;
-    p.c_c_ns_per_m = 0.0;
-    p.mu = 0.0;
-    let mut sim = run::build(&p).unwrap();
-    assert!(sim.rigid.is_some());
-    let dt = 0.25e-6;
-    let mut e0 = None;
-    let mut worst: f64 = 0.0;
-    for k in 0..200_000 {
-        let before = sim.snapshot();
-        sim.step(dt, [0.0, 0.0], Integrator::Explicit);
-        if k % 100 == 0 {
-            let e = sim.kinetic_mid_j(&before) + sim.potential_j;
-            let e0 = *e0.get_or_insert(e);
-            worst = worst.max((e - e0).abs() / e0);
-        }
-    }
-    let e0 = e0.unwrap();
+    let p = rigid(MultibodyParams::seed());
+    assert!(run::build(&p).unwrap().rigid.is_some());
+    let (worst, e0) = support::multibody::lossless_drift(&p, 0.25e-6, 200_000);
     eprintln!("rigid lossless drift {worst:e} of {e0:.1} J");
     assert!(
         worst < 1e-5,
@@ -177,32 +162,8 @@ fn a_lossless_rigid_link_drive_keeps_its_energy() {
 
 #[test]
 fn the_rigid_static_tight_span_carries_torque_over_pitch_radius() {
-    let mut p = rigid(MultibodyParams::seed());
-    p.mu = 0.0;
-    p.start_rpm = 1e-6;
     let torque = 240.0;
-    p.start_tension_n = torque / pitch_radius_m(P, 16);
-    let mut sim = run::build(&p).unwrap();
-    sim.sprockets[1].prescribed = true;
-    sim.sprockets[1].omega_rad_s = 0.0;
-    let dt = 0.5e-6;
-    let n = sim.n;
-    let (mut sum, mut count) = (0.0, 0u64);
-    for k in 0..200_000 {
-        sim.step(dt, [torque, 0.0], Integrator::Explicit);
-        if k >= 100_000 && k % 10 == 0 {
-            for l in 0..n {
-                let b = (l + 1) % n;
-                let mx = 0.5 * (sim.x[l] + sim.x[b]);
-                let my = 0.5 * (sim.y[l] + sim.y[b]);
-                if my > 0.0 && mx > 0.25 * p.centre_distance_m && mx < 0.75 * p.centre_distance_m {
-                    sum += sim.tension[l];
-                    count += 1;
-                }
-            }
-        }
-    }
-    let mean = sum / count as f64;
+    let mean = support::multibody::static_tight_span_n(&rigid(MultibodyParams::seed()), torque);
     let truth = torque / pitch_radius_m(P, 16);
     eprintln!("rigid static tight span {mean:.2} N vs T/R_p {truth:.2} N");
     assert!(

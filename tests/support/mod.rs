@@ -8,6 +8,7 @@
 //! - `cli`: the built binary, scratch directories, CSV output, the
 //!   official Python MCAP reader.
 //! - `daemon`: the daemon as a child process and a bare HTTP client.
+//! - `multibody`: the multibody model's stage checks both link models run.
 //! - `recording`: reading recordings back with our own reader.
 //! - `browser`: headless Chromium driven over the DevTools pipe.
 //! - `stand`: the sequencer and either personality of the virtual rig
@@ -19,6 +20,7 @@
 pub mod browser;
 pub mod cli;
 pub mod daemon;
+pub mod multibody;
 pub mod recording;
 pub mod rig;
 pub mod stand;

@@ -21,6 +21,7 @@ use crate::model::{EfficiencyModel, ModelError, OperatingPoint, Prediction, Zhan
 pub mod geometry;
 pub mod params;
 pub mod rigid;
+mod rigid_step;
 pub mod run;
 pub mod sim;
 mod start;
