@@ -442,11 +442,26 @@ fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
     wait_status(&r, port, "the safe stop", |s| {
         s["plan"]["state"] == "idle" && last_abort(s).is_some()
     });
-    let (cause, message) = last_abort(&status(port)).unwrap();
+    let s = status(port);
+    let (cause, message) = last_abort(&s).unwrap();
     assert_eq!(cause, "command_gap", "{message}");
     assert!(
         message.contains("no command sent for") && message.contains("command_gap_abort_ms"),
         "{message}"
+    );
+    // The loop's own account: a deadline handled at least the stop's 415 ms
+    // less one 20 ms command period late, and logged as a loop that was not
+    // running rather than a slow step of its own.
+    let t = &s["control_timing"];
+    assert!(t["late_max_ms"].as_f64().unwrap() >= 395.0, "{t}");
+    assert!(t["late_count"].as_u64().unwrap() >= 1, "{t}");
+    let daemon_log = log(&r, "daemon.log");
+    assert!(
+        daemon_log
+            .lines()
+            .any(|l| l.contains("control deadline handled")
+                && l.contains("the loop was not running")),
+        "{daemon_log}"
     );
     // The fault history keeps it, with its time, across the next plan.
     let (code, _, body) = try_http(port, "POST", "/plan/start", &auth()).unwrap();
@@ -702,5 +717,106 @@ fn systemd_hears_ready_watchdog_keep_alives_and_stopping_from_the_daemon() {
         said.push(m);
     }
     assert!(said.iter().all(|m| m == "WATCHDOG=1"), "{said:?}");
+    assert!(wait_exit(&r, &mut d).success());
+}
+
+/// The executable's code mapping of process `pid`: (size, locked) in KiB,
+/// as the kernel counts them in /proc/PID/smaps.
+fn code_mapping_kib(pid: u32) -> (u64, u64) {
+    let exe = std::fs::canonicalize(EXE).unwrap();
+    let smaps = std::fs::read_to_string(format!("/proc/{pid}/smaps")).unwrap();
+    let (mut size, mut locked, mut inside) = (0, 0, false);
+    for line in smaps.lines() {
+        let mut f = line.split_whitespace();
+        match f.next() {
+            Some(range) if range.contains('-') && !range.ends_with(':') => {
+                let perms = f.next().unwrap_or("");
+                let path = line.split_whitespace().nth(5).unwrap_or("");
+                inside = perms.starts_with("r-x") && std::path::Path::new(path) == exe;
+            }
+            Some("Size:") if inside => size += f.next().unwrap().parse::<u64>().unwrap(),
+            Some("Locked:") if inside => locked += f.next().unwrap().parse::<u64>().unwrap(),
+            _ => {}
+        }
+    }
+    (size, locked)
+}
+
+/// `daemon.lock_memory`: before any plan runs, every page of the daemon's
+/// code is resident and locked (the kernel's count), so no first-time code
+/// path mid-plan waits on a page read. Where RLIMIT_MEMLOCK forbids it, the
+/// daemon still runs and /status and the log say why, naming the key.
+#[test]
+fn the_daemon_locks_its_code_in_memory_or_says_why_it_cannot() {
+    // SAFETY: geteuid(2) cannot fail.
+    let root = unsafe { libc::geteuid() } == 0;
+    let r = rig("memlock");
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let mut cmd = Command::new(EXE);
+    cmd.args(daemon_args(&r, &listen, &[]));
+    let mut d = spawn_logged(&r, cmd);
+    wait_listening(&r, port, PATIENCE);
+    let s = status(port);
+    let (size, locked) = code_mapping_kib(d.id());
+    assert!(size > 1024, "the code mapping is {size} KiB");
+    if s["memory_locked"] == true {
+        assert!(s["memory_lock_error"].is_null(), "{s}");
+        // All but the mapping's tail past the file's end (no page there).
+        assert!(
+            locked + 8 >= size,
+            "{locked} KiB of the {size} KiB code mapping locked"
+        );
+    } else {
+        // Only an unprivileged user with a small RLIMIT_MEMLOCK gets here.
+        assert!(!root, "root can always lock: {}", s["memory_lock_error"]);
+        assert_eq!(locked, 0);
+    }
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success());
+
+    // 1 MiB of lockable memory and, for root, no CAP_IPC_LOCK.
+    let r = rig("memlock-refused");
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let mut cmd = if root {
+        let mut c = Command::new("setpriv");
+        c.args(["--inh-caps=-ipc_lock", "--bounding-set=-ipc_lock", "--"])
+            .arg(EXE);
+        c
+    } else {
+        Command::new(EXE)
+    };
+    cmd.args(daemon_args(&r, &listen, &[]));
+    // SAFETY: setrlimit(2) only, between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            let lim = libc::rlimit {
+                rlim_cur: 1 << 20,
+                rlim_max: 1 << 20,
+            };
+            if libc::setrlimit(libc::RLIMIT_MEMLOCK, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let mut d = spawn_logged(&r, cmd);
+    wait_listening(&r, port, PATIENCE);
+    let s = status(port);
+    assert_eq!(s["memory_locked"], false, "{s}");
+    let why = s["memory_lock_error"].as_str().unwrap_or_default();
+    for part in [
+        "daemon.lock_memory",
+        "RLIMIT_MEMLOCK is 1024 KiB",
+        "LimitMEMLOCK=infinity",
+    ] {
+        assert!(why.contains(part), "«{why}» lacks «{part}»");
+    }
+    assert!(log(&r, "daemon.log").contains(why));
+    // Unlocked, and serving.
+    let (_, locked) = code_mapping_kib(d.id());
+    assert_eq!(locked, 0);
+    signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
 }

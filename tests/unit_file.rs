@@ -15,6 +15,7 @@ fn the_unit_is_hardened_and_systemd_rates_its_exposure_ok() {
         "Type=notify",
         "WatchdogSec=2s",
         "LimitNOFILE=4096",
+        "LimitMEMLOCK=infinity",
         "PrivateDevices=yes",
         "ProtectKernelTunables=yes",
         "ProtectKernelModules=yes",

@@ -726,9 +726,19 @@ fn a_plan_on_the_canopen_rig_completes_and_replays_to_the_same_bytes() {
     let sim = canopen_sim(&r, &cap, &bus.name, &[]);
     let (mut d, port) = unattended(&r, &bus.name, &[]);
     wait_http(&r, port);
+    let faults_before = major_faults(d.id());
     wait_status(&r, port, "the end of the plan", |s| {
         s["plan"]["state"] == "idle" && s["plan"]["runs_done"] == 4
     });
+    // The daemon locked its pages before it answered HTTP: no code path of
+    // the plan waited for a page of its executable (here on 9p, where one
+    // such read once cost the heartbeat).
+    assert_eq!(
+        major_faults(d.id()),
+        faults_before,
+        "major page faults during the plan\n{}",
+        log(&r, "daemon.log")
+    );
     let (code, live) = http(port, "GET", "/results", None);
     assert_eq!(code, 200);
     signal(&d, libc::SIGTERM);
@@ -787,6 +797,14 @@ fn a_plan_on_the_canopen_rig_completes_and_replays_to_the_same_bytes() {
         &events[events.len().saturating_sub(4)..],
         log(&r, "daemon.log")
     );
+}
+
+/// Process `pid`'s major page faults so far (`majflt`, /proc/PID/stat).
+fn major_faults(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // The fields after the command name, which is in parentheses.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    rest.split(' ').nth(9).unwrap().parse().unwrap()
 }
 
 /// What brings a CANopen abort about: a rig-sim fault in the first run,

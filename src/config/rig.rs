@@ -405,6 +405,12 @@ pub struct DaemonSection {
     /// Host names (besides IP literals and `localhost`) the API answers
     /// to; anything else is refused, against DNS rebinding.
     pub allowed_hosts: Vec<String>,
+    /// Lock the daemon's pages in RAM at start-up (`mlockall`), so that no
+    /// code path run for the first time mid-plan waits for its pages to be
+    /// read from the executable. Needs `RLIMIT_MEMLOCK` above the process's
+    /// size (`LimitMEMLOCK=infinity` in deploy/chainrig.service) or
+    /// CAP_IPC_LOCK; without, the daemon runs unlocked and `/status` says why.
+    pub lock_memory: bool,
 }
 
 impl Default for DaemonSection {
@@ -418,6 +424,7 @@ impl Default for DaemonSection {
             http_max_connections: 256,
             http_header_timeout_s: 5.0,
             allowed_hosts: Vec::new(),
+            lock_memory: true,
         }
     }
 }

@@ -64,6 +64,13 @@ pub struct StatusDoc<'a> {
     pub recorder_error: Option<String>,
     pub recorder: RecorderStats,
     pub shutting_down: bool,
+    /// How late the control deadlines were handled, and the loop's
+    /// longest step, since the daemon started.
+    pub control_timing: crate::daemon::timing::TimingStatus,
+    /// The process's pages are locked in RAM (`daemon.lock_memory`).
+    pub memory_locked: bool,
+    /// Why they are not, when the config asked for it.
+    pub memory_lock_error: Option<&'a str>,
     /// How long the prompt in `plan.prompt` has waited for the operator.
     pub prompt_waiting_s: Option<f64>,
     /// Every abort and fault since the daemon started, oldest first.

@@ -100,6 +100,11 @@ pub(crate) struct Loop {
     pub(super) results_key: Option<(usize, &'static str, u32)>,
     /// `--foxglove`: everything the recording gets, offered live.
     pub(super) foxglove: Option<crate::daemon::foxglove::FoxgloveLive>,
+    /// How punctual the loop has been since the daemon started.
+    pub(super) timing: crate::daemon::timing::LoopTiming,
+    /// `daemon.lock_memory` took effect; else why not (when asked for).
+    pub(super) memory_locked: bool,
+    pub(super) memory_lock_error: Option<String>,
 }
 
 impl Loop {
@@ -466,6 +471,9 @@ impl Loop {
             recorder_error: self.recorder_error.clone(),
             recorder: self.recorder.stats(),
             shutting_down: self.shutting_down,
+            control_timing: self.timing.status(),
+            memory_locked: self.memory_locked,
+            memory_lock_error: self.memory_lock_error.as_deref(),
             foxglove: self
                 .foxglove
                 .as_ref()
@@ -524,6 +532,16 @@ fn files_path(data_dir: &std::path::Path, p: &std::path::Path) -> String {
     format!("/files/{}", parts.join("/"))
 }
 
+/// What woke the loop.
+enum Woke {
+    Frame(std::io::Result<crate::core::frame::Frame>),
+    Notice(RecNotice),
+    Signal(&'static str),
+    Api(ApiRequest),
+    Control,
+    Housekeeping,
+}
+
 pub(super) async fn main_loop(
     lp: &mut Loop,
     bus: &mut Bus,
@@ -559,48 +577,69 @@ pub(super) async fn main_loop(
             let wait = Duration::from_nanos(due.map_or(u64::MAX / 4, |d| d.saturating_sub(now)));
             control.as_mut().reset(tokio::time::Instant::now() + wait);
         }
-        tokio::select! {
+        let woke = tokio::select! {
             biased;
-            r = bus.recv() => match r {
-                Ok(frame) => {
-                    read_errors = 0;
-                    if lp.link_down {
-                        lp.link_down = false;
-                    }
-                    lp.on_frame(&frame);
+            r = bus.recv() => Woke::Frame(r),
+            Some(n) = note_rx.recv() => Woke::Notice(n),
+            _ = sigterm.recv() => Woke::Signal("SIGTERM"),
+            _ = sigint.recv() => Woke::Signal("SIGINT"),
+            _ = sighup.recv() => Woke::Signal("SIGHUP"),
+            _ = sigquit.recv() => Woke::Signal("SIGQUIT"),
+            Some(req) = api_rx.recv() => Woke::Api(req),
+            () = &mut control => Woke::Control,
+            _ = housekeeping.tick() => Woke::Housekeeping,
+        };
+        let woke_at = std::time::Instant::now();
+        let what = match woke {
+            Woke::Frame(Ok(frame)) => {
+                read_errors = 0;
+                if lp.link_down {
+                    lp.link_down = false;
                 }
-                Err(e) => {
-                    if can::is_link_down(&e) {
-                        if !lp.link_down {
-                            log!("chainrig: {}: {e}", lp.iface);
-                            lp.link_down = true;
-                            lp.seq.handle_link(can::now_ns(), false);
-                        }
-                    } else {
-                        read_errors += 1;
-                        if read_errors <= 3 {
-                            log!("chainrig: {}: read: {e}", lp.iface);
-                        }
+                lp.on_frame(&frame);
+                "a received frame"
+            }
+            Woke::Frame(Err(e)) => {
+                if can::is_link_down(&e) {
+                    if !lp.link_down {
+                        log!("chainrig: {}: {e}", lp.iface);
+                        lp.link_down = true;
+                        lp.seq.handle_link(can::now_ns(), false);
                     }
-                    // Do not spin on a persistent error.
-                    tokio::time::sleep(Duration::from_millis(5)).await;
+                } else {
+                    read_errors += 1;
+                    if read_errors <= 3 {
+                        log!("chainrig: {}: read: {e}", lp.iface);
+                    }
                 }
-            },
-            Some(n) = note_rx.recv() => lp.on_notice(n),
-            _ = sigterm.recv() => lp.shutdown("SIGTERM"),
-            _ = sigint.recv() => lp.shutdown("SIGINT"),
-            _ = sighup.recv() => lp.shutdown("SIGHUP"),
-            _ = sigquit.recv() => lp.shutdown("SIGQUIT"),
-            Some(req) = api_rx.recv() => {
+                // Do not spin on a persistent error.
+                tokio::time::sleep(Duration::from_millis(5)).await;
+                "a read error"
+            }
+            Woke::Notice(n) => {
+                lp.on_notice(n);
+                "a recorder notice"
+            }
+            Woke::Signal(name) => {
+                lp.shutdown(name);
+                "a signal"
+            }
+            Woke::Api(req) => {
                 let r = lp.command(req.command);
                 let _ = req.reply.send(r);
+                "an API command"
             }
-            () = &mut control => {
-                lp.seq.handle_timeout(can::now_ns());
+            Woke::Control => {
+                let now = can::now_ns();
+                if let Some(due) = control_due_ns {
+                    lp.timing.deadline(now.saturating_sub(due));
+                }
+                lp.seq.handle_timeout(now);
                 // Re-arm even if the due time did not move (nothing was sent).
                 control_due_ns = None;
+                "the control deadline"
             }
-            _ = housekeeping.tick() => {
+            Woke::Housekeeping => {
                 n_house += 1;
                 lp.watch_recorder(can::now_ns());
                 // The keep-alive comes from this loop, so a stalled loop
@@ -612,9 +651,11 @@ pub(super) async fn main_loop(
                     lp.each_second(can::now_ns());
                 }
                 lp.refresh_shared();
+                "housekeeping"
             }
-        }
+        };
         lp.process(bus);
+        lp.timing.busy(what, woke_at.elapsed());
         if lp.seq.is_idle() && (lp.shutting_down || (exit_after_plan && lp.plans_finished > 0)) {
             lp.refresh_shared();
             log!("chainrig: rig safe, exiting");

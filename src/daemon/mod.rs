@@ -38,6 +38,7 @@ mod reports;
 mod respond;
 mod serve;
 mod setup;
+mod timing;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -305,7 +306,27 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         let reporter = crate::daemon::reports::spawn(move |n| {
             let _ = report_tx.send(RecNotice::Report(n));
         });
+        // Every thread is up: lock their stacks and the executable in now,
+        // before any plan runs (see io::memlock).
+        let memory_lock_error = if loaded.config.daemon.lock_memory {
+            crate::io::memlock::lock_current_pages()
+                .err()
+                .map(|e| format!("{file}: daemon.lock_memory: {e}"))
+        } else {
+            None
+        };
+        match &memory_lock_error {
+            Some(e) => log!("chainrig: {e}"),
+            None if loaded.config.daemon.lock_memory => {
+                log!("chainrig: memory locked (daemon.lock_memory)")
+            }
+            None => {}
+        }
+        let period_ms = 1e3 / loaded.config.safety.command_rate_hz;
         let mut lp = Loop {
+            timing: crate::daemon::timing::LoopTiming::new(period_ms),
+            memory_locked: loaded.config.daemon.lock_memory && memory_lock_error.is_none(),
+            memory_lock_error,
             loaded: Arc::new(loaded),
             iface,
             data_dir,

@@ -1,7 +1,8 @@
 //! The edges where bytes meet the core: MCAP recordings, `can_msgs/msg/Frame`
 //! CDR, SocketCAN, can-utils candump logs, recovery of damaged files,
-//! replay (a recording through the core) with what is built on it, and
-//! `decode` (any DBC's signals into CSV or Parquet tables).
+//! replay (a recording through the core) with what is built on it,
+//! `decode` (any DBC's signals into CSV or Parquet tables), and locking the
+//! bus-timed processes' pages in RAM.
 
 pub mod calibration;
 pub mod can;
@@ -9,6 +10,7 @@ pub mod candump;
 pub mod cdr;
 pub mod decode;
 pub mod mcap;
+pub mod memlock;
 pub mod recover;
 pub mod replay;
 pub mod table;

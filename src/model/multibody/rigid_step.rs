@@ -252,16 +252,7 @@ impl Sim {
         for l in 0..nl {
             self.phidot[l] = 0.5 * (r.w_old[l] + r.w_rad_s[l]);
         }
-        let mut rot = 0.0;
-        let mut pinf = 0.0;
-        for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let dw = self.phidot[i] - self.phidot[lp];
-            rot += self.joint_visc[i] * dw;
-            pinf += self.joint_coul[i] * dw;
-        }
-        ch.rotation_w = rot;
-        ch.pin_friction_w = pinf;
+        self.joint_channels(&mut ch);
         self.kick_sprockets(dt, t_ext);
         // The rollers' new velocities, on the step's start orientation.
         self.sync_pin_velocities();

@@ -658,6 +658,24 @@ impl Sim {
         }
     }
 
+    /// Rotational damping and pin friction power of the joints, each
+    /// joint's relative rate taken from the links' step-mean rates in
+    /// `phidot` (both link models fill it before calling).
+    pub(super) fn joint_channels(&self, ch: &mut Channels) {
+        let (n, nl) = (self.n, self.links());
+        let (first, last) = if self.closed { (0, n) } else { (1, n - 1) };
+        let mut rot = 0.0;
+        let mut pinf = 0.0;
+        for i in first..last {
+            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let dw = self.phidot[i] - self.phidot[lp];
+            rot += self.joint_visc[i] * dw;
+            pinf += self.joint_coul[i] * dw;
+        }
+        ch.rotation_w = rot;
+        ch.pin_friction_w = pinf;
+    }
+
     /// Contact damping, friction and roller–bush power of the step's
     /// contacts at the mean of old and new rates (`phidot` holds the links'
     /// mean rates, the pins' velocities are the new ones).
@@ -749,17 +767,7 @@ impl Sim {
             self.phidot[l] = 0.5 * (self.phidot[l] + pd1);
         }
         ch.longitudinal_w = long;
-        let (first, last) = if self.closed { (0, n) } else { (1, n - 1) };
-        let mut rot = 0.0;
-        let mut pinf = 0.0;
-        for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let dw = self.phidot[i] - self.phidot[lp];
-            rot += self.joint_visc[i] * dw;
-            pinf += self.joint_coul[i] * dw;
-        }
-        ch.rotation_w = rot;
-        ch.pin_friction_w = pinf;
+        self.joint_channels(&mut ch);
         let (damp, fric, bush) = self.contact_channels();
         ch.contact_damping_w = damp;
         ch.friction_w = fric;
