@@ -720,12 +720,14 @@ fn systemd_hears_ready_watchdog_keep_alives_and_stopping_from_the_daemon() {
     assert!(wait_exit(&r, &mut d).success());
 }
 
-/// The executable's code mapping of process `pid`: (size, locked) in KiB,
-/// as the kernel counts them in /proc/PID/smaps.
-fn code_mapping_kib(pid: u32) -> (u64, u64) {
+/// The executable's code mapping of process `pid`, as the kernel keeps it
+/// in /proc/PID/smaps: (size KiB, resident KiB, locked). Resident, not
+/// `Locked:`, which is proportional: it halves while another process (a
+/// test running in parallel) maps the same executable.
+fn code_mapping(pid: u32) -> (u64, u64, bool) {
     let exe = std::fs::canonicalize(EXE).unwrap();
     let smaps = std::fs::read_to_string(format!("/proc/{pid}/smaps")).unwrap();
-    let (mut size, mut locked, mut inside) = (0, 0, false);
+    let (mut size, mut rss, mut locked, mut inside) = (0, 0, true, false);
     for line in smaps.lines() {
         let mut f = line.split_whitespace();
         match f.next() {
@@ -735,11 +737,12 @@ fn code_mapping_kib(pid: u32) -> (u64, u64) {
                 inside = perms.starts_with("r-x") && std::path::Path::new(path) == exe;
             }
             Some("Size:") if inside => size += f.next().unwrap().parse::<u64>().unwrap(),
-            Some("Locked:") if inside => locked += f.next().unwrap().parse::<u64>().unwrap(),
+            Some("Rss:") if inside => rss += f.next().unwrap().parse::<u64>().unwrap(),
+            Some("VmFlags:") if inside => locked &= f.any(|flag| flag == "lo"),
             _ => {}
         }
     }
-    (size, locked)
+    (size, rss, locked && size > 0)
 }
 
 /// `daemon.lock_memory`: before any plan runs, every page of the daemon's
@@ -758,19 +761,20 @@ fn the_daemon_locks_its_code_in_memory_or_says_why_it_cannot() {
     let mut d = spawn_logged(&r, cmd);
     wait_listening(&r, port, PATIENCE);
     let s = status(port);
-    let (size, locked) = code_mapping_kib(d.id());
+    let (size, rss, locked) = code_mapping(d.id());
     assert!(size > 1024, "the code mapping is {size} KiB");
     if s["memory_locked"] == true {
         assert!(s["memory_lock_error"].is_null(), "{s}");
-        // All but the mapping's tail past the file's end (no page there).
+        assert!(locked, "the code mapping is not VM_LOCKED");
+        // All resident but the mapping's tail past the file's end.
         assert!(
-            locked + 8 >= size,
-            "{locked} KiB of the {size} KiB code mapping locked"
+            rss + 8 >= size,
+            "{rss} KiB of the {size} KiB code mapping resident"
         );
     } else {
         // Only an unprivileged user with a small RLIMIT_MEMLOCK gets here.
         assert!(!root, "root can always lock: {}", s["memory_lock_error"]);
-        assert_eq!(locked, 0);
+        assert!(!locked);
     }
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
@@ -815,8 +819,8 @@ fn the_daemon_locks_its_code_in_memory_or_says_why_it_cannot() {
     }
     assert!(log(&r, "daemon.log").contains(why));
     // Unlocked, and serving.
-    let (_, locked) = code_mapping_kib(d.id());
-    assert_eq!(locked, 0);
+    let (_, _, locked) = code_mapping(d.id());
+    assert!(!locked, "the code mapping is VM_LOCKED");
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
 }

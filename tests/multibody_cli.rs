@@ -43,6 +43,34 @@ fn grid(extra: &[&str], out: &PathBuf) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// A results file says which model variant made it: the two link models
+/// give different figures for the same drive.
+#[test]
+fn the_csv_and_json_name_the_link_model_and_the_integrator() {
+    let d = dir("variant");
+    let (csv_out, json_out) = (d.join("rigid.csv"), d.join("rigid.json"));
+    grid(&["--link-model", "rigid"], &csv_out);
+    let text = std::fs::read_to_string(&csv_out).unwrap();
+    let mut rows = csv::Reader::from_reader(text.as_bytes());
+    let h = rows.headers().unwrap().clone();
+    let at = |name: &str| h.iter().position(|x| x == name).unwrap();
+    let (links, integrator) = (at("link_model"), at("integrator"));
+    let mut n = 0;
+    for r in rows.records() {
+        let r = r.unwrap();
+        assert_eq!((&r[links], &r[integrator]), ("rigid", "imex"), "{text}");
+        n += 1;
+    }
+    assert_eq!(n, 3);
+    grid(&["--link-model", "rigid"], &json_out);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
+    for p in v.as_array().unwrap() {
+        assert_eq!(p["result"]["link_model"], "rigid", "{p}");
+        assert_eq!(p["result"]["integrator"], "imex", "{p}");
+    }
+}
+
 #[test]
 fn grid_is_identical_for_any_thread_count_and_three_shards_merge_to_it() {
     let d = dir("shards");
@@ -62,9 +90,14 @@ fn grid_is_identical_for_any_thread_count_and_three_shards_merge_to_it() {
         .iter()
         .position(|h| h == "efficiency_percent")
         .unwrap();
+    let header = rows.headers().unwrap().clone();
+    let named = |h: &str| header.iter().position(|x| x == h).unwrap();
+    let (links, integrator) = (named("link_model"), named("integrator"));
     for r in rows.records() {
-        let eta: f64 = r.unwrap()[col].parse().unwrap();
+        let r = r.unwrap();
+        let eta: f64 = r[col].parse().unwrap();
         assert!((97.0..99.0).contains(&eta), "η {eta}");
+        assert_eq!((&r[links], &r[integrator]), ("point-mass", "imex"));
     }
     let mut shards = Vec::new();
     for k in 1..=3 {

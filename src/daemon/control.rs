@@ -567,6 +567,9 @@ pub(super) async fn main_loop(
     let control = tokio::time::sleep_until(tokio::time::Instant::now());
     tokio::pin!(control);
     let mut control_due_ns: Option<u64> = None;
+    // When the timer was armed: a deadline already past then (the
+    // sequencer asks for "now") is late only from that moment on.
+    let mut armed_ns: u64 = 0;
     let mut read_errors: u32 = 0;
     lp.process(bus);
     loop {
@@ -574,6 +577,7 @@ pub(super) async fn main_loop(
         if due != control_due_ns {
             control_due_ns = due;
             let now = can::now_ns();
+            armed_ns = now;
             let wait = Duration::from_nanos(due.map_or(u64::MAX / 4, |d| d.saturating_sub(now)));
             control.as_mut().reset(tokio::time::Instant::now() + wait);
         }
@@ -632,7 +636,7 @@ pub(super) async fn main_loop(
             Woke::Control => {
                 let now = can::now_ns();
                 if let Some(due) = control_due_ns {
-                    lp.timing.deadline(now.saturating_sub(due));
+                    lp.timing.deadline(now.saturating_sub(due.max(armed_ns)));
                 }
                 lp.seq.handle_timeout(now);
                 // Re-arm even if the due time did not move (nothing was sent).

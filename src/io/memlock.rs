@@ -1,13 +1,12 @@
-//! Keeping the process's pages in RAM (`mlockall(2)`), for the processes
-//! that keep time on the bus: the daemon's control loop and rig-sim.
+//! Keeping the process's pages in RAM (`mlockall(2)`), for the daemon,
+//! whose control loop keeps time on the bus.
 //!
 //! A code path run for the first time (the first condition, the first
 //! fault) faults its pages in from the executable. From a local disk that
-//! costs a seek or two; from a network file system or a cold cache it can
-//! cost hundreds of milliseconds, and the 50 Hz commands and the CANopen
-//! heartbeat stop meanwhile: the drive's heartbeat consumer trips and the
-//! plan aborts on `command_gap`. Locking every page mapped at start-up
-//! reads the whole executable once, before any plan runs.
+//! costs a seek or two; from a network file system, a cold cache or a PC
+//! short of memory it can cost far more, and the 50 Hz commands and the
+//! CANopen heartbeat stop meanwhile. Locking every page mapped at start-up
+//! reads the whole executable once, before any plan runs, and keeps it.
 //!
 //! Only the pages mapped now are locked (`MCL_CURRENT`), not later ones:
 //! with `MCL_FUTURE` an allocation past `RLIMIT_MEMLOCK` fails, which would

@@ -241,11 +241,6 @@ fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
 
 /// Runs until `duration_s` (or forever). Reports state changes on stderr.
 pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError> {
-    // A stand-in for hardware keeps hardware's timing: no first-time code
-    // path may wait for its pages mid-run (see io::memlock).
-    if let Err(e) = crate::io::memlock::lock_current_pages() {
-        eprintln!("rig-sim: {e}");
-    }
     if opts.canopen {
         return run_canopen(loaded, opts);
     }

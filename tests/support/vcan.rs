@@ -99,9 +99,24 @@ impl Capture {
     }
     /// Until a frame that `pred` accepts has been captured.
     pub fn wait_for(&self, what: &str, pred: impl Fn(&Frame) -> bool) {
+        self.wait_for_or(what, pred, String::new);
+    }
+
+    /// [`wait_for`](Self::wait_for), with `context` (a log, say) in the
+    /// failure's message.
+    pub fn wait_for_or(
+        &self,
+        what: &str,
+        pred: impl Fn(&Frame) -> bool,
+        context: impl Fn() -> String,
+    ) {
         let end = Instant::now() + PATIENCE;
         while !self.frames.lock().unwrap().iter().any(&pred) {
-            assert!(Instant::now() < end, "waiting for {what} on the bus");
+            assert!(
+                Instant::now() < end,
+                "waiting for {what} on the bus\n{}",
+                context()
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }

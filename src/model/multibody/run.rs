@@ -185,6 +185,10 @@ pub struct Series {
 /// The result of one operating point.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PointResult {
+    /// The model variant that made the figures, so a results file says
+    /// which (the two give different numbers for the same drive).
+    pub link_model: LinkModel,
+    pub integrator: Integrator,
     /// η over the averaging window (fraction).
     pub efficiency: f64,
     pub power_in_w: f64,
@@ -545,6 +549,8 @@ pub fn run(
                     losses.add_scaled(&w_loss, 1.0 / span);
                     let k = w_tension_n.max(1) as f64;
                     return Ok(PointResult {
+                        link_model: p.link_model,
+                        integrator,
                         efficiency: w_eout / w_ein,
                         power_in_w: w_ein / span,
                         power_out_w: w_eout / span,

@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+use super::sim::Integrator;
 use super::{MultibodyError, MultibodyParams, PointResult};
 
 /// A parameter a grid may vary besides speed and torque.
@@ -158,7 +159,7 @@ pub struct Row {
 }
 
 /// CSV columns after the varied parameters.
-const RESULT_COLUMNS: [&str; 18] = [
+const RESULT_COLUMNS: [&str; 20] = [
     // The name an efficiency map reads: a speeds × torques CSV of this
     // model is also an `EfficiencyMap`.
     "efficiency_percent",
@@ -179,6 +180,8 @@ const RESULT_COLUMNS: [&str; 18] = [
     "torque_out_nm_mean",
     "dt_s",
     "settle_s",
+    "link_model",
+    "integrator",
 ];
 
 /// The CSV header for a grid varying `params`.
@@ -230,6 +233,11 @@ pub fn csv_line(r: &Row) -> String {
     ] {
         let _ = write!(s, ",{v}");
     }
+    let integrator = match x.integrator {
+        Integrator::Explicit => "explicit",
+        Integrator::Imex => "imex",
+    };
+    let _ = write!(s, ",{},{integrator}", x.link_model.as_str());
     s.push('\n');
     s
 }
