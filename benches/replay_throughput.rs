@@ -19,7 +19,7 @@ use std::time::Instant;
 use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::Compression;
 use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
-use chainrig::report::results::{SeriesWriter, write_dir_without_series};
+use chainrig::report::results::{SeriesThread, write_dir_without_series};
 use common::{best, count_frames, foreign_recording, recording, reference_config, zstd_only};
 
 fn opts(threads: usize, config: Option<&LoadedConfig>) -> ReplayOptions {
@@ -41,15 +41,15 @@ fn replay_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> (f
     (t.elapsed().as_secs_f64(), r.runs.len())
 }
 
-/// What `replay --out DIR` does: series.csv written as runs finish, the
-/// rest at the end.
+/// What `replay --out DIR` does: series.csv made and written as runs finish
+/// on its own thread, the rest at the end.
 fn replay_out_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> f64 {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-replay-out");
     std::fs::create_dir_all(&dir).unwrap();
     let t = Instant::now();
-    let mut w = SeriesWriter::create(&dir.join("series.csv")).unwrap();
+    let mut w = SeriesThread::spawn(&dir.join("series.csv")).unwrap();
     let (report, _) = replay_file_streamed(path, opts(threads, config), &mut |_| {}, &mut |r| {
-        w.write_run(r).unwrap()
+        w.send(r).unwrap()
     })
     .unwrap();
     w.finish().unwrap();

@@ -86,16 +86,18 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
     assert_eq!(live, replayed);
 }
 
-/// A replay that streams each run's series as the run finishes (how
-/// `replay --out` keeps memory flat) hands over exactly the series a replay
-/// that keeps them holds, in run order, and its report keeps none; the CLI's
-/// series.csv equals the one written from the kept series.
+/// A replay that streams each run as it finishes (how `replay --out` keeps
+/// memory flat) hands over what its series is made from, and the series
+/// made from it (as the writer thread makes it) is exactly the series a
+/// replay that keeps them holds, in run order; its report keeps none; the
+/// CLI's series.csv equals the one written from the kept series.
 #[test]
 fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
     let dir = scratch("replay-streamed-series");
     let path = record_campaign(&dir, Truth::realistic(12, 200.0));
     let kept = replay(&path, SegmentMode::Auto);
     let mut streamed = Vec::new();
+    let mut maker = chainrig::core::analyse::SeriesMaker::new();
     let (report, _) = replay_file_streamed(
         &path,
         ReplayOptions {
@@ -103,7 +105,22 @@ fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
             ..ReplayOptions::default()
         },
         &mut |_| {},
-        &mut |r| streamed.push((r.condition.index, r.repeat, r.series.clone())),
+        &mut |r| {
+            assert!(r.series.is_empty());
+            let samples = r
+                .series_samples
+                .expect("a streamed run carries its samples");
+            // One per sample of the run: its whole-revolution window and more.
+            assert!(
+                r.samples > 0 && samples.powers.len() as u64 >= r.samples,
+                "{} samples, window {}",
+                samples.powers.len(),
+                r.samples
+            );
+            let mut series = Vec::new();
+            maker.make(&samples, &mut series);
+            streamed.push((r.condition.index, r.repeat, series));
+        },
     )
     .unwrap();
     assert_eq!(kept.runs.len(), 18);
@@ -125,7 +142,12 @@ fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
         }
         assert_eq!(series, &k.series);
     }
-    assert!(report.runs.iter().all(|r| r.series.is_empty()));
+    assert!(
+        report
+            .runs
+            .iter()
+            .all(|r| r.series.is_empty() && r.series_samples.is_none())
+    );
     let mut without = kept.clone();
     for r in &mut without.runs {
         r.series.clear();
@@ -173,6 +195,38 @@ fn a_failed_replay_with_out_leaves_nothing_behind() {
     std::fs::create_dir_all(&existing).unwrap();
     chainrig_err(&["replay", s(&foreign), "--out", s(&existing)]);
     assert_eq!(std::fs::read_dir(&existing).unwrap().count(), 0);
+}
+
+/// series.csv is made and written on a thread of its own: when that
+/// thread's writes fail (here the disk is full: the partial file is
+/// /dev/full), the replay fails with the error, naming the file, and leaves
+/// nothing behind.
+#[test]
+fn a_series_write_error_fails_the_replay_and_names_the_file() {
+    let dir = scratch("replay-series-disk-full");
+    let path = record_campaign(&dir, Truth::realistic(13, 200.0));
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let partial = out.join("series.csv.partial");
+    std::os::unix::fs::symlink("/dev/full", &partial).unwrap();
+    for threads in ["1", "2"] {
+        let err = chainrig_err(&[
+            "replay",
+            s(&path),
+            "--quiet",
+            "--threads",
+            threads,
+            "--out",
+            s(&out),
+        ]);
+        assert!(
+            err.contains(&format!("{}: ", partial.display())) && err.contains("No space left"),
+            "{err}"
+        );
+        let left: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
+        assert!(left.is_empty(), "{left:?} left behind");
+        std::os::unix::fs::symlink("/dev/full", &partial).unwrap();
+    }
 }
 
 /// Copy a recording, dropping the frames `drop` picks.

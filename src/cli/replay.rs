@@ -8,7 +8,7 @@ use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::replay::{ReplayOptions, replay_file_streamed};
 use chainrig::math::units::S_PER_NS;
-use chainrig::report::results::{self, SeriesWriter, WriteError};
+use chainrig::report::results::{self, SeriesThread, WriteError};
 
 use super::{Segment, threads};
 
@@ -78,7 +78,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     let mut first: Option<u64> = None;
     // series.csv is written as runs finish (memory stays flat with the
-    // number of runs), under a temporary name until the replay succeeded.
+    // number of runs), on a thread of its own that also makes each run's
+    // filtered series, under a temporary name until the replay succeeded.
     let mut series = args
         .out
         .as_deref()
@@ -112,7 +113,7 @@ pub fn run(args: Args) -> Result<()> {
         &mut |run| {
             if let Some(w) = series.as_mut().and_then(|s| s.writer.as_mut())
                 && series_err.is_none()
-                && let Err(e) = w.write_run(run)
+                && let Err(e) = w.send(run)
             {
                 series_err = Some(e);
             }
@@ -120,6 +121,11 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     if let Some(e) = series_err {
         return Err(e.into());
+    }
+    // Every run's rows written and flushed before anything else is, so a
+    // write error fails the replay with nothing left behind.
+    if let Some(s) = series.as_mut() {
+        s.close()?;
     }
     bar.finish_and_clear();
     // Zero runs refused: the explanation alone, not an empty table above it.
@@ -206,7 +212,7 @@ struct StreamedSeries {
     dir: std::path::PathBuf,
     created_dir: bool,
     partial: std::path::PathBuf,
-    writer: Option<SeriesWriter>,
+    writer: Option<SeriesThread>,
 }
 
 impl StreamedSeries {
@@ -223,14 +229,20 @@ impl StreamedSeries {
             partial,
             writer: None,
         };
-        s.writer = Some(SeriesWriter::create(&s.partial)?);
+        s.writer = Some(SeriesThread::spawn(&s.partial)?);
         Ok(s)
     }
 
-    fn finish(mut self) -> Result<(), WriteError> {
-        if let Some(w) = self.writer.take() {
-            w.finish()?;
+    /// Wait for the thread to write every run handed over, and flush.
+    fn close(&mut self) -> Result<(), WriteError> {
+        match self.writer.take() {
+            Some(w) => w.finish(),
+            None => Ok(()),
         }
+    }
+
+    fn finish(mut self) -> Result<(), WriteError> {
+        self.close()?;
         let done = self.dir.join("series.csv");
         std::fs::rename(&self.partial, &done).map_err(|source| WriteError::Io {
             file: done.display().to_string(),

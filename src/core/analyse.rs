@@ -4,7 +4,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::core::events::Condition;
+use crate::math::filter::{Sos, ZeroPhase};
 use crate::math::units::{S_PER_NS, ns_to_s};
+
+/// Step of the filtered efficiency series (100 Hz).
+pub const SERIES_PERIOD_NS: u64 = 10_000_000;
 
 /// One instant after tare and bearing correction: what the analysis integrates.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -126,6 +130,94 @@ pub struct RunResult {
     /// The zero-phase 10 Hz Butterworth efficiency series at 100 Hz, for plots.
     #[serde(skip)]
     pub series: Vec<(f64, f64)>,
+    /// What `series` is made from, when the session hands that out instead
+    /// (`Session::defer_series`): the caller makes the series with
+    /// [`SeriesMaker`], on a thread of its own if it likes.
+    #[serde(skip)]
+    pub series_samples: Option<Box<SeriesSamples>>,
+}
+
+/// A finished run's per-sample sprocket powers and the filter: all its
+/// filtered series is made from. The zero-phase filter over them is the
+/// costliest step per run, so a caller that writes series.csv can make the
+/// series away from the thread that feeds the session; the bits are the
+/// same wherever [`SeriesMaker::make`] runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeriesSamples {
+    /// (t s since the epoch, P_in,s W, P_out,s W), one per sample of the run.
+    pub powers: Vec<(f64, f64, f64)>,
+    /// The session's first frame (s): series times count from it, as run times do.
+    pub origin_s: f64,
+    /// The efficiency filter for the transducer rate.
+    pub sos: Sos,
+}
+
+/// Makes filtered series, reusing its buffers from run to run.
+#[derive(Debug, Clone, Default)]
+pub struct SeriesMaker {
+    zero_phase: ZeroPhase,
+    p_in: Vec<f64>,
+    p_out: Vec<f64>,
+    f_in: Vec<f64>,
+    f_out: Vec<f64>,
+}
+
+impl SeriesMaker {
+    pub fn new() -> SeriesMaker {
+        SeriesMaker::default()
+    }
+
+    /// The zero-phase filtered η = P_out/P_in at the first sample at or after
+    /// each [`SERIES_PERIOD_NS`] step, appended to `out` with times since
+    /// `origin_s`. A run too short for the filter's edge padding gets no
+    /// series (its η stands).
+    pub fn make_into(
+        &mut self,
+        sos: &Sos,
+        powers: &[(f64, f64, f64)],
+        origin_s: f64,
+        out: &mut Vec<(f64, f64)>,
+    ) {
+        let (si, so, fi, fo) = (
+            &mut self.p_in,
+            &mut self.p_out,
+            &mut self.f_in,
+            &mut self.f_out,
+        );
+        si.clear();
+        so.clear();
+        si.extend(powers.iter().map(|p| p.1));
+        so.extend(powers.iter().map(|p| p.2));
+        let zp = &mut self.zero_phase;
+        if zp.filtfilt(sos, si, fi).is_err() || zp.filtfilt(sos, so, fo).is_err() {
+            return;
+        }
+        let start = out.len();
+        let mut next = f64::NEG_INFINITY;
+        for (i, p) in powers.iter().enumerate() {
+            if p.0 >= next {
+                next = p.0 + SERIES_PERIOD_NS as f64 * S_PER_NS;
+                out.push((
+                    p.0,
+                    if fi[i].abs() > 1e-9 {
+                        fo[i] / fi[i]
+                    } else {
+                        f64::NAN
+                    },
+                ));
+            }
+        }
+        for p in &mut out[start..] {
+            p.0 -= origin_s;
+        }
+    }
+
+    /// [`make_into`](Self::make_into) for a run's [`SeriesSamples`], into
+    /// `out` (cleared first).
+    pub fn make(&mut self, s: &SeriesSamples, out: &mut Vec<(f64, f64)>) {
+        out.clear();
+        self.make_into(&s.sos, &s.powers, s.origin_s, out);
+    }
 }
 
 /// Time-weighted sums; copied at each whole revolution so the window can be
@@ -184,8 +276,6 @@ struct Block {
 
 /// The Type-B budget of a finished run: (u_transducer, u_bearing, extra flags).
 pub type BudgetFn<'a> = dyn Fn(&RunResult) -> (f64, f64, Vec<Flag>) + 'a;
-/// Turns the run's (t, P_in, P_out) samples into the filtered η series.
-pub type SeriesFn<'a> = dyn FnMut(&[(f64, f64, f64)], &mut Vec<(f64, f64)>) + 'a;
 
 /// Settings a run needs, fixed for a campaign.
 #[derive(Debug, Clone)]
@@ -430,14 +520,25 @@ impl RunAccumulator {
         }
     }
 
+    /// The finished run's (t s, P_in,s W, P_out,s W) samples, handed over
+    /// whole (the next run starts a buffer of its own).
+    pub fn take_powers(&mut self) -> Vec<(f64, f64, f64)> {
+        std::mem::take(&mut self.powers)
+    }
+
+    /// The (t s, P_in,s W, P_out,s W) samples of the run, if it keeps them.
+    pub fn powers(&self) -> Option<&[(f64, f64, f64)]> {
+        self.series.then_some(&self.powers[..])
+    }
+
     /// Close the run. `extra_flags` come from the pipeline (tare, bearings).
+    /// The series is the caller's to make from [`powers`](Self::powers).
     pub fn finish(
         &mut self,
         lost: crate::core::decode::LostCounts,
         aborted: bool,
         settings: &RunSettings,
         budget: &BudgetFn,
-        series: &mut SeriesFn,
     ) -> RunResult {
         self.active = false;
         let w = if self.revs > 0 {
@@ -511,6 +612,7 @@ impl RunAccumulator {
             valid: true,
             flags: Vec::new(),
             series: Vec::new(),
+            series_samples: None,
         };
         let (ut, ub, more) = budget(&r);
         r.u_transducer = ut;
@@ -520,9 +622,6 @@ impl RunAccumulator {
         flags.dedup();
         r.valid = !flags.iter().any(|f| f.invalidates()) && r.efficiency.is_finite();
         r.flags = flags;
-        if self.series {
-            series(&self.powers, &mut r.series);
-        }
         r
     }
 }

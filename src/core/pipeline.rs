@@ -9,12 +9,15 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BearingCalibration, DataSheet, RigConfig};
-use crate::core::analyse::{Corrected, Flag, RunAccumulator, RunResult, RunSettings, Segmentation};
+use crate::core::analyse::{
+    Corrected, Flag, RunAccumulator, RunResult, RunSettings, SERIES_PERIOD_NS, Segmentation,
+    SeriesMaker, SeriesSamples,
+};
 use crate::core::decode::{Decoder, FrameStats, Sample};
 use crate::core::events::RigEvent;
 use crate::core::frame::Frame;
 use crate::core::segment::{Boundary, SteadyDetector, from_event};
-use crate::math::filter::{Butterworth, CausalFilter, Sos, ZeroPhase};
+use crate::math::filter::{Butterworth, CausalFilter, Sos};
 use crate::math::units::{NS_PER_DAY, NS_PER_MS, NS_PER_S, S_PER_NS, ns_to_s, rpm_to_rad_s};
 
 /// The bearing calibration in force, with what identifies it.
@@ -219,6 +222,9 @@ pub struct Pipeline {
     /// Whether `runs` keep their filtered series; without it the series
     /// leaves only with [`Output::Run`], so memory does not grow with runs.
     keep_series: bool,
+    /// Whether finished runs leave with the samples their series is made
+    /// from instead of the series (the caller makes it).
+    defer_series: bool,
     decoder: Decoder,
     bearings: Option<AppliedCalibration>,
     mode: SegmentMode,
@@ -238,11 +244,7 @@ pub struct Pipeline {
     live_out: CausalFilter,
     next_signal_ns: u64,
     sos: Sos,
-    zero_phase: ZeroPhase,
-    series_in: Vec<f64>,
-    series_out: Vec<f64>,
-    series_f_in: Vec<f64>,
-    series_f_out: Vec<f64>,
+    series_maker: SeriesMaker,
     last_sample_ns: Option<u64>,
     /// Time of the first frame: run times are reported relative to it.
     origin_ns: Option<u64>,
@@ -255,7 +257,7 @@ pub struct Pipeline {
 /// The multibody study's efficiency filter: 3rd-order Butterworth at 10 Hz.
 pub const FILTER_ORDER: usize = 3;
 pub const FILTER_CUTOFF_HZ: f64 = 10.0;
-const SIGNAL_PERIOD_NS: u64 = 10_000_000;
+const SIGNAL_PERIOD_NS: u64 = SERIES_PERIOD_NS;
 
 impl Pipeline {
     pub fn new(
@@ -296,6 +298,7 @@ impl Pipeline {
             out: VecDeque::with_capacity(16),
             runs: Vec::new(),
             keep_series: true,
+            defer_series: false,
             run: RunAccumulator::default(),
             settings,
             boundaries: Vec::with_capacity(4),
@@ -308,12 +311,8 @@ impl Pipeline {
             live_in: CausalFilter::new(&sos),
             live_out: CausalFilter::new(&sos),
             next_signal_ns: 0,
-            zero_phase: ZeroPhase::new(),
+            series_maker: SeriesMaker::new(),
             sos,
-            series_in: Vec::new(),
-            series_out: Vec::new(),
-            series_f_in: Vec::new(),
-            series_f_out: Vec::new(),
             last_sample_ns: None,
             origin_ns: None,
             planned_runs: None,
@@ -414,13 +413,26 @@ impl Pipeline {
         self.run.set_series(on);
     }
 
+    /// Finished runs leave with [`RunResult::series_samples`], what their
+    /// series is made from, instead of the series: the caller makes it with
+    /// [`SeriesMaker`](crate::core::analyse::SeriesMaker), off the thread that
+    /// feeds the pipeline if it likes. The kept runs carry neither.
+    pub fn set_defer_series(&mut self, defer: bool) {
+        self.defer_series = defer;
+        if defer {
+            self.keep_series = false;
+        }
+    }
+
     fn emit_run(&mut self, mut r: RunResult) {
         let series = std::mem::take(&mut r.series);
+        let samples = r.series_samples.take();
         let mut kept = r.clone();
         if self.keep_series {
             kept.series = series.clone();
         }
         r.series = series;
+        r.series_samples = samples;
         self.runs.push(kept);
         self.out.push_back(Output::Run(r));
     }
@@ -657,47 +669,22 @@ impl Pipeline {
             }
             (u_t, u_b, flags)
         };
-        let sos = &self.sos;
-        let zp = &mut self.zero_phase;
-        let (si, so, fi, fo) = (
-            &mut self.series_in,
-            &mut self.series_out,
-            &mut self.series_f_in,
-            &mut self.series_f_out,
-        );
-        let mut series = |powers: &[(f64, f64, f64)], out: &mut Vec<(f64, f64)>| {
-            si.clear();
-            so.clear();
-            si.extend(powers.iter().map(|p| p.1));
-            so.extend(powers.iter().map(|p| p.2));
-            // Too short for the filter's edge padding: no series, the run's η stands.
-            if zp.filtfilt(sos, si, fi).is_err() || zp.filtfilt(sos, so, fo).is_err() {
-                return;
-            }
-            let mut next = f64::NEG_INFINITY;
-            for (i, p) in powers.iter().enumerate() {
-                if p.0 >= next {
-                    next = p.0 + SIGNAL_PERIOD_NS as f64 * S_PER_NS;
-                    out.push((
-                        p.0,
-                        if fi[i].abs() > 1e-9 {
-                            fo[i] / fi[i]
-                        } else {
-                            f64::NAN
-                        },
-                    ));
-                }
-            }
-        };
-        let mut r = self
-            .run
-            .finish(lost, aborted, &self.settings, &budget, &mut series);
+        let mut r = self.run.finish(lost, aborted, &self.settings, &budget);
         r.bearing_calibration = self.bearings.as_ref().map(|a| a.id());
         let origin = ns_to_s(self.origin_ns.unwrap_or(0));
         r.t_start_s -= origin;
         r.t_end_s -= origin;
-        for p in &mut r.series {
-            p.0 -= origin;
+        if self.defer_series {
+            if self.run.powers().is_some() {
+                r.series_samples = Some(Box::new(SeriesSamples {
+                    powers: self.run.take_powers(),
+                    origin_s: origin,
+                    sos: self.sos.clone(),
+                }));
+            }
+        } else if let Some(powers) = self.run.powers() {
+            self.series_maker
+                .make_into(&self.sos, powers, origin, &mut r.series);
         }
         r
     }

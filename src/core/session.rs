@@ -132,6 +132,16 @@ impl Session {
         self.pipeline.set_keep_series(false);
     }
 
+    /// Finished runs leave through [`poll_output`](Self::poll_output) with
+    /// what their series is made from ([`RunResult::series_samples`]), not
+    /// the series: the caller makes it with
+    /// [`SeriesMaker`](crate::core::analyse::SeriesMaker), on another thread
+    /// if it likes (the zero-phase filter is the costliest step per run). The
+    /// report's runs carry neither.
+    pub fn defer_series(&mut self) {
+        self.pipeline.set_defer_series(true);
+    }
+
     /// Runs carry no filtered series (nothing writes series.csv); every
     /// other result is the same.
     pub fn without_series(&mut self) {

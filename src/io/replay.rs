@@ -70,22 +70,27 @@ pub fn replay_file_explained(
 }
 
 /// [`replay_file_explained`] that hands each run to `on_run` as it
-/// finishes, with its filtered series; the report's runs then carry no
-/// series, so memory stays flat however many runs the recording holds.
+/// finishes, with what its filtered series is made from
+/// ([`RunResult::series_samples`], unless `skip_series`) instead of the
+/// series: the caller makes it with
+/// [`SeriesMaker`](crate::core::analyse::SeriesMaker), on a thread of its own
+/// if it likes, so the zero-phase filter does not slow the thread that reads
+/// the recording. The report's runs carry no series, so memory stays flat
+/// however many runs the recording holds.
 pub fn replay_file_streamed(
     path: &Path,
     opts: ReplayOptions,
     progress: &mut dyn FnMut(u64),
-    on_run: &mut dyn FnMut(&RunResult),
+    on_run: &mut dyn FnMut(RunResult),
 ) -> Result<(CampaignReport, Explanation), ReplayError> {
     replay(path, opts, progress, Some(on_run))
 }
 
 /// Take what the session completed: the runs go to `on_run`, if any.
 #[inline]
-fn drain(s: &mut Session, on_run: &mut Option<&mut dyn FnMut(&RunResult)>) {
+fn drain(s: &mut Session, on_run: &mut Option<&mut dyn FnMut(RunResult)>) {
     while let Some(o) = s.poll_output() {
-        if let (Output::Run(r), Some(f)) = (&o, on_run.as_mut()) {
+        if let (Output::Run(r), Some(f)) = (o, on_run.as_mut()) {
             f(r);
         }
     }
@@ -95,7 +100,7 @@ fn replay(
     path: &Path,
     opts: ReplayOptions,
     progress: &mut dyn FnMut(u64),
-    mut on_run: Option<&mut dyn FnMut(&RunResult)>,
+    mut on_run: Option<&mut dyn FnMut(RunResult)>,
 ) -> Result<(CampaignReport, Explanation), ReplayError> {
     let streamed = on_run.is_some();
     let file = crate::config::file_name(path);
@@ -136,7 +141,7 @@ fn replay(
         }
         let mut s = Session::new(&loaded, opts.mode, false)?;
         if streamed {
-            s.stream_series();
+            s.defer_series();
         }
         if opts.skip_series {
             s.without_series();

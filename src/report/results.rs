@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::core::analyse::{Flag, RunResult};
+use crate::core::analyse::{Flag, RunResult, SeriesMaker};
 use crate::core::campaign::CampaignReport;
 
 fn pct(x: f64) -> String {
@@ -245,9 +245,19 @@ impl SeriesWriter {
             })
     }
 
+    /// One run's rows from its series (`x.series`).
+    pub fn write_run(&mut self, x: &RunResult) -> Result<(), WriteError> {
+        self.write_rows(x.condition.index, x.repeat, &x.series)
+    }
+
     /// One run's rows, formatted as [`num`] (t, 3 digits) and [`pct`]
     /// would, into buffers reused across rows.
-    pub fn write_run(&mut self, x: &RunResult) -> Result<(), WriteError> {
+    pub fn write_rows(
+        &mut self,
+        condition_index: u32,
+        repeat_no: u32,
+        series: &[(f64, f64)],
+    ) -> Result<(), WriteError> {
         let SeriesWriter {
             file,
             w,
@@ -257,10 +267,10 @@ impl SeriesWriter {
             repeat,
         } = self;
         condition.clear();
-        let _ = write!(condition, "{}", x.condition.index);
+        let _ = write!(condition, "{condition_index}");
         repeat.clear();
-        let _ = write!(repeat, "{}", x.repeat);
-        for &(ts, eta) in &x.series {
+        let _ = write!(repeat, "{repeat_no}");
+        for &(ts, eta) in series {
             t.clear();
             if ts.is_finite() {
                 let _ = write!(t, "{ts:.3}");
@@ -283,6 +293,97 @@ impl SeriesWriter {
             file: self.file.clone(),
             source,
         })
+    }
+}
+
+/// Finished runs waiting for the series thread, at most: each holds its
+/// samples (≈ 0.5 MB for 20 s at 1 kHz), so memory stays flat.
+const SERIES_BACKLOG: usize = 2;
+
+/// series.csv written on a thread of its own: finished runs are handed over
+/// through a bounded channel, and the thread makes each run's filtered
+/// series from its samples ([`RunResult::series_samples`], with
+/// [`SeriesMaker`]) and writes the rows, so neither the zero-phase filter
+/// nor the formatting runs on the thread that reads the recording. A run
+/// that carries its series already is written as it is. The bytes are
+/// [`SeriesWriter`]'s for the same runs in the same order.
+///
+/// The first write error ends the thread; [`send`](Self::send) or
+/// [`finish`](Self::finish) returns it, naming the file.
+pub struct SeriesThread {
+    tx: Option<std::sync::mpsc::SyncSender<RunResult>>,
+    thread: Option<std::thread::JoinHandle<Result<(), WriteError>>>,
+}
+
+impl SeriesThread {
+    /// Create `path` (on the calling thread, so a file that cannot be
+    /// created fails here) and start the thread that writes it.
+    pub fn spawn(path: &Path) -> Result<SeriesThread, WriteError> {
+        let mut w = SeriesWriter::create(path)?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RunResult>(SERIES_BACKLOG);
+        let thread = std::thread::Builder::new()
+            .name("series-csv".into())
+            .spawn(move || {
+                let mut maker = SeriesMaker::new();
+                let mut series = Vec::new();
+                for r in rx {
+                    match &r.series_samples {
+                        Some(s) => {
+                            maker.make(s, &mut series);
+                            w.write_rows(r.condition.index, r.repeat, &series)?;
+                        }
+                        None => w.write_run(&r)?,
+                    }
+                }
+                w.finish()
+            })
+            .map_err(|source| WriteError::Io {
+                file: path.display().to_string(),
+                source,
+            })?;
+        Ok(SeriesThread {
+            tx: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    /// Hand one finished run over; waits while [`SERIES_BACKLOG`] runs are
+    /// waiting. If the thread has stopped on a write error, that error.
+    pub fn send(&mut self, run: RunResult) -> Result<(), WriteError> {
+        let Some(tx) = &self.tx else {
+            return Ok(());
+        };
+        if tx.send(run).is_ok() {
+            return Ok(());
+        }
+        // The thread only stops before the channel closes on an error.
+        self.tx = None;
+        self.join()
+    }
+
+    /// Wait for every run handed over to be written and the file flushed.
+    pub fn finish(mut self) -> Result<(), WriteError> {
+        self.tx = None;
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<(), WriteError> {
+        match self.thread.take().map(|t| t.join()) {
+            None => Ok(()),
+            Some(Ok(r)) => r,
+            Some(Err(panic)) => std::panic::resume_unwind(panic),
+        }
+    }
+}
+
+impl Drop for SeriesThread {
+    /// Not finished (the replay failed): the thread still ends, and has
+    /// closed the file, before this returns.
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 
