@@ -156,10 +156,8 @@ pub struct SeriesSamples {
 #[derive(Debug, Clone, Default)]
 pub struct SeriesMaker {
     zero_phase: ZeroPhase,
-    p_in: Vec<f64>,
-    p_out: Vec<f64>,
-    f_in: Vec<f64>,
-    f_out: Vec<f64>,
+    /// The filtered (P_in, P_out) per sample.
+    filtered: Vec<[f64; 2]>,
 }
 
 impl SeriesMaker {
@@ -178,33 +176,20 @@ impl SeriesMaker {
         origin_s: f64,
         out: &mut Vec<(f64, f64)>,
     ) {
-        let (si, so, fi, fo) = (
-            &mut self.p_in,
-            &mut self.p_out,
-            &mut self.f_in,
-            &mut self.f_out,
-        );
-        si.clear();
-        so.clear();
-        si.extend(powers.iter().map(|p| p.1));
-        so.extend(powers.iter().map(|p| p.2));
-        let zp = &mut self.zero_phase;
-        if zp.filtfilt(sos, si, fi).is_err() || zp.filtfilt(sos, so, fo).is_err() {
+        let f = &mut self.filtered;
+        if self
+            .zero_phase
+            .filtfilt_pair(sos, powers, |p| [p.1, p.2], f)
+            .is_err()
+        {
             return;
         }
         let start = out.len();
         let mut next = f64::NEG_INFINITY;
-        for (i, p) in powers.iter().enumerate() {
+        for (p, &[fi, fo]) in powers.iter().zip(f.iter()) {
             if p.0 >= next {
                 next = p.0 + SERIES_PERIOD_NS as f64 * S_PER_NS;
-                out.push((
-                    p.0,
-                    if fi[i].abs() > 1e-9 {
-                        fo[i] / fi[i]
-                    } else {
-                        f64::NAN
-                    },
-                ));
+                out.push((p.0, if fi.abs() > 1e-9 { fo / fi } else { f64::NAN }));
             }
         }
         for p in &mut out[start..] {

@@ -483,6 +483,29 @@ fn step_sections(sections: &[[f64; 6]], state: &mut [[f64; 2]], x: f64) -> f64 {
     x_cur
 }
 
+/// [`step_sections`] for two independent signals (lanes) at once: the same
+/// operations in the same order for each lane.
+#[inline]
+fn step_sections_pair(sections: &[[f64; 6]], state: &mut [[[f64; 2]; 2]], x: [f64; 2]) -> [f64; 2] {
+    let mut x_cur = x;
+    for (s, z) in sections.iter().zip(state.iter_mut()) {
+        let mut y = [0.0; 2];
+        for l in 0..2 {
+            y[l] = s[0] * x_cur[l] + z[l][0];
+            z[l][0] = s[1] * x_cur[l] - s[4] * y[l] + z[l][1];
+            z[l][1] = s[2] * x_cur[l] - s[5] * y[l];
+        }
+        x_cur = y;
+    }
+    x_cur
+}
+
+fn load_scaled_pair(state: &mut [[[f64; 2]; 2]], zi: &[[f64; 2]], x: [f64; 2]) {
+    for (z, zi) in state.iter_mut().zip(zi) {
+        *z = [[zi[0] * x[0], zi[1] * x[0]], [zi[0] * x[1], zi[1] * x[1]]];
+    }
+}
+
 fn load_scaled(state: &mut [[f64; 2]], zi: &[[f64; 2]], x: f64) {
     for (z, zi) in state.iter_mut().zip(zi) {
         *z = [zi[0] * x, zi[1] * x];
@@ -544,6 +567,9 @@ pub struct ZeroPhase {
     scratch: Vec<f64>,
     zi: Vec<[f64; 2]>,
     state: Vec<[f64; 2]>,
+    /// [`filtfilt_pair`](Self::filtfilt_pair)'s buffer and per-lane state.
+    pairs: Vec<[f64; 2]>,
+    pair_state: Vec<[[f64; 2]; 2]>,
 }
 
 impl ZeroPhase {
@@ -562,6 +588,8 @@ impl ZeroPhase {
             scratch: Vec::with_capacity(max_input_len + 2 * max_padlen),
             zi: Vec::with_capacity(max_sections),
             state: Vec::with_capacity(max_sections),
+            pairs: Vec::new(),
+            pair_state: Vec::new(),
         }
     }
 
@@ -616,6 +644,62 @@ impl ZeroPhase {
         load_scaled(&mut self.state, &self.zi, y_last);
         for v in buf.iter_mut().rev() {
             *v = step_sections(sections, &mut self.state, *v);
+        }
+
+        out.clear();
+        out.extend_from_slice(&buf[edge..edge + n]);
+        Ok(())
+    }
+}
+
+impl ZeroPhase {
+    /// [`filtfilt`](Self::filtfilt) of two signals of the same length at
+    /// once, read from `input` by `lanes`, into `out` as pairs (cleared
+    /// first): each lane gets exactly the operations `filtfilt` does, so
+    /// exactly its result, but the two recurrences (each bound by its
+    /// latency) run side by side.
+    ///
+    /// # Errors
+    /// [`FilterError::InputTooShort`] if `input.len() <= padlen`; `out` is
+    /// then left untouched.
+    pub fn filtfilt_pair<T>(
+        &mut self,
+        sos: &Sos,
+        input: &[T],
+        lanes: impl Fn(&T) -> [f64; 2],
+        out: &mut Vec<[f64; 2]>,
+    ) -> Result<(), FilterError> {
+        let sections = sos.sections();
+        let edge = sos.filtfilt_padlen();
+        let n = input.len();
+        if n <= edge {
+            return Err(FilterError::InputTooShort {
+                len: n,
+                padlen: edge,
+            });
+        }
+        let at = |i: usize| lanes(&input[i]);
+        let odd = |end: [f64; 2], x: [f64; 2]| [2.0 * end[0] - x[0], 2.0 * end[1] - x[1]];
+        let (first, last) = (at(0), at(n - 1));
+        let buf = &mut self.pairs;
+        buf.clear();
+        buf.extend((1..=edge).rev().map(|i| odd(first, at(i))));
+        buf.extend(input.iter().map(&lanes));
+        buf.extend((2..=edge + 1).map(|i| odd(last, at(n - i))));
+
+        steady_state_into(sections, &mut self.zi);
+        let state = &mut self.pair_state;
+        state.clear();
+        state.resize(sections.len(), [[0.0; 2]; 2]);
+
+        load_scaled_pair(state, &self.zi, buf[0]);
+        for v in buf.iter_mut() {
+            *v = step_sections_pair(sections, state, *v);
+        }
+        let y_last = buf[buf.len() - 1];
+        load_scaled_pair(state, &self.zi, y_last);
+        for v in buf.iter_mut().rev() {
+            *v = step_sections_pair(sections, state, *v);
         }
 
         out.clear();
@@ -1176,6 +1260,64 @@ mod tests {
         assert_eq!(y.len(), 13);
         for (i, (&g, &w)) in y.iter().zip(&FILTFILT_N3_SHORT13).enumerate() {
             assert_close(g, w, OUTPUT_ABS_TOL, &format!("short [{i}]"));
+        }
+    }
+
+    /// Two signals filtered as a pair come out bit for bit as each filtered
+    /// alone, for each design and length, down to the shortest accepted.
+    #[test]
+    fn filtfilt_pair_is_filtfilt_per_lane_to_the_bit() {
+        let x = test_signal();
+        let other: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * 3.7 - (i as f64).sqrt())
+            .collect();
+        let mut zp = ZeroPhase::new();
+        let (mut a, mut b, mut pair) = (Vec::new(), Vec::new(), Vec::new());
+        for (order, fs) in [
+            (1, 1000.0),
+            (3, 1000.0),
+            (4, 1000.0),
+            (5, 200.0),
+            (8, 1000.0),
+        ] {
+            let sos = Butterworth::lowpass(order, 10.0, fs).unwrap();
+            let shortest = sos.filtfilt_padlen() + 1;
+            for n in [shortest, shortest + 1, 100, x.len()] {
+                let input: Vec<(f64, f64)> = x[..n]
+                    .iter()
+                    .copied()
+                    .zip(other[..n].iter().copied())
+                    .collect();
+                zp.filtfilt(&sos, &x[..n], &mut a).unwrap();
+                zp.filtfilt(&sos, &other[..n], &mut b).unwrap();
+                zp.filtfilt_pair(&sos, &input, |p| [p.0, p.1], &mut pair)
+                    .unwrap();
+                assert_eq!(pair.len(), n);
+                for (i, p) in pair.iter().enumerate() {
+                    assert_eq!(
+                        p[0].to_bits(),
+                        a[i].to_bits(),
+                        "order {order} n {n} [{i}] lane 0"
+                    );
+                    assert_eq!(
+                        p[1].to_bits(),
+                        b[i].to_bits(),
+                        "order {order} n {n} [{i}] lane 1"
+                    );
+                }
+            }
+            let short: Vec<(f64, f64)> = vec![(1.0, 2.0); shortest - 1];
+            let mut untouched = vec![[42.0; 2]];
+            assert_eq!(
+                zp.filtfilt_pair(&sos, &short, |p| [p.0, p.1], &mut untouched),
+                Err(FilterError::InputTooShort {
+                    len: shortest - 1,
+                    padlen: shortest - 1
+                })
+            );
+            assert_eq!(untouched, [[42.0; 2]]);
         }
     }
 

@@ -273,11 +273,11 @@ impl SeriesWriter {
         for &(ts, eta) in series {
             t.clear();
             if ts.is_finite() {
-                let _ = write!(t, "{ts:.3}");
+                push_fixed(t, ts, 3);
             }
             e.clear();
             if eta.is_finite() {
-                let _ = write!(e, "{:.4}", eta * 100.0);
+                push_fixed(e, eta * 100.0, 4);
             }
             w.write_record([&**condition, repeat, t, e])
                 .map_err(|source| WriteError::Csv {
@@ -294,6 +294,36 @@ impl SeriesWriter {
             source,
         })
     }
+}
+
+/// `x` with `digits` (≤ 4) decimals, as `format!("{x:.digits$}")` writes it,
+/// without its float formatting where the answer is plain: `x·10^digits`
+/// (exact to far better than 0.01 below 10¹²) is not within 0.01 of a
+/// rounding midpoint, so the correctly rounded result is the nearest
+/// integer, printed with the point inserted. Sample times at whole
+/// milliseconds sit just off a digit, which sends `format!` to its slow
+/// exact path (Dragon) for most rows; anything near a midpoint, negative
+/// (incl. −0) or large still goes through `format!`.
+pub fn push_fixed(out: &mut String, x: f64, digits: usize) {
+    const SCALE: [f64; 5] = [1.0, 10.0, 100.0, 1000.0, 10000.0];
+    const DIV: [u64; 5] = [1, 10, 100, 1000, 10000];
+    if digits < SCALE.len() && x.is_sign_positive() {
+        let y = x * SCALE[digits];
+        // NaN fails the comparison.
+        if y < 1e12 {
+            let m = y.round();
+            if (y - m).abs() < 0.49 {
+                let m = m as u64;
+                let _ = if digits == 0 {
+                    write!(out, "{m}")
+                } else {
+                    write!(out, "{}.{:0digits$}", m / DIV[digits], m % DIV[digits])
+                };
+                return;
+            }
+        }
+    }
+    let _ = write!(out, "{x:.digits$}");
 }
 
 /// Finished runs waiting for the series thread, at most: each holds its
@@ -421,4 +451,67 @@ pub fn table(report: &CampaignReport) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::push_fixed;
+    use proptest::prelude::*;
+
+    fn check(x: f64, digits: usize) {
+        let mut s = String::new();
+        push_fixed(&mut s, x, digits);
+        assert_eq!(s, format!("{x:.digits$}"), "{x:e} with {digits} digits");
+    }
+
+    /// Whole milliseconds a hair off (how sample times come out), values
+    /// near and at rounding midpoints, zeros, negatives, large and special
+    /// values: the same text as `format!`.
+    #[test]
+    fn fixed_point_text_is_formats() {
+        for digits in 0..=4 {
+            for k in 0..20_000u64 {
+                let base = k as f64 / 1000.0;
+                for x in [
+                    base,
+                    base + 1234.5,
+                    f64::from_bits(base.to_bits() + 1),
+                    f64::from_bits(base.to_bits().saturating_sub(1)),
+                    base + 0.0005,
+                    base + 0.00005,
+                    (k as f64 + 0.5) / 10f64.powi(digits as i32),
+                    -base,
+                ] {
+                    check(x, digits);
+                }
+            }
+            for x in [
+                0.0,
+                -0.0,
+                0.0625,
+                0.125,
+                2.5,
+                1e11,
+                1e12,
+                9.999_999_999_999e11,
+                1e300,
+                f64::MAX,
+                f64::MIN_POSITIVE,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NAN,
+            ] {
+                check(x, digits);
+            }
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn fixed_point_text_is_formats_for_any_number(bits in any::<u64>(), scaled in -1e13f64..1e13, digits in 0usize..=4) {
+            check(f64::from_bits(bits), digits);
+            check(scaled, digits);
+            check(scaled / 1e9, digits);
+        }
+    }
 }
