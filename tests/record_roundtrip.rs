@@ -233,6 +233,7 @@ fn cdr_bytes_checked_by_hand() {
     let (decoded, frame_id) = cdr::decode_frame(&out).unwrap();
     assert_eq!(decoded, frame);
     assert_eq!(frame_id, b"can0");
+    assert_eq!(cdr::frame_id(&out), Some(&b"can0"[..]));
 }
 
 #[test]
@@ -250,6 +251,7 @@ fn cdr_big_endian_is_decoded() {
     ];
     let (f, frame_id) = cdr::decode_frame(&be).unwrap();
     assert_eq!(frame_id, b"");
+    assert_eq!(cdr::frame_id(&be), Some(&b""[..]));
     assert_eq!(f.timestamp_ns, 2_000_000_003);
     assert_eq!(f.id, 0x1234_5678);
     assert!(f.is_rtr && f.is_extended && !f.is_error);
@@ -288,6 +290,8 @@ fn cdr_round_trip_for_every_frame_id_alignment() {
         let (decoded, decoded_id) = cdr::decode_frame(msg).unwrap();
         assert_eq!(decoded, frame, "frame_id length {len}");
         assert_eq!(decoded_id, frame_id.as_bytes());
+        // What a reader that has the frame already reads of the name.
+        assert_eq!(cdr::frame_id(msg), Some(frame_id.as_bytes()));
         // Trailing bytes are allowed after the last field.
         let mut padded = msg.to_vec();
         padded.extend_from_slice(&[0; 3]);

@@ -140,6 +140,27 @@ pub fn decode_frame(buf: &[u8]) -> Result<(Frame, &[u8]), CdrError> {
     }
 }
 
+/// The `frame_id` bytes (without their NUL) of a message, as
+/// [`decode_frame`] returns them, without decoding the rest: for a reader
+/// that has the frame already (decoded on another thread) and needs only
+/// the name. For a message `decode_frame` accepts it gives exactly its
+/// `frame_id`; `None` where the length or the byte order does not read.
+#[inline]
+pub fn frame_id(buf: &[u8]) -> Option<&[u8]> {
+    let head = buf.first_chunk::<FIXED_HEAD_LEN>()?;
+    let w = [head[12], head[13], head[14], head[15]];
+    let str_len = match [head[0], head[1]] {
+        [0x00, 0x01] => u32::from_le_bytes(w),
+        [0x00, 0x00] => u32::from_be_bytes(w),
+        _ => return None,
+    } as usize;
+    let mut id = buf.get(FIXED_HEAD_LEN..FIXED_HEAD_LEN.checked_add(str_len)?)?;
+    if let [rest @ .., 0] = id {
+        id = rest;
+    }
+    Some(id)
+}
+
 // Monomorphised per byte order so the hot little-endian path has no
 // per-field branch.
 #[inline(always)]

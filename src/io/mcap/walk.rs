@@ -664,8 +664,9 @@ impl WalkCtx {
 
     /// One message's data on its channel. `decoded` is the CDR frame a
     /// worker already decoded from `data`, if it could; without it a frame
-    /// channel decodes here (and reports why not). A foreign channel decodes
-    /// again anyway, for the `frame_id` that names its interface.
+    /// channel decodes here (and reports why not). A foreign channel reads
+    /// only the `frame_id` that names its interface from a decoded frame's
+    /// message (the same bytes a decode gives, see [`cdr::frame_id`]).
     #[inline]
     pub(super) fn message<E, F>(
         &mut self,
@@ -721,7 +722,10 @@ impl WalkCtx {
             ChanKind::ForeignFrame {
                 fallback_iface,
                 last_id,
-            } => match cdr::decode_frame(data) {
+            } => match decoded
+                .and_then(|f| Some((f, cdr::frame_id(data)?)))
+                .map_or_else(|| cdr::decode_frame(data), Ok)
+            {
                 Ok((mut frame, frame_id)) => {
                     if frame_id != last_id.as_bytes() {
                         match std::str::from_utf8(frame_id) {
