@@ -7,8 +7,9 @@
 //! chunks, measured in the same run, because this machine is shared and
 //! absolute times drift. "replay" is what `chainrig replay FILE` does (the
 //! results, no per-run series); "replay --out" adds the outputs (the runs'
-//! filtered series, series.csv streamed as runs finish, results.json and the
-//! CSVs) and prints their cost over the plain replay. Run: `cargo bench --bench replay_throughput`.
+//! filtered series made and series.csv written as runs finish, on the
+//! series thread, then results.json and the CSVs) and prints their cost over
+//! the plain replay (the two timed interleaved). Run: `cargo bench --bench replay_throughput`.
 
 #[path = "common/mod.rs"]
 mod common;
@@ -75,8 +76,13 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
     let z = best(3, || zstd_only(path));
     let (r1, runs) = replay_secs(path, 1, config);
     let r1 = r1.min(best(2, || replay_secs(path, 1, config).0));
-    let r2 = best(3, || replay_secs(path, 2, config).0);
-    let o2 = best(3, || replay_out_secs(path, 2, config));
+    // Interleaved, best of 5 each: the outputs' cost is a ratio of two
+    // timings, and this machine's speed drifts between consecutive runs.
+    let (mut r2, mut o2) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..5 {
+        r2 = r2.min(replay_secs(path, 2, config).0);
+        o2 = o2.min(replay_out_secs(path, 2, config));
+    }
     println!(
         "  zstd -d of the chunks alone, 1 core: {:6.2} M frames/s",
         mfps(z)
