@@ -7,8 +7,9 @@
 //! chunks, measured in the same run, because this machine is shared and
 //! absolute times drift. "replay" is what `chainrig replay FILE` does (the
 //! results, no per-run series); "replay --out" adds the outputs (the runs'
-//! filtered series, series.csv streamed as runs finish, results.json and the
-//! CSVs) and prints their cost over the plain replay. Run: `cargo bench --bench replay_throughput`.
+//! filtered series made and series.csv written as runs finish, on the
+//! series thread, then results.json and the CSVs) and prints their cost over
+//! the plain replay (the two timed interleaved). Run: `cargo bench --bench replay_throughput`.
 
 #[path = "common/mod.rs"]
 mod common;
@@ -19,7 +20,7 @@ use std::time::Instant;
 use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::Compression;
 use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
-use chainrig::report::results::{SeriesWriter, write_dir_without_series};
+use chainrig::report::results::{SeriesThread, write_dir_without_series};
 use common::{best, count_frames, foreign_recording, recording, reference_config, zstd_only};
 
 fn opts(threads: usize, config: Option<&LoadedConfig>) -> ReplayOptions {
@@ -41,15 +42,15 @@ fn replay_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> (f
     (t.elapsed().as_secs_f64(), r.runs.len())
 }
 
-/// What `replay --out DIR` does: series.csv written as runs finish, the
-/// rest at the end.
+/// What `replay --out DIR` does: series.csv made and written as runs finish
+/// on its own thread, the rest at the end.
 fn replay_out_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> f64 {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-replay-out");
     std::fs::create_dir_all(&dir).unwrap();
     let t = Instant::now();
-    let mut w = SeriesWriter::create(&dir.join("series.csv")).unwrap();
+    let mut w = SeriesThread::spawn(&dir.join("series.csv")).unwrap();
     let (report, _) = replay_file_streamed(path, opts(threads, config), &mut |_| {}, &mut |r| {
-        w.write_run(r).unwrap()
+        w.send(r).unwrap()
     })
     .unwrap();
     w.finish().unwrap();
@@ -75,8 +76,13 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
     let z = best(3, || zstd_only(path));
     let (r1, runs) = replay_secs(path, 1, config);
     let r1 = r1.min(best(2, || replay_secs(path, 1, config).0));
-    let r2 = best(3, || replay_secs(path, 2, config).0);
-    let o2 = best(3, || replay_out_secs(path, 2, config));
+    // Interleaved, best of 5 each: the outputs' cost is a ratio of two
+    // timings, and this machine's speed drifts between consecutive runs.
+    let (mut r2, mut o2) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..5 {
+        r2 = r2.min(replay_secs(path, 2, config).0);
+        o2 = o2.min(replay_out_secs(path, 2, config));
+    }
     println!(
         "  zstd -d of the chunks alone, 1 core: {:6.2} M frames/s",
         mfps(z)
