@@ -570,11 +570,19 @@ pub(super) async fn main_loop(
     // When the timer was armed: a deadline already past then (the
     // sequencer asks for "now") is late only from that moment on.
     let mut armed_ns: u64 = 0;
+    // How far past the armed deadline the loop has woken so far. After a
+    // stall, a frame may wake the loop first and move the deadline before
+    // the timer fires; the lateness is then reported as the deadline goes.
+    let mut overdue_ns: u64 = 0;
     let mut read_errors: u32 = 0;
     lp.process(bus);
     loop {
         let due = lp.seq.poll_timeout();
         if due != control_due_ns {
+            if overdue_ns > 0 {
+                lp.timing.deadline(overdue_ns);
+                overdue_ns = 0;
+            }
             control_due_ns = due;
             let now = can::now_ns();
             armed_ns = now;
@@ -594,6 +602,9 @@ pub(super) async fn main_loop(
             _ = housekeeping.tick() => Woke::Housekeeping,
         };
         let woke_at = std::time::Instant::now();
+        if let Some(due) = control_due_ns {
+            overdue_ns = overdue_ns.max(can::now_ns().saturating_sub(due.max(armed_ns)));
+        }
         let what = match woke {
             Woke::Frame(Ok(frame)) => {
                 read_errors = 0;
@@ -636,8 +647,10 @@ pub(super) async fn main_loop(
             Woke::Control => {
                 let now = can::now_ns();
                 if let Some(due) = control_due_ns {
-                    lp.timing.deadline(now.saturating_sub(due.max(armed_ns)));
+                    lp.timing
+                        .deadline(overdue_ns.max(now.saturating_sub(due.max(armed_ns))));
                 }
+                overdue_ns = 0;
                 lp.seq.handle_timeout(now);
                 // Re-arm even if the due time did not move (nothing was sent).
                 control_due_ns = None;
