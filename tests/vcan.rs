@@ -639,14 +639,9 @@ fn canopen_rig(name: &str) -> support::rig::RigDir {
         std::env::temp_dir().join(format!("chainrig-vcan-co-{name}-{}", std::process::id())),
     );
     support::rig::SHORT.canopen_rig_dir(dir, &format!("{TOKEN}\n"), |c| {
-        // Guests under emulation miss a tick now and then, and a code path
-        // run for the first time is translated first: a process stops for
-        // tens to hundreds of ms (`/status` `control_timing` shows it). The
-        // limits are scaled as for the reference rig's tests (on a rig:
-        // 100 ms, 200 ms and 50 ms).
-        c.safety.stale_abort_ms = 150.0;
-        c.safety.actuator_watchdog_ms = 600.0;
-        c.safety.command_gap_abort_ms = 400.0;
+        emulation_allowances(c);
+        // The CANopen rig's own watchdogs and staleness, scaled the same
+        // (on a rig: 200 ms consumers, 50 ms stale).
         for axis in [&mut c.actuators.drive, &mut c.actuators.brake]
             .into_iter()
             .flatten()

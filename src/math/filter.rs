@@ -572,6 +572,18 @@ pub struct ZeroPhase {
     pair_state: Vec<[[f64; 2]; 2]>,
 }
 
+/// The odd extension's length for `n` samples, or why `n` is too few.
+fn padlen_for(sos: &Sos, n: usize) -> Result<usize, FilterError> {
+    let edge = sos.filtfilt_padlen();
+    if n <= edge {
+        return Err(FilterError::InputTooShort {
+            len: n,
+            padlen: edge,
+        });
+    }
+    Ok(edge)
+}
+
 impl ZeroPhase {
     /// Empty buffers; they grow on first use.
     pub fn new() -> ZeroPhase {
@@ -611,14 +623,7 @@ impl ZeroPhase {
         out: &mut Vec<f64>,
     ) -> Result<(), FilterError> {
         let sections = sos.sections();
-        let edge = sos.filtfilt_padlen();
-        let n = input.len();
-        if n <= edge {
-            return Err(FilterError::InputTooShort {
-                len: n,
-                padlen: edge,
-            });
-        }
+        let (n, edge) = (input.len(), padlen_for(sos, input.len())?);
 
         // Odd extension: a point reflection through each end sample, which
         // continues the local trend instead of creating a step.
@@ -670,14 +675,7 @@ impl ZeroPhase {
         out: &mut Vec<[f64; 2]>,
     ) -> Result<(), FilterError> {
         let sections = sos.sections();
-        let edge = sos.filtfilt_padlen();
-        let n = input.len();
-        if n <= edge {
-            return Err(FilterError::InputTooShort {
-                len: n,
-                padlen: edge,
-            });
-        }
+        let (n, edge) = (input.len(), padlen_for(sos, input.len())?);
         let at = |i: usize| lanes(&input[i]);
         let odd = |end: [f64; 2], x: [f64; 2]| [2.0 * end[0] - x[0], 2.0 * end[1] - x[1]];
         let (first, last) = (at(0), at(n - 1));

@@ -140,15 +140,20 @@ pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> Rig
     let dir =
         fresh(std::env::temp_dir().join(format!("chainrig-vcan-{name}-{}", std::process::id())));
     plan.rig_dir(dir, &format!("{TOKEN}\n"), |c| {
-        // Guests under emulation miss a tick now and then.
-        c.safety.stale_abort_ms = 150.0;
-        // Emulation pauses the whole guest now and then, for up to a few
-        // hundred ms: the virtual actuators' watchdog and our gap limit are
-        // scaled for it (on a rig: 200 ms and 100 ms).
-        c.safety.actuator_watchdog_ms = 600.0;
-        c.safety.command_gap_abort_ms = 400.0;
+        emulation_allowances(c);
         edit(c);
     })
+}
+
+/// Guests under emulation miss a tick now and then, and a code path run
+/// for the first time is translated first: a process stops for tens to
+/// hundreds of ms (`/status` `control_timing` shows it). Every vcan rig's
+/// limits are scaled for it (on a rig: 100 ms stale, 200 ms watchdog,
+/// 100 ms gap).
+pub fn emulation_allowances(c: &mut RigConfig) {
+    c.safety.stale_abort_ms = 150.0;
+    c.safety.actuator_watchdog_ms = 600.0;
+    c.safety.command_gap_abort_ms = 400.0;
 }
 
 /// rig-sim on `iface` with a `--fault` for each of `faults`.

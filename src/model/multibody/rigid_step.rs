@@ -39,15 +39,17 @@ impl Sim {
         self.sync_pin_positions();
     }
 
+    /// Pin `i`'s link (the one it is the inner end of, else the one
+    /// before) and its offset along that link from the link's centre.
+    fn pin_on_link(&self, i: usize, half_pitch_m: f64) -> (usize, f64) {
+        let il = self.inner(i);
+        (il, if il == i { -half_pitch_m } else { half_pitch_m })
+    }
+
     fn sync_pin_positions(&mut self) {
         let r = self.rigid.as_ref().expect("rigid links");
         for i in 0..self.n {
-            let il = self.inner(i);
-            let h = if il == i {
-                -r.half_pitch_m
-            } else {
-                r.half_pitch_m
-            };
+            let (il, h) = self.pin_on_link(i, r.half_pitch_m);
             self.x[i] = r.x[il] + h * r.cos[il];
             self.y[i] = r.y[il] + h * r.sin[il];
         }
@@ -56,12 +58,8 @@ impl Sim {
     fn sync_pin_velocities(&mut self) {
         let r = self.rigid.as_ref().expect("rigid links");
         for i in 0..self.n {
-            let il = self.inner(i);
-            let hw = if il == i {
-                -r.half_pitch_m
-            } else {
-                r.half_pitch_m
-            } * r.w_rad_s[il];
+            let (il, h) = self.pin_on_link(i, r.half_pitch_m);
+            let hw = h * r.w_rad_s[il];
             self.vx[i] = r.vx[il] - hw * r.sin[il];
             self.vy[i] = r.vy[il] + hw * r.cos[il];
         }
