@@ -314,6 +314,19 @@ impl Extractor {
         (self.word(data) >> self.shift) & self.mask
     }
 
+    /// [`bits`](Self::bits) from the frame's two words, loaded once per
+    /// frame for all its signals.
+    #[inline]
+    fn bits_of(&self, w: Words) -> u64 {
+        (if self.big_endian { w.be } else { w.le } >> self.shift) & self.mask
+    }
+
+    /// The one formula from bits to the physical value, for every decode path.
+    #[inline]
+    fn physical(&self, bits: u64) -> f64 {
+        self.scale.to_physical(self.raw_as_f64(bits)) + self.offset
+    }
+
     #[inline]
     fn sign_extend(&self, bits: u64) -> i64 {
         let unused = 64 - u32::from(self.size);
@@ -322,11 +335,17 @@ impl Extractor {
 
     #[inline]
     fn raw_as_f64(&self, bits: u64) -> f64 {
-        match self.kind {
-            Kind::Unsigned => bits as f64,
-            Kind::Signed => self.sign_extend(bits) as f64,
-            Kind::F32 => f64::from(f32::from_bits(bits as u32)),
-            Kind::F64 => f64::from_bits(bits),
+        // Tests in the order of how common the kinds are, rather than a
+        // `match` the compiler turns into a jump table: an indirect jump per
+        // signal was one of the per-frame costs in the profile.
+        if self.kind == Kind::Signed {
+            self.sign_extend(bits) as f64
+        } else if self.kind == Kind::Unsigned {
+            bits as f64
+        } else if self.kind == Kind::F32 {
+            f64::from(f32::from_bits(bits as u32))
+        } else {
+            f64::from_bits(bits)
         }
     }
 
@@ -355,6 +374,61 @@ impl Extractor {
         } else {
             word.to_le_bytes()
         };
+    }
+}
+
+/// A frame's 8 data bytes as the two 64-bit words its signals are
+/// contiguous in: Intel signals in the little-endian one, Motorola signals
+/// in the big-endian one.
+#[derive(Clone, Copy, Debug)]
+pub struct Words {
+    le: u64,
+    be: u64,
+}
+
+impl Words {
+    #[inline]
+    pub fn of(data: &[u8; 8]) -> Words {
+        let le = u64::from_le_bytes(*data);
+        Words {
+            le,
+            be: le.swap_bytes(),
+        }
+    }
+}
+
+/// One bound signal compiled into a copy of its own: the decoder's
+/// per-frame loop reads it without a table lookup or bounds check, from
+/// [`Words`] loaded once per frame. The arithmetic is the table's
+/// ([`DecodeTable::decode`], [`DecodeTable::decode_bits`],
+/// [`DecodeTable::carries`]): the same extractor does both.
+#[derive(Clone, Copy, Debug)]
+pub struct CompiledSignal {
+    x: Extractor,
+    /// For an `m<k>` signal: the switch and k.
+    switch: Option<(Extractor, u64)>,
+}
+
+impl CompiledSignal {
+    /// Whether the frame carries the signal (always, unless multiplexed).
+    #[inline]
+    pub fn carries(&self, w: Words) -> bool {
+        match &self.switch {
+            None => true,
+            Some((switch, value)) => switch.bits_of(w) == *value,
+        }
+    }
+
+    /// The physical value, as [`DecodeTable::decode`].
+    #[inline]
+    pub fn decode(&self, w: Words) -> f64 {
+        self.x.physical(self.x.bits_of(w))
+    }
+
+    /// The bits as on the wire, as [`DecodeTable::decode_bits`].
+    #[inline]
+    pub fn bits(&self, w: Words) -> u64 {
+        self.x.bits_of(w)
     }
 }
 
@@ -618,7 +692,19 @@ impl DecodeTable {
     #[inline]
     pub fn decode(&self, sig: SignalRef, data: &[u8; 8]) -> f64 {
         let x = &self.extractors[sig.signal as usize];
-        x.scale.to_physical(x.raw_as_f64(x.bits(data))) + x.offset
+        x.physical(x.bits(data))
+    }
+
+    /// The signal's own copy of what decoding it takes, for a per-frame
+    /// loop that should not look anything up (see [`CompiledSignal`]).
+    pub fn compiled(&self, sig: SignalRef) -> CompiledSignal {
+        CompiledSignal {
+            x: self.extractors[sig.signal as usize],
+            switch: (sig.mux != NO_MUX).then(|| {
+                let (switch, value) = self.mux_conditions[sig.mux as usize];
+                (self.extractors[switch as usize], value)
+            }),
+        }
     }
 
     /// The raw value, sign-extended for signed signals.
@@ -1232,6 +1318,13 @@ mod tests {
             };
             let expected = raw_f * factor + offset;
             let physical = table.decode(sig, &data);
+            // The decoder's compiled copy reads the same bits into the same value.
+            let compiled = table.compiled(sig);
+            for d in [&data, &inverted] {
+                prop_assert_eq!(compiled.bits(Words::of(d)), bits);
+                prop_assert_eq!(compiled.decode(Words::of(d)).to_bits(), table.decode(sig, d).to_bits());
+                prop_assert!(compiled.carries(Words::of(d)));
+            }
             let tolerance = 4.0 * f64::EPSILON * ((raw_f * factor).abs() + offset.abs());
             prop_assert!(
                 (physical - expected).abs() <= tolerance,
@@ -1279,6 +1372,7 @@ mod tests {
             let mut data = fill;
             spec_encode(&mut data, &positions, bits);
             prop_assert_eq!(table.decode(sig, &data).to_bits(), value.to_bits());
+            prop_assert_eq!(table.compiled(sig).decode(Words::of(&data)).to_bits(), value.to_bits());
             prop_assert_eq!(table.decode_raw(sig, &data), RawValue::Float(value));
 
             let mut out = fill.map(|b| !b);
@@ -1663,6 +1757,12 @@ mod tests {
         assert_eq!(t.decode_frame(mux, &frame(2)), Some(2.0));
         assert_eq!(t.decode_frame(plain, &frame(2)), Some(f64::from(0x56)));
         assert!(t.signal("TorqueOut", "Torque").is_ok());
+        // The decoder's compiled copy follows the switch the same way.
+        let cx = t.compiled(x);
+        assert!(cx.carries(Words::of(&frame(1).data)));
+        assert!(!cx.carries(Words::of(&frame(2).data)));
+        assert_eq!(cx.decode(Words::of(&frame(1).data)), f64::from(0x1234));
+        assert!(t.compiled(plain).carries(Words::of(&frame(2).data)));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::config::{Channel, RigConfig};
-use crate::core::dbc::{DbcLoadError, DecodeTable, SignalRef};
+use crate::core::dbc::{CompiledSignal, DbcLoadError, DecodeTable, SignalRef, Words};
 use crate::core::frame::Frame;
 
 /// The quantities the analysis needs, one per transducer signal.
@@ -117,15 +117,24 @@ pub const MAX_BINDINGS: usize = 12;
 /// (lost, received) per bound message.
 pub type LostCounts = [(u64, u64); MAX_BINDINGS];
 
+/// One role's value in a bound message: the signal compiled, its config
+/// scale × sign, and the role's index in [`ROLES`].
+#[derive(Debug, Clone, Copy)]
+struct BoundValue {
+    sig: CompiledSignal,
+    scale: f64,
+    role: usize,
+}
+
 #[derive(Debug, Clone)]
 struct Binding {
     /// The DBC slot this message occupies.
     slot: u16,
     id: u32,
     dlc: u8,
-    values: Vec<(Role, SignalRef, f64)>,
-    counter: Option<SignalRef>,
-    status: Option<SignalRef>,
+    values: Vec<BoundValue>,
+    counter: Option<CompiledSignal>,
+    status: Option<CompiledSignal>,
     /// Send on change: held between frames, stale after this long.
     on_change_stale_ns: Option<u64>,
     /// Carries only a status signal (a TIM40's TPDO2): its bits hold
@@ -160,18 +169,34 @@ impl Binding {
     }
 }
 
+/// `by_std_id`/`by_slot` entries that are not a binding index.
+const UNBOUND: u8 = u8::MAX - 1;
+const UNKNOWN: u8 = u8::MAX;
+
+/// Standard (11-bit) identifiers.
+const STANDARD_IDS: usize = 1 << 11;
+
 /// Decodes frames into samples.
 #[derive(Debug, Clone)]
 pub struct Decoder {
     table: DecodeTable,
-    /// DBC slot → index into `bindings`, or u8::MAX.
+    /// Standard id → index into `bindings`, or UNBOUND (in the DBC, no
+    /// role) or UNKNOWN (not in the DBC): one load per frame instead of the
+    /// table's slot and then the slot's binding.
+    by_std_id: Box<[u8; STANDARD_IDS]>,
+    /// DBC slot → index into `bindings`, or UNBOUND; for extended ids.
     by_slot: Vec<u8>,
     bindings: Vec<Binding>,
     /// Bit per binding, set when it has updated since the last sample.
     fresh: u32,
     all: u32,
+    /// Some binding holds status between frames or goes stale: a complete
+    /// cycle looks at every binding. Not so on the reference rig.
+    scan_at_sample: bool,
     status_mask: (u8, u8),
-    current: Sample,
+    /// The roles' latest values, in [`ROLES`] order, and this cycle's status.
+    values: [f64; 6],
+    status: u8,
     stats: FrameStats,
 }
 
@@ -216,7 +241,14 @@ impl Decoder {
             let idx = index_of(&mut bindings, sig);
             let b = &mut bindings[idx];
             b.status_only = false;
-            b.values.push((role, sig, ch.scale * ch.sign));
+            b.values.push(BoundValue {
+                sig: table.compiled(sig),
+                scale: ch.scale * ch.sign,
+                role: ROLES
+                    .iter()
+                    .position(|&r| r == role)
+                    .expect("every role is in ROLES"),
+            });
             if ch.send_on_change {
                 let ms = ch
                     .stale_timeout_ms
@@ -224,13 +256,13 @@ impl Decoder {
                 b.on_change_stale_ns = Some((ms * crate::math::units::NS_PER_MS) as u64);
             }
             if let Some(c) = &ch.counter {
-                bindings[idx].counter = Some(lookup(role, c, &table)?);
+                bindings[idx].counter = Some(table.compiled(lookup(role, c, &table)?));
             }
             if let Some(st) = &ch.status {
                 // The status may come in a message of its own.
                 let st = lookup(role, st, &table)?;
                 let si = index_of(&mut bindings, st);
-                bindings[si].status = Some(st);
+                bindings[si].status = Some(table.compiled(st));
             }
         }
         let slots = bindings
@@ -238,10 +270,19 @@ impl Decoder {
             .map(|b| b.slot as usize + 1)
             .max()
             .unwrap_or(0);
-        let mut by_slot = vec![u8::MAX; slots];
+        let mut by_slot = vec![UNBOUND; slots];
         for (i, b) in bindings.iter().enumerate() {
             by_slot[b.slot as usize] = i as u8;
         }
+        let mut by_std_id = Box::new([UNKNOWN; STANDARD_IDS]);
+        for (id, entry) in by_std_id.iter_mut().enumerate() {
+            if let Some(slot) = table.slot(id as u32, false) {
+                *entry = by_slot.get(slot as usize).copied().unwrap_or(UNBOUND);
+            }
+        }
+        let scan_at_sample = bindings
+            .iter()
+            .any(|b| b.status_only || b.on_change_stale_ns.is_some());
         // A cycle is complete when every free-running value message has
         // come; send-on-change values hold and status-only messages wait.
         let all = bindings
@@ -251,12 +292,15 @@ impl Decoder {
             .fold(0u32, |m, (i, _)| m | (1 << i));
         Ok(Decoder {
             table,
+            by_std_id,
             by_slot,
             bindings,
             fresh: 0,
             all,
+            scan_at_sample,
             status_mask: (1 << s.status_bits.overload, 1 << s.status_bits.fault),
-            current: Sample::default(),
+            values: [0.0; 6],
+            status: 0,
             stats: FrameStats::default(),
         })
     }
@@ -270,25 +314,31 @@ impl Decoder {
     #[inline]
     pub fn on_frame(&mut self, frame: &Frame) -> Option<Sample> {
         self.stats.frames += 1;
-        if frame.is_error {
-            self.stats.error_frames += 1;
+        if frame.is_error | frame.is_rtr {
+            if frame.is_error {
+                self.stats.error_frames += 1;
+            } else {
+                self.stats.remote_frames += 1;
+            }
             return None;
         }
-        if frame.is_rtr {
-            self.stats.remote_frames += 1;
-            return None;
-        }
-        let Some(slot) = self.table.slot(frame.id, frame.is_extended) else {
-            *self
-                .stats
-                .unknown_ids
-                .entry(frame.id | ((frame.is_extended as u32) << 31))
-                .or_default() += 1;
-            return None;
+        let bi = match self.by_std_id.get(frame.id as usize) {
+            Some(&bi) if !frame.is_extended => bi,
+            _ => match self.table.slot(frame.id, frame.is_extended) {
+                Some(slot) => self.by_slot.get(slot as usize).copied().unwrap_or(UNBOUND),
+                None => UNKNOWN,
+            },
         };
-        let bi = self.by_slot.get(slot as usize).copied().unwrap_or(u8::MAX);
-        if bi == u8::MAX {
-            self.stats.unbound += 1;
+        if bi >= UNBOUND {
+            if bi == UNKNOWN {
+                *self
+                    .stats
+                    .unknown_ids
+                    .entry(frame.id | ((frame.is_extended as u32) << 31))
+                    .or_default() += 1;
+            } else {
+                self.stats.unbound += 1;
+            }
             return None;
         }
         let b = &mut self.bindings[bi as usize];
@@ -302,8 +352,9 @@ impl Decoder {
         }
         b.last_t_ns = frame.timestamp_ns;
         b.seen = true;
-        if let Some(c) = b.counter {
-            let counter = self.table.decode_bits(c, &frame.data) as usize & 0xff;
+        let w = Words::of(&frame.data);
+        if let Some(c) = &b.counter {
+            let counter = c.bits(w) as usize & 0xff;
             if b.last_counter != NO_COUNTER {
                 let gap = (counter + 256 - b.last_counter - 1) & 0xff;
                 if gap == 255 {
@@ -314,55 +365,65 @@ impl Decoder {
             }
             b.last_counter = counter;
         }
-        if let Some(st) = b.status {
-            let v = self.table.decode_bits(st, &frame.data) as u8;
-            let mut bits = 0;
-            if v & self.status_mask.0 != 0 {
-                bits |= OVERLOAD;
-            }
-            if v & self.status_mask.1 != 0 {
-                bits |= FAULT;
-            }
+        if let Some(st) = &b.status {
+            let v = st.bits(w) as u8;
+            let bits = if v & self.status_mask.0 != 0 {
+                OVERLOAD
+            } else {
+                0
+            } | if v & self.status_mask.1 != 0 {
+                FAULT
+            } else {
+                0
+            };
             if b.status_only {
                 b.held_status = bits;
             } else {
-                self.current.status |= bits;
+                self.status |= bits;
             }
         }
-        for &(role, sig, scale) in &b.values {
+        for v in &b.values {
             // An m<k> signal is in the frame only when the switch reads k;
             // otherwise its role keeps the value its last such frame gave.
-            if sig.is_multiplexed() && !self.table.carries(sig, &frame.data) {
-                continue;
-            }
-            let v = self.table.decode(sig, &frame.data) * scale;
-            match role {
-                Role::TorqueIn => self.current.torque_in_nm = v,
-                Role::TorqueOut => self.current.torque_out_nm = v,
-                Role::SpeedIn => self.current.speed_in_rpm = v,
-                Role::SpeedOut => self.current.speed_out_rpm = v,
-                Role::AngleIn => self.current.angle_in_deg = v,
-                Role::AngleOut => self.current.angle_out_deg = v,
+            if v.sig.carries(w) {
+                self.values[v.role] = v.sig.decode(w) * v.scale;
             }
         }
         self.fresh |= (1 << bi) & self.all;
         if self.fresh == self.all && self.all != 0 {
             self.fresh = 0;
             let t = frame.timestamp_ns;
-            self.current.t_ns = t;
-            for b in &self.bindings {
-                if b.status_only {
-                    self.current.status |= b.held_status;
-                }
-                if let Some(stale_ns) = b.on_change_stale_ns
-                    && (!b.seen || t.saturating_sub(b.last_t_ns) > stale_ns)
-                {
-                    self.current.status |= STALE;
+            let mut status = std::mem::take(&mut self.status);
+            if self.scan_at_sample {
+                for b in &self.bindings {
+                    if b.status_only {
+                        status |= b.held_status;
+                    }
+                    if let Some(stale_ns) = b.on_change_stale_ns
+                        && (!b.seen || t.saturating_sub(b.last_t_ns) > stale_ns)
+                    {
+                        status |= STALE;
+                    }
                 }
             }
-            let s = self.current;
-            self.current.status = 0;
-            Some(s)
+            let [
+                torque_in_nm,
+                torque_out_nm,
+                speed_in_rpm,
+                speed_out_rpm,
+                angle_in_deg,
+                angle_out_deg,
+            ] = self.values;
+            Some(Sample {
+                t_ns: t,
+                torque_in_nm,
+                torque_out_nm,
+                speed_in_rpm,
+                speed_out_rpm,
+                angle_in_deg,
+                angle_out_deg,
+                status,
+            })
         } else {
             None
         }
