@@ -11,7 +11,8 @@
 //! Each stage after zstd is timed over what the one before produced (the
 //! walk and CDR include the decompression, which is subtracted), so the
 //! stages add up to what one thread does. Absolute times drift on this
-//! shared machine; compare the stages within one run. Run:
+//! shared machine, so every stage is timed once per round, in interleaved
+//! rounds, and keeps its best; compare the stages within one run. Run:
 //! `cargo bench --bench replay_stages`.
 
 #[path = "common/mod.rs"]
@@ -30,7 +31,10 @@ use chainrig::core::session::Session;
 use chainrig::io::cdr::decode_frame;
 use chainrig::io::mcap::{Compression, Item, RecordError, RecordingReader};
 use chainrig::io::replay::{ReplayOptions, replay_file};
-use common::{best, chunks, decompress_each, foreign_recording, recording, reference_config};
+use common::{chunks, decompress_each, foreign_recording, recording, reference_config};
+
+/// Rounds of the interleaved timings; each stage is the best of its rounds.
+const ROUNDS: usize = 7;
 
 /// MCAP record framing: opcode, u64 length; a message's head before its data.
 const OP_MESSAGE: u8 = 0x05;
@@ -121,19 +125,19 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
     // One pass first: the first decompression of a process ran ~1.6 × slower
     // here (page faults, clock ramp), which made the walk come out negative.
     decompress_each(&c, |_| {});
-    let z = best(5, || decompress_each(&c, |_| {}));
-    let w = best(5, || {
-        messages = 0;
+    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
+    let walk = |messages: &mut u64| {
+        *messages = 0;
         decompress_each(&c, |chunk| {
             records(chunk, |op, body| {
                 if op == OP_MESSAGE {
-                    messages += 1;
+                    *messages += 1;
                     black_box(&body[..MESSAGE_HEAD]);
                 }
             })
         })
-    });
-    let cdr = best(5, || {
+    };
+    let cdr_parse = || {
         decompress_each(&c, |chunk| {
             records(chunk, |op, body| {
                 if op == OP_MESSAGE
@@ -143,25 +147,16 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
                 }
             })
         })
-    });
-    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
-    let dec = best(3, || {
+    };
+    let decode = || {
         let mut d = Decoder::new(table.clone(), &loaded.config, "bench").unwrap();
         let t = Instant::now();
         for f in &frames {
             black_box(d.on_frame(f));
         }
         t.elapsed().as_secs_f64()
-    });
-    let mut runs = 0;
-    let sess = best(3, || {
-        let (t, r) = session_secs(loaded, &ins, false, false);
-        runs = r;
-        t
-    });
-    let with_series = best(3, || session_secs(loaded, &ins, false, true).0);
-    let live = best(3, || session_secs(loaded, &ins, true, false).0);
-    let whole = best(3, || {
+    };
+    let whole_replay = || {
         let t = Instant::now();
         replay_file(
             path,
@@ -175,7 +170,30 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
         )
         .unwrap();
         t.elapsed().as_secs_f64()
-    });
+    };
+    // The stages are differences of timings, so they are timed in rounds,
+    // interleaved, each keeping its best: a slow spell of this shared
+    // machine then hits every stage of a round, not the one running.
+    let mut runs = 0;
+    let mut best = [f64::INFINITY; 8];
+    for _ in 0..ROUNDS {
+        let (sess, r) = session_secs(loaded, &ins, false, false);
+        runs = r;
+        let round = [
+            decompress_each(&c, |_| {}),
+            walk(&mut messages),
+            cdr_parse(),
+            decode(),
+            sess,
+            session_secs(loaded, &ins, false, true).0,
+            session_secs(loaded, &ins, true, false).0,
+            whole_replay(),
+        ];
+        for (b, t) in best.iter_mut().zip(round) {
+            *b = b.min(t);
+        }
+    }
+    let [z, w, cdr, dec, sess, with_series, live, whole] = best;
     let stages = cdr + sess;
     println!(
         "{label}: {:.1} M frames ({messages} messages), {runs} runs",

@@ -9,7 +9,8 @@
 //! results, no per-run series); "replay --out" adds the outputs (the runs'
 //! filtered series made and series.csv written as runs finish, on the
 //! series thread, then results.json and the CSVs) and prints their cost over
-//! the plain replay (the two timed interleaved). Run: `cargo bench --bench replay_throughput`.
+//! the plain replay. zstd alone and the three replays are timed in
+//! interleaved rounds, best of each. Run: `cargo bench --bench replay_throughput`.
 
 #[path = "common/mod.rs"]
 mod common;
@@ -22,6 +23,9 @@ use chainrig::io::mcap::Compression;
 use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
 use chainrig::report::results::{SeriesThread, write_dir_without_series};
 use common::{best, count_frames, foreign_recording, recording, reference_config, zstd_only};
+
+/// Rounds of the interleaved timings; each figure is the best of its rounds.
+const ROUNDS: usize = 5;
 
 fn opts(threads: usize, config: Option<&LoadedConfig>) -> ReplayOptions {
     ReplayOptions {
@@ -73,13 +77,16 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
     let mfps = |secs: f64| frames as f64 / secs / 1e6;
     // A pass first: the first decompression of a process runs slower.
     zstd_only(path);
-    let z = best(3, || zstd_only(path));
-    let (r1, runs) = replay_secs(path, 1, config);
-    let r1 = r1.min(best(2, || replay_secs(path, 1, config).0));
-    // Interleaved, best of 5 each: the outputs' cost is a ratio of two
-    // timings, and this machine's speed drifts between consecutive runs.
-    let (mut r2, mut o2) = (f64::INFINITY, f64::INFINITY);
-    for _ in 0..5 {
+    let (_, runs) = replay_secs(path, 1, config);
+    // Every figure is a ratio of two timings and this machine's speed
+    // drifts between consecutive runs, so the four are timed in rounds,
+    // interleaved, and each keeps its best: a slow spell then costs all of
+    // them alike instead of the one that happened to be running.
+    let (mut z, mut r1, mut r2, mut o2) =
+        (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    for _ in 0..ROUNDS {
+        z = z.min(zstd_only(path));
+        r1 = r1.min(replay_secs(path, 1, config).0);
         r2 = r2.min(replay_secs(path, 2, config).0);
         o2 = o2.min(replay_out_secs(path, 2, config));
     }
