@@ -15,7 +15,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -32,6 +32,17 @@ use crate::io::mcap::{RecordError, RecordingWriter, WriteStats, WriterOptions};
 
 /// Wall-clock bound on how long a chunk stays open.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+
+/// How long the writer sleeps when the channel is empty. It sleeps rather
+/// than block on the channel: a receiver blocked there turns each send into
+/// a futex wake-up, which at a full bus is one per frame (perf of
+/// `benches/daemon_path`: the wake-ups were the recorder's largest cost
+/// after zstd itself). A few ms of frames wait in the channel instead.
+const IDLE_POLL: Duration = Duration::from_millis(5);
+
+/// Messages between the writer's clock reads (flush deadline, progress
+/// stamp), besides one at every idle poll.
+const CLOCK_EVERY: u32 = 64;
 
 /// The recording's metadata record of what the recorder had to drop.
 pub const RECORDER_METADATA: &str = "chainrig.recorder";
@@ -292,8 +303,29 @@ fn writer_thread(
             .last_done_ns
             .store(epoch.elapsed().as_nanos() as u64, Ordering::Release);
     };
+    let mut since_clock = 0;
     loop {
-        let msg = rx.recv_timeout(FLUSH_EVERY / 4);
+        let msg = match rx.try_recv() {
+            Ok(m) => Ok(m),
+            Err(TryRecvError::Empty) => {
+                // Caught up: stamped before the sleep, so the frames that
+                // arrive during it do not look like a stall.
+                done();
+                std::thread::sleep(IDLE_POLL);
+                rx.try_recv().map_err(|e| match e {
+                    TryRecvError::Empty => RecvTimeoutError::Timeout,
+                    TryRecvError::Disconnected => RecvTimeoutError::Disconnected,
+                })
+            }
+            Err(TryRecvError::Disconnected) => Err(RecvTimeoutError::Disconnected),
+        };
+        // A busy writer reads the clock once per CLOCK_EVERY messages; an
+        // idle one at each poll, so `stalled_for` never sees an old stamp.
+        since_clock += 1;
+        let read_clock = since_clock >= CLOCK_EVERY || msg.is_err();
+        if read_clock {
+            since_clock = 0;
+        }
         if msg.is_ok() {
             progress.taken.fetch_add(1, Ordering::AcqRel);
         }
@@ -372,15 +404,17 @@ fn writer_thread(
                 return;
             }
         }
-        if last_flush.elapsed() >= FLUSH_EVERY {
-            last_flush = Instant::now();
-            if let Some((w, _)) = &mut open
-                && let Err(e) = w.flush_chunk()
-            {
-                fail(&mut open, e);
+        if read_clock {
+            if last_flush.elapsed() >= FLUSH_EVERY {
+                last_flush = Instant::now();
+                if let Some((w, _)) = &mut open
+                    && let Err(e) = w.flush_chunk()
+                {
+                    fail(&mut open, e);
+                }
             }
+            done();
         }
-        done();
     }
 }
 
