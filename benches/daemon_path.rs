@@ -4,10 +4,14 @@
 //! transducer, ~8,100 frames/s) as fast as they take it. Prints CPU time
 //! (both threads, getrusage) per frame and per 1,000 frames/s of real time.
 //! The syscall per received frame comes on top; `scripts/vcan-load` measures
-//! the whole daemon on a vcan bus. Run: `cargo bench --bench daemon_path`.
+//! the whole daemon on a vcan bus. Then the first 10 s again at the rig's
+//! own pace, which is what a full bus costs the daemon in share of a core
+//! (the recorder catches up and waits between frames, as it does on a rig).
+//! Run: `cargo bench --bench daemon_path`.
 
+use std::hint::black_box;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use chainrig::config::LoadedConfig;
 use chainrig::core::dbc::DecodeTable;
@@ -95,14 +99,90 @@ fn main() {
         .count();
     let span_s = (rig.now_ns() - t0) as f64 * 1e-9;
 
-    // Pass 2, timed: what the daemon does with those inputs.
+    // Pass 2, timed: what the daemon does with those inputs, as fast as it
+    // takes them.
+    let (wall, cpu, size) = daemon(&loaded, t0, &inputs, false);
+    let per_frame_us = cpu / frames as f64 * 1e6;
+    println!(
+        "daemon path: {frames} frames ({:.0} frames/s of rig time, {span_s:.1} s) in {wall:.2} s wall, \
+         {cpu:.2} s CPU = {per_frame_us:.2} µs/frame = {:.2} % of one core per 1,000 frames/s; \
+         {:.1} MB recorded",
+        frames as f64 / span_s,
+        per_frame_us * 1000.0 / 1e6 * 100.0,
+        size as f64 / 1e6
+    );
+
+    // Pass 3: the first PACED_S s at the rig's own pace, as the daemon
+    // meets a full bus: the recorder then catches up and waits between
+    // frames, which flat out it never does. CPU over wall time is the share
+    // of a core; the same pacing with no work, timed alike, is subtracted.
+    let end_ns = t0 + (PACED_S * 1e9) as u64;
+    let first: Vec<&Input> = inputs
+        .iter()
+        .take_while(|i| match i {
+            Input::Frame(f) => f.timestamp_ns < end_ns,
+            Input::Tick(t) => *t < end_ns,
+        })
+        .collect();
+    let paced_frames = first
+        .iter()
+        .filter(|i| matches!(i, Input::Frame(_)))
+        .count();
+    let (idle_wall, idle_cpu) = pace_only(t0, &first);
+    let (wall, cpu, _) = daemon(&loaded, t0, &inputs[..first.len()], true);
+    let share = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
+    println!(
+        "daemon at the rig's pace: {paced_frames} frames in {wall:.2} s wall ({:.0} frames/s), \
+         {cpu:.3} s CPU, of which the pacing's own {:.3} s: {share:.2} % of one core",
+        paced_frames as f64 / wall,
+        idle_cpu * wall / idle_wall
+    );
+}
+
+/// Rig time covered by the paced pass.
+const PACED_S: f64 = 10.0;
+
+/// Waits until `t_ns` of rig time, counted from `t0` at `start`, in steps of
+/// at least 1 ms, as a socket reader gets its frames in bursts.
+fn pace(start: Instant, t0: u64, t_ns: u64, next_ns: &mut u64) {
+    if t_ns < *next_ns {
+        return;
+    }
+    *next_ns = t_ns + 1_000_000;
+    let due = Duration::from_nanos(t_ns - t0);
+    if let Some(wait) = due.checked_sub(start.elapsed()) {
+        std::thread::sleep(wait);
+    }
+}
+
+fn input_ns(i: &Input) -> u64 {
+    match i {
+        Input::Frame(f) => f.timestamp_ns,
+        Input::Tick(t) => *t,
+    }
+}
+
+/// The pacing of pass 3 alone: (wall s, CPU s).
+fn pace_only(t0: u64, inputs: &[&Input]) -> (f64, f64) {
+    let (wall0, cpu0) = (Instant::now(), cpu_s());
+    let mut next_ns = 0;
+    for i in inputs {
+        pace(wall0, t0, input_ns(i), &mut next_ns);
+        black_box(i);
+    }
+    (wall0.elapsed().as_secs_f64(), cpu_s() - cpu0)
+}
+
+/// The sequencer and the recorder over `inputs`, flat out or at the rig's
+/// pace: (wall s, CPU s, bytes recorded).
+fn daemon(loaded: &LoadedConfig, t0: u64, inputs: &[Input], paced: bool) -> (f64, f64, u64) {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let path = dir.join("daemon-path.mcap");
     // The recorder never overwrites a recording.
     let _ = std::fs::remove_file(&path);
     let mut rec = Recorder::spawn("can0".into(), 1 << 16, WriterOptions::default(), |_| {});
-    let mut seq = Sequencer::new(&loaded, true).unwrap();
-    let loaded = std::sync::Arc::new(loaded);
+    let mut seq = Sequencer::new(loaded, true).unwrap();
+    let loaded = std::sync::Arc::new(loaded.clone());
     let (wall0, cpu0) = (Instant::now(), cpu_s());
     seq.handle_command(
         t0,
@@ -134,7 +214,11 @@ fn main() {
             }
         }
     };
-    for i in &inputs {
+    let mut next_ns = 0;
+    for i in inputs {
+        if paced {
+            pace(wall0, t0, input_ns(i), &mut next_ns);
+        }
         match i {
             Input::Frame(f) => seq.handle_frame(f),
             Input::Tick(t) => seq.handle_timeout(*t),
@@ -143,14 +227,6 @@ fn main() {
     }
     rec.shutdown();
     let (wall, cpu) = (wall0.elapsed().as_secs_f64(), cpu_s() - cpu0);
-    let per_frame_us = cpu / frames as f64 * 1e6;
     let size = std::fs::metadata(&path).map_or(0, |m| m.len());
-    println!(
-        "daemon path: {frames} frames ({:.0} frames/s of rig time, {span_s:.1} s) in {wall:.2} s wall, \
-         {cpu:.2} s CPU = {per_frame_us:.2} µs/frame = {:.2} % of one core per 1,000 frames/s; \
-         {:.1} MB recorded",
-        frames as f64 / span_s,
-        per_frame_us * 1000.0 / 1e6 * 100.0,
-        size as f64 / 1e6
-    );
+    (wall, cpu, size)
 }

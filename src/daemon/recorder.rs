@@ -37,8 +37,16 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// than block on the channel: a receiver blocked there turns each send into
 /// a futex wake-up, which at a full bus is one per frame (perf of
 /// `benches/daemon_path`: the wake-ups were the recorder's largest cost
-/// after zstd itself). A few ms of frames wait in the channel instead.
-const IDLE_POLL: Duration = Duration::from_millis(5);
+/// after zstd itself). 20 ms of frames (some 160 at a full bus) wait in the
+/// channel instead; `benches/daemon_path` at the rig's pace: 2.2 % of a
+/// core at 20 ms, 2.4–2.8 % at 5 ms, 3.0–3.6 % blocking.
+const IDLE_POLL: Duration = Duration::from_millis(20);
+
+/// Empty polls in a row after which the writer blocks on the channel
+/// again (100 ms of nothing to record: no plan is running), so an idle rig
+/// PC does not wake 50 times a second for nothing. The first message after
+/// that costs one wake-up, and polling resumes.
+const IDLE_POLLS_BEFORE_BLOCKING: u32 = 5;
 
 /// Messages between the writer's clock reads (flush deadline, progress
 /// stamp), besides one at every idle poll.
@@ -303,10 +311,14 @@ fn writer_thread(
             .last_done_ns
             .store(epoch.elapsed().as_nanos() as u64, Ordering::Release);
     };
-    let mut since_clock = 0;
+    let (mut since_clock, mut idle_polls) = (0, 0);
     loop {
         let msg = match rx.try_recv() {
             Ok(m) => Ok(m),
+            Err(TryRecvError::Empty) if idle_polls >= IDLE_POLLS_BEFORE_BLOCKING => {
+                done();
+                rx.recv_timeout(FLUSH_EVERY / 4)
+            }
             Err(TryRecvError::Empty) => {
                 // Caught up: stamped before the sleep, so the frames that
                 // arrive during it do not look like a stall.
@@ -318,6 +330,11 @@ fn writer_thread(
                 })
             }
             Err(TryRecvError::Disconnected) => Err(RecvTimeoutError::Disconnected),
+        };
+        idle_polls = if msg.is_err() {
+            idle_polls.saturating_add(1)
+        } else {
+            0
         };
         // A busy writer reads the clock once per CLOCK_EVERY messages; an
         // idle one at each poll, so `stalled_for` never sees an old stamp.
