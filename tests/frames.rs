@@ -83,3 +83,50 @@ fn odd_frames_are_counted_by_kind_and_id() {
     // Nothing of it became a run, and nothing panicked.
     assert!(r.runs.is_empty());
 }
+
+/// A role in a message with an extended (29-bit) id decodes through the
+/// extended lookup, while the same number as a standard id stays unknown:
+/// the decoder looks standard ids up in a table of its own, and must not
+/// confuse the two.
+#[test]
+fn a_role_in_an_extended_id_message_decodes_and_its_standard_twin_is_unknown() {
+    use chainrig::core::dbc::DecodeTable;
+    use chainrig::core::decode::Decoder;
+    let mut loaded = support::rig::reference();
+    // SpeedIn (0x111) becomes extended: a DBC writes that as id | 2^31.
+    loaded.dbc_text = loaded.dbc_text.replace(" 273 ", " 2147483921 ");
+    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, "extended.dbc").unwrap();
+    let mut d = Decoder::new(table, &loaded.config, "rig.toml").unwrap();
+    let counter = 5u8;
+    // torque: raw 10000 = 1 N·m at bit 0, counter in byte 4.
+    let torque = [0x10, 0x27, 0, 0, counter, 0, 0, 0];
+    // speed: raw 60000 = 60 rpm at bit 0, angle raw 16384 = 90° at bit 32, counter in byte 6.
+    let speed = |raw: i32| {
+        let mut b = [0u8; 8];
+        b[..4].copy_from_slice(&raw.to_le_bytes());
+        b[4..6].copy_from_slice(&16384u16.to_le_bytes());
+        b[6] = counter;
+        b
+    };
+    let t = 2_000_000_000;
+    assert_eq!(d.on_frame(&frame(t, 0x101, 8, torque)), None);
+    assert_eq!(d.on_frame(&frame(t, 0x102, 8, torque)), None);
+    // The standard 0x111 is no longer in the DBC: counted, not decoded.
+    assert_eq!(d.on_frame(&frame(t, 0x111, 8, speed(99_000))), None);
+    assert_eq!(d.on_frame(&frame(t, 0x112, 8, speed(-30_000))), None);
+    let s = d
+        .on_frame(&Frame {
+            is_extended: true,
+            ..frame(t + 1, 0x111, 8, speed(60_000))
+        })
+        .expect("the extended SpeedIn completes the cycle");
+    assert_eq!(s.t_ns, t + 1);
+    assert_eq!(s.speed_in_rpm, 60.0);
+    assert_eq!(s.angle_in_deg, 90.0);
+    assert_eq!(s.speed_out_rpm, -30.0);
+    assert_eq!(s.torque_in_nm, 1.0);
+    assert_eq!(s.torque_out_nm, 1.0);
+    let stats = d.stats();
+    assert_eq!(stats.unknown_ids.get(&0x111), Some(&1));
+    assert_eq!(stats.by_id[&0x111].frames, 1, "{:?}", stats.by_id);
+}

@@ -118,7 +118,7 @@ pub const MAX_BINDINGS: usize = 12;
 pub type LostCounts = [(u64, u64); MAX_BINDINGS];
 
 /// One role's value in a bound message: the signal compiled, its config
-/// scale × sign, and the role's index in [`ROLES`].
+/// scale × sign, and the role as an index into `Decoder::values`.
 #[derive(Debug, Clone, Copy)]
 struct BoundValue {
     sig: CompiledSignal,
@@ -194,8 +194,9 @@ pub struct Decoder {
     /// cycle looks at every binding. Not so on the reference rig.
     scan_at_sample: bool,
     status_mask: (u8, u8),
-    /// The roles' latest values, in [`ROLES`] order, and this cycle's status.
-    values: [f64; 6],
+    /// The roles' latest values, indexed by `Role as usize`, and this
+    /// cycle's status.
+    values: [f64; ROLES.len()],
     status: u8,
     stats: FrameStats,
 }
@@ -244,10 +245,7 @@ impl Decoder {
             b.values.push(BoundValue {
                 sig: table.compiled(sig),
                 scale: ch.scale * ch.sign,
-                role: ROLES
-                    .iter()
-                    .position(|&r| r == role)
-                    .expect("every role is in ROLES"),
+                role: role as usize,
             });
             if ch.send_on_change {
                 let ms = ch
@@ -299,7 +297,7 @@ impl Decoder {
             all,
             scan_at_sample,
             status_mask: (1 << s.status_bits.overload, 1 << s.status_bits.fault),
-            values: [0.0; 6],
+            values: [0.0; ROLES.len()],
             status: 0,
             stats: FrameStats::default(),
         })
@@ -406,22 +404,15 @@ impl Decoder {
                     }
                 }
             }
-            let [
-                torque_in_nm,
-                torque_out_nm,
-                speed_in_rpm,
-                speed_out_rpm,
-                angle_in_deg,
-                angle_out_deg,
-            ] = self.values;
+            let v = |role: Role| self.values[role as usize];
             Some(Sample {
                 t_ns: t,
-                torque_in_nm,
-                torque_out_nm,
-                speed_in_rpm,
-                speed_out_rpm,
-                angle_in_deg,
-                angle_out_deg,
+                torque_in_nm: v(Role::TorqueIn),
+                torque_out_nm: v(Role::TorqueOut),
+                speed_in_rpm: v(Role::SpeedIn),
+                speed_out_rpm: v(Role::SpeedOut),
+                angle_in_deg: v(Role::AngleIn),
+                angle_out_deg: v(Role::AngleOut),
                 status,
             })
         } else {
