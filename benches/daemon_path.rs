@@ -117,19 +117,17 @@ fn main() {
     // frames, which flat out it never does. CPU over wall time is the share
     // of a core; the same pacing with no work, timed alike, is subtracted.
     let end_ns = t0 + (PACED_S * 1e9) as u64;
-    let first: Vec<&Input> = inputs
+    let n = inputs
         .iter()
-        .take_while(|i| match i {
-            Input::Frame(f) => f.timestamp_ns < end_ns,
-            Input::Tick(t) => *t < end_ns,
-        })
-        .collect();
+        .position(|i| input_ns(i) >= end_ns)
+        .unwrap_or(inputs.len());
+    let first = &inputs[..n];
     let paced_frames = first
         .iter()
         .filter(|i| matches!(i, Input::Frame(_)))
         .count();
-    let (idle_wall, idle_cpu) = pace_only(t0, &first);
-    let (wall, cpu, _) = daemon(&loaded, t0, &inputs[..first.len()], true);
+    let (idle_wall, idle_cpu) = pace_only(t0, first);
+    let (wall, cpu, _) = daemon(&loaded, t0, first, true);
     let share = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
     println!(
         "daemon at the rig's pace: {paced_frames} frames in {wall:.2} s wall ({:.0} frames/s), \
@@ -163,7 +161,7 @@ fn input_ns(i: &Input) -> u64 {
 }
 
 /// The pacing of pass 3 alone: (wall s, CPU s).
-fn pace_only(t0: u64, inputs: &[&Input]) -> (f64, f64) {
+fn pace_only(t0: u64, inputs: &[Input]) -> (f64, f64) {
     let (wall0, cpu0) = (Instant::now(), cpu_s());
     let mut next_ns = 0;
     for i in inputs {

@@ -311,7 +311,7 @@ impl Extractor {
 
     #[inline]
     fn bits(&self, data: &[u8; 8]) -> u64 {
-        (self.word(data) >> self.shift) & self.mask
+        self.bits_of(Words::of(data))
     }
 
     /// [`bits`](Self::bits) from the frame's two words, loaded once per

@@ -567,10 +567,10 @@ pub(super) async fn main_loop(
     let control = tokio::time::sleep_until(tokio::time::Instant::now());
     tokio::pin!(control);
     let mut control_due_ns: Option<u64> = None;
-    // When the timer was armed: a deadline already past then (the
-    // sequencer asks for "now") is late only from that moment on.
-    let mut armed_ns: u64 = 0;
-    // How far past the armed deadline the loop has woken so far. After a
+    // How far past the timer's deadline the loop has woken so far, on the
+    // monotonic clock each wake-up reads anyway. The timer's deadline is
+    // never before it was armed, so a deadline already past then (the
+    // sequencer asks for "now") is late only from that moment on. After a
     // stall, a frame may wake the loop first and move the deadline before
     // the timer fires; the lateness is then reported as the deadline goes.
     let mut overdue_ns: u64 = 0;
@@ -585,7 +585,6 @@ pub(super) async fn main_loop(
             }
             control_due_ns = due;
             let now = can::now_ns();
-            armed_ns = now;
             let wait = Duration::from_nanos(due.map_or(u64::MAX / 4, |d| d.saturating_sub(now)));
             control.as_mut().reset(tokio::time::Instant::now() + wait);
         }
@@ -602,9 +601,8 @@ pub(super) async fn main_loop(
             _ = housekeeping.tick() => Woke::Housekeeping,
         };
         let woke_at = std::time::Instant::now();
-        if let Some(due) = control_due_ns {
-            overdue_ns = overdue_ns.max(can::now_ns().saturating_sub(due.max(armed_ns)));
-        }
+        let past_deadline = woke_at.saturating_duration_since(control.deadline().into_std());
+        overdue_ns = overdue_ns.max(past_deadline.as_nanos() as u64);
         let what = match woke {
             Woke::Frame(Ok(frame)) => {
                 read_errors = 0;
@@ -646,9 +644,8 @@ pub(super) async fn main_loop(
             }
             Woke::Control => {
                 let now = can::now_ns();
-                if let Some(due) = control_due_ns {
-                    lp.timing
-                        .deadline(overdue_ns.max(now.saturating_sub(due.max(armed_ns))));
+                if control_due_ns.is_some() {
+                    lp.timing.deadline(overdue_ns);
                 }
                 overdue_ns = 0;
                 lp.seq.handle_timeout(now);

@@ -24,6 +24,16 @@ pub enum Integrator {
     Imex,
 }
 
+impl Integrator {
+    /// The name in results files and on the command line (serde's too).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Integrator::Explicit => "explicit",
+            Integrator::Imex => "imex",
+        }
+    }
+}
+
 /// One sprocket's state and constants.
 #[derive(Clone, Debug)]
 pub struct Sprocket {

@@ -8,7 +8,6 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use super::sim::Integrator;
 use super::{MultibodyError, MultibodyParams, PointResult};
 
 /// A parameter a grid may vary besides speed and torque.
@@ -233,11 +232,7 @@ pub fn csv_line(r: &Row) -> String {
     ] {
         let _ = write!(s, ",{v}");
     }
-    let integrator = match x.integrator {
-        Integrator::Explicit => "explicit",
-        Integrator::Imex => "imex",
-    };
-    let _ = write!(s, ",{},{integrator}", x.link_model.as_str());
+    let _ = write!(s, ",{},{}", x.link_model.as_str(), x.integrator.as_str());
     s.push('\n');
     s
 }
