@@ -258,7 +258,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     let mut rig = VirtualRig::follower(&loaded.config, table, truth)?;
     rig.follow_mut().offset_deg = opts.offset_deg;
     let start = Instant::now();
-    let mut next = start;
+    let mut pacer = Pacer::new(start, rig.truth().start_ns, dt);
     let mut watchdogs = Watchdogs::of(&loaded.config);
     let mut t0: Option<Instant> = None;
     let mut pending: Vec<(FaultKind, f64)> = opts.faults.clone();
@@ -272,6 +272,7 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
     );
     loop {
         let now = Instant::now();
+        pacer.wake(now);
         loop {
             match sock.read_frame() {
                 Ok(f) => {
@@ -348,15 +349,67 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
             eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
             return Ok(());
         }
-        next += dt;
-        let now = Instant::now();
-        if next + Duration::from_millis(250) < now {
-            // Far behind (a stopped process, an overloaded machine): do not
-            // replay the missed time in one burst. Less than that is caught up.
-            next = now;
-        } else if next > now {
-            std::thread::sleep(next - now);
+        if let Some(wait) = pacer.tick(Instant::now()) {
+            std::thread::sleep(wait);
         }
+    }
+}
+
+/// The rig's real-time pace: one step per `dt`, and the clock that
+/// received frames are stamped by.
+///
+/// Rig time is stepped, so after a stall it runs behind the wall clock
+/// until the loop has caught up. A frame stamped with the lagging rig
+/// time would start a heartbeat consumer early: caught up, the rig would
+/// trip it sooner than its consumer time after the bus saw the heartbeat
+/// (seen in a slow guest: 589 ms for a 600 ms consumer). Frames are
+/// therefore stamped with the time elapsed at reading, which is never
+/// before the kernel's own stamp, less the ticks given up after long
+/// stalls: the clock the rig steps by.
+struct Pacer {
+    start: Instant,
+    start_ns: u64,
+    dt: Duration,
+    next: Instant,
+    dropped_ns: u64,
+}
+
+impl Pacer {
+    /// Far behind (a stopped process, an overloaded machine), the missed
+    /// time is not replayed in one burst; less than this is caught up.
+    const GIVE_UP: Duration = Duration::from_millis(250);
+
+    fn new(start: Instant, start_ns: u64, dt: Duration) -> Pacer {
+        Pacer {
+            start,
+            start_ns,
+            dt,
+            next: start,
+            dropped_ns: 0,
+        }
+    }
+
+    /// At the top of each pass, before frames are read and stamped: far
+    /// behind, the missed ticks are given up here, so that a frame read
+    /// just after a long stall is stamped on the rig's new time.
+    fn wake(&mut self, now: Instant) {
+        if self.next + Self::GIVE_UP < now {
+            self.dropped_ns += (now - self.next).as_nanos() as u64;
+            self.next = now;
+        }
+    }
+
+    /// After a step: how long to sleep before the next one, if at all.
+    fn tick(&mut self, now: Instant) -> Option<Duration> {
+        self.next += self.dt;
+        (self.next > now).then(|| self.next - now)
+    }
+
+    /// The stamp of a frame read at `now`; never before the rig's own time.
+    fn stamp_ns(&self, now: Instant, rig_now_ns: u64) -> u64 {
+        let elapsed_ns =
+            (now.duration_since(self.start).as_nanos() as u64).saturating_sub(self.dropped_ns);
+        (self.start_ns + elapsed_ns).max(rig_now_ns)
     }
 }
 
@@ -391,6 +444,7 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
     sock.set_nonblocking(true).map_err(io)?;
     let mut truth = opts.truth;
     truth.start_ns = crate::io::can::now_ns();
+    let start_ns = truth.start_ns;
     let dt = Duration::from_nanos((NS_PER_S / truth.rate_hz).round() as u64);
     let mut rig = CanopenRig::new(&loaded.config, truth, &loaded.source)?;
     rig.physics().follow_mut().offset_deg = opts.offset_deg;
@@ -405,7 +459,7 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
         }
     }
     let start = Instant::now();
-    let mut next = start;
+    let mut pacer = Pacer::new(start, start_ns, dt);
     let mut t0: Option<Instant> = None;
     let mut items = Vec::with_capacity(32);
     let mut answers = Vec::with_capacity(8);
@@ -417,10 +471,12 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
     );
     loop {
         let now = Instant::now();
+        pacer.wake(now);
         loop {
             match sock.read_frame() {
                 Ok(f) => {
-                    let frame = from_socketcan(&f, rig.now_ns());
+                    let at_ns = pacer.stamp_ns(Instant::now(), rig.now_ns());
+                    let frame = from_socketcan(&f, at_ns);
                     answers.clear();
                     rig.on_frame(&frame, &mut answers);
                     for a in &answers {
@@ -492,12 +548,8 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
             eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
             return Ok(());
         }
-        next += dt;
-        let now = Instant::now();
-        if next + Duration::from_millis(250) < now {
-            next = now;
-        } else if next > now {
-            std::thread::sleep(next - now);
+        if let Some(wait) = pacer.tick(Instant::now()) {
+            std::thread::sleep(wait);
         }
     }
 }
@@ -594,5 +646,70 @@ mod tests {
         s.dogs.force_trip[Actuator::Drive as usize] = true;
         assert_eq!(s.run(1.0, Some((true, 100.0))), STATE_WATCHDOG);
         assert!(!s.rig.follow().drive_enable);
+    }
+
+    /// The real-time loop with its clock fed by hand: 100 steps on time,
+    /// then one stall of `stall`; the bus sees a heartbeat 50 ms into it,
+    /// and the loop reads it when the stall ends. Returns (the heartbeat's
+    /// stamp − the rig time at the stall's start, how long after the bus
+    /// saw it a 600 ms consumer started at that stamp trips). `rig_stamp`
+    /// stamps it with the rig's own time instead, as rig-sim once did.
+    fn consumer_after_a_stall(stall: Duration, rig_stamp: bool) -> (u64, Duration) {
+        const START_NS: u64 = 1_000_000_000_000;
+        const CONSUMER_NS: u64 = 600_000_000;
+        let dt = Duration::from_millis(1);
+        let start = Instant::now();
+        let mut p = Pacer::new(start, START_NS, dt);
+        let mut wall = start;
+        let mut rig_ns = START_NS;
+        for _ in 0..100 {
+            p.wake(wall);
+            rig_ns += 1_000_000;
+            let wait = p.tick(wall).expect("on time, the loop sleeps");
+            wall += wait;
+        }
+        let stalled_at_ns = rig_ns;
+        let bus_saw = wall + Duration::from_millis(50);
+        wall += stall;
+        p.wake(wall);
+        let hb = if rig_stamp {
+            rig_ns
+        } else {
+            p.stamp_ns(wall, rig_ns)
+        };
+        loop {
+            // Checked before each step, as CanopenRig::step does.
+            if rig_ns > hb + CONSUMER_NS {
+                return (hb - stalled_at_ns, wall - bus_saw);
+            }
+            rig_ns += 1_000_000;
+            // A step costs 10 µs: caught up once rig time has reached the loop's.
+            wall += Duration::from_micros(10);
+            if let Some(wait) = p.tick(wall) {
+                wall += wait;
+            }
+            p.wake(wall);
+        }
+    }
+
+    #[test]
+    fn a_heartbeat_read_after_a_stall_starts_its_consumer_no_earlier_than_the_bus_saw_it() {
+        let ms = Duration::from_millis;
+        // Caught up afterwards (under GIVE_UP): stamped when read, 100 ms
+        // on; the consumer trips 650 ms after the bus saw the heartbeat.
+        let (stamp_ns, trips) = consumer_after_a_stall(ms(100), false);
+        assert_eq!(stamp_ns, 100_000_000);
+        assert!((ms(650)..ms(653)).contains(&trips), "{trips:?}");
+        // Stamped with the lagging rig time, it tripped 50 ms early: the
+        // 589 ms of a 600 ms consumer seen in a slow guest.
+        let (stamp_ns, trips) = consumer_after_a_stall(ms(100), true);
+        assert_eq!(stamp_ns, 0);
+        assert!((ms(550)..ms(553)).contains(&trips), "{trips:?}");
+        // Given up (over GIVE_UP): the stall's ticks are dropped before the
+        // reading, so its stamp is the rig's new time and the consumer
+        // waits its 600 ms after the reading, no longer.
+        let (stamp_ns, trips) = consumer_after_a_stall(ms(400), false);
+        assert_eq!(stamp_ns, 0);
+        assert!((ms(950)..ms(953)).contains(&trips), "{trips:?}");
     }
 }
