@@ -1038,7 +1038,28 @@ fn foreign_frame_ids_name_each_message_and_bad_ones_are_counted() {
     let channel = w
         .add_channel(schema, "/from_can_bus", "cdr", &BTreeMap::new())
         .unwrap();
-    let ids: [&[u8]; 7] = [b"can0", b"can0", b"can1", b"", b"can\xff", b"can1", b"can0"];
+    // Then names that the reader compares as words (up to 8 bytes) and as
+    // slices (longer): differing only in their last byte, and "ab" against
+    // "ab\0", whose words are equal and whose lengths are not.
+    // A repeated bad name is dropped twice: with two threads the worker
+    // marks the repeat, and the reader must not name it by the last good one.
+    let ids: [&[u8]; 15] = [
+        b"can0",
+        b"can0",
+        b"can1",
+        b"",
+        b"can\xff",
+        b"can\xff",
+        b"can1",
+        b"can0",
+        b"can01234",
+        b"can01235",
+        b"can012345",
+        b"can012346",
+        b"ab",
+        b"ab\0",
+        b"ab",
+    ];
     for (i, id) in ids.iter().enumerate() {
         let frame = Frame {
             timestamp_ns: 1_000 + i as u64,
@@ -1080,14 +1101,21 @@ fn foreign_frame_ids_name_each_message_and_bad_ones_are_counted() {
             ("can0", 0x101),
             ("can1", 0x102),
             ("from_can_bus", 0x103),
-            ("can1", 0x105),
-            ("can0", 0x106),
+            ("can1", 0x106),
+            ("can0", 0x107),
+            ("can01234", 0x108),
+            ("can01235", 0x109),
+            ("can012345", 0x10a),
+            ("can012346", 0x10b),
+            ("ab", 0x10c),
+            ("ab\0", 0x10d),
+            ("ab", 0x10e),
         ]
         .iter()
         .map(|(n, id)| (n.to_string(), *id))
         .collect();
         assert_eq!(got, want, "{threads} thread(s)");
-        assert_eq!(report.malformed_messages, 1);
+        assert_eq!(report.malformed_messages, 2);
         let p = report.first_problem.as_deref().unwrap();
         assert!(
             p.contains("/from_can_bus") && p.contains("frame_id is not UTF-8"),

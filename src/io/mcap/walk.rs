@@ -6,7 +6,10 @@
 //! code (`io::can`): non-temporal stores, see ARCHITECTURE.md.
 #![allow(unsafe_code)]
 
-use std::{fmt, path::PathBuf};
+use std::{
+    fmt,
+    path::{Path, PathBuf},
+};
 
 use mcap::{
     McapError,
@@ -32,6 +35,12 @@ pub(super) enum ChanKind {
         /// The last `frame_id`, already checked as UTF-8: a recorder names
         /// the same interface in every message, so it is checked once.
         last_id: String,
+        /// `last_id` as a [`name_word`], when it has one.
+        last_word: Option<u64>,
+        /// `last_id` is the name of the last frame message on this channel
+        /// (false until one is read, and after one whose name was not UTF-8),
+        /// so a frame the worker marked [`PRE_SAME_NAME`] is named by it.
+        last_ok: bool,
     },
     Json,
     Other,
@@ -191,6 +200,10 @@ pub(super) enum PreKind {
 pub(super) const PRE_RTR: u8 = 1 << 3;
 pub(super) const PRE_EXTENDED: u8 = 1 << 4;
 pub(super) const PRE_ERROR: u8 = 1 << 5;
+/// On a foreign channel: this frame's `frame_id` is the previous frame's on
+/// the same channel in this chunk, so the calling thread names it without
+/// reading the message again (its bytes are in the worker's cache).
+pub(super) const PRE_SAME_NAME: u8 = 1 << 6;
 
 impl Pre {
     const BLANK: Pre = Pre {
@@ -231,11 +244,12 @@ impl Pre {
 /// Splits a decompressed chunk into [`Pre`] records, decoding CDR frames:
 /// the part of walking a chunk that does not need the channel table, so it
 /// runs on the worker that decompressed the chunk.
+/// `foreign` is [`WalkCtx::foreign_mask`] when the chunk was handed on.
 /// Returns false, with nothing kept, for a chunk too large for `u32` ranges
 /// (possible only with a raised `max_chunk_uncompressed_bytes`) or with more
 /// than one record per 16 bytes: the calling thread walks that one itself.
-pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
-    let done = prewalk_streamed(chunk, pre);
+pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
+    let done = prewalk_streamed(chunk, pre, foreign);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: SSE2 is part of x86_64. The fence orders the streamed stores
     // before the chunk (or its buffers, on every path) is handed on.
@@ -245,8 +259,10 @@ pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
     done
 }
 
-pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
+pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
     pre.clear();
+    // The last frame on a foreign channel: its channel, name and name word.
+    let mut last_name: Option<(u16, &[u8], Option<u64>)> = None;
     if u32::try_from(chunk.len()).is_err() {
         return false;
     }
@@ -279,7 +295,7 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
                         let start = offset(msg);
                         let end = start + msg.len() as u32;
                         match cdr::decode_frame(msg) {
-                            Ok((f, _)) => Pre {
+                            Ok((f, name)) => Pre {
                                 log_time_ns,
                                 payload: f.data,
                                 can_id: f.id,
@@ -290,7 +306,12 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
                                 bits: PreKind::Frame as u8
                                     | if f.is_rtr { PRE_RTR } else { 0 }
                                     | if f.is_extended { PRE_EXTENDED } else { 0 }
-                                    | if f.is_error { PRE_ERROR } else { 0 },
+                                    | if f.is_error { PRE_ERROR } else { 0 }
+                                    | if channel_id < 64 && (foreign >> channel_id) & 1 != 0 {
+                                        repeats_name(chunk, &mut last_name, channel_id, name)
+                                    } else {
+                                        0
+                                    },
                             },
                             Err(_) => Pre {
                                 log_time_ns,
@@ -322,6 +343,28 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>) -> bool {
         }
     }
     true
+}
+
+/// [`PRE_SAME_NAME`] when `name` on `channel_id` repeats `last`, which
+/// then becomes this frame's.
+#[inline(always)]
+fn repeats_name<'a>(
+    chunk: &'a [u8],
+    last: &mut Option<(u16, &'a [u8], Option<u64>)>,
+    channel_id: u16,
+    name: &'a [u8],
+) -> u8 {
+    let word = name_word(chunk, name);
+    let same = last.is_some_and(|(c, n, w)| {
+        c == channel_id
+            && n.len() == name.len()
+            && match (w, word) {
+                (Some(a), Some(b)) => a == b,
+                _ => n == name,
+            }
+    });
+    *last = Some((channel_id, name, word));
+    if same { PRE_SAME_NAME } else { 0 }
 }
 
 /// Appends `p` with non-temporal stores: the calling thread reads these on
@@ -472,6 +515,9 @@ pub(super) struct WalkCtx {
     pub(super) channels: Vec<Option<Chan>>,
     pub(super) report: ReadReport,
     pub(super) last_log_time: Option<u64>,
+    /// Bit `i` set when channel `i` (< 64) is a foreign frame channel: the
+    /// workers mark its frames whose `frame_id` repeats the previous one's.
+    pub(super) foreign_mask: u64,
 }
 
 impl WalkCtx {
@@ -482,6 +528,7 @@ impl WalkCtx {
             channels: Vec::new(),
             report: ReadReport::default(),
             last_log_time: None,
+            foreign_mask: 0,
         }
     }
 
@@ -526,6 +573,8 @@ impl WalkCtx {
                 None => ChanKind::ForeignFrame {
                     fallback_iface: c.topic.trim_start_matches('/').to_owned(),
                     last_id: String::new(),
+                    last_word: None,
+                    last_ok: false,
                 },
             }
         } else if c.message_encoding == JSON_MESSAGE_ENCODING {
@@ -533,6 +582,13 @@ impl WalkCtx {
         } else {
             ChanKind::Other
         };
+        if c.id < 64 {
+            let bit = 1u64 << c.id;
+            match kind {
+                ChanKind::ForeignFrame { .. } => self.foreign_mask |= bit,
+                _ => self.foreign_mask &= !bit,
+            }
+        }
         let i = usize::from(c.id);
         if self.channels.len() <= i {
             self.channels.resize_with(i + 1, || None);
@@ -606,7 +662,7 @@ impl WalkCtx {
         debug_assert_eq!(opcode, op::MESSAGE);
         match message_head(body) {
             Some((channel_id, log_time, data)) => {
-                self.message(channel_id, log_time, data, None, at, visit)
+                self.message(channel_id, log_time, data, None, false, at, visit)
             }
             None => {
                 self.short_message(body.len(), at);
@@ -648,10 +704,19 @@ impl WalkCtx {
             match p.kind() {
                 PreKind::Frame => {
                     let frame = p.frame();
-                    self.message(p.channel_id, p.log_time_ns, range(), Some(frame), at, visit)?;
+                    let same_name = p.bits & PRE_SAME_NAME != 0;
+                    self.message(
+                        p.channel_id,
+                        p.log_time_ns,
+                        range(),
+                        Some(frame),
+                        same_name,
+                        at,
+                        visit,
+                    )?;
                 }
                 PreKind::Message => {
-                    self.message(p.channel_id, p.log_time_ns, range(), None, at, visit)?;
+                    self.message(p.channel_id, p.log_time_ns, range(), None, false, at, visit)?;
                 }
                 PreKind::Schema => self.definition(op::SCHEMA, range(), at),
                 PreKind::Channel => self.definition(op::CHANNEL, range(), at),
@@ -666,14 +731,17 @@ impl WalkCtx {
     /// worker already decoded from `data`, if it could; without it a frame
     /// channel decodes here (and reports why not). A foreign channel reads
     /// only the `frame_id` that names its interface from a decoded frame's
-    /// message (the same bytes a decode gives, see [`cdr::frame_id`]).
-    #[inline]
+    /// message (the same bytes a decode gives, see [`cdr::frame_id`]), and
+    /// not even that when the worker found it `same_name` as the last one.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn message<E, F>(
         &mut self,
         channel_id: u16,
         log_time: u64,
         data: &[u8],
         decoded: Option<Frame>,
+        same_name: bool,
         at: u64,
         visit: &mut F,
     ) -> Result<(), E>
@@ -684,29 +752,22 @@ impl WalkCtx {
         let report = &mut self.report;
         let Some(Some(Chan { topic, kind })) = self.channels.get_mut(usize::from(channel_id))
         else {
-            report.unknown_channel_messages += 1;
-            if report.first_problem.is_none() {
-                report.first_problem = Some(format!(
-                    "{}: message on unknown channel {channel_id} in record at byte {at}",
-                    self.path.display()
-                ));
-            }
+            unknown_channel(report, &self.path, channel_id, at);
             return Ok(());
         };
         self.last_log_time = Some(self.last_log_time.map_or(log_time, |t| t.max(log_time)));
         let bad = |report: &mut ReadReport, e: &dyn fmt::Display| {
-            report.malformed_messages += 1;
-            if report.first_problem.is_none() {
-                report.first_problem = Some(format!(
-                    "{}: message on {} in record at byte {at}: {e}",
-                    self.path.display(),
-                    topic
-                ));
-            }
+            malformed(report, &self.path, topic, at, e);
         };
         match kind {
             ChanKind::OwnFrame { iface, dir } => {
-                match decoded.map_or_else(|| cdr::decode_frame(data).map(|(f, _)| f), Ok) {
+                // A match, not `map_or_else`: release builds did not inline
+                // that, and the decode with it (66 instructions a frame).
+                let got = match decoded {
+                    Some(frame) => Ok(frame),
+                    None => cdr::decode_frame(data).map(|(f, _)| f),
+                };
+                match got {
                     Ok(mut frame) => {
                         frame.timestamp_ns = log_time;
                         report.frames += 1;
@@ -722,38 +783,58 @@ impl WalkCtx {
             ChanKind::ForeignFrame {
                 fallback_iface,
                 last_id,
-            } => match decoded
-                .and_then(|f| Some((f, cdr::frame_id(data)?)))
-                .map_or_else(|| cdr::decode_frame(data), Ok)
-            {
-                Ok((mut frame, frame_id)) => {
-                    if frame_id != last_id.as_bytes() {
-                        match std::str::from_utf8(frame_id) {
-                            Ok(id) => {
-                                last_id.clear();
-                                last_id.push_str(id);
+                last_word,
+                last_ok,
+            } => {
+                let got = match decoded {
+                    Some(frame) if same_name && *last_ok => Ok((frame, None)),
+                    _ => match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
+                        Some((f, name)) => Ok((f, Some(name))),
+                        None => cdr::decode_frame(data).map(|(f, name)| (f, Some(name))),
+                    },
+                };
+                match got {
+                    Ok((mut frame, name)) => {
+                        if let Some(frame_id) = name {
+                            let word = name_word(data, frame_id);
+                            let same = match (word, *last_word) {
+                                (Some(w), Some(last)) => {
+                                    frame_id.len() == last_id.len() && w == last
+                                }
+                                _ => frame_id == last_id.as_bytes(),
+                            };
+                            if !same {
+                                match std::str::from_utf8(frame_id) {
+                                    Ok(id) => {
+                                        last_id.clear();
+                                        last_id.push_str(id);
+                                        *last_word = word;
+                                    }
+                                    Err(e) => {
+                                        *last_ok = false;
+                                        bad(report, &format!("frame_id is not UTF-8: {e}"));
+                                        return Ok(());
+                                    }
+                                }
                             }
-                            Err(e) => {
-                                bad(report, &format!("frame_id is not UTF-8: {e}"));
-                                return Ok(());
-                            }
+                            *last_ok = true;
                         }
+                        frame.timestamp_ns = log_time;
+                        report.frames += 1;
+                        let iface = if last_id.is_empty() {
+                            fallback_iface.as_str()
+                        } else {
+                            last_id.as_str()
+                        };
+                        visit(Item::Frame {
+                            iface,
+                            dir: Direction::Rx,
+                            frame,
+                        })?;
                     }
-                    frame.timestamp_ns = log_time;
-                    report.frames += 1;
-                    let iface = if last_id.is_empty() {
-                        fallback_iface.as_str()
-                    } else {
-                        last_id.as_str()
-                    };
-                    visit(Item::Frame {
-                        iface,
-                        dir: Direction::Rx,
-                        frame,
-                    })?;
+                    Err(e) => bad(report, &e),
                 }
-                Err(e) => bad(report, &e),
-            },
+            }
             ChanKind::Json => {
                 report.json_messages += 1;
                 visit(Item::Json {
@@ -771,6 +852,53 @@ impl WalkCtx {
             }
         }
         Ok(())
+    }
+}
+
+/// A name of up to 8 bytes, `name` a subslice of `msg`, as one word: its
+/// bytes little-endian, the rest zero. Two names of one length are equal
+/// exactly when their words are. Comparing words instead of slices keeps
+/// libc's `memcmp` off the per-message path of a foreign channel, where it
+/// cost 29 instructions a frame to find "can0" again (cachegrind). `None`
+/// for a longer name, or when `msg` has fewer than 8 bytes from its start
+/// (never in a whole message: the frame's fixed tail follows the name).
+#[inline(always)]
+fn name_word(msg: &[u8], name: &[u8]) -> Option<u64> {
+    if name.len() > 8 {
+        return None;
+    }
+    let at = (name.as_ptr() as usize).checked_sub(msg.as_ptr() as usize)?;
+    let w = msg.get(at..at.checked_add(8)?)?;
+    let word = u64::from_le_bytes(w.try_into().expect("8 bytes"));
+    Some(match name.len() {
+        8 => word,
+        n => word & ((1u64 << (8 * n)) - 1),
+    })
+}
+
+/// Off the per-message path: a message on a channel no record defined.
+#[cold]
+#[inline(never)]
+fn unknown_channel(report: &mut ReadReport, path: &Path, channel_id: u16, at: u64) {
+    report.unknown_channel_messages += 1;
+    if report.first_problem.is_none() {
+        report.first_problem = Some(format!(
+            "{}: message on unknown channel {channel_id} in record at byte {at}",
+            path.display()
+        ));
+    }
+}
+
+/// Off the per-message path: a message whose data does not read.
+#[cold]
+#[inline(never)]
+fn malformed(report: &mut ReadReport, path: &Path, topic: &str, at: u64, e: &dyn fmt::Display) {
+    report.malformed_messages += 1;
+    if report.first_problem.is_none() {
+        report.first_problem = Some(format!(
+            "{}: message on {topic} in record at byte {at}: {e}",
+            path.display()
+        ));
     }
 }
 

@@ -127,6 +127,8 @@ pub(super) struct Job {
     /// does not parse records or CDR (it runs the measurement core).
     pub(super) pre: Vec<Pre>,
     pub(super) prewalked: bool,
+    /// [`WalkCtx::foreign_mask`] when the chunk was handed on.
+    pub(super) foreign: u64,
 }
 
 pub(super) struct Done {
@@ -147,7 +149,7 @@ impl Job {
                 &mut self.output,
             )?;
             let data = if in_out { &self.output } else { &self.input };
-            self.prewalked = prewalk(data, &mut self.pre);
+            self.prewalked = prewalk(data, &mut self.pre, self.foreign);
             Ok(in_out)
         }))
         .unwrap_or_else(|_| {
@@ -264,7 +266,7 @@ impl UnpackPool {
         self.ring[i].1 = Some(done);
     }
 
-    pub(super) fn submit(&mut self, chunk: &RawChunk<'_>) {
+    pub(super) fn submit(&mut self, chunk: &RawChunk<'_>, foreign: u64) {
         // The oldest spare set: the one walked longest ago is the least
         // likely to be still in this thread's cache.
         let (mut input, output, pre) = self.pool.pop_front().unwrap_or_default();
@@ -278,6 +280,7 @@ impl UnpackPool {
             output,
             pre,
             prewalked: false,
+            foreign,
         };
         let seq = self.next_walk + self.ring.len() as u64;
         self.ring.push_back((chunk.at, None));
@@ -414,7 +417,7 @@ impl Engine {
                 while p.ring.len() >= p.max_in_flight {
                     p.step(ctx, visit)?;
                 }
-                p.submit(&chunk);
+                p.submit(&chunk, ctx.foreign_mask);
                 Ok(())
             }
         }
