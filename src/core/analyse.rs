@@ -464,7 +464,7 @@ impl RunAccumulator {
             // Whole revolutions of the input shaft from the encoder angle:
             // the mesh ripple then spans whole tooth periods and averages out.
             let mut d = c.angle_in_deg - p.angle_in_deg;
-            d -= 360.0 * (d / 360.0).round();
+            d -= 360.0 * crate::math::units::round(d / 360.0);
             let before_deg = self.unwrapped_deg;
             self.unwrapped_deg += d;
             let target = (self.revs + 1) as f64 * 360.0;

@@ -37,3 +37,81 @@ pub fn ms_to_ns(t_ms: f64) -> u64 {
 pub fn s_to_ns(t_s: f64) -> u64 {
     (t_s * NS_PER_S).round() as u64
 }
+
+/// `x.round()` (half away from zero), bit for bit, without the libm call
+/// that baseline x86-64 makes of it (no SSE4.1 `roundsd`): the revolution
+/// count's angle wrap runs it once per sample, and the call cost more than
+/// the wrap around it. Falls back to `round` where the integer route is
+/// not exact (beyond ±2⁵², and NaN or infinities).
+#[inline(always)]
+pub fn round(x: f64) -> f64 {
+    const EXACT: f64 = 4_503_599_627_370_496.0; // 2^52: every f64 above is whole
+    // Infinities are caught by the bound, NaN by its own test.
+    if x.abs() >= EXACT || x.is_nan() {
+        return x.round();
+    }
+    // Truncation toward zero, exact here; `x - t` is exact too (|x − t| < 1
+    // and t shares x's exponent or is zero).
+    let t = x as i64 as f64;
+    let frac = x - t;
+    let r = if frac >= 0.5 {
+        t + 1.0
+    } else if frac <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    };
+    // round(−0.3) is −0.0: the result always has x's sign.
+    r.copysign(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn same(x: f64) {
+        assert_eq!(round(x).to_bits(), x.round().to_bits(), "round({x:e})");
+    }
+
+    #[test]
+    fn round_matches_f64_round_at_the_edges() {
+        let edges = [
+            0.0,
+            0.5,
+            1.5,
+            2.5,
+            0.49999999999999994,
+            0.5000000000000001,
+            1.0 - f64::EPSILON / 2.0,
+            f64::MIN_POSITIVE,
+            5e-324,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            9_007_199_254_740_993.0,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        for x in edges {
+            same(x);
+            same(-x);
+        }
+        // Every half step and its neighbours over the range the angle wrap sees.
+        for k in -4000..=4000 {
+            let h = f64::from(k) * 0.5;
+            for x in [h, h.next_up(), h.next_down()] {
+                same(x);
+            }
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn round_matches_f64_round(bits in any::<u64>(), small in -1e6f64..1e6) {
+            same(f64::from_bits(bits));
+            same(small);
+            same(small / 360.0);
+        }
+    }
+}

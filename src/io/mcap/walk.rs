@@ -662,7 +662,7 @@ impl WalkCtx {
         debug_assert_eq!(opcode, op::MESSAGE);
         match message_head(body) {
             Some((channel_id, log_time, data)) => {
-                self.message(channel_id, log_time, data, None, false, at, visit)
+                self.message(channel_id, log_time, || data, None, false, at, visit)
             }
             None => {
                 self.short_message(body.len(), at);
@@ -705,10 +705,12 @@ impl WalkCtx {
                 PreKind::Frame => {
                     let frame = p.frame();
                     let same_name = p.bits & PRE_SAME_NAME != 0;
+                    // The range is sliced only where it is read: an own
+                    // channel's decoded frame never looks at its bytes.
                     self.message(
                         p.channel_id,
                         p.log_time_ns,
-                        range(),
+                        range,
                         Some(frame),
                         same_name,
                         at,
@@ -716,7 +718,7 @@ impl WalkCtx {
                     )?;
                 }
                 PreKind::Message => {
-                    self.message(p.channel_id, p.log_time_ns, range(), None, false, at, visit)?;
+                    self.message(p.channel_id, p.log_time_ns, range, None, false, at, visit)?;
                 }
                 PreKind::Schema => self.definition(op::SCHEMA, range(), at),
                 PreKind::Channel => self.definition(op::CHANNEL, range(), at),
@@ -735,11 +737,11 @@ impl WalkCtx {
     /// not even that when the worker found it `same_name` as the last one.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(super) fn message<E, F>(
+    pub(super) fn message<'d, E, F>(
         &mut self,
         channel_id: u16,
         log_time: u64,
-        data: &[u8],
+        data: impl Fn() -> &'d [u8],
         decoded: Option<Frame>,
         same_name: bool,
         at: u64,
@@ -765,7 +767,7 @@ impl WalkCtx {
                 // that, and the decode with it (66 instructions a frame).
                 let got = match decoded {
                     Some(frame) => Ok(frame),
-                    None => cdr::decode_frame(data).map(|(f, _)| f),
+                    None => cdr::decode_frame(data()).map(|(f, _)| f),
                 };
                 match got {
                     Ok(mut frame) => {
@@ -788,14 +790,19 @@ impl WalkCtx {
             } => {
                 let got = match decoded {
                     Some(frame) if same_name && *last_ok => Ok((frame, None)),
-                    _ => match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
-                        Some((f, name)) => Ok((f, Some(name))),
-                        None => cdr::decode_frame(data).map(|(f, name)| (f, Some(name))),
-                    },
+                    _ => {
+                        let data = data();
+                        match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
+                            Some((f, name)) => Ok((f, Some((data, name)))),
+                            None => {
+                                cdr::decode_frame(data).map(|(f, name)| (f, Some((data, name))))
+                            }
+                        }
+                    }
                 };
                 match got {
                     Ok((mut frame, name)) => {
-                        if let Some(frame_id) = name {
+                        if let Some((data, frame_id)) = name {
                             let word = name_word(data, frame_id);
                             let same = match (word, *last_word) {
                                 (Some(w), Some(last)) => {
@@ -840,7 +847,7 @@ impl WalkCtx {
                 visit(Item::Json {
                     topic,
                     log_time_ns: log_time,
-                    data,
+                    data: data(),
                 })?;
             }
             ChanKind::Other => {
