@@ -444,7 +444,6 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
     sock.set_nonblocking(true).map_err(io)?;
     let mut truth = opts.truth;
     truth.start_ns = crate::io::can::now_ns();
-    let start_ns = truth.start_ns;
     let dt = Duration::from_nanos((NS_PER_S / truth.rate_hz).round() as u64);
     let mut rig = CanopenRig::new(&loaded.config, truth, &loaded.source)?;
     rig.physics().follow_mut().offset_deg = opts.offset_deg;
@@ -459,7 +458,7 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
         }
     }
     let start = Instant::now();
-    let mut pacer = Pacer::new(start, start_ns, dt);
+    let mut pacer = Pacer::new(start, rig.physics().truth().start_ns, dt);
     let mut t0: Option<Instant> = None;
     let mut items = Vec::with_capacity(32);
     let mut answers = Vec::with_capacity(8);

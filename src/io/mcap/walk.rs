@@ -355,14 +355,7 @@ fn repeats_name<'a>(
     name: &'a [u8],
 ) -> u8 {
     let word = name_word(chunk, name);
-    let same = last.is_some_and(|(c, n, w)| {
-        c == channel_id
-            && n.len() == name.len()
-            && match (w, word) {
-                (Some(a), Some(b)) => a == b,
-                _ => n == name,
-            }
-    });
+    let same = last.is_some_and(|(c, n, w)| c == channel_id && names_equal(n, w, name, word));
     *last = Some((channel_id, name, word));
     if same { PRE_SAME_NAME } else { 0 }
 }
@@ -515,9 +508,6 @@ pub(super) struct WalkCtx {
     pub(super) channels: Vec<Option<Chan>>,
     pub(super) report: ReadReport,
     pub(super) last_log_time: Option<u64>,
-    /// Bit `i` set when channel `i` (< 64) is a foreign frame channel: the
-    /// workers mark its frames whose `frame_id` repeats the previous one's.
-    pub(super) foreign_mask: u64,
 }
 
 impl WalkCtx {
@@ -528,8 +518,27 @@ impl WalkCtx {
             channels: Vec::new(),
             report: ReadReport::default(),
             last_log_time: None,
-            foreign_mask: 0,
         }
+    }
+
+    /// Bit `i` set when channel `i` (< 64) is a foreign frame channel: the
+    /// workers mark its frames whose `frame_id` repeats the previous one's.
+    /// Taken once per chunk handed on, from the channels defined so far.
+    pub(super) fn foreign_mask(&self) -> u64 {
+        self.channels
+            .iter()
+            .take(64)
+            .enumerate()
+            .filter(|(_, c)| {
+                matches!(
+                    c,
+                    Some(Chan {
+                        kind: ChanKind::ForeignFrame { .. },
+                        ..
+                    })
+                )
+            })
+            .fold(0, |m, (i, _)| m | 1 << i)
     }
 
     pub(super) fn problem(&mut self, what: String) {
@@ -582,13 +591,6 @@ impl WalkCtx {
         } else {
             ChanKind::Other
         };
-        if c.id < 64 {
-            let bit = 1u64 << c.id;
-            match kind {
-                ChanKind::ForeignFrame { .. } => self.foreign_mask |= bit,
-                _ => self.foreign_mask &= !bit,
-            }
-        }
         let i = usize::from(c.id);
         if self.channels.len() <= i {
             self.channels.resize_with(i + 1, || None);
@@ -804,13 +806,7 @@ impl WalkCtx {
                     Ok((mut frame, name)) => {
                         if let Some((data, frame_id)) = name {
                             let word = name_word(data, frame_id);
-                            let same = match (word, *last_word) {
-                                (Some(w), Some(last)) => {
-                                    frame_id.len() == last_id.len() && w == last
-                                }
-                                _ => frame_id == last_id.as_bytes(),
-                            };
-                            if !same {
+                            if !names_equal(frame_id, word, last_id.as_bytes(), *last_word) {
                                 match std::str::from_utf8(frame_id) {
                                     Ok(id) => {
                                         last_id.clear();
@@ -881,6 +877,17 @@ fn name_word(msg: &[u8], name: &[u8]) -> Option<u64> {
         8 => word,
         n => word & ((1u64 << (8 * n)) - 1),
     })
+}
+
+/// Two names, each with its [`name_word`] if it has one: equal words of
+/// equal lengths, or equal bytes where a word is missing.
+#[inline(always)]
+fn names_equal(a: &[u8], a_word: Option<u64>, b: &[u8], b_word: Option<u64>) -> bool {
+    a.len() == b.len()
+        && match (a_word, b_word) {
+            (Some(x), Some(y)) => x == y,
+            _ => a == b,
+        }
 }
 
 /// Off the per-message path: a message on a channel no record defined.

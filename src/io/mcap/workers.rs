@@ -417,7 +417,7 @@ impl Engine {
                 while p.ring.len() >= p.max_in_flight {
                     p.step(ctx, visit)?;
                 }
-                p.submit(&chunk, ctx.foreign_mask);
+                p.submit(&chunk, ctx.foreign_mask());
                 Ok(())
             }
         }
