@@ -37,16 +37,18 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// than block on the channel: a receiver blocked there turns each send into
 /// a futex wake-up, which at a full bus is one per frame (perf of
 /// `benches/daemon_path`: the wake-ups were the recorder's largest cost
-/// after zstd itself). 20 ms of frames (some 160 at a full bus) wait in the
-/// channel instead; `benches/daemon_path` at the rig's pace: 2.2 % of a
-/// core at 20 ms, 2.4–2.8 % at 5 ms, 3.0–3.6 % blocking.
-const IDLE_POLL: Duration = Duration::from_millis(20);
+/// after zstd itself). 50 ms of frames (some 400 at a full bus) wait in the
+/// channel instead, far inside its capacity and the 500 ms flush.
+/// `benches/daemon_path` at the rig's pace, share of a core: 3.0–3.6 %
+/// blocking, 2.4–2.8 % polling every 5 ms, 2.2 % every 20 ms; with zstd
+/// level 1, 1.5–2.4 % at 20 ms and 1.7–2.0 % at 50 ms.
+const IDLE_POLL: Duration = Duration::from_millis(50);
 
 /// Empty polls in a row after which the writer blocks on the channel
 /// again (100 ms of nothing to record: no plan is running), so an idle rig
-/// PC does not wake 50 times a second for nothing. The first message after
+/// PC does not wake 20 times a second for nothing. The first message after
 /// that costs one wake-up, and polling resumes.
-const IDLE_POLLS_BEFORE_BLOCKING: u32 = 5;
+const IDLE_POLLS_BEFORE_BLOCKING: u32 = 2;
 
 /// Messages between the writer's clock reads (flush deadline, progress
 /// stamp), besides one at every idle poll.
