@@ -185,7 +185,7 @@ impl Session {
 
     /// Feed a frame. Transmitted frames are ours (commands): recorded, not
     /// measured. What it completes waits in [`poll_output`](Self::poll_output).
-    #[inline]
+    #[inline(always)]
     pub fn handle_frame(&mut self, dir: Direction, frame: &Frame) {
         if !self.pending.is_empty() {
             self.apply_pending(frame.timestamp_ns);

@@ -96,37 +96,32 @@ fn drain(s: &mut Session, on_run: &mut Option<&mut dyn FnMut(RunResult)>) {
     }
 }
 
-fn replay(
-    path: &Path,
-    opts: ReplayOptions,
-    progress: &mut dyn FnMut(u64),
-    mut on_run: Option<&mut dyn FnMut(RunResult)>,
-) -> Result<(CampaignReport, Explanation), ReplayError> {
-    let streamed = on_run.is_some();
-    let file = crate::config::file_name(path);
-    let mut reader = RecordingReader::open(path)?;
-    let mut attached = Attached::default();
-    let mut session: Option<Session> = None;
-    let mut config_name = opts.config.as_ref().map(|c| c.source.clone());
-    let mut count: u64 = 0;
-    // Before the session exists, the topic `--config` maps (attached configs
-    // are read when the session is built).
-    let mapped_topic = opts
-        .config
-        .as_ref()
-        .and_then(|c| c.config.events.as_ref())
-        .map_or(EVENTS_TOPIC, |e| e.topic.as_str())
-        .to_string();
-    let build = |attached: &mut Attached,
-                 config_name: &mut Option<String>|
-     -> Result<Session, ReplayError> {
+/// The replay visitor's state beyond the session, and its work on anything
+/// but a frame for a session that exists: building the session, events,
+/// attachments. Out of line, so that the per-frame path stays small.
+struct Rest<'o> {
+    opts: &'o ReplayOptions,
+    file: &'o str,
+    streamed: bool,
+    attached: Attached,
+    config_name: Option<String>,
+    /// Before the session exists, the topic `--config` maps (attached
+    /// configs are read when the session is built).
+    mapped_topic: String,
+}
+
+impl Rest<'_> {
+    fn build(&mut self) -> Result<Session, ReplayError> {
+        let opts = self.opts;
         let mut loaded = match &opts.config {
             Some(c) => c.clone(),
             None => {
-                let loaded = std::mem::take(attached)
+                let loaded = std::mem::take(&mut self.attached)
                     .into_loaded()?
-                    .ok_or_else(|| ReplayError::NoConfig { file: file.clone() })?;
-                *config_name = Some(loaded.source.clone());
+                    .ok_or_else(|| ReplayError::NoConfig {
+                        file: self.file.to_string(),
+                    })?;
+                self.config_name = Some(loaded.source.clone());
                 loaded
             }
         };
@@ -140,65 +135,113 @@ fn replay(
             loaded.config.steady.settle_s = v;
         }
         let mut s = Session::new(&loaded, opts.mode, false)?;
-        if streamed {
+        if self.streamed {
             s.defer_series();
         }
         if opts.skip_series {
             s.without_series();
         }
         Ok(s)
+    }
+
+    #[inline(never)]
+    fn visit(
+        &mut self,
+        item: Item<'_>,
+        session: &mut Option<Session>,
+        on_run: &mut Option<&mut dyn FnMut(RunResult)>,
+        count: &mut u64,
+    ) -> Result<(), ReplayError> {
+        match item {
+            Item::Frame { dir, frame, .. } => {
+                // The first frame: the session is built on it.
+                let s = match session {
+                    Some(s) => s,
+                    None => session.insert(self.build()?),
+                };
+                s.handle_frame(dir, &frame);
+                drain(s, on_run);
+                *count += 1;
+            }
+            Item::Json {
+                topic,
+                log_time_ns,
+                data,
+            } if session
+                .as_ref()
+                .map_or(topic == EVENTS_TOPIC || topic == self.mapped_topic, |s| {
+                    topic == s.events_topic()
+                }) =>
+            {
+                let s = match session {
+                    Some(s) => s,
+                    None => session.insert(self.build()?),
+                };
+                if topic == s.events_topic() {
+                    s.handle_event_json(log_time_ns, data);
+                    drain(s, on_run);
+                }
+            }
+            Item::Attachment {
+                name,
+                media_type,
+                data,
+                ..
+            } => self
+                .attached
+                .keep(name, media_type, data)
+                .map_err(|message| ReplayError::Attachment {
+                    file: self.file.to_string(),
+                    name: name.to_string(),
+                    message,
+                })?,
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+fn replay(
+    path: &Path,
+    opts: ReplayOptions,
+    progress: &mut dyn FnMut(u64),
+    mut on_run: Option<&mut dyn FnMut(RunResult)>,
+) -> Result<(CampaignReport, Explanation), ReplayError> {
+    let streamed = on_run.is_some();
+    let file = crate::config::file_name(path);
+    let mut reader = RecordingReader::open(path)?;
+    let mut session: Option<Session> = None;
+    let mut count: u64 = 0;
+    let mut rest = Rest {
+        opts: &opts,
+        file: &file,
+        streamed,
+        attached: Attached::default(),
+        config_name: opts.config.as_ref().map(|c| c.source.clone()),
+        mapped_topic: opts
+            .config
+            .as_ref()
+            .and_then(|c| c.config.events.as_ref())
+            .map_or(EVENTS_TOPIC, |e| e.topic.as_str())
+            .to_string(),
     };
     let read = reader.read(
         opts.threads.max(1),
         |item: Item<'_>| -> Result<(), ReplayError> {
-            match item {
-                Item::Frame { dir, frame, .. } => {
-                    let s = match &mut session {
-                        Some(s) => s,
-                        None => session.insert(build(&mut attached, &mut config_name)?),
-                    };
-                    s.handle_frame(dir, &frame);
-                    // Replay keeps only what the session collects itself.
-                    drain(s, &mut on_run);
-                    count += 1;
-                    if count & 0x3_ffff == 0 {
-                        progress(frame.timestamp_ns);
-                    }
+            // The one path taken per frame, kept small enough to stay cheap
+            // to enter (instructions: the whole visitor's prologue was about
+            // a third of its cost); everything else is out of line.
+            if let (Item::Frame { dir, frame, .. }, Some(s)) = (&item, &mut session) {
+                s.handle_frame(*dir, frame);
+                // Replay keeps only what the session collects itself.
+                drain(s, &mut on_run);
+                count += 1;
+                if count & 0x3_ffff == 0 {
+                    progress(frame.timestamp_ns);
                 }
-                Item::Json {
-                    topic,
-                    log_time_ns,
-                    data,
-                } if session
-                    .as_ref()
-                    .map_or(topic == EVENTS_TOPIC || topic == mapped_topic, |s| {
-                        topic == s.events_topic()
-                    }) =>
-                {
-                    let s = match &mut session {
-                        Some(s) => s,
-                        None => session.insert(build(&mut attached, &mut config_name)?),
-                    };
-                    if topic == s.events_topic() {
-                        s.handle_event_json(log_time_ns, data);
-                        drain(s, &mut on_run);
-                    }
-                }
-                Item::Attachment {
-                    name,
-                    media_type,
-                    data,
-                    ..
-                } => attached.keep(name, media_type, data).map_err(|message| {
-                    ReplayError::Attachment {
-                        file: file.clone(),
-                        name: name.to_string(),
-                        message,
-                    }
-                })?,
-                _ => {}
+                return Ok(());
             }
-            Ok(())
+            rest.visit(item, &mut session, &mut on_run, &mut count)
         },
     )?;
     let session = match session {
@@ -207,11 +250,11 @@ fn replay(
             drain(&mut s, &mut on_run);
             s
         }
-        None => build(&mut attached, &mut config_name)?,
+        None => rest.build()?,
     };
     let (mut report, why) = session.finish_explained();
+    report.config = rest.config_name;
     report.recording = Some(file);
-    report.config = config_name;
     report.completeness = Completeness {
         truncated: read.truncated.is_some(),
         message: read.truncated.as_ref().map(|t| t.message.clone()),

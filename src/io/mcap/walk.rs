@@ -882,12 +882,14 @@ fn name_word(msg: &[u8], name: &[u8]) -> Option<u64> {
 /// Two names, each with its [`name_word`] if it has one: equal words of
 /// equal lengths, or equal bytes where a word is missing.
 #[inline(always)]
+/// The words are matched first: on the reader's path, testing the lengths
+/// ahead of them cost 12 instructions a frame (cachegrind, foreign-style
+/// campaign), and a slice compare checks the lengths itself.
 fn names_equal(a: &[u8], a_word: Option<u64>, b: &[u8], b_word: Option<u64>) -> bool {
-    a.len() == b.len()
-        && match (a_word, b_word) {
-            (Some(x), Some(y)) => x == y,
-            _ => a == b,
-        }
+    match (a_word, b_word) {
+        (Some(x), Some(y)) => a.len() == b.len() && x == y,
+        _ => a == b,
+    }
 }
 
 /// Off the per-message path: a message on a channel no record defined.
