@@ -6,8 +6,9 @@
 //! The syscall per received frame comes on top; `scripts/vcan-load` measures
 //! the whole daemon on a vcan bus. Then the first 10 s again at the rig's
 //! own pace, which is what a full bus costs the daemon in share of a core
-//! (the recorder catches up and waits between frames, as it does on a rig).
-//! Run: `cargo bench --bench daemon_path`.
+//! (the recorder catches up and waits between frames, as it does on a rig),
+//! and once more with no recording open, which splits that share into
+//! writing the recording and the rest. Run: `cargo bench --bench daemon_path`.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -101,7 +102,7 @@ fn main() {
 
     // Pass 2, timed: what the daemon does with those inputs, as fast as it
     // takes them.
-    let (wall, cpu, size) = daemon(&loaded, t0, &inputs, false);
+    let (wall, cpu, size) = daemon(&loaded, t0, &inputs, false, true);
     let per_frame_us = cpu / frames as f64 * 1e6;
     println!(
         "daemon path: {frames} frames ({:.0} frames/s of rig time, {span_s:.1} s) in {wall:.2} s wall, \
@@ -127,13 +128,24 @@ fn main() {
         .filter(|i| matches!(i, Input::Frame(_)))
         .count();
     let (idle_wall, idle_cpu) = pace_only(t0, first);
-    let (wall, cpu, _) = daemon(&loaded, t0, first, true);
+    let (wall, cpu, _) = daemon(&loaded, t0, first, true, true);
     let share = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
     println!(
         "daemon at the rig's pace: {paced_frames} frames in {wall:.2} s wall ({:.0} frames/s), \
          {cpu:.3} s CPU, of which the pacing's own {:.3} s: {share:.2} % of one core",
         paced_frames as f64 / wall,
         idle_cpu * wall / idle_wall
+    );
+
+    // Pass 4: the same with no recording open (the recorder thread takes
+    // the messages and drops them), to split the share into the recording
+    // (CDR, the mcap crate's writes, zstd) and the rest (sequencer, its two
+    // decodes, the channel, the wake-ups' cold caches).
+    let (wall, cpu, _) = daemon(&loaded, t0, first, true, false);
+    let bare = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
+    println!(
+        "  of which writing the recording: {:.2} %; the rest (no recording open): {bare:.2} % of one core",
+        share - bare
     );
 }
 
@@ -172,8 +184,14 @@ fn pace_only(t0: u64, inputs: &[Input]) -> (f64, f64) {
 }
 
 /// The sequencer and the recorder over `inputs`, flat out or at the rig's
-/// pace: (wall s, CPU s, bytes recorded).
-fn daemon(loaded: &LoadedConfig, t0: u64, inputs: &[Input], paced: bool) -> (f64, f64, u64) {
+/// pace, with a recording open or none: (wall s, CPU s, bytes recorded).
+fn daemon(
+    loaded: &LoadedConfig,
+    t0: u64,
+    inputs: &[Input],
+    paced: bool,
+    recording: bool,
+) -> (f64, f64, u64) {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let path = dir.join("daemon-path.mcap");
     // The recorder never overwrites a recording.
@@ -192,7 +210,7 @@ fn daemon(loaded: &LoadedConfig, t0: u64, inputs: &[Input], paced: bool) -> (f64
     let record = |seq: &mut Sequencer, rec: &mut Recorder| {
         while let Some(o) = seq.poll_output() {
             match &o {
-                Output::PlanStarted { t_ns, .. } => rec.send(RecMsg::Open {
+                Output::PlanStarted { t_ns, .. } if recording => rec.send(RecMsg::Open {
                     path: path.clone(),
                     loaded: loaded.clone(),
                     t_ns: *t_ns,
