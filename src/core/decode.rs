@@ -309,7 +309,7 @@ impl Decoder {
 
     /// Feed one received frame. Returns a sample when every bound message has
     /// updated since the last one: the transducers' cycle is complete.
-    #[inline]
+    #[inline(always)]
     pub fn on_frame(&mut self, frame: &Frame) -> Option<Sample> {
         self.stats.frames += 1;
         if frame.is_error | frame.is_rtr {

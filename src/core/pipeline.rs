@@ -328,7 +328,7 @@ impl Pipeline {
     }
 
     /// Feed one received frame; what it completes waits in [`poll_output`](Self::poll_output).
-    #[inline]
+    #[inline(never)]
     pub fn handle_frame(&mut self, frame: &Frame) {
         if self.origin_ns.is_none() {
             self.origin_ns = Some(frame.timestamp_ns);

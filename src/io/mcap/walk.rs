@@ -35,8 +35,10 @@ pub(super) enum ChanKind {
         /// The last `frame_id`, already checked as UTF-8: a recorder names
         /// the same interface in every message, so it is checked once.
         last_id: String,
-        /// `last_id` as a [`name_word`], when it has one.
-        last_word: Option<u64>,
+        /// How the CDR bytes of `last_id`'s message spelled it, when a
+        /// [`RawName`] covers it: a message that spells it the same way
+        /// is named by `last_id` without its name being read.
+        last_raw: Option<RawName>,
         /// `last_id` is the name of the last frame message on this channel
         /// (false until one is read, and after one whose name was not UTF-8),
         /// so a frame the worker marked [`PRE_SAME_NAME`] is named by it.
@@ -582,7 +584,7 @@ impl WalkCtx {
                 None => ChanKind::ForeignFrame {
                     fallback_iface: c.topic.trim_start_matches('/').to_owned(),
                     last_id: String::new(),
-                    last_word: None,
+                    last_raw: None,
                     last_ok: false,
                 },
             }
@@ -787,31 +789,38 @@ impl WalkCtx {
             ChanKind::ForeignFrame {
                 fallback_iface,
                 last_id,
-                last_word,
+                last_raw,
                 last_ok,
             } => {
                 let got = match decoded {
                     Some(frame) if same_name && *last_ok => Ok((frame, None)),
                     _ => {
                         let data = data();
-                        match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
-                            Some((f, name)) => Ok((f, Some((data, name)))),
-                            None => {
-                                cdr::decode_frame(data).map(|(f, name)| (f, Some((data, name))))
+                        // `last_raw` changes only with `last_id` (a bad name
+                        // leaves both), so it needs no `last_ok`.
+                        let spelled_as_last = last_raw.as_ref().is_some_and(|r| r.spells(data));
+                        match decoded {
+                            Some(f) if spelled_as_last => Ok((f, None)),
+                            None if spelled_as_last => {
+                                cdr::decode_frame(data).map(|(f, _)| (f, None))
                             }
+                            _ => match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
+                                Some((f, name)) => Ok((f, Some((data, name)))),
+                                None => {
+                                    cdr::decode_frame(data).map(|(f, name)| (f, Some((data, name))))
+                                }
+                            },
                         }
                     }
                 };
                 match got {
                     Ok((mut frame, name)) => {
                         if let Some((data, frame_id)) = name {
-                            let word = name_word(data, frame_id);
-                            if !names_equal(frame_id, word, last_id.as_bytes(), *last_word) {
+                            if frame_id != last_id.as_bytes() {
                                 match std::str::from_utf8(frame_id) {
                                     Ok(id) => {
                                         last_id.clear();
                                         last_id.push_str(id);
-                                        *last_word = word;
                                     }
                                     Err(e) => {
                                         *last_ok = false;
@@ -821,6 +830,7 @@ impl WalkCtx {
                                 }
                             }
                             *last_ok = true;
+                            *last_raw = RawName::of(data);
                         }
                         frame.timestamp_ns = log_time;
                         report.frames += 1;
@@ -889,6 +899,59 @@ fn names_equal(a: &[u8], a_word: Option<u64>, b: &[u8], b_word: Option<u64>) -> 
     match (a_word, b_word) {
         (Some(x), Some(y)) => a.len() == b.len() && x == y,
         _ => a == b,
+    }
+}
+
+/// A foreign frame message's `frame_id` as its CDR bytes spell it: the
+/// encapsulation, the string's length field, and the string's first 8
+/// bytes (its NUL included) masked to that length. Two messages that spell
+/// it alike have the same `frame_id`; the reader tells that with two
+/// compares instead of reading the name (the length-field, NUL-stripping
+/// and word path cost the foreign-style walk about a fifth of its
+/// instructions). Little-endian names of up to 8 bytes with their NUL: a
+/// recorder's "can0"; anything else is read as before.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct RawName {
+    head: u64,
+    word: u64,
+    mask: u64,
+}
+
+impl RawName {
+    /// The encapsulation and length field (bytes 0..2 and 12..16), and the
+    /// 8 bytes from the string's start (16..24). Every whole frame message
+    /// has them: its 16-byte tail follows the string.
+    #[inline(always)]
+    fn head_and_word(data: &[u8]) -> Option<(u64, u64)> {
+        let b = data.first_chunk::<24>()?;
+        let head = u64::from(u16::from_le_bytes([b[0], b[1]]))
+            | u64::from(u32::from_le_bytes([b[12], b[13], b[14], b[15]])) << 16;
+        let word = u64::from_le_bytes(*b[16..].first_chunk::<8>().expect("24 bytes"));
+        Some((head, word))
+    }
+
+    fn of(data: &[u8]) -> Option<RawName> {
+        let (head, word) = Self::head_and_word(data)?;
+        // Little-endian (CDR_LE, 0x0001) only: the length field is read as such.
+        let len = match data[..2] {
+            [0x00, 0x01] => head >> 16,
+            _ => return None,
+        };
+        let mask = match len {
+            8 => u64::MAX,
+            0..8 => (1u64 << (8 * len)) - 1,
+            _ => return None,
+        };
+        Some(RawName {
+            head,
+            word: word & mask,
+            mask,
+        })
+    }
+
+    #[inline(always)]
+    fn spells(&self, data: &[u8]) -> bool {
+        Self::head_and_word(data).is_some_and(|(h, w)| h == self.head && w & self.mask == self.word)
     }
 }
 
