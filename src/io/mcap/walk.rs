@@ -264,7 +264,7 @@ pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
 pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
     pre.clear();
     // The last frame on a foreign channel: its channel, name and name word.
-    let mut last_name: Option<(u16, &[u8], Option<u64>)> = None;
+    let mut last_name: Option<(u16, LastName<'_>)> = None;
     if u32::try_from(chunk.len()).is_err() {
         return false;
     }
@@ -310,7 +310,7 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
                                     | if f.is_extended { PRE_EXTENDED } else { 0 }
                                     | if f.is_error { PRE_ERROR } else { 0 }
                                     | if channel_id < 64 && (foreign >> channel_id) & 1 != 0 {
-                                        repeats_name(chunk, &mut last_name, channel_id, name)
+                                        repeats_name(&mut last_name, channel_id, msg, name)
                                     } else {
                                         0
                                     },
@@ -347,18 +347,37 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
     true
 }
 
-/// [`PRE_SAME_NAME`] when `name` on `channel_id` repeats `last`, which
-/// then becomes this frame's.
+/// The name of the previous frame message on a foreign channel in a chunk,
+/// as [`repeats_name`] keeps it: as spelled, or as bytes where a
+/// [`RawName`] does not cover it.
+#[derive(Clone, Copy)]
+enum LastName<'a> {
+    Spelled(RawName),
+    Bytes(&'a [u8]),
+}
+
+/// [`PRE_SAME_NAME`] when message `msg`, whose `frame_id` is `name`, names
+/// what `last` did on `channel_id`; `last` then becomes this frame's. A name
+/// spelled differently for the same `frame_id` is not marked, and the reader
+/// then reads it.
 #[inline(always)]
 fn repeats_name<'a>(
-    chunk: &'a [u8],
-    last: &mut Option<(u16, &'a [u8], Option<u64>)>,
+    last: &mut Option<(u16, LastName<'a>)>,
     channel_id: u16,
+    msg: &'a [u8],
     name: &'a [u8],
 ) -> u8 {
-    let word = name_word(chunk, name);
-    let same = last.is_some_and(|(c, n, w)| c == channel_id && names_equal(n, w, name, word));
-    *last = Some((channel_id, name, word));
+    if let Some((c, LastName::Spelled(r))) = last
+        && *c == channel_id
+        && r.spells(msg)
+    {
+        return PRE_SAME_NAME;
+    }
+    let same = matches!(*last, Some((c, LastName::Bytes(n))) if c == channel_id && n == name);
+    *last = Some((
+        channel_id,
+        RawName::of(msg).map_or(LastName::Bytes(name), LastName::Spelled),
+    ));
     if same { PRE_SAME_NAME } else { 0 }
 }
 
@@ -868,48 +887,15 @@ impl WalkCtx {
     }
 }
 
-/// A name of up to 8 bytes, `name` a subslice of `msg`, as one word: its
-/// bytes little-endian, the rest zero. Two names of one length are equal
-/// exactly when their words are. Comparing words instead of slices keeps
-/// libc's `memcmp` off the per-message path of a foreign channel, where it
-/// cost 29 instructions a frame to find "can0" again (cachegrind). `None`
-/// for a longer name, or when `msg` has fewer than 8 bytes from its start
-/// (never in a whole message: the frame's fixed tail follows the name).
-#[inline(always)]
-fn name_word(msg: &[u8], name: &[u8]) -> Option<u64> {
-    if name.len() > 8 {
-        return None;
-    }
-    let at = (name.as_ptr() as usize).checked_sub(msg.as_ptr() as usize)?;
-    let w = msg.get(at..at.checked_add(8)?)?;
-    let word = u64::from_le_bytes(w.try_into().expect("8 bytes"));
-    Some(match name.len() {
-        8 => word,
-        n => word & ((1u64 << (8 * n)) - 1),
-    })
-}
-
-/// Two names, each with its [`name_word`] if it has one: equal words of
-/// equal lengths, or equal bytes where a word is missing.
-#[inline(always)]
-/// The words are matched first: on the reader's path, testing the lengths
-/// ahead of them cost 12 instructions a frame (cachegrind, foreign-style
-/// campaign), and a slice compare checks the lengths itself.
-fn names_equal(a: &[u8], a_word: Option<u64>, b: &[u8], b_word: Option<u64>) -> bool {
-    match (a_word, b_word) {
-        (Some(x), Some(y)) => a.len() == b.len() && x == y,
-        _ => a == b,
-    }
-}
-
 /// A foreign frame message's `frame_id` as its CDR bytes spell it: the
 /// encapsulation, the string's length field, and the string's first 8
 /// bytes (its NUL included) masked to that length. Two messages that spell
-/// it alike have the same `frame_id`; the reader tells that with two
-/// compares instead of reading the name (the length-field, NUL-stripping
-/// and word path cost the foreign-style walk about a fifth of its
-/// instructions). Little-endian names of up to 8 bytes with their NUL: a
-/// recorder's "can0"; anything else is read as before.
+/// it alike have the same `frame_id`; the reader and the workers tell that
+/// with two compares instead of reading the name (reading it, stripping
+/// its NUL and comparing cost the one-thread foreign-style walk 36 of its
+/// 164 instructions a frame, cachegrind). Little-endian names of up to 8
+/// bytes with their NUL, such as a recorder's "can0"; anything else is
+/// compared as bytes.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct RawName {
     head: u64,
