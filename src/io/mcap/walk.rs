@@ -263,7 +263,7 @@ pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
 
 pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
     pre.clear();
-    // The last frame on a foreign channel: its channel, name and name word.
+    // The last frame on a foreign channel: its channel and name.
     let mut last_name: Option<(u16, LastName<'_>)> = None;
     if u32::try_from(chunk.len()).is_err() {
         return false;
