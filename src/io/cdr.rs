@@ -140,6 +140,63 @@ pub fn decode_frame(buf: &[u8]) -> Result<(Frame, &[u8]), CdrError> {
     }
 }
 
+/// A foreign frame message's `frame_id` as its CDR bytes spell it: the
+/// encapsulation, the string's length field, and the string's first 8
+/// bytes (its NUL included) masked to that length. Two messages that spell
+/// it alike have the same `frame_id`; the MCAP reader and its workers tell that
+/// with two compares instead of reading the name (reading it, stripping
+/// its NUL and comparing cost the one-thread foreign-style walk 36 of its
+/// 164 instructions a frame, cachegrind). Little-endian names of up to 8
+/// bytes with their NUL, such as a recorder's "can0"; anything else is
+/// compared as bytes.
+#[derive(Clone, Copy, Debug)]
+pub struct RawName {
+    head: u64,
+    word: u64,
+    mask: u64,
+}
+
+impl RawName {
+    /// The encapsulation and length field (bytes 0..2 and 12..16), and the
+    /// 8 bytes from the string's start (16..24). Every whole frame message
+    /// has them: its 16-byte tail follows the string.
+    #[inline(always)]
+    fn head_and_word(data: &[u8]) -> Option<(u64, u64)> {
+        let b = data.first_chunk::<{ FIXED_HEAD_LEN + 8 }>()?;
+        let str_len = *b[FIXED_HEAD_LEN - 4..]
+            .first_chunk::<4>()
+            .expect("24 bytes");
+        let head = u64::from(u16::from_le_bytes([b[0], b[1]]))
+            | u64::from(u32::from_le_bytes(str_len)) << 16;
+        let word = u64::from_le_bytes(*b[FIXED_HEAD_LEN..].first_chunk::<8>().expect("24 bytes"));
+        Some((head, word))
+    }
+
+    pub fn of(data: &[u8]) -> Option<RawName> {
+        let (head, word) = Self::head_and_word(data)?;
+        // Little-endian only: the length field is read as such.
+        if data[..2] != CDR_LE_HEADER[..2] {
+            return None;
+        }
+        let len = head >> 16;
+        let mask = match len {
+            8 => u64::MAX,
+            0..8 => (1u64 << (8 * len)) - 1,
+            _ => return None,
+        };
+        Some(RawName {
+            head,
+            word: word & mask,
+            mask,
+        })
+    }
+
+    #[inline(always)]
+    pub fn spells(&self, data: &[u8]) -> bool {
+        Self::head_and_word(data).is_some_and(|(h, w)| h == self.head && w & self.mask == self.word)
+    }
+}
+
 /// The `frame_id` bytes (without their NUL) of a message, as
 /// [`decode_frame`] returns them, without decoding the rest: for a reader
 /// that has the frame already (decoded on another thread) and needs only

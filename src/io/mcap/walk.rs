@@ -36,9 +36,9 @@ pub(super) enum ChanKind {
         /// the same interface in every message, so it is checked once.
         last_id: String,
         /// How the CDR bytes of `last_id`'s message spelled it, when a
-        /// [`RawName`] covers it: a message that spells it the same way
+        /// [`cdr::RawName`] covers it: a message that spells it the same way
         /// is named by `last_id` without its name being read.
-        last_raw: Option<RawName>,
+        last_raw: Option<cdr::RawName>,
         /// `last_id` is the name of the last frame message on this channel
         /// (false until one is read, and after one whose name was not UTF-8),
         /// so a frame the worker marked [`PRE_SAME_NAME`] is named by it.
@@ -349,10 +349,10 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
 
 /// The name of the previous frame message on a foreign channel in a chunk,
 /// as [`repeats_name`] keeps it: as spelled, or as bytes where a
-/// [`RawName`] does not cover it.
+/// [`cdr::RawName`] does not cover it.
 #[derive(Clone, Copy)]
 enum LastName<'a> {
-    Spelled(RawName),
+    Spelled(cdr::RawName),
     Bytes(&'a [u8]),
 }
 
@@ -376,7 +376,7 @@ fn repeats_name<'a>(
     let same = matches!(*last, Some((c, LastName::Bytes(n))) if c == channel_id && n == name);
     *last = Some((
         channel_id,
-        RawName::of(msg).map_or(LastName::Bytes(name), LastName::Spelled),
+        cdr::RawName::of(msg).map_or(LastName::Bytes(name), LastName::Spelled),
     ));
     if same { PRE_SAME_NAME } else { 0 }
 }
@@ -817,18 +817,18 @@ impl WalkCtx {
                         let data = data();
                         // `last_raw` changes only with `last_id` (a bad name
                         // leaves both), so it needs no `last_ok`.
-                        let spelled_as_last = last_raw.as_ref().is_some_and(|r| r.spells(data));
-                        match decoded {
-                            Some(f) if spelled_as_last => Ok((f, None)),
-                            None if spelled_as_last => {
-                                cdr::decode_frame(data).map(|(f, _)| (f, None))
+                        if last_raw.as_ref().is_some_and(|r| r.spells(data)) {
+                            match decoded {
+                                Some(f) => Ok((f, None)),
+                                None => cdr::decode_frame(data).map(|(f, _)| (f, None)),
                             }
-                            _ => match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
+                        } else {
+                            match decoded.and_then(|f| Some((f, cdr::frame_id(data)?))) {
                                 Some((f, name)) => Ok((f, Some((data, name)))),
                                 None => {
                                     cdr::decode_frame(data).map(|(f, name)| (f, Some((data, name))))
                                 }
-                            },
+                            }
                         }
                     }
                 };
@@ -849,7 +849,7 @@ impl WalkCtx {
                                 }
                             }
                             *last_ok = true;
-                            *last_raw = RawName::of(data);
+                            *last_raw = cdr::RawName::of(data);
                         }
                         frame.timestamp_ns = log_time;
                         report.frames += 1;
@@ -884,60 +884,6 @@ impl WalkCtx {
             }
         }
         Ok(())
-    }
-}
-
-/// A foreign frame message's `frame_id` as its CDR bytes spell it: the
-/// encapsulation, the string's length field, and the string's first 8
-/// bytes (its NUL included) masked to that length. Two messages that spell
-/// it alike have the same `frame_id`; the reader and the workers tell that
-/// with two compares instead of reading the name (reading it, stripping
-/// its NUL and comparing cost the one-thread foreign-style walk 36 of its
-/// 164 instructions a frame, cachegrind). Little-endian names of up to 8
-/// bytes with their NUL, such as a recorder's "can0"; anything else is
-/// compared as bytes.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct RawName {
-    head: u64,
-    word: u64,
-    mask: u64,
-}
-
-impl RawName {
-    /// The encapsulation and length field (bytes 0..2 and 12..16), and the
-    /// 8 bytes from the string's start (16..24). Every whole frame message
-    /// has them: its 16-byte tail follows the string.
-    #[inline(always)]
-    fn head_and_word(data: &[u8]) -> Option<(u64, u64)> {
-        let b = data.first_chunk::<24>()?;
-        let head = u64::from(u16::from_le_bytes([b[0], b[1]]))
-            | u64::from(u32::from_le_bytes([b[12], b[13], b[14], b[15]])) << 16;
-        let word = u64::from_le_bytes(*b[16..].first_chunk::<8>().expect("24 bytes"));
-        Some((head, word))
-    }
-
-    fn of(data: &[u8]) -> Option<RawName> {
-        let (head, word) = Self::head_and_word(data)?;
-        // Little-endian (CDR_LE, 0x0001) only: the length field is read as such.
-        let len = match data[..2] {
-            [0x00, 0x01] => head >> 16,
-            _ => return None,
-        };
-        let mask = match len {
-            8 => u64::MAX,
-            0..8 => (1u64 << (8 * len)) - 1,
-            _ => return None,
-        };
-        Some(RawName {
-            head,
-            word: word & mask,
-            mask,
-        })
-    }
-
-    #[inline(always)]
-    fn spells(&self, data: &[u8]) -> bool {
-        Self::head_and_word(data).is_some_and(|(h, w)| h == self.head && w & self.mask == self.word)
     }
 }
 
