@@ -9,8 +9,10 @@
 //! results, no per-run series); "replay --out" adds the outputs (the runs'
 //! filtered series made and series.csv written as runs finish, on the
 //! series thread, then results.json and the CSVs) and prints their cost over
-//! the plain replay. zstd alone and the three replays are timed in
-//! interleaved rounds, best of each. Run: `cargo bench --bench replay_throughput`.
+//! the plain replay. zstd on two threads at once (half the chunks each)
+//! shows what this machine gives two threads that share nothing. zstd alone,
+//! that, and the three replays are timed in interleaved rounds, best of
+//! each. Run: `cargo bench --bench replay_throughput`.
 
 #[path = "common/mod.rs"]
 mod common;
@@ -22,7 +24,9 @@ use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::Compression;
 use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
 use chainrig::report::results::{SeriesThread, write_dir_without_series};
-use common::{best, count_frames, foreign_recording, recording, reference_config, zstd_only};
+use common::{
+    best, count_frames, foreign_recording, recording, reference_config, zstd_only, zstd_two_cores,
+};
 
 /// Rounds of the interleaved timings; each figure is the best of its rounds.
 const ROUNDS: usize = 5;
@@ -82,10 +86,16 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
     // drifts between consecutive runs, so the four are timed in rounds,
     // interleaved, and each keeps its best: a slow spell then costs all of
     // them alike instead of the one that happened to be running.
-    let (mut z, mut r1, mut r2, mut o2) =
-        (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let (mut z, mut z2, mut r1, mut r2, mut o2) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::INFINITY,
+    );
     for _ in 0..ROUNDS {
         z = z.min(zstd_only(path));
+        z2 = z2.min(zstd_two_cores(path));
         r1 = r1.min(replay_secs(path, 1, config).0);
         r2 = r2.min(replay_secs(path, 2, config).0);
         o2 = o2.min(replay_out_secs(path, 2, config));
@@ -95,15 +105,21 @@ fn throughput(label: &str, path: &Path, config: Option<&LoadedConfig>) -> (u64, 
         mfps(z)
     );
     println!(
+        "  zstd -d alone, 2 threads:            {:6.2} M frames/s  ({:.2} × one core: what two busy threads get here)",
+        mfps(z2),
+        z / z2
+    );
+    println!(
         "  replay, 1 thread:                    {:6.2} M frames/s  ({:.2} × zstd alone)",
         mfps(r1),
         z / r1
     );
     println!(
-        "  replay, 2 threads:                   {:6.2} M frames/s  ({:.2} × zstd alone, {:.2} × 1 thread)",
+        "  replay, 2 threads:                   {:6.2} M frames/s  ({:.2} × zstd alone, {:.2} × 1 thread, {:.2} × zstd on 2 threads)",
         mfps(r2),
         z / r2,
-        r1 / r2
+        r1 / r2,
+        z2 / r2
     );
     println!(
         "  replay --out, 2 threads:             {:6.2} M frames/s  (outputs cost {:+.1} % of the replay)",

@@ -433,7 +433,7 @@ fn lz4_and_uncompressed_round_trip() {
             ..WriterOptions::default()
         };
         let (bytes, expected) = mixed_recording(20_000, opts);
-        for threads in [1, 2] {
+        for threads in [1, 2, 3] {
             let (items, report) = read_bytes(&bytes, threads);
             assert!(items == expected, "{compression:?}, threads = {threads}");
             assert_eq!(report.chunks_skipped(), 0);
@@ -555,7 +555,7 @@ fn chunk_with_bad_crc_is_skipped_and_reported() {
         for b in &mut damaged[crc_at..crc_at + 4] {
             *b ^= 0x5a;
         }
-        for threads in [1, 2] {
+        for threads in [1, 2, 3] {
             let (items, report) = read_bytes(&damaged, threads);
             assert_eq!(report.chunks_skipped(), 1);
             let s = &report.skipped[0];
@@ -1087,7 +1087,7 @@ fn foreign_frame_ids_name_each_message_and_bad_ones_are_counted() {
     }
     w.finish().unwrap();
     let bytes = w.into_inner().into_inner();
-    for threads in [1, 2] {
+    for threads in [1, 2, 3] {
         let (items, report) = read_bytes(&bytes, threads);
         let got: Vec<(String, u32)> = items
             .iter()

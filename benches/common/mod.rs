@@ -174,6 +174,36 @@ pub fn zstd_only(path: &Path) -> f64 {
     decompress_each(&c, |_| {})
 }
 
+/// The same over two threads at once, each decompressing every other
+/// chunk; wall seconds. Against [`zstd_only`], what this machine gives two
+/// busy threads that share nothing: the ceiling of any two-thread figure,
+/// so that a replay short of it is short by its own hand-over.
+pub fn zstd_two_cores(path: &Path) -> f64 {
+    let (mut even, mut odd) = (Vec::new(), Vec::new());
+    for (i, c) in chunks(path).into_iter().enumerate() {
+        if i % 2 == 0 {
+            even.push(c)
+        } else {
+            odd.push(c)
+        }
+    }
+    let barrier = std::sync::Barrier::new(3);
+    std::thread::scope(|s| {
+        for part in [&even, &odd] {
+            let barrier = &barrier;
+            s.spawn(move || {
+                barrier.wait();
+                decompress_each(part, |_| {})
+            });
+        }
+        barrier.wait();
+        Instant::now()
+    })
+    // The scope has joined both threads by now.
+    .elapsed()
+    .as_secs_f64()
+}
+
 pub fn best(reps: usize, mut f: impl FnMut() -> f64) -> f64 {
     (0..reps).map(|_| f()).fold(f64::INFINITY, f64::min)
 }

@@ -127,6 +127,9 @@ pub(super) struct Job {
     /// does not parse records or CDR (it runs the measurement core).
     pub(super) pre: Vec<Pre>,
     pub(super) prewalked: bool,
+    /// Unpacked by the calling thread, into [`UnpackPool::local_out`], and
+    /// not split: it walks the chunk from its own cache.
+    pub(super) stolen: bool,
     /// [`WalkCtx::foreign_mask`] when the chunk was handed on.
     pub(super) foreign: u64,
 }
@@ -149,7 +152,7 @@ impl Job {
                 &mut self.output,
             )?;
             let data = if in_out { &self.output } else { &self.input };
-            self.prewalked = prewalk(data, &mut self.pre, self.foreign);
+            self.prewalked = !self.stolen && prewalk(data, &mut self.pre, self.foreign);
             Ok(in_out)
         }))
         .unwrap_or_else(|_| {
@@ -198,6 +201,15 @@ pub(super) struct UnpackPool {
     /// records) and steady state allocates nothing.
     pub(super) pool: VecDeque<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
     pub(super) local: Decoders,
+    /// The output buffer of the chunks this thread unpacks itself. Were it
+    /// one of the shared sets, a worker would later decompress into lines
+    /// this thread had written and read, and each of its stores would first
+    /// take the line from this core. Measured on our 6 M-frame recording
+    /// with two threads, 5 runs each (`/usr/bin/time chainrig replay FILE
+    /// --threads 2 --quiet`): 0.34-0.36 s wall and 0.66-0.71 s CPU, against
+    /// 0.44-0.47 s and 0.81-0.89 s with the shared sets (one thread: 0.63 s).
+    /// The calling thread then unpacked 28 % of the chunks instead of 40 %.
+    pub(super) local_out: Vec<u8>,
     pub(super) path: PathBuf,
 }
 
@@ -250,6 +262,7 @@ impl UnpackPool {
             max_in_flight,
             pool: VecDeque::new(),
             local: Decoders::default(),
+            local_out: Vec::new(),
             path: path.to_owned(),
         })
     }
@@ -280,6 +293,7 @@ impl UnpackPool {
             output,
             pre,
             prewalked: false,
+            stolen: false,
             foreign,
         };
         let seq = self.next_walk + self.ring.len() as u64;
@@ -303,7 +317,7 @@ impl UnpackPool {
             None => return Ok(()),
             Some((at, slot @ Some(_))) => {
                 let at = *at;
-                let Done { job, result } = slot.take().expect("matched Some");
+                let Done { mut job, result } = slot.take().expect("matched Some");
                 self.ring.pop_front();
                 self.next_walk += 1;
                 let walked = match result {
@@ -325,6 +339,9 @@ impl UnpackPool {
                         Ok(())
                     }
                 };
+                if job.stolen {
+                    std::mem::swap(&mut job.output, &mut self.local_out);
+                }
                 self.pool.push_back((job.input, job.output, job.pre));
                 return walked;
             }
@@ -341,7 +358,9 @@ impl UnpackPool {
                 None
             }
         };
-        if let Some((seq, job)) = stolen {
+        if let Some((seq, mut job)) = stolen {
+            job.stolen = true;
+            std::mem::swap(&mut job.output, &mut self.local_out);
             let done = job.unpack(&mut self.local);
             self.store(seq, done);
             return Ok(());
