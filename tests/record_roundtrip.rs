@@ -469,6 +469,131 @@ fn message_indexes_are_optional_and_summary_stays() {
     assert!(with.len() - without.len() >= 16 * 8_000);
 }
 
+/// A recording with message indexes (the mcap crate's, as other recorders
+/// write them), several channels, and attachments and metadata between
+/// its chunks.
+fn indexed_recording() -> (Vec<u8>, Vec<OwnedItem>) {
+    let (bytes, expected) = mixed_recording(
+        30_000,
+        WriterOptions {
+            emit_message_indexes: true,
+            chunk_size_bytes: 64 * 1024,
+            ..WriterOptions::default()
+        },
+    );
+    let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    assert!(chunks.len() >= 10, "{} chunks", chunks.len());
+    (bytes, expected)
+}
+
+/// The summary's chunk-index records: (body offset in the file, body length).
+fn chunk_index_bodies(bytes: &[u8]) -> Vec<(usize, usize)> {
+    const FOOTER: usize = 9 + 20;
+    let footer = bytes.len() - 8 - FOOTER;
+    let summary_start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap());
+    let (mut at, mut bodies) = (summary_start as usize, Vec::new());
+    while at < footer {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == mcap::records::op::CHUNK_INDEX {
+            bodies.push((at + 9, len));
+        }
+        at += 9 + len;
+    }
+    bodies
+}
+
+#[test]
+fn message_indexes_are_seeked_past_and_reading_is_the_same() {
+    let (bytes, expected) = indexed_recording();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let index_bytes: u64 = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.message_index_length)
+        .sum();
+    // 16 bytes a message, plus a record head per channel and chunk.
+    assert!(index_bytes >= 16 * 30_000, "{index_bytes}");
+    let read_all = ReaderOptions {
+        skip_message_indexes: false,
+        ..ReaderOptions::default()
+    };
+    for threads in [1, 2, 3] {
+        let (items, report) = read_bytes(&bytes, threads);
+        assert!(items == expected, "threads = {threads}");
+        assert_eq!(report.bytes_read, bytes.len() as u64 - index_bytes);
+        let (all, all_report) = read_with(&bytes, threads, read_all.clone()).unwrap();
+        assert!(all == expected, "threads = {threads}, reading every byte");
+        assert_eq!(all_report.bytes_read, bytes.len() as u64);
+        assert_eq!(
+            ReadReport {
+                bytes_read: 0,
+                ..report
+            },
+            ReadReport {
+                bytes_read: 0,
+                ..all_report
+            }
+        );
+    }
+}
+
+#[test]
+fn a_summary_that_misplaces_message_indexes_costs_the_skip_not_a_record() {
+    let (bytes, expected) = indexed_recording();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let bodies = chunk_index_bodies(&bytes);
+    assert_eq!(bodies.len(), summary.chunk_indexes.len());
+    // Chunk indexes in file order, the same as the summary's.
+    let block_len = |i: usize| summary.chunk_indexes[i].message_index_length;
+    let total: u64 = (0..bodies.len()).map(block_len).sum();
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let mut lying = bytes.clone();
+    // Chunk 1: its message indexes said to start a byte late. Chunk 3:
+    // said to be 16 bytes longer, into the next record. Chunk 5: said to
+    // sit where the chunk itself starts.
+    let (b1, _) = bodies[1];
+    let first_offset = b1 + 32 + 4 + 2;
+    let v = u64_at(&lying, first_offset) + 1;
+    lying[first_offset..first_offset + 8].copy_from_slice(&v.to_le_bytes());
+    let (b3, _) = bodies[3];
+    let map_len = u32::from_le_bytes(lying[b3 + 32..b3 + 36].try_into().unwrap()) as usize;
+    let len_at = b3 + 36 + map_len;
+    let v = u64_at(&lying, len_at) + 16;
+    lying[len_at..len_at + 8].copy_from_slice(&v.to_le_bytes());
+    let (b5, _) = bodies[5];
+    let chunk_start = u64_at(&lying, b5 + 16);
+    let map_len = u32::from_le_bytes(lying[b5 + 32..b5 + 36].try_into().unwrap()) as usize;
+    for e in 0..map_len / 10 {
+        let at = b5 + 36 + e * 10 + 2;
+        lying[at..at + 8].copy_from_slice(&chunk_start.to_le_bytes());
+    }
+    // The mcap crate reads the patched values back (the patch hit the fields).
+    let patched = mcap::Summary::read(&lying).unwrap().unwrap();
+    assert_eq!(
+        patched.chunk_indexes[3].message_index_length,
+        block_len(3) + 16
+    );
+    assert_eq!(
+        patched.chunk_indexes[5]
+            .message_index_offsets
+            .values()
+            .min()
+            .copied(),
+        Some(chunk_start)
+    );
+    for threads in [1, 2, 3] {
+        let (items, report) = read_bytes(&lying, threads);
+        assert!(items == expected, "threads = {threads}");
+        assert_eq!(report.chunks_skipped(), 0);
+        // Those three blocks are read; the others are not.
+        assert_eq!(
+            report.bytes_read,
+            bytes.len() as u64 - total + block_len(1) + block_len(3) + block_len(5),
+            "threads = {threads}"
+        );
+    }
+}
+
 // ---------------------------------------------------------------------------
 // damage
 // ---------------------------------------------------------------------------

@@ -115,6 +115,11 @@ pub struct ReaderOptions {
     pub max_record_bytes: u64,
     /// Chunks queued or being decompressed per thread when `threads >= 2`.
     pub chunks_in_flight_per_thread: usize,
+    /// Seek past the message-index records that the summary's chunk indexes
+    /// locate, instead of reading them: reading never uses them, and in
+    /// other recorders' files they are 16 B a message, 44 % of the
+    /// foreign-style benchmark file. Blocks that do not check out are read.
+    pub skip_message_indexes: bool,
 }
 
 impl Default for ReaderOptions {
@@ -123,6 +128,7 @@ impl Default for ReaderOptions {
             max_chunk_uncompressed_bytes: 64 << 20,
             max_record_bytes: 64 << 20,
             chunks_in_flight_per_thread: 2,
+            skip_message_indexes: true,
         }
     }
 }

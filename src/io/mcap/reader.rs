@@ -1,7 +1,9 @@
 //! Reading a recording: mcap's sans-IO [`LinearReader`] for the record
 //! stream, our own chunk walk (`walk`) and decompression (`workers`), every
 //! item visited strictly in file order. Damaged chunks are skipped and
-//! reported; a file cut short is read up to its last whole record.
+//! reported; a file cut short is read up to its last whole record. The
+//! message-index blocks that the summary locates, and that the file bears
+//! out, are seeked past rather than read.
 
 use std::{
     fs::File,
@@ -32,6 +34,9 @@ pub struct RecordingReader<R: Read + Seek = File> {
     /// a skipped chunk stay decodable even though their channel record sat in it.
     summary_schemas: Vec<(u16, SchemaDef)>,
     summary_channels: Vec<ChannelDef>,
+    /// Message-index blocks, `[from, to)` in file order, that reading seeks
+    /// past ([`ReaderOptions::skip_message_indexes`]).
+    index_blocks: Vec<(u64, u64)>,
 }
 
 impl RecordingReader<File> {
@@ -56,14 +61,23 @@ impl<R: Read + Seek> RecordingReader<R> {
     fn with_name(mut src: R, path: &Path, opts: ReaderOptions) -> Self {
         // Best effort: a truncated file has no summary, and a broken one is
         // no reason not to read the data section.
-        let (summary_schemas, summary_channels) =
-            read_summary_definitions(&mut src, opts.max_record_bytes).unwrap_or_default();
+        let Summary {
+            schemas: summary_schemas,
+            channels: summary_channels,
+            chunk_indexes,
+        } = read_summary(&mut src, opts.max_record_bytes).unwrap_or_default();
+        let index_blocks = if opts.skip_message_indexes {
+            message_index_blocks(&mut src, &chunk_indexes).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
         Self {
             path: path.to_owned(),
             src,
             opts,
             summary_schemas,
             summary_channels,
+            index_blocks,
         }
     }
 
@@ -134,6 +148,9 @@ impl<R: Read + Seek> RecordingReader<R> {
         );
         // Offset of the next record: the magic, then opcode + length + body per record.
         let mut pos: u64 = mcap::MAGIC.len() as u64;
+        // Where `src` stands, and the message-index blocks still ahead of it.
+        let mut file_pos: u64 = 0;
+        let mut blocks = &self.index_blocks[..];
         let mut in_summary = false;
         loop {
             let Some(event) = reader.next_event() else {
@@ -141,7 +158,29 @@ impl<R: Read + Seek> RecordingReader<R> {
             };
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
-                    let buf = reader.insert(need.max(READ_BLOCK));
+                    if let Some(&(from, to)) = blocks.first()
+                        && file_pos >= from
+                    {
+                        if pos == from {
+                            // Every record before the block is taken and
+                            // none straddles it: the summary told the truth.
+                            self.src
+                                .seek(SeekFrom::Start(to))
+                                .map_err(|e| io_err(file_pos, e))?;
+                            (file_pos, pos) = (to, to);
+                            blocks = &blocks[1..];
+                        } else {
+                            // A record runs over where the summary put the
+                            // block: read the rest of the file as it is.
+                            blocks = &[];
+                        }
+                    }
+                    let mut want = need.max(READ_BLOCK);
+                    if let Some(&(from, _)) = blocks.first() {
+                        // Reads stop at the block, so that it is never read.
+                        want = want.min(usize::try_from(from - file_pos).unwrap_or(usize::MAX));
+                    }
+                    let buf = reader.insert(want);
                     let n = loop {
                         match self.src.read(buf) {
                             Ok(n) => break n,
@@ -150,6 +189,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                         }
                     };
                     reader.notify_read(n);
+                    file_pos += n as u64;
                     ctx.report.bytes_read += n as u64;
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
@@ -300,18 +340,31 @@ impl<R: Read + Seek> RecordingReader<R> {
     }
 }
 
-type Definitions = (Vec<(u16, SchemaDef)>, Vec<ChannelDef>);
+/// What reading takes from the summary section.
+#[derive(Default)]
+pub(super) struct Summary {
+    pub(super) schemas: Vec<(u16, SchemaDef)>,
+    pub(super) channels: Vec<ChannelDef>,
+    /// Per chunk: where it starts, its length, and where its message-index
+    /// records start and how many bytes they take.
+    pub(super) chunk_indexes: Vec<ChunkExtent>,
+}
 
-/// Loads schema and channel records from the summary section, if the file
-/// has a footer pointing at one.
-pub(super) fn read_summary_definitions<R: Read + Seek>(
-    src: &mut R,
-    limit: u64,
-) -> io::Result<Definitions> {
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ChunkExtent {
+    pub(super) start: u64,
+    pub(super) len: u64,
+    pub(super) index_start: u64,
+    pub(super) index_len: u64,
+}
+
+/// Loads schema, channel and chunk-index records from the summary section,
+/// if the file has a footer pointing at one.
+pub(super) fn read_summary<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Summary> {
     const FOOTER_LEN: u64 = RECORD_PREFIX + 20;
     let magic_len = mcap::MAGIC.len() as u64;
     let file_len = src.seek(SeekFrom::End(0))?;
-    let none = Ok((Vec::new(), Vec::new()));
+    let none = Ok(Summary::default());
     if file_len < 2 * magic_len + FOOTER_LEN {
         return none;
     }
@@ -330,26 +383,87 @@ pub(super) fn read_summary_definitions<R: Read + Seek>(
     let mut summary = vec![0u8; (footer_at - summary_start) as usize];
     src.seek(SeekFrom::Start(summary_start))?;
     src.read_exact(&mut summary)?;
-    let (mut schemas, mut channels) = (Vec::new(), Vec::new());
+    let mut found = Summary::default();
     let mut rest = &summary[..];
     while let Some((opcode, body, after)) = split_record(rest) {
         rest = after;
         match parse_record_checked(opcode, body) {
-            Ok(Record::Schema { header, .. }) => schemas.push((
+            Ok(Record::Schema { header, .. }) => found.schemas.push((
                 header.id,
                 SchemaDef {
                     name: header.name,
                     encoding: header.encoding,
                 },
             )),
-            Ok(Record::Channel(c)) => channels.push(ChannelDef {
+            Ok(Record::Channel(c)) => found.channels.push(ChannelDef {
                 id: c.id,
                 schema_id: c.schema_id,
                 topic: c.topic,
                 message_encoding: c.message_encoding,
             }),
+            Ok(Record::ChunkIndex(c)) if c.message_index_length > 0 => {
+                if let Some(&index_start) = c.message_index_offsets.values().min() {
+                    found.chunk_indexes.push(ChunkExtent {
+                        start: c.chunk_start_offset,
+                        len: c.chunk_length,
+                        index_start,
+                        index_len: c.message_index_length,
+                    });
+                }
+            }
             _ => {}
         }
     }
-    Ok((schemas, channels))
+    Ok(found)
+}
+
+/// The message-index blocks that the summary's chunk indexes locate and
+/// that check out in the file: each right after its chunk, before the next,
+/// and made of message-index records that end exactly where it does (one
+/// record per channel, so a few small reads a chunk). Anything else in the
+/// file is read, so a summary that is wrong costs the skip, never a record.
+fn message_index_blocks<R: Read + Seek>(
+    src: &mut R,
+    chunks: &[ChunkExtent],
+) -> io::Result<Vec<(u64, u64)>> {
+    let mut blocks = Vec::with_capacity(chunks.len());
+    let mut after = mcap::MAGIC.len() as u64;
+    let mut sorted = chunks.to_vec();
+    sorted.sort_by_key(|c| c.start);
+    for c in sorted {
+        let (Some(from), Some(to)) = (
+            c.start.checked_add(c.len),
+            c.index_start.checked_add(c.index_len),
+        ) else {
+            continue;
+        };
+        if c.start < after || c.len < RECORD_PREFIX || c.index_start != from {
+            continue;
+        }
+        if tiled_by_message_indexes(src, from, to)? {
+            blocks.push((from, to));
+            after = to;
+        }
+    }
+    Ok(blocks)
+}
+
+fn tiled_by_message_indexes<R: Read + Seek>(src: &mut R, from: u64, to: u64) -> io::Result<bool> {
+    let mut at = from;
+    let mut prefix = [0u8; RECORD_PREFIX as usize];
+    while at < to {
+        src.seek(SeekFrom::Start(at))?;
+        if src.read_exact(&mut prefix).is_err() || prefix[0] != op::MESSAGE_INDEX {
+            return Ok(false);
+        }
+        let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+        match at
+            .checked_add(RECORD_PREFIX)
+            .and_then(|a| a.checked_add(len))
+        {
+            Some(next) => at = next,
+            None => return Ok(false),
+        }
+    }
+    Ok(at == to)
 }
