@@ -472,17 +472,27 @@ fn message_indexes_are_optional_and_summary_stays() {
 /// A recording with message indexes (the mcap crate's, as other recorders
 /// write them), several channels, and attachments and metadata between
 /// its chunks.
+/// Chunks of 5 s, so that each has some 300 kB of message indexes: blocks
+/// that small (under 64 KiB) are read, not seeked past.
 fn indexed_recording() -> (Vec<u8>, Vec<OwnedItem>) {
     let (bytes, expected) = mixed_recording(
-        30_000,
+        150_000,
         WriterOptions {
             emit_message_indexes: true,
-            chunk_size_bytes: 64 * 1024,
+            max_chunk_span_ns: 5_000_000_000,
             ..WriterOptions::default()
         },
     );
     let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
-    assert!(chunks.len() >= 10, "{} chunks", chunks.len());
+    assert!(chunks.len() >= 7, "{} chunks", chunks.len());
+    assert!(
+        chunks.iter().all(|c| c.message_index_length >= 64 * 1024),
+        "{:?}",
+        chunks
+            .iter()
+            .map(|c| c.message_index_length)
+            .collect::<Vec<_>>()
+    );
     (bytes, expected)
 }
 
@@ -512,7 +522,7 @@ fn message_indexes_are_seeked_past_and_reading_is_the_same() {
         .map(|c| c.message_index_length)
         .sum();
     // 16 bytes a message, plus a record head per channel and chunk.
-    assert!(index_bytes >= 16 * 30_000, "{index_bytes}");
+    assert!(index_bytes >= 16 * 150_000, "{index_bytes}");
     let read_all = ReaderOptions {
         skip_message_indexes: false,
         ..ReaderOptions::default()
@@ -535,6 +545,29 @@ fn message_indexes_are_seeked_past_and_reading_is_the_same() {
             }
         );
     }
+}
+
+#[test]
+fn small_message_index_blocks_are_read() {
+    // 64 KiB chunks: some 15 kB of indexes each.
+    let (bytes, expected) = mixed_recording(
+        20_000,
+        WriterOptions {
+            emit_message_indexes: true,
+            chunk_size_bytes: 64 * 1024,
+            ..WriterOptions::default()
+        },
+    );
+    let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    assert!(chunks.len() >= 10);
+    assert!(
+        chunks
+            .iter()
+            .all(|c| c.message_index_length > 0 && c.message_index_length < 64 * 1024)
+    );
+    let (items, report) = read_bytes(&bytes, 1);
+    assert!(items == expected);
+    assert_eq!(report.bytes_read, bytes.len() as u64);
 }
 
 #[test]

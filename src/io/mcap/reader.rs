@@ -342,25 +342,34 @@ impl<R: Read + Seek> RecordingReader<R> {
 
 /// What reading takes from the summary section.
 #[derive(Default)]
-pub(super) struct Summary {
-    pub(super) schemas: Vec<(u16, SchemaDef)>,
-    pub(super) channels: Vec<ChannelDef>,
-    /// Per chunk: where it starts, its length, and where its message-index
-    /// records start and how many bytes they take.
-    pub(super) chunk_indexes: Vec<ChunkExtent>,
+struct Summary {
+    schemas: Vec<(u16, SchemaDef)>,
+    channels: Vec<ChannelDef>,
+    /// Chunks with message indexes.
+    chunk_indexes: Vec<ChunkExtent>,
 }
 
+/// A chunk record's place, and its message-index records' (one per channel).
 #[derive(Clone, Copy, Debug)]
-pub(super) struct ChunkExtent {
-    pub(super) start: u64,
-    pub(super) len: u64,
-    pub(super) index_start: u64,
-    pub(super) index_len: u64,
+struct ChunkExtent {
+    start: u64,
+    len: u64,
+    index_start: u64,
+    index_len: u64,
+    index_records: u64,
 }
+
+/// Message-index blocks smaller than this, or with smaller records on
+/// average, are read rather than seeked past: a skip costs a seek and cuts
+/// a read short, and checking a block costs a small read per record, so it
+/// pays only where it saves a good part of a 256 KiB read (the foreign-style
+/// benchmark file: 236 kB blocks of one record).
+const MIN_SKIPPED_BLOCK: u64 = 64 * 1024;
+const MIN_SKIPPED_RECORD: u64 = 4 * 1024;
 
 /// Loads schema, channel and chunk-index records from the summary section,
 /// if the file has a footer pointing at one.
-pub(super) fn read_summary<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Summary> {
+fn read_summary<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Summary> {
     const FOOTER_LEN: u64 = RECORD_PREFIX + 20;
     let magic_len = mcap::MAGIC.len() as u64;
     let file_len = src.seek(SeekFrom::End(0))?;
@@ -408,6 +417,7 @@ pub(super) fn read_summary<R: Read + Seek>(src: &mut R, limit: u64) -> io::Resul
                         len: c.chunk_length,
                         index_start,
                         index_len: c.message_index_length,
+                        index_records: c.message_index_offsets.len() as u64,
                     });
                 }
             }
@@ -437,7 +447,12 @@ fn message_index_blocks<R: Read + Seek>(
         ) else {
             continue;
         };
-        if c.start < after || c.len < RECORD_PREFIX || c.index_start != from {
+        if c.start < after
+            || c.len < RECORD_PREFIX
+            || c.index_start != from
+            || c.index_len < MIN_SKIPPED_BLOCK
+            || c.index_len / c.index_records.max(1) < MIN_SKIPPED_RECORD
+        {
             continue;
         }
         if tiled_by_message_indexes(src, from, to)? {
