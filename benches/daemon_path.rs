@@ -4,11 +4,12 @@
 //! transducer, ~8,100 frames/s) as fast as they take it. Prints CPU time
 //! (both threads, getrusage) per frame and per 1,000 frames/s of real time.
 //! The syscall per received frame comes on top; `scripts/vcan-load` measures
-//! the whole daemon on a vcan bus. Then the first 10 s again at the rig's
+//! the whole daemon on a vcan bus. Then the first 6 s again at the rig's
 //! own pace, which is what a full bus costs the daemon in share of a core
 //! (the recorder catches up and waits between frames, as it does on a rig),
 //! and once more with no recording open, which splits that share into
-//! writing the recording and the rest. Run: `cargo bench --bench daemon_path`.
+//! writing the recording and the rest: five interleaved rounds, printed as
+//! median and range. Run: `cargo bench --bench daemon_path`.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -113,10 +114,17 @@ fn main() {
         size as f64 / 1e6
     );
 
-    // Pass 3: the first PACED_S s at the rig's own pace, as the daemon
-    // meets a full bus: the recorder then catches up and waits between
-    // frames, which flat out it never does. CPU over wall time is the share
-    // of a core; the same pacing with no work, timed alike, is subtracted.
+    // Passes 3 and 4, in PACED_ROUNDS interleaved rounds: the first
+    // PACED_S s at the rig's own pace, as the daemon meets a full bus (the
+    // recorder then catches up and waits between frames, which flat out it
+    // never does), with a recording open and with none (the recorder thread
+    // takes the messages and drops them), which splits the share into the
+    // recording (CDR, the mcap crate's writes, zstd) and the rest (sequencer,
+    // its two decodes, the channel, the wake-ups' cold caches). CPU over
+    // wall time is the share of a core; the same pacing with no work, timed
+    // in the same round, is subtracted. One pass is some 0.2 s of CPU in
+    // 10 s, so single passes swung by a factor of two (1.0-1.9 %); the
+    // rounds' median and range are printed.
     let end_ns = t0 + (PACED_S * 1e9) as u64;
     let n = inputs
         .iter()
@@ -127,30 +135,44 @@ fn main() {
         .iter()
         .filter(|i| matches!(i, Input::Frame(_)))
         .count();
-    let (idle_wall, idle_cpu) = pace_only(t0, first);
-    let (wall, cpu, _) = daemon(&loaded, t0, first, true, true);
-    let share = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
+    let (mut shares, mut bares) = (Vec::new(), Vec::new());
+    for _ in 0..PACED_ROUNDS {
+        let (idle_wall, idle_cpu) = pace_only(t0, first);
+        let share_of =
+            |(wall, cpu, _): (f64, f64, u64)| (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
+        shares.push(share_of(daemon(&loaded, t0, first, true, true)));
+        bares.push(share_of(daemon(&loaded, t0, first, true, false)));
+    }
+    let recording: Vec<f64> = shares.iter().zip(&bares).map(|(s, b)| s - b).collect();
     println!(
-        "daemon at the rig's pace: {paced_frames} frames in {wall:.2} s wall ({:.0} frames/s), \
-         {cpu:.3} s CPU, of which the pacing's own {:.3} s: {share:.2} % of one core",
-        paced_frames as f64 / wall,
-        idle_cpu * wall / idle_wall
+        "daemon at the rig's pace ({paced_frames} frames in {PACED_S} s, {PACED_ROUNDS} rounds): \
+         {} of one core",
+        median_range(&shares)
     );
-
-    // Pass 4: the same with no recording open (the recorder thread takes
-    // the messages and drops them), to split the share into the recording
-    // (CDR, the mcap crate's writes, zstd) and the rest (sequencer, its two
-    // decodes, the channel, the wake-ups' cold caches).
-    let (wall, cpu, _) = daemon(&loaded, t0, first, true, false);
-    let bare = (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
     println!(
-        "  of which writing the recording: {:.2} %; the rest (no recording open): {bare:.2} % of one core",
-        share - bare
+        "  of which writing the recording: {}; the rest (no recording open): {}",
+        median_range(&recording),
+        median_range(&bares)
     );
 }
 
+/// "median % (min-max)" of a few shares of a core.
+fn median_range(v: &[f64]) -> String {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    format!(
+        "{:.2} % ({:.2}-{:.2})",
+        v[v.len() / 2],
+        v[0],
+        v[v.len() - 1]
+    )
+}
+
+/// Interleaved rounds of the paced passes.
+const PACED_ROUNDS: usize = 5;
+
 /// Rig time covered by the paced pass.
-const PACED_S: f64 = 10.0;
+const PACED_S: f64 = 6.0;
 
 /// Waits until `t_ns` of rig time, counted from `t0` at `start`, in steps of
 /// at least 1 ms, as a socket reader gets its frames in bursts.
