@@ -208,8 +208,8 @@ pub(super) struct UnpackPool {
     /// interleaved runs of `/usr/bin/time chainrig replay FILE --threads 2
     /// --quiet` (one thread: 0.63 s): in a slow spell of this VM, 0.34-0.36 s
     /// wall and 0.66-0.71 s CPU against 0.44-0.47 s and 0.81-0.89 s with the
-    /// shared sets, the calling thread unpacking 28 % of the chunks instead
-    /// of 34-40 %; otherwise 0.35-0.37 s against 0.37-0.38 s.
+    /// shared sets, the calling thread unpacking 25-29 % of the chunks
+    /// instead of 34-40 %; otherwise 0.35-0.37 s against 0.37-0.38 s.
     pub(super) local_out: Vec<u8>,
     pub(super) path: PathBuf,
 }
