@@ -67,7 +67,7 @@ impl<R: Read + Seek> RecordingReader<R> {
             chunk_indexes,
         } = read_summary(&mut src, opts.max_record_bytes).unwrap_or_default();
         let index_blocks = if opts.skip_message_indexes {
-            message_index_blocks(&mut src, &chunk_indexes).unwrap_or_default()
+            message_index_blocks(&mut src, chunk_indexes).unwrap_or_default()
         } else {
             Vec::new()
         };
@@ -148,7 +148,8 @@ impl<R: Read + Seek> RecordingReader<R> {
         );
         // Offset of the next record: the magic, then opcode + length + body per record.
         let mut pos: u64 = mcap::MAGIC.len() as u64;
-        // Where `src` stands, and the message-index blocks still ahead of it.
+        // Where `src` stands (past skipped blocks, so not `bytes_read`), and
+        // the message-index blocks still ahead of it.
         let mut file_pos: u64 = 0;
         let mut blocks = &self.index_blocks[..];
         let mut in_summary = false;
@@ -185,7 +186,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                         match self.src.read(buf) {
                             Ok(n) => break n,
                             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                            Err(e) => return Err(io_err(ctx.report.bytes_read, e).into()),
+                            Err(e) => return Err(io_err(file_pos, e).into()),
                         }
                     };
                     reader.notify_read(n);
@@ -263,7 +264,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                     // Chunks still in flight are whole and come before the cut.
                     engine.drain(ctx, visit)?;
                     // Short of the magic, nothing at all is readable.
-                    let at = if ctx.report.bytes_read < mcap::MAGIC.len() as u64 {
+                    let at = if file_pos < mcap::MAGIC.len() as u64 {
                         0
                     } else {
                         pos
@@ -275,7 +276,7 @@ impl<R: Read + Seek> RecordingReader<R> {
                             "{}: file ends at byte {} inside the record starting at byte {at}; \
                              everything before it was read",
                             self.path.display(),
-                            ctx.report.bytes_read
+                            file_pos
                         ),
                     });
                     return Ok(());
@@ -350,7 +351,7 @@ struct Summary {
 }
 
 /// A chunk record's place, and its message-index records' (one per channel).
-#[derive(Clone, Copy, Debug)]
+#[derive(Debug)]
 struct ChunkExtent {
     start: u64,
     len: u64,
@@ -434,13 +435,12 @@ fn read_summary<R: Read + Seek>(src: &mut R, limit: u64) -> io::Result<Summary> 
 /// file is read, so a summary that is wrong costs the skip, never a record.
 fn message_index_blocks<R: Read + Seek>(
     src: &mut R,
-    chunks: &[ChunkExtent],
+    mut chunks: Vec<ChunkExtent>,
 ) -> io::Result<Vec<(u64, u64)>> {
     let mut blocks = Vec::with_capacity(chunks.len());
     let mut after = mcap::MAGIC.len() as u64;
-    let mut sorted = chunks.to_vec();
-    sorted.sort_by_key(|c| c.start);
-    for c in sorted {
+    chunks.sort_by_key(|c| c.start);
+    for c in chunks {
         let (Some(from), Some(to)) = (
             c.start.checked_add(c.len),
             c.index_start.checked_add(c.index_len),
