@@ -1281,3 +1281,355 @@ fn foreign_frame_ids_name_each_message_and_bad_ones_are_counted() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------
+// the writer against the mcap crate's
+// ---------------------------------------------------------------------------
+
+/// One step of a recording, for writing the same file with our writer and
+/// with the `mcap` crate's.
+enum Op {
+    Attach(&'static str, Vec<u8>),
+    Metadata(&'static str, BTreeMap<String, String>),
+    Frame(&'static str, Direction, Frame),
+    Json(&'static str, u64, String),
+    Flush,
+}
+
+/// Frames on two interfaces and both directions, the three JSON topics,
+/// attachments and metadata before and between chunks, and chunks closed
+/// by hand (all within one second and far under the size limit, so that
+/// neither writer closes one by itself).
+fn script() -> Vec<Op> {
+    let mut rng = Rng(0xc0ffee);
+    let mut ops = vec![
+        Op::Attach("rig.toml", b"[rig]\nname = \"reference\"\n".to_vec()),
+        Op::Metadata(
+            "chainrig",
+            [("operator", "test"), ("plan", "p1")]
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .into(),
+        ),
+    ];
+    for i in 0..3_000u64 {
+        let frame = rig_frame(i, &mut rng);
+        let (iface, dir) = match i % 50 {
+            7 => ("can1", Direction::Rx),
+            9 => ("can0", Direction::Tx),
+            _ => ("can0", Direction::Rx),
+        };
+        ops.push(Op::Frame(iface, dir, frame));
+        let t = frame.timestamp_ns;
+        if i % 40 == 0 {
+            ops.push(Op::Json(SIGNALS_TOPIC, t, format!(r#"{{"t_s":{i}}}"#)));
+        }
+        if i % 1_000 == 500 {
+            ops.push(Op::Json(EVENTS_TOPIC, t, format!(r#"{{"type":"e{i}"}}"#)));
+            ops.push(Op::Flush);
+        }
+        if i == 1_700 {
+            ops.push(Op::Json(RESULTS_TOPIC, t, r#"{"valid":true}"#.into()));
+            ops.push(Op::Attach("rig.dbc", b"VERSION \"\"\n".to_vec()));
+            ops.push(Op::Metadata("empty", BTreeMap::new()));
+        }
+    }
+    ops
+}
+
+fn write_ours(ops: &[Op], compression: Compression, indexes: bool) -> Vec<u8> {
+    let opts = WriterOptions {
+        compression,
+        emit_message_indexes: indexes,
+        ..WriterOptions::default()
+    };
+    let mut w = RecordingWriter::from_writer(Cursor::new(Vec::new()), opts).unwrap();
+    for op in ops {
+        match op {
+            Op::Attach(name, data) => w.attach(name, "text/plain", T0, data).unwrap(),
+            Op::Metadata(name, map) => w.write_metadata(name, map.clone()).unwrap(),
+            Op::Frame(iface, dir, f) => w.write_frame(iface, *dir, f).unwrap(),
+            Op::Json(topic, t, json) => w.write_json(topic, *t, json.as_bytes()).unwrap(),
+            Op::Flush => w.flush_chunk().unwrap(),
+        }
+    }
+    w.finish_into_inner().unwrap().0.into_inner()
+}
+
+/// The same steps through the `mcap` crate's writer, as chainrig wrote
+/// recordings before it laid them out itself.
+fn write_crates(ops: &[Op], compression: Option<mcap::Compression>, indexes: bool) -> Vec<u8> {
+    use chainrig::io::mcap::layout::*;
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .compression_level(1)
+        .compression_threads(0)
+        .chunk_size(None)
+        .emit_message_indexes(indexes)
+        .library(concat!("chainrig/", env!("CARGO_PKG_VERSION")))
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    let mut frame_schema = None;
+    let mut channels: BTreeMap<String, (u16, u32)> = BTreeMap::new();
+    let none = BTreeMap::new();
+    for op in ops {
+        match op {
+            Op::Attach(name, data) => w
+                .attach(&mcap::Attachment {
+                    log_time: T0,
+                    create_time: T0,
+                    name: name.to_string(),
+                    media_type: "text/plain".into(),
+                    data: data.into(),
+                })
+                .unwrap(),
+            Op::Metadata(name, map) => w
+                .write_metadata(&mcap::records::Metadata {
+                    name: name.to_string(),
+                    metadata: map.clone(),
+                })
+                .unwrap(),
+            Op::Flush => w.flush().unwrap(),
+            Op::Frame(iface, dir, f) => {
+                let topic = format!("/can/{iface}/{}", dir.as_str());
+                if !channels.contains_key(&topic) {
+                    let schema = *frame_schema.get_or_insert_with(|| {
+                        w.add_schema(
+                            cdr::FRAME_SCHEMA_NAME,
+                            FRAME_SCHEMA_ENCODING,
+                            cdr::FRAME_SCHEMA_TEXT.as_bytes(),
+                        )
+                        .unwrap()
+                    });
+                    let id = w
+                        .add_channel(schema, &topic, FRAME_MESSAGE_ENCODING, &none)
+                        .unwrap();
+                    channels.insert(topic.clone(), (id, 0));
+                }
+                let (id, seq) = channels.get_mut(&topic).unwrap();
+                let mut data = Vec::new();
+                cdr::encode_frame(f, iface, &mut data);
+                let header = mcap::records::MessageHeader {
+                    channel_id: *id,
+                    sequence: *seq,
+                    log_time: f.timestamp_ns,
+                    publish_time: f.timestamp_ns,
+                };
+                w.write_to_known_channel(&header, &data).unwrap();
+                *seq += 1;
+            }
+            Op::Json(topic, t, json) => {
+                if !channels.contains_key(*topic) {
+                    let (name, text) = match *topic {
+                        EVENTS_TOPIC => (EVENTS_SCHEMA_NAME, EVENTS_JSON_SCHEMA),
+                        RESULTS_TOPIC => (RESULTS_SCHEMA_NAME, RESULTS_JSON_SCHEMA),
+                        _ => (SIGNALS_SCHEMA_NAME, SIGNALS_JSON_SCHEMA),
+                    };
+                    let schema = w
+                        .add_schema(name, JSON_SCHEMA_ENCODING, text.as_bytes())
+                        .unwrap();
+                    let id = w
+                        .add_channel(schema, topic, JSON_MESSAGE_ENCODING, &none)
+                        .unwrap();
+                    channels.insert(topic.to_string(), (id, 0));
+                }
+                let (id, seq) = channels.get_mut(*topic).unwrap();
+                let header = mcap::records::MessageHeader {
+                    channel_id: *id,
+                    sequence: *seq,
+                    log_time: *t,
+                    publish_time: *t,
+                };
+                w.write_to_known_channel(&header, json.as_bytes()).unwrap();
+                *seq += 1;
+            }
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+/// Every record of a file as the `mcap` crate reads it with every CRC
+/// checked (chunks, data section, summary), chunks opened: (opcode, body).
+fn crate_records(bytes: &[u8]) -> Vec<(u8, Vec<u8>)> {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut r = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_check_finishes_after_end_magic(true),
+    );
+    let (mut fed, mut out) = (0, Vec::new());
+    while let Some(event) = r.next_event() {
+        match event.expect("the mcap crate reads the file, every CRC checked") {
+            LinearReadEvent::ReadRequest(n) => {
+                let n = n.min(bytes.len() - fed);
+                r.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                r.notify_read(n);
+                fed += n;
+            }
+            LinearReadEvent::Record { opcode, data } => out.push((opcode, data.to_vec())),
+        }
+    }
+    out
+}
+
+/// Uncompressed, the writer's file is the `mcap` crate's byte for byte,
+/// with and without message indexes: same records, framing, ids, indexes,
+/// statistics, summary offsets and CRCs.
+#[test]
+fn uncompressed_files_are_the_mcap_crates_byte_for_byte() {
+    let ops = script();
+    for indexes in [false, true] {
+        let ours = write_ours(&ops, Compression::None, indexes);
+        let theirs = write_crates(&ops, None, indexes);
+        assert_eq!(ours.len(), theirs.len(), "message indexes {indexes}");
+        let first = ours.iter().zip(&theirs).position(|(a, b)| a != b);
+        assert_eq!(
+            first, None,
+            "message indexes {indexes}: first differing byte"
+        );
+        let records = crate_records(&ours);
+        let count = |opcode| records.iter().filter(|r| r.0 == opcode).count();
+        use mcap::records::op;
+        assert_eq!(count(op::MESSAGE) as u64, 3_000 + 75 + 3 + 1);
+        assert_eq!(count(op::MESSAGE_INDEX) > 0, indexes);
+        assert_eq!((count(op::ATTACHMENT), count(op::METADATA)), (2, 2));
+        assert_eq!(count(op::CHUNK_INDEX), 5);
+    }
+}
+
+/// Compressed, only the chunks' bytes differ (one zstd call per chunk
+/// against a stream), and so the offsets and sizes that follow from them:
+/// every record inside the chunks and every summary record that holds no
+/// offset is the crate's, and the crate reads the file with every CRC
+/// checked. So does our reader, item for item with the uncompressed file.
+#[test]
+fn compressed_files_hold_the_mcap_crates_records() {
+    let ops = script();
+    let offsets = [
+        mcap::records::op::CHUNK_INDEX,
+        mcap::records::op::ATTACHMENT_INDEX,
+        mcap::records::op::METADATA_INDEX,
+        mcap::records::op::SUMMARY_OFFSET,
+        mcap::records::op::FOOTER,
+        mcap::records::op::DATA_END,
+    ];
+    let (plain, _) = read_bytes(&write_ours(&ops, Compression::None, false), 1);
+    for (ours, theirs) in [
+        (Compression::Zstd { level: 1 }, mcap::Compression::Zstd),
+        (Compression::Lz4, mcap::Compression::Lz4),
+    ] {
+        for indexes in [false, true] {
+            let mine = write_ours(&ops, ours, indexes);
+            let a = crate_records(&mine);
+            let b = crate_records(&write_crates(&ops, Some(theirs), indexes));
+            let ops_of = |r: &[(u8, Vec<u8>)]| r.iter().map(|(o, _)| *o).collect::<Vec<_>>();
+            assert_eq!(ops_of(&a), ops_of(&b), "{ours:?}, indexes {indexes}");
+            for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+                if !offsets.contains(&x.0) {
+                    assert_eq!(x, y, "{ours:?}, indexes {indexes}: record {i}");
+                }
+            }
+            let (items, report) = read_bytes(&mine, 2);
+            assert_eq!(items, plain, "{ours:?}");
+            assert!(report.skipped.is_empty(), "{report:?}");
+        }
+    }
+}
+
+/// Takes `room` bytes, then fails every write as a full disk does.
+struct FullAfter {
+    bytes: Vec<u8>,
+    room: usize,
+}
+
+impl std::io::Write for FullAfter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = buf.len().min(self.room - self.bytes.len());
+        if n == 0 && !buf.is_empty() {
+            return Err(std::io::Error::from_raw_os_error(libc::ENOSPC));
+        }
+        self.bytes.extend_from_slice(&buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// A write that fails (the disk full in the middle of a chunk) names the
+/// byte it was writing at, and from then on the writer refuses to write:
+/// no later chunk and no summary (not even when dropped) lands after the
+/// cut, so the file reads back up to its last whole chunk with nothing
+/// lost before it.
+#[test]
+fn a_failed_write_names_its_offset_and_nothing_is_written_after_it() {
+    let ops = script();
+    let full = write_ours(&ops, Compression::None, false);
+    let (all, _) = read_bytes(&full, 1);
+    // Cut inside the third chunk: find it from the summary.
+    let chunks = mcap::Summary::read(&full).unwrap().unwrap().chunk_indexes;
+    let cut = (chunks[2].chunk_start_offset + chunks[2].chunk_length / 2) as usize;
+    let sink = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+    struct Shared(std::rc::Rc<std::cell::RefCell<Vec<u8>>>, FullAfter);
+    impl std::io::Write for Shared {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let n = self.1.write(buf)?;
+            self.0.borrow_mut().extend_from_slice(&buf[..n]);
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let opts = WriterOptions {
+        compression: Compression::None,
+        ..WriterOptions::default()
+    };
+    let out = Shared(
+        sink.clone(),
+        FullAfter {
+            bytes: Vec::new(),
+            room: cut,
+        },
+    );
+    let mut w = RecordingWriter::from_writer(out, opts).unwrap();
+    let mut errors = Vec::new();
+    for op in &ops {
+        let r = match op {
+            Op::Attach(name, data) => w.attach(name, "text/plain", T0, data),
+            Op::Metadata(name, map) => w.write_metadata(name, map.clone()),
+            Op::Frame(iface, dir, f) => w.write_frame(iface, *dir, f),
+            Op::Json(topic, t, json) => w.write_json(topic, *t, json.as_bytes()),
+            Op::Flush => w.flush_chunk(),
+        };
+        if let Err(e) = r {
+            errors.push(e.to_string());
+        }
+    }
+    assert!(w.finish().is_err(), "finishing a broken recording fails");
+    let first = &errors[0];
+    let at = chunks[2].chunk_start_offset;
+    assert!(
+        first.contains(&format!("writing the recording failed at byte {at}"))
+            && first.contains("No space left on device"),
+        "{first}"
+    );
+    assert!(
+        errors[1..]
+            .iter()
+            .all(|e| e.contains("an earlier write to this recording failed")),
+        "{errors:?}"
+    );
+    let written = sink.borrow().clone();
+    assert_eq!(written.len(), cut, "nothing past the cut");
+    assert_eq!(&written[..], &full[..cut]);
+    let (items, report) = read_bytes(&written, 1);
+    assert!(report.truncated.is_some(), "{report:?}");
+    // Everything before the cut chunk, in order.
+    let before_cut = read_bytes(&full[..at as usize], 1).0;
+    assert!(!before_cut.is_empty());
+    assert_eq!(items, before_cut);
+    assert_eq!(&all[..items.len()], &items[..]);
+}

@@ -1,7 +1,9 @@
 //! MCAP recordings of raw CAN frames, rig events, results and signals:
 //! the writer, the streaming reader and the recording layout.
 //!
-//! Writing goes through the `mcap` crate. Reading does not use its message
+//! The writer lays out the records itself (one compression call per chunk;
+//! the crate's streaming writer cost the rig PC twice that). Reading does
+//! not use the `mcap` crate's message
 //! iterators: replay must run at several million frames per second, stay in
 //! bounded memory on multi-gigabyte recordings and survive files that were cut
 //! short by a crash, so the reader takes raw chunk records from mcap's sans-IO
@@ -53,9 +55,12 @@ pub enum RecordError {
         offset: u64,
         source: McapError,
     },
-    /// The mcap writer does not say where in the file it failed.
-    #[error("{}: writing the recording failed: {}", path.display(), mcap_detail(source))]
-    Write { path: PathBuf, source: McapError },
+    #[error("{}: writing the recording failed at byte {offset}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        offset: u64,
+        source: io::Error,
+    },
     #[error("{}: at byte {offset}: {message}", path.display())]
     Format {
         path: PathBuf,
