@@ -252,14 +252,21 @@ fn daemon(
             }
         }
     };
-    let mut next_ns = 0;
+    let (mut next_ns, mut ticks) = (0, 0u32);
     for i in inputs {
         if paced {
             pace(wall0, t0, input_ns(i), &mut next_ns);
         }
         match i {
             Input::Frame(f) => seq.handle_frame(f),
-            Input::Tick(t) => seq.handle_timeout(*t),
+            Input::Tick(t) => {
+                seq.handle_timeout(*t);
+                // The daemon's 10 Hz housekeeping hands a partial batch over.
+                ticks += 1;
+                if ticks % 5 == 0 {
+                    rec.pump();
+                }
+            }
         }
         record(&mut seq, &mut rec);
     }

@@ -1,6 +1,6 @@
 //! The daemon's recorder: a dedicated thread that owns the (synchronous)
-//! MCAP writer, fed through a bounded channel so the acquisition loop never
-//! waits on the disk. One file per plan execution. Chunks are closed at
+//! MCAP writer, fed through a bounded channel, in batches, so the
+//! acquisition loop never waits on the disk. One file per plan execution. Chunks are closed at
 //! least twice a second of wall time, so a crash loses at most about that.
 //!
 //! Back-pressure never blocks the caller. When the disk falls behind,
@@ -54,6 +54,18 @@ const IDLE_POLLS_BEFORE_BLOCKING: u32 = 2;
 /// stamp), besides one at every idle poll.
 const CLOCK_EVERY: u32 = 64;
 
+/// Frames and JSON messages handed over together. One `try_send` per
+/// message was the acquisition loop's largest cost after the pipeline
+/// (perf of `benches/daemon_path`: the channel's `start_send`, `try_send`
+/// and our `send`/`pump`, 8 % of its samples against 8 % for the pipeline),
+/// and the writer only looks every `IDLE_POLL` anyway. Batched, the loop's
+/// own CPU per frame fell from 0.42-0.45 to 0.38-0.39 µs (medians of eight
+/// flat-out passes, three interleaved runs, `RUSAGE_THREAD`). At a full bus a batch
+/// fills in some 8 ms; the loop's 10 Hz housekeeping (`pump`) hands over a
+/// partial one, and Open, Close and Results go at once, with what precedes
+/// them.
+const BATCH: usize = 64;
+
 /// The recording's metadata record of what the recorder had to drop.
 pub const RECORDER_METADATA: &str = "chainrig.recorder";
 
@@ -80,6 +92,11 @@ impl RecMsg {
     /// Only the live signals may go: a replay recomputes them from the frames.
     fn droppable(&self) -> bool {
         matches!(self, RecMsg::Json(topic, ..) if *topic == SIGNALS_TOPIC)
+    }
+
+    /// Frames and JSON wait for a full batch; the rest is handed over at once.
+    fn batched(&self) -> bool {
+        matches!(self, RecMsg::Frame(..) | RecMsg::Json(..))
     }
 }
 
@@ -147,11 +164,18 @@ struct Progress {
 }
 
 pub struct Recorder {
-    tx: Option<SyncSender<RecMsg>>,
+    tx: Option<SyncSender<Vec<RecMsg>>>,
     handle: Option<JoinHandle<()>>,
+    /// In messages.
     capacity: u64,
     sent: u64,
-    overflow: VecDeque<RecMsg>,
+    /// The batch being filled, not yet handed over.
+    batch: Vec<RecMsg>,
+    /// Batches waiting beyond the channel, in order, after the channel's
+    /// and before `batch`; `overflowed` messages in all. Kept as batches so
+    /// that a try against a full channel moves none.
+    overflow: VecDeque<Vec<RecMsg>>,
+    overflowed: usize,
     progress: Arc<Progress>,
     epoch: Instant,
     /// For the recording open now (reset at each Open).
@@ -167,7 +191,8 @@ impl Recorder {
         opts: WriterOptions,
         notify: impl Fn(RecNotice) + Send + 'static,
     ) -> Recorder {
-        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
+        // The channel holds batches; `capacity` counts messages.
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity.div_ceil(BATCH));
         let progress = Arc::new(Progress::default());
         let epoch = Instant::now();
         let p = Arc::clone(&progress);
@@ -180,7 +205,9 @@ impl Recorder {
             handle: Some(handle),
             capacity: capacity as u64,
             sent: 0,
+            batch: Vec::with_capacity(BATCH),
             overflow: VecDeque::new(),
+            overflowed: 0,
             progress,
             epoch,
             drops: Drops::default(),
@@ -188,8 +215,15 @@ impl Recorder {
         }
     }
 
+    /// Handed over and not yet taken by the writer.
     fn queued(&self) -> u64 {
         self.sent - self.progress.taken.load(Ordering::Acquire)
+    }
+
+    /// Not yet written: handed over, waiting beyond the channel, or in the
+    /// batch being filled.
+    fn waiting(&self) -> u64 {
+        self.queued() + self.overflowed as u64 + self.batch.len() as u64
     }
 
     /// Hands `msg` to the writer without ever waiting.
@@ -201,20 +235,64 @@ impl Recorder {
             self.drops = Drops::default();
         }
         // Half the channel full: the disk is behind; the live view goes first.
-        if msg.droppable() && self.queued() >= self.capacity / 2 {
+        if msg.droppable() && self.waiting() >= self.capacity / 2 {
             self.drops.signals += 1;
             self.total.signals += 1;
             return;
         }
-        self.pump();
-        if !self.overflow.is_empty() {
-            self.hold(msg);
+        let at_once = !msg.batched();
+        if self.overflow.is_empty() {
+            self.batch.push(msg);
+        } else {
+            // Behind already: in order, after what waits.
+            self.drain_overflow();
+            if self.overflow.is_empty() {
+                self.batch.push(msg);
+            } else {
+                self.hold(msg);
+            }
+        }
+        if at_once || self.batch.len() >= BATCH {
+            self.hand_over_batch();
+        }
+    }
+
+    /// The batch into the channel, or behind the overflow if the channel
+    /// is full.
+    fn hand_over_batch(&mut self) {
+        if self.batch.is_empty() {
             return;
         }
-        match self.tx.as_ref().map(|tx| tx.try_send(msg)) {
-            Some(Ok(())) => self.sent += 1,
-            Some(Err(TrySendError::Full(msg))) => self.hold(msg),
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+        if !self.overflow.is_empty() {
+            self.hold_batch(batch);
+            return;
+        }
+        let n = batch.len() as u64;
+        match self.tx.as_ref().map(|tx| tx.try_send(batch)) {
+            Some(Ok(())) => self.sent += n,
+            Some(Err(TrySendError::Full(batch))) => self.hold_batch(batch),
             Some(Err(TrySendError::Disconnected(_))) | None => {}
+        }
+    }
+
+    /// A batch behind the overflow: what may be dropped is, what fits is kept.
+    fn hold_batch(&mut self, mut batch: Vec<RecMsg>) {
+        let before = batch.len();
+        batch.retain(|m| !m.droppable());
+        let signals = (before - batch.len()) as u64;
+        self.drops.signals += signals;
+        self.total.signals += signals;
+        let room = OVERFLOW_MAX.saturating_sub(self.overflowed);
+        if batch.len() > room {
+            let lost = (batch.len() - room) as u64;
+            batch.truncate(room);
+            self.drops.messages += lost;
+            self.total.messages += lost;
+        }
+        if !batch.is_empty() {
+            self.overflowed += batch.len();
+            self.overflow.push_back(batch);
         }
     }
 
@@ -222,36 +300,52 @@ impl Recorder {
         if msg.droppable() {
             self.drops.signals += 1;
             self.total.signals += 1;
-        } else if self.overflow.len() >= OVERFLOW_MAX {
+        } else if self.overflowed >= OVERFLOW_MAX {
             self.drops.messages += 1;
             self.total.messages += 1;
         } else {
-            self.overflow.push_back(msg);
+            self.overflowed += 1;
+            match self.overflow.back_mut() {
+                Some(last) if last.len() < BATCH => last.push(msg),
+                _ => self.overflow.push_back(vec![msg]),
+            }
         }
     }
 
     /// Moves what the channel has room for from the overflow, in order.
-    /// Called on every send and by the loop's housekeeping.
-    pub fn pump(&mut self) {
+    fn drain_overflow(&mut self) {
         let Some(tx) = &self.tx else { return };
-        while let Some(msg) = self.overflow.pop_front() {
-            match tx.try_send(msg) {
-                Ok(()) => self.sent += 1,
-                Err(TrySendError::Full(msg)) => {
-                    self.overflow.push_front(msg);
+        while let Some(batch) = self.overflow.pop_front() {
+            let n = batch.len();
+            match tx.try_send(batch) {
+                Ok(()) => {
+                    self.sent += n as u64;
+                    self.overflowed -= n;
+                }
+                Err(TrySendError::Full(batch)) => {
+                    self.overflow.push_front(batch);
                     return;
                 }
                 Err(TrySendError::Disconnected(_)) => {
                     self.overflow.clear();
+                    self.overflowed = 0;
                     return;
                 }
             }
         }
     }
 
+    /// Hands over what waits beyond the channel and the partial batch.
+    /// Called by the loop's housekeeping.
+    pub fn pump(&mut self) {
+        self.drain_overflow();
+        self.hand_over_batch();
+    }
+
     /// Messages are waiting and the writer has finished none for this long
     /// (a stalled disk); zero when it keeps up.
     pub fn stalled_for(&self) -> Duration {
+        // The batch being filled is not waiting on the disk.
         if self.queued() == 0 && self.overflow.is_empty() {
             return Duration::ZERO;
         }
@@ -267,8 +361,8 @@ impl Recorder {
 
     pub fn stats(&self) -> RecorderStats {
         RecorderStats {
-            queued: self.queued() + self.overflow.len() as u64,
-            overflow: self.overflow.len() as u64,
+            queued: self.waiting(),
+            overflow: self.overflowed as u64,
             signals_dropped: self.total.signals,
             messages_dropped: self.total.messages,
             stalled_ms: self.stalled_for().as_millis() as u64,
@@ -277,12 +371,17 @@ impl Recorder {
 
     /// Finishes any open file (after all that is queued) and waits for the thread.
     pub fn shutdown(mut self) {
-        if let Some(tx) = self.tx.take() {
-            while let Some(msg) = self.overflow.pop_front() {
-                if tx.send(msg).is_err() {
-                    break;
-                }
-            }
+        self.drain_overflow();
+        let rest: Vec<RecMsg> = self
+            .overflow
+            .drain(..)
+            .flatten()
+            .chain(self.batch.drain(..))
+            .collect();
+        if let Some(tx) = self.tx.take()
+            && !rest.is_empty()
+        {
+            let _ = tx.send(rest);
         }
         if let Some(h) = self.handle.take() {
             let _ = h.join();
@@ -291,7 +390,7 @@ impl Recorder {
 }
 
 fn writer_thread(
-    rx: Receiver<RecMsg>,
+    rx: Receiver<Vec<RecMsg>>,
     iface: String,
     opts: WriterOptions,
     notify: impl Fn(RecNotice),
@@ -314,24 +413,40 @@ fn writer_thread(
             .store(epoch.elapsed().as_nanos() as u64, Ordering::Release);
     };
     let (mut since_clock, mut idle_polls) = (0, 0);
+    let mut batch = Vec::new().into_iter();
     loop {
-        let msg = match rx.try_recv() {
-            Ok(m) => Ok(m),
-            Err(TryRecvError::Empty) if idle_polls >= IDLE_POLLS_BEFORE_BLOCKING => {
-                done();
-                rx.recv_timeout(FLUSH_EVERY / 4)
+        let msg = match batch.next() {
+            Some(m) => Ok(m),
+            None => {
+                let got = match rx.try_recv() {
+                    Ok(b) => Ok(b),
+                    Err(TryRecvError::Empty) if idle_polls >= IDLE_POLLS_BEFORE_BLOCKING => {
+                        done();
+                        rx.recv_timeout(FLUSH_EVERY / 4)
+                    }
+                    Err(TryRecvError::Empty) => {
+                        // Caught up: stamped before the sleep, so the frames
+                        // that arrive during it do not look like a stall.
+                        done();
+                        std::thread::sleep(IDLE_POLL);
+                        rx.try_recv().map_err(|e| match e {
+                            TryRecvError::Empty => RecvTimeoutError::Timeout,
+                            TryRecvError::Disconnected => RecvTimeoutError::Disconnected,
+                        })
+                    }
+                    Err(TryRecvError::Disconnected) => Err(RecvTimeoutError::Disconnected),
+                };
+                match got {
+                    Ok(b) => {
+                        batch = b.into_iter();
+                        match batch.next() {
+                            Some(m) => Ok(m),
+                            None => continue,
+                        }
+                    }
+                    Err(e) => Err(e),
+                }
             }
-            Err(TryRecvError::Empty) => {
-                // Caught up: stamped before the sleep, so the frames that
-                // arrive during it do not look like a stall.
-                done();
-                std::thread::sleep(IDLE_POLL);
-                rx.try_recv().map_err(|e| match e {
-                    TryRecvError::Empty => RecvTimeoutError::Timeout,
-                    TryRecvError::Disconnected => RecvTimeoutError::Disconnected,
-                })
-            }
-            Err(TryRecvError::Disconnected) => Err(RecvTimeoutError::Disconnected),
         };
         idle_polls = if msg.is_err() {
             idle_polls.saturating_add(1)
@@ -451,6 +566,67 @@ mod tests {
             data: i.to_le_bytes(),
             ..Frame::default()
         }
+    }
+
+    /// Frames wait in a batch until it is full, the loop's housekeeping
+    /// (`pump`) hands it over, or a Close follows them; each way they reach
+    /// the file, in order.
+    #[test]
+    fn a_partial_batch_is_handed_over_by_pump_and_by_close() {
+        let dir = std::env::temp_dir().join(format!("chainrig-batch-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("batch.mcap");
+        let (closed_tx, closed) = std::sync::mpsc::channel();
+        let mut rec = Recorder::spawn("can0".into(), 1 << 10, WriterOptions::default(), {
+            move |n| {
+                if let RecNotice::Closed(..) | RecNotice::Failed(..) = n {
+                    let _ = closed_tx.send(format!("{n:?}"));
+                }
+            }
+        });
+        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
+        rec.send(RecMsg::Open {
+            path: path.clone(),
+            loaded,
+            t_ns: 1_000_000,
+            metadata: BTreeMap::new(),
+        });
+        while rec.queued() > 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let first = BATCH as u64 / 4;
+        for i in 0..first {
+            rec.send(RecMsg::Frame(Direction::Rx, frame(i)));
+        }
+        // Held here, not in the channel: nothing for the writer yet.
+        assert_eq!(rec.stats().queued, first);
+        assert_eq!(rec.queued(), 0);
+        rec.pump();
+        assert_eq!(rec.queued(), first, "pump hands the partial batch over");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while rec.stats().queued > 0 {
+            assert!(Instant::now() < deadline, "the writer never took the batch");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for i in first..first + 5 {
+            rec.send(RecMsg::Frame(Direction::Rx, frame(i)));
+        }
+        rec.send(RecMsg::Close(Drops::default()));
+        let said = closed.recv_timeout(Duration::from_secs(30)).unwrap();
+        assert!(said.starts_with("Closed"), "{said}");
+        rec.shutdown();
+        let mut got = Vec::new();
+        RecordingReader::open(&path)
+            .unwrap()
+            .read(1, |item| -> Result<(), RecordError> {
+                if let Item::Frame { frame, .. } = item {
+                    got.push(u64::from_le_bytes(frame.data));
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(got, (0..first + 5).collect::<Vec<_>>());
     }
 
     /// A writer stuck (here: in its notice of the open file, as it would be
