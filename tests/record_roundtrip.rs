@@ -61,6 +61,16 @@ fn rig_frame(i: u64, rng: &mut Rng) -> Frame {
     }
 }
 
+/// Frame `i`'s interface and direction: a second interface and some tx
+/// traffic, so channel caching is exercised.
+fn rig_channel(i: u64) -> (&'static str, Direction) {
+    match i % 50 {
+        7 => ("can1", Direction::Rx),
+        9 => ("can0", Direction::Tx),
+        _ => ("can0", Direction::Rx),
+    }
+}
+
 /// Writes a mixed recording and returns its bytes with the items a reader
 /// must produce, in file order.
 fn mixed_recording(n_frames: u64, opts: WriterOptions) -> (Vec<u8>, Vec<OwnedItem>) {
@@ -91,12 +101,7 @@ fn mixed_recording(n_frames: u64, opts: WriterOptions) -> (Vec<u8>, Vec<OwnedIte
 
     for i in 0..n_frames {
         let frame = rig_frame(i, &mut rng);
-        // A second interface and some tx traffic, so channel caching is exercised.
-        let (iface, dir) = match i % 50 {
-            7 => ("can1", Direction::Rx),
-            9 => ("can0", Direction::Tx),
-            _ => ("can0", Direction::Rx),
-        };
+        let (iface, dir) = rig_channel(i);
         w.write_frame(iface, dir, &frame).unwrap();
         expected.push(OwnedItem::Frame {
             iface: iface.into(),
@@ -1313,11 +1318,7 @@ fn script() -> Vec<Op> {
     ];
     for i in 0..3_000u64 {
         let frame = rig_frame(i, &mut rng);
-        let (iface, dir) = match i % 50 {
-            7 => ("can1", Direction::Rx),
-            9 => ("can0", Direction::Tx),
-            _ => ("can0", Direction::Rx),
-        };
+        let (iface, dir) = rig_channel(i);
         ops.push(Op::Frame(iface, dir, frame));
         let t = frame.timestamp_ns;
         if i % 40 == 0 {
@@ -1344,15 +1345,19 @@ fn write_ours(ops: &[Op], compression: Compression, indexes: bool) -> Vec<u8> {
     };
     let mut w = RecordingWriter::from_writer(Cursor::new(Vec::new()), opts).unwrap();
     for op in ops {
-        match op {
-            Op::Attach(name, data) => w.attach(name, "text/plain", T0, data).unwrap(),
-            Op::Metadata(name, map) => w.write_metadata(name, map.clone()).unwrap(),
-            Op::Frame(iface, dir, f) => w.write_frame(iface, *dir, f).unwrap(),
-            Op::Json(topic, t, json) => w.write_json(topic, *t, json.as_bytes()).unwrap(),
-            Op::Flush => w.flush_chunk().unwrap(),
-        }
+        apply(&mut w, op).unwrap();
     }
     w.finish_into_inner().unwrap().0.into_inner()
+}
+
+fn apply<W: std::io::Write>(w: &mut RecordingWriter<W>, op: &Op) -> Result<(), RecordError> {
+    match op {
+        Op::Attach(name, data) => w.attach(name, "text/plain", T0, data),
+        Op::Metadata(name, map) => w.write_metadata(name, map.clone()),
+        Op::Frame(iface, dir, f) => w.write_frame(iface, *dir, f),
+        Op::Json(topic, t, json) => w.write_json(topic, *t, json.as_bytes()),
+        Op::Flush => w.flush_chunk(),
+    }
 }
 
 /// The same steps through the `mcap` crate's writer, as chainrig wrote
@@ -1538,19 +1543,21 @@ fn compressed_files_hold_the_mcap_crates_records() {
     }
 }
 
-/// Takes `room` bytes, then fails every write as a full disk does.
+/// Takes `room` bytes (kept in `taken`, shared, since a failed writer is
+/// not handed back), then fails every write as a full disk does.
 struct FullAfter {
-    bytes: Vec<u8>,
+    taken: std::rc::Rc<std::cell::RefCell<Vec<u8>>>,
     room: usize,
 }
 
 impl std::io::Write for FullAfter {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = buf.len().min(self.room - self.bytes.len());
+        let mut taken = self.taken.borrow_mut();
+        let n = buf.len().min(self.room - taken.len());
         if n == 0 && !buf.is_empty() {
             return Err(std::io::Error::from_raw_os_error(libc::ENOSPC));
         }
-        self.bytes.extend_from_slice(&buf[..n]);
+        taken.extend_from_slice(&buf[..n]);
         Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
@@ -1571,40 +1578,19 @@ fn a_failed_write_names_its_offset_and_nothing_is_written_after_it() {
     // Cut inside the third chunk: find it from the summary.
     let chunks = mcap::Summary::read(&full).unwrap().unwrap().chunk_indexes;
     let cut = (chunks[2].chunk_start_offset + chunks[2].chunk_length / 2) as usize;
-    let sink = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
-    struct Shared(std::rc::Rc<std::cell::RefCell<Vec<u8>>>, FullAfter);
-    impl std::io::Write for Shared {
-        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-            let n = self.1.write(buf)?;
-            self.0.borrow_mut().extend_from_slice(&buf[..n]);
-            Ok(n)
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
-        }
-    }
+    let taken = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
     let opts = WriterOptions {
         compression: Compression::None,
         ..WriterOptions::default()
     };
-    let out = Shared(
-        sink.clone(),
-        FullAfter {
-            bytes: Vec::new(),
-            room: cut,
-        },
-    );
+    let out = FullAfter {
+        taken: taken.clone(),
+        room: cut,
+    };
     let mut w = RecordingWriter::from_writer(out, opts).unwrap();
     let mut errors = Vec::new();
     for op in &ops {
-        let r = match op {
-            Op::Attach(name, data) => w.attach(name, "text/plain", T0, data),
-            Op::Metadata(name, map) => w.write_metadata(name, map.clone()),
-            Op::Frame(iface, dir, f) => w.write_frame(iface, *dir, f),
-            Op::Json(topic, t, json) => w.write_json(topic, *t, json.as_bytes()),
-            Op::Flush => w.flush_chunk(),
-        };
-        if let Err(e) = r {
+        if let Err(e) = apply(&mut w, op) {
             errors.push(e.to_string());
         }
     }
@@ -1622,7 +1608,7 @@ fn a_failed_write_names_its_offset_and_nothing_is_written_after_it() {
             .all(|e| e.contains("an earlier write to this recording failed")),
         "{errors:?}"
     );
-    let written = sink.borrow().clone();
+    let written = taken.borrow().clone();
     assert_eq!(written.len(), cut, "nothing past the cut");
     assert_eq!(&written[..], &full[..cut]);
     let (items, report) = read_bytes(&written, 1);

@@ -568,15 +568,54 @@ mod tests {
         }
     }
 
+    /// A fresh directory of this test's own, and `name` in it.
+    fn scratch(dir: &str, name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("{dir}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    /// Opens a recording and waits until the writer has taken the Open.
+    fn open_recording(rec: &mut Recorder, path: &std::path::Path) {
+        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
+        rec.send(RecMsg::Open {
+            path: path.to_owned(),
+            loaded,
+            t_ns: 1_000_000,
+            metadata: BTreeMap::new(),
+        });
+        while rec.queued() > 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// The frames of a recording (their data, as `frame` made them) and its
+    /// metadata records.
+    fn read_back(path: &std::path::Path) -> (Vec<u64>, BTreeMap<String, BTreeMap<String, String>>) {
+        let (mut frames, mut meta) = (Vec::new(), BTreeMap::new());
+        RecordingReader::open(path)
+            .unwrap()
+            .read(1, |item| -> Result<(), RecordError> {
+                match item {
+                    Item::Frame { frame, .. } => frames.push(u64::from_le_bytes(frame.data)),
+                    Item::Metadata { name, map } => {
+                        meta.insert(name.to_string(), map.clone());
+                    }
+                    _ => {}
+                }
+                Ok(())
+            })
+            .unwrap();
+        (frames, meta)
+    }
+
     /// Frames wait in a batch until it is full, the loop's housekeeping
     /// (`pump`) hands it over, or a Close follows them; each way they reach
     /// the file, in order.
     #[test]
     fn a_partial_batch_is_handed_over_by_pump_and_by_close() {
-        let dir = std::env::temp_dir().join(format!("chainrig-batch-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("batch.mcap");
+        let path = scratch("chainrig-batch", "batch.mcap");
         let (closed_tx, closed) = std::sync::mpsc::channel();
         let mut rec = Recorder::spawn("can0".into(), 1 << 10, WriterOptions::default(), {
             move |n| {
@@ -585,16 +624,7 @@ mod tests {
                 }
             }
         });
-        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
-        rec.send(RecMsg::Open {
-            path: path.clone(),
-            loaded,
-            t_ns: 1_000_000,
-            metadata: BTreeMap::new(),
-        });
-        while rec.queued() > 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        open_recording(&mut rec, &path);
         let first = BATCH as u64 / 4;
         for i in 0..first {
             rec.send(RecMsg::Frame(Direction::Rx, frame(i)));
@@ -616,17 +646,7 @@ mod tests {
         let said = closed.recv_timeout(Duration::from_secs(30)).unwrap();
         assert!(said.starts_with("Closed"), "{said}");
         rec.shutdown();
-        let mut got = Vec::new();
-        RecordingReader::open(&path)
-            .unwrap()
-            .read(1, |item| -> Result<(), RecordError> {
-                if let Item::Frame { frame, .. } = item {
-                    got.push(u64::from_le_bytes(frame.data));
-                }
-                Ok(())
-            })
-            .unwrap();
-        assert_eq!(got, (0..first + 5).collect::<Vec<_>>());
+        assert_eq!(read_back(&path).0, (0..first + 5).collect::<Vec<_>>());
     }
 
     /// A writer stuck (here: in its notice of the open file, as it would be
@@ -636,10 +656,7 @@ mod tests {
     /// its metadata.
     #[test]
     fn a_stuck_writer_drops_only_signals_and_loses_no_frame() {
-        let dir = std::env::temp_dir().join(format!("chainrig-recorder-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("stuck.mcap");
+        let path = scratch("chainrig-recorder", "stuck.mcap");
         let (release, hold) = std::sync::mpsc::channel::<()>();
         let hold = std::sync::Mutex::new(hold);
         let (closed_tx, closed) = std::sync::mpsc::channel();
@@ -657,17 +674,8 @@ mod tests {
                 _ => {}
             },
         );
-        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
-        rec.send(RecMsg::Open {
-            path: path.clone(),
-            loaded,
-            t_ns: 1_000_000,
-            metadata: BTreeMap::new(),
-        });
-        // Let the writer take the Open and get stuck.
-        while rec.queued() > 0 {
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        // The writer takes the Open and gets stuck.
+        open_recording(&mut rec, &path);
         let n_frames = 1000;
         for i in 0..n_frames {
             rec.send(RecMsg::Frame(Direction::Rx, frame(i)));
@@ -699,21 +707,8 @@ mod tests {
         assert!(said.starts_with("Closed"), "{said}");
         assert_eq!(rec.stalled_for(), Duration::ZERO);
         rec.shutdown();
-        let mut got = Vec::new();
-        let mut meta = BTreeMap::new();
-        RecordingReader::open(&path)
-            .unwrap()
-            .read(1, |item| -> Result<(), RecordError> {
-                match item {
-                    Item::Frame { frame, .. } => got.push(u64::from_le_bytes(frame.data)),
-                    Item::Metadata { name, map } if name == RECORDER_METADATA => {
-                        meta = map.clone();
-                    }
-                    _ => {}
-                }
-                Ok(())
-            })
-            .unwrap();
+        let (got, meta) = read_back(&path);
+        let meta = &meta[RECORDER_METADATA];
         assert_eq!(
             got,
             (0..n_frames).collect::<Vec<_>>(),

@@ -573,7 +573,6 @@ impl<W: Write> RecordingWriter<W> {
         log_time_ns: u64,
         data: &[u8],
     ) -> Result<(), RecordError> {
-        self.close_chunk()?;
         let mut rec = Vec::with_capacity(data.len() + 64 + name.len() + media_type.len());
         put_record(&mut rec, op::ATTACHMENT, |b| {
             put_u64(b, log_time_ns);
@@ -586,8 +585,7 @@ impl<W: Write> RecordingWriter<W> {
             let crc = crc32fast::hash(&b[RECORD_PREFIX as usize..]);
             b.extend_from_slice(&crc.to_le_bytes());
         });
-        let offset = self.sink_mut()?.pos;
-        self.put(&rec)?;
+        let offset = self.put_between_chunks(&rec)?;
         put_record(&mut self.attachment_indexes, op::ATTACHMENT_INDEX, |b| {
             put_u64(b, offset);
             put_u64(b, rec.len() as u64);
@@ -607,14 +605,12 @@ impl<W: Write> RecordingWriter<W> {
         name: &str,
         map: BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        self.close_chunk()?;
         let mut rec = Vec::new();
         put_record(&mut rec, op::METADATA, |b| {
             put_str(b, name);
             put_string_map(b, &map);
         });
-        let offset = self.sink_mut()?.pos;
-        self.put(&rec)?;
+        let offset = self.put_between_chunks(&rec)?;
         put_record(&mut self.metadata_indexes, op::METADATA_INDEX, |b| {
             put_u64(b, offset);
             put_u64(b, rec.len() as u64);
@@ -622,6 +618,15 @@ impl<W: Write> RecordingWriter<W> {
         });
         self.stats.metadata += 1;
         Ok(())
+    }
+
+    /// Writes a record that sits between chunks (an attachment, metadata)
+    /// after closing the open one; returns where it starts, for its index.
+    fn put_between_chunks(&mut self, rec: &[u8]) -> Result<u64, RecordError> {
+        self.close_chunk()?;
+        let offset = self.sink_mut()?.pos;
+        self.put(rec)?;
+        Ok(offset)
     }
 
     /// Closes the current chunk and flushes the underlying writer, so that
