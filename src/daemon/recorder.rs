@@ -178,6 +178,8 @@ pub struct Recorder {
     overflowed: usize,
     progress: Arc<Progress>,
     epoch: Instant,
+    /// An Open was sent and no Close after it.
+    open: bool,
     /// For the recording open now (reset at each Open).
     drops: Drops,
     total: Drops,
@@ -208,6 +210,7 @@ impl Recorder {
             batch: Vec::with_capacity(BATCH),
             overflow: VecDeque::new(),
             overflowed: 0,
+            open: false,
             progress,
             epoch,
             drops: Drops::default(),
@@ -231,8 +234,17 @@ impl Recorder {
         if self.tx.is_none() {
             return;
         }
-        if let RecMsg::Open { .. } = msg {
-            self.drops = Drops::default();
+        match msg {
+            RecMsg::Open { .. } => {
+                self.drops = Drops::default();
+                self.open = true;
+            }
+            RecMsg::Close(_) => self.open = false,
+            // No file to put it in: the writer would drop it, and handing
+            // it over would only keep `queued` from ever reading 0 between
+            // plans (the 50 Hz commands go on).
+            RecMsg::Frame(..) | RecMsg::Json(..) if !self.open => return,
+            _ => {}
         }
         // Half the channel full: the disk is behind; the live view goes first.
         if msg.droppable() && self.waiting() >= self.capacity / 2 {
@@ -401,8 +413,8 @@ fn writer_thread(
     let mut last_flush = Instant::now();
     let fail = |open: &mut Option<(RecordingWriter, PathBuf)>, e: RecordError| {
         if let Some((w, path)) = open.take() {
-            // Dropping finishes what it can; a full disk may refuse even that,
-            // and the chunks already written stay readable.
+            // Dropping writes nothing after a failed write (the file's end
+            // is unknown); the chunks already written stay readable.
             drop(w);
             notify(RecNotice::Failed(path, e.to_string()));
         }
@@ -645,6 +657,10 @@ mod tests {
         rec.send(RecMsg::Close(Drops::default()));
         let said = closed.recv_timeout(Duration::from_secs(30)).unwrap();
         assert!(said.starts_with("Closed"), "{said}");
+        // Between plans the commands go on; nothing waits for a file.
+        rec.send(RecMsg::Frame(Direction::Tx, frame(99)));
+        rec.send(RecMsg::Json(SIGNALS_TOPIC, 1, b"{}".to_vec()));
+        assert_eq!(rec.stats().queued, 0);
         rec.shutdown();
         assert_eq!(read_back(&path).0, (0..first + 5).collect::<Vec<_>>());
     }
