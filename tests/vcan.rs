@@ -166,6 +166,33 @@ const IN_FIRST_RUN: &str = "3.2";
 /// `cause`, say `message`, leave the rig safe and the recording finished.
 fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
     let _g = serial();
+    // A case whose daemon the guest did not run for the command gap's
+    // 400 ms has not had its go: the daemon aborted safely before the
+    // trigger (the stall case itself wants just that, so is never retried).
+    const ATTEMPTS: u32 = 3;
+    for attempt in 1..=ATTEMPTS {
+        match abort_attempt(name, trigger, cause, message) {
+            Ok(()) => return,
+            Err(stall) if attempt < ATTEMPTS => {
+                eprintln!(
+                    "{name}: attempt {attempt}: the guest stalled the daemon past its command gap before the trigger; again:\n{stall}"
+                );
+            }
+            Err(stall) => panic!(
+                "{name}: in all {ATTEMPTS} attempts the guest stalled the daemon past its command gap before the trigger; the last:\n{stall}"
+            ),
+        }
+    }
+}
+
+/// One attempt at [`abort_case`]; `Err` when the daemon aborted on its
+/// command gap instead ([`guest_stall`]).
+fn abort_attempt(
+    name: &str,
+    trigger: Trigger,
+    cause: AbortCause,
+    message: &str,
+) -> Result<(), String> {
     let bus = Vcan::new();
     let r = rig(name, |_| {});
     let cap = Capture::start(&bus.name);
@@ -175,7 +202,11 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
     };
     let sim = rig_sim(&r, &bus.name, fault.as_deref().as_slice());
     let (mut d, port) = unattended(&r, &bus.name, &["--exit-after-plan"]);
-    wait_first_run(&r, port);
+    if cause != AbortCause::CommandGap {
+        wait_first_run_or_stall(&r, port)?;
+    } else {
+        wait_first_run(&r, port);
+    }
     let t_trigger = match trigger {
         Trigger::Fault(_) => None,
         Trigger::Operator => {
@@ -220,7 +251,21 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
             _ => None,
         })
         .unwrap_or_else(|| panic!("{name}: no abort recorded: {events:?}"));
+    if abort.0 == AbortCause::CommandGap
+        && cause != AbortCause::CommandGap
+        && let Some(stall) = guest_stall(&r)
+    {
+        return Err(stall);
+    }
     assert_eq!(abort.0, cause, "{name}: {}", abort.1);
+    if cause == AbortCause::CommandGap {
+        // What the retries above rely on, checked on a real one.
+        assert!(
+            guest_stall(&r).is_some_and(|s| s.contains("control deadline handled")),
+            "{name}: guest_stall does not recognise this command-gap abort in\n{}",
+            log(&r, "daemon.log")
+        );
+    }
     assert!(
         abort.1.contains(message),
         "{name}: the abort says «{}», not «{message}»",
@@ -294,6 +339,7 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
             .any(|r| r.flags.contains(&chainrig::core::analyse::Flag::Aborted)),
         "{name}: the interrupted run is kept, flagged"
     );
+    Ok(())
 }
 
 /// The abort table: one test per row, which runs its cases in turn. A

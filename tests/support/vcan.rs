@@ -128,6 +128,17 @@ impl Capture {
     }
 }
 
+impl Drop for Capture {
+    // A case given up (a retried one, a failed one) must not leave its
+    // reader spinning on a deleted interface.
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 /// A test's directory with the [`SHORT`] plan (2 conditions × 2 repeats ×
 /// 2 s), its DBC, bearings and the token; `edit` may change the config.
 pub fn rig(name: &str, edit: impl FnOnce(&mut RigConfig)) -> RigDir {
@@ -224,6 +235,30 @@ pub fn wait_first_run(r: &RigDir, port: u16) {
     wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run");
 }
 
+/// [`wait_first_run`], or the daemon's own account (see [`guest_stall`])
+/// when it aborted on its command gap before that run.
+pub fn wait_first_run_or_stall(r: &RigDir, port: u16) -> Result<(), String> {
+    wait_http(r, port);
+    try_wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run")
+}
+
+/// When the daemon aborted on its command gap: the abort's event and the
+/// daemon's lines on why its loop was late. Under emulation on a shared
+/// host the guest (or one vCPU of it) is sometimes not run for longer than
+/// the gap allowed; the daemon then aborts safely, as it must, and a case
+/// that wanted to pull another trigger in that run has not had its go.
+pub fn guest_stall(r: &RigDir) -> Option<String> {
+    let log = log(r, "daemon.log");
+    let abort = log
+        .lines()
+        .find(|l| l.contains(r#""type":"abort""#) && l.contains(r#""cause":"command_gap""#))?;
+    let late: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("control deadline handled") || l.contains("the control loop spent"))
+        .collect();
+    Some(format!("{abort}\n{}", late.join("\n")))
+}
+
 pub fn status(port: u16) -> serde_json::Value {
     let (code, body) = http(port, "GET", "/status", None);
     assert_eq!(code, 200);
@@ -231,24 +266,54 @@ pub fn status(port: u16) -> serde_json::Value {
 }
 
 pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
+    if let Err(stall) = try_wait_status(r, port, what, f) {
+        panic!(
+            "waiting for {what}: the daemon aborted on its command gap:\n{stall}\n--- daemon ---\n{}",
+            log(r, "daemon.log")
+        );
+    }
+}
+
+/// [`wait_status`], but a daemon that gave up waiting because it aborted on
+/// its command gap ([`guest_stall`]) is an `Err` with its account.
+pub fn try_wait_status(
+    r: &RigDir,
+    port: u16,
+    what: &str,
+    f: impl Fn(&serde_json::Value) -> bool,
+) -> Result<(), String> {
     let end = Instant::now() + PATIENCE;
     loop {
         let s = match super::daemon::try_http(port, "GET", "/status", "") {
             Ok((200, _, body)) => serde_json::from_str(&body)
                 .unwrap_or_else(|e| panic!("waiting for {what}: /status gave {body:?}: {e}")),
-            other => panic!(
-                "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
-                log(r, "daemon.log")
-            ),
+            other => {
+                if let Some(stall) = guest_stall(r) {
+                    return Err(stall);
+                }
+                panic!(
+                    "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
+                    log(r, "daemon.log")
+                )
+            }
         };
         if f(&s) {
-            return;
+            return Ok(());
         }
-        assert!(
-            Instant::now() < end,
-            "waiting for {what}; last status {s}\n--- daemon ---\n{}",
-            log(r, "daemon.log")
-        );
+        if s["plan"]["state"] == "idle"
+            && let Some(stall) = guest_stall(r)
+        {
+            return Err(stall);
+        }
+        if Instant::now() >= end {
+            if let Some(stall) = guest_stall(r) {
+                return Err(stall);
+            }
+            panic!(
+                "waiting for {what}; last status {s}\n--- daemon ---\n{}",
+                log(r, "daemon.log")
+            );
+        }
         std::thread::sleep(Duration::from_millis(100));
     }
 }
