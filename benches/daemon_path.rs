@@ -2,14 +2,22 @@
 //! monitor decoder and the plan's session) and the recorder thread writing
 //! zstd MCAP, fed 60 s of a full bus (the virtual rig at 2 kHz per
 //! transducer, ~8,100 frames/s) as fast as they take it. Prints CPU time
-//! (both threads, getrusage) per frame and per 1,000 frames/s of real time.
+//! (both threads, getrusage) per frame and per 1,000 frames/s of real time,
+//! and, in the same run, its floor on this machine: the loop's own work
+//! with no recording open, and zstd alone compressing the chunks just
+//! recorded (the recorder's compressor, the same level).
 //! The syscall per received frame comes on top; `scripts/vcan-load` measures
 //! the whole daemon on a vcan bus. Then the first 6 s again at the rig's
 //! own pace, which is what a full bus costs the daemon in share of a core
 //! (the recorder catches up and waits between frames, as it does on a rig),
 //! and once more with no recording open, which splits that share into
 //! writing the recording and the rest: five interleaved rounds, printed as
-//! median and range. Run: `cargo bench --bench daemon_path`.
+//! median and range, and the pacing's own cost, which they leave out.
+//! Run: `cargo bench --bench daemon_path` (`DAEMON_PATH_BURST_MS=5` paces
+//! in 5 ms bursts instead of 1 ms).
+
+#[path = "common/mod.rs"]
+mod common;
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -20,8 +28,8 @@ use chainrig::core::dbc::DecodeTable;
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::core::sequencer::{Command, Output, Sequencer};
 use chainrig::daemon::recorder::{RecMsg, Recorder, json_of};
-use chainrig::io::mcap::WriterOptions;
 use chainrig::io::mcap::attachments::recording_metadata;
+use chainrig::io::mcap::{Compression, WriterOptions};
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
 use chainrig::testing::reference_config_path;
 
@@ -114,6 +122,31 @@ fn main() {
         size as f64 / 1e6
     );
 
+    // The floor of that on this machine, in the same run: the loop's own
+    // work with no recording open, and zstd alone compressing the chunks
+    // just recorded, as the writer does when a chunk closes.
+    let level = match WriterOptions::default().compression {
+        Compression::Zstd { level } => level as i32,
+        other => panic!("the daemon records with zstd, not {other:?}"),
+    };
+    let (z_cpu, z_bytes) = common::zstd_compress_only(&recording_path(), level);
+    let (_, bare_cpu, _) = daemon(&loaded, t0, &inputs, false, false);
+    let us = |cpu: f64| cpu / frames as f64 * 1e6;
+    let share = |cpu: f64| us(cpu) * frames as f64 / span_s * 1e-4;
+    println!(
+        "  flat out, the loop's own work (no recording open): {:.2} µs/frame = {:.2} % of one core at this rate; \
+         the recording: {:.2} µs/frame = {:.2} %, of which zstd level {level} alone on its {:.1} MB of chunks: \
+         {:.2} µs/frame = {:.2} % ({:.0} MB/s)",
+        us(bare_cpu),
+        share(bare_cpu),
+        us(cpu - bare_cpu),
+        share(cpu - bare_cpu),
+        z_bytes as f64 / 1e6,
+        us(z_cpu),
+        share(z_cpu),
+        z_bytes as f64 / z_cpu / 1e6
+    );
+
     // Passes 3 and 4, in PACED_ROUNDS interleaved rounds: the first
     // PACED_S s at the rig's own pace, as the daemon meets a full bus (the
     // recorder then catches up and waits between frames, which flat out it
@@ -135,9 +168,10 @@ fn main() {
         .iter()
         .filter(|i| matches!(i, Input::Frame(_)))
         .count();
-    let (mut shares, mut bares) = (Vec::new(), Vec::new());
+    let (mut shares, mut bares, mut wakes) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..PACED_ROUNDS {
         let (idle_wall, idle_cpu) = pace_only(t0, first);
+        wakes.push(idle_cpu / idle_wall * 100.0);
         let share_of =
             |(wall, cpu, _): (f64, f64, u64)| (cpu - idle_cpu * wall / idle_wall) / wall * 100.0;
         shares.push(share_of(daemon(&loaded, t0, first, true, true)));
@@ -154,6 +188,16 @@ fn main() {
         median_range(&recording),
         median_range(&bares)
     );
+    println!(
+        "  not counted above: the pacing itself, a sleep and a wake-up every {} ms with no work, {} of one core \
+         (a reader woken for each burst pays it too)",
+        burst_ms(),
+        median_range(&wakes)
+    );
+}
+
+fn recording_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("daemon-path.mcap")
 }
 
 /// "median % (min-max)" of a few shares of a core.
@@ -174,13 +218,22 @@ const PACED_ROUNDS: usize = 5;
 /// Rig time covered by the paced pass.
 const PACED_S: f64 = 6.0;
 
+/// The paced passes' burst: 1 ms, or `DAEMON_PATH_BURST_MS`. Longer
+/// bursts show how much of the paced share comes with each wake-up.
+fn burst_ms() -> u64 {
+    std::env::var("DAEMON_PATH_BURST_MS").map_or(1, |v| {
+        v.parse()
+            .unwrap_or_else(|e| panic!("DAEMON_PATH_BURST_MS={v:?}: not a whole number of ms: {e}"))
+    })
+}
+
 /// Waits until `t_ns` of rig time, counted from `t0` at `start`, in steps of
-/// at least 1 ms, as a socket reader gets its frames in bursts.
+/// at least [`burst_ms`], as a socket reader gets its frames in bursts.
 fn pace(start: Instant, t0: u64, t_ns: u64, next_ns: &mut u64) {
     if t_ns < *next_ns {
         return;
     }
-    *next_ns = t_ns + 1_000_000;
+    *next_ns = t_ns + burst_ms() * 1_000_000;
     let due = Duration::from_nanos(t_ns - t0);
     if let Some(wait) = due.checked_sub(start.elapsed()) {
         std::thread::sleep(wait);
@@ -214,8 +267,7 @@ fn daemon(
     paced: bool,
     recording: bool,
 ) -> (f64, f64, u64) {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    let path = dir.join("daemon-path.mcap");
+    let path = recording_path();
     // The recorder never overwrites a recording.
     let _ = std::fs::remove_file(&path);
     let mut rec = Recorder::spawn("can0".into(), 1 << 16, WriterOptions::default(), |_| {});

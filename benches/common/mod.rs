@@ -168,6 +168,37 @@ pub fn decompress_each(chunks: &[(Vec<u8>, usize)], mut each: impl FnMut(&[u8]))
     t.elapsed().as_secs_f64()
 }
 
+/// The recorder's floor: every chunk of `path`, decompressed beforehand,
+/// compressed again at `level` by one reused `zstd::bulk::Compressor`, as
+/// the writer does when a chunk closes; (CPU seconds of this thread, bytes
+/// in).
+pub fn zstd_compress_only(path: &Path, level: i32) -> (f64, usize) {
+    let mut d = zstd::bulk::Decompressor::new().unwrap();
+    let plain: Vec<Vec<u8>> = chunks(path)
+        .iter()
+        .map(|(c, n)| d.decompress(c, *n).unwrap())
+        .collect();
+    let mut z = zstd::bulk::Compressor::new(level).unwrap();
+    let mut out = Vec::new();
+    let t = thread_cpu_s();
+    for p in &plain {
+        out.clear();
+        out.reserve(zstd::zstd_safe::compress_bound(p.len()));
+        z.compress_to_buffer(p, &mut out).unwrap();
+        std::hint::black_box(&out);
+    }
+    (thread_cpu_s() - t, plain.iter().map(Vec::len).sum())
+}
+
+/// CPU time of the calling thread, seconds.
+pub fn thread_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
 /// The decompression limit: every chunk's bytes through zstd alone, one core.
 pub fn zstd_only(path: &Path) -> f64 {
     let c = chunks(path);
