@@ -268,7 +268,7 @@ pub fn status(port: u16) -> serde_json::Value {
 pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
     if let Err(stall) = try_wait_status(r, port, what, f) {
         panic!(
-            "waiting for {what}: the daemon aborted on its command gap:\n{stall}\n--- daemon ---\n{}",
+            "waiting for {what}: the daemon stopped answering or never got there, and it had aborted on its command gap:\n{stall}\n--- daemon ---\n{}",
             log(r, "daemon.log")
         );
     }
@@ -299,11 +299,6 @@ pub fn try_wait_status(
         };
         if f(&s) {
             return Ok(());
-        }
-        if s["plan"]["state"] == "idle"
-            && let Some(stall) = guest_stall(r)
-        {
-            return Err(stall);
         }
         if Instant::now() >= end {
             if let Some(stall) = guest_stall(r) {
