@@ -337,6 +337,47 @@ fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
     assert_eq!(replayed.to_json(), live);
 }
 
+/// The results view the daemon refreshes in its control loop (made from
+/// borrowed runs) is the cloned report's results.json, byte for byte, at
+/// every state the plan goes through, with none, some and all runs done,
+/// and after it ends.
+#[test]
+fn the_results_so_far_are_the_reports_json_at_every_state() {
+    let loaded = SHORT.loaded();
+    let mut b = Bench::new(&loaded, 23);
+    b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
+    assert_eq!(b.seq.report_json(), None, "no plan has run");
+    b.start();
+    let mut seen = std::collections::BTreeSet::new();
+    let mut last = None;
+    while !b.finished {
+        b.step();
+        let st = b.seq.status();
+        let key = (st.state, st.runs_done);
+        if last != Some(key) {
+            last = Some(key);
+            let report = b.seq.report().expect("a plan is running or has run");
+            assert_eq!(
+                b.seq.report_json().as_deref(),
+                Some(report.to_json().as_str()),
+                "in {key:?}"
+            );
+            assert_eq!(report.runs.len(), st.runs_done, "in {key:?}");
+            assert_eq!(report.recording.as_deref(), Some("plan.mcap"));
+            assert_eq!(report.config.as_deref(), Some(loaded.source.as_str()));
+            seen.insert(st.runs_done);
+        }
+        assert!(
+            b.now() < b.rig.truth().start_ns + 200_000_000_000,
+            "the plan did not end"
+        );
+    }
+    assert_eq!(seen, (0..=4).collect(), "runs done at the states checked");
+    let end = b.seq.report().unwrap();
+    assert_eq!(end.runs.len(), 4);
+    assert_eq!(b.seq.report_json(), Some(end.to_json()));
+}
+
 #[test]
 fn setpoints_ramp_at_the_configured_rates_and_stay_within_the_limits() {
     // Below the plan's 60 rpm on purpose: the command must be clamped.

@@ -73,6 +73,57 @@ pub struct CampaignReport {
 impl CampaignReport {
     /// results.json: pretty JSON with a final newline.
     pub fn to_json(&self) -> String {
+        CampaignReportRef::from(self).to_json()
+    }
+}
+
+/// A [`CampaignReport`] made of borrowed parts, for the daemon's results
+/// so far: the same JSON without first cloning every run (on the 70-run
+/// fixture the clone cost four times the serialising).
+#[derive(Serialize)]
+pub struct CampaignReportRef<'a> {
+    pub format: &'a str,
+    pub tool: &'a str,
+    pub recording: Option<&'a str>,
+    pub config: Option<&'a str>,
+    pub completeness: &'a Completeness,
+    pub summary: &'a CoreSummary,
+    pub events_ignored: u64,
+    pub runs: &'a [RunResult],
+    pub conditions: &'a [ConditionResult],
+}
+
+impl<'a> From<&'a CampaignReport> for CampaignReportRef<'a> {
+    fn from(r: &'a CampaignReport) -> Self {
+        // Every field named: one added to the report must be added here.
+        let CampaignReport {
+            format,
+            tool,
+            recording,
+            config,
+            completeness,
+            summary,
+            events_ignored,
+            runs,
+            conditions,
+        } = r;
+        CampaignReportRef {
+            format,
+            tool,
+            recording: recording.as_deref(),
+            config: config.as_deref(),
+            completeness,
+            summary,
+            events_ignored: *events_ignored,
+            runs,
+            conditions,
+        }
+    }
+}
+
+impl CampaignReportRef<'_> {
+    /// results.json: pretty JSON with a final newline.
+    pub fn to_json(&self) -> String {
         let mut s = serde_json::to_string_pretty(self).expect("results always serialise");
         s.push('\n');
         s

@@ -377,6 +377,17 @@ impl Sequencer {
         }
     }
 
+    /// [`report`](Self::report) as results.json, without cloning its runs:
+    /// what the daemon refreshes its results view with, in the control loop.
+    pub fn report_json(&self) -> Option<String> {
+        match &self.session {
+            Some(s) => {
+                Some(s.report_json_so_far(self.recording.as_deref(), Some(&self.loaded.source)))
+            }
+            None => self.last_report.as_ref().map(CampaignReport::to_json),
+        }
+    }
+
     pub fn last_sample(&self) -> Option<&Sample> {
         self.last_sample.as_ref()
     }

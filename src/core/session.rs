@@ -3,7 +3,7 @@
 
 use crate::config::LoadedConfig;
 use crate::core::analyse::RunResult;
-use crate::core::campaign::{CampaignReport, summarise};
+use crate::core::campaign::{CampaignReport, CampaignReportRef, summarise};
 use crate::core::dbc::DecodeTable;
 use crate::core::decode::Decoder;
 use crate::core::events::{RigEvent, TimedEvent};
@@ -269,6 +269,23 @@ impl Session {
             conditions: summarise(runs),
             ..CampaignReport::default()
         }
+    }
+
+    /// [`report_so_far`](Self::report_so_far) with `recording` and
+    /// `config`, as results.json, from borrowed runs.
+    pub fn report_json_so_far(&self, recording: Option<&str>, config: Option<&str>) -> String {
+        let runs = self.pipeline.runs();
+        let base = CampaignReport::default();
+        CampaignReportRef {
+            recording,
+            config,
+            summary: &self.pipeline.summary(),
+            events_ignored: self.events_ignored,
+            runs,
+            conditions: &summarise(runs),
+            ..CampaignReportRef::from(&base)
+        }
+        .to_json()
     }
 
     /// The report and why it holds the runs it does.

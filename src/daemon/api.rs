@@ -11,12 +11,16 @@ use crate::daemon::recorder::RecorderStats;
 use crate::daemon::reports::PlanFiles;
 
 /// What the API reads: refreshed by the loop, never computed by a handler.
+/// Every field is an `Arc`, so whoever holds the lock only swaps or clones
+/// pointers: a handler copies its body after letting go, and the control
+/// loop, which takes the lock at every refresh, never waits behind a copy
+/// (or behind a handler's thread descheduled mid-copy).
 #[derive(Default)]
 pub struct Shared {
     /// Made once per refresh; `/status` and `/stream` share it.
     pub status_json: std::sync::Arc<str>,
-    pub results_json: String,
-    pub metrics: String,
+    pub results_json: std::sync::Arc<str>,
+    pub metrics: std::sync::Arc<str>,
     /// The strip charts' last minute of points (JSON), oldest first.
     pub history: std::collections::VecDeque<std::sync::Arc<str>>,
 }

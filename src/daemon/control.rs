@@ -225,7 +225,8 @@ impl Loop {
                     let drops = self.recorder.drops();
                     self.recorder.send(RecMsg::Close(drops));
                     self.plans_finished += 1;
-                    self.shared.lock().expect("shared state").results_json = report.to_json();
+                    let json: Arc<str> = report.to_json().into();
+                    self.shared.lock().expect("shared state").results_json = json;
                     if let Some(rec) = &self.recording {
                         let dir = rec.with_extension("results");
                         self.recorder.send(RecMsg::Results(dir, report.clone()));
@@ -452,7 +453,7 @@ impl Loop {
                 // The finished plan's results were set at PlanFinished.
                 Some(None)
             } else {
-                Some(self.seq.report().map(|r| r.to_json()))
+                Some(self.seq.report_json().map(Arc::<str>::from))
             }
         };
         let doc = StatusDoc {
@@ -488,7 +489,8 @@ impl Loop {
         let status_json: Arc<str> = serde_json::to_string(&doc)
             .expect("status serialises")
             .into();
-        let metrics = metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder);
+        let metrics: Arc<str> =
+            metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder).into();
         let point_json: Option<Arc<str>> =
             point.map(|p| serde_json::to_string(&p).expect("point serialises").into());
         let results_arc = {
@@ -504,11 +506,9 @@ impl Loop {
             match results {
                 Some(Some(r)) => {
                     sh.results_json = r;
-                    Some(Arc::from(sh.results_json.as_str()))
+                    Some(Arc::clone(&sh.results_json))
                 }
-                Some(None) if !sh.results_json.is_empty() => {
-                    Some(Arc::from(sh.results_json.as_str()))
-                }
+                Some(None) if !sh.results_json.is_empty() => Some(Arc::clone(&sh.results_json)),
                 _ => None,
             }
         };

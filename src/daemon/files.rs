@@ -41,21 +41,26 @@ pub async fn stream(
     State(s): State<FeedState>,
 ) -> Sse<impl Stream<Item = Result<Event, std::convert::Infallible>>> {
     let rx = s.stream.subscribe();
-    let first: Vec<Event> = {
+    // Pointers under the lock, the events' copies after it.
+    let (history, status, results) = {
         let sh = s.shared.lock().expect("shared state");
-        let mut v: Vec<Event> = sh
-            .history
-            .iter()
-            .map(|p| Event::default().event("point").data(&**p))
-            .collect();
-        if !sh.status_json.is_empty() {
-            v.push(Event::default().event("status").data(&*sh.status_json));
-        }
-        if !sh.results_json.is_empty() {
-            v.push(Event::default().event("results").data(&sh.results_json));
-        }
-        v
+        let history: Vec<Arc<str>> = sh.history.iter().cloned().collect();
+        (
+            history,
+            Arc::clone(&sh.status_json),
+            Arc::clone(&sh.results_json),
+        )
     };
+    let mut first: Vec<Event> = history
+        .iter()
+        .map(|p| Event::default().event("point").data(&**p))
+        .collect();
+    if !status.is_empty() {
+        first.push(Event::default().event("status").data(&*status));
+    }
+    if !results.is_empty() {
+        first.push(Event::default().event("results").data(&*results));
+    }
     let live = stream::unfold(rx, |mut rx| async move {
         match rx.recv().await {
             Ok(m) => Some((event(&m), rx)),

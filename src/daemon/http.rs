@@ -103,25 +103,20 @@ pub fn dashboard_csp() -> &'static str {
 }
 
 async fn status(State(s): State<AppState>) -> Response {
-    let body = s
-        .shared
-        .lock()
-        .expect("shared state")
-        .status_json
-        .to_string();
-    json(StatusCode::OK, body)
+    let body = Arc::clone(&s.shared.lock().expect("shared state").status_json);
+    json(StatusCode::OK, body.to_string())
 }
 
 async fn results(State(s): State<AppState>) -> Response {
-    let body = s.shared.lock().expect("shared state").results_json.clone();
+    let body = Arc::clone(&s.shared.lock().expect("shared state").results_json);
     if body.is_empty() {
         return error(StatusCode::NOT_FOUND, "no plan has run yet");
     }
-    json(StatusCode::OK, body)
+    json(StatusCode::OK, body.to_string())
 }
 
 async fn metrics(State(s): State<AppState>) -> Response {
-    let body = s.shared.lock().expect("shared state").metrics.clone();
+    let body = Arc::clone(&s.shared.lock().expect("shared state").metrics).to_string();
     (
         [(
             header::CONTENT_TYPE,
