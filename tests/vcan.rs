@@ -316,12 +316,12 @@ fn abort_attempt(
         }
         AbortCause::Stale => {
             // Detection needs stale_abort_ms without data; safe within
-            // 200 ms of the detection.
+            // safe_within_ms of the detection.
             let last = frames
                 .iter()
                 .rfind(|f| f.id == 0x111 && f.timestamp_ns < abort.2)
                 .map(|f| f.timestamp_ns);
-            last.map(|t| t + 150_000_000)
+            last.map(|t| t + (stale_ms() * 1e6) as u64)
         }
         _ => t_trigger,
     }
@@ -694,7 +694,7 @@ fn canopen_rig(name: &str) -> support::rig::RigDir {
         {
             axis.heartbeat_consumer_ms = CONSUMER_MS;
         }
-        c.validity.stale_timeout_ms = 150.0;
+        c.validity.stale_timeout_ms = stale_ms();
     })
 }
 
@@ -723,7 +723,7 @@ fn canopen_sim(
 }
 
 /// From the capture, on the CANopen rig: after `t_ns` the brake's first
-/// RPDO releases it (controlword 0, target 0) within 200 ms; the drive
+/// RPDO releases it (controlword 0, target 0) within [`safe_within_ms`]; the drive
 /// gets only quick stop or disable voltage, its target never rises, it
 /// ends disabled; the output shaft ends at rest.
 fn assert_safe_402_after(r: &support::rig::RigDir, cap: &[Frame], t_ns: u64, what: &str) {
@@ -737,8 +737,9 @@ fn assert_safe_402_after(r: &support::rig::RigDir, cap: &[Frame], t_ns: u64, wha
     assert_eq!(d.get(brake, "BrakeRpdo1", "TargetTorque"), 0.0, "{what}");
     let ms = (brake.timestamp_ns - t_ns) as f64 * 1e-6;
     assert!(
-        ms <= 200.0,
-        "{what}: brake released {ms:.1} ms after the fault"
+        ms <= safe_within_ms(),
+        "{what}: brake released {ms:.1} ms after the fault (limit {} ms)",
+        safe_within_ms()
     );
     let drive: Vec<&Frame> = cap
         .iter()

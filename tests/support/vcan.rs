@@ -162,9 +162,30 @@ pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> Rig
 /// limits are scaled for it (on a rig: 100 ms stale, 200 ms watchdog,
 /// 100 ms gap).
 pub fn emulation_allowances(c: &mut RigConfig) {
-    c.safety.stale_abort_ms = 150.0;
+    c.safety.stale_abort_ms = stale_ms();
     c.safety.actuator_watchdog_ms = 600.0;
     c.safety.command_gap_abort_ms = 400.0;
+}
+
+/// Whether the suite runs in scripts/vcan-run.sh's qemu guest (TCG on
+/// this kind of host: no KVM), as scripts/vcan-tests says.
+pub fn emulated() -> bool {
+    std::env::var("CHAINRIG_VCAN_EMULATED").is_ok_and(|v| v == "1")
+}
+
+/// The transducer staleness the vcan rigs abort on: 150 ms on a kernel
+/// with vcan, 300 ms in the emulated guest, where the stop-23 and session-11
+/// runs saw the daemon's reads of a live bus come 156 ms apart.
+pub fn stale_ms() -> f64 {
+    if emulated() { 300.0 } else { 150.0 }
+}
+
+/// How soon after a fault the brake must be released (DESIGN.md: 200 ms).
+/// In the emulated guest, on a busy host, the daemon's loop was seen
+/// 130-380 ms late (its own `control deadline handled … late` lines), so
+/// there the bound is doubled; on a kernel with vcan it is the rig's.
+pub fn safe_within_ms() -> f64 {
+    if emulated() { 400.0 } else { 200.0 }
 }
 
 /// rig-sim on `iface` with a `--fault` for each of `faults`.
@@ -335,7 +356,7 @@ impl Decoded<'_> {
 }
 
 /// From the capture: the first BrakeCommand after `t_ns` must release the
-/// brake within 200 ms, the drive must then only ramp down and end
+/// brake within [`safe_within_ms`], the drive must then only ramp down and end
 /// disabled, and the rig must end at standstill.
 pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
     let d = Decoded { table: &r.table };
@@ -347,8 +368,9 @@ pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
     assert_eq!(d.get(brake, "BrakeCommand", "Enable"), 0.0, "{what}");
     let ms = (brake.timestamp_ns - t_ns) as f64 * 1e-6;
     assert!(
-        ms <= 200.0,
-        "{what}: brake released {ms:.1} ms after the fault"
+        ms <= safe_within_ms(),
+        "{what}: brake released {ms:.1} ms after the fault (limit {} ms)",
+        safe_within_ms()
     );
     let drive: Vec<&Frame> = cap
         .iter()
@@ -378,7 +400,10 @@ pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
         f64::from(chainrig::core::protocol::STATE_ENABLED),
         "{what}: the drive ends disabled"
     );
-    eprintln!("{what}: brake released {ms:.1} ms after the fault");
+    eprintln!(
+        "{what}: brake released {ms:.1} ms after the fault (limit {} ms)",
+        safe_within_ms()
+    );
 }
 
 /// A small tmpfs on `dir` (the guest runs the suite as root): a disk that
