@@ -168,7 +168,7 @@ fn abort_case(name: &str, trigger: Trigger, cause: AbortCause, message: &str) {
     let _g = serial();
     // A case whose daemon the guest did not run for the command gap's
     // 400 ms has not had its go: the daemon aborted safely before the
-    // trigger (the stall case itself wants just that, so is never retried).
+    // trigger (after it, the stall case wants just that, so is not retried).
     const ATTEMPTS: u32 = 3;
     for attempt in 1..=ATTEMPTS {
         match abort_attempt(name, trigger, cause, message) {
@@ -202,11 +202,9 @@ fn abort_attempt(
     };
     let sim = rig_sim(&r, &bus.name, fault.as_deref().as_slice());
     let (mut d, port) = unattended(&r, &bus.name, &["--exit-after-plan"]);
-    if cause != AbortCause::CommandGap {
-        wait_first_run_or_stall(&r, port)?;
-    } else {
-        wait_first_run(&r, port);
-    }
+    // Before the trigger, a command-gap abort is the guest's doing in every
+    // case, the stall case too: its own SIGSTOP has not come yet.
+    wait_first_run_or_stall(&r, port)?;
     let t_trigger = match trigger {
         Trigger::Fault(_) => None,
         Trigger::Operator => {
