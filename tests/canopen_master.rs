@@ -121,7 +121,7 @@ fn an_emergency_is_decoded_into_its_code_register_and_vendor_bytes() {
     assert_eq!((e.code, e.register), (0x8400, 0x21));
     assert_eq!(
         e.describe(),
-        "EMCY 0x8400 (velocity speed controller (over-speed)), error register 0x21 (generic, device profile specific), vendor data [01, 02, 00, 00, 00]"
+        "EMCY 0x8400 (velocity speed controller (over-speed)), error register 0x21 (generic, device profile specific), vendor data 0x01 0x02 0x00 0x00 0x00"
     );
     let e = Emergency::decode(1, &[0x10, 0x42, 0x09, 0, 0, 0, 0, 0], 8).unwrap();
     assert!(e.describe().starts_with(
@@ -504,6 +504,98 @@ fn bad_canopen_settings_name_the_file_and_the_key() {
         .to_string();
     assert!(
         e.contains("actuators.drive.statusword") && e.contains("Status"),
+        "{e}"
+    );
+}
+
+/// CiA 301 lets a PDO's inhibit time, mapping and COB-ID change only while
+/// the PDO does not exist (bit 31 of its COB-ID set). The virtual devices
+/// refuse what a strict device refuses, and every start-up write of the
+/// shipped CANopen config goes through them in its order.
+#[test]
+fn the_shipped_config_writes_pdo_parameters_in_the_order_cia_301_requires() {
+    use chainrig::core::canopen::od::ObjectDictionary;
+    const REFUSED: u32 = 0x0609_0030;
+    let path = canopen_config_path();
+    let loaded = LoadedConfig::load(&path).unwrap();
+    let co = loaded.config.canopen.as_ref().unwrap();
+    let dir = path.parent().unwrap();
+    let od_of = |node: &CanopenNode| {
+        let file = dir.join(node.eds.as_ref().unwrap());
+        let eds = Eds::parse(&std::fs::read_to_string(&file).unwrap(), "eds").unwrap();
+        ObjectDictionary::from_eds(&eds, node.node_id)
+    };
+    let mut writes = 0;
+    for node in &co.nodes {
+        let mut od = od_of(node);
+        for w in &node.sdo {
+            if let Err(code) = od.write(w.index, w.sub, &w.bytes()) {
+                panic!(
+                    "node {} ({}): writing {:#06X}:{:02X} refused with {code:#010x} ({})",
+                    node.name,
+                    node.node_id,
+                    w.index,
+                    w.sub,
+                    abort_text(code)
+                );
+            }
+            writes += 1;
+        }
+    }
+    assert!(writes >= 20, "{writes} writes");
+    // The same device refuses each forbidden change while its TPDO1 exists…
+    let tim40 = co.node("torque_in").unwrap();
+    let mut od = od_of(tim40);
+    assert_eq!(od.write(0x1800, 3, &10u16.to_le_bytes()), Err(REFUSED));
+    assert_eq!(od.write(0x1A00, 0, &[0]), Err(REFUSED));
+    assert_eq!(od.write(0x1800, 1, &0x190u32.to_le_bytes()), Err(REFUSED));
+    // …and takes them once it does not; a mapping entry only while the
+    // mapping itself is off.
+    assert_eq!(od.write(0x1800, 1, &0x8000_0181u32.to_le_bytes()), Ok(()));
+    assert_eq!(od.write(0x1800, 3, &10u16.to_le_bytes()), Ok(()));
+    assert_eq!(
+        od.write(0x1A00, 1, &0x6000_0020u32.to_le_bytes()),
+        Err(REFUSED)
+    );
+    assert_eq!(od.write(0x1A00, 0, &[0]), Ok(()));
+    assert_eq!(od.write(0x1A00, 1, &0x6000_0020u32.to_le_bytes()), Ok(()));
+    assert_eq!(od.write(0x1A00, 0, &[1]), Ok(()));
+    assert_eq!(od.write(0x1800, 1, &0x181u32.to_le_bytes()), Ok(()));
+    assert_eq!(od.get(0x1800, 3), 10);
+}
+
+/// A CiA 402 axis's heartbeat consumer is its command watchdog: the
+/// daemon's own command-gap abort must come before it.
+#[test]
+fn a_heartbeat_consumer_shorter_than_the_command_gap_is_refused() {
+    let path = canopen_config_path();
+    let text = std::fs::read_to_string(&path).unwrap();
+    // Under the actuator watchdog (300 ms), over the drive's consumer.
+    let edited = text
+        .replacen(
+            "command_gap_abort_ms = 100.0",
+            "command_gap_abort_ms = 150.0\nactuator_watchdog_ms = 300.0",
+            1,
+        )
+        .replacen(
+            "heartbeat_consumer_ms = 200",
+            "heartbeat_consumer_ms = 100",
+            1,
+        );
+    assert_ne!(edited, text);
+    let dir = support::cli::scratch("consumer-vs-gap");
+    let src = path.parent().unwrap();
+    for f in ["canopen-rig.dbc", "canopen-rig-bearings.toml"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    let _ = std::os::unix::fs::symlink(src.join("canopen"), dir.join("canopen"));
+    let bad = dir.join("rig.toml");
+    std::fs::write(&bad, edited).unwrap();
+    let e = LoadedConfig::load(&bad).unwrap_err().to_string();
+    assert!(
+        e.contains("actuators.drive.heartbeat_consumer_ms")
+            && e.contains("safety.command_gap_abort_ms (150 ms)")
+            && e.contains("found 100"),
         "{e}"
     );
 }

@@ -252,6 +252,10 @@ fn flood(port: u16, n: usize) -> Vec<TcpStream> {
         .collect()
 }
 
+/// Floods of idle connections on both doors, HTTP and Foxglove live, under
+/// a 1024-descriptor limit: the operator's authorised abort gets through,
+/// no accept runs out of descriptors, every idle connection is closed, and
+/// once the flood is gone both doors take new clients.
 #[test]
 fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_operator_out() {
     // The test itself holds 1100 sockets.
@@ -267,20 +271,23 @@ fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_ope
         ..SHORT
     }
     .rig_dir(scratch("flood"), &format!("{TOKEN}\n"), |c| {
-        c.daemon.http_header_timeout_s = 2.0;
+        c.daemon.handshake_timeout_s = 2.0;
     });
     let port = free_port();
+    let fx = free_port();
     let listen = format!("127.0.0.1:{port}");
+    let fx_addr = format!("127.0.0.1:{fx}");
     let mut cmd = Command::new("prlimit");
     cmd.arg("--nofile=1024:1024").arg(EXE).args(daemon_args(
         &r,
         &listen,
-        &["--start", "--auto-confirm"],
+        &["--start", "--auto-confirm", "--foxglove", &fx_addr],
     ));
     let mut d = spawn_logged(&r, cmd);
     wait_listening(&r, port, PATIENCE);
     wait_status(&r, port, "the first run", |s| s["plan"]["state"] == "run");
-    let conns = flood(port, 1100);
+    let mut conns = flood(fx, 600);
+    conns.extend(flood(port, 600));
     let asked = Instant::now();
     let (code, _, body) = try_http(port, "POST", "/plan/abort", &auth()).unwrap();
     let took = asked.elapsed();
@@ -324,7 +331,28 @@ fn a_flood_of_idle_connections_under_a_1024_descriptor_limit_cannot_lock_the_ope
         }
     }
     assert_eq!(open, 0, "{open} idle connections still open after 10 s");
-    eprintln!("flood: the abort got through in {took:?} behind 1100 idle connections");
+    // Both doors take new clients once the flood has gone.
+    let (code, _, _) = try_http(port, "GET", "/status", "").unwrap();
+    assert_eq!(code, 200);
+    let mut s = TcpStream::connect(("127.0.0.1", fx)).expect("the Foxglove door is open");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "GET /?token={TOKEN} HTTP/1.1\r\nHost: {fx_addr}\r\nConnection: Upgrade\r\nUpgrade: websocket\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+    )
+    .unwrap();
+    let mut head = [0u8; 64];
+    let n = s.read(&mut head).unwrap();
+    assert!(
+        head[..n].starts_with(b"HTTP/1.1 101"),
+        "{}",
+        String::from_utf8_lossy(&head[..n])
+    );
+    let c = &status(port)["connections"];
+    assert!(c["evicted"].as_u64().unwrap() > 0, "{c}");
+    eprintln!(
+        "flood: the abort got through in {took:?} behind 1200 idle connections on both doors; {c}"
+    );
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
     assert!(
@@ -432,37 +460,141 @@ impl Drop for StraceChild {
     }
 }
 
-#[test]
-fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
-    let r = rig("stall");
-    let (mut d, port) = running(&r, &[]);
+/// The daemon stopped for 1.5 s mid-run and let go: `/status` is made
+/// again within one housekeeping period, the commands go out again at once
+/// and then every period, the plan stops safely on one command-gap abort
+/// that names the stall, and the loop's own account says it was not
+/// runnable (stopped) rather than busy or starved of a CPU.
+fn stall_case(r: &RigDir) -> (Proc, u16) {
+    const STALL_MS: u64 = 1500;
+    let (d, port) = running(r, &[]);
+    let watch = support::stalls::StallWatch::get();
     signal(&d, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(415));
+    std::thread::sleep(Duration::from_millis(STALL_MS));
+    let t = chainrig::io::can::now_ns();
     signal(&d, libc::SIGCONT);
-    wait_status(&r, port, "the safe stop", |s| {
+    loop {
+        let s = status(port);
+        let made = s["time_ns"].as_u64().unwrap();
+        if made > t {
+            let ms = (made - t) as f64 * 1e-6;
+            let stalled = watch.stalled_ms(t, made);
+            assert!(
+                ms - stalled <= 100.0,
+                "the first status after the stall was made {ms:.0} ms after it ({stalled:.0} ms of this machine's stalls)"
+            );
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    wait_status(r, port, "the safe stop", |s| {
         s["plan"]["state"] == "idle" && last_abort(s).is_some()
     });
     let s = status(port);
     let (cause, message) = last_abort(&s).unwrap();
     assert_eq!(cause, "command_gap", "{message}");
+    let said_ms: f64 = message
+        .strip_prefix("no command sent for ")
+        .and_then(|m| m.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{message}"));
     assert!(
-        message.contains("no command sent for") && message.contains("command_gap_abort_ms"),
+        said_ms >= STALL_MS as f64 - 20.0 && message.contains("command_gap_abort_ms"),
         "{message}"
     );
-    // The loop's own account: a deadline handled at least the stop's 415 ms
-    // less one 20 ms command period late, and logged as a loop that was not
-    // running rather than a slow step of its own.
-    let t = &s["control_timing"];
-    assert!(t["late_max_ms"].as_f64().unwrap() >= 395.0, "{t}");
-    assert!(t["late_count"].as_u64().unwrap() >= 1, "{t}");
-    let daemon_log = log(&r, "daemon.log");
+    // The loop's own account: a deadline handled at least the stop's
+    // length less one command period late, and the thread not runnable.
+    let timing = &s["control_timing"];
+    assert!(
+        timing["late_max_ms"].as_f64().unwrap() >= STALL_MS as f64 - 20.0,
+        "{timing}"
+    );
+    assert!(
+        timing["late_not_runnable"].as_u64().unwrap() >= 1,
+        "{timing}"
+    );
+    let daemon_log = log(r, "daemon.log");
     assert!(
         daemon_log
             .lines()
-            .any(|l| l.contains("control deadline handled")
-                && l.contains("the loop was not running")),
+            .any(|l| l.contains("control deadline handled") && l.contains("was not runnable")),
         "{daemon_log}"
     );
+    // Idle for a while, in control: the commands go on at their period.
+    std::thread::sleep(Duration::from_millis(500));
+    (d, port)
+}
+
+/// The command frames the recording holds after `t_ns`: every one within
+/// a period and a half (and this machine's stalls) of the one before.
+fn assert_commands_every_period(path: &std::path::Path, id: u32, after_ns: u64) {
+    let mut sent = Vec::new();
+    RecordingReader::open(path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Frame {
+                dir: Direction::Tx,
+                frame: f,
+                ..
+            } = item
+                && f.id == id
+                && f.timestamp_ns >= after_ns
+            {
+                sent.push(f.timestamp_ns);
+            }
+            Ok(())
+        })
+        .unwrap();
+    assert!(
+        sent.len() >= 2,
+        "{id:#x}: {} commands after the stall",
+        sent.len()
+    );
+    let watch = support::stalls::StallWatch::get();
+    for w in sent.windows(2) {
+        let gap = (w[1] - w[0]) as f64 * 1e-6;
+        let stalled = watch.stalled_ms(w[0], w[1]);
+        // A period, and the scheduling jitter of a loaded machine that the
+        // stall watch does not count (wake-ups under 5 ms late).
+        assert!(
+            gap - stalled <= 30.0,
+            "{id:#x}: commands {gap:.1} ms apart after the stall ({stalled:.0} ms of this machine's stalls)"
+        );
+    }
+}
+
+#[test]
+fn a_stall_of_the_daemon_itself_on_the_canopen_rig_leaves_it_in_control() {
+    let r = Plan {
+        speeds: &[40.0],
+        run_length_s: 60.0,
+        ..SHORT
+    }
+    .canopen_rig_dir(scratch("stall-canopen"), &format!("{TOKEN}\n"), |_| {});
+    let t0 = chainrig::io::can::now_ns();
+    let (mut d, _) = stall_case(&r);
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+    let path = recording(&r);
+    let events = events_of(&path);
+    let stop = events
+        .iter()
+        .find(|e| matches!(e.event, RigEvent::Abort { .. }))
+        .unwrap()
+        .t_ns;
+    assert!(stop > t0);
+    // Drive and brake commands, and chainrig's heartbeat, at their periods.
+    for id in [0x205, 0x206] {
+        assert_commands_every_period(&path, id, stop);
+    }
+    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+}
+
+#[test]
+fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
+    let r = rig("stall");
+    let (mut d, port) = stall_case(&r);
     // The fault history keeps it, with its time, across the next plan.
     let (code, _, body) = try_http(port, "POST", "/plan/start", &auth()).unwrap();
     assert_eq!(code, 200, "{body}");
@@ -488,7 +620,7 @@ fn a_stall_of_the_daemon_itself_aborts_on_the_command_gap() {
         })
         .collect();
     // The aborts, in order; between them the drive's own watchdog, which
-    // the 415 ms stall tripped (its limit is 200 ms), is kept as a fault.
+    // the stall tripped (its limit is 200 ms), is kept as a fault.
     let aborts: Vec<&(String, String, String)> =
         history.iter().filter(|h| h.0 != "fault").collect();
     let kinds: Vec<&str> = aborts.iter().map(|h| h.0.as_str()).collect();
@@ -823,4 +955,82 @@ fn the_daemon_locks_its_code_in_memory_or_says_why_it_cannot() {
     assert!(!locked, "the code mapping is VM_LOCKED");
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success());
+}
+
+/// The recorder thread dies (every write of its fails, the one that wakes
+/// the control loop too, which panics it): the plan stops safely, `/status`
+/// says why, a new recorder thread takes the next plan, and the recording
+/// written before the death stays readable.
+#[test]
+fn a_dead_recorder_thread_stops_the_plan_safely_and_a_new_one_records_the_next() {
+    let r = rig("recorder-dies");
+    let (mut d, port) = running(&r, &[]);
+    // Past a chunk flush, so the first recording holds something.
+    std::thread::sleep(chainrig::daemon::recorder::FLUSH_EVERY * 2);
+    let tid = recorder_tid(d.id());
+    let mut strace = Proc::from(
+        Command::new("strace")
+            .args(["-qq", "-o", "/dev/null", "-p", &tid.to_string()])
+            .args(["-e", "trace=write,writev,pwrite64"])
+            .args(["-e", "inject=write,writev,pwrite64:error=EIO"])
+            .spawn()
+            .expect("strace (scripts/test installs it)"),
+    );
+    wait_status(&r, port, "the recorder's death", |s| {
+        s["recorder_restarts"].as_u64() >= Some(1) && s["plan"]["state"] == "idle"
+    });
+    strace.kill().unwrap();
+    let _ = strace.wait();
+    let s = status(port);
+    let said = s["recorder_error"].as_str().unwrap_or_default();
+    assert!(said.contains("the recorder thread died"), "{s}");
+    let (cause, _) = last_abort(&s).unwrap();
+    assert_eq!(cause, "recording", "{s}");
+    let commanded = &s["plan"]["commanded"];
+    assert_eq!(commanded["drive_enable"], false, "{s}");
+    assert_eq!(commanded["brake_enable"], false, "{s}");
+    let first: Vec<std::path::PathBuf> = mcap_files(&r);
+    assert_eq!(first.len(), 1, "{first:?}");
+    // The next plan, on the new recorder thread.
+    let (code, _, body) = try_http(port, "POST", "/plan/start", &auth()).unwrap();
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the second plan's run", |s| {
+        s["plan"]["state"] == "run"
+    });
+    assert!(status(port)["recorder_error"].is_null());
+    std::thread::sleep(chainrig::daemon::recorder::FLUSH_EVERY * 2);
+    let (code, _, body) = try_http(port, "POST", "/plan/abort", &auth()).unwrap();
+    assert_eq!(code, 200, "{body}");
+    wait_status(&r, port, "the second plan's end", |s| {
+        s["plan"]["state"] == "idle"
+    });
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+    let mut all = mcap_files(&r);
+    all.sort();
+    assert_eq!(all.len(), 2, "{all:?}");
+    let dead = replay_file(&first[0], ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(
+        dead.summary.frames.frames > 1000,
+        "the recording before the death is readable: {:?}",
+        dead.completeness
+    );
+    let second = all.iter().find(|p| **p != first[0]).unwrap();
+    let rep = replay_file(second, ReplayOptions::default(), &mut |_| {}).unwrap();
+    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    assert!(events_of(second).iter().any(|e| matches!(
+        &e.event,
+        RigEvent::Abort {
+            cause: AbortCause::Operator,
+            ..
+        }
+    )));
+}
+
+fn mcap_files(r: &RigDir) -> Vec<std::path::PathBuf> {
+    std::fs::read_dir(&r.data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect()
 }

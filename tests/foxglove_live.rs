@@ -14,7 +14,7 @@ use chainrig::io::cdr::{FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT, decode_frame};
 use chainrig::io::mcap::layout::{EVENTS_JSON_SCHEMA, RESULTS_JSON_SCHEMA, SIGNALS_JSON_SCHEMA};
 use serde_json::{Value, json};
 use support::cli::scratch;
-use support::daemon::{free_port, virtual_daemon_with, wait_listening};
+use support::daemon::{free_port, http, virtual_daemon_with, wait_listening};
 use support::rig::{Plan, SHORT};
 use tungstenite::Message;
 use tungstenite::client::IntoClientRequest;
@@ -39,7 +39,9 @@ fn foxglove_live_advertises_the_recordings_channels_and_what_it_sends_decodes() 
     );
     wait_listening(&r, port, TIMEOUT);
 
-    let mut req = format!("ws://{fx_addr}").into_client_request().unwrap();
+    let mut req = format!("ws://{fx_addr}/?token={TOKEN}")
+        .into_client_request()
+        .unwrap();
     req.headers_mut()
         .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
     let (mut ws, resp) = tungstenite::connect(req).expect("the Foxglove server answers");
@@ -215,4 +217,226 @@ fn foxglove_live_advertises_the_recordings_channels_and_what_it_sends_decodes() 
         );
     }
     assert_eq!(raw, ["/rig/events"]);
+}
+
+/// A raw WebSocket handshake to the Foxglove port: the status line of the
+/// answer (101 when let in). `path` carries the query; `extra` headers
+/// end in CRLF.
+fn handshake(fx: u16, path: &str, extra: &str) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", fx)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nConnection: Upgrade\r\nUpgrade: websocket\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n{extra}\r\n"
+    )
+    .unwrap();
+    let mut buf = vec![0u8; 4096];
+    let n = s.read(&mut buf).unwrap_or(0);
+    let head = String::from_utf8_lossy(&buf[..n]).into_owned();
+    head.lines().next().unwrap_or_default().to_string() + "\n" + &head
+}
+
+/// Foxglove live sits behind the same door as HTTP: the token on the URL,
+/// an Origin of this daemon's own names (any web page the operator opens
+/// must not read the rig live), a Host of this daemon, and the protocol.
+#[test]
+fn foxglove_live_lets_in_only_the_token_from_our_own_origins() {
+    let r = SHORT.rig_dir(scratch("foxglove-door"), TOKEN, |_| {});
+    let port = free_port();
+    let fx = free_port();
+    let fx_addr = format!("127.0.0.1:{fx}");
+    let _d = virtual_daemon_with(&r, port, &["--foxglove", &fx_addr]);
+    wait_listening(&r, port, TIMEOUT);
+    let proto = "Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n";
+    let good = format!("/?token={TOKEN}");
+    let cases = [
+        (
+            "no token",
+            "/".to_string(),
+            format!("Host: {fx_addr}\r\n{proto}"),
+            "401",
+        ),
+        (
+            "a wrong token",
+            "/?token=foxglove-live-token-0124".to_string(),
+            format!("Host: {fx_addr}\r\n{proto}"),
+            "401",
+        ),
+        (
+            "a foreign page",
+            good.clone(),
+            format!("Host: {fx_addr}\r\nOrigin: http://evil.example\r\n{proto}"),
+            "403",
+        ),
+        (
+            "a rebound name",
+            good.clone(),
+            format!("Host: evil.example:{fx}\r\n{proto}"),
+            "421",
+        ),
+        (
+            "no subprotocol",
+            good.clone(),
+            format!("Host: {fx_addr}\r\n"),
+            "400",
+        ),
+        (
+            "the dashboard's origin",
+            good.clone(),
+            format!("Host: {fx_addr}\r\nOrigin: http://127.0.0.1:{port}\r\n{proto}"),
+            "101",
+        ),
+        (
+            "a tool with no origin, the older protocol name",
+            good.clone(),
+            format!("Host: localhost:{fx}\r\nSec-WebSocket-Protocol: foxglove.websocket.v1\r\n"),
+            "101",
+        ),
+    ];
+    for (what, path, headers, want) in cases {
+        let got = handshake(fx, &path, &headers);
+        let status = got.lines().next().unwrap_or_default();
+        assert!(
+            status.split_whitespace().nth(1) == Some(want),
+            "{what}: expected {want}, got:\n{got}"
+        );
+        if want != "101" {
+            // The refusal says what was expected.
+            assert!(
+                got.contains("expected") || got.contains("not this daemon"),
+                "{what}: {got}"
+            );
+        }
+    }
+}
+
+/// Subscribers that never read: the plan runs to its end with no abort,
+/// what they lose is counted in `/status` and `/metrics`, each is closed
+/// once it has taken nothing for `daemon.idle_timeout_s`, the daemon's
+/// memory stays bounded, and a client that does read gets its messages.
+#[test]
+fn silent_foxglove_subscribers_lose_messages_and_never_cost_the_rig() {
+    const SILENT: usize = 200;
+    let r = Plan {
+        speeds: &[40.0],
+        ..SHORT
+    }
+    .rig_dir(scratch("foxglove-silent"), TOKEN, |c| {
+        c.daemon.authorised_connections = 256;
+        c.daemon.idle_timeout_s = 5.0;
+    });
+    let port = free_port();
+    let fx = free_port();
+    let fx_addr = format!("127.0.0.1:{fx}");
+    let d = virtual_daemon_with(&r, port, &["--auto-confirm", "--foxglove", &fx_addr]);
+    wait_listening(&r, port, TIMEOUT);
+    let connect = || {
+        let mut req = format!("ws://{fx_addr}/?token={TOKEN}")
+            .into_client_request()
+            .unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        // A small receive window, as a client far away or stuck has.
+        let tcp = std::net::TcpStream::connect(&fx_addr).unwrap();
+        let small: libc::c_int = 4096;
+        // SAFETY: setsockopt with a c_int on a socket this test owns.
+        unsafe {
+            libc::setsockopt(
+                std::os::fd::AsRawFd::as_raw_fd(&tcp),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&small as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            );
+        }
+        let (mut ws, _) = tungstenite::client(req, tungstenite::stream::MaybeTlsStream::Plain(tcp))
+            .expect("the Foxglove server answers");
+        let subs: Vec<Value> = (1..=5).map(|k| json!({"id": k, "channelId": k})).collect();
+        ws.send(Message::text(
+            json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+        ))
+        .unwrap();
+        ws
+    };
+    // Silent ones: subscribed to everything, never read again.
+    let silent: Vec<_> = (0..SILENT).map(|_| connect()).collect();
+    let rss_kb = |pid: u32| -> u64 {
+        std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .unwrap()
+    };
+    let rss_before = rss_kb(d.id());
+    let (code, body) = http(port, "POST", "/plan/start", Some(TOKEN));
+    assert_eq!(code, 200, "{body}");
+    // And one that reads all along.
+    let mut reader = connect();
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = reader.get_ref() {
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    }
+    let end = Instant::now() + TIMEOUT;
+    let mut read = 0u64;
+    let mut rss_max = rss_before;
+    let status = loop {
+        assert!(Instant::now() < end, "the plan did not end");
+        for _ in 0..200 {
+            if let Ok(Message::Binary(_)) = reader.read() {
+                read += 1;
+            }
+        }
+        rss_max = rss_max.max(rss_kb(d.id()));
+        let s: Value = serde_json::from_str(&http(port, "GET", "/status", None).1).unwrap();
+        if s["plan"]["state"] == "idle" && s["plan"]["runs_done"].as_u64() > Some(0) {
+            break s;
+        }
+    };
+    assert!(
+        status["plan"]["last_abort"].is_null(),
+        "the plan was aborted: {}",
+        status["plan"]["last_abort"]
+    );
+    let fox = &status["foxglove"];
+    assert!(
+        fox["client_dropped"].as_u64().unwrap() > 0,
+        "silent subscribers lost nothing? {fox}"
+    );
+    let (_, metrics) = http(port, "GET", "/metrics", None);
+    let dropped_metric = metrics
+        .lines()
+        .find(|l| l.starts_with("chainrig_foxglove_client_dropped_total{"))
+        .and_then(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .unwrap_or_else(|| panic!("no client_dropped metric:\n{metrics}"));
+    assert!(dropped_metric > 0.0, "{metrics}");
+    assert!(read > 1000, "the reading client got only {read} messages");
+    // Each silent client is closed once it has taken nothing for 5 s.
+    let end = Instant::now() + TIMEOUT;
+    loop {
+        let s: Value = serde_json::from_str(&http(port, "GET", "/status", None).1).unwrap();
+        let held = s["connections"]["foxglove_authorised"].as_u64().unwrap();
+        if held <= 1 {
+            assert!(
+                s["connections"]["timed_out"].as_u64().unwrap() >= SILENT as u64,
+                "{}",
+                s["connections"]
+            );
+            break;
+        }
+        assert!(Instant::now() < end, "{held} Foxglove clients still held");
+        let _ = reader.read();
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    drop(silent);
+    // A bound per client, not a queue that grows with what they miss.
+    let grown_mb = (rss_max.saturating_sub(rss_before)) as f64 / 1024.0;
+    assert!(
+        grown_mb < 64.0,
+        "the daemon grew {grown_mb:.1} MB with {SILENT} silent subscribers"
+    );
+    eprintln!(
+        "{SILENT} silent subscribers: {} messages lost, {read} read by the one that reads, RSS +{grown_mb:.1} MB; control {}",
+        fox["client_dropped"], status["control_timing"]
+    );
 }

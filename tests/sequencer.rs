@@ -724,3 +724,149 @@ fn a_calibration_with_the_chain_still_on_stops_the_rig() {
     assert!(b.runs().is_empty(), "{:?}", b.runs());
     assert!(!b.drive_commands().last().unwrap().2);
 }
+
+/// chainrig itself stops for 1.2 s in a run (SIGSTOP, SIGCONT) while the
+/// rig runs on, and resumes as the daemon's loop does: the overdue deadline
+/// first, then the backlog in batches. One command-gap abort names the
+/// stall's length, no cause is raised twice, the commands come again at
+/// once and then every period, and the plan ends with the rig safe.
+fn stall_leaves_chainrig_in_control(loaded: &LoadedConfig, command_id: u32, what: &str) {
+    const STALL_MS: u64 = 1200;
+    let mut s = support::stand::Stand::new(loaded, Truth::realistic(7, RATE_HZ));
+    s.start();
+    s.run_until(60.0, |s| s.seq.state_name() == "run");
+    let t = s.now() + 500_000_000;
+    s.run_until(5.0, |s| s.now() >= t);
+    let last_before = s
+        .sent()
+        .filter(|f| f.id == command_id)
+        .last()
+        .unwrap()
+        .timestamp_ns;
+    let resumed = s.stall(STALL_MS);
+    s.run_until(30.0, |s| s.finished);
+    // And on, idle: the commands (disabled) never stop.
+    let t_end = s.now() + 1_000_000_000;
+    s.run_until(2.0, |s| s.now() >= t_end);
+    let events = s.events();
+    let gaps: Vec<&String> = events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            RigEvent::Abort {
+                cause: AbortCause::CommandGap,
+                message,
+            } => Some(message),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(gaps.len(), 1, "{what}: one command-gap abort: {events:?}");
+    // "no command sent for 1215 ms (limit …)": the stall's own length.
+    let said_ms: f64 = gaps[0]
+        .strip_prefix("no command sent for ")
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{what}: {}", gaps[0]));
+    let gap_ms = (resumed - last_before) as f64 * 1e-6;
+    assert!(
+        (said_ms - gap_ms).abs() <= 1.0 && gap_ms >= STALL_MS as f64,
+        "{what}: the abort says {said_ms} ms, the commands stopped for {gap_ms:.1} ms"
+    );
+    let mut faults: Vec<&str> = events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            RigEvent::Fault { source, .. } => Some(source.as_str()),
+            _ => None,
+        })
+        .collect();
+    let n = faults.len();
+    faults.sort();
+    faults.dedup();
+    assert_eq!(faults.len(), n, "{what}: a cause raised twice: {events:?}");
+    // The commands: the first at the moment the loop runs again, then at
+    // the 50 Hz period to the end (the stand ticks once per rig step, so a
+    // tick comes up to one step late).
+    let after: Vec<u64> = s
+        .sent()
+        .filter(|f| f.id == command_id && f.timestamp_ns >= resumed)
+        .map(|f| f.timestamp_ns)
+        .collect();
+    assert_eq!(
+        after[0], resumed,
+        "{what}: no command when the loop resumed"
+    );
+    let worst_ms = after
+        .windows(2)
+        .map(|w| (w[1] - w[0]) as f64 * 1e-6)
+        .fold(0.0, f64::max);
+    let limit_ms = 1e3 / loaded.config.safety.command_rate_hz + 1e3 / RATE_HZ;
+    assert!(
+        worst_ms <= limit_ms + 1e-6,
+        "{what}: commands {worst_ms:.1} ms apart after the stall (limit {limit_ms:.1} ms)"
+    );
+    let span_s = (after.last().unwrap() - after[0]) as f64 * 1e-9;
+    assert!(
+        after.len() as f64 >= span_s * loaded.config.safety.command_rate_hz * 0.75,
+        "{what}: {} commands in {span_s:.2} s after the stall",
+        after.len()
+    );
+    assert!(events.iter().any(|(_, e)| *e == RigEvent::SafeState));
+    assert!(matches!(
+        events.last().unwrap().1,
+        RigEvent::PlanEnd { completed: false }
+    ));
+    eprintln!(
+        "{what}: stalled {gap_ms:.0} ms; {} commands after it, at most {worst_ms:.1} ms apart; faults {faults:?}",
+        after.len()
+    );
+}
+
+#[test]
+fn a_stall_of_its_own_leaves_chainrig_in_control_on_the_reference_rig() {
+    let loaded = SHORT.loaded();
+    stall_leaves_chainrig_in_control(&loaded, 0x201, "reference rig");
+}
+
+#[test]
+fn a_stall_of_its_own_leaves_chainrig_in_control_on_the_canopen_rig() {
+    let loaded = SHORT.canopen(|_| {});
+    stall_leaves_chainrig_in_control(&loaded, 0x205, "CANopen rig");
+    // Only once the drive and brake show no power does the master stop
+    // them: a drive that leaves Operational while enabled faults.
+    let mut s = support::stand::Stand::new(&loaded, Truth::realistic(8, RATE_HZ));
+    s.start();
+    s.run_until(120.0, |s| s.finished);
+    let nmt_stop = s
+        .sent()
+        .find(|f| f.id == 0 && f.data[0] == 0x02)
+        .expect("NMT stop at the plan's end")
+        .timestamp_ns;
+    let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
+    for (msg, id) in [("DriveTpdo1", 0x185), ("BrakeTpdo1", 0x186)] {
+        let sw = table.signal(msg, "Statusword").unwrap();
+        let last = s
+            .received()
+            .filter(|f| f.id == id && f.timestamp_ns <= nmt_stop)
+            .last()
+            .unwrap_or_else(|| panic!("no {msg} before the NMT stop"));
+        let state = chainrig::core::canopen::cia402::State402::from_statusword(
+            table.decode_bits(sw, &last.data) as u16,
+        );
+        assert!(
+            !matches!(
+                state,
+                chainrig::core::canopen::cia402::State402::OperationEnabled
+                    | chainrig::core::canopen::cia402::State402::SwitchedOn
+                    | chainrig::core::canopen::cia402::State402::QuickStopActive
+            ),
+            "{msg}: {} when the node was stopped",
+            state.name()
+        );
+    }
+    let events = s.events();
+    assert!(
+        !events
+            .iter()
+            .any(|(_, e)| matches!(e, RigEvent::Fault { source, .. } if source == "canopen")),
+        "a normal end raises no CANopen fault: {events:?}"
+    );
+}

@@ -16,6 +16,7 @@ fn the_unit_is_hardened_and_systemd_rates_its_exposure_ok() {
         "WatchdogSec=2s",
         "LimitNOFILE=4096",
         "LimitMEMLOCK=infinity",
+        "LimitRTPRIO=20",
         "PrivateDevices=yes",
         "ProtectKernelTunables=yes",
         "ProtectKernelModules=yes",
@@ -33,6 +34,16 @@ fn the_unit_is_hardened_and_systemd_rates_its_exposure_ok() {
     assert!(
         !lines.iter().any(|l| l.contains("CAP_NET_ADMIN")),
         "no capabilities: the receive buffer is sized by net.core.rmem_max"
+    );
+    assert!(
+        !lines.iter().any(|l| l.starts_with("RestrictRealtime=yes")),
+        "the control thread's SCHED_FIFO needs real-time scheduling allowed"
+    );
+    // The daemon asks for the priority its config's default names.
+    let default = chainrig::config::DaemonSection::default().realtime_priority;
+    assert!(
+        lines.contains(&format!("LimitRTPRIO={default}").as_str()),
+        "LimitRTPRIO must grant daemon.realtime_priority = {default}"
     );
     let out = Command::new("systemd-analyze")
         .args(["security", "--offline=true", UNIT])

@@ -355,6 +355,18 @@ pub(crate) fn validate(
                 ),
             );
         }
+        // The drive's and brake's heartbeat consumers are the CiA 402 form
+        // of the command watchdog: the daemon's own abort on a stalled loop
+        // must come before they stop the rig mid-run.
+        if c.safety.command_gap_abort_ms >= f64::from(x.heartbeat_consumer_ms) {
+            return bad(
+                key("heartbeat_consumer_ms"),
+                format!(
+                    "expected more than safety.command_gap_abort_ms ({} ms): the daemon's own abort on missing commands must come before the {side}'s heartbeat consumer stops the rig, found {}",
+                    c.safety.command_gap_abort_ms, x.heartbeat_consumer_ms
+                ),
+            );
+        }
         if let Some(v) = x.max_profile_velocity_rpm
             && !(v.is_finite() && v >= c.limits.max_speed_rpm)
         {

@@ -361,6 +361,10 @@ pub struct Safety {
     /// The drive's and brake's own command watchdog (the reference rig's:
     /// 200 ms); the virtual rig models the one configured here.
     pub actuator_watchdog_ms: f64,
+    /// At a CiA 402 plan's end, how long to command disable voltage and
+    /// wait for both statuswords to show it before the nodes are stopped
+    /// (NMT) anyway.
+    pub disable_timeout_ms: f64,
 }
 
 impl Default for Safety {
@@ -378,6 +382,7 @@ impl Default for Safety {
             command_rate_hz: 50.0,
             command_gap_abort_ms: 100.0,
             actuator_watchdog_ms: 200.0,
+            disable_timeout_ms: 500.0,
         }
     }
 }
@@ -396,12 +401,25 @@ pub struct DaemonSection {
     /// The recorder making no progress for this long while messages wait
     /// (a stalled disk) aborts the plan safely; what was written stays.
     pub recorder_stall_abort_ms: f64,
-    /// Concurrent HTTP connections; past it the oldest is closed, so a
-    /// flood of idle connections cannot lock the operator out.
-    pub http_max_connections: u32,
-    /// A request's headers must arrive within this time, and an idle
-    /// keep-alive connection is closed after it.
-    pub http_header_timeout_s: f64,
+    /// Anonymous connections held at once, HTTP (with `/stream`) and
+    /// Foxglove live together; past it the oldest anonymous one of the
+    /// port holding the most is closed, so a flood of idle connections
+    /// cannot lock the operator out.
+    #[serde(alias = "http_max_connections")]
+    pub max_connections: u32,
+    /// Slots kept for connections that showed the bearer token (the
+    /// operator's dashboard, scripts), which anonymous ones never take.
+    pub authorised_connections: u32,
+    /// A request's headers, or a WebSocket handshake, must arrive within
+    /// this time; an idle keep-alive connection is closed after it.
+    #[serde(alias = "http_header_timeout_s")]
+    pub handshake_timeout_s: f64,
+    /// A client that takes nothing the daemon writes for this long (a
+    /// `/stream` or Foxglove subscriber that does not read) is closed.
+    pub idle_timeout_s: f64,
+    /// File descriptors kept back from the connection cap under
+    /// `RLIMIT_NOFILE`, for the CAN socket, recordings, reports and logs.
+    pub fd_reserve: u32,
     /// Host names (besides IP literals and `localhost`) the API answers
     /// to; anything else is refused, against DNS rebinding.
     pub allowed_hosts: Vec<String>,
@@ -411,6 +429,11 @@ pub struct DaemonSection {
     /// size (`LimitMEMLOCK=infinity` in deploy/chainrig.service) or
     /// CAP_IPC_LOCK; without, the daemon runs unlocked and `/status` says why.
     pub lock_memory: bool,
+    /// The control thread's `SCHED_FIFO` priority (1–99; 0: normal
+    /// scheduling). Granted by `LimitRTPRIO=` (deploy/chainrig.service) or
+    /// CAP_SYS_NICE; refused, the daemon warns and `/status` `realtime`
+    /// says why. rig-sim's bus loop asks for the same.
+    pub realtime_priority: u8,
 }
 
 impl Default for DaemonSection {
@@ -421,10 +444,14 @@ impl Default for DaemonSection {
             listen: "127.0.0.1:8080".into(),
             bitrate_bit_s: 1_000_000.0,
             recorder_stall_abort_ms: 2000.0,
-            http_max_connections: 256,
-            http_header_timeout_s: 5.0,
+            max_connections: 256,
+            authorised_connections: 16,
+            handshake_timeout_s: 5.0,
+            idle_timeout_s: 30.0,
+            fd_reserve: 64,
             allowed_hosts: Vec::new(),
             lock_memory: true,
+            realtime_priority: 20,
         }
     }
 }
@@ -680,9 +707,10 @@ impl RigConfig {
                 self.daemon.recorder_stall_abort_ms,
             ),
             (
-                "daemon.http_header_timeout_s",
-                self.daemon.http_header_timeout_s,
+                "daemon.handshake_timeout_s",
+                self.daemon.handshake_timeout_s,
             ),
+            ("daemon.idle_timeout_s", self.daemon.idle_timeout_s),
         ] {
             positive(key, v)?;
         }
@@ -722,12 +750,49 @@ impl RigConfig {
                 ),
             );
         }
-        if !(8..=65_536).contains(&self.daemon.http_max_connections) {
+        if !(sf.disable_timeout_ms.is_finite() && sf.disable_timeout_ms >= 2.0 * period_ms) {
             return bad(
-                "daemon.http_max_connections",
+                "safety.disable_timeout_ms",
+                format!(
+                    "expected at least two command periods ({:.0} ms), found {}",
+                    2.0 * period_ms,
+                    sf.disable_timeout_ms
+                ),
+            );
+        }
+        if self.daemon.realtime_priority > 99 {
+            return bad(
+                "daemon.realtime_priority",
+                format!(
+                    "expected a SCHED_FIFO priority 1 to 99, or 0 for normal scheduling, found {}",
+                    self.daemon.realtime_priority
+                ),
+            );
+        }
+        if !(8..=65_536).contains(&self.daemon.max_connections) {
+            return bad(
+                "daemon.max_connections",
                 format!(
                     "expected 8 to 65536 connections, found {}",
-                    self.daemon.http_max_connections
+                    self.daemon.max_connections
+                ),
+            );
+        }
+        if !(1..=1024).contains(&self.daemon.authorised_connections) {
+            return bad(
+                "daemon.authorised_connections",
+                format!(
+                    "expected 1 to 1024 connections, found {}",
+                    self.daemon.authorised_connections
+                ),
+            );
+        }
+        if !(16..=65_536).contains(&self.daemon.fd_reserve) {
+            return bad(
+                "daemon.fd_reserve",
+                format!(
+                    "expected 16 to 65536 descriptors, found {}",
+                    self.daemon.fd_reserve
                 ),
             );
         }

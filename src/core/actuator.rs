@@ -87,6 +87,11 @@ struct Axis402 {
     last_cw: u16,
     /// Fault resets still allowed in this plan's start.
     resets_left: u8,
+    /// When its statusword was last received, on the sequencer's clock.
+    heard_ns: Option<u64>,
+    /// Its node's `heartbeat_timeout_ms`: a statusword older than this
+    /// says nothing of the state the axis is in now.
+    silent_after_ns: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -174,6 +179,14 @@ impl Actuators {
                         error_code: 0,
                         last_cw: 0,
                         resets_left: 0,
+                        heard_ns: None,
+                        silent_after_ns: config
+                            .canopen
+                            .as_ref()
+                            .and_then(|co| co.node(&x.node))
+                            .map_or(u64::MAX, |n| {
+                                crate::math::units::ms_to_ns(n.heartbeat_timeout_ms)
+                            }),
                     })
                 };
                 let (d, b) = (
@@ -300,8 +313,9 @@ impl Actuators {
         }
     }
 
-    /// A frame that carries an actuator's status, decoded to the neutral form.
-    pub fn on_frame(&mut self, f: &Frame) -> Option<(Side, AxisStatus)> {
+    /// A frame that carries an actuator's status, decoded to the neutral
+    /// form; `now_ns` is the sequencer's clock.
+    pub fn on_frame(&mut self, f: &Frame, now_ns: u64) -> Option<(Side, AxisStatus)> {
         let table = &self.table;
         match &mut self.kind {
             Kind::Reference { sig, ids, .. } => {
@@ -328,6 +342,7 @@ impl Actuators {
                 }
                 let sw = table.decode_bits(a.sw, &f.data) as u16;
                 a.state = State402::from_statusword(sw);
+                a.heard_ns = Some(now_ns);
                 if a.state == State402::OperationEnabled {
                     // Reset only what was found at start, never a fault of the plan.
                     a.resets_left = 0;
@@ -411,11 +426,35 @@ impl Actuators {
         }
     }
 
-    /// The CiA 402 state of each axis, for the status page.
-    pub fn states_402(&self) -> Option<[&'static str; 2]> {
+    /// The CiA 402 state of each axis at `now_ns`, for the status page:
+    /// "unknown" for an axis not heard from within its node's heartbeat
+    /// timeout (its last statusword says nothing of now).
+    pub fn states_402(&self, now_ns: u64) -> Option<[&'static str; 2]> {
         match &self.kind {
-            Kind::Cia402 { axes, .. } => Some([axes[0].state.name(), axes[1].state.name()]),
+            Kind::Cia402 { axes, .. } => Some(axes.each_ref().map(|a| match a.heard_ns {
+                Some(t) if now_ns.saturating_sub(t) <= a.silent_after_ns => a.state.name(),
+                _ => "unknown",
+            })),
             Kind::Reference { .. } => None,
+        }
+    }
+
+    /// Both axes are seen without power on the motor (CiA 402: switch on
+    /// disabled, ready to switch on, not ready, or fault), so that their
+    /// nodes may leave Operational; always for the reference protocol,
+    /// which has no such state machine.
+    pub fn all_disabled(&self) -> bool {
+        match &self.kind {
+            Kind::Cia402 { axes, .. } => axes.iter().all(|a| {
+                matches!(
+                    a.state,
+                    State402::NotReadyToSwitchOn
+                        | State402::SwitchOnDisabled
+                        | State402::ReadyToSwitchOn
+                        | State402::Fault
+                )
+            }),
+            Kind::Reference { .. } => true,
         }
     }
 }

@@ -141,6 +141,14 @@ enum State {
         cause: Option<AbortCause>,
         ramp_done_ns: Option<u64>,
     },
+    /// CiA 402 at the plan's end: disable voltage is commanded until both
+    /// axes' statuswords show them disabled (or `safety.disable_timeout_ms`
+    /// has passed), and only then are the nodes stopped (NMT): a drive that
+    /// leaves Operational while enabled faults.
+    Disabling {
+        cause: Option<AbortCause>,
+        since_ns: u64,
+    },
 }
 
 impl State {
@@ -154,7 +162,7 @@ impl State {
             State::Run { .. } => "run",
             State::Paused { .. } => "paused",
             State::Recover { .. } => "recover",
-            State::Stopping { .. } => "stopping",
+            State::Stopping { .. } | State::Disabling { .. } => "stopping",
         }
     }
 }
@@ -253,7 +261,13 @@ pub struct Sequencer {
     commanded: Setpoints,
     target: (f64, f64),
     last_cmd_ns: Option<u64>,
+    /// From this time a tick sends the next regular command (a quarter
+    /// period before it is due, so timer jitter does not halve the rate).
     next_cmd_ns: u64,
+    /// When the next regular command is due: a fixed grid at the command
+    /// rate, so a tick that comes a little late is made up by the next and
+    /// the rate is the configured one on average.
+    cmd_due_ns: Option<u64>,
     command_now: bool,
     // Monitoring.
     last_sample: Option<Sample>,
@@ -275,6 +289,17 @@ pub struct Sequencer {
     last_abort: Option<(AbortCause, String)>,
     faults: Vec<String>,
     last_report: Option<CampaignReport>,
+    /// The latest time of any input (frames, ticks, commands): the clock
+    /// commands are timed by. A backlog read after a stall carries older
+    /// kernel timestamps than the tick that came before it; timing
+    /// commands by those would make the last command look older than it is.
+    now_ns: u64,
+    /// The command gap was reported for the command sent at this time: a
+    /// gap is one abort, not one per input until the next command.
+    gap_reported_for: Option<u64>,
+    /// The causes already recorded during this stop: a condition that
+    /// persists (a transducer's fault bit in every sample) is one event.
+    stop_causes: Vec<AbortCause>,
 }
 
 impl Sequencer {
@@ -308,6 +333,7 @@ impl Sequencer {
             target: (0.0, 0.0),
             last_cmd_ns: None,
             next_cmd_ns: 0,
+            cmd_due_ns: None,
             command_now: false,
             last_sample: None,
             last_sample_ns: None,
@@ -327,6 +353,9 @@ impl Sequencer {
             last_abort: None,
             faults: Vec::new(),
             last_report: None,
+            now_ns: 0,
+            gap_reported_for: None,
+            stop_causes: Vec::new(),
         })
     }
 
@@ -341,8 +370,7 @@ impl Sequencer {
     /// Stale data and the stop sequence are checked on the same call, so
     /// they are judged within one command period.
     pub fn poll_timeout(&self) -> Option<u64> {
-        let period_ns = (NS_PER_S / self.cfg.safety.command_rate_hz) as u64;
-        let cmd = self.last_cmd_ns.map_or(0, |l| l + period_ns);
+        let cmd = self.cmd_due_ns.unwrap_or(0);
         let master = self.master.as_ref().and_then(|m| m.poll_timeout());
         Some(master.map_or(cmd, |m| m.min(cmd)))
     }
@@ -352,7 +380,11 @@ impl Sequencer {
     fn watching(&self) -> bool {
         !matches!(
             self.state,
-            State::Idle | State::Boot | State::Recover { .. } | State::Stopping { .. }
+            State::Idle
+                | State::Boot
+                | State::Recover { .. }
+                | State::Stopping { .. }
+                | State::Disabling { .. }
         )
     }
 
@@ -436,7 +468,7 @@ impl Sequencer {
             drive_fault: self.drive_status.map(|s| s.1),
             brake_state: self.brake_status.map(|s| s.0),
             brake_fault: self.brake_status.map(|s| s.1),
-            cia402: self.act.states_402(),
+            cia402: self.act.states_402(self.now_ns),
             link_up: self.link_up,
             bus_off: self.bus_off,
             error_passive: self.error_passive,
@@ -502,6 +534,7 @@ impl Sequencer {
 
     /// An operator command. Refused ones change nothing.
     pub fn handle_command(&mut self, now_ns: u64, cmd: Command) -> Result<(), CommandError> {
+        let now_ns = self.clock(now_ns);
         match cmd {
             Command::Start { recording } => {
                 if self.active() {
@@ -709,7 +742,14 @@ impl Sequencer {
     /// An abort from the edges (a signal, the recorder failing): stop the
     /// rig safely, as for any other cause.
     pub fn handle_abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
-        self.abort(t_ns, cause, message);
+        let now = self.clock(t_ns);
+        self.abort(now, cause, message);
+    }
+
+    /// The latest input time so far, `t_ns` included.
+    fn clock(&mut self, t_ns: u64) -> u64 {
+        self.now_ns = self.now_ns.max(t_ns);
+        self.now_ns
     }
 
     /// Stop the rig safely: brake to zero now, drive ramped down then
@@ -718,13 +758,18 @@ impl Sequencer {
     fn abort(&mut self, t_ns: u64, cause: AbortCause, message: String) {
         match self.state {
             State::Idle => return,
-            State::Stopping { cause: Some(_), .. } => {
-                self.fault(t_ns, cause.as_str(), message);
+            State::Stopping { cause: Some(_), .. } | State::Disabling { .. } => {
+                if !self.stop_causes.contains(&cause) {
+                    self.stop_causes.push(cause);
+                    self.fault(t_ns, cause.as_str(), message);
+                }
                 return;
             }
             State::Run { cond, repeat, .. } => self.run_abort(t_ns, cond, repeat, cause.as_str()),
             _ => {}
         }
+        self.stop_causes.clear();
+        self.stop_causes.push(cause);
         self.last_abort = Some((cause, message.clone()));
         let booting = self.state == State::Boot;
         self.event(t_ns, RigEvent::Abort { cause, message });
@@ -745,6 +790,7 @@ impl Sequencer {
 
     /// The interface went down (`up == false`) or is back.
     pub fn handle_link(&mut self, t_ns: u64, up: bool) {
+        let t_ns = self.clock(t_ns);
         self.link(t_ns, up);
     }
 
@@ -794,11 +840,13 @@ impl Sequencer {
     /// Something the edges saw (kernel drops, controller state): recorded
     /// during a plan, shown on the status either way.
     pub fn handle_fault(&mut self, t_ns: u64, source: &str, message: String) {
+        let t_ns = self.clock(t_ns);
         self.fault(t_ns, source, message);
     }
 
     /// The controller reports error-passive (from netlink).
     pub fn handle_error_passive(&mut self, t_ns: u64) {
+        let t_ns = self.clock(t_ns);
         if !self.error_passive {
             self.error_passive = true;
             self.fault(t_ns, "can", "controller error-passive".into());
@@ -808,6 +856,7 @@ impl Sequencer {
     /// The controller reports bus-off (from netlink, when the error frame
     /// did not get through).
     pub fn handle_bus_off(&mut self, t_ns: u64) {
+        let t_ns = self.clock(t_ns);
         if !self.bus_off {
             self.bus_off = true;
             self.abort(t_ns, AbortCause::BusOff, "CAN controller is bus-off".into());
@@ -818,12 +867,13 @@ impl Sequencer {
     /// A received frame with its kernel timestamp.
     pub fn handle_frame(&mut self, frame: &Frame) {
         let t = frame.timestamp_ns;
+        let now = self.clock(t);
         if let Some(s) = &mut self.session {
             s.handle_frame(Direction::Rx, frame);
             self.out.push_back(Output::RecordRx(*frame));
             self.drain_session(t);
         }
-        self.check_command_gap(t);
+        self.check_command_gap(now);
         if frame.is_error {
             self.on_error_frame(frame);
         } else if !frame.is_rtr && !frame.is_extended {
@@ -831,8 +881,13 @@ impl Sequencer {
                 m.handle_frame(frame);
                 self.drain_master(t);
             }
-            if let Some((side, st)) = self.act.on_frame(frame) {
+            if let Some((side, st)) = self.act.on_frame(frame, now) {
                 self.on_status(t, side, st);
+                if let State::Disabling { cause, .. } = self.state
+                    && self.act.all_disabled()
+                {
+                    self.end_plan(now, cause);
+                }
             }
             if let Some(sample) = self.monitor.on_frame(frame) {
                 // A held value gone stale: not a complete cycle.
@@ -845,7 +900,7 @@ impl Sequencer {
         if !self.link_up {
             self.link(t, true);
         }
-        self.flush_commands(t);
+        self.flush_commands(now);
     }
 
     fn on_error_frame(&mut self, frame: &Frame) {
@@ -921,8 +976,12 @@ impl Sequencer {
     /// after the gap catches it, before the actuators' watchdogs do.
     fn check_command_gap(&mut self, now_ns: u64) {
         let Some(last) = self.last_cmd_ns else { return };
+        if self.gap_reported_for == Some(last) {
+            return;
+        }
         let limit_ns = ms_to_ns(self.cfg.safety.command_gap_abort_ms);
         if now_ns > last + limit_ns && self.active() {
+            self.gap_reported_for = Some(last);
             let ms = (now_ns - last) as f64 * MS_PER_NS;
             self.abort(
                 now_ns,
@@ -1174,6 +1233,7 @@ impl Sequencer {
     /// commands at their rate, stale data, the stop sequence. Calls a
     /// little early or late are fine.
     pub fn handle_timeout(&mut self, now_ns: u64) {
+        let now_ns = self.clock(now_ns);
         self.check_command_gap(now_ns);
         if let Some(m) = &mut self.master {
             m.handle_timeout(now_ns);
@@ -1215,6 +1275,23 @@ impl Sequencer {
                 self.finish_plan(now_ns, cause);
             }
         }
+        if let State::Disabling { cause, since_ns } = self.state {
+            let waited_ms = now_ns.saturating_sub(since_ns) as f64 * MS_PER_NS;
+            if self.act.all_disabled() {
+                self.end_plan(now_ns, cause);
+            } else if waited_ms >= cfg.safety.disable_timeout_ms {
+                let states = self.act.states_402(now_ns).unwrap_or_default();
+                self.fault(
+                    now_ns,
+                    "canopen",
+                    format!(
+                        "the drive ({}) and brake ({}) were commanded disable voltage {waited_ms:.0} ms ago (safety.disable_timeout_ms = {} ms) and are not both seen disabled: stopping the nodes anyway",
+                        states[0], states[1], cfg.safety.disable_timeout_ms
+                    ),
+                );
+                self.end_plan(now_ns, cause);
+            }
+        }
         if now_ns >= self.next_cmd_ns {
             self.command_now = true;
         }
@@ -1226,9 +1303,22 @@ impl Sequencer {
         self.commanded.brake_enable = false;
         self.commanded.speed_rpm = 0.0;
         self.commanded.torque_nm = 0.0;
+        self.commanded.quick_stop = false;
         // The disabled command goes out before the plan's end is recorded,
         // so the recording shows the rig safe.
         self.send_commands(now_ns);
+        if self.master.is_some() && !self.act.all_disabled() {
+            self.state = State::Disabling {
+                cause,
+                since_ns: now_ns,
+            };
+            return;
+        }
+        self.end_plan(now_ns, cause);
+    }
+
+    /// The actuators are disabled: the nodes stopped, the plan's end recorded.
+    fn end_plan(&mut self, now_ns: u64, cause: Option<AbortCause>) {
         if let Some(m) = &mut self.master {
             m.stop(now_ns);
             self.drain_master(now_ns);
@@ -1294,6 +1384,7 @@ impl Sequencer {
             // The chain-off sweep measures the bearings alone: no brake.
             State::Settle { .. } | State::Run { .. } => (true, !self.calibration),
             State::Stopping { cause, .. } => (true, cause.is_none() && c.torque_nm > 0.0),
+            State::Disabling { .. } => (false, false),
         };
         c.drive_enable = drive;
         c.brake_enable = brake;
@@ -1310,8 +1401,17 @@ impl Sequencer {
 
     fn send_commands(&mut self, now_ns: u64) {
         let period_ns = (NS_PER_S / self.loaded.config.safety.command_rate_hz) as u64;
-        // A tick a little early still counts, so timer jitter does not halve the rate.
-        self.next_cmd_ns = now_ns + period_ns - period_ns / 4;
+        // A regular command moves the grid on by a period; one sent out of
+        // turn (an abort's) leaves it. More than a period behind (a stall),
+        // the grid starts again from now rather than sending a burst.
+        if now_ns >= self.next_cmd_ns {
+            let due = match self.cmd_due_ns {
+                Some(d) if now_ns < d + period_ns => d,
+                _ => now_ns,
+            };
+            self.cmd_due_ns = Some(due + period_ns);
+            self.next_cmd_ns = due + period_ns - period_ns / 4;
+        }
         self.last_cmd_ns = Some(now_ns);
         let c = self.commanded;
         let demand = Demand {
@@ -1342,7 +1442,7 @@ mod tests {
     }
 
     #[test]
-    fn commands_fall_due_one_period_after_the_last() {
+    fn commands_fall_due_on_a_fixed_grid_at_the_command_rate() {
         let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
         let mut seq = Sequencer::new(&loaded, false).unwrap();
         // Nothing sent yet: due at once.
@@ -1363,6 +1463,14 @@ mod tests {
         assert_eq!(seq.poll_timeout(), Some(t0 + 20_000_000));
         seq.handle_timeout(t0 + 16_000_000);
         assert_eq!(sent(&mut seq).len(), 2);
-        assert_eq!(seq.poll_timeout(), Some(t0 + 36_000_000));
+        // On the 20 ms grid: a tick early or late does not move it.
+        assert_eq!(seq.poll_timeout(), Some(t0 + 40_000_000));
+        seq.handle_timeout(t0 + 43_000_000);
+        assert_eq!(sent(&mut seq).len(), 2);
+        assert_eq!(seq.poll_timeout(), Some(t0 + 60_000_000));
+        // More than a period behind: the grid starts again from then.
+        seq.handle_timeout(t0 + 100_000_000);
+        assert_eq!(sent(&mut seq).len(), 2);
+        assert_eq!(seq.poll_timeout(), Some(t0 + 120_000_000));
     }
 }

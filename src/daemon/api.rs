@@ -5,8 +5,8 @@ use serde::Serialize;
 use tokio::sync::oneshot;
 
 use crate::core::sequencer::SequencerStatus;
+use crate::daemon::counters::BusCounters;
 use crate::daemon::live::FaultEntry;
-use crate::daemon::metrics::BusCounters;
 use crate::daemon::recorder::RecorderStats;
 use crate::daemon::reports::PlanFiles;
 
@@ -56,6 +56,10 @@ pub struct Live {
 
 #[derive(Serialize)]
 pub struct StatusDoc<'a> {
+    /// When the loop made this document (ns since the UNIX epoch): how
+    /// fresh it is, for a monitor that must tell a live daemon from one
+    /// that stopped refreshing.
+    pub time_ns: u64,
     pub rig: &'a str,
     pub iface: &'a str,
     pub plan: SequencerStatus,
@@ -71,6 +75,10 @@ pub struct StatusDoc<'a> {
     /// How late the control deadlines were handled, and the loop's
     /// longest step, since the daemon started.
     pub control_timing: crate::daemon::timing::TimingStatus,
+    /// The control thread's real-time scheduling (`daemon.realtime_priority`).
+    pub realtime: &'a crate::io::realtime::RealtimeStatus,
+    /// Times the recorder thread died and a new one was started.
+    pub recorder_restarts: u32,
     /// The process's pages are locked in RAM (`daemon.lock_memory`).
     pub memory_locked: bool,
     /// Why they are not, when the config asked for it.
@@ -82,12 +90,7 @@ pub struct StatusDoc<'a> {
     pub fault_history_dropped: u64,
     /// The last finished plan's recording, results and report.
     pub files: Option<&'a PlanFiles>,
-    pub foxglove: Option<FoxgloveStatus>,
-}
-
-/// `--foxglove`: where it serves, and what it had to drop.
-#[derive(Serialize)]
-pub struct FoxgloveStatus {
-    pub addr: String,
-    pub dropped: u64,
+    pub foxglove: Option<crate::daemon::foxglove::FoxgloveStatus>,
+    /// What each door (HTTP, Foxglove) holds under the accept policy.
+    pub connections: crate::daemon::accept::ConnStats,
 }

@@ -6,6 +6,13 @@
 //! stderr: the recorder and the log take messages without blocking, the
 //! results files are written by the recorder thread, and the HTTP server
 //! runs on another thread and only exchanges messages with this one.
+//!
+//! Nothing starves the deadline either. Each wake-up serves, in this
+//! order, a signal, the control deadline, an API command, a recorder
+//! notice, housekeeping, and only then frames, at most [`FRAME_BATCH`] of
+//! them; after a batch the deadline is checked against the clock before
+//! anything else. A backlog after a stall (the kernel holds seconds of
+//! frames) is worked through between 50 Hz commands, never instead of them.
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -19,46 +26,26 @@ use crate::core::events::AbortCause;
 use crate::core::sequencer::{Command, Output, Sequencer};
 use crate::daemon::DaemonError;
 use crate::daemon::api::{ApiCommand, ApiRequest, Live, Shared, StatusDoc};
+use crate::daemon::counters::{BusCounters, frame_bits};
 use crate::daemon::live::{FaultHistory, HISTORY_POINTS, LiveFeed, LivePoint, PromptClock};
 use crate::daemon::log::log;
-use crate::daemon::metrics::{self, BusCounters, frame_bits};
+use crate::daemon::metrics;
 use crate::daemon::notify::Notifier;
 use crate::daemon::recorder::{RecMsg, RecNotice, Recorder, json_of};
 use crate::daemon::reports::{PlanFiles, ReportJob, ReportNotice};
+use crate::io::bus::{FrameBus, recv_batch};
 use crate::io::can::{self, KernelDrops};
 use crate::io::mcap::attachments::recording_metadata;
 use crate::math::dates::utc_stamp;
-use crate::math::units::S_PER_NS;
-use crate::sim::virtual_bus::VirtualBus;
+use crate::math::units::{NS_PER_MS, S_PER_NS};
+
+/// Frames handled between two looks at the deadline, the signals and the
+/// API. At a full bus some 8 ms of frames; worked through in well under a
+/// millisecond, so the deadline is never late by a batch.
+pub const FRAME_BATCH: usize = 64;
 
 /// Where frames come from and commands go.
-pub enum Bus {
-    Can(socketcan::tokio::CanSocket),
-    Virtual(Box<VirtualBus>),
-}
-
-impl Bus {
-    /// The next received frame with its receive timestamp.
-    async fn recv(&mut self) -> std::io::Result<crate::core::frame::Frame> {
-        match self {
-            Bus::Can(sock) => {
-                let (f, ts) = sock.read_frame_with_timestamp().await?;
-                Ok(can::from_socketcan(&f, can::system_time_ns(ts)))
-            }
-            Bus::Virtual(v) => Ok(v.recv().await),
-        }
-    }
-
-    fn send(&mut self, f: &crate::core::frame::Frame) -> std::io::Result<()> {
-        match self {
-            Bus::Can(sock) => sock.try_write_frame(can::to_socketcan(f)),
-            Bus::Virtual(v) => {
-                v.send(f);
-                Ok(())
-            }
-        }
-    }
-}
+pub type Bus = dyn FrameBus;
 
 pub(crate) struct Loop {
     pub(super) loaded: Arc<LoadedConfig>,
@@ -105,7 +92,20 @@ pub(crate) struct Loop {
     /// `daemon.lock_memory` took effect; else why not (when asked for).
     pub(super) memory_locked: bool,
     pub(super) memory_lock_error: Option<String>,
+    /// `daemon.realtime_priority`: asked for, granted, or why not.
+    pub(super) realtime: crate::io::realtime::RealtimeStatus,
+    /// Times the recorder thread died and was started again.
+    pub(super) recorder_deaths: u32,
+    /// The accept policy every listener shares, for `/status`.
+    pub(super) policy: Arc<crate::daemon::accept::Policy>,
+    /// Set when the recorder died too often: the daemon exits non-zero
+    /// once the rig is safe, for systemd to start it afresh.
+    pub(super) recorder_given_up: Option<String>,
 }
+
+/// Recorder threads started again after dying, before the daemon gives up
+/// and exits for systemd to restart it.
+const RECORDER_RESTARTS: u32 = 3;
 
 impl Loop {
     fn new_recording_name(&mut self, t_ns: u64, suffix: &str) -> String {
@@ -201,7 +201,7 @@ impl Loop {
                         self.recorder
                             .send(RecMsg::Frame(crate::core::frame::Direction::Tx, *f));
                     }
-                    if let Some(fx) = &self.foxglove {
+                    if let Some(fx) = &mut self.foxglove {
                         fx.frame(crate::core::frame::Direction::Tx, f);
                     }
                 }
@@ -215,7 +215,9 @@ impl Loop {
                         log!("chainrig: event t={t} {line}");
                     }
                     if let Some((topic, t, data)) = json_of(&o) {
-                        if let Some(fx) = &self.foxglove {
+                        if let Some(fx) = &mut self.foxglove
+                            && fx.wanted()
+                        {
                             fx.json(topic, t, data.clone());
                         }
                         self.recorder.send(RecMsg::Json(topic, t, data));
@@ -252,7 +254,7 @@ impl Loop {
 
     fn on_frame(&mut self, f: &crate::core::frame::Frame) {
         self.bus.frames_rx += 1;
-        if let Some(fx) = &self.foxglove {
+        if let Some(fx) = &mut self.foxglove {
             fx.frame(crate::core::frame::Direction::Rx, f);
         }
         if f.is_error {
@@ -328,6 +330,27 @@ impl Loop {
     /// Ten times a second: the recorder keeps up, or the plan stops safely
     /// within `daemon.recorder_stall_abort_ms` of the disk's last progress.
     fn watch_recorder(&mut self, now: u64) {
+        if let Some(why) = self.recorder.died() {
+            self.recorder_deaths += 1;
+            let message = format!(
+                "the recorder thread died ({why}): stopping the plan safely; the recording written so far stays readable"
+            );
+            log!("chainrig: recorder: {message}");
+            self.recorder_error = Some(message.clone());
+            self.seq.handle_abort(now, AbortCause::Recording, message);
+            if self.recorder_deaths > RECORDER_RESTARTS {
+                self.recorder_given_up = Some(format!(
+                    "the recorder thread died {} times",
+                    self.recorder_deaths
+                ));
+            } else {
+                self.recorder.restart();
+                log!(
+                    "chainrig: recorder: a new recorder thread is running ({} of {RECORDER_RESTARTS} restarts)",
+                    self.recorder_deaths
+                );
+            }
+        }
         self.recorder.pump();
         let stalled = self.recorder.stalled_for();
         if stalled >= self.stall_limit && !self.seq.is_idle() && !self.stall_aborted {
@@ -457,6 +480,7 @@ impl Loop {
             }
         };
         let doc = StatusDoc {
+            time_ns: can::now_ns(),
             rig: &self.loaded.config.rig.name,
             iface: &self.iface,
             plan,
@@ -473,15 +497,12 @@ impl Loop {
             recorder: self.recorder.stats(),
             shutting_down: self.shutting_down,
             control_timing: self.timing.status(),
+            realtime: &self.realtime,
+            recorder_restarts: self.recorder_deaths,
             memory_locked: self.memory_locked,
             memory_lock_error: self.memory_lock_error.as_deref(),
-            foxglove: self
-                .foxglove
-                .as_ref()
-                .map(|f| crate::daemon::api::FoxgloveStatus {
-                    addr: f.addr.to_string(),
-                    dropped: f.dropped(),
-                }),
+            foxglove: self.foxglove.as_ref().map(|f| f.status()),
+            connections: self.policy.stats(),
             fault_history: &self.fault_history.entries,
             fault_history_dropped: self.fault_history.dropped,
             files: self.plan_files.as_ref(),
@@ -489,8 +510,7 @@ impl Loop {
         let status_json: Arc<str> = serde_json::to_string(&doc)
             .expect("status serialises")
             .into();
-        let metrics: Arc<str> =
-            metrics::prometheus(&self.iface, &self.bus, lost, &doc.plan, &doc.recorder).into();
+        let metrics: Arc<str> = metrics::prometheus(&doc).into();
         let point_json: Option<Arc<str>> =
             point.map(|p| serde_json::to_string(&p).expect("point serialises").into());
         let results_arc = {
@@ -534,12 +554,47 @@ fn files_path(data_dir: &std::path::Path, p: &std::path::Path) -> String {
 
 /// What woke the loop.
 enum Woke {
-    Frame(std::io::Result<crate::core::frame::Frame>),
+    Frames(std::io::Result<()>),
     Notice(RecNotice),
     Signal(&'static str),
     Api(ApiRequest),
     Control,
     Housekeeping,
+}
+
+/// The sequencer's next deadline as the loop's timer keeps it.
+struct Deadline {
+    /// What the sequencer asked for, on the frames' clock.
+    due_ns: Option<u64>,
+    /// When that was armed: a deadline already past then (the sequencer
+    /// asks for "now") is late only from that moment on.
+    armed_ns: u64,
+}
+
+impl Deadline {
+    /// How late handling it at `now_ns` is.
+    fn late_ns(&self, now_ns: u64) -> u64 {
+        self.due_ns
+            .map_or(0, |d| now_ns.saturating_sub(d.max(self.armed_ns)))
+    }
+
+    fn is_due(&self, now_ns: u64) -> bool {
+        self.due_ns.is_some_and(|d| now_ns >= d)
+    }
+}
+
+impl Loop {
+    /// The sequencer's deadline, handled: commands, staleness, the stop
+    /// sequence, the CANopen master's heartbeat and SYNC.
+    fn on_deadline(&mut self, deadline: &mut Deadline) {
+        let now = can::now_ns();
+        if deadline.due_ns.is_some() {
+            self.timing.deadline(deadline.late_ns(now));
+        }
+        self.seq.handle_timeout(now);
+        // Re-armed even if the due time did not move (nothing was sent).
+        deadline.due_ns = None;
+    }
 }
 
 pub(super) async fn main_loop(
@@ -563,56 +618,57 @@ pub(super) async fn main_loop(
     // rates and kernel counters. The sequencer's own deadline drives control.
     let mut housekeeping = tokio::time::interval(Duration::from_millis(100));
     housekeeping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut next_house_ns = can::now_ns() + 100 * NS_PER_MS as u64;
     let mut n_house: u64 = 0;
     let control = tokio::time::sleep_until(tokio::time::Instant::now());
     tokio::pin!(control);
-    let mut control_due_ns: Option<u64> = None;
-    // How far past the timer's deadline the loop has woken so far, on the
-    // monotonic clock each wake-up reads anyway. The timer's deadline is
-    // never before it was armed, so a deadline already past then (the
-    // sequencer asks for "now") is late only from that moment on. After a
-    // stall, a frame may wake the loop first and move the deadline before
-    // the timer fires; the lateness is then reported as the deadline goes.
-    let mut overdue_ns: u64 = 0;
+    let mut deadline = Deadline {
+        due_ns: None,
+        armed_ns: 0,
+    };
     let mut read_errors: u32 = 0;
+    let mut frames: Vec<crate::core::frame::Frame> = Vec::with_capacity(FRAME_BATCH);
     lp.process(bus);
     loop {
         let due = lp.seq.poll_timeout();
-        if due != control_due_ns {
-            if overdue_ns > 0 {
-                lp.timing.deadline(overdue_ns);
-                overdue_ns = 0;
-            }
-            control_due_ns = due;
+        if due != deadline.due_ns {
             let now = can::now_ns();
+            deadline = Deadline {
+                due_ns: due,
+                armed_ns: now,
+            };
             let wait = Duration::from_nanos(due.map_or(u64::MAX / 4, |d| d.saturating_sub(now)));
             control.as_mut().reset(tokio::time::Instant::now() + wait);
         }
         let woke = tokio::select! {
             biased;
-            r = bus.recv() => Woke::Frame(r),
-            Some(n) = note_rx.recv() => Woke::Notice(n),
             _ = sigterm.recv() => Woke::Signal("SIGTERM"),
             _ = sigint.recv() => Woke::Signal("SIGINT"),
             _ = sighup.recv() => Woke::Signal("SIGHUP"),
             _ = sigquit.recv() => Woke::Signal("SIGQUIT"),
-            Some(req) = api_rx.recv() => Woke::Api(req),
             () = &mut control => Woke::Control,
+            Some(req) = api_rx.recv() => Woke::Api(req),
+            Some(n) = note_rx.recv() => Woke::Notice(n),
             _ = housekeeping.tick() => Woke::Housekeeping,
+            r = recv_batch(bus, &mut frames, FRAME_BATCH) => Woke::Frames(r),
         };
         let woke_at = std::time::Instant::now();
-        let past_deadline = woke_at.saturating_duration_since(control.deadline().into_std());
-        overdue_ns = overdue_ns.max(past_deadline.as_nanos() as u64);
+        let mut took_frames = false;
         let what = match woke {
-            Woke::Frame(Ok(frame)) => {
+            Woke::Frames(Ok(())) => {
                 read_errors = 0;
                 if lp.link_down {
                     lp.link_down = false;
                 }
-                lp.on_frame(&frame);
-                "a received frame"
+                for f in frames.drain(..) {
+                    lp.on_frame(&f);
+                    lp.process(bus);
+                }
+                took_frames = true;
+                "received frames"
             }
-            Woke::Frame(Err(e)) => {
+            Woke::Frames(Err(e)) => {
+                frames.clear();
                 if can::is_link_down(&e) {
                     if !lp.link_down {
                         log!("chainrig: {}: {e}", lp.iface);
@@ -625,7 +681,8 @@ pub(super) async fn main_loop(
                         log!("chainrig: {}: read: {e}", lp.iface);
                     }
                 }
-                // Do not spin on a persistent error.
+                // Do not spin on a persistent error; the deadline still
+                // comes first on the next turn.
                 tokio::time::sleep(Duration::from_millis(5)).await;
                 "a read error"
             }
@@ -643,38 +700,74 @@ pub(super) async fn main_loop(
                 "an API command"
             }
             Woke::Control => {
-                let now = can::now_ns();
-                if control_due_ns.is_some() {
-                    lp.timing.deadline(overdue_ns);
-                }
-                overdue_ns = 0;
-                lp.seq.handle_timeout(now);
-                // Re-arm even if the due time did not move (nothing was sent).
-                control_due_ns = None;
+                lp.on_deadline(&mut deadline);
                 "the control deadline"
             }
             Woke::Housekeeping => {
+                next_house_ns = can::now_ns() + 100 * NS_PER_MS as u64;
                 n_house += 1;
-                lp.watch_recorder(can::now_ns());
-                // The keep-alive comes from this loop, so a stalled loop
-                // is what systemd's watchdog sees.
-                if let Some(n) = &lp.notifier {
-                    n.send("WATCHDOG=1");
-                }
-                if n_house.is_multiple_of(10) {
-                    lp.each_second(can::now_ns());
-                }
-                lp.refresh_shared();
+                lp.housekeeping(n_house);
                 "housekeeping"
             }
         };
         lp.process(bus);
         lp.timing.busy(what, woke_at.elapsed());
-        if lp.seq.is_idle() && (lp.shutting_down || (exit_after_plan && lp.plans_finished > 0)) {
-            lp.refresh_shared();
-            log!("chainrig: rig safe, exiting");
-            return Ok(());
+        if took_frames {
+            // Tokio fires its timers only between polls: after a batch the
+            // clock says whether the deadline or housekeeping is due,
+            // whatever the timer has yet to notice.
+            let now = can::now_ns();
+            if deadline.is_due(now) {
+                let t = std::time::Instant::now();
+                lp.on_deadline(&mut deadline);
+                lp.process(bus);
+                lp.timing.busy("the control deadline", t.elapsed());
+            }
+            if now >= next_house_ns {
+                let t = std::time::Instant::now();
+                housekeeping.reset();
+                next_house_ns = now + 100 * NS_PER_MS as u64;
+                n_house += 1;
+                lp.housekeeping(n_house);
+                lp.process(bus);
+                lp.timing.busy("housekeeping", t.elapsed());
+            }
         }
+        if lp.seq.is_idle() {
+            let timing = || serde_json::to_string(&lp.timing.status()).unwrap_or_default();
+            if let Some(why) = lp.recorder_given_up.clone() {
+                log!("chainrig: control timing since the start: {}", timing());
+                lp.refresh_shared();
+                log!("chainrig: rig safe, exiting: {why}");
+                return Err(DaemonError::RecorderDead(why));
+            }
+            if lp.shutting_down || (exit_after_plan && lp.plans_finished > 0) {
+                log!("chainrig: control timing since the start: {}", timing());
+                lp.refresh_shared();
+                log!("chainrig: rig safe, exiting");
+                return Ok(());
+            }
+        }
+    }
+}
+
+impl Loop {
+    /// Ten times a second: the recorder watched, systemd's keep-alive, the
+    /// API snapshot; once a second the rates and kernel counters.
+    fn housekeeping(&mut self, n_house: u64) {
+        self.watch_recorder(can::now_ns());
+        // The keep-alive comes from this loop, so a stalled loop is what
+        // systemd's watchdog sees.
+        if let Some(n) = &self.notifier {
+            n.send("WATCHDOG=1");
+        }
+        if let Some(fx) = &mut self.foxglove {
+            fx.pump();
+        }
+        if n_house.is_multiple_of(10) {
+            self.each_second(can::now_ns());
+        }
+        self.refresh_shared();
     }
 }
 

@@ -127,11 +127,6 @@ async fn metrics(State(s): State<AppState>) -> Response {
         .into_response()
 }
 
-/// Compares without an early exit, so response time does not leak the token.
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
 fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
     let refuse = |message: &str| {
         let mut r = error(StatusCode::UNAUTHORIZED, message);
@@ -146,14 +141,12 @@ fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
             "no token is configured (daemon.token_file): control is disabled",
         ));
     };
-    // RFC 7235: the scheme is case-insensitive.
     let given = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim_start().split_once(' '))
-        .and_then(|(scheme, cred)| scheme.eq_ignore_ascii_case("bearer").then_some(cred));
+        .and_then(crate::daemon::auth::bearer);
     match given {
-        Some(g) if same(g.trim().as_bytes(), token.as_bytes()) => Ok(()),
+        Some(g) if crate::daemon::auth::same(g.as_bytes(), token.as_bytes()) => Ok(()),
         Some(_) => Err(refuse("wrong token")),
         None => Err(refuse("expected an Authorization: Bearer <token> header")),
     }

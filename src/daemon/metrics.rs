@@ -1,41 +1,13 @@
-//! `/metrics` in the Prometheus text format, and the bus counters behind it.
+//! `/metrics` in the Prometheus text format, from the status document.
 
-use serde::Serialize;
+use crate::daemon::api::StatusDoc;
 
-use crate::core::sequencer::SequencerStatus;
-use crate::daemon::recorder::RecorderStats;
-use crate::io::can::KernelDrops;
-
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct BusCounters {
-    pub frames_rx: u64,
-    pub frames_tx: u64,
-    pub error_frames: u64,
-    pub tx_failed: u64,
-    pub frames_per_s: f64,
-    pub bus_load_percent: f64,
-    pub kernel_drops: KernelDrops,
-    pub kernel_drops_since_start: u64,
-}
-
-/// Estimated bits on the wire of a classic data frame with `dlc` bytes:
-/// 47 bits of framing plus data, plus worst-case-ish stuffing of 1 in 5.
-pub fn frame_bits(dlc: u8) -> f64 {
-    let raw = 47.0 + 8.0 * f64::from(dlc);
-    raw + (raw - 13.0) / 5.0
-}
-
-/// The Prometheus text exposition of `/metrics`.
-pub fn prometheus(
-    iface: &str,
-    b: &BusCounters,
-    lost: u64,
-    plan: &SequencerStatus,
-    rec: &RecorderStats,
-) -> String {
+/// The Prometheus text exposition of `/metrics`, from the status document.
+pub fn prometheus(doc: &StatusDoc<'_>) -> String {
     use std::fmt::Write as _;
-    let mut m = String::with_capacity(2048);
-    let i = iface;
+    let (b, lost, plan, rec) = (&doc.bus, doc.lost_frames, &doc.plan, &doc.recorder);
+    let mut m = String::with_capacity(4096);
+    let i = doc.iface;
     let mut metric = |name: &str, kind: &str, help: &str, labels: &str, v: f64| {
         let _ = writeln!(m, "# HELP {name} {help}\n# TYPE {name} {kind}");
         let _ = writeln!(m, "{name}{{iface=\"{i}\"{labels}}} {v}");
@@ -145,5 +117,86 @@ pub fn prometheus(
         &format!(",state=\"{}\"", plan.state),
         1.0,
     );
+    let t = &doc.control_timing;
+    metric(
+        "chainrig_control_late_max_seconds",
+        "gauge",
+        "The latest a control deadline was handled after it fell due, since the start.",
+        "",
+        t.late_max_ms * 1e-3,
+    );
+    metric(
+        "chainrig_control_late_total",
+        "counter",
+        "Control deadlines handled more than one command period late.",
+        "",
+        t.late_count as f64,
+    );
+    metric(
+        "chainrig_control_realtime",
+        "gauge",
+        "1 if the control thread runs at its SCHED_FIFO priority.",
+        "",
+        f64::from(u8::from(doc.realtime.granted)),
+    );
+    metric(
+        "chainrig_recorder_restarts_total",
+        "counter",
+        "Recorder threads that died and were started again.",
+        "",
+        f64::from(doc.recorder_restarts),
+    );
+    let c = &doc.connections;
+    for (door, anonymous, authorised) in [
+        ("http", c.http_anonymous, c.http_authorised),
+        ("foxglove", c.foxglove_anonymous, c.foxglove_authorised),
+    ] {
+        for (kind, n) in [("anonymous", anonymous), ("authorised", authorised)] {
+            metric(
+                "chainrig_connections",
+                "gauge",
+                "Connections held, by door and kind.",
+                &format!(",door=\"{door}\",kind=\"{kind}\""),
+                n as f64,
+            );
+        }
+    }
+    metric(
+        "chainrig_connections_evicted_total",
+        "counter",
+        "Connections closed to make room for newer ones.",
+        "",
+        c.evicted as f64,
+    );
+    metric(
+        "chainrig_connections_timed_out_total",
+        "counter",
+        "Connections closed for a handshake not finished or writes not taken in time.",
+        "",
+        c.timed_out as f64,
+    );
+    if let Some(f) = &doc.foxglove {
+        metric(
+            "chainrig_foxglove_clients",
+            "gauge",
+            "Foxglove live clients connected.",
+            "",
+            f.clients as f64,
+        );
+        metric(
+            "chainrig_foxglove_dropped_total",
+            "counter",
+            "Messages the Foxglove thread could not take in time.",
+            "",
+            f.dropped as f64,
+        );
+        metric(
+            "chainrig_foxglove_client_dropped_total",
+            "counter",
+            "Messages Foxglove subscribers lost by not reading fast enough.",
+            "",
+            f.client_dropped as f64,
+        );
+    }
     m
 }

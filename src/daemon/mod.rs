@@ -15,17 +15,20 @@ use tokio::sync::mpsc;
 use crate::config::{ConfigError, LoadedConfig};
 use crate::core::sequencer::{Sequencer, SequencerError};
 use crate::daemon::api::{ApiCommand, ApiRequest, Shared};
-use crate::daemon::control::{Bus, Loop, main_loop};
+use crate::daemon::control::{Loop, main_loop};
+use crate::daemon::counters::BusCounters;
 use crate::daemon::log::log;
-use crate::daemon::metrics::BusCounters;
 use crate::daemon::recorder::{RecNotice, Recorder};
 use crate::daemon::setup::{check_listen, load_token, prepare_data_dir};
+use crate::io::bus::{CanBus, FrameBus};
 use crate::io::can;
 use crate::io::mcap::WriterOptions;
-use crate::sim::virtual_bus::VirtualBus;
 
+mod accept;
 mod api;
+mod auth;
 mod control;
+mod counters;
 mod files;
 mod foxglove;
 mod http;
@@ -39,6 +42,8 @@ mod respond;
 mod serve;
 mod setup;
 mod timing;
+
+pub use control::FRAME_BATCH;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -71,7 +76,13 @@ pub enum DaemonError {
     )]
     Interfaces { file: String, found: usize },
     #[error("virtual rig: {0}")]
-    Sim(crate::sim::canopen::CanopenSimError),
+    VirtualRig(String),
+    #[error("--virtual-rig was given, but this build wires no virtual rig in")]
+    NoVirtualRig,
+    #[error(
+        "{0}: the plan was stopped safely; exiting for the service manager to start the daemon afresh"
+    )]
+    RecorderDead(String),
     #[error(
         "refusing to listen on {addr} (from {origin}): not a loopback address, and the API is plain HTTP, so the bearer token would cross the network readable by anyone on it; pass --allow-remote to accept that (an isolated rig network), or keep 127.0.0.1 and tunnel with `ssh -L 8080:127.0.0.1:8080 rig-pc`"
     )]
@@ -138,12 +149,24 @@ pub struct DaemonOptions {
     pub command_line: String,
 }
 
+/// Makes the in-process virtual rig (`--virtual-rig`) from the config and
+/// whether its chain is off, inside the control loop's runtime. The binary
+/// wires it in; the daemon itself knows only [`FrameBus`].
+pub type VirtualRigFactory =
+    Box<dyn FnOnce(&LoadedConfig, bool) -> Result<Box<dyn FrameBus>, String>>;
+
 /// Runs the daemon until SIGTERM, SIGINT, SIGHUP or SIGQUIT (or, with
 /// `exit_after_plan`, the plan's end), stopping the rig safely first.
-pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
+/// `virtual_rig` is what `--virtual-rig` drives instead of the interface.
+pub fn run(opts: DaemonOptions, virtual_rig: Option<VirtualRigFactory>) -> Result<(), DaemonError> {
     if opts.auto_confirm && !opts.virtual_rig {
         return Err(DaemonError::AutoConfirm);
     }
+    let virtual_rig = match (opts.virtual_rig, virtual_rig) {
+        (true, Some(f)) => Some(f),
+        (true, None) => return Err(DaemonError::NoVirtualRig),
+        (false, _) => None,
+    };
     let (loaded, file, config_dir) = match &opts.config {
         Some(p) => (
             LoadedConfig::load(p)?,
@@ -206,11 +229,6 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         check_listen(a, "--foxglove", opts.allow_remote)?;
     }
     let seq = Sequencer::new(&loaded, opts.auto_confirm)?;
-    let virtual_bus = if opts.virtual_rig {
-        Some(VirtualBus::new(&loaded, opts.calibration).map_err(DaemonError::Sim)?)
-    } else {
-        None
-    };
     log::start();
     if token.is_none() {
         log!(
@@ -246,20 +264,54 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
     let shared = Arc::new(Mutex::new(Shared::default()));
     let (api_tx, api_rx) = mpsc::channel::<ApiRequest>(16);
     let live = crate::daemon::live::LiveFeed::new();
+    let token = token.map(Arc::new);
     let app = crate::daemon::http::router(crate::daemon::http::AppState {
         shared: Arc::clone(&shared),
         api: api_tx,
-        token: token.map(Arc::new),
+        token: token.clone(),
         stream: live.tx.clone(),
         data_dir: Arc::new(data_dir.clone()),
     });
     let d = &loaded.config.daemon;
+    let policy = crate::daemon::accept::Policy::new(&crate::daemon::accept::PolicyConfig {
+        max_connections: d.max_connections as usize,
+        authorised_connections: d.authorised_connections as usize,
+        handshake_timeout: std::time::Duration::from_secs_f64(d.handshake_timeout_s),
+        idle_timeout: std::time::Duration::from_secs_f64(d.idle_timeout_s),
+        fd_reserve: u64::from(d.fd_reserve),
+    });
     let limits = crate::daemon::serve::Limits {
-        max_connections: d.http_max_connections as usize,
-        header_timeout: std::time::Duration::from_secs_f64(d.http_header_timeout_s),
-        allowed_hosts: d.allowed_hosts.clone(),
-        port: bound.port(),
+        hosts: crate::daemon::auth::Hosts {
+            allowed: d.allowed_hosts.clone(),
+            port: bound.port(),
+        },
+        token: token.clone(),
     };
+    let foxglove = match opts.foxglove {
+        Some(a) => {
+            let f = crate::daemon::foxglove::FoxgloveLive::start(
+                a,
+                &iface,
+                Arc::clone(&policy),
+                d.allowed_hosts.clone(),
+                token.clone(),
+            )?;
+            if token.is_none() {
+                log!(
+                    "chainrig: Foxglove live on ws://{}: no daemon.token_file, so any local client may read it",
+                    f.addr
+                );
+            } else {
+                log!(
+                    "chainrig: Foxglove live on ws://{}/?token=… (the dashboard shows the address)",
+                    f.addr
+                );
+            }
+            Some(f)
+        }
+        None => None,
+    };
+    let http_policy = Arc::clone(&policy);
     // The port is bound now, so clients queue in its backlog; the server
     // starts only once the loop has published a first status, so no
     // request ever sees an empty document. If the loop never gets there
@@ -269,7 +321,12 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         .name("chainrig-http".into())
         .spawn(move || {
             if http_wait.recv().is_ok() {
-                http_rt.block_on(crate::daemon::serve::serve(listener, app, limits));
+                http_rt.block_on(crate::daemon::serve::serve(
+                    listener,
+                    app,
+                    http_policy,
+                    limits,
+                ));
             }
         })
         .map_err(DaemonError::Runtime)?;
@@ -281,9 +338,9 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         .build()
         .map_err(DaemonError::Runtime)?;
     let result = rt.block_on(async move {
-        let mut bus = match virtual_bus {
-            Some(v) => Bus::Virtual(Box::new(v)),
-            None => Bus::Can(can::open_async(&iface, &iface_origin)?),
+        let mut bus: Box<dyn FrameBus> = match virtual_rig {
+            Some(make) => make(&loaded, opts.calibration).map_err(DaemonError::VirtualRig)?,
+            None => Box::new(CanBus::open(&iface, &iface_origin)?),
         };
         log!(
             "chainrig: daemon on {iface}, HTTP on http://{bound}/, data in {}",
@@ -295,14 +352,6 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             Recorder::spawn(iface.clone(), 1 << 16, WriterOptions::default(), move |n| {
                 let _ = note_tx.send(n);
             });
-        let foxglove = match opts.foxglove {
-            Some(a) => {
-                let f = crate::daemon::foxglove::FoxgloveLive::start(a, &iface)?;
-                log!("chainrig: Foxglove live on ws://{}", f.addr);
-                Some(f)
-            }
-            None => None,
-        };
         let reporter = crate::daemon::reports::spawn(move |n| {
             let _ = report_tx.send(RecNotice::Report(n));
         });
@@ -323,7 +372,22 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
             None => {}
         }
         let period_ms = 1e3 / loaded.config.safety.command_rate_hz;
+        // Every other thread is up: only this one becomes real-time, and
+        // SCHED_RESET_ON_FORK keeps any started later at normal priority.
+        let realtime = crate::io::realtime::request(loaded.config.daemon.realtime_priority);
+        match &realtime.error {
+            Some(e) => log!("chainrig: {file}: daemon.realtime_priority: {e}"),
+            None if realtime.granted => log!(
+                "chainrig: control loop at SCHED_FIFO priority {} (daemon.realtime_priority)",
+                realtime.priority
+            ),
+            None => {}
+        }
         let mut lp = Loop {
+            policy,
+            realtime,
+            recorder_deaths: 0,
+            recorder_given_up: None,
             timing: crate::daemon::timing::LoopTiming::new(period_ms),
             memory_locked: loaded.config.daemon.lock_memory && memory_lock_error.is_none(),
             memory_lock_error,
@@ -370,7 +434,7 @@ pub fn run(opts: DaemonOptions) -> Result<(), DaemonError> {
         {
             log!("chainrig: cannot start the plan: {e}");
         }
-        let result = main_loop(&mut lp, &mut bus, api_rx, note_rx, opts.exit_after_plan).await;
+        let result = main_loop(&mut lp, &mut *bus, api_rx, note_rx, opts.exit_after_plan).await;
         let Loop { recorder, .. } = lp;
         recorder.shutdown();
         result

@@ -163,7 +163,14 @@ struct Progress {
     last_done_ns: AtomicU64,
 }
 
+/// What the writer thread tells the loop with, shared by every thread
+/// the recorder starts.
+type Notify = Arc<dyn Fn(RecNotice) + Send + Sync>;
+
 pub struct Recorder {
+    iface: String,
+    opts: WriterOptions,
+    notify: Notify,
     tx: Option<SyncSender<Vec<RecMsg>>>,
     handle: Option<JoinHandle<()>>,
     /// In messages.
@@ -191,18 +198,14 @@ impl Recorder {
         iface: String,
         capacity: usize,
         opts: WriterOptions,
-        notify: impl Fn(RecNotice) + Send + 'static,
+        notify: impl Fn(RecNotice) + Send + Sync + 'static,
     ) -> Recorder {
-        // The channel holds batches; `capacity` counts messages.
-        let (tx, rx) = std::sync::mpsc::sync_channel(capacity.div_ceil(BATCH));
-        let progress = Arc::new(Progress::default());
-        let epoch = Instant::now();
-        let p = Arc::clone(&progress);
-        let handle = std::thread::Builder::new()
-            .name("chainrig-recorder".into())
-            .spawn(move || writer_thread(rx, iface, opts, notify, &p, epoch))
-            .expect("spawning the recorder thread");
+        let notify: Notify = Arc::new(notify);
+        let (tx, handle, progress, epoch) = Self::start(&iface, capacity, &opts, &notify);
         Recorder {
+            iface,
+            opts,
+            notify,
             tx: Some(tx),
             handle: Some(handle),
             capacity: capacity as u64,
@@ -216,6 +219,67 @@ impl Recorder {
             drops: Drops::default(),
             total: Drops::default(),
         }
+    }
+
+    /// A writer thread behind a channel of `capacity` messages (in batches).
+    fn start(
+        iface: &str,
+        capacity: usize,
+        opts: &WriterOptions,
+        notify: &Notify,
+    ) -> (
+        SyncSender<Vec<RecMsg>>,
+        JoinHandle<()>,
+        Arc<Progress>,
+        Instant,
+    ) {
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity.div_ceil(BATCH));
+        let progress = Arc::new(Progress::default());
+        let epoch = Instant::now();
+        let p = Arc::clone(&progress);
+        let (iface, opts, notify) = (iface.to_string(), opts.clone(), Arc::clone(notify));
+        let handle = std::thread::Builder::new()
+            .name("chainrig-recorder".into())
+            .spawn(move || writer_thread(rx, iface, opts, move |n| notify(n), &p, epoch))
+            .expect("spawning the recorder thread");
+        (tx, handle, progress, epoch)
+    }
+
+    /// The writer thread ended without being asked to (it panicked): why,
+    /// once. What it had written up to its last whole chunk stays readable;
+    /// what waited for it is gone.
+    pub fn died(&mut self) -> Option<String> {
+        if self.tx.is_none() || !self.handle.as_ref().is_some_and(JoinHandle::is_finished) {
+            return None;
+        }
+        let why = match self.handle.take().map(JoinHandle::join) {
+            Some(Err(payload)) => payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic without a message".into()),
+            _ => "it ended by itself".into(),
+        };
+        Some(why)
+    }
+
+    /// A new writer thread after [`died`](Self::died): an empty channel,
+    /// nothing open, the totals kept.
+    pub fn restart(&mut self) {
+        let capacity = self.capacity as usize;
+        let (tx, handle, progress, epoch) =
+            Self::start(&self.iface, capacity, &self.opts, &self.notify);
+        let lost = self.waiting();
+        self.total.messages += lost;
+        self.tx = Some(tx);
+        self.handle = Some(handle);
+        self.progress = progress;
+        self.epoch = epoch;
+        self.sent = 0;
+        self.batch.clear();
+        self.overflow.clear();
+        self.overflowed = 0;
+        self.open = false;
     }
 
     /// Handed over and not yet taken by the writer.

@@ -4,6 +4,7 @@
 //! `decode` (any DBC's signals into CSV or Parquet tables), and locking the
 //! bus-timed processes' pages in RAM.
 
+pub mod bus;
 pub mod calibration;
 pub mod can;
 pub mod candump;
@@ -11,6 +12,7 @@ pub mod cdr;
 pub mod decode;
 pub mod mcap;
 pub mod memlock;
+pub mod realtime;
 pub mod recover;
 pub mod replay;
 pub mod table;

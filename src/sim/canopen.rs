@@ -328,6 +328,7 @@ impl CanopenRig {
         let t = f.timestamp_ns + 100_000;
         if f.id == NMT_ID && f.dlc >= 2 {
             let (cmd, node) = (f.data[0], f.data[1]);
+            let was_operational = [DRIVE, BRAKE].map(|dev| self.devices[dev].operational());
             for d in self
                 .devices
                 .iter_mut()
@@ -355,6 +356,17 @@ impl CanopenRig {
             for (k, dev) in [(0, DRIVE), (1, BRAKE)] {
                 if self.devices[dev].boot_at_ns.is_some() {
                     self.axes[k] = Axis::new();
+                } else if was_operational[k]
+                    && !self.devices[dev].operational()
+                    && matches!(
+                        self.axes[k].state,
+                        State402::OperationEnabled | State402::QuickStopActive
+                    )
+                {
+                    // A drive that applies its RPDOs on its own cycle has
+                    // lost its master while powered: CiA 402's fault
+                    // reaction, as a strict device does.
+                    self.axis_fault(k, 0x8100, 0x11, out, t);
                 }
             }
             return;

@@ -8,4 +8,4 @@ pub mod canopen;
 pub mod rig;
 pub mod rigsim;
 pub mod simulate;
-pub(crate) mod virtual_bus;
+pub mod virtual_bus;

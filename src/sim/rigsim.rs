@@ -241,6 +241,14 @@ fn apply(rig: &mut VirtualRig, kind: FaultKind) -> Option<Frame> {
 
 /// Runs until `duration_s` (or forever). Reports state changes on stderr.
 pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError> {
+    // The rig's time is kept by this loop as the daemon's is by its own:
+    // real-time where the system grants it, like the daemon.
+    let rt = crate::io::realtime::request(loaded.config.daemon.realtime_priority);
+    match (&rt.error, rt.granted) {
+        (Some(e), _) => eprintln!("rig-sim: daemon.realtime_priority: {e}"),
+        (None, true) => eprintln!("rig-sim: bus loop at SCHED_FIFO priority {}", rt.priority),
+        _ => {}
+    }
     if opts.canopen {
         return run_canopen(loaded, opts);
     }

@@ -2,11 +2,14 @@
 //! (`chainrig daemon --virtual-rig`), with the same watchdogs as `rig-sim`,
 //! or its CANopen personality when the config has `[canopen]` nodes.
 
+use std::pin::Pin;
+use std::task::{Context, Poll};
 use std::time::Duration;
 
 use crate::config::LoadedConfig;
 use crate::core::dbc::DecodeTable;
 use crate::core::frame::Frame;
+use crate::io::bus::FrameBus;
 use crate::io::can;
 use crate::sim::canopen::{CanopenRig, CanopenSimError};
 use crate::sim::rig::{Actuator, SimError, SimItem, Truth, VirtualRig};
@@ -29,6 +32,9 @@ pub struct VirtualBus {
     items: Vec<SimItem>,
     answers: Vec<Frame>,
     next: tokio::time::Instant,
+    /// Fires at `next`, the rig's next step; made at the first poll, inside
+    /// the runtime that polls it.
+    timer: Option<Pin<Box<tokio::time::Sleep>>>,
     dt: Duration,
     last_ns: u64,
 }
@@ -61,52 +67,48 @@ impl VirtualBus {
             items: Vec::with_capacity(16),
             answers: Vec::new(),
             next: tokio::time::Instant::now(),
+            timer: None,
             dt: Duration::from_secs_f64(1.0 / rate),
             last_ns: 0,
         })
     }
 
-    /// Cancel-safe: a step, once begun, completes before anything awaits.
-    pub async fn recv(&mut self) -> Frame {
-        loop {
-            if let Some(f) = self.queue.pop_front() {
-                return f;
+    /// One step of the rig, when its time has come: its frames queued,
+    /// stamped with the wall clock as the kernel would stamp them.
+    fn step(&mut self) {
+        let now = tokio::time::Instant::now();
+        self.next = if self.next + Duration::from_millis(50) < now {
+            now + self.dt
+        } else {
+            self.next + self.dt
+        };
+        self.items.clear();
+        let (base, stepped) = match &mut self.rig {
+            Rig::Reference { rig, watchdogs } => {
+                watchdogs.apply(rig, std::time::Instant::now());
+                let base = rig.now_ns();
+                (base, rig.step(&mut self.items).is_ok())
             }
-            tokio::time::sleep_until(self.next).await;
-            let now = tokio::time::Instant::now();
-            self.next = if self.next + Duration::from_millis(50) < now {
-                now + self.dt
-            } else {
-                self.next + self.dt
-            };
-            self.items.clear();
-            let (base, stepped) = match &mut self.rig {
-                Rig::Reference { rig, watchdogs } => {
-                    watchdogs.apply(rig, std::time::Instant::now());
-                    let base = rig.now_ns();
-                    (base, rig.step(&mut self.items).is_ok())
-                }
-                Rig::Canopen(rig) => {
-                    let base = rig.now_ns();
-                    (base, rig.step(&mut self.items).is_ok())
-                }
-            };
-            if !stepped {
-                continue;
+            Rig::Canopen(rig) => {
+                let base = rig.now_ns();
+                (base, rig.step(&mut self.items).is_ok())
             }
-            let wall = can::now_ns();
-            for item in &self.items {
-                if let SimItem::Frame(_, f) = item {
-                    let mut f = *f;
-                    f.timestamp_ns = (wall + f.timestamp_ns.saturating_sub(base)).max(self.last_ns);
-                    self.last_ns = f.timestamp_ns;
-                    self.queue.push_back(f);
-                }
+        };
+        if !stepped {
+            return;
+        }
+        let wall = can::now_ns();
+        for item in &self.items {
+            if let SimItem::Frame(_, f) = item {
+                let mut f = *f;
+                f.timestamp_ns = (wall + f.timestamp_ns.saturating_sub(base)).max(self.last_ns);
+                self.last_ns = f.timestamp_ns;
+                self.queue.push_back(f);
             }
         }
     }
 
-    pub fn send(&mut self, f: &Frame) {
+    fn deliver(&mut self, f: &Frame) {
         match &mut self.rig {
             Rig::Reference { rig, watchdogs } => {
                 if let Some(a) = rig.on_command(f) {
@@ -134,5 +136,39 @@ impl VirtualBus {
                 }
             }
         }
+    }
+}
+
+impl FrameBus for VirtualBus {
+    fn poll_recv(
+        &mut self,
+        cx: &mut Context<'_>,
+        out: &mut Vec<Frame>,
+        max: usize,
+    ) -> Poll<std::io::Result<()>> {
+        loop {
+            if !self.queue.is_empty() {
+                let n = self.queue.len().min(max);
+                out.extend(self.queue.drain(..n));
+                return Poll::Ready(Ok(()));
+            }
+            let next = self.next;
+            let timer = self
+                .timer
+                .get_or_insert_with(|| Box::pin(tokio::time::sleep_until(next)));
+            if timer.as_mut().poll(cx).is_pending() {
+                return Poll::Pending;
+            }
+            self.step();
+            let next = self.next;
+            if let Some(t) = &mut self.timer {
+                t.as_mut().reset(next);
+            }
+        }
+    }
+
+    fn send(&mut self, f: &Frame) -> std::io::Result<()> {
+        self.deliver(f);
+        Ok(())
     }
 }

@@ -11,6 +11,8 @@
 //! - `multibody`: the multibody model's stage checks both link models run.
 //! - `recording`: reading recordings back with our own reader.
 //! - `browser`: headless Chromium driven over the DevTools pipe.
+//! - `stalls`: stalls of this machine, measured per CPU, so that timing is
+//!   judged on what the processes under test were given.
 //! - `stand`: the sequencer and either personality of the virtual rig
 //!   (reference protocol or CANopen) wired together in simulated time.
 //! - `vcan`: vcan interfaces, a capture socket, rig-sim, and the waits and
@@ -23,5 +25,6 @@ pub mod daemon;
 pub mod multibody;
 pub mod recording;
 pub mod rig;
+pub mod stalls;
 pub mod stand;
 pub mod vcan;

@@ -29,6 +29,9 @@ pub struct Stand {
     pub finished: bool,
     /// chainrig is alive: its frames reach the rig and it gets its ticks.
     pub alive: bool,
+    /// chainrig is stopped (SIGSTOP): what the rig sends waits here, as in
+    /// the kernel's receive buffer, and no tick comes.
+    held: Option<Vec<Frame>>,
     items: Vec<SimItem>,
     answers: Vec<Frame>,
     queue: VecDeque<Frame>,
@@ -60,6 +63,7 @@ impl Stand {
             recorded: Vec::new(),
             finished: false,
             alive: true,
+            held: None,
             items: Vec::new(),
             answers: Vec::new(),
             queue: VecDeque::new(),
@@ -145,16 +149,48 @@ impl Stand {
         }
         for item in std::mem::take(&mut self.items) {
             if let SimItem::Frame(_, frame) = item {
+                if let Some(held) = &mut self.held {
+                    held.push(frame);
+                    continue;
+                }
                 self.seq.handle_frame(&frame);
                 self.drain();
             }
         }
         // Late in the period, after the transducers' frames, before the next.
         let tick = now + self.dt_ns * 3 / 4;
-        if self.alive && self.seq.poll_timeout().is_some_and(|t| t <= tick) {
+        if self.alive && self.held.is_none() && self.seq.poll_timeout().is_some_and(|t| t <= tick) {
             self.seq.handle_timeout(tick);
             self.drain();
         }
+    }
+
+    /// chainrig stopped for `ms` of rig time (SIGSTOP, SIGCONT): the rig
+    /// runs on and its frames wait. Then as the daemon's loop resumes: the
+    /// overdue deadline first, then the backlog in batches of
+    /// `FRAME_BATCH`, the deadline served between batches whenever due.
+    /// Returns the time it resumed.
+    pub fn stall(&mut self, ms: u64) -> u64 {
+        let end = self.now() + ms * 1_000_000;
+        self.held = Some(Vec::new());
+        while self.now() < end {
+            self.step();
+        }
+        let backlog = self.held.take().unwrap();
+        let resumed = self.now();
+        self.seq.handle_timeout(resumed);
+        self.drain();
+        for batch in backlog.chunks(chainrig::daemon::FRAME_BATCH) {
+            for f in batch {
+                self.seq.handle_frame(f);
+                self.drain();
+            }
+            if self.seq.poll_timeout().is_some_and(|t| t <= resumed) {
+                self.seq.handle_timeout(resumed);
+                self.drain();
+            }
+        }
+        resumed
     }
 
     pub fn command(&mut self, c: Command) {

@@ -96,7 +96,9 @@ impl Emergency {
             }
         );
         if self.vendor != [0; 5] {
-            s += &format!(", vendor data {:02x?}", self.vendor);
+            // Each byte with its 0x: bare hex digits in a list read as decimal.
+            let bytes: Vec<String> = self.vendor.iter().map(|b| format!("{b:#04x}")).collect();
+            s += &format!(", vendor data {}", bytes.join(" "));
         }
         s
     }

@@ -77,10 +77,11 @@ impl ObjectDictionary {
         Ok(())
     }
 
-    /// SDO write: the length must match a numeric type's size.
+    /// SDO write: the length must match a numeric type's size, and a PDO's
+    /// parameters change only as CiA 301 allows ([`Self::check_pdo_write`]).
     pub fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), u32> {
         self.check_writable(index, sub)?;
-        let e = self.entries.get_mut(&(index, sub)).expect("checked");
+        let e = self.entries.get(&(index, sub)).expect("checked");
         if let Some(n) = e.data_type.size() {
             if data.len() > n {
                 return Err(0x0607_0012);
@@ -89,8 +90,50 @@ impl ObjectDictionary {
                 return Err(0x0607_0013);
             }
         }
-        e.value = data.to_vec();
+        self.check_pdo_write(index, sub, data)?;
+        self.entries.get_mut(&(index, sub)).expect("checked").value = data.to_vec();
         Ok(())
+    }
+
+    /// CiA 301 §7.5.2.35–38: while a PDO exists (bit 31 of its COB-ID
+    /// clear) its COB-ID may only be made invalid, its inhibit time does
+    /// not change, and its mapping does not change; a mapping entry
+    /// changes only while the mapping is disabled (sub-index 0 = 0).
+    /// Refused with abort 0x06090030 (invalid value for parameter), as a
+    /// strict device does.
+    fn check_pdo_write(&self, index: u16, sub: u8, data: &[u8]) -> Result<(), u32> {
+        const REFUSED: u32 = 0x0609_0030;
+        let mut b = [0u8; 8];
+        b[..data.len().min(8)].copy_from_slice(&data[..data.len().min(8)]);
+        let value = u64::from_le_bytes(b);
+        let exists = |comm: u16| {
+            self.entries.contains_key(&(comm, 1)) && self.get(comm, 1) as u32 & 0x8000_0000 == 0
+        };
+        let (comm, is_map) = match index {
+            0x1400..=0x15FF | 0x1800..=0x19FF => (index, false),
+            0x1600..=0x17FF | 0x1A00..=0x1BFF => (index - 0x200, true),
+            _ => return Ok(()),
+        };
+        if !exists(comm) {
+            if is_map && sub > 0 && self.get(index, 0) != 0 {
+                return Err(REFUSED);
+            }
+            return Ok(());
+        }
+        let tpdo = (0x1800..=0x19FF).contains(&comm);
+        match (is_map, sub) {
+            (true, _) => Err(REFUSED),
+            (false, 1) => {
+                let same_id = (value as u32 & 0x7FF) == (self.get(comm, 1) as u32 & 0x7FF);
+                if value as u32 & 0x8000_0000 != 0 || same_id {
+                    Ok(())
+                } else {
+                    Err(REFUSED)
+                }
+            }
+            (false, 3) if tpdo => Err(REFUSED),
+            _ => Ok(()),
+        }
     }
 
     /// A numeric value, sign-extended by its type (0 when absent).
