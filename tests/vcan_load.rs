@@ -30,6 +30,7 @@ fn cpu_s(pid: u32) -> f64 {
 }
 
 #[test]
+#[ignore = "needs vcan: scripts/vcan-tests runs it"]
 fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
     let _g = serial();
     let rate_hz: f64 = std::env::var("CHAINRIG_LOAD_RATE_HZ")

@@ -17,6 +17,7 @@ use socketcan::{CanInterface, Socket};
 use super::cli::fresh;
 use super::daemon::{Proc, confirm_prompts, daemon, free_port, http, log, spawn, wait_listening};
 use super::rig::{Plan, RigDir, SHORT};
+use super::stalls::StallWatch;
 
 pub const TOKEN: &str = "vcan-suite-token-0123456789";
 /// Emulated guests are slow: waits are long, assertions are on timestamps.
@@ -156,15 +157,16 @@ pub fn rig_of(name: &str, plan: &Plan, edit: impl FnOnce(&mut RigConfig)) -> Rig
     })
 }
 
-/// Guests under emulation miss a tick now and then, and a code path run
-/// for the first time is translated first: a process stops for tens to
-/// hundreds of ms (`/status` `control_timing` shows it). Every vcan rig's
-/// limits are scaled for it (on a rig: 100 ms stale, 200 ms watchdog,
-/// 100 ms gap).
+/// A process on a shared machine stops for tens to hundreds of ms now and
+/// then, and the emulated guest (TCG) is sometimes not run at all for
+/// 0.5–0.8 s. Every vcan rig's limits are scaled so that such a stall
+/// trips no check of its own (on a rig: 100 ms stale, 200 ms watchdog,
+/// 100 ms gap); a longer stall fails the attempt, which [`attempts`] then
+/// runs again because it measured the stall.
 pub fn emulation_allowances(c: &mut RigConfig) {
     c.safety.stale_abort_ms = stale_ms();
-    c.safety.actuator_watchdog_ms = 600.0;
-    c.safety.command_gap_abort_ms = 400.0;
+    c.safety.actuator_watchdog_ms = watchdog_ms();
+    c.safety.command_gap_abort_ms = command_gap_ms();
 }
 
 /// Whether the suite runs in scripts/vcan-run.sh's qemu guest (TCG on
@@ -174,15 +176,79 @@ pub fn emulated() -> bool {
 }
 
 /// The transducer staleness the vcan rigs abort on: 150 ms on a kernel
-/// with vcan, 300 ms in the emulated guest, where the stop-23 and session-11
-/// runs saw the daemon's reads of a live bus come 156 ms apart.
+/// with vcan; in the emulated guest 1 s, above the guest's usual stalls.
 pub fn stale_ms() -> f64 {
-    if emulated() { 300.0 } else { 150.0 }
+    if emulated() { 1000.0 } else { 150.0 }
 }
 
-/// How soon after a fault the brake must be released (DESIGN.md: 200 ms).
-/// In the emulated guest, on a busy host, the daemon's loop was seen
-/// 130-380 ms late (its own `control deadline handled … late` lines), so
+/// The daemon's own command-gap abort (`safety.command_gap_abort_ms`).
+pub fn command_gap_ms() -> f64 {
+    if emulated() { 1000.0 } else { 400.0 }
+}
+
+/// rig-sim's drive and brake watchdogs (`safety.actuator_watchdog_ms`).
+pub fn watchdog_ms() -> f64 {
+    if emulated() { 1500.0 } else { 600.0 }
+}
+
+/// A vcan case, up to three attempts. An attempt that fails while this
+/// machine was measured to stall ([`StallWatch`]) for at least
+/// [`STALL_EXCUSE_MS`] is the machine's doing (a daemon that was not run
+/// for longer than its limits allow stops the rig safely, as it must, and
+/// the case has not had its go): it is run again, and said so with the
+/// stalls and the failure. Any other failure fails at once.
+pub fn attempts(name: &str, mut case: impl FnMut(u32)) {
+    let _g = serial();
+    let watch = StallWatch::get();
+    const ATTEMPTS: u32 = 3;
+    for attempt in 1..=ATTEMPTS {
+        let t0 = chainrig::io::can::now_ns();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| case(attempt)));
+        let t1 = chainrig::io::can::now_ns();
+        let longest = watch.longest_ms(t0, t1);
+        match r {
+            Ok(()) => {
+                if attempt > 1 || longest >= STALL_EXCUSE_MS {
+                    eprintln!(
+                        "{name}: passed on attempt {attempt}; the machine's longest stall in it {longest:.0} ms"
+                    );
+                }
+                return;
+            }
+            Err(p) if longest >= STALL_EXCUSE_MS && attempt < ATTEMPTS => {
+                eprintln!(
+                    "{name}: attempt {attempt} failed while this machine stalled for up to {longest:.0} ms; again. The failure: {}\nThe stalls:\n{}",
+                    panic_text(&p),
+                    watch.describe(t0, t1)
+                );
+            }
+            Err(p) => {
+                eprintln!(
+                    "{name}: attempt {attempt} failed; the machine's stalls in it:\n{}",
+                    watch.describe(t0, t1)
+                );
+                std::panic::resume_unwind(p);
+            }
+        }
+    }
+}
+
+/// A stall this long in an attempt excuses its failure (see [`attempts`]):
+/// under the limits above no check trips for less, so a failure with only
+/// shorter stalls is the code's.
+pub const STALL_EXCUSE_MS: f64 = 250.0;
+
+fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "(a panic without a message)".into())
+}
+
+/// How soon after a fault the brake must be released (docs/design.md:
+/// 200 ms), not counting the time this machine was stalled. In the
+/// emulated guest the daemon's own steps are slow (a code path run for the
+/// first time is translated first: its loop was seen 130–380 ms busy), so
 /// there the bound is doubled; on a kernel with vcan it is the rig's.
 pub fn safe_within_ms() -> f64 {
     if emulated() { 400.0 } else { 200.0 }
@@ -256,80 +322,32 @@ pub fn wait_first_run(r: &RigDir, port: u16) {
     wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run");
 }
 
-/// [`wait_first_run`], or the daemon's own account (see [`guest_stall`])
-/// when it aborted on its command gap before that run.
-pub fn wait_first_run_or_stall(r: &RigDir, port: u16) -> Result<(), String> {
-    wait_http(r, port);
-    try_wait_status(r, port, "the first run", |s| s["plan"]["state"] == "run")
-}
-
-/// When the daemon aborted on its command gap: the abort's event and the
-/// daemon's lines on why its loop was late. Under emulation on a shared
-/// host the guest (or one vCPU of it) is sometimes not run for longer than
-/// the gap allowed; the daemon then aborts safely, as it must, and a case
-/// that wanted to pull another trigger in that run has not had its go.
-pub fn guest_stall(r: &RigDir) -> Option<String> {
-    let log = log(r, "daemon.log");
-    let abort = log
-        .lines()
-        .find(|l| l.contains(r#""type":"abort""#) && l.contains(r#""cause":"command_gap""#))?;
-    let late: Vec<&str> = log
-        .lines()
-        .filter(|l| l.contains("control deadline handled") || l.contains("the control loop spent"))
-        .collect();
-    Some(format!("{abort}\n{}", late.join("\n")))
-}
-
 pub fn status(port: u16) -> serde_json::Value {
     let (code, body) = http(port, "GET", "/status", None);
     assert_eq!(code, 200);
     serde_json::from_str(&body).unwrap()
 }
 
+/// Until `/status` satisfies `f`; the daemon's log in the failure.
 pub fn wait_status(r: &RigDir, port: u16, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
-    if let Err(stall) = try_wait_status(r, port, what, f) {
-        panic!(
-            "waiting for {what}: the daemon stopped answering or never got there, and it had aborted on its command gap:\n{stall}\n--- daemon ---\n{}",
-            log(r, "daemon.log")
-        );
-    }
-}
-
-/// [`wait_status`], but a daemon that gave up waiting because it aborted on
-/// its command gap ([`guest_stall`]) is an `Err` with its account.
-pub fn try_wait_status(
-    r: &RigDir,
-    port: u16,
-    what: &str,
-    f: impl Fn(&serde_json::Value) -> bool,
-) -> Result<(), String> {
     let end = Instant::now() + PATIENCE;
     loop {
         let s = match super::daemon::try_http(port, "GET", "/status", "") {
             Ok((200, _, body)) => serde_json::from_str(&body)
                 .unwrap_or_else(|e| panic!("waiting for {what}: /status gave {body:?}: {e}")),
-            other => {
-                if let Some(stall) = guest_stall(r) {
-                    return Err(stall);
-                }
-                panic!(
-                    "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
-                    log(r, "daemon.log")
-                )
-            }
+            other => panic!(
+                "waiting for {what}: /status gave {other:?}\n--- daemon ---\n{}",
+                log(r, "daemon.log")
+            ),
         };
         if f(&s) {
-            return Ok(());
+            return;
         }
-        if Instant::now() >= end {
-            if let Some(stall) = guest_stall(r) {
-                return Err(stall);
-            }
-            panic!(
-                "waiting for {what}; last status {s}\n--- daemon ---\n{}",
-                log(r, "daemon.log")
-            );
-        }
+        assert!(
+            Instant::now() < end,
+            "waiting for {what}; last status {s}\n--- daemon ---\n{}",
+            log(r, "daemon.log")
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -366,12 +384,7 @@ pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
         .find(|f| d.get(f, "BrakeCommand", "TorqueSetpoint") == 0.0)
         .unwrap_or_else(|| panic!("{what}: no brake release after the fault"));
     assert_eq!(d.get(brake, "BrakeCommand", "Enable"), 0.0, "{what}");
-    let ms = (brake.timestamp_ns - t_ns) as f64 * 1e-6;
-    assert!(
-        ms <= safe_within_ms(),
-        "{what}: brake released {ms:.1} ms after the fault (limit {} ms)",
-        safe_within_ms()
-    );
+    released_ms(t_ns, brake.timestamp_ns, what);
     let drive: Vec<&Frame> = cap
         .iter()
         .filter(|f| f.id == 0x201 && f.timestamp_ns >= brake.timestamp_ns)
@@ -400,10 +413,25 @@ pub fn assert_safe_after(r: &RigDir, cap: &[Frame], t_ns: u64, what: &str) {
         f64::from(chainrig::core::protocol::STATE_ENABLED),
         "{what}: the drive ends disabled"
     );
+}
+
+/// From the fault at `t_ns` to the brake's release at `released_ns`, less
+/// the time this machine was stalled between them: within
+/// [`safe_within_ms`], or the assertion names both.
+pub fn released_ms(t_ns: u64, released_ns: u64, what: &str) -> f64 {
+    let ms = (released_ns - t_ns) as f64 * 1e-6;
+    let stalled = StallWatch::get().stalled_ms(t_ns, released_ns);
+    assert!(
+        ms - stalled <= safe_within_ms(),
+        "{what}: brake released {ms:.1} ms after the fault, {stalled:.0} ms of it with this machine stalled (limit {} ms)\n{}",
+        safe_within_ms(),
+        StallWatch::get().describe(t_ns, released_ns)
+    );
     eprintln!(
-        "{what}: brake released {ms:.1} ms after the fault (limit {} ms)",
+        "{what}: brake released {ms:.1} ms after the fault ({stalled:.0} ms of it stalled; limit {} ms)",
         safe_within_ms()
     );
+    ms
 }
 
 /// A small tmpfs on `dir` (the guest runs the suite as root): a disk that
