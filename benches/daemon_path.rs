@@ -49,7 +49,7 @@ fn cpu_s() -> f64 {
 }
 
 fn main() {
-    let mut loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+    let mut loaded = chainrig::io::config_files::load_config(&reference_config_path()).unwrap();
     let c = &mut loaded.config;
     c.can.transducer_rate_hz = RATE_HZ;
     c.plan.speeds_rpm = vec![60.0];

@@ -129,7 +129,7 @@ fn a_calibration_of_another_rig_is_refused() {
         BEARINGS.replace("rig = \"reference-rig\"", "rig = \"rig-b\""),
     )
     .unwrap();
-    let e = LoadedConfig::load(&dir.join("rig.toml"))
+    let e = chainrig::io::config_files::load_config(&dir.join("rig.toml"))
         .unwrap_err()
         .to_string();
     assert!(

@@ -329,7 +329,7 @@ fn start_up_failures_name_the_node_and_what_it_did() {
 }
 
 fn canopen_loaded() -> LoadedConfig {
-    LoadedConfig::load(&canopen_config_path()).unwrap()
+    chainrig::io::config_files::load_config(&canopen_config_path()).unwrap()
 }
 
 #[test]
@@ -517,7 +517,7 @@ fn the_shipped_config_writes_pdo_parameters_in_the_order_cia_301_requires() {
     use chainrig::core::canopen::od::ObjectDictionary;
     const REFUSED: u32 = 0x0609_0030;
     let path = canopen_config_path();
-    let loaded = LoadedConfig::load(&path).unwrap();
+    let loaded = chainrig::io::config_files::load_config(&path).unwrap();
     let co = loaded.config.canopen.as_ref().unwrap();
     let dir = path.parent().unwrap();
     let od_of = |node: &CanopenNode| {
@@ -591,7 +591,9 @@ fn a_heartbeat_consumer_shorter_than_the_command_gap_is_refused() {
     let _ = std::os::unix::fs::symlink(src.join("canopen"), dir.join("canopen"));
     let bad = dir.join("rig.toml");
     std::fs::write(&bad, edited).unwrap();
-    let e = LoadedConfig::load(&bad).unwrap_err().to_string();
+    let e = chainrig::io::config_files::load_config(&bad)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("actuators.drive.heartbeat_consumer_ms")
             && e.contains("safety.command_gap_abort_ms (150 ms)")

@@ -203,7 +203,7 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
         "{err}"
     );
     let opts = |config: &Path, mode, run_length_s| ReplayOptions {
-        config: Some(LoadedConfig::load(config).unwrap()),
+        config: Some(chainrig::io::config_files::load_config(config).unwrap()),
         mode,
         threads: 2,
         run_length_s,
@@ -417,7 +417,8 @@ fn simulate_model_and_init_work_from_an_empty_folder() {
     // init writes the three files, which load; a second init refuses and names them.
     let (ok, _, err) = in_dir(&["init", "newrig"]);
     assert!(ok, "{err}");
-    let loaded = LoadedConfig::load(&dir.join("newrig/reference-rig.toml")).unwrap();
+    let loaded =
+        chainrig::io::config_files::load_config(&dir.join("newrig/reference-rig.toml")).unwrap();
     assert_eq!(loaded.config, LoadedConfig::reference().config);
     let (ok, _, err) = in_dir(&["init", "newrig"]);
     assert!(!ok);

@@ -444,7 +444,8 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
         std::thread::sleep(chainrig::daemon::recorder::FLUSH_EVERY * 2);
         d.kill().unwrap();
         let _ = d.wait();
-        std::thread::sleep(Duration::from_millis(1500));
+        // Its watchdog trips after watchdog_ms, then it coasts to rest.
+        std::thread::sleep(Duration::from_millis(watchdog_ms() as u64 + 1500));
         stop_sim(sim);
         let frames = cap.finish();
         let dec = Decoded { table: &r.table };

@@ -22,7 +22,7 @@ pub fn recording(compression: Compression, name: &str) -> PathBuf {
     if path.exists() {
         return path;
     }
-    let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+    let loaded = chainrig::io::config_files::load_config(&reference_config_path()).unwrap();
     let t = Instant::now();
     simulate_to_mcap(
         &loaded,
@@ -108,7 +108,7 @@ pub fn foreign_recording(ours: &Path, name: &str) -> PathBuf {
 
 /// The reference config, as `--config` gives it to a foreign recording.
 pub fn reference_config() -> LoadedConfig {
-    LoadedConfig::load(&reference_config_path()).unwrap()
+    chainrig::io::config_files::load_config(&reference_config_path()).unwrap()
 }
 
 pub fn count_frames(path: &Path) -> u64 {

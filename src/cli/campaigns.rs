@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{LoadedConfig, Preset};
+use chainrig::config::Preset;
 use chainrig::model::ZhangTak;
 use chainrig::model::fit::{FitOptions, FitParameter};
 use chainrig::report::inputs::{LoadedCampaign, load_campaign};
@@ -37,7 +37,11 @@ pub struct Campaigns {
 
 impl Campaigns {
     pub fn load(&self) -> Result<Vec<LoadedCampaign>> {
-        let config = self.config.as_deref().map(LoadedConfig::load).transpose()?;
+        let config = self
+            .config
+            .as_deref()
+            .map(chainrig::io::config_files::load_config)
+            .transpose()?;
         let mut out = Vec::new();
         for p in &self.inputs {
             if !p.exists() {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{LoadedConfig, REFERENCE_FILES};
+use chainrig::config::REFERENCE_FILES;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -37,7 +37,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let config = dir.join(REFERENCE_FILES[0].0);
     // What was written must load as it stands.
-    LoadedConfig::load(&config)?;
+    chainrig::io::config_files::load_config(&config)?;
     eprintln!(
         "wrote {}: edit it (rig name, [signals] against your DBC, [plan]) and pass it with --config",
         REFERENCE_FILES

@@ -168,7 +168,7 @@ pub(crate) fn parse_enum<T: serde::de::DeserializeOwned>(
 /// that default to it work from any folder.
 pub(crate) fn config_or_reference(path: Option<&std::path::Path>) -> Result<LoadedConfig> {
     Ok(match path {
-        Some(p) => LoadedConfig::load(p)?,
+        Some(p) => chainrig::io::config_files::load_config(p)?,
         None => LoadedConfig::reference(),
     })
 }

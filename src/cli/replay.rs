@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 
-use chainrig::config::{LoadedConfig, load_calibration_file};
 use chainrig::core::pipeline::SegmentMode;
+use chainrig::io::config_files::{load_calibration_file, load_config};
 use chainrig::io::replay::{ReplayOptions, replay_file_streamed};
 use chainrig::math::units::S_PER_NS;
 use chainrig::report::results::{self, SeriesThread, WriteError};
@@ -52,7 +52,7 @@ pub fn run(args: Args) -> Result<()> {
     if !file.exists() {
         bail!("{}: no such recording", file.display());
     }
-    let config = args.config.as_deref().map(LoadedConfig::load).transpose()?;
+    let config = args.config.as_deref().map(load_config).transpose()?;
     let bearings = args
         .bearings
         .as_deref()

@@ -1,6 +1,7 @@
-//! A rig config loaded from disk together with the files it names (DBC,
-//! bearing calibration), kept as read so a recording can attach them byte
-//! for byte, or rebuilt from a recording's attachments.
+//! A rig config together with the files it names (DBC, bearing
+//! calibration), kept as read so a recording can attach them byte for
+//! byte: built from texts (a recording's attachments, the compiled-in
+//! reference rig). Reading them from disk is `io::config_files`.
 
 use std::path::Path;
 
@@ -27,57 +28,7 @@ pub struct LoadedCalibration {
     pub calibration: BearingCalibration,
 }
 
-fn read(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        file: path.display().to_string(),
-        source,
-    })
-}
-
 impl LoadedConfig {
-    /// Load a config file and the DBC and calibration it names.
-    pub fn load(path: &Path) -> Result<LoadedConfig, ConfigError> {
-        let text = read(path)?;
-        let source = path.display().to_string();
-        let config = RigConfig::from_toml_str(&text, &source)?;
-        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let dbc_path = dir.join(&config.can.dbc);
-        let dbc_text = read(&dbc_path).map_err(|e| match e {
-            ConfigError::Read { file, source } => ConfigError::Invalid {
-                file: path.display().to_string(),
-                key: "can.dbc".into(),
-                message: format!("cannot read the DBC {file}: {source}"),
-            },
-            other => other,
-        })?;
-        let bearings = match &config.bearings.calibration {
-            None => None,
-            Some(name) => {
-                let cal = load_calibration_file(&dir.join(name), &source)?;
-                // A calibration measured on another rig does not describe these bearings.
-                if cal.calibration.rig != config.rig.name {
-                    return Err(ConfigError::Invalid {
-                        file: dir.join(name).display().to_string(),
-                        key: "rig".into(),
-                        message: format!(
-                            "expected \"{}\" (the rig of {source}), found \"{}\"",
-                            config.rig.name, cal.calibration.rig
-                        ),
-                    });
-                }
-                Some(cal)
-            }
-        };
-        Ok(LoadedConfig {
-            dbc_name: file_name(&dbc_path),
-            config,
-            source: file_name(path),
-            text,
-            dbc_text,
-            bearings,
-        })
-    }
-
     /// Rebuild a config from a recording's attachments.
     pub fn from_parts(
         source: String,
@@ -143,53 +94,10 @@ impl LoadedConfig {
     }
 }
 
-/// Load a bearing calibration; `referrer` names the config that pointed at it.
-pub fn load_calibration_file(
-    path: &Path,
-    referrer: &str,
-) -> Result<LoadedCalibration, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Invalid {
-        file: referrer.into(),
-        key: "bearings.calibration".into(),
-        message: format!("cannot read the calibration {}: {source}", path.display()),
-    })?;
-    let name = file_name(path);
-    let calibration = BearingCalibration::from_toml_str(&text, &path.display().to_string())?;
-    Ok(LoadedCalibration {
-        name,
-        text,
-        calibration,
-    })
-}
-
 /// A path's file name, for messages and results (never the whole path,
 /// so outputs do not depend on where the files lie).
 pub fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_compiled_in_reference_equals_the_files_on_disk() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("rig-configs/reference-rig.toml");
-        let disk = LoadedConfig::load(&root).unwrap();
-        let built_in = LoadedConfig::reference();
-        assert_eq!(built_in.config, disk.config);
-        assert_eq!(built_in.text, disk.text);
-        assert_eq!(
-            (built_in.dbc_name.as_str(), built_in.dbc_text.as_str()),
-            (disk.dbc_name.as_str(), disk.dbc_text.as_str())
-        );
-        let (a, b) = (built_in.bearings.unwrap(), disk.bearings.unwrap());
-        assert_eq!((a.name, a.text), (b.name, b.text));
-        assert_eq!(
-            built_in.config.bearings.calibration.as_deref(),
-            Some(REFERENCE_FILES[2].0)
-        );
-    }
 }

@@ -23,9 +23,7 @@ pub use chain::{
     Beta, ChainGeometry, ContactFactor, LinkModel, ModelKind, ModelOptions, Preset, TensionFrom,
     ThetaFrom, UnknownPreset,
 };
-pub use loaded::{
-    LoadedCalibration, LoadedConfig, REFERENCE_FILES, file_name, load_calibration_file,
-};
+pub use loaded::{LoadedCalibration, LoadedConfig, REFERENCE_FILES, file_name};
 pub use parse::{ConfigError, line_col, parse_toml};
 pub use rig::{
     AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,

@@ -870,7 +870,7 @@ mod tests {
 
     #[test]
     fn reference_config_loads_with_its_dbc_and_calibration() {
-        let l = LoadedConfig::load(&reference_config_path()).unwrap();
+        let l = LoadedConfig::reference();
         assert_eq!(l.config.rig.name, "reference-rig");
         assert_eq!(l.config.plan.repeats, 7);
         assert_eq!(l.config.plan.run_length_s, 20.0);

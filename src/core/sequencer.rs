@@ -1430,7 +1430,6 @@ impl Sequencer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::reference_config_path;
 
     fn sent(seq: &mut Sequencer) -> Vec<Frame> {
         std::iter::from_fn(|| seq.poll_output())
@@ -1443,7 +1442,7 @@ mod tests {
 
     #[test]
     fn commands_fall_due_on_a_fixed_grid_at_the_command_rate() {
-        let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+        let loaded = LoadedConfig::reference();
         let mut seq = Sequencer::new(&loaded, false).unwrap();
         // Nothing sent yet: due at once.
         assert_eq!(seq.poll_timeout(), Some(0));

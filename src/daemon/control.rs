@@ -24,9 +24,9 @@ use tokio::sync::mpsc;
 use crate::config::LoadedConfig;
 use crate::core::events::AbortCause;
 use crate::core::sequencer::{Command, Output, Sequencer};
-use crate::daemon::DaemonError;
 use crate::daemon::api::{ApiCommand, ApiRequest, Live, Shared, StatusDoc};
 use crate::daemon::counters::{BusCounters, frame_bits};
+use crate::daemon::error::DaemonError;
 use crate::daemon::live::{FaultHistory, HISTORY_POINTS, LiveFeed, LivePoint, PromptClock};
 use crate::daemon::log::log;
 use crate::daemon::metrics;
@@ -107,7 +107,76 @@ pub(crate) struct Loop {
 /// and exits for systemd to restart it.
 const RECORDER_RESTARTS: u32 = 3;
 
+/// What [`Loop::new`] is made of; the rest starts empty.
+pub(super) struct LoopParts {
+    pub loaded: Arc<LoadedConfig>,
+    pub iface: String,
+    pub data_dir: PathBuf,
+    pub seq: Sequencer,
+    pub recorder: Recorder,
+    pub shared: Arc<Mutex<Shared>>,
+    pub live: LiveFeed,
+    pub reporter: std::sync::mpsc::Sender<ReportJob>,
+    pub foxglove: Option<crate::daemon::foxglove::FoxgloveLive>,
+    pub policy: Arc<crate::daemon::accept::Policy>,
+    pub command_line: String,
+    pub memory_locked: bool,
+    pub memory_lock_error: Option<String>,
+    pub realtime: crate::io::realtime::RealtimeStatus,
+}
+
 impl Loop {
+    /// Made on the control thread, whose clocks its timing account reads.
+    pub(super) fn new(p: LoopParts) -> Loop {
+        let d = &p.loaded.config.daemon;
+        let stall_limit = Duration::from_secs_f64(d.recorder_stall_abort_ms * 1e-3);
+        let period_ms = 1e3 / p.loaded.config.safety.command_rate_hz;
+        Loop {
+            timing: crate::daemon::timing::LoopTiming::new(period_ms),
+            stall_limit,
+            loaded: p.loaded,
+            iface: p.iface,
+            data_dir: p.data_dir,
+            seq: p.seq,
+            recorder: p.recorder,
+            shared: p.shared,
+            live: p.live,
+            reporter: p.reporter,
+            foxglove: p.foxglove,
+            policy: p.policy,
+            command_line: p.command_line,
+            memory_locked: p.memory_locked,
+            memory_lock_error: p.memory_lock_error,
+            realtime: p.realtime,
+            bus: BusCounters::default(),
+            bits_window: 0.0,
+            frames_window: 0,
+            window_start_ns: can::now_ns(),
+            drops_at_start: None,
+            recording: None,
+            recorder_error: None,
+            shutting_down: false,
+            plans_finished: 0,
+            link_down: false,
+            stall_aborted: false,
+            messages_dropped_seen: 0,
+            notifier: crate::daemon::notify::Notifier::from_env(),
+            used_names: Default::default(),
+            fault_history: Default::default(),
+            prompt_clock: Default::default(),
+            pending_report: None,
+            plan_files: None,
+            results_key: None,
+            recorder_deaths: 0,
+            recorder_given_up: None,
+        }
+    }
+
+    /// The recorder, to finish its file once the loop has ended.
+    pub(super) fn into_recorder(self) -> Recorder {
+        self.recorder
+    }
+
     fn new_recording_name(&mut self, t_ns: u64, suffix: &str) -> String {
         let base = format!(
             "{}-{}{suffix}",

@@ -632,7 +632,6 @@ fn writer_thread(
 mod tests {
     use super::*;
     use crate::io::mcap::{Item, RecordingReader};
-    use crate::testing::reference_config_path;
 
     fn frame(i: u64) -> Frame {
         Frame {
@@ -654,7 +653,7 @@ mod tests {
 
     /// Opens a recording and waits until the writer has taken the Open.
     fn open_recording(rec: &mut Recorder, path: &std::path::Path) {
-        let loaded = Arc::new(LoadedConfig::load(&reference_config_path()).unwrap());
+        let loaded = Arc::new(LoadedConfig::reference());
         rec.send(RecMsg::Open {
             path: path.to_owned(),
             loaded,

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::daemon::DaemonError;
+use crate::daemon::error::DaemonError;
 
 /// Shortest token accepted: a guessable token is no token.
 pub const MIN_TOKEN_LEN: usize = 16;

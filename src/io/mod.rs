@@ -9,6 +9,7 @@ pub mod calibration;
 pub mod can;
 pub mod candump;
 pub mod cdr;
+pub mod config_files;
 pub mod decode;
 pub mod mcap;
 pub mod memlock;

@@ -565,7 +565,6 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
 mod tests {
     use super::*;
     use crate::sim::rig::DRIVE_ACCEL_RPM_PER_S;
-    use crate::testing::reference_config_path;
 
     /// The follower rig and its watchdogs stepped in simulated time; a
     /// drive command every 20 ms while `commanding`.
@@ -578,7 +577,7 @@ mod tests {
 
     impl Stand {
         fn new() -> Stand {
-            let loaded = LoadedConfig::load(&reference_config_path()).unwrap();
+            let loaded = LoadedConfig::reference();
             let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name).unwrap();
             let truth = Truth::realistic(5, loaded.config.can.transducer_rate_hz);
             Stand {

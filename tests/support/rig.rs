@@ -18,12 +18,14 @@ use chainrig::testing::{canopen_config_path, exact_calibration, reference_config
 pub const RATE_HZ: f64 = 200.0;
 
 pub fn reference() -> LoadedConfig {
-    LoadedConfig::load(&reference_config_path()).expect("the reference config loads")
+    chainrig::io::config_files::load_config(&reference_config_path())
+        .expect("the reference config loads")
 }
 
 /// `rig-configs/canopen-rig.toml`: the same stand with CANopen hardware.
 pub fn canopen() -> LoadedConfig {
-    LoadedConfig::load(&canopen_config_path()).expect("the CANopen config loads")
+    chainrig::io::config_files::load_config(&canopen_config_path())
+        .expect("the CANopen config loads")
 }
 
 /// What a test varies of the reference rig's plan. Take the fields a test

@@ -25,9 +25,9 @@ use serde::Serialize;
 use tokio::sync::mpsc;
 
 use crate::core::frame::{Direction, Frame};
-use crate::daemon::DaemonError;
 use crate::daemon::accept::Policy;
 use crate::daemon::auth::Hosts;
+use crate::daemon::error::DaemonError;
 use crate::io::cdr::{FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT};
 use crate::io::mcap::layout::{
     EVENTS_JSON_SCHEMA, EVENTS_SCHEMA_NAME, EVENTS_TOPIC, FRAME_MESSAGE_ENCODING,
