@@ -1034,3 +1034,46 @@ fn mcap_files(r: &RigDir) -> Vec<std::path::PathBuf> {
         .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
         .collect()
 }
+
+/// The operator's dashboard stream shows the token (`/stream?token=`), so
+/// it holds one of the authorised slots: a flood of anonymous `/stream`
+/// clients that never read, past the anonymous cap, evicts only its own
+/// kind, and the operator's stream keeps receiving the loop's status.
+#[test]
+fn anonymous_stream_clients_never_evict_the_operators_dashboard() {
+    let r = rig("stream-flood");
+    let (mut d, port) = running(&r, &[]);
+    let open_stream = |query: &str| {
+        let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+        write!(
+            s,
+            "GET /stream{query} HTTP/1.1\r\nHost: localhost\r\nAccept: text/event-stream\r\n\r\n"
+        )
+        .unwrap();
+        s
+    };
+    let mut operator = open_stream(&format!("?token={TOKEN}"));
+    operator
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    // More anonymous streams than the cap (256), none of them reading.
+    let flood: Vec<TcpStream> = (0..400).map(|_| open_stream("")).collect();
+    let c = &status(port)["connections"];
+    assert!(c["http_authorised"].as_u64() >= Some(1), "{c}");
+    assert!(c["evicted"].as_u64().unwrap() >= 400 - 256, "{c}");
+    // The operator's stream still gets status events, well after the flood.
+    let mut buf = vec![0u8; 1 << 16];
+    let end = Instant::now() + Duration::from_secs(5);
+    let mut statuses = 0;
+    while Instant::now() < end {
+        let n = operator.read(&mut buf).expect("the operator's stream stays open");
+        assert!(n > 0, "the operator's stream was closed");
+        statuses += String::from_utf8_lossy(&buf[..n])
+            .matches("event: status")
+            .count();
+    }
+    assert!(statuses >= 20, "{statuses} status events in 5 s");
+    drop(flood);
+    signal(&d, libc::SIGTERM);
+    assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
+}
