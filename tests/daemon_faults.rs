@@ -1066,7 +1066,9 @@ fn anonymous_stream_clients_never_evict_the_operators_dashboard() {
     let end = Instant::now() + Duration::from_secs(5);
     let mut statuses = 0;
     while Instant::now() < end {
-        let n = operator.read(&mut buf).expect("the operator's stream stays open");
+        let n = operator
+            .read(&mut buf)
+            .expect("the operator's stream stays open");
         assert!(n > 0, "the operator's stream was closed");
         statuses += String::from_utf8_lossy(&buf[..n])
             .matches("event: status")

@@ -33,7 +33,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("report", &["io", "model", "core", "config", "math"]),
     (
         "daemon",
-        &["sim", "report", "io", "model", "core", "config", "math"],
+        &["report", "io", "model", "core", "config", "math"],
     ),
     (
         "testing",
@@ -68,6 +68,10 @@ const PURE_CRATES: &[(&str, &str)] = &[
     ("jiff", "calendar arithmetic, less its clock reads"),
     ("sha2", "a digest of a config's text: a pure function"),
     (
+        "csv",
+        "CSV text in memory (tables in a config, a model grid); its file paths are IO methods",
+    ),
+    (
         "serde_path_to_error",
         "the failing key's path in a deserialisation error",
     ),
@@ -77,7 +81,14 @@ const PURE_CRATES: &[(&str, &str)] = &[
 /// starting with these segments (`core::` and `alloc::` read as `std::`).
 const BANNED: &[(&[&str], &str)] = &[
     (&["std", "fs"], "file IO"),
-    (&["std", "net"], "sockets"),
+    // Addresses are values (config validates daemon.listen); sockets and
+    // name lookups are IO.
+    (&["std", "net", "TcpStream"], "sockets"),
+    (&["std", "net", "TcpListener"], "sockets"),
+    (&["std", "net", "UdpSocket"], "sockets"),
+    (&["std", "net", "ToSocketAddrs"], "name lookups"),
+    (&["std", "net", "Shutdown"], "sockets"),
+    (&["std", "net", "Incoming"], "sockets"),
     (&["std", "thread"], "threads"),
     (&["std", "process"], "processes"),
     (&["std", "env"], "the environment"),
@@ -134,6 +145,7 @@ const IO_METHODS: &[&str] = &[
     "is_dir",
     "is_symlink",
     "to_socket_addrs",
+    "from_path",
 ];
 
 /// The standard library's macros, which a bare `name!` means unless a

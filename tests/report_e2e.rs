@@ -528,13 +528,15 @@ fn bad_input_gets_a_clear_error() {
 
     let e = chainrig_err(&["model", "--preset", "zhang", "--quiet"]);
     assert!(
-        e.contains(
-            "unknown preset 'zhang', expected one of: zhang-tak-2020, literal-si, per-revolution"
-        ),
+        e.contains("invalid value 'zhang' for '--preset <PRESET>'")
+            && e.contains("[possible values: zhang-tak-2020, literal-si, per-revolution]"),
         "{e}"
     );
     let e = chainrig_err(&["report", s(&rec), "--preset", "si", "--out", s(&dir)]);
-    assert!(e.contains("unknown preset 'si'"), "{e}");
+    assert!(
+        e.contains("invalid value 'si' for '--preset <PRESET>'"),
+        "{e}"
+    );
     let e = chainrig_err(&["model", "--speeds", "80:40:10", "--quiet"]);
     assert!(
         e.contains("--speeds: '80:40:10': '80:40:10' is empty: start 80 is above stop 40"),
@@ -544,7 +546,8 @@ fn bad_input_gets_a_clear_error() {
     assert!(e.contains("--torques: ',': empty grid"), "{e}");
     let e = chainrig_err(&["model", "--contact-factor", "cubic", "--quiet"]);
     assert!(
-        e.contains("--contact-factor: unknown value 'cubic', expected sqrt or square"),
+        e.contains("invalid value 'cubic' for '--contact-factor <CONTACT_FACTOR>'")
+            && e.contains("[possible values: sqrt, square]"),
         "{e}"
     );
     let e = chainrig_err(&["model", "--out", s(&dir.join("grid.txt")), "--quiet"]);

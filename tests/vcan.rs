@@ -682,7 +682,14 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
         wait_status(&r, port, "the calibration plan", |s| {
             s["plan"]["plan"] == "calibration"
         });
-        assert_eq!(http(port, "POST", "/plan/start", Some(TOKEN)).0, 409);
+        let (code, body) = http(port, "POST", "/plan/start", Some(TOKEN));
+        assert_eq!(
+            code,
+            409,
+            "a start during the calibration plan: {body}\n--- daemon ---\n{}\n--- rig-sim ---\n{}",
+            log(&r, "daemon.log"),
+            log(&r, "rig-sim.log")
+        );
         assert!(wait_exit(&r, &mut d, "daemon").success());
         stop_sim(sim);
 

@@ -6,12 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::Preset;
 use chainrig::model::ZhangTak;
 use chainrig::model::fit::{FitOptions, FitParameter};
 use chainrig::report::inputs::{LoadedCampaign, load_campaign};
 
-use super::threads;
+use super::common::threads;
 
 #[derive(clap::Args)]
 pub struct Campaigns {
@@ -23,8 +22,8 @@ pub struct Campaigns {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Model preset instead of the config's.
-    #[arg(long)]
-    preset: Option<String>,
+    #[arg(long, value_enum)]
+    preset: Option<super::common::PresetArg>,
     /// Parameters to fit: mu (μ1 = μ2), mu1, mu2, damping.
     #[arg(long, value_delimiter = ',', default_value = "mu,damping")]
     free: Vec<String>,
@@ -61,8 +60,8 @@ impl Campaigns {
             );
         };
         let mut options = cfg.model;
-        if let Some(p) = &self.preset {
-            options.preset = p.parse::<Preset>().context("--preset")?;
+        if let Some(p) = self.preset {
+            options.preset = p.into();
         }
         ZhangTak::new(cfg.chain.clone(), options).with_context(|| {
             format!(

@@ -19,7 +19,7 @@ pub struct ImportArgs {
 pub fn import(args: ImportArgs) -> Result<()> {
     let ImportArgs { log, config, out } = args;
 
-    let loaded = super::config_or_reference(config.as_deref())?;
+    let loaded = super::common::config_or_reference(config.as_deref())?;
     let n = files::import(&log, &loaded, &out)?;
     eprintln!("wrote {}: {n} frames", out.display());
     Ok(())

@@ -8,7 +8,7 @@ use anyhow::{Result, bail};
 
 use chainrig::io::decode::{DecodeOptions, decode_file, read_dbc};
 
-use super::threads;
+use super::common::threads;
 
 #[derive(clap::Args)]
 pub struct Args {

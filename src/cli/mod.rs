@@ -1,19 +1,15 @@
 //! The `chainrig` command line: the front doors to one measurement core,
-//! one file per subcommand. This is the binary edge: errors become
-//! `anyhow` here and nowhere else.
-
-use std::path::PathBuf;
+//! one file per subcommand, and `common` for what several of them share.
+//! This is the binary edge: errors become `anyhow` here and nowhere else.
 
 use anyhow::Result;
-use clap::{Parser, Subcommand, ValueEnum};
-
-use chainrig::config::LoadedConfig;
-use chainrig::sim::rig::Truth;
+use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod campaigns;
 mod candump;
 mod canopen;
+mod common;
 mod daemon;
 mod decode;
 mod fit;
@@ -35,58 +31,6 @@ mod simulate;
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Segment {
-    Auto,
-    Events,
-    SteadyState,
-}
-
-#[derive(Clone, Copy, ValueEnum, PartialEq)]
-enum NoiseLevel {
-    Realistic,
-    None,
-}
-
-/// The virtual rig that `simulate` and `rig-sim` run: its config, seed,
-/// noise and transducer rate.
-#[derive(clap::Args)]
-struct VirtualRigArgs {
-    /// Rig config [default: the reference rig, compiled in].
-    #[arg(long)]
-    config: Option<PathBuf>,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    #[arg(long, value_enum, default_value = "realistic")]
-    noise: NoiseLevel,
-    /// Transducer frame rate (overrides can.transducer_rate_hz).
-    #[arg(long)]
-    rate_hz: Option<f64>,
-}
-
-impl VirtualRigArgs {
-    /// The config with the rate applied, and the rig's truth at that rate.
-    fn load(&self) -> Result<(LoadedConfig, Truth)> {
-        let mut loaded = config_or_reference(self.config.as_deref())?;
-        if let Some(r) = self.rate_hz {
-            loaded.config.can.transducer_rate_hz = r;
-        }
-        let rate = loaded.config.can.transducer_rate_hz;
-        let truth = match self.noise {
-            NoiseLevel::Realistic => Truth::realistic(self.seed, rate),
-            NoiseLevel::None => Truth::noise_free(self.seed, rate),
-        };
-        Ok((loaded, truth))
-    }
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Codec {
-    Zstd,
-    Lz4,
-    None,
 }
 
 #[derive(Subcommand)]
@@ -149,34 +93,4 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Canopen(c) => canopen::run(c),
         Command::Init(a) => init::run(a),
     }
-}
-
-/// A config-file enum from a command-line string, with the option named.
-pub(crate) fn parse_enum<T: serde::de::DeserializeOwned>(
-    value: &str,
-    option: &str,
-    expected: &str,
-) -> Result<T> {
-    use serde::de::IntoDeserializer;
-    let de: serde::de::value::StrDeserializer<'_, serde::de::value::Error> =
-        value.into_deserializer();
-    T::deserialize(de)
-        .map_err(|_| anyhow::anyhow!("{option}: unknown value '{value}', expected {expected}"))
-}
-
-/// `--config` when given, else the compiled-in reference rig: the commands
-/// that default to it work from any folder.
-pub(crate) fn config_or_reference(path: Option<&std::path::Path>) -> Result<LoadedConfig> {
-    Ok(match path {
-        Some(p) => chainrig::io::config_files::load_config(p)?,
-        None => LoadedConfig::reference(),
-    })
-}
-
-pub(crate) fn threads(n: Option<usize>) -> usize {
-    n.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .min(4)
-    })
 }

@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use chainrig::config::{Beta, ModelKind, ModelOptions, Preset, TensionFrom, file_name};
+use chainrig::config::{Beta, ModelKind, ModelOptions, TensionFrom, file_name};
 use chainrig::model::grid::{self, GridSpec, parse_axis};
 use chainrig::model::multibody::MultibodyModel;
 use chainrig::model::{EfficiencyMap, EfficiencyModel, ZhangTak};
 
-use super::parse_enum;
+use super::common::{ContactFactorArg, KindArg, PresetArg, TensionFromArg, ThetaFromArg};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -51,39 +51,36 @@ pub struct Args {
 /// The reading of the Zhang–Tak model, overriding the config's [model].
 #[derive(clap::Args)]
 struct Reading {
-    /// analytical | map | multibody (overrides [model] kind)
-    #[arg(long)]
-    kind: Option<String>,
-    /// zhang-tak-2020 | literal-si | per-revolution
-    #[arg(long)]
-    preset: Option<String>,
-    /// sqrt | square
-    #[arg(long)]
-    contact_factor: Option<String>,
-    /// alpha_m | two_pi_over_n
-    #[arg(long)]
-    theta_from: Option<String>,
+    /// The predictor (overrides [model] kind).
+    #[arg(long, value_enum)]
+    kind: Option<KindArg>,
+    /// The reading of the printed equations (overrides [model] preset).
+    #[arg(long, value_enum)]
+    preset: Option<PresetArg>,
+    #[arg(long, value_enum)]
+    contact_factor: Option<ContactFactorArg>,
+    #[arg(long, value_enum)]
+    theta_from: Option<ThetaFromArg>,
     /// max_pressure_angle | a pressure angle in degrees
     #[arg(long)]
     beta: Option<String>,
-    /// output | input
-    #[arg(long)]
-    tension_from: Option<String>,
+    #[arg(long, value_enum)]
+    tension_from: Option<TensionFromArg>,
 }
 
 impl Reading {
     fn apply(&self, o: &mut ModelOptions) -> Result<()> {
-        if let Some(k) = &self.kind {
-            o.kind = parse_enum(k, "--kind", "analytical, map or multibody")?;
+        if let Some(k) = self.kind {
+            o.kind = k.into();
         }
-        if let Some(p) = &self.preset {
-            o.preset = p.parse::<Preset>().context("--preset")?;
+        if let Some(p) = self.preset {
+            o.preset = p.into();
         }
-        if let Some(v) = &self.contact_factor {
-            o.contact_factor = parse_enum(v, "--contact-factor", "sqrt or square")?;
+        if let Some(v) = self.contact_factor {
+            o.contact_factor = v.into();
         }
-        if let Some(v) = &self.theta_from {
-            o.theta_from = parse_enum(v, "--theta-from", "alpha_m or two_pi_over_n")?;
+        if let Some(v) = self.theta_from {
+            o.theta_from = v.into();
         }
         if let Some(v) = &self.beta {
             o.beta = match v.as_str() {
@@ -95,15 +92,15 @@ impl Reading {
                 })?),
             };
         }
-        if let Some(v) = &self.tension_from {
-            o.tension_from = parse_enum(v, "--tension-from", "output or input")?;
+        if let Some(v) = self.tension_from {
+            o.tension_from = v.into();
         }
         Ok(())
     }
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let loaded = super::config_or_reference(args.config.as_deref())?;
+    let loaded = super::common::config_or_reference(args.config.as_deref())?;
     let config = std::path::PathBuf::from(&loaded.source);
     let mut options = loaded.config.model;
     args.reading.apply(&mut options)?;

@@ -41,6 +41,16 @@ struct MergeArgs {
     shards: Vec<PathBuf>,
 }
 
+/// The two readings of the seed's contact stiffness, as MULTIBODY.md §4
+/// names them.
+#[derive(Clone, Copy, clap::ValueEnum, PartialEq)]
+enum KcReadingArg {
+    #[value(name = "A")]
+    A,
+    #[value(name = "B")]
+    B,
+}
+
 #[derive(Clone, Copy, clap::ValueEnum, PartialEq)]
 enum PresetArg {
     /// Seed 001's drive: 16/40, 520 chain, 120 links, c_rz fitted.
@@ -78,11 +88,11 @@ struct RunArgs {
     /// masses at the pins (MULTIBODY.md §1). The seed preset takes each
     /// model's own fitted c_rz. [default: the config's [model]
     /// multibody_links for the reference rig, else point-mass]
-    #[arg(long, value_parser = ["point-mass", "rigid"])]
-    link_model: Option<String>,
+    #[arg(long, value_enum)]
+    link_model: Option<super::common::LinkModelArg>,
     /// Contact stiffness reading of the seed's k_c (MULTIBODY.md §4).
-    #[arg(long, value_parser = ["A", "B"])]
-    kc_reading: Option<String>,
+    #[arg(long, value_enum)]
+    kc_reading: Option<KcReadingArg>,
     #[arg(long, value_enum, default_value = "imex")]
     integrator: IntegratorArg,
     /// Fixed step in seconds (default: derived from the parameters).
@@ -135,18 +145,21 @@ fn merge(m: MergeArgs) -> Result<()> {
 
 /// The base parameters of a preset.
 fn base(args: &RunArgs) -> Result<MultibodyParams> {
-    let flag = args.link_model.as_deref().and_then(LinkModel::parse);
+    let flag = args.link_model.map(LinkModel::from);
     let mut p = match args.preset {
         PresetArg::Seed => MultibodyParams::seed_with(flag.unwrap_or_default()),
         PresetArg::ReferenceRig => {
-            let loaded = super::config_or_reference(args.config.as_deref())?;
+            let loaded = super::common::config_or_reference(args.config.as_deref())?;
             let mut p = MultibodyParams::reference_rig(&loaded.config.chain, 60.0, 7.0);
             p.link_model = flag.unwrap_or(loaded.config.model.multibody_links);
             p
         }
     };
-    if let Some(r) = &args.kc_reading {
-        let reading = if r == "A" { KcReading::A } else { KcReading::B };
+    if let Some(r) = args.kc_reading {
+        let reading = match r {
+            KcReadingArg::A => KcReading::A,
+            KcReadingArg::B => KcReading::B,
+        };
         p.k_c_si = reading.si(p.h);
     }
     p.dt_s = args.dt_s;

@@ -10,7 +10,7 @@ use chainrig::io::replay::{ReplayOptions, replay_file_streamed};
 use chainrig::math::units::S_PER_NS;
 use chainrig::report::results::{self, SeriesThread, WriteError};
 
-use super::{Segment, threads};
+use super::common::{Segment, threads};
 
 #[derive(clap::Args)]
 pub struct Args {

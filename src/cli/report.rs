@@ -28,9 +28,9 @@ pub struct Args {
     /// of `chainrig multibody --preset reference-rig`. Drawn beside Zhang–Tak.
     #[arg(long)]
     model_table: Option<PathBuf>,
-    /// The second model's kind when the config does not say: map | multibody.
-    #[arg(long)]
-    model_kind: Option<String>,
+    /// The second model's kind when the config does not say.
+    #[arg(long, value_enum)]
+    model_kind: Option<super::common::KindArg>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -45,11 +45,7 @@ pub fn run(args: Args) -> Result<()> {
         None => default_labels(inputs),
     };
     let fit_options = args.fit.then(|| args.campaigns.fit_options()).transpose()?;
-    let kind_override: Option<ModelKind> = args
-        .model_kind
-        .as_deref()
-        .map(|k| super::parse_enum(k, "--model-kind", "analytical, map or multibody"))
-        .transpose()?;
+    let kind_override: Option<ModelKind> = args.model_kind.map(ModelKind::from);
     let mut campaigns = Vec::new();
     for (c, label) in args.campaigns.load()?.into_iter().zip(labels) {
         let model = args.campaigns.model_of(&c)?;

@@ -4,7 +4,7 @@ use anyhow::Result;
 
 use chainrig::sim::rigsim;
 
-use super::VirtualRigArgs;
+use super::common::VirtualRigArgs;
 
 #[derive(clap::Args)]
 pub struct Args {

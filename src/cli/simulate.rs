@@ -8,7 +8,7 @@ use chainrig::config::RigConfig;
 use chainrig::io::mcap::{Compression, WriterOptions};
 use chainrig::sim::simulate::{Schedule, record_to_mcap, simulated_calibration};
 
-use super::{Codec, VirtualRigArgs};
+use super::common::{Codec, VirtualRigArgs};
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -249,14 +249,6 @@ impl LinkModel {
             LinkModel::Rigid => "rigid",
         }
     }
-
-    pub fn parse(s: &str) -> Option<LinkModel> {
-        match s {
-            "point-mass" => Some(LinkModel::PointMass),
-            "rigid" => Some(LinkModel::Rigid),
-            _ => None,
-        }
-    }
 }
 
 /// The reading of the model: a preset plus the switches of MODEL.md

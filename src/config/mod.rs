@@ -7,6 +7,7 @@
 mod bearings;
 mod canopen;
 mod chain;
+mod checks;
 pub mod eds;
 mod loaded;
 mod parse;

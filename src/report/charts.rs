@@ -6,7 +6,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use crate::model::compare::fmt_num;
-use crate::report::ReportError;
+use crate::report::error::ReportError;
 
 pub(super) const W: u32 = 900;
 pub(super) const H: u32 = 440;

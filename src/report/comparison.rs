@@ -1,6 +1,6 @@
 //! comparison.csv: one row per campaign and condition.
 
-use crate::report::Campaign;
+use crate::report::campaign::Campaign;
 
 pub(super) fn num(x: f64, d: usize) -> String {
     if x.is_finite() {

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use crate::report::Campaign;
+use crate::report::campaign::Campaign;
 use crate::report::charts::{Plot, esc};
 use crate::report::notes::Notes;
 use crate::report::tables::*;

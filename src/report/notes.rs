@@ -6,7 +6,7 @@ use crate::config::{Beta, ContactFactor, TensionFrom, ThetaFrom};
 use crate::core::analyse::Flag;
 use crate::model::ZhangTak;
 use crate::model::compare::{OffsetTrend, fmt_num, offset_trend};
-use crate::report::Campaign;
+use crate::report::campaign::Campaign;
 use crate::report::charts::span;
 
 pub(super) fn falls_or_rises(d: f64) -> &'static str {

@@ -8,9 +8,10 @@ use crate::math::bearing_fit::BearingFit;
 use crate::math::units::rpm_to_rad_s;
 use crate::model::compare::{ConditionComparison, SweepKind, fmt_num};
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
+use crate::report::campaign::Campaign;
 use crate::report::charts::*;
+use crate::report::error::ReportError;
 use crate::report::tables::fmt_sig;
-use crate::report::{Campaign, ReportError};
 
 pub(super) fn offsets_of(campaigns: &[Campaign]) -> Vec<f64> {
     let mut v: Vec<f64> = campaigns

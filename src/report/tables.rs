@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use crate::core::analyse::Flag;
 use crate::model::compare::{ErrorRange, SweepKind, Verdict, fmt_num};
-use crate::report::Campaign;
+use crate::report::campaign::Campaign;
 
 pub(super) struct Table {
     pub(super) id: &'static str,

@@ -14,12 +14,13 @@
 //! while no client is connected: batches go to the server's thread with a
 //! `try_send`, and what does not fit is dropped and counted.
 
+mod feed;
 mod protocol;
 mod server;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
 use serde::Serialize;
 use tokio::sync::mpsc;
@@ -28,6 +29,7 @@ use crate::core::frame::{Direction, Frame};
 use crate::daemon::accept::Policy;
 use crate::daemon::auth::Hosts;
 use crate::daemon::error::DaemonError;
+use crate::daemon::foxglove::feed::{Msg, Stats};
 use crate::io::cdr::{FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT};
 use crate::io::mcap::layout::{
     EVENTS_JSON_SCHEMA, EVENTS_SCHEMA_NAME, EVENTS_TOPIC, FRAME_MESSAGE_ENCODING,
@@ -41,21 +43,6 @@ const BATCH: usize = 64;
 
 /// Batches waiting for the server's thread: about a second of a full bus.
 const QUEUE: usize = 128;
-
-enum Msg {
-    Frame(Direction, Frame),
-    Json(&'static str, u64, Vec<u8>),
-}
-
-/// Counters shared by the loop's side and the server.
-#[derive(Default)]
-struct Stats {
-    clients: AtomicUsize,
-    /// Messages the server's thread could not take in time.
-    dropped: AtomicU64,
-    /// Messages clients lost by falling behind the ring, all together.
-    client_dropped: AtomicU64,
-}
 
 /// `/status` `foxglove`.
 #[derive(Debug, Clone, Serialize, PartialEq)]

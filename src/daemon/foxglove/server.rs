@@ -25,10 +25,10 @@ use tokio_tungstenite::tungstenite::{Bytes, Message};
 use crate::core::frame::Direction;
 use crate::daemon::accept::{Door, Policy, Slot, TimedIo};
 use crate::daemon::auth::{Hosts, is_token, query_token};
+use crate::daemon::foxglove::feed::{Msg, Stats};
 use crate::daemon::foxglove::protocol::{
     self, Channel, ClientMessage, choose_subprotocol, message_data,
 };
-use crate::daemon::foxglove::{Msg, Stats};
 use crate::io::cdr::encode_frame;
 
 /// Batches the ring holds (of up to 64 messages): about a second of a full

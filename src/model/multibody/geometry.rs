@@ -4,7 +4,7 @@
 
 use std::f64::consts::PI;
 
-use super::MultibodyError;
+use super::error::MultibodyError;
 
 /// One inch in metres: ANSI B29.1 states its constants in inches.
 const INCH_M: f64 = 0.0254;

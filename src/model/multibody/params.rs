@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::MultibodyError;
+use super::error::MultibodyError;
 use super::geometry;
 use crate::config::ChainGeometry;
 pub use crate::config::LinkModel;

@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 
 use serde::Serialize;
 
-use super::MultibodyError;
+use super::error::MultibodyError;
 use super::geometry::{self, ToothProfile};
 use super::params::{DT_SAFETY, Drive, LinkModel, Load, MultibodyParams};
 use super::sim::{Channels, ContactLaw, Integrator, Sim, Sprocket};

@@ -5,7 +5,7 @@
 
 use std::f64::consts::PI;
 
-use super::MultibodyError;
+use super::error::MultibodyError;
 
 /// Pins and velocities of the start state, with the sprocket angles.
 pub struct Start {

@@ -8,7 +8,8 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use super::{MultibodyError, MultibodyParams, PointResult};
+use super::error::MultibodyError;
+use super::{MultibodyParams, PointResult};
 
 /// A parameter a grid may vary besides speed and torque.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
