@@ -1058,9 +1058,13 @@ fn anonymous_stream_clients_never_evict_the_operators_dashboard() {
         .unwrap();
     // More anonymous streams than the cap (256), none of them reading.
     let flood: Vec<TcpStream> = (0..400).map(|_| open_stream("")).collect();
+    // The daemon accepts at its own pace: the connects above return once the
+    // kernel queued them, so wait for the evictions rather than read once.
+    wait_status(&r, port, "the flood's evictions", |s| {
+        s["connections"]["evicted"].as_u64() >= Some(400 - 256)
+    });
     let c = &status(port)["connections"];
     assert!(c["http_authorised"].as_u64() >= Some(1), "{c}");
-    assert!(c["evicted"].as_u64().unwrap() >= 400 - 256, "{c}");
     // The operator's stream still gets status events, well after the flood.
     let mut buf = vec![0u8; 1 << 16];
     let end = Instant::now() + Duration::from_secs(5);
