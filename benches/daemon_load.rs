@@ -8,13 +8,23 @@
 //!
 //! Printed per run: the command period's lateness (each 20 ms interval
 //! between DriveCommand frames in the recording, less 20 ms: p50, p99,
-//! max), whether the plan completed or aborted and why, and the loop's own
-//! account of its late deadlines (waiting for a CPU, busy, not runnable).
+//! max), the longest stall of the whole machine meanwhile (the test
+//! support's per-CPU real-time watchers: every thread, the daemon's too,
+//! was not run; no priority helps against it), whether the plan completed
+//! or aborted and why, and the loop's own account of its late deadlines
+//! (waiting for a CPU, busy, not runnable).
 //!
 //! Run: `cargo bench --bench daemon_load` (`DAEMON_LOAD_ONLY=busy,qemu`
-//! picks loads by name; `DAEMON_LOAD_RUN_S=10` lengthens the runs). Needs
-//! the privilege to grant SCHED_FIFO (root, or `ulimit -r 20`); the qemu
-//! load needs scripts/vcan-run.sh's guest (it installs qemu on first use).
+//! picks loads by name; `DAEMON_LOAD_RUN_S=10` lengthens the runs;
+//! `DAEMON_LOAD_OTHER=BINARY` runs another build of chainrig under each
+//! load too, at its own defaults, for a before-and-after in one run).
+//! Needs the privilege to grant SCHED_FIFO (root, or `ulimit -r 20`); the
+//! qemu load needs scripts/vcan-run.sh's guest (it installs qemu on first
+//! use).
+
+#[path = "../tests/support/stalls.rs"]
+#[allow(dead_code)]
+mod stalls;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -38,14 +48,19 @@ fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-fn sh(script: &str) -> Child {
-    Command::new("sh")
-        .arg("-c")
-        .arg(script)
-        .stdout(Stdio::null())
+/// A load's process, in a process group of its own, so that [`stop`] ends
+/// it with everything it started (a guest's qemu under `timeout`, say).
+fn spawn(cmd: &mut Command) -> Child {
+    use std::os::unix::process::CommandExt;
+    cmd.stdout(Stdio::null())
         .stderr(Stdio::null())
+        .process_group(0)
         .spawn()
-        .expect("sh")
+        .expect("a load's process")
+}
+
+fn sh(script: &str) -> Child {
+    spawn(Command::new("sh").arg("-c").arg(script))
 }
 
 fn busy(_: &Path) -> Vec<Child> {
@@ -97,17 +112,9 @@ fn memory(_: &Path) -> Vec<Child> {
         .and_then(|v| v.split_whitespace().next()?.parse().ok())
         .unwrap_or(1 << 20);
     let bytes = avail_kb * 1024 * 3 / 4;
-    vec![
-        Command::new("python3")
-            .arg("-c")
-            .arg(format!(
-                "import mmap\nm = mmap.mmap(-1, {bytes})\nwhile True:\n    for i in range(0, {bytes}, 4096):\n        m[i] = (m[i] + 1) & 255\n"
-            ))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("python3"),
-    ]
+    vec![spawn(Command::new("python3").arg("-c").arg(format!(
+        "import mmap\nm = mmap.mmap(-1, {bytes})\nwhile True:\n    for i in range(0, {bytes}, 4096):\n        m[i] = (m[i] + 1) & 255\n"
+    )))]
 }
 
 fn qemu(_: &Path) -> Vec<Child> {
@@ -116,16 +123,12 @@ fn qemu(_: &Path) -> Vec<Child> {
         .into_iter()
         .find(|p| Path::new(p).exists())
         .expect("md5sum");
-    vec![
+    vec![spawn(
         Command::new(format!("{ROOT}/scripts/vcan-run.sh"))
             .args(["-t", "3600", md5, "/dev/zero"])
             .env("VCANVM_SMP", "2")
-            .env("VCANVM_ACCEL", "tcg")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("scripts/vcan-run.sh"),
-    ]
+            .env("VCANVM_ACCEL", "tcg"),
+    )]
 }
 
 fn all(dir: &Path) -> Vec<Child> {
@@ -143,28 +146,26 @@ fn none(_: &Path) -> Vec<Child> {
 
 fn stop(children: Vec<Child>) {
     for mut c in children {
-        // The shell loops and the guest: their process groups would be
-        // better, but a kill of the parent and a wait does for these.
-        let _ = Command::new("pkill")
-            .args(["-KILL", "-P", &c.id().to_string()])
-            .status();
-        let _ = c.kill();
+        // SAFETY: kill(2) of the process group this child leads.
+        unsafe { libc::kill(-(c.id() as i32), libc::SIGKILL) };
         let _ = c.wait();
     }
 }
 
-/// A rig directory from `chainrig init`, with a plan of one condition and
-/// two runs of `run_s`, and the priority asked for.
-fn rig_dir(base: &Path, name: &str, priority: u8, run_s: f64) -> PathBuf {
+/// A rig directory from `exe`'s `chainrig init`, with a plan of one
+/// condition and two runs of `run_s`, and the priority asked for (left at
+/// the build's default where its config has no such key).
+fn rig_dir(exe: &str, base: &Path, name: &str, priority: Option<u8>, run_s: f64) -> PathBuf {
     let dir = base.join(name);
     let _ = std::fs::remove_dir_all(&dir);
-    let st = Command::new(EXE)
+    let st = Command::new(exe)
         .args(["init", dir.to_str().unwrap()])
         .stdout(Stdio::null())
+        .stderr(Stdio::null())
         .status()
         .unwrap();
     assert!(st.success(), "chainrig init");
-    let cfg = dir.join("rig.toml");
+    let cfg = dir.join("reference-rig.toml");
     let mut text = std::fs::read_to_string(&cfg).unwrap();
     let set = |text: &mut String, key: &str, value: &str| {
         let start = text
@@ -179,7 +180,9 @@ fn rig_dir(base: &Path, name: &str, priority: u8, run_s: f64) -> PathBuf {
     set(&mut text, "offsets_deg", "[0.0]");
     set(&mut text, "repeats", "2");
     set(&mut text, "run_length_s", &format!("{run_s}"));
-    set(&mut text, "realtime_priority", &priority.to_string());
+    if let Some(p) = priority {
+        set(&mut text, "realtime_priority", &p.to_string());
+    }
     std::fs::write(&cfg, text).unwrap();
     dir
 }
@@ -189,6 +192,9 @@ struct Outcome {
     late_ms: Vec<f64>,
     ending: String,
     account: String,
+    /// The longest stall of the whole machine meanwhile (every thread, the
+    /// daemon's too, was not run): what no priority can help.
+    machine_stall_ms: f64,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -198,7 +204,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
-fn run(dir: &Path) -> Outcome {
+fn run(exe: &str, dir: &Path) -> Outcome {
     let data = dir.join("data");
     std::fs::create_dir_all(&data).unwrap();
     let log = std::fs::File::create(dir.join("daemon.log")).unwrap();
@@ -207,9 +213,10 @@ fn run(dir: &Path) -> Outcome {
         .local_addr()
         .unwrap()
         .port();
-    let mut d = Command::new(EXE)
+    let t0 = chainrig::io::can::now_ns();
+    let mut d = Command::new(exe)
         .args(["daemon", "--config"])
-        .arg(dir.join("rig.toml"))
+        .arg(dir.join("reference-rig.toml"))
         .args([
             "--virtual-rig",
             "--start",
@@ -228,6 +235,7 @@ fn run(dir: &Path) -> Outcome {
         assert!(Instant::now() < end, "the daemon did not end its plan");
         std::thread::sleep(Duration::from_millis(200));
     }
+    let machine_stall_ms = stalls::StallWatch::get().longest_ms(t0, chainrig::io::can::now_ns());
     let text = std::fs::read_to_string(dir.join("daemon.log")).unwrap();
     let rec = std::fs::read_dir(&data)
         .unwrap()
@@ -278,22 +286,27 @@ fn run(dir: &Path) -> Outcome {
         .find_map(|l| l.split("control timing since the start: ").nth(1))
         .and_then(|j| serde_json::from_str(j).ok())
         .unwrap_or_default();
-    let account = format!(
-        "{} waiting for a CPU, {} busy, {} not runnable{}",
-        timing["late_waiting_for_cpu"],
-        timing["late_busy"],
-        timing["late_not_runnable"],
-        if text.contains("daemon.realtime_priority") && text.contains("refused") {
-            " (SCHED_FIFO refused)"
-        } else {
-            ""
-        }
-    );
+    let account = if timing.is_null() {
+        "(this build keeps no such account)".to_string()
+    } else {
+        format!(
+            "{} waiting for a CPU, {} busy, {} not runnable{}",
+            timing["late_waiting_for_cpu"],
+            timing["late_busy"],
+            timing["late_not_runnable"],
+            if text.contains("daemon.realtime_priority") && text.contains("refused") {
+                " (SCHED_FIFO refused)"
+            } else {
+                ""
+            }
+        )
+    };
     Outcome {
         commands: sent.len(),
         late_ms,
         ending,
         account,
+        machine_stall_ms,
     }
 }
 
@@ -305,6 +318,7 @@ fn main() {
     let only: Option<Vec<String>> = std::env::var("DAEMON_LOAD_ONLY")
         .ok()
         .map(|v| v.split(',').map(str::to_string).collect());
+    let other = std::env::var("DAEMON_LOAD_OTHER").ok();
     let base = PathBuf::from(ROOT).join("target/bench-daemon-load");
     std::fs::create_dir_all(&base).unwrap();
     let loads = [
@@ -347,9 +361,11 @@ fn main() {
     println!(
         "daemon_load: a plan of 2 runs of {run_s} s on the virtual rig per row; lateness of the 20 ms command period (ms)"
     );
+    // The machine's own stalls, measured beside the daemon.
+    stalls::StallWatch::get();
     println!(
-        "{:<8} {:<9} {:>8} {:>8} {:>8} {:>8}  {:<28} late deadlines",
-        "load", "priority", "commands", "p50", "p99", "max", "plan"
+        "{:<8} {:<9} {:>8} {:>8} {:>8} {:>8} {:>8}  {:<28} late deadlines",
+        "load", "priority", "commands", "p50", "p99", "max", "machine", "plan"
     );
     for load in loads {
         if only
@@ -361,21 +377,33 @@ fn main() {
         let children = (load.start)(&base);
         // Let the load take hold (a guest boots, memory fills).
         std::thread::sleep(Duration::from_secs(if load.name == "none" { 0 } else { 8 }));
-        for priority in [0u8, 20] {
-            let dir = rig_dir(&base, &format!("{}-{priority}", load.name), priority, run_s);
-            let o = run(&dir);
+        let mut builds = vec![(EXE.to_string(), Some(0u8)), (EXE.to_string(), Some(20))];
+        if let Some(other) = &other {
+            builds.push((other.clone(), None));
+        }
+        for (exe, priority) in builds {
+            let tag = priority.map_or("other".to_string(), |p| p.to_string());
+            let dir = rig_dir(
+                &exe,
+                &base,
+                &format!("{}-{tag}", load.name),
+                priority,
+                run_s,
+            );
+            let o = run(&exe, &dir);
             println!(
-                "{:<8} {:<9} {:>8} {:>8.2} {:>8.2} {:>8.1}  {:<28} {}",
+                "{:<8} {:<9} {:>8} {:>8.2} {:>8.2} {:>8.1} {:>8.1}  {:<28} {}",
                 load.name,
-                if priority == 0 {
-                    "normal".to_string()
-                } else {
-                    format!("fifo {priority}")
+                match priority {
+                    Some(0) => "normal".to_string(),
+                    Some(p) => format!("fifo {p}"),
+                    None => "other".to_string(),
                 },
                 o.commands,
                 percentile(&o.late_ms, 0.5),
                 percentile(&o.late_ms, 0.99),
                 o.late_ms.last().copied().unwrap_or(f64::NAN),
+                o.machine_stall_ms,
                 if o.ending.len() > 28 {
                     &o.ending[..28]
                 } else {
