@@ -1,0 +1,259 @@
+//! What can go wrong between a DBC file and a bound signal, and the
+//! messages that say so: the file always, the line and column of a syntax
+//! error, the closest name to a typo, why a signal cannot be decoded.
+
+use std::fmt;
+
+use can_dbc::{DbcError, MultiplexIndicator};
+
+/// Long lists of names in an error message hide the useful part.
+const MAX_LISTED_NAMES: usize = 40;
+
+/// A CAN identifier as it appears in error messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct CanId {
+    pub id: u32,
+    pub is_extended: bool,
+}
+
+impl fmt::Display for CanId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.is_extended {
+            write!(f, "0x{:08X}, extended", self.id)
+        } else {
+            write!(f, "0x{:X}", self.id)
+        }
+    }
+}
+
+/// Everything that can go wrong between a DBC file and a bound signal.
+///
+/// Every variant names the DBC file, because a rig config may reference more
+/// than one and the operator has to know which one to fix.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DbcLoadError {
+    #[error("{file}{}: DBC syntax error: {message}{}", location(*.line, *.column), quoted_line(.text))]
+    Syntax {
+        file: String,
+        line: Option<usize>,
+        column: Option<usize>,
+        message: String,
+        /// The offending line of the file, as the parser saw it.
+        text: String,
+    },
+    #[error("{file}: invalid DBC: {message}")]
+    Invalid { file: String, message: String },
+    #[error("{file}: messages {first} and {second} both use CAN id {id}")]
+    DuplicateId {
+        file: String,
+        id: CanId,
+        first: String,
+        second: String,
+    },
+    #[error("{file}: two messages are named {message} ({first} and {second})")]
+    DuplicateMessageName {
+        file: String,
+        message: String,
+        first: CanId,
+        second: CanId,
+    },
+    #[error("{file}: message {message} ({id}) defines signal {signal} twice")]
+    DuplicateSignal {
+        file: String,
+        message: String,
+        id: CanId,
+        signal: String,
+    },
+    #[error(
+        "{file}: message {message}: standard CAN id 0x{id:X} does not fit in 11 bits \
+         (an extended id is written with bit 31 set, i.e. id + 2147483648)"
+    )]
+    StandardIdTooLarge {
+        file: String,
+        message: String,
+        id: u32,
+    },
+    #[error("{file}: no message named \"{message}\".{} Messages: {}", did_you_mean(.suggestion), name_list(.available))]
+    UnknownMessage {
+        file: String,
+        message: String,
+        suggestion: Option<String>,
+        available: Box<[String]>,
+    },
+    #[error("{file}: message {message} ({id}) has no signal \"{signal}\".{} Signals: {}", did_you_mean(.suggestion), name_list(.available))]
+    UnknownSignal {
+        file: String,
+        message: String,
+        id: CanId,
+        signal: String,
+        suggestion: Option<String>,
+        available: Box<[String]>,
+    },
+    /// `culprit` is the signal that makes the message multiplexed; it differs
+    /// from `signal` when a plain signal of a multiplexed message was asked for.
+    #[error("{file}: message {message} ({id}): {}; the message uses extended multiplexing (SG_MUL_VAL_, a second switch, or a switch that is itself multiplexed), which chainrig does not decode: only simple multiplexing (one M switch, m<k> signals)", mux_reason(.signal, .culprit, .indicator))]
+    Multiplexed {
+        file: String,
+        message: String,
+        id: CanId,
+        signal: String,
+        culprit: String,
+        indicator: MultiplexIndicator,
+    },
+    #[error("{file}: message {message} ({id}): signal {signal}: {reason}")]
+    SignalUnusable {
+        file: String,
+        message: String,
+        id: CanId,
+        signal: String,
+        reason: String,
+    },
+}
+
+fn location(line: Option<usize>, column: Option<usize>) -> String {
+    match (line, column) {
+        (Some(l), Some(c)) => format!(":{l}:{c}"),
+        (Some(l), None) => format!(":{l}"),
+        _ => String::new(),
+    }
+}
+
+fn quoted_line(text: &str) -> String {
+    if text.trim().is_empty() {
+        String::new()
+    } else {
+        format!(" in `{}`", text.trim_end())
+    }
+}
+
+fn did_you_mean(suggestion: &Option<String>) -> String {
+    match suggestion {
+        Some(s) => format!(" Did you mean \"{s}\"?"),
+        None => String::new(),
+    }
+}
+
+fn name_list(names: &[String]) -> String {
+    if names.is_empty() {
+        return "(none)".to_string();
+    }
+    let mut out = names
+        .iter()
+        .take(MAX_LISTED_NAMES)
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .join(", ");
+    if names.len() > MAX_LISTED_NAMES {
+        out.push_str(&format!(" … and {} more", names.len() - MAX_LISTED_NAMES));
+    }
+    out
+}
+
+fn mux_reason(signal: &str, culprit: &str, indicator: &MultiplexIndicator) -> String {
+    let what = if *indicator == MultiplexIndicator::Multiplexor {
+        "the multiplexor switch"
+    } else {
+        "multiplexed"
+    };
+    let indicator = indicator_text(*indicator).unwrap_or_default();
+    if signal == culprit {
+        format!("signal {signal} is {what} ({indicator})")
+    } else {
+        format!(
+            "signal {signal} shares the message with signal {culprit}, which is {what} ({indicator})"
+        )
+    }
+}
+
+pub(super) fn parse_error(error: DbcError, file: &str) -> DbcLoadError {
+    match error {
+        DbcError::Pest(pest) => {
+            // can-dbc does not re-export pest's `LineColLocation`, so it
+            // cannot be matched without depending on pest ourselves. The
+            // rendered error starts with ` --> line:col`; should that format
+            // ever change, only the position is lost, not the error.
+            let rendered = pest.to_string();
+            let (line, column) = rendered
+                .lines()
+                .find_map(|l| l.trim_start().strip_prefix("--> "))
+                .and_then(|pos| {
+                    let (rest, col) = pos.rsplit_once(':')?;
+                    let line = rest.rsplit(':').next()?;
+                    Some((line.trim().parse().ok()?, col.trim().parse().ok()?))
+                })
+                .map_or((None, None), |(l, c)| (Some(l), Some(c)));
+            let mut message = pest.variant.message().into_owned();
+            // At the top level pest lists every statement rule; that list
+            // helps nobody find a missing colon.
+            if message.starts_with("expected EOI") {
+                message = "not a valid DBC statement (check the keyword, colons, \
+                           quotes and numbers on this line)"
+                    .to_string();
+            }
+            DbcLoadError::Syntax {
+                file: file.to_string(),
+                line,
+                column,
+                message,
+                text: pest.line().to_string(),
+            }
+        }
+        other => DbcLoadError::Invalid {
+            file: file.to_string(),
+            message: other.to_string(),
+        },
+    }
+}
+
+fn indicator_text(indicator: MultiplexIndicator) -> Option<String> {
+    match indicator {
+        MultiplexIndicator::Plain => None,
+        MultiplexIndicator::Multiplexor => Some("M".to_string()),
+        MultiplexIndicator::MultiplexedSignal(n) => Some(format!("m{n}")),
+        MultiplexIndicator::MultiplexorAndMultiplexedSignal(n) => Some(format!("m{n}M")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::dbc::DecodeTable;
+    use crate::core::dbc::test_dbc::header;
+
+    #[test]
+    fn syntax_errors_carry_file_line_and_column() {
+        let text = format!(
+            "{}BO_ 291 Probe: 8 Node\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" Node\n SG_ B : 8|8@2+ (1,0) [0|0] \"\" Node\n",
+            header()
+        );
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        let DbcLoadError::Syntax { line, column, .. } = &err else {
+            panic!("expected a syntax error, got {err:?}");
+        };
+        assert_eq!((*line, *column), (Some(11), Some(14)));
+        assert_eq!(
+            err.to_string(),
+            "bad.dbc:11:14: DBC syntax error: expected big_endian or little_endian \
+             in ` SG_ B : 8|8@2+ (1,0) [0|0] \"\" Node`"
+        );
+
+        let text = format!("{}BO_ 291 Probe 8 Node\n", header());
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("bad.dbc:9:1: DBC syntax error: not a valid DBC statement"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn semantic_parse_errors_name_the_file() {
+        let text = format!("{}BO_ 99999999999 Probe: 8 Node\n", header());
+        let err = DecodeTable::from_dbc_str(&text, "range.dbc").unwrap_err();
+        assert!(matches!(err, DbcLoadError::Invalid { .. }), "{err:?}");
+        assert!(
+            err.to_string().starts_with("range.dbc: invalid DBC: "),
+            "{err}"
+        );
+    }
+}
