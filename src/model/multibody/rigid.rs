@@ -2,11 +2,12 @@
 //! inertia I, every pin an isotropic 2-D bushing F = K_tx·d + c_tx·ḋ between
 //! P⁺ of one link and P⁻ of the next (±p/2 from their centres).
 //!
-//! The point-mass variant in sim.rs has no transverse stiffness at a pin and
+//! The point-mass variant in sim/ has no transverse stiffness at a pin and
 //! takes a link's rate from its two pins; here both are the bodies' own. The
-//! rollers sit on the inner links' ends: sim.rs's contact code sees them as
-//! the pins it knows, and their forces come back here as a force and a
-//! torque on the inner link, so both variants share one contact law.
+//! rollers sit on the inner links' ends: the contact code (sim/contact.rs)
+//! sees them as the pins it knows, and their forces come back here as a
+//! force and a torque on the inner link, so both variants share one contact
+//! law.
 //!
 //! This file holds the links and their bushing solve; `rigid_step.rs` is
 //! the step of a [`super::sim::Sim`] that carries them.
