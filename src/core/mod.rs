@@ -11,6 +11,7 @@ pub mod campaign;
 pub mod canopen;
 pub mod dbc;
 pub mod decode;
+pub mod digest;
 pub mod events;
 pub mod foreign;
 pub mod frame;

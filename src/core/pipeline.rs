@@ -33,11 +33,9 @@ pub struct AppliedCalibration {
 
 impl AppliedCalibration {
     pub fn new(name: &str, text: &str, calibration: BearingCalibration) -> AppliedCalibration {
-        use sha2::Digest;
-        let digest = sha2::Sha256::digest(text.as_bytes());
         AppliedCalibration {
             name: name.to_string(),
-            sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
+            sha256: crate::core::digest::sha256_hex(text.as_bytes()),
             date_days: crate::math::dates::days_from_iso_date(&calibration.date),
             calibration,
         }
@@ -254,8 +252,11 @@ pub struct Pipeline {
     expected_samples: usize,
 }
 
-/// The multibody study's efficiency filter: 3rd-order Butterworth at 10 Hz.
+/// The efficiency series' filter, live, in replay and in the multibody
+/// model's series alike (the multibody study's): a Butterworth of this
+/// order at [`FILTER_CUTOFF_HZ`].
 pub const FILTER_ORDER: usize = 3;
+/// Its cutoff, in Hz.
 pub const FILTER_CUTOFF_HZ: f64 = 10.0;
 const SIGNAL_PERIOD_NS: u64 = SERIES_PERIOD_NS;
 

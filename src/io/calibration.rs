@@ -54,5 +54,5 @@ fn sha256_file(path: &Path) -> Result<String, CalibrateError> {
         }
         h.update(&buf[..n]);
     }
-    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(crate::core::digest::hex(&h.finalize()))
 }

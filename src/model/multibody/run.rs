@@ -10,6 +10,7 @@ use super::geometry::{self, ToothProfile};
 use super::params::{DT_SAFETY, Drive, LinkModel, Load, MultibodyParams};
 use super::sim::{Channels, ContactLaw, Integrator, Sim, Sprocket};
 use super::start;
+use crate::core::pipeline::{FILTER_CUTOFF_HZ, FILTER_ORDER};
 use crate::math::filter::{Butterworth, CausalFilter};
 
 /// The step limits of §5, each with the parameter that sets it.
@@ -356,10 +357,12 @@ pub fn run(
             });
         }
         Some(s) => Some(CausalFilter::new(
-            &Butterworth::lowpass(3, 10.0, s.sample_hz).map_err(|e| MultibodyError::Parameter {
-                name: "series.sample_hz",
-                value: s.sample_hz,
-                expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
+            &Butterworth::lowpass(FILTER_ORDER, FILTER_CUTOFF_HZ, s.sample_hz).map_err(|e| {
+                MultibodyError::Parameter {
+                    name: "series.sample_hz",
+                    value: s.sample_hz,
+                    expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
+                }
             })?,
         )),
         None => None,

@@ -4,8 +4,6 @@
 //! only on its parameters, so a grid gives the same bits however it is
 //! split over threads or shards.
 
-use std::fmt::Write as _;
-
 use serde::{Deserialize, Serialize};
 
 use super::error::MultibodyError;
@@ -184,66 +182,73 @@ const RESULT_COLUMNS: [&str; 20] = [
     "integrator",
 ];
 
-/// The CSV header for a grid varying `params`.
-pub fn csv_header(params: &[SweepParam]) -> String {
-    let mut h = String::from("index,speed_rpm,torque_nm");
-    for p in params {
-        h.push(',');
-        h.push_str(p.name());
-    }
-    for c in RESULT_COLUMNS {
-        h.push(',');
-        h.push_str(c);
-    }
-    h.push('\n');
+/// The CSV header's fields for a grid varying `params`.
+fn header_fields(params: &[SweepParam]) -> Vec<&'static str> {
+    let mut h = vec!["index", "speed_rpm", "torque_nm"];
+    h.extend(params.iter().map(|p| p.name()));
+    h.extend(RESULT_COLUMNS);
     h
 }
 
-/// One CSV line. Floats in Rust's shortest round-trip form, so the text
-/// is a function of the bits.
-pub fn csv_line(r: &Row) -> String {
-    let mut s = format!(
-        "{},{},{}",
-        r.point.index, r.point.speed_rpm, r.point.torque_nm
-    );
-    for (_, v) in &r.point.values {
-        let _ = write!(s, ",{v}");
-    }
+/// One row's fields. Floats in Rust's shortest round-trip form, so the
+/// text is a function of the bits.
+fn row_fields(r: &Row) -> Vec<String> {
+    let mut f = vec![
+        r.point.index.to_string(),
+        r.point.speed_rpm.to_string(),
+        r.point.torque_nm.to_string(),
+    ];
+    f.extend(r.point.values.iter().map(|(_, v)| v.to_string()));
     let x = &r.result;
     let l = &x.losses;
-    for v in [
-        x.efficiency * 100.0,
-        x.power_in_w,
-        x.power_out_w,
-        l.rotation_w,
-        l.longitudinal_w,
-        l.contact_damping_w,
-        l.friction_w,
-        l.pin_friction_w,
-        l.bush_friction_w,
-        x.ledger_residual,
-        x.mean_tight_tension_n,
-        x.mean_slack_tension_n,
-        x.mean_speed_in_rpm,
-        x.mean_speed_out_rpm,
-        x.mean_torque_in_nm,
-        x.mean_torque_out_nm,
-        x.dt_s,
-        x.settle_s,
-    ] {
-        let _ = write!(s, ",{v}");
+    f.extend(
+        [
+            x.efficiency * 100.0,
+            x.power_in_w,
+            x.power_out_w,
+            l.rotation_w,
+            l.longitudinal_w,
+            l.contact_damping_w,
+            l.friction_w,
+            l.pin_friction_w,
+            l.bush_friction_w,
+            x.ledger_residual,
+            x.mean_tight_tension_n,
+            x.mean_slack_tension_n,
+            x.mean_speed_in_rpm,
+            x.mean_speed_out_rpm,
+            x.mean_torque_in_nm,
+            x.mean_torque_out_nm,
+            x.dt_s,
+            x.settle_s,
+        ]
+        .iter()
+        .map(f64::to_string),
+    );
+    f.push(x.link_model.as_str().to_string());
+    f.push(x.integrator.as_str().to_string());
+    f
+}
+
+/// Records through the `csv` crate into text.
+fn csv_text<I, R>(records: I) -> String
+where
+    I: IntoIterator<Item = R>,
+    R: IntoIterator,
+    R::Item: AsRef<[u8]>,
+{
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in records {
+        w.write_record(r).expect("a CSV record into memory");
     }
-    let _ = write!(s, ",{},{}", x.link_model.as_str(), x.integrator.as_str());
-    s.push('\n');
-    s
+    String::from_utf8(w.into_inner().expect("a CSV into memory")).expect("the fields are UTF-8")
 }
 
 /// A whole CSV (header + rows in index order).
 pub fn to_csv(params: &[SweepParam], rows: &[Row]) -> String {
-    let mut s = csv_header(params);
-    for r in rows {
-        s.push_str(&csv_line(r));
-    }
+    let header = header_fields(params);
+    let mut s = csv_text([header]);
+    s.push_str(&csv_text(rows.iter().map(row_fields)));
     s
 }
 
@@ -279,44 +284,54 @@ pub enum MergeError {
 }
 
 /// Merges shard CSVs (each a header plus rows) into the unsharded CSV:
-/// one header, rows by index, every index from 0 exactly once.
+/// one header, rows by index, every index from 0 exactly once. Read and
+/// written through the `csv` crate.
 pub fn merge_csv(files: &[(String, String)]) -> Result<String, MergeError> {
-    let mut header: Option<&str> = None;
-    let mut rows: Vec<(usize, &str)> = Vec::new();
+    let mut header: Option<csv::StringRecord> = None;
+    let mut rows: Vec<(usize, csv::StringRecord)> = Vec::new();
     for (name, text) in files {
-        let mut lines = text.lines();
-        let h = lines.next().ok_or_else(|| MergeError::Bad {
+        let bad = |message: String| MergeError::Bad {
             file: name.clone(),
-            message: "empty file, expected a multibody CSV header".into(),
-        })?;
-        if !h.starts_with("index,speed_rpm,torque_nm") {
-            return Err(MergeError::Bad {
-                file: name.clone(),
-                message: format!("line 1: '{h}' is not a multibody CSV header"),
-            });
+            message,
+        };
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .from_reader(text.as_bytes());
+        let mut records = r.records();
+        let h = records
+            .next()
+            .ok_or_else(|| bad("empty file, expected a multibody CSV header".into()))?
+            .map_err(|e| bad(format!("line 1: {e}")))?;
+        if h.iter().take(3).collect::<Vec<_>>() != ["index", "speed_rpm", "torque_nm"] {
+            return Err(bad(format!(
+                "line 1: '{}' is not a multibody CSV header",
+                h.iter().collect::<Vec<_>>().join(",")
+            )));
         }
-        match header {
+        match &header {
             None => header = Some(h),
-            Some(first) if first != h => {
+            Some(first) if *first != h => {
+                let join = |r: &csv::StringRecord| r.iter().collect::<Vec<_>>().join(",");
                 return Err(MergeError::Mismatch(format!(
-                    "{name} has header '{h}', expected '{first}'"
+                    "{name} has header '{}', expected '{}'",
+                    join(&h),
+                    join(first)
                 )));
             }
             _ => {}
         }
-        for (i, line) in lines.enumerate() {
-            if line.is_empty() {
-                continue;
-            }
-            let idx = line
-                .split(',')
-                .next()
+        for (i, rec) in records.enumerate() {
+            let rec = rec.map_err(|e| bad(format!("line {}: {e}", i + 2)))?;
+            let idx = rec
+                .get(0)
                 .and_then(|f| f.parse::<usize>().ok())
-                .ok_or_else(|| MergeError::Bad {
-                    file: name.clone(),
-                    message: format!("line {}: expected an index in the first column", i + 2),
+                .ok_or_else(|| {
+                    bad(format!(
+                        "line {}: expected an index in the first column",
+                        i + 2
+                    ))
                 })?;
-            rows.push((idx, line));
+            rows.push((idx, rec));
         }
     }
     rows.sort_by_key(|r| r.0);
@@ -329,12 +344,5 @@ pub fn merge_csv(files: &[(String, String)]) -> Result<String, MergeError> {
             }));
         }
     }
-    let mut out = String::new();
-    out.push_str(header.unwrap_or(""));
-    out.push('\n');
-    for (_, l) in rows {
-        out.push_str(l);
-        out.push('\n');
-    }
-    Ok(out)
+    Ok(csv_text(header.iter().chain(rows.iter().map(|(_, r)| r))))
 }
