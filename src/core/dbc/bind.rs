@@ -5,7 +5,8 @@
 use can_dbc::MultiplexIndicator;
 
 use crate::config::suggest::closest;
-use crate::core::dbc::{DbcLoadError, DecodeTable, SignalInfo};
+use crate::core::dbc::error::DbcLoadError;
+use crate::core::dbc::table::{DecodeTable, SignalInfo};
 
 /// A bound signal: which message slot it lives in and which extractor
 /// decodes it. Only [`DecodeTable::signal`] makes one, so holding one proves

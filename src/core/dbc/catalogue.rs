@@ -3,8 +3,9 @@
 //! value table, whether it is IEEE, and the bytes a frame needs to carry it.
 
 use crate::core::dbc::bind::NO_MUX;
+use crate::core::dbc::bind::SignalRef;
 use crate::core::dbc::extract::Kind;
-use crate::core::dbc::{DecodeTable, SignalRef};
+use crate::core::dbc::table::DecodeTable;
 
 impl DecodeTable {
     /// Every (message, signal) name pair in file order, decodable or not:

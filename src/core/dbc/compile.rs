@@ -1,14 +1,16 @@
-//! The parsed DBC compiled into a `DecodeTable`: ids checked and given
-//! slots, each signal checked against its message with its extractor
+//! A DBC text parsed and compiled into a `DecodeTable`: ids checked and
+//! given slots, each signal checked against its message with its extractor
 //! precomputed (or the reason it cannot be decoded kept), value tables
 //! sorted, and simple multiplexing's conditions wired up.
 
 use can_dbc::{ByteOrder, Dbc, MessageId, MultiplexIndicator, SignalExtendedValueType, ValueType};
 
 use crate::core::dbc::bind::NO_MUX;
+use crate::core::dbc::error::parse_error;
+use crate::core::dbc::error::{CanId, DbcLoadError};
 use crate::core::dbc::extract::{Extractor, Kind, Scale};
-use crate::core::dbc::{
-    CanId, DbcLoadError, DecodeTable, HotMessage, MessageInfo, NO_SLOT, STANDARD_IDS, SignalInfo,
+use crate::core::dbc::table::{
+    DecodeTable, HotMessage, MessageInfo, NO_SLOT, STANDARD_IDS, SignalInfo,
 };
 
 /// Vector's tools park signals that belong to no frame in this pseudo-message;
@@ -16,7 +18,16 @@ use crate::core::dbc::{
 /// extended id 0.
 const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 
-pub(super) fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
+impl DecodeTable {
+    /// Parses `text` and compiles every message. `source` (usually the file
+    /// name) is carried into every error.
+    pub fn from_dbc_str(text: &str, source: &str) -> Result<DecodeTable, DbcLoadError> {
+        let dbc = Dbc::try_from(text).map_err(|e| parse_error(e, source))?;
+        compile(&dbc, source)
+    }
+}
+
+fn compile(dbc: &Dbc, file: &str) -> Result<DecodeTable, DbcLoadError> {
     let mut table = DecodeTable {
         file: file.to_string(),
         standard: vec![NO_SLOT; STANDARD_IDS].into_boxed_slice(),
@@ -367,5 +378,42 @@ mod tests {
             t.signal(INDEPENDENT_SIGNALS, "Loose"),
             Err(DbcLoadError::UnknownMessage { .. })
         ));
+    }
+
+    #[test]
+    fn syntax_errors_carry_file_line_and_column() {
+        let text = format!(
+            "{}BO_ 291 Probe: 8 Node\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" Node\n SG_ B : 8|8@2+ (1,0) [0|0] \"\" Node\n",
+            header()
+        );
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        let DbcLoadError::Syntax { line, column, .. } = &err else {
+            panic!("expected a syntax error, got {err:?}");
+        };
+        assert_eq!((*line, *column), (Some(11), Some(14)));
+        assert_eq!(
+            err.to_string(),
+            "bad.dbc:11:14: DBC syntax error: expected big_endian or little_endian \
+             in ` SG_ B : 8|8@2+ (1,0) [0|0] \"\" Node`"
+        );
+
+        let text = format!("{}BO_ 291 Probe 8 Node\n", header());
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("bad.dbc:9:1: DBC syntax error: not a valid DBC statement"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn semantic_parse_errors_name_the_file() {
+        let text = format!("{}BO_ 99999999999 Probe: 8 Node\n", header());
+        let err = DecodeTable::from_dbc_str(&text, "range.dbc").unwrap_err();
+        assert!(matches!(err, DbcLoadError::Invalid { .. }), "{err:?}");
+        assert!(
+            err.to_string().starts_with("range.dbc: invalid DBC: "),
+            "{err}"
+        );
     }
 }

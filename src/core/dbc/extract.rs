@@ -3,10 +3,6 @@
 //! the decimal the sensor encoded; `CompiledSignal` is a signal's own copy
 //! of it for a decoder's per-frame loop.
 
-// Only the docs name it.
-#[cfg(doc)]
-use crate::core::dbc::DecodeTable;
-
 /// A signal's raw value as carried on the bus, before factor and offset.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RawValue {
@@ -189,6 +185,10 @@ impl Words {
 /// [`Words`] loaded once per frame. The arithmetic is the table's
 /// ([`DecodeTable::decode`], [`DecodeTable::decode_bits`],
 /// [`DecodeTable::carries`]): the same extractor does both.
+///
+/// [`DecodeTable::decode`]: super::DecodeTable::decode
+/// [`DecodeTable::decode_bits`]: super::DecodeTable::decode_bits
+/// [`DecodeTable::carries`]: super::DecodeTable::carries
 #[derive(Clone, Copy, Debug)]
 pub struct CompiledSignal {
     pub(super) x: Extractor,
@@ -206,83 +206,17 @@ impl CompiledSignal {
         }
     }
 
-    /// The physical value, as [`DecodeTable::decode`].
+    /// The physical value, as
+    /// [`DecodeTable::decode`](super::DecodeTable::decode).
     #[inline]
     pub fn decode(&self, w: Words) -> f64 {
         self.x.physical(self.x.bits_of(w))
     }
 
-    /// The bits as on the wire, as [`DecodeTable::decode_bits`].
+    /// The bits as on the wire, as
+    /// [`DecodeTable::decode_bits`](super::DecodeTable::decode_bits).
     #[inline]
     pub fn bits(&self, w: Words) -> u64 {
         self.x.bits_of(w)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::core::dbc::DecodeTable;
-    use crate::core::dbc::test_dbc::probe_dbc;
-
-    /// Motorola signals worked bit by bit.
-    ///
-    /// `A : 7|16@0+` has its MSB at byte 0 bit 7, so 0x1234 is 12 34.
-    /// `B : 13|12@0- (0.5,0)` starts at byte 1 bit 5: bits 5..0 of byte 1
-    /// hold the top six bits, bits 7..2 of byte 2 the low six. −100 in 12-bit
-    /// two's complement is 0xF9C = 111110 011100 → byte 1 = 0x3E,
-    /// byte 2 = 0b0111_0000 = 0x70; physical −50.
-    /// `C : 27|8@0+` straddles bytes 3 and 4: 0xA5 → low nibble of byte 3
-    /// = 0xA, high nibble of byte 4 = 0x5.
-    #[test]
-    fn motorola_signals_decode_the_hand_worked_bytes() {
-        let lines = [
-            "SG_ A : 7|16@0+ (1,0) [0|0] \"\" Node".to_string(),
-            "SG_ B : 13|12@0- (0.5,0) [0|0] \"\" Node".to_string(),
-            "SG_ C : 27|8@0+ (1,0) [0|0] \"\" Node".to_string(),
-        ];
-        let t = DecodeTable::from_dbc_str(&probe_dbc(8, &lines, ""), "moto.dbc").unwrap();
-        let a = t.signal("Probe", "A").unwrap();
-        let b = t.signal("Probe", "B").unwrap();
-        let c = t.signal("Probe", "C").unwrap();
-
-        assert_eq!(
-            t.decode(a, &[0x12, 0x34, 0, 0, 0, 0, 0, 0]),
-            f64::from(0x1234)
-        );
-        let b_frame = [0x00, 0x3E, 0x70, 0, 0, 0, 0, 0];
-        assert_eq!(t.decode_raw(b, &b_frame), RawValue::Signed(-100));
-        assert_eq!(t.decode(b, &b_frame), -50.0);
-        assert_eq!(
-            t.decode(c, &[0, 0, 0, 0x0A, 0x50, 0, 0, 0]),
-            f64::from(0xA5)
-        );
-
-        let mut data = [0; 8];
-        t.encode(a, f64::from(0x1234), &mut data);
-        t.encode(b, -50.0, &mut data);
-        t.encode(c, f64::from(0xA5), &mut data);
-        assert_eq!(data, [0x12, 0x34 | 0x3E, 0x70, 0x0A, 0x50, 0, 0, 0]);
-    }
-
-    /// 1.5f32 is 0x3FC00000; 1.0f64 is 0x3FF0000000000000.
-    #[test]
-    fn ieee_signals_decode_the_hand_worked_bytes() {
-        let lines = [
-            "SG_ Le : 0|32@1- (1,0) [0|0] \"\" Node".to_string(),
-            "SG_ Be : 39|32@0- (1,0) [0|0] \"\" Node".to_string(),
-        ];
-        let valtypes = "SIG_VALTYPE_ 291 Le : 1;\nSIG_VALTYPE_ 291 Be : 1;\n";
-        let t = DecodeTable::from_dbc_str(&probe_dbc(8, &lines, valtypes), "f.dbc").unwrap();
-        let data = [0x00, 0x00, 0xC0, 0x3F, 0x3F, 0xC0, 0x00, 0x00];
-        assert_eq!(t.decode(t.signal("Probe", "Le").unwrap(), &data), 1.5);
-        assert_eq!(t.decode(t.signal("Probe", "Be").unwrap(), &data), 1.5);
-
-        let line = "SG_ D : 7|64@0- (1,0) [0|0] \"\" Node".to_string();
-        let t =
-            DecodeTable::from_dbc_str(&probe_dbc(8, &[line], "SIG_VALTYPE_ 291 D : 2;\n"), "d.dbc")
-                .unwrap();
-        let d = t.signal("Probe", "D").unwrap();
-        assert_eq!(t.decode(d, &[0x3F, 0xF0, 0, 0, 0, 0, 0, 0]), 1.0);
     }
 }

@@ -3,8 +3,10 @@
 //! virtual rig sends. Nothing here can fail, allocate or touch a string.
 
 use crate::core::dbc::bind::NO_MUX;
+use crate::core::dbc::bind::SignalRef;
 use crate::core::dbc::extract::Kind;
-use crate::core::dbc::{CompiledSignal, DecodeTable, NO_SLOT, RawValue, SignalRef};
+use crate::core::dbc::extract::{CompiledSignal, RawValue};
+use crate::core::dbc::table::{DecodeTable, NO_SLOT};
 use crate::core::frame::Frame;
 
 impl DecodeTable {
@@ -398,5 +400,66 @@ mod tests {
         assert!(!cx.carries(Words::of(&frame(2).data)));
         assert_eq!(cx.decode(Words::of(&frame(1).data)), f64::from(0x1234));
         assert!(t.compiled(plain).carries(Words::of(&frame(2).data)));
+    }
+
+    /// Motorola signals worked bit by bit.
+    ///
+    /// `A : 7|16@0+` has its MSB at byte 0 bit 7, so 0x1234 is 12 34.
+    /// `B : 13|12@0- (0.5,0)` starts at byte 1 bit 5: bits 5..0 of byte 1
+    /// hold the top six bits, bits 7..2 of byte 2 the low six. −100 in 12-bit
+    /// two's complement is 0xF9C = 111110 011100 → byte 1 = 0x3E,
+    /// byte 2 = 0b0111_0000 = 0x70; physical −50.
+    /// `C : 27|8@0+` straddles bytes 3 and 4: 0xA5 → low nibble of byte 3
+    /// = 0xA, high nibble of byte 4 = 0x5.
+    #[test]
+    fn motorola_signals_decode_the_hand_worked_bytes() {
+        let lines = [
+            "SG_ A : 7|16@0+ (1,0) [0|0] \"\" Node".to_string(),
+            "SG_ B : 13|12@0- (0.5,0) [0|0] \"\" Node".to_string(),
+            "SG_ C : 27|8@0+ (1,0) [0|0] \"\" Node".to_string(),
+        ];
+        let t = DecodeTable::from_dbc_str(&probe_dbc(8, &lines, ""), "moto.dbc").unwrap();
+        let a = t.signal("Probe", "A").unwrap();
+        let b = t.signal("Probe", "B").unwrap();
+        let c = t.signal("Probe", "C").unwrap();
+
+        assert_eq!(
+            t.decode(a, &[0x12, 0x34, 0, 0, 0, 0, 0, 0]),
+            f64::from(0x1234)
+        );
+        let b_frame = [0x00, 0x3E, 0x70, 0, 0, 0, 0, 0];
+        assert_eq!(t.decode_raw(b, &b_frame), RawValue::Signed(-100));
+        assert_eq!(t.decode(b, &b_frame), -50.0);
+        assert_eq!(
+            t.decode(c, &[0, 0, 0, 0x0A, 0x50, 0, 0, 0]),
+            f64::from(0xA5)
+        );
+
+        let mut data = [0; 8];
+        t.encode(a, f64::from(0x1234), &mut data);
+        t.encode(b, -50.0, &mut data);
+        t.encode(c, f64::from(0xA5), &mut data);
+        assert_eq!(data, [0x12, 0x34 | 0x3E, 0x70, 0x0A, 0x50, 0, 0, 0]);
+    }
+
+    /// 1.5f32 is 0x3FC00000; 1.0f64 is 0x3FF0000000000000.
+    #[test]
+    fn ieee_signals_decode_the_hand_worked_bytes() {
+        let lines = [
+            "SG_ Le : 0|32@1- (1,0) [0|0] \"\" Node".to_string(),
+            "SG_ Be : 39|32@0- (1,0) [0|0] \"\" Node".to_string(),
+        ];
+        let valtypes = "SIG_VALTYPE_ 291 Le : 1;\nSIG_VALTYPE_ 291 Be : 1;\n";
+        let t = DecodeTable::from_dbc_str(&probe_dbc(8, &lines, valtypes), "f.dbc").unwrap();
+        let data = [0x00, 0x00, 0xC0, 0x3F, 0x3F, 0xC0, 0x00, 0x00];
+        assert_eq!(t.decode(t.signal("Probe", "Le").unwrap(), &data), 1.5);
+        assert_eq!(t.decode(t.signal("Probe", "Be").unwrap(), &data), 1.5);
+
+        let line = "SG_ D : 7|64@0- (1,0) [0|0] \"\" Node".to_string();
+        let t =
+            DecodeTable::from_dbc_str(&probe_dbc(8, &[line], "SIG_VALTYPE_ 291 D : 2;\n"), "d.dbc")
+                .unwrap();
+        let d = t.signal("Probe", "D").unwrap();
+        assert_eq!(t.decode(d, &[0x3F, 0xF0, 0, 0, 0, 0, 0, 0]), 1.0);
     }
 }

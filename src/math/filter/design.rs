@@ -6,7 +6,9 @@
 use std::f64::consts::PI;
 
 use crate::math::filter::complex::Complex;
-use crate::math::filter::{FilterError, MAX_ORDER, MIN_ORDER, Sos};
+use crate::math::filter::error::FilterError;
+use crate::math::filter::limits::{MAX_ORDER, MIN_ORDER};
+use crate::math::filter::sos::{Sos, check_sample_rate};
 
 /// Butterworth filter design.
 pub struct Butterworth;
@@ -74,14 +76,6 @@ impl Butterworth {
             sections: zpk2sos_nearest(zeros, poles, gain),
             sample_rate_hz,
         })
-    }
-}
-
-pub(super) fn check_sample_rate(sample_rate_hz: f64) -> Result<(), FilterError> {
-    if sample_rate_hz.is_finite() && sample_rate_hz > 0.0 {
-        Ok(())
-    } else {
-        Err(FilterError::InvalidSampleRate { sample_rate_hz })
     }
 }
 
@@ -279,6 +273,7 @@ mod tests {
         SOS_N5_FS21, SOS_N5_FS200, SOS_N5_FS1000, SOS_N6_FS1000, SOS_N7_FS1000, SOS_N8_FS1000,
         analytic_gain, assert_close, assert_sections,
     };
+    use std::error::Error;
 
     #[test]
     fn coefficients_match_scipy_orders_1_to_8_at_1khz() {
@@ -347,5 +342,45 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn design_errors_name_the_parameter() {
+        let cases = [
+            (Butterworth::lowpass(0, 10.0, 1000.0), "order"),
+            (Butterworth::lowpass(9, 10.0, 1000.0), "order"),
+            (Butterworth::lowpass(3, 500.0, 1000.0), "Nyquist"),
+            (Butterworth::lowpass(3, 600.0, 1000.0), "Nyquist"),
+            (Butterworth::lowpass(3, 0.0, 1000.0), "cutoff_hz"),
+            (Butterworth::lowpass(3, -1.0, 1000.0), "cutoff_hz"),
+            (Butterworth::lowpass(3, f64::NAN, 1000.0), "cutoff_hz"),
+            (Butterworth::lowpass(3, f64::INFINITY, 1000.0), "cutoff_hz"),
+            (Butterworth::lowpass(3, 10.0, 0.0), "sample_rate_hz"),
+            (Butterworth::lowpass(3, 10.0, -5.0), "sample_rate_hz"),
+            (Butterworth::lowpass(3, 10.0, f64::NAN), "sample_rate_hz"),
+            (
+                Butterworth::lowpass(3, 10.0, f64::INFINITY),
+                "sample_rate_hz",
+            ),
+        ];
+        for (result, word) in cases {
+            let err = result.unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.contains(word), "{msg:?} should mention {word}");
+            let _: &dyn Error = &err;
+        }
+        assert_eq!(
+            Butterworth::lowpass(9, 10.0, 1000.0)
+                .unwrap_err()
+                .to_string(),
+            "order must be in 1..=8, got 9"
+        );
+        assert_eq!(
+            Butterworth::lowpass(3, 500.0, 1000.0).unwrap_err(),
+            FilterError::CutoffAboveNyquist {
+                cutoff_hz: 500.0,
+                nyquist_hz: 500.0
+            }
+        );
     }
 }

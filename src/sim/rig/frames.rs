@@ -3,9 +3,12 @@
 //! statuses at their own rate, and the commands it follows.
 
 use crate::core::frame::{Direction, Frame};
+use crate::sim::rig::error::SimError;
+use crate::sim::rig::follow::Actuator;
+use crate::sim::rig::item::SimItem;
+use crate::sim::rig::phase::Phase;
 use crate::sim::rig::physics::Readings;
-use crate::sim::rig::schedule::Phase;
-use crate::sim::rig::{Actuator, SimError, SimItem, VirtualRig};
+use crate::sim::rig::state::VirtualRig;
 
 /// Index in `ids`/`counters`: the transducers, the commands, the statuses.
 const TORQUE_IN: usize = 0;

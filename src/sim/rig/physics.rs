@@ -10,8 +10,10 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::core::events::Condition;
 use crate::math::units::{S_PER_NS, rad_s_to_rpm, rpm_to_rad_s};
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
-use crate::sim::rig::schedule::Phase;
-use crate::sim::rig::{DRIVE_ACCEL_RPM_PER_S, SimError, VirtualRig};
+use crate::sim::rig::error::SimError;
+use crate::sim::rig::follow::DRIVE_ACCEL_RPM_PER_S;
+use crate::sim::rig::phase::Phase;
+use crate::sim::rig::state::VirtualRig;
 
 /// One transducer cycle as the transducers read it, and the shaft rates
 /// the angles advance by once its frames are out.

@@ -4,23 +4,11 @@
 
 use crate::core::events::RigEvent;
 use crate::math::units::{NS_PER_S, S_PER_NS};
-use crate::sim::rig::{RunTruth, SimError, SimItem, VirtualRig};
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Phase {
-    Tare,
-    Settle {
-        cond: usize,
-    },
-    Run {
-        cond: usize,
-        repeat: u32,
-    },
-    RampDown,
-    Done,
-    /// Driven from outside (`chainrig rig-sim`): no schedule of its own.
-    Follow,
-}
+use crate::sim::rig::error::SimError;
+use crate::sim::rig::item::SimItem;
+use crate::sim::rig::phase::Phase;
+use crate::sim::rig::state::VirtualRig;
+use crate::sim::rig::truth::RunTruth;
 
 impl VirtualRig {
     fn enter(&mut self, phase: Phase, out: &mut Vec<SimItem>) -> Result<(), SimError> {

@@ -5,71 +5,11 @@
 
 use std::f64::consts::PI;
 
-use crate::model::multibody::sim::{Sim, smooth_sign, step};
-
-/// Contact and friction constants.
-#[derive(Clone, Copy, Debug)]
-pub struct ContactLaw {
-    pub k_c: f64,
-    pub h: f64,
-    pub c_c: f64,
-    pub d_m: f64,
-    pub mu: f64,
-    pub v_s: f64,
-    pub roller_r: f64,
-    /// Roller–bush Coulomb torque factor μ₂·R_bo (0 = off), and its ε.
-    pub bush_mu_r: f64,
-    pub eps_rad_s: f64,
-    /// Effective tangential mass for friction by a local implicit update
-    /// (IMEX); zero means explicit friction.
-    pub implicit_friction_mass: f64,
-    /// The step, for the implicit friction update.
-    pub dt_s: f64,
-}
-
-/// One active roller–tooth contact, kept for the loss power at the new
-/// velocities (so the ledger closes to O(Δt²)).
-#[derive(Clone, Copy, Debug, Default)]
-pub(in crate::model::multibody) struct Active {
-    pub(in crate::model::multibody) pin: u32,
-    pub(in crate::model::multibody) sprocket: u8,
-    pub(in crate::model::multibody) n: [f64; 2],
-    pub(in crate::model::multibody) rc: [f64; 2],
-    pub(in crate::model::multibody) rs: [f64; 2],
-    pub(in crate::model::multibody) f_n: f64,
-    pub(in crate::model::multibody) f_el: f64,
-    pub(in crate::model::multibody) f_t: f64,
-    pub(in crate::model::multibody) ddelta: f64,
-    pub(in crate::model::multibody) v_t: f64,
-    pub(in crate::model::multibody) bush_t: f64,
-    pub(in crate::model::multibody) dw: f64,
-    pub(in crate::model::multibody) w_old: f64,
-}
+use crate::model::multibody::sim::law::Active;
+use crate::model::multibody::sim::smooth::{smooth_sign, step};
+use crate::model::multibody::sim::state::Sim;
 
 impl Sim {
-    pub(super) fn init_gap_cache(&mut self) {
-        for i in 0..self.n {
-            for (k, sp) in self.sprockets.iter().enumerate() {
-                let (c, s) = (sp.theta_rad.cos(), sp.theta_rad.sin());
-                let dx = self.x[i] - sp.centre[0];
-                let dy = self.y[i] - sp.centre[1];
-                let qx = c * dx + s * dy;
-                let qy = -s * dx + c * dy;
-                let z = sp.profile.teeth as usize;
-                let mut best = 0;
-                let mut bd = f64::MIN;
-                for j in 0..z {
-                    let d = sp.gap_dir[j][0] * qx + sp.gap_dir[j][1] * qy;
-                    if d > bd {
-                        bd = d;
-                        best = j;
-                    }
-                }
-                self.gap_cache[i][k] = best as u32;
-            }
-        }
-    }
-
     pub(in crate::model::multibody) fn contacts(&mut self) {
         self.active.clear();
         let law = self.contact;

@@ -1,0 +1,41 @@
+//! The contact law's constants and the record of one active contact:
+//! plain data the state holds and the contact code fills.
+
+/// Contact and friction constants.
+#[derive(Clone, Copy, Debug)]
+pub struct ContactLaw {
+    pub k_c: f64,
+    pub h: f64,
+    pub c_c: f64,
+    pub d_m: f64,
+    pub mu: f64,
+    pub v_s: f64,
+    pub roller_r: f64,
+    /// Roller–bush Coulomb torque factor μ₂·R_bo (0 = off), and its ε.
+    pub bush_mu_r: f64,
+    pub eps_rad_s: f64,
+    /// Effective tangential mass for friction by a local implicit update
+    /// (IMEX); zero means explicit friction.
+    pub implicit_friction_mass: f64,
+    /// The step, for the implicit friction update.
+    pub dt_s: f64,
+}
+
+/// One active roller–tooth contact, kept for the loss power at the new
+/// velocities (so the ledger closes to O(Δt²)).
+#[derive(Clone, Copy, Debug, Default)]
+pub(in crate::model::multibody) struct Active {
+    pub(in crate::model::multibody) pin: u32,
+    pub(in crate::model::multibody) sprocket: u8,
+    pub(in crate::model::multibody) n: [f64; 2],
+    pub(in crate::model::multibody) rc: [f64; 2],
+    pub(in crate::model::multibody) rs: [f64; 2],
+    pub(in crate::model::multibody) f_n: f64,
+    pub(in crate::model::multibody) f_el: f64,
+    pub(in crate::model::multibody) f_t: f64,
+    pub(in crate::model::multibody) ddelta: f64,
+    pub(in crate::model::multibody) v_t: f64,
+    pub(in crate::model::multibody) bush_t: f64,
+    pub(in crate::model::multibody) dw: f64,
+    pub(in crate::model::multibody) w_old: f64,
+}
