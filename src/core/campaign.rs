@@ -79,7 +79,8 @@ impl CampaignReport {
 
 /// A [`CampaignReport`] made of borrowed parts, for the daemon's results
 /// so far: the same JSON without first cloning every run (on the 70-run
-/// fixture the clone cost four times the serialising).
+/// fixture the clone cost several times the serialising; see
+/// benches/README.md).
 #[derive(Serialize)]
 pub struct CampaignReportRef<'a> {
     pub format: &'a str,

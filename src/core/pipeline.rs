@@ -330,8 +330,9 @@ impl Pipeline {
 
     /// Feed one received frame; what it completes waits in [`poll_output`](Self::poll_output).
     // Out of line, with the decoder inlined into it: the split replay runs
-    // fastest with (cachegrind, 1369 against 1377 instructions a frame), and
-    // left to itself the compiler moved between the two with unrelated edits.
+    // fastest with (fewer instructions a frame under cachegrind; see
+    // benches/README.md), and left to itself the compiler moved between the
+    // two with unrelated edits.
     #[inline(never)]
     pub fn handle_frame(&mut self, frame: &Frame) {
         if self.origin_ns.is_none() {

@@ -39,9 +39,9 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// `benches/daemon_path`: the wake-ups were the recorder's largest cost
 /// after zstd itself). 50 ms of frames (some 400 at a full bus) wait in the
 /// channel instead, far inside its capacity and the 500 ms flush.
-/// `benches/daemon_path` at the rig's pace, share of a core: 3.0–3.6 %
-/// blocking, 2.4–2.8 % polling every 5 ms, 2.2 % every 20 ms; with zstd
-/// level 1, 1.5–2.4 % at 20 ms and 1.7–2.0 % at 50 ms.
+/// `benches/daemon_path` at the rig's pace, share of a core: blocking cost
+/// the most, each longer poll less, and with zstd at level 1 the bench could
+/// not tell 50 ms from 20 ms (figures: benches/README.md).
 const IDLE_POLL: Duration = Duration::from_millis(50);
 
 /// Empty polls in a row after which the writer blocks on the channel
@@ -57,13 +57,12 @@ const CLOCK_EVERY: u32 = 64;
 /// Frames and JSON messages handed over together. One `try_send` per
 /// message was the acquisition loop's largest cost after the pipeline
 /// (perf of `benches/daemon_path`: the channel's `start_send`, `try_send`
-/// and our `send`/`pump`, 8 % of its samples against 8 % for the pipeline),
-/// and the writer only looks every `IDLE_POLL` anyway. Batched, the loop's
-/// own CPU per frame fell from 0.42-0.45 to 0.38-0.39 µs (medians of eight
-/// flat-out passes, three interleaved runs, `RUSAGE_THREAD`). At a full bus a batch
-/// fills in some 8 ms; the loop's 10 Hz housekeeping (`pump`) hands over a
-/// partial one, and Open, Close and Results go at once, with what precedes
-/// them.
+/// and our `send`/`pump`), and the writer only looks every `IDLE_POLL`
+/// anyway. Batched, the loop's own CPU per frame fell (flat-out passes,
+/// interleaved, `RUSAGE_THREAD`; figures: benches/README.md). At a full bus
+/// a batch fills in some 8 ms; the loop's 10 Hz housekeeping (`pump`) hands
+/// over a partial one, and Open, Close and Results go at once, with what
+/// precedes them.
 const BATCH: usize = 64;
 
 /// The recording's metadata record of what the recorder had to drop.

@@ -145,10 +145,10 @@ pub fn decode_frame(buf: &[u8]) -> Result<(Frame, &[u8]), CdrError> {
 /// bytes (its NUL included) masked to that length. Two messages that spell
 /// it alike have the same `frame_id`; the MCAP reader and its workers tell that
 /// with two compares instead of reading the name (reading it, stripping
-/// its NUL and comparing cost the one-thread foreign-style walk 36 of its
-/// 164 instructions a frame, cachegrind). Little-endian names of up to 8
-/// bytes with their NUL, such as a recorder's "can0"; anything else is
-/// compared as bytes.
+/// its NUL and comparing was a good part of the one-thread foreign-style
+/// walk's instructions under cachegrind; see benches/README.md).
+/// Little-endian names of up to 8 bytes with their NUL, such as a recorder's
+/// "can0"; anything else is compared as bytes.
 #[derive(Clone, Copy, Debug)]
 pub struct RawName {
     head: u64,

@@ -229,8 +229,9 @@ fn replay(
         opts.threads.max(1),
         |item: Item<'_>| -> Result<(), ReplayError> {
             // The one path taken per frame, kept small enough to stay cheap
-            // to enter (instructions: the whole visitor's prologue was about
-            // a third of its cost); everything else is out of line.
+            // to enter (instructions: the whole visitor's prologue was a large
+            // part of its cost; see benches/README.md); everything else is
+            // out of line.
             if let (Item::Frame { dir, frame, .. }, Some(s)) = (&item, &mut session) {
                 s.handle_frame(*dir, frame);
                 // Replay keeps only what the session collects itself.

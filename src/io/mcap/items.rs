@@ -117,8 +117,9 @@ pub struct ReaderOptions {
     pub chunks_in_flight_per_thread: usize,
     /// Seek past the message-index records that the summary's chunk indexes
     /// locate, instead of reading them: reading never uses them, and in
-    /// other recorders' files they are 16 B a message, 44 % of the
-    /// foreign-style benchmark file. Blocks that do not check out are read.
+    /// other recorders' files they are 16 B a message, a large part of the
+    /// foreign-style benchmark file (see benches/README.md). Blocks that do
+    /// not check out are read.
     pub skip_message_indexes: bool,
 }
 

@@ -2,9 +2,9 @@
 //! the writer, the streaming reader and the recording layout.
 //!
 //! The writer lays out the records itself (one compression call per chunk;
-//! the crate's streaming writer cost the rig PC twice that). Reading does
-//! not use the `mcap` crate's message
-//! iterators: replay must run at several million frames per second, stay in
+//! the crate's streaming writer cost the rig PC more than the compression).
+//! Reading does not use the `mcap` crate's message iterators: replay must
+//! run at several million frames per second, stay in
 //! bounded memory on multi-gigabyte recordings and survive files that were cut
 //! short by a crash, so the reader takes raw chunk records from mcap's sans-IO
 //! [`LinearReader`], decompresses them itself (on worker threads if asked) and

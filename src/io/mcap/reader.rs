@@ -364,7 +364,8 @@ struct ChunkExtent {
 /// average, are read rather than seeked past: a skip costs a seek and cuts
 /// a read short, and checking a block costs a small read per record, so it
 /// pays only where it saves a good part of a 256 KiB read (the foreign-style
-/// benchmark file: 236 kB blocks of one record).
+/// benchmark file's blocks, of one record each, are well above both bounds;
+/// see benches/README.md).
 const MIN_SKIPPED_BLOCK: u64 = 64 * 1024;
 const MIN_SKIPPED_RECORD: u64 = 4 * 1024;
 

@@ -163,9 +163,10 @@ pub(super) fn message_head(body: &[u8]) -> Option<(u16, u64, &[u8])> {
 ///
 /// 32 bytes, packed by hand: it is written on the worker's core and read on
 /// the calling thread's, and with two threads the cost of moving it between
-/// cores dominated (perf: a 48-byte enum of options made the hand-over cost
-/// more than the walk it saved). For a frame it holds what the core needs; a
-/// `frame_id`, needed only on foreign channels, is decoded again there.
+/// cores dominated (measured: moving a larger enum of options between cores
+/// cost more than the walk it saved; see benches/README.md). For a frame it
+/// holds what the core needs; a `frame_id`, needed only on foreign channels,
+/// is decoded again there.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(32))]
 pub(super) struct Pre {
@@ -383,8 +384,8 @@ fn repeats_name<'a>(
 
 /// Appends `p` with non-temporal stores: the calling thread reads these on
 /// another core, and ordinary stores would first pull each line back from
-/// that core's cache (perf: the split cost three times as much on the worker
-/// as on one core).
+/// that core's cache (measured: with ordinary stores the split cost far more
+/// on the worker than on one core; see benches/README.md).
 #[inline(always)]
 pub(super) fn push_streamed(pre: &mut Vec<Pre>, p: Pre) {
     #[cfg(target_arch = "x86_64")]
@@ -787,7 +788,8 @@ impl WalkCtx {
         match kind {
             ChanKind::OwnFrame { iface, dir } => {
                 // A match, not `map_or_else`: release builds did not inline
-                // that, and the decode with it (66 instructions a frame).
+                // that, and the decode with it (counted under cachegrind; see
+                // benches/README.md).
                 let got = match decoded {
                     Some(frame) => Ok(frame),
                     None => cdr::decode_frame(data()).map(|(f, _)| f),

@@ -204,12 +204,12 @@ pub(super) struct UnpackPool {
     /// The output buffer of the chunks this thread unpacks itself. Were it
     /// one of the shared sets, a worker would later decompress into lines
     /// this thread had written and read, and each of its stores would first
-    /// take the line from this core. Measured on our 6 M-frame recording,
-    /// interleaved runs of `/usr/bin/time chainrig replay FILE --threads 2
-    /// --quiet` (one thread: 0.63 s): in a slow spell of this VM, 0.34-0.36 s
-    /// wall and 0.66-0.71 s CPU against 0.44-0.47 s and 0.81-0.89 s with the
-    /// shared sets, the calling thread unpacking 25-29 % of the chunks
-    /// instead of 34-40 %; otherwise 0.35-0.37 s against 0.37-0.38 s.
+    /// take the line from this core. Measured in interleaved runs of
+    /// `/usr/bin/time chainrig replay FILE --threads 2 --quiet` on the
+    /// benchmarks' recording: with a buffer of its own the calling thread
+    /// unpacks fewer of the chunks itself and the replay takes less wall and
+    /// CPU time, by much in a slow spell of the machine and a little
+    /// otherwise (figures: benches/README.md).
     pub(super) local_out: Vec<u8>,
     pub(super) path: PathBuf,
 }

@@ -5,9 +5,9 @@
 //! The records are laid out here rather than by the `mcap` crate's writer.
 //! Its chunk path hands every message to zstd's streaming encoder field by
 //! field, each write through two CRC writers, and on the rig PC that cost
-//! about twice zstd's compression itself (perf of `benches/daemon_path`:
-//! 21 % of the samples in the crate's writes and `ZSTD_compressStream2`,
-//! 10 % in compression). Here a chunk's records are appended to one buffer,
+//! more than zstd's compression itself (perf of `benches/daemon_path`: the
+//! crate's writes and `ZSTD_compressStream2` against the compression; see
+//! benches/README.md). Here a chunk's records are appended to one buffer,
 //! and when the chunk closes it is compressed in one call, CRC'd once and
 //! written whole: a crash can cut a file only between chunks or inside the
 //! last one, and never leaves a placeholder chunk header behind.
@@ -55,8 +55,8 @@ pub struct WriterOptions {
     pub max_chunk_span_ns: u64,
     /// Per-chunk, per-channel (log_time, offset) tables. Replay reads chunk by
     /// chunk and never uses them, and they cost 16 B per message: measured on
-    /// reference-rig traffic (4 ids at 1 kHz, zstd-3), 32.7 B/frame with them
-    /// against 16.7 without, i.e. half the file. So they are off by default.
+    /// reference-rig traffic, about as much as the compressed frames
+    /// themselves (see benches/README.md). So they are off by default.
     /// The summary's chunk indexes and statistics are always written, so tools
     /// can still seek by time, and topic-filtered readers scan the chunks.
     pub emit_message_indexes: bool,
@@ -65,10 +65,10 @@ pub struct WriterOptions {
 impl Default for WriterOptions {
     fn default() -> Self {
         Self {
-            // Level 1, not 3: on reference-rig traffic it compresses 1.6-1.8 x
-            // faster for 1-2 % more bytes (`zstd -b1 -e3` on a daemon
-            // recording's chunks: 318 against 185-260 MB/s; the recorder's
-            // files: 10.6 -> 10.7 MB in `benches/daemon_path`). The recorder
+            // Level 1, not 3: on reference-rig traffic it compresses much
+            // faster for a few more bytes (`zstd -b1 -e3` on a daemon
+            // recording's chunks, and the recorder's files in
+            // `benches/daemon_path`; see benches/README.md). The recorder
             // runs beside the 50 Hz loop on the rig PC, so its CPU counts.
             compression: Compression::Zstd { level: 1 },
             chunk_size_bytes: 4 * 1024 * 1024,
