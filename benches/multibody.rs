@@ -1,11 +1,11 @@
-//! Multibody speed (MULTIBODY.md §5, issue 11): seconds per seed-001
+//! Multibody speed (docs/multibody.md §5, issue 11): seconds per seed-001
 //! operating point (1.5 s simulated) on one core, for the straightforward
 //! explicit build (symplectic Euler at its c_tx-bound step) and for IMEX
 //! (implicit link dampers and friction, step set by the contact); then a
 //! grid's throughput on two cores against one. Figures are ratios within
 //! this one run, so a loaded machine shifts both sides alike.
 //!
-//! The rigid-link variant (MULTIBODY.md §1) is timed the same way, IMEX at
+//! The rigid-link variant (docs/multibody.md §1) is timed the same way, IMEX at
 //! its own derived step, as a ratio to the same explicit point-mass build.
 //!
 //! `cargo bench --bench multibody` (targets: IMEX ≤ 5 s a point, i.e. a

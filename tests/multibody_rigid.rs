@@ -1,4 +1,4 @@
-//! The rigid-link variant of the multibody model (MULTIBODY.md §1: links as
+//! The rigid-link variant of the multibody model (docs/multibody.md §1: links as
 //! bodies x, y, φ with bushings at their pins), stage by stage against
 //! independent truth: lossless energy drift, wave speeds, static tension,
 //! the step limits it derives, and the seed's Table 6 "Normal" row.
@@ -174,7 +174,7 @@ fn the_rigid_static_tight_span_carries_torque_over_pitch_radius() {
 
 #[test]
 fn at_the_rigs_scale_both_link_models_lose_one_articulation_per_tooth() {
-    // MULTIBODY.md §6: 32/32 teeth at 60 rpm and 7 N·m; η ≈ 99.3 % with
+    // docs/multibody.md §6: 32/32 teeth at 60 rpm and 7 N·m; η ≈ 99.3 % with
     // a pin loss of ≈ 0.25 W. By hand: every link articulates by 2π/Z
     // under the tight span's tension T twice a lap (onto the driver, off the
     // driven sprocket), Z·f links a second at each, so

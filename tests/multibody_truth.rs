@@ -1,5 +1,5 @@
 //! The multibody model stage by stage, each against independent truth
-//! (MULTIBODY.md §7 "physics checks"): lossless energy drift, longitudinal
+//! (docs/multibody.md §7 "physics checks"): lossless energy drift, longitudinal
 //! and transverse wave speeds, static tight-span tension, polygonal speed
 //! ripple, the energy ledger, Δt against Δt/2, and the refusals.
 

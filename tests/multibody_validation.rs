@@ -1,4 +1,4 @@
-//! MULTIBODY.md §7: c_rz fitted on Table 6 "Normal" only, every other
+//! docs/multibody.md §7: c_rz fitted on Table 6 "Normal" only, every other
 //! target of seed 001 held out and checked against its pass column, for
 //! both link models (§1): point masses at the pins and rigid links, each
 //! with its own fit.
@@ -87,7 +87,7 @@ fn fit_c_rz(model: LinkModel) -> (f64, PointResult) {
 
 #[test]
 fn seed_001_held_out_targets_of_multibody_md_section_7() {
-    // Targets this build misses with the physics as MULTIBODY.md specifies
+    // Targets this build misses with the physics as docs/multibody.md specifies
     // it (no parameter tuned to hide them; the issue note says why). They
     // are reported, and must still miss: a pass means this list is stale.
     validate(
@@ -145,7 +145,7 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
         (c_rz - preset).abs() / preset < 0.15,
         format!("{c_rz:.3e} vs the preset's {preset:.3e} N·m·s/rad"),
     );
-    // MULTIBODY.md §4: Table 6 implies c_rz ≈ 1.6–2.6·10⁻³ N·m·s/rad.
+    // docs/multibody.md §4: Table 6 implies c_rz ≈ 1.6–2.6·10⁻³ N·m·s/rad.
     check(
         "fitted c_rz within Table 6's implied range",
         (1.6e-3..=2.6e-3).contains(&c_rz),
@@ -192,7 +192,7 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
     });
     job("α1 −1°", &|q| q.alpha_deg[0] = 61.8);
     job("α1 +1°", &|q| q.alpha_deg[0] = 63.8);
-    // Sensitivities to what the seed does not give (MULTIBODY.md §2, §4).
+    // Sensitivities to what the seed does not give (docs/multibody.md §2, §4).
     job("v_s 0.01 m/s", &|q| q.v_s_m_s = 0.01);
     job("v_s 1 m/s", &|q| q.v_s_m_s = 1.0);
     job("k_c reading B", &|q| q.k_c_si = KcReading::B.si(q.h));
@@ -361,7 +361,7 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
         format!("120/240 N·m ratio {tq:.3}"),
     );
 
-    // v_s (MULTIBODY.md §2): expected 97.76 / 97.80 / 97.96 % at 0.01 /
+    // v_s (docs/multibody.md §2): expected 97.76 / 97.80 / 97.96 % at 0.01 /
     // 0.1 / 1 m/s, i.e. shifts of −0.04 and +0.16 points from the default
     // 0.1 m/s (the exploratory build's absolute level sits at its own c_rz,
     // so the shifts are the target). Sign and size ±50 %, as the ablations.
@@ -427,7 +427,7 @@ fn validate(model: LinkModel, known_misses: &[&str]) {
 
     // Reported, not gated: the seed's −0.82 points at 120 N·m / 631 N.
     eprintln!(
-        "note: Table 5's 96.68 % at 120 N·m, 4000 rpm, 631 N is not simulated as a gate (MULTIBODY.md §7)"
+        "note: Table 5's 96.68 % at 120 N·m, 4000 rpm, 631 N is not simulated as a gate (docs/multibody.md §7)"
     );
     assert!(fails.is_empty(), "§7 targets failed:\n{}", fails.join("\n"));
 }

@@ -198,7 +198,7 @@ def check(path, expect_frames, expect_json, expect_attachments):
 
 
 def rig_payload(can_id, k):
-    """Reference protocol payload for the k-th frame of can_id (see DESIGN.md)."""
+    """Reference protocol payload for the k-th frame of can_id (see docs/design.md)."""
     counter = k % 256
     if can_id in (0x101, 0x102):
         # Torque int32 @0 in 0.0001 N·m, Counter u8 @32, Status u8 @40.

@@ -1,4 +1,4 @@
-//! `chainrig multibody`: the multibody chain-drive model (MULTIBODY.md) at
+//! `chainrig multibody`: the multibody chain-drive model (docs/multibody.md) at
 //! one operating point or over a grid, in parallel on every core (rayon),
 //! optionally one shard of the grid; `chainrig multibody merge` joins the
 //! shards' CSVs into the unsharded file. The model is pure; threads, the
@@ -41,7 +41,7 @@ struct MergeArgs {
     shards: Vec<PathBuf>,
 }
 
-/// The two readings of the seed's contact stiffness, as MULTIBODY.md §4
+/// The two readings of the seed's contact stiffness, as docs/multibody.md §4
 /// names them.
 #[derive(Clone, Copy, clap::ValueEnum, PartialEq)]
 enum KcReadingArg {
@@ -85,12 +85,12 @@ struct RunArgs {
     #[arg(long = "param")]
     params: Vec<String>,
     /// Links as rigid bodies (x, y, φ, bushings at the pins) or as point
-    /// masses at the pins (MULTIBODY.md §1). The seed preset takes each
+    /// masses at the pins (docs/multibody.md §1). The seed preset takes each
     /// model's own fitted c_rz. [default: the config's [model]
     /// multibody_links for the reference rig, else point-mass]
     #[arg(long, value_enum)]
     link_model: Option<super::common::LinkModelArg>,
-    /// Contact stiffness reading of the seed's k_c (MULTIBODY.md §4).
+    /// Contact stiffness reading of the seed's k_c (docs/multibody.md §4).
     #[arg(long, value_enum)]
     kc_reading: Option<KcReadingArg>,
     #[arg(long, value_enum, default_value = "imex")]

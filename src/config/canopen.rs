@@ -97,7 +97,7 @@ impl SdoWrite {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ActuatorProtocol {
-    /// DriveCommand/BrakeCommand and DriveStatus/BrakeStatus (DESIGN.md).
+    /// DriveCommand/BrakeCommand and DriveStatus/BrakeStatus (docs/design.md).
     #[default]
     Reference,
     /// CiA 402 nodes: controlword/statusword, a target and an actual value.

@@ -76,7 +76,7 @@ impl ChainGeometry {
     }
 }
 
-/// Which reading of the printed equations to use (MODEL.md, "Interpretation
+/// Which reading of the printed equations to use (docs/model.md, "Interpretation
 /// presets"). They differ only in the articulation rate and in the unit of σ̇.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Preset {
@@ -211,7 +211,7 @@ pub enum TensionFrom {
 }
 
 /// Which predictor the comparison uses: the Zhang–Tak equations, an
-/// efficiency map (a table), or the multibody simulation (MULTIBODY.md).
+/// efficiency map (a table), or the multibody simulation (docs/multibody.md).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelKind {
@@ -231,7 +231,7 @@ impl ModelKind {
     }
 }
 
-/// What a link is (MULTIBODY.md §1): a rigid body (x, y, φ) with bushings
+/// What a link is (docs/multibody.md §1): a rigid body (x, y, φ) with bushings
 /// at its pins, or point masses at the pins, the cheaper variant the
 /// validation was fitted on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -251,7 +251,7 @@ impl LinkModel {
     }
 }
 
-/// The reading of the model: a preset plus the switches of MODEL.md
+/// The reading of the model: a preset plus the switches of docs/model.md
 /// "Further switches". Every key is optional in config.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -14,7 +14,7 @@ use crate::core::pipeline::CoreSummary;
 /// tools may too. Bumped when a field changes meaning or is removed.
 pub const RESULTS_FORMAT: &str = "chainrig-results/1";
 
-/// Coverage factor of the expanded uncertainty (DESIGN.md: k = 2).
+/// Coverage factor of the expanded uncertainty (docs/design.md: k = 2).
 pub const COVERAGE_K: f64 = 2.0;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

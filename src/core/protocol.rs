@@ -1,4 +1,4 @@
-//! The reference rig's CAN protocol (DESIGN.md, "Reference rig CAN
+//! The reference rig's CAN protocol (docs/design.md, "Reference rig CAN
 //! protocol") by name: which DBC message and signal plays each part. The
 //! DBC stays the contract for layout and scaling; these names are the one
 //! place the sequencer and the virtual rig agree on what to look up.

@@ -234,7 +234,7 @@ impl Comparison {
 }
 
 /// Compare every condition of a campaign with a model, at the measured
-/// mean operating point (MODEL.md, "Model inputs in a comparison").
+/// mean operating point (docs/model.md, "Model inputs in a comparison").
 pub fn compare(
     report: &CampaignReport,
     model: &dyn EfficiencyModel,
@@ -380,7 +380,7 @@ pub fn find_sweeps(conditions: &[ConditionComparison]) -> Vec<Sweep> {
 }
 
 /// η at γ = 0…3° at one operating point under a model, to state what the
-/// printed equations say about the offset (MODEL.md).
+/// printed equations say about the offset (docs/model.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OffsetTrend {
     pub preset: String,

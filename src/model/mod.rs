@@ -9,7 +9,7 @@
 //! [`Preset`](crate::config::Preset) plus a few switches
 //! ([`ModelOptions`](crate::config::ModelOptions)); both travel with every
 //! [`Prediction`] so a report can always say which reading produced a
-//! number. See `MODEL.md`.
+//! number. See `docs/model.md`.
 
 use serde::{Deserialize, Serialize};
 

@@ -1,5 +1,5 @@
 //! The Zhang & Tak (2020) analytical model under a chosen reading
-//! (`MODEL.md`): pin, bush and damping losses per articulation.
+//! (`docs/model.md`): pin, bush and damping losses per articulation.
 
 use std::f64::consts::PI;
 
@@ -310,14 +310,14 @@ mod tests {
             .expect("Zhang–Tak predictions carry a breakdown")
     }
 
-    /// MODEL.md prints rounded numbers; a value reproduces one when it rounds
+    /// docs/model.md prints rounded numbers; a value reproduces one when it rounds
     /// to the same digits.
     fn assert_printed(what: &str, actual: f64, printed: &str) {
         let decimals = printed.split_once('.').map_or(0, |(_, d)| d.len());
         assert_eq!(
             format!("{actual:.decimals$}"),
             printed,
-            "{what}: {actual} does not round to MODEL.md's {printed}"
+            "{what}: {actual} does not round to docs/model.md's {printed}"
         );
     }
 
@@ -385,7 +385,7 @@ mod tests {
 
     #[test]
     fn damping_bracket_factor_matches_model_md() {
-        // MODEL.md: with Table 1's angles the bracket is ≈ −1.0496·R·σ̇.
+        // docs/model.md: with Table 1's angles the bracket is ≈ −1.0496·R·σ̇.
         let model = default_model();
         let p = model
             .predict(&model.operating_point(60.0, 7.0, 0.0))
@@ -410,7 +410,7 @@ mod tests {
         assert_printed("Fig. 7 max", hi7, "93.73");
     }
 
-    /// MODEL.md: "No reading reproduces all four endpoints … the two ranges
+    /// docs/model.md: "No reading reproduces all four endpoints … the two ranges
     /// contradict each other by at least ~0.5 points." This pins that down so
     /// nobody tunes the model to chase the paper.
     #[test]

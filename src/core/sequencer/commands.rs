@@ -118,7 +118,7 @@ mod tests {
         let t0 = 1_767_225_600_000_000_000;
         seq.handle_timeout(t0);
         let f = sent(&mut seq);
-        // DESIGN.md: DriveCommand 0x201 and BrakeCommand 0x202 at 50 Hz.
+        // docs/design.md: DriveCommand 0x201 and BrakeCommand 0x202 at 50 Hz.
         assert_eq!(
             f.iter().map(|f| (f.id, f.timestamp_ns)).collect::<Vec<_>>(),
             [(0x201, t0), (0x202, t0)]

@@ -1,5 +1,5 @@
 //! The multibody chain-drive model after De Rossi et al. (seed 001,
-//! `MULTIBODY.md`): a planar simulation link by link, whose efficiency is
+//! `docs/multibody.md`): a planar simulation link by link, whose efficiency is
 //! the energy out over the energy in across whole periods at steady state.
 //! The second physical predictor beside Zhang–Tak, behind the same
 //! [`EfficiencyModel`] trait. Pure like the rest of `model`: parameters in,
@@ -55,7 +55,7 @@ pub enum Scale {
 /// The multibody model as an [`EfficiencyModel`]: each prediction is one
 /// full simulation (seconds). At the rig's scale a lateral offset γ ≠ 0
 /// adds Zhang–Tak's eq. (13) offset term, since a planar model cannot
-/// represent γ (MULTIBODY.md §6).
+/// represent γ (docs/multibody.md §6).
 #[derive(Clone, Debug)]
 pub struct MultibodyModel {
     pub base: MultibodyParams,

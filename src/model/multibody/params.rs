@@ -1,4 +1,4 @@
-//! The multibody model's parameters (MULTIBODY.md §4, §6), in SI units,
+//! The multibody model's parameters (docs/multibody.md §4, §6), in SI units,
 //! and the two presets: the seed's drive and the reference rig.
 
 use serde::{Deserialize, Serialize};
@@ -9,7 +9,7 @@ use crate::config::ChainGeometry;
 pub use crate::config::LinkModel;
 
 /// The seed's "k_c = 10⁵ kN/mm" with h = 2.2 has no consistent unit; the
-/// two readings MULTIBODY.md §4 supports.
+/// two readings docs/multibody.md §4 supports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum KcReading {
     /// 10⁸ N/mm^h: δ ≈ 12 µm at 5.9 kN, Hertz order.

@@ -1,4 +1,4 @@
-//! The start state (MULTIBODY.md §1): both wraps seated on their pitch
+//! The start state (docs/multibody.md §1): both wraps seated on their pitch
 //! circles, the tight span straight and pre-stretched, the slack span an
 //! exact chord arc (or straight and stretched if the chain is preloaded),
 //! everything moving at the start speed.

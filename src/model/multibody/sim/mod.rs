@@ -9,7 +9,7 @@
 //! Two integrators share the force code: symplectic Euler (explicit, the
 //! straightforward build) and IMEX, where the links' longitudinal dampers
 //! are implicit (a cyclic block-tridiagonal solve per step, O(N)) so the
-//! step is no longer bound by c_tx (MULTIBODY.md §5).
+//! step is no longer bound by c_tx (docs/multibody.md §5).
 //!
 //! One concern a file: `sprocket`, `forces` (links and joints), `contact`
 //! (roller–tooth contact and its friction), `smooth` (the regularised steps
