@@ -11,9 +11,9 @@ use chainrig::core::canopen::emcy::Emergency;
 use chainrig::core::canopen::sdo::{SdoClient, SdoOutcome, abort_text};
 use chainrig::core::canopen::{Master, MasterEvent};
 use chainrig::core::dbc::DecodeTable;
-use chainrig::core::decode::{Decoder, FAULT, STALE};
 use chainrig::core::events::AbortCause;
 use chainrig::core::frame::Frame;
+use chainrig::core::samples::{Decoder, FAULT, STALE};
 use chainrig::testing::canopen_config_path;
 
 const T0: u64 = 1_767_225_600_000_000_000;

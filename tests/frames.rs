@@ -91,7 +91,7 @@ fn odd_frames_are_counted_by_kind_and_id() {
 #[test]
 fn a_role_in_an_extended_id_message_decodes_and_its_standard_twin_is_unknown() {
     use chainrig::core::dbc::DecodeTable;
-    use chainrig::core::decode::Decoder;
+    use chainrig::core::samples::Decoder;
     let mut loaded = support::rig::reference();
     // SpeedIn (0x111) becomes extended: a DBC writes that as id | 2^31.
     loaded.dbc_text = loaded.dbc_text.replace(" 273 ", " 2147483921 ");

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 
 use chainrig::config::{BearingCalibration, file_name};
-use chainrig::core::calibrate::{CalibrateOptions, Points, from_csv, read_points_csv};
+use chainrig::core::calibration::{CalibrateOptions, DragPoints, from_csv, read_points_csv};
 use chainrig::io::calibration::from_recording;
 use chainrig::math::bearing_fit::FitForm;
 
@@ -16,10 +16,10 @@ pub struct Args {
     recording: Option<PathBuf>,
     #[arg(long)]
     out: PathBuf,
-    /// Points for the input shaft instead of the recording's.
+    /// DragPoints for the input shaft instead of the recording's.
     #[arg(long)]
     input_csv: Option<PathBuf>,
-    /// Points for the output shaft (it does not turn with the chain off).
+    /// DragPoints for the output shaft (it does not turn with the chain off).
     #[arg(long)]
     output_csv: Option<PathBuf>,
     /// Polynomial order (1 or 2).
@@ -36,7 +36,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let csv = |p: Option<PathBuf>| -> Result<Option<(String, Points)>> {
+    let csv = |p: Option<PathBuf>| -> Result<Option<(String, DragPoints)>> {
         p.map(|p| {
             let text =
                 std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;

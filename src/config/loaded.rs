@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::config::bearings::BearingCalibration;
+use crate::config::calibration::BearingCalibration;
 use crate::config::parse::ConfigError;
 use crate::config::rig::RigConfig;
 

@@ -4,7 +4,7 @@
 //! names the file, the key, the line where the parser knows it, and what
 //! was expected; a typo gets the closest known name.
 
-mod bearings;
+mod calibration;
 mod canopen;
 mod chain;
 mod checks;
@@ -15,7 +15,7 @@ mod rig;
 pub(crate) mod suggest;
 mod tables;
 
-pub use bearings::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
+pub use calibration::{BearingCalibration, FORMAT as BEARINGS_FORMAT};
 pub use canopen::{
     ActuatorProtocol, ActuatorsSection, CanopenNode, CanopenSection, Cia402Axis, Cia402Mode,
     SdoWrite,

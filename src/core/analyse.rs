@@ -304,7 +304,7 @@ pub struct RunAccumulator {
     stale: bool,
     out_of_band: bool,
     ratio_bad: bool,
-    lost_at_start: crate::core::decode::LostCounts,
+    lost_at_start: crate::core::samples::LostCounts,
     /// (t s, P_in,s W, P_out,s W) for the filtered series.
     powers: Vec<(f64, f64, f64)>,
     /// Whether runs keep `powers` and make the series (kept across runs).
@@ -335,7 +335,7 @@ impl Default for RunAccumulator {
             stale: false,
             out_of_band: false,
             ratio_bad: false,
-            lost_at_start: [(0, 0); crate::core::decode::MAX_BINDINGS],
+            lost_at_start: [(0, 0); crate::core::samples::MAX_BINDINGS],
             powers: Vec::new(),
             series: true,
         }
@@ -369,7 +369,7 @@ impl RunAccumulator {
         repeat: u32,
         segmentation: Segmentation,
         reference: (f64, f64),
-        lost: crate::core::decode::LostCounts,
+        lost: crate::core::samples::LostCounts,
         expected_samples: usize,
     ) {
         let powers = std::mem::take(&mut self.powers);
@@ -520,7 +520,7 @@ impl RunAccumulator {
     /// The series is the caller's to make from [`powers`](Self::powers).
     pub fn finish(
         &mut self,
-        lost: crate::core::decode::LostCounts,
+        lost: crate::core::samples::LostCounts,
         aborted: bool,
         settings: &RunSettings,
         budget: &BudgetFn,
@@ -533,10 +533,10 @@ impl RunAccumulator {
         };
         let d = w.duration_s.max(f64::MIN_POSITIVE);
         let mut flags = Vec::new();
-        if self.status & crate::core::decode::FAULT != 0 {
+        if self.status & crate::core::samples::FAULT != 0 {
             flags.push(Flag::SensorFault);
         }
-        if self.status & crate::core::decode::OVERLOAD != 0 {
+        if self.status & crate::core::samples::OVERLOAD != 0 {
             flags.push(Flag::Overload);
         }
         // Per message: one transducer losing frames is not diluted by the others.
@@ -549,7 +549,7 @@ impl RunAccumulator {
                 flags.push(Flag::LostFrames);
             }
         }
-        if self.stale || self.status & crate::core::decode::STALE != 0 {
+        if self.stale || self.status & crate::core::samples::STALE != 0 {
             flags.push(Flag::Stale);
         }
         if self.ratio_bad {

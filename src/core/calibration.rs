@@ -27,11 +27,11 @@ pub enum CalibrateError {
 }
 
 /// (speed rpm, drag N·m, weight) as the fit takes them.
-pub type Points = Vec<(f64, f64, f64)>;
+pub type DragPoints = Vec<(f64, f64, f64)>;
 
 /// Measured points from CSV: `speed_rpm,drag_nm` with an optional `sd_nm`
 /// column (weights 1/sd²). A header line is required.
-pub fn read_points_csv(text: &str, file: &str) -> Result<Points, CalibrateError> {
+pub fn read_points_csv(text: &str, file: &str) -> Result<DragPoints, CalibrateError> {
     let err = |line: usize, message: String| CalibrateError::Csv {
         file: file.to_string(),
         line,
@@ -80,7 +80,7 @@ pub fn read_points_csv(text: &str, file: &str) -> Result<Points, CalibrateError>
 /// measured (tared) torque, which with the chain off is the bearings' drag.
 /// Runs with a sensor problem are left out; the speed-ratio and band flags
 /// are expected with the chain off and ignored.
-pub fn points_from_runs(runs: &[RunResult], output: bool) -> (Points, usize) {
+pub fn points_from_runs(runs: &[RunResult], output: bool) -> (DragPoints, usize) {
     let bad = |f: &Flag| {
         matches!(
             f,
@@ -111,7 +111,7 @@ pub fn points_from_runs(runs: &[RunResult], output: bool) -> (Points, usize) {
 
 fn fit(
     shaft: &'static str,
-    points: &Points,
+    points: &DragPoints,
     form: FitForm,
     order: usize,
 ) -> Result<BearingFit, CalibrateError> {
@@ -135,8 +135,8 @@ pub struct CalibrateOptions {
     pub form: FitForm,
     pub order: usize,
     /// Points for a shaft the rig cannot spin, or to replace the recording's.
-    pub input_csv: Option<(String, Points)>,
-    pub output_csv: Option<(String, Points)>,
+    pub input_csv: Option<(String, DragPoints)>,
+    pub output_csv: Option<(String, DragPoints)>,
 }
 
 /// A calibration from the replayed runs of a chain-off sweep recording
@@ -154,8 +154,8 @@ pub fn from_report(
     let rig = report.summary.rig.clone().unwrap_or_default();
     let still = 1.0;
     let pick = |output: bool,
-                csv: &Option<(String, Points)>|
-     -> Result<(Points, String), CalibrateError> {
+                csv: &Option<(String, DragPoints)>|
+     -> Result<(DragPoints, String), CalibrateError> {
         if let Some((name, pts)) = csv {
             return Ok((pts.clone(), name.clone()));
         }
@@ -210,7 +210,7 @@ pub fn from_csv(
     date: &str,
     opts: &CalibrateOptions,
 ) -> Result<BearingCalibration, CalibrateError> {
-    let need = |c: &Option<(String, Points)>, shaft: &str| {
+    let need = |c: &Option<(String, DragPoints)>, shaft: &str| {
         c.clone().ok_or_else(|| CalibrateError::Input {
             file: "--csv".into(),
             message: format!("no points for the {shaft} shaft: give --{shaft}-csv"),
@@ -265,7 +265,7 @@ mod tests {
 
     #[test]
     fn falling_drag_is_refused_naming_the_shaft() {
-        let pts: Points = (0..6)
+        let pts: DragPoints = (0..6)
             .map(|i| (50.0 + 40.0 * i as f64, 0.08 - 0.01 * i as f64, 1.0))
             .collect();
         let e = fit("output", &pts, FitForm::Polynomial, 1)

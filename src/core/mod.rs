@@ -6,11 +6,10 @@
 
 pub mod actuator;
 pub mod analyse;
-pub mod calibrate;
+pub mod calibration;
 pub mod campaign;
 pub mod canopen;
 pub mod dbc;
-pub mod decode;
 pub mod digest;
 pub mod events;
 pub mod foreign;
@@ -18,6 +17,7 @@ pub mod frame;
 pub mod pipeline;
 pub(crate) mod plan;
 pub mod protocol;
+pub mod samples;
 pub(crate) mod segment;
 pub mod sequencer;
 pub mod session;

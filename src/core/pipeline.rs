@@ -13,9 +13,9 @@ use crate::core::analyse::{
     Corrected, Flag, RunAccumulator, RunResult, RunSettings, SERIES_PERIOD_NS, Segmentation,
     SeriesMaker, SeriesSamples,
 };
-use crate::core::decode::{Decoder, FrameStats, Sample};
 use crate::core::events::RigEvent;
 use crate::core::frame::Frame;
+use crate::core::samples::{Decoder, FrameStats, Sample};
 use crate::core::segment::{Boundary, SteadyDetector, from_event};
 use crate::math::filter::{Butterworth, CausalFilter, Sos};
 use crate::math::units::{NS_PER_DAY, NS_PER_MS, NS_PER_S, S_PER_NS, ns_to_s, rpm_to_rad_s};

@@ -5,11 +5,11 @@ use crate::config::LoadedConfig;
 use crate::core::analyse::RunResult;
 use crate::core::campaign::{CampaignReport, CampaignReportRef, summarise};
 use crate::core::dbc::DecodeTable;
-use crate::core::decode::Decoder;
 use crate::core::events::{RigEvent, TimedEvent};
 use crate::core::foreign::{EventMapper, NotMapped, UnreadEvents, own_shape};
 use crate::core::frame::{Direction, Frame};
 use crate::core::pipeline::{Output, Pipeline, SegmentMode};
+use crate::core::samples::Decoder;
 use crate::core::segment::ShortPlateaus;
 
 /// Where chainrig's own recorders put their events.
@@ -20,7 +20,7 @@ pub enum SessionError {
     #[error(transparent)]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
     #[error(transparent)]
-    Bind(#[from] crate::core::decode::BindError),
+    Bind(#[from] crate::core::samples::BindError),
     #[error("filter design for the configured transducer rate: {0}")]
     Filter(#[from] crate::math::filter::FilterError),
 }

@@ -104,10 +104,10 @@ pub struct TableWriter {
     labels: bool,
     columns: Vec<Column>,
     rows: u64,
-    sink: Sink,
+    sink: Serialiser,
 }
 
-enum Sink {
+enum Serialiser {
     Csv {
         w: csv::Writer<BufWriter<File>>,
         /// The wide row being filled, one field per column.
@@ -213,7 +213,7 @@ impl TableWriter {
                     path: out.to_owned(),
                     source,
                 })?;
-                Sink::Csv {
+                Serialiser::Csv {
                     w,
                     row: vec![String::new(); columns.len()],
                 }
@@ -234,7 +234,7 @@ impl TableWriter {
                         .map(|c| WideColumn::empty(labels && c.has_labels))
                         .collect();
                 }
-                Sink::Parquet {
+                Serialiser::Parquet {
                     w: Some(w),
                     buf,
                     strings: Strings::default(),
@@ -277,7 +277,7 @@ impl TableWriter {
         };
         let (wide, labels) = (self.wide, self.labels);
         match &mut self.sink {
-            Sink::Csv { w, row } => {
+            Serialiser::Csv { w, row } => {
                 let time = meta.time_ns.to_string();
                 let id = meta.can_id.to_string();
                 if wide {
@@ -320,7 +320,7 @@ impl TableWriter {
                     }
                 }
             }
-            Sink::Parquet { buf, strings, .. } => {
+            Serialiser::Parquet { buf, strings, .. } => {
                 let channel = strings.get(meta.channel);
                 let dir = strings.get(meta.dir);
                 let message = strings.get(meta.message);
@@ -390,7 +390,7 @@ impl TableWriter {
     }
 
     fn flush_row_group(&mut self) -> Result<(), TableError> {
-        let Sink::Parquet {
+        let Serialiser::Parquet {
             w: Some(w), buf, ..
         } = &mut self.sink
         else {
@@ -456,10 +456,10 @@ impl TableWriter {
         };
         self.flush_row_group()?;
         match &mut self.sink {
-            Sink::Csv { w, .. } => {
+            Serialiser::Csv { w, .. } => {
                 w.flush().map_err(io)?;
             }
-            Sink::Parquet { w, .. } => {
+            Serialiser::Parquet { w, .. } => {
                 let w = w.take().expect("finish runs once");
                 let mut file = w.into_inner().map_err(|e| self.pq_err(e))?;
                 file.flush().map_err(io)?;

@@ -1,7 +1,7 @@
 //! Support-bearing loss as a fit: the drag torque T_b(ω) of one shaft's
 //! bearings, fitted from a chain-off speed sweep by weighted least squares,
 //! with the fit's covariance so its uncertainty reaches every result that
-//! uses it. The file that stores two of these is `config::bearings`.
+//! uses it. The file that stores two of these is `config::calibration`.
 
 use serde::{Deserialize, Serialize};
 

@@ -54,7 +54,7 @@ pub(super) struct Line {
 }
 
 /// Markers with vertical bars: (x, y, low, high).
-pub(super) struct Points {
+pub(super) struct Markers {
     pub(super) pts: Vec<(f64, f64, f64, f64)>,
     pub(super) color: RGBColor,
     pub(super) marker: Marker,
@@ -83,7 +83,7 @@ pub(super) struct Chart {
     pub(super) shades: Vec<Shade>,
     pub(super) zero_line: bool,
     pub(super) lines: Vec<Line>,
-    pub(super) points: Vec<Points>,
+    pub(super) points: Vec<Markers>,
     pub(super) legend: Vec<(Sample, String)>,
     pub(super) dodge: bool,
 }

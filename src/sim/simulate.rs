@@ -34,7 +34,7 @@ pub enum SimulateError {
 }
 
 /// Receives every item the virtual rig emits, with what the session made of it.
-type Sink<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a;
+type EmitFn<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a;
 
 /// Run the plan on the virtual rig, feeding `sink` with every item and
 /// every output of the live session.
@@ -53,7 +53,7 @@ fn run(
     schedule: &Schedule,
     mode: SegmentMode,
     emit_signals: bool,
-    sink: &mut Sink,
+    sink: &mut EmitFn,
 ) -> Result<(CampaignReport, TruthReport), SimulateError> {
     let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
     let mut rig = match schedule {

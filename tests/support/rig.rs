@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use chainrig::config::{BearingCalibration, LoadedCalibration, LoadedConfig, RigConfig};
-use chainrig::core::calibrate::Points;
+use chainrig::core::calibration::DragPoints;
 use chainrig::core::dbc::DecodeTable;
 use chainrig::io::mcap::WriterOptions;
 use chainrig::math::bearing_fit::BearingFit;
@@ -213,7 +213,7 @@ pub fn record(loaded: &LoadedConfig, truth: Truth, path: &Path) -> TruthReport {
 
 /// A bench measurement of a shaft the rig cannot spin with the chain off:
 /// `law` at `speeds`, each of weight 1.
-pub fn bench_points(law: &DragLaw, speeds: &[f64]) -> Points {
+pub fn bench_points(law: &DragLaw, speeds: &[f64]) -> DragPoints {
     speeds
         .iter()
         .map(|&s| (s, law.torque_nm(rpm_to_rad_s(s)), 1.0))

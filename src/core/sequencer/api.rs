@@ -16,7 +16,7 @@ pub enum SequencerError {
     #[error("sequencer: the DBC lacks a signal the reference protocol needs: {0}")]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
     #[error("sequencer: signal roles: {0}")]
-    Bind(#[from] crate::core::decode::BindError),
+    Bind(#[from] crate::core::samples::BindError),
     #[error("sequencer: {0}")]
     Actuators(#[from] crate::core::actuator::ActuatorError),
 }

@@ -48,10 +48,10 @@ use crate::core::analyse::Flag;
 use crate::core::campaign::CampaignReport;
 use crate::core::canopen::Master;
 use crate::core::dbc::DecodeTable;
-use crate::core::decode::{Decoder, Sample};
 use crate::core::events::{AbortCause, Condition, RigEvent};
 use crate::core::pipeline::{Output as CoreOutput, SegmentMode, SignalPoint};
 use crate::core::plan::plan_conditions;
+use crate::core::samples::{Decoder, Sample};
 use crate::core::session::Session;
 
 use block_mean::BlockMean;

@@ -5,9 +5,9 @@
 
 use std::sync::Arc;
 
-use crate::core::decode::{FAULT, OVERLOAD, STALE, Sample};
 use crate::core::events::AbortCause;
 use crate::core::frame::{Direction, Frame};
+use crate::core::samples::{FAULT, OVERLOAD, STALE, Sample};
 use crate::core::sequencer::Sequencer;
 use crate::core::sequencer::api::Output;
 use crate::core::sequencer::block_mean::BlockMean;

@@ -4,9 +4,9 @@
 
 use std::sync::Arc;
 
-use crate::core::decode::Sample;
 use crate::core::events::{AbortCause, RigEvent};
 use crate::core::protocol::STATE_WATCHDOG;
+use crate::core::samples::Sample;
 use crate::core::sequencer::Sequencer;
 use crate::core::sequencer::api::Output;
 use crate::core::sequencer::block_mean::BlockMean;

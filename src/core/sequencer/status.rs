@@ -2,8 +2,8 @@
 //! report so far, the last sample and signal, and the prompt's text.
 
 use crate::core::campaign::CampaignReport;
-use crate::core::decode::Sample;
 use crate::core::pipeline::SignalPoint;
+use crate::core::samples::Sample;
 use crate::core::sequencer::Sequencer;
 use crate::core::sequencer::state::{SequencerStatus, State};
 
@@ -50,7 +50,7 @@ impl Sequencer {
         self.last_signal.as_ref()
     }
     /// Frame statistics of everything received (counters, lost, unknown IDs).
-    pub fn frame_stats(&self) -> crate::core::decode::FrameStats {
+    pub fn frame_stats(&self) -> crate::core::samples::FrameStats {
         self.monitor.stats()
     }
     pub fn status(&self) -> SequencerStatus {

@@ -10,7 +10,7 @@
 //! [`LinearReader`], decompresses them itself (on worker threads if asked) and
 //! walks the records inside. With worker threads, each worker also splits
 //! its chunk into compact 32-byte records with the CDR frames decoded
-//! (`Pre`), because the calling thread runs the measurement core and is the
+//! (`Predecoded`), because the calling thread runs the measurement core and is the
 //! one to keep light.
 //!
 //! Memory while reading is bounded by [`ReaderOptions`]: the largest

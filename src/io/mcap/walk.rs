@@ -1,5 +1,5 @@
 //! Walking the records inside a decompressed chunk: the channel table,
-//! message heads, CDR frames, and the compact [`Pre`] records a worker
+//! message heads, CDR frames, and the compact [`Predecoded`] records a worker
 //! splits its chunk into so the calling thread only runs the core.
 //!
 //! `push_streamed` and `prewalk` hold the one `unsafe` outside the socket
@@ -69,8 +69,8 @@ pub(super) fn parse_record_checked(opcode: u8, body: &[u8]) -> mcap::McapResult<
 /// Walk a record's layout (MCAP spec) and check each length-prefixed field
 /// fits in the bytes that remain.
 pub(super) fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
-    struct Cur<'a>(&'a [u8]);
-    impl Cur<'_> {
+    struct ByteCursor<'a>(&'a [u8]);
+    impl ByteCursor<'_> {
         fn skip(&mut self, n: u64) -> Option<()> {
             let n = usize::try_from(n).ok().filter(|&n| n <= self.0.len())?;
             self.0 = &self.0[n..];
@@ -101,7 +101,7 @@ pub(super) fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
             let n = usize::try_from(self.u32()?)
                 .ok()
                 .filter(|&n| n <= self.0.len())?;
-            let mut inner = Cur(&self.0[..n]);
+            let mut inner = ByteCursor(&self.0[..n]);
             while !inner.0.is_empty() {
                 inner.prefixed32()?;
                 inner.prefixed32()?;
@@ -110,7 +110,7 @@ pub(super) fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
             Some(())
         }
     }
-    let mut c = Cur(body);
+    let mut c = ByteCursor(body);
     let ok = match opcode {
         op::HEADER => c.prefixed32().and_then(|_| c.prefixed32()),
         op::SCHEMA => c
@@ -168,7 +168,7 @@ pub(super) fn message_head(body: &[u8]) -> Option<(u16, u64, &[u8])> {
 /// `frame_id`, needed only on foreign channels, is decoded again there.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(32))]
-pub(super) struct Pre {
+pub(super) struct Predecoded {
     pub(super) log_time_ns: u64,
     /// The CAN payload, when the message decoded as a frame.
     pub(super) payload: [u8; 8],
@@ -180,13 +180,13 @@ pub(super) struct Pre {
     pub(super) end: u32,
     pub(super) channel_id: u16,
     pub(super) dlc: u8,
-    /// [`PreKind`] in bits 0–2, then `is_rtr`, `is_extended`, `is_error`.
+    /// [`PredecodedKind`] in bits 0–2, then `is_rtr`, `is_extended`, `is_error`.
     pub(super) bits: u8,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u8)]
-pub(super) enum PreKind {
+pub(super) enum PredecodedKind {
     /// A message whose data decodes as a CAN frame. The worker does not
     /// know the channels: it decodes every message it can, and the calling
     /// thread uses the frame only on a frame channel.
@@ -207,8 +207,8 @@ pub(super) const PRE_ERROR: u8 = 1 << 5;
 /// reading the message again (its bytes are in the worker's cache).
 pub(super) const PRE_SAME_NAME: u8 = 1 << 6;
 
-impl Pre {
-    const BLANK: Pre = Pre {
+impl Predecoded {
+    const BLANK: Predecoded = Predecoded {
         log_time_ns: 0,
         payload: [0; 8],
         can_id: 0,
@@ -216,17 +216,17 @@ impl Pre {
         end: 0,
         channel_id: 0,
         dlc: 0,
-        bits: PreKind::Message as u8,
+        bits: PredecodedKind::Message as u8,
     };
 
-    pub(super) fn kind(&self) -> PreKind {
+    pub(super) fn kind(&self) -> PredecodedKind {
         match self.bits & 0b111 {
-            0 => PreKind::Frame,
-            1 => PreKind::Message,
-            2 => PreKind::Schema,
-            3 => PreKind::Channel,
-            4 => PreKind::Short,
-            _ => PreKind::Overrun,
+            0 => PredecodedKind::Frame,
+            1 => PredecodedKind::Message,
+            2 => PredecodedKind::Schema,
+            3 => PredecodedKind::Channel,
+            4 => PredecodedKind::Short,
+            _ => PredecodedKind::Overrun,
         }
     }
 
@@ -243,14 +243,14 @@ impl Pre {
     }
 }
 
-/// Splits a decompressed chunk into [`Pre`] records, decoding CDR frames:
+/// Splits a decompressed chunk into [`Predecoded`] records, decoding CDR frames:
 /// the part of walking a chunk that does not need the channel table, so it
 /// runs on the worker that decompressed the chunk.
 /// `foreign` is [`WalkCtx::foreign_mask`] when the chunk was handed on.
 /// Returns false, with nothing kept, for a chunk too large for `u32` ranges
 /// (possible only with a raised `max_chunk_uncompressed_bytes`) or with more
 /// than one record per 16 bytes: the calling thread walks that one itself.
-pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
+pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Predecoded>, foreign: u64) -> bool {
     let done = prewalk_streamed(chunk, pre, foreign);
     #[cfg(target_arch = "x86_64")]
     // SAFETY: SSE2 is part of x86_64. The fence orders the streamed stores
@@ -261,7 +261,7 @@ pub(super) fn prewalk(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
     done
 }
 
-pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -> bool {
+pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Predecoded>, foreign: u64) -> bool {
     pre.clear();
     // The last frame on a foreign channel: its channel and name.
     let mut last_name: Option<(u16, LastName<'_>)> = None;
@@ -281,10 +281,10 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
             return false;
         }
         let Some((opcode, body, rest)) = split_record(data) else {
-            pre.push(Pre {
+            pre.push(Predecoded {
                 end: data.len() as u32,
-                bits: PreKind::Overrun as u8,
-                ..Pre::BLANK
+                bits: PredecodedKind::Overrun as u8,
+                ..Predecoded::BLANK
             });
             return true;
         };
@@ -297,7 +297,7 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
                         let start = offset(msg);
                         let end = start + msg.len() as u32;
                         match cdr::decode_frame(msg) {
-                            Ok((f, name)) => Pre {
+                            Ok((f, name)) => Predecoded {
                                 log_time_ns,
                                 payload: f.data,
                                 can_id: f.id,
@@ -305,7 +305,7 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
                                 end,
                                 channel_id,
                                 dlc: f.dlc,
-                                bits: PreKind::Frame as u8
+                                bits: PredecodedKind::Frame as u8
                                     | if f.is_rtr { PRE_RTR } else { 0 }
                                     | if f.is_extended { PRE_EXTENDED } else { 0 }
                                     | if f.is_error { PRE_ERROR } else { 0 }
@@ -315,31 +315,31 @@ pub(super) fn prewalk_streamed(chunk: &[u8], pre: &mut Vec<Pre>, foreign: u64) -
                                         0
                                     },
                             },
-                            Err(_) => Pre {
+                            Err(_) => Predecoded {
                                 log_time_ns,
                                 start,
                                 end,
                                 channel_id,
-                                ..Pre::BLANK
+                                ..Predecoded::BLANK
                             },
                         }
                     }
-                    None => Pre {
+                    None => Predecoded {
                         end: body.len() as u32,
-                        bits: PreKind::Short as u8,
-                        ..Pre::BLANK
+                        bits: PredecodedKind::Short as u8,
+                        ..Predecoded::BLANK
                     },
                 },
             ),
-            op::SCHEMA | op::CHANNEL => pre.push(Pre {
+            op::SCHEMA | op::CHANNEL => pre.push(Predecoded {
                 start: offset(body),
                 end: offset(body) + body.len() as u32,
                 bits: if opcode == op::SCHEMA {
-                    PreKind::Schema
+                    PredecodedKind::Schema
                 } else {
-                    PreKind::Channel
+                    PredecodedKind::Channel
                 } as u8,
-                ..Pre::BLANK
+                ..Predecoded::BLANK
             }),
             _ => {}
         }
@@ -386,14 +386,14 @@ fn repeats_name<'a>(
 /// that core's cache (perf: the split cost three times as much on the worker
 /// as on one core).
 #[inline(always)]
-pub(super) fn push_streamed(pre: &mut Vec<Pre>, p: Pre) {
+pub(super) fn push_streamed(pre: &mut Vec<Predecoded>, p: Predecoded) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_stream_si128};
         if pre.len() == pre.capacity() {
             pre.reserve(4096);
         }
-        // SAFETY: there is room for one more element; `Pre` is 32 bytes,
+        // SAFETY: there is room for one more element; `Predecoded` is 32 bytes,
         // 32-byte aligned (so both 16-byte halves are aligned), and `Copy`,
         // so writing its bytes and then counting it is a valid push.
         unsafe {
@@ -408,7 +408,7 @@ pub(super) fn push_streamed(pre: &mut Vec<Pre>, p: Pre) {
     pre.push(p);
 }
 
-const _: () = assert!(std::mem::size_of::<Pre>() == 32);
+const _: () = assert!(std::mem::size_of::<Predecoded>() == 32);
 
 /// Splits `opcode, u64 length, body` off the front of `buf`.
 #[inline]
@@ -710,11 +710,11 @@ impl WalkCtx {
         ));
     }
 
-    /// Walks a chunk a worker has already split into [`Pre`] records.
+    /// Walks a chunk a worker has already split into [`Predecoded`] records.
     pub(super) fn walk_prewalked<E, F>(
         &mut self,
         data: &[u8],
-        pre: &[Pre],
+        pre: &[Predecoded],
         at: u64,
         visit: &mut F,
     ) -> Result<(), E>
@@ -725,7 +725,7 @@ impl WalkCtx {
         for p in pre {
             let range = || &data[p.start as usize..p.end as usize];
             match p.kind() {
-                PreKind::Frame => {
+                PredecodedKind::Frame => {
                     let frame = p.frame();
                     let same_name = p.bits & PRE_SAME_NAME != 0;
                     // The range is sliced only where it is read: an own
@@ -740,13 +740,13 @@ impl WalkCtx {
                         visit,
                     )?;
                 }
-                PreKind::Message => {
+                PredecodedKind::Message => {
                     self.message(p.channel_id, p.log_time_ns, range, None, false, at, visit)?;
                 }
-                PreKind::Schema => self.definition(op::SCHEMA, range(), at),
-                PreKind::Channel => self.definition(op::CHANNEL, range(), at),
-                PreKind::Short => self.short_message(p.end as usize, at),
-                PreKind::Overrun => self.overrun(p.end as usize, at),
+                PredecodedKind::Schema => self.definition(op::SCHEMA, range(), at),
+                PredecodedKind::Channel => self.definition(op::CHANNEL, range(), at),
+                PredecodedKind::Short => self.short_message(p.end as usize, at),
+                PredecodedKind::Overrun => self.overrun(p.end as usize, at),
             }
         }
         Ok(())

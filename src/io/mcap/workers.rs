@@ -15,7 +15,7 @@ use std::{
 
 use super::RecordError;
 use super::items::{Item, SkipReason};
-use super::walk::{ChunkCodec, Pre, RawChunk, WalkCtx, prewalk};
+use super::walk::{ChunkCodec, Predecoded, RawChunk, WalkCtx, prewalk};
 
 /// Per-thread decompression state, reused from chunk to chunk.
 #[derive(Default)]
@@ -125,7 +125,7 @@ pub(super) struct Job {
     pub(super) output: Vec<u8>,
     /// The chunk's records as the worker found them, so the calling thread
     /// does not parse records or CDR (it runs the measurement core).
-    pub(super) pre: Vec<Pre>,
+    pub(super) pre: Vec<Predecoded>,
     pub(super) prewalked: bool,
     /// Unpacked by the calling thread, into [`UnpackPool::local_out`], and
     /// not split: it walks the chunk from its own cache.
@@ -199,7 +199,7 @@ pub(super) struct UnpackPool {
     /// Buffers of walked chunks, reused whole so that each keeps the
     /// capacity of its role (a compressed chunk, a decompressed one, its
     /// records) and steady state allocates nothing.
-    pub(super) pool: VecDeque<(Vec<u8>, Vec<u8>, Vec<Pre>)>,
+    pub(super) pool: VecDeque<(Vec<u8>, Vec<u8>, Vec<Predecoded>)>,
     pub(super) local: Decoders,
     /// The output buffer of the chunks this thread unpacks itself. Were it
     /// one of the shared sets, a worker would later decompress into lines

@@ -138,13 +138,13 @@ impl Codec {
 
 /// The file as written so far: its length, and the CRC of the section being
 /// written (the data section, then the summary).
-struct Sink<W> {
+struct CrcWriter<W> {
     w: W,
     pos: u64,
     crc: crc32fast::Hasher,
 }
 
-impl<W: Write> Sink<W> {
+impl<W: Write> CrcWriter<W> {
     fn put(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.w.write_all(bytes)?;
         self.crc.update(bytes);
@@ -156,7 +156,7 @@ impl<W: Write> Sink<W> {
 pub struct RecordingWriter<W: Write = BufWriter<File>> {
     path: PathBuf,
     /// `None` once finished and handed back.
-    sink: Option<Sink<W>>,
+    sink: Option<CrcWriter<W>>,
     opts: WriterOptions,
     codec: Codec,
     frame_schema: Option<u16>,
@@ -279,7 +279,7 @@ impl<W: Write> RecordingWriter<W> {
         };
         let mut w = Self {
             path: path.to_owned(),
-            sink: Some(Sink {
+            sink: Some(CrcWriter {
                 w,
                 pos: 0,
                 crc: crc32fast::Hasher::new(),
@@ -326,7 +326,7 @@ impl<W: Write> RecordingWriter<W> {
         })
     }
 
-    fn sink_mut(&mut self) -> Result<&mut Sink<W>, RecordError> {
+    fn sink_mut(&mut self) -> Result<&mut CrcWriter<W>, RecordError> {
         let offset = self.sink.as_ref().map_or(0, |s| s.pos);
         match &mut self.sink {
             Some(s) if !self.broken => Ok(s),

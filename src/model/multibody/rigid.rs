@@ -1,4 +1,4 @@
-//! Rigid links (MULTIBODY.md §1): every link a body (x, y, φ) of mass m and
+//! Rigid links (docs/multibody.md §1): every link a body (x, y, φ) of mass m and
 //! inertia I, every pin an isotropic 2-D bushing F = K_tx·d + c_tx·ḋ between
 //! P⁺ of one link and P⁻ of the next (±p/2 from their centres).
 //!
@@ -245,8 +245,8 @@ impl RigidLinks {
         }
         for k in 0..nb {
             let i = first + k;
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let (same_p, cross_p) = (solver.same[lp], solver.cross[lp]);
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
+            let (same_p, cross_p) = (solver.same[link_before], solver.cross[link_before]);
             let (same_n, cross_n) = (solver.same[i], solver.cross[i]);
             solver.d[k] = [
                 1.0 + g * (same_p[0] + same_n[0]),
@@ -266,7 +266,7 @@ impl RigidLinks {
             } else {
                 [0.0; 4]
             };
-            let (_, vp) = self.end(lp, 1.0);
+            let (_, vp) = self.end(link_before, 1.0);
             let (_, vn) = self.end(i, -1.0);
             solver.rhs[k] = [vn[0] - vp[0], vn[1] - vp[1]];
         }
@@ -274,11 +274,11 @@ impl RigidLinks {
         let h = self.half_pitch_m;
         for k in 0..nb {
             let i = first + k;
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
             let j = [g * solver.rhs[k][0], g * solver.rhs[k][1]];
             // +j at P⁺ of the previous link, −j at P⁻ of this one; both
             // torques are (p/2)·e × j.
-            for (l, s) in [(lp, 1.0), (i, -1.0)] {
+            for (l, s) in [(link_before, 1.0), (i, -1.0)] {
                 let (im, ii) = self.inv_mass(l);
                 self.vx[l] += s * j[0] * im;
                 self.vy[l] += s * j[1] * im;
@@ -421,8 +421,8 @@ mod tests {
         let nl = r.links();
         (first..last)
             .map(|i| {
-                let lp = if i == 0 { nl - 1 } else { i - 1 };
-                let (_, vp) = r.end(lp, 1.0);
+                let link_before = if i == 0 { nl - 1 } else { i - 1 };
+                let (_, vp) = r.end(link_before, 1.0);
                 let (_, vn) = r.end(i, -1.0);
                 let _ = closed;
                 [vn[0] - vp[0], vn[1] - vp[1]]
@@ -447,9 +447,9 @@ mod tests {
             let h = r.half_pitch_m;
             let mut expect = before.clone();
             for (k, i) in (first..last).enumerate() {
-                let lp = if i == 0 { nl - 1 } else { i - 1 };
+                let link_before = if i == 0 { nl - 1 } else { i - 1 };
                 let j = [g * dd[k][0], g * dd[k][1]];
-                for (l, s) in [(lp, 1.0), (i, -1.0)] {
+                for (l, s) in [(link_before, 1.0), (i, -1.0)] {
                     let (im, ii) = r.inv_mass(l);
                     expect.0[l] += s * j[0] * im;
                     expect.1[l] += s * j[1] * im;

@@ -102,19 +102,23 @@ impl Sim {
         let h = r.half_pitch_m;
         let mut pe = 0.0;
         for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let (pp, vp) = r.end(lp, 1.0);
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
+            let (pp, vp) = r.end(link_before, 1.0);
             let (pn, vn) = r.end(i, -1.0);
             let d = [pn[0] - pp[0], pn[1] - pp[1]];
             let dd = [vn[0] - vp[0], vn[1] - vp[1]];
             pe += 0.5 * k_tx * (d[0] * d[0] + d[1] * d[1]);
             let f = [k_tx * d[0] + c_tx * dd[0], k_tx * d[1] + c_tx * dd[1]];
-            r.push(lp, [h * r.cos[lp], h * r.sin[lp]], f);
+            r.push(
+                link_before,
+                [h * r.cos[link_before], h * r.sin[link_before]],
+                f,
+            );
             r.push(i, [-h * r.cos[i], -h * r.sin[i]], [-f[0], -f[1]]);
             let whole = [k_tx * d[0] + c_full * dd[0], k_tx * d[1] + c_full * dd[1]];
             r.bf[i] = whole;
             r.dd[i] = dd;
-            let dw = r.w_rad_s[i] - r.w_rad_s[lp];
+            let dw = r.w_rad_s[i] - r.w_rad_s[link_before];
             let visc = c_rz * dw;
             let coul = if pin_mu_r > 0.0 {
                 pin_mu_r * (whole[0] * whole[0] + whole[1] * whole[1]).sqrt() * smooth_sign(dw, eps)
@@ -124,7 +128,7 @@ impl Sim {
             self.joint_visc[i] = visc;
             self.joint_coul[i] = coul;
             // +t on the previous link, −t on the next, as for point masses.
-            r.tau[lp] += visc + coul;
+            r.tau[link_before] += visc + coul;
             r.tau[i] -= visc + coul;
         }
         // A link's tension: the pull of its two bushings along it.
@@ -236,8 +240,8 @@ impl Sim {
         let mut ch = Channels::default();
         let mut long = 0.0;
         for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let (_, vp) = r.end(lp, 1.0);
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
+            let (_, vp) = r.end(link_before, 1.0);
             let (_, vn) = r.end(i, -1.0);
             let d1 = [vn[0] - vp[0], vn[1] - vp[1]];
             let d0 = r.dd[i];

@@ -45,8 +45,8 @@ impl Sim {
         let mut rot = 0.0;
         let mut pinf = 0.0;
         for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let dw = self.phidot[i] - self.phidot[lp];
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
+            let dw = self.phidot[i] - self.phidot[link_before];
             rot += self.joint_visc[i] * dw;
             pinf += self.joint_coul[i] * dw;
         }

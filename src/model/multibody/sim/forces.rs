@@ -45,12 +45,12 @@ impl Sim {
         let first = if self.closed { 0 } else { 1 };
         let last = if self.closed { n } else { n - 1 };
         for i in first..last {
-            let lp = if i == 0 { nl - 1 } else { i - 1 };
-            let ln = i;
-            let dw = self.phidot[ln] - self.phidot[lp];
+            let link_before = if i == 0 { nl - 1 } else { i - 1 };
+            let link_after = i;
+            let dw = self.phidot[link_after] - self.phidot[link_before];
             let visc = self.c_rz * dw;
             let coul = if self.pin_mu_r > 0.0 {
-                let f = 0.5 * (self.tension[lp].abs() + self.tension[ln].abs());
+                let f = 0.5 * (self.tension[link_before].abs() + self.tension[link_after].abs());
                 self.pin_mu_r * f * smooth_sign(dw, self.contact.eps_rad_s)
             } else {
                 0.0
@@ -59,8 +59,8 @@ impl Sim {
             self.joint_coul[i] = coul;
             let t = visc + coul;
             // +t on the previous link, −t on the next.
-            self.apply_link_torque(lp, t);
-            self.apply_link_torque(ln, -t);
+            self.apply_link_torque(link_before, t);
+            self.apply_link_torque(link_after, -t);
         }
         self.potential_j = pe;
         self.contacts();
