@@ -24,13 +24,13 @@ use std::time::Instant;
 
 use chainrig::config::LoadedConfig;
 use chainrig::core::dbc::DecodeTable;
-use chainrig::core::decode::Decoder;
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::core::pipeline::SegmentMode;
+use chainrig::core::samples::Decoder;
 use chainrig::core::session::Session;
 use chainrig::io::cdr::decode_frame;
 use chainrig::io::mcap::{Compression, Item, RecordError, RecordingReader};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use common::{chunks, decompress_each, foreign_recording, recording, reference_config};
 
 /// Rounds of the interleaved timings; each stage is the best of its rounds.
@@ -166,7 +166,7 @@ fn stages(label: &str, path: &Path, loaded: &LoadedConfig, config_given: bool) {
                 skip_series: true,
                 ..ReplayOptions::default()
             },
-            &mut |_| {},
+            ReplayHooks::default(),
         )
         .unwrap();
         t.elapsed().as_secs_f64()

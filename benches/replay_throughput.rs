@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use chainrig::config::LoadedConfig;
 use chainrig::io::mcap::Compression;
-use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::report::results::{SeriesThread, write_dir_without_series};
 use common::{
     best, count_frames, foreign_recording, recording, reference_config, zstd_only, zstd_two_cores,
@@ -46,7 +46,7 @@ fn replay_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -> (f
         skip_series: true,
         ..opts(threads, config)
     };
-    let r = replay_file(path, o, &mut |_| {}).unwrap();
+    let r = replay_file(path, o, ReplayHooks::default()).unwrap().report;
     (t.elapsed().as_secs_f64(), r.runs.len())
 }
 
@@ -57,10 +57,14 @@ fn replay_out_secs(path: &Path, threads: usize, config: Option<&LoadedConfig>) -
     std::fs::create_dir_all(&dir).unwrap();
     let t = Instant::now();
     let mut w = SeriesThread::spawn(&dir.join("series.csv")).unwrap();
-    let (report, _) = replay_file_streamed(path, opts(threads, config), &mut |_| {}, &mut |r| {
-        w.send(r).unwrap()
-    })
-    .unwrap();
+    let mut on_run = |r: chainrig::core::analyse::RunResult| w.send(r).unwrap();
+    let hooks = ReplayHooks {
+        on_run: Some(&mut on_run),
+        ..ReplayHooks::default()
+    };
+    let report = replay_file(path, opts(threads, config), hooks)
+        .unwrap()
+        .report;
     w.finish().unwrap();
     write_dir_without_series(&report, &dir).unwrap();
     t.elapsed().as_secs_f64()

@@ -144,13 +144,21 @@ fn bad_recordings_name_the_file() {
     let dir = support::cli::scratch("bad-recordings");
     let not_mcap = dir.join("notes.mcap");
     std::fs::write(&not_mcap, "this is not an MCAP file\n").unwrap();
-    let e = chainrig::io::replay::replay_file(&not_mcap, Default::default(), &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = chainrig::io::replay::replay_file(
+        &not_mcap,
+        Default::default(),
+        chainrig::io::replay::ReplayHooks::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("notes.mcap"), "{e}");
     let missing = dir.join("missing.mcap");
-    let e = chainrig::io::replay::replay_file(&missing, Default::default(), &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = chainrig::io::replay::replay_file(
+        &missing,
+        Default::default(),
+        chainrig::io::replay::ReplayHooks::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("missing.mcap"), "{e}");
 }

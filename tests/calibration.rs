@@ -4,7 +4,7 @@
 mod support;
 
 use chainrig::config::LoadedCalibration;
-use chainrig::core::calibrate::{CalibrateOptions, points_from_runs};
+use chainrig::core::calibration::{CalibrateOptions, points_from_runs};
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::calibration::from_recording;
 use chainrig::io::mcap::WriterOptions;
@@ -97,7 +97,13 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
         );
     }
     // The chain-off holds are runs of the sweep; points_from_runs used them all.
-    let rep = chainrig::io::replay::replay_file(&rec, Default::default(), &mut |_| {}).unwrap();
+    let rep = chainrig::io::replay::replay_file(
+        &rec,
+        Default::default(),
+        chainrig::io::replay::ReplayHooks::default(),
+    )
+    .unwrap()
+    .report;
     assert_eq!(points_from_runs(&rep.runs, false).0.len(), 19);
 }
 

@@ -11,37 +11,13 @@ use chainrig::core::analyse::Flag;
 use chainrig::core::dbc::DecodeTable;
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::sequencer::Output;
-use chainrig::io::mcap::attachments::write_attachments;
-use chainrig::io::mcap::{RecordingWriter, WriterOptions};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::canopen::CanopenFault;
 use chainrig::sim::rig::Truth;
-use chainrig::testing::write_output;
 use support::cli::scratch;
+use support::recording::record_outputs;
 use support::rig::{Plan, RATE_HZ, SHORT};
 use support::stand::Stand;
-
-fn record_to_file(loaded: &LoadedConfig, outputs: &[Output], path: &std::path::Path) {
-    let mut w = RecordingWriter::create(path, WriterOptions::default()).unwrap();
-    let t0 = outputs
-        .iter()
-        .find_map(|o| match o {
-            Output::PlanStarted { t_ns, .. } => Some(*t_ns),
-            _ => None,
-        })
-        .expect("a plan started");
-    write_attachments(&mut w, loaded, t0).unwrap();
-    let mut open = false;
-    for o in outputs {
-        match o {
-            Output::PlanStarted { .. } => open = true,
-            Output::PlanFinished(_) => open = false,
-            o if open => write_output(&mut w, "can0", o).unwrap(),
-            _ => {}
-        }
-    }
-    w.finish().unwrap();
-}
 
 /// Two speeds, two torques, two repeats of 3 s: long enough to measure.
 const CAMPAIGN: Plan = Plan {
@@ -151,8 +127,10 @@ fn a_canopen_plan_starts_its_nodes_and_its_recording_replays_to_the_same_bytes()
         .unwrap();
     let dir = scratch("canopen-replay");
     let path = dir.join("plan.mcap");
-    record_to_file(&loaded, &s.recorded, &path);
-    let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    record_outputs(&loaded, &s.recorded, &path);
+    let replayed = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert_eq!(replayed.to_json(), live);
 }
 

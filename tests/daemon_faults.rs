@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::Direction;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use support::cli::{EXE, scratch};
 use support::daemon::{
     Proc, free_port, log, signal, try_http, virtual_daemon_with, wait_listening,
@@ -215,7 +215,9 @@ fn a_disk_that_takes_3_s_per_write_never_stalls_control_and_the_plan_stops_safel
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
     let path = recording(&r);
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
     let events = events_of(&path);
     assert!(events.iter().any(|e| matches!(
@@ -587,7 +589,9 @@ fn a_stall_of_the_daemon_itself_on_the_canopen_rig_leaves_it_in_control() {
     for id in [0x205, 0x206] {
         assert_commands_every_period(&path, id, stop);
     }
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
 }
 
@@ -652,7 +656,9 @@ fn signal_case(sig: i32, name: &str) {
         "{dlog}"
     );
     let path = recording(&r);
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(
         !rep.completeness.truncated,
         "{name}: the recording is finished"
@@ -1009,14 +1015,18 @@ fn a_dead_recorder_thread_stops_the_plan_safely_and_a_new_one_records_the_next()
     let mut all = mcap_files(&r);
     all.sort();
     assert_eq!(all.len(), 2, "{all:?}");
-    let dead = replay_file(&first[0], ReplayOptions::default(), &mut |_| {}).unwrap();
+    let dead = replay_file(&first[0], ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(
         dead.summary.frames.frames > 1000,
         "the recording before the death is readable: {:?}",
         dead.completeness
     );
     let second = all.iter().find(|p| **p != first[0]).unwrap();
-    let rep = replay_file(second, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(second, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
     assert!(events_of(second).iter().any(|e| matches!(
         &e.event,

@@ -12,7 +12,7 @@ use std::process::Command;
 
 use chainrig::config::{LoadedConfig, RigConfig};
 use chainrig::core::pipeline::SegmentMode;
-use chainrig::io::replay::{ReplayOptions, replay_file_explained};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, Replayed, replay_file};
 use support::cli::{EXE, interop, s, scratch};
 
 /// The other tool's event mapping, as the README shows it.
@@ -209,10 +209,13 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
         run_length_s,
         ..ReplayOptions::default()
     };
-    let (steady, why) = replay_file_explained(
+    let Replayed {
+        report: steady,
+        explanation: why,
+    } = replay_file(
         &rec,
         opts(&plain, SegmentMode::Auto, Some(fits)),
-        &mut |_| {},
+        ReplayHooks::default(),
     )
     .unwrap();
     assert_eq!((steady.runs.len(), why.short.count), (70, 0));
@@ -239,8 +242,10 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     // events both read the other tool's runs: 70, with its condition ids
     // and repeats, 3 s each.
     for mode in [SegmentMode::Auto, SegmentMode::Events] {
-        let (report, why) =
-            replay_file_explained(&rec, opts(&mapped, mode, None), &mut |_| {}).unwrap();
+        let Replayed {
+            report,
+            explanation: why,
+        } = replay_file(&rec, opts(&mapped, mode, None), ReplayHooks::default()).unwrap();
         assert_eq!(why.reasons(), Vec::<String>::new(), "{mode:?}");
         assert_eq!((why.events_seen, why.run_starts), (140, 70));
         assert_eq!(report.runs.len(), 70, "{mode:?}");
@@ -391,9 +396,13 @@ fn simulate_model_and_init_work_from_an_empty_folder() {
         err.contains("wrote x.mcap: 2 runs in 1 conditions"),
         "{err}"
     );
-    let report =
-        chainrig::io::replay::replay_file(&dir.join("x.mcap"), Default::default(), &mut |_| {})
-            .unwrap();
+    let report = chainrig::io::replay::replay_file(
+        &dir.join("x.mcap"),
+        Default::default(),
+        ReplayHooks::default(),
+    )
+    .unwrap()
+    .report;
     assert_eq!(report.runs.len(), 2);
     assert_eq!(report.summary.rig.as_deref(), Some("reference-rig"));
     assert!(
@@ -463,8 +472,8 @@ fn multiplexed_dbc() -> String {
 #[test]
 fn a_multiplexed_production_dbc_decodes_the_rig() {
     use chainrig::core::dbc::DecodeTable;
-    use chainrig::core::decode::Decoder;
     use chainrig::core::frame::Frame;
+    use chainrig::core::samples::Decoder;
 
     let dir = scratch("foreign-mux");
     let plain = support::rig::Plan {
@@ -487,9 +496,10 @@ fn a_multiplexed_production_dbc_decodes_the_rig() {
                 threads: 1,
                 ..ReplayOptions::default()
             },
-            &mut |_| {},
+            ReplayHooks::default(),
         )
         .unwrap()
+        .report
     };
     // The rig sends page 0 only: the role bound to the m0 signal, and the
     // plain counter and status beside it, decode exactly as before.

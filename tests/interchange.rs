@@ -5,7 +5,7 @@ mod support;
 
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::candump::files::{export, import};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
 use support::cli::scratch;
 use support::rig::{Plan, SMALL, record, reference};
@@ -51,8 +51,12 @@ fn candump_round_trip_keeps_frames_and_results() {
         threads: 1,
         ..ReplayOptions::default()
     };
-    let a = replay_file(&rec, opts(SegmentMode::SteadyState), &mut |_| {}).unwrap();
-    let b = replay_file(&back, opts(SegmentMode::Auto), &mut |_| {}).unwrap();
+    let a = replay_file(&rec, opts(SegmentMode::SteadyState), ReplayHooks::default())
+        .unwrap()
+        .report;
+    let b = replay_file(&back, opts(SegmentMode::Auto), ReplayHooks::default())
+        .unwrap()
+        .report;
     // candump has no direction: our commands come back as received frames
     // of IDs that carry no role, and are counted as such.
     assert_eq!(b.summary.frames.frames, n);

@@ -9,7 +9,7 @@ use chainrig::core::analyse::Flag;
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::mcap::layout::RESULTS_TOPIC;
 use chainrig::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
-use chainrig::io::replay::{ReplayOptions, replay_file, replay_file_streamed};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
 use support::cli::{chainrig_err, chainrig_ok, fixture, s, scratch};
 use support::recording::count_frames;
@@ -37,9 +37,10 @@ fn replay(path: &Path, mode: SegmentMode) -> chainrig::core::campaign::CampaignR
             threads: 2,
             ..ReplayOptions::default()
         },
-        &mut |_| {},
+        ReplayHooks::default(),
     )
     .unwrap()
+    .report
 }
 
 #[test]
@@ -54,9 +55,10 @@ fn replay_is_byte_identical_and_equals_the_live_results() {
             threads: 1,
             ..ReplayOptions::default()
         },
-        &mut |_| {},
+        ReplayHooks::default(),
     )
-    .unwrap();
+    .unwrap()
+    .report;
     chainrig::report::results::write_dir(&b, &dir.join("b")).unwrap();
     for f in ["results.json", "runs.csv", "conditions.csv", "series.csv"] {
         let x = std::fs::read(dir.join("a").join(f)).unwrap();
@@ -98,31 +100,35 @@ fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
     let kept = replay(&path, SegmentMode::Auto);
     let mut streamed = Vec::new();
     let mut maker = chainrig::core::analyse::SeriesMaker::new();
-    let (report, _) = replay_file_streamed(
+    let mut on_run = |r: chainrig::core::analyse::RunResult| {
+        assert!(r.series.is_empty());
+        let samples = r
+            .series_samples
+            .expect("a streamed run carries its samples");
+        // One per sample of the run: its whole-revolution window and more.
+        assert!(
+            r.samples > 0 && samples.powers.len() as u64 >= r.samples,
+            "{} samples, window {}",
+            samples.powers.len(),
+            r.samples
+        );
+        let mut series = Vec::new();
+        maker.make(&samples, &mut series);
+        streamed.push((r.condition.index, r.repeat, series));
+    };
+    let report = replay_file(
         &path,
         ReplayOptions {
             threads: 2,
             ..ReplayOptions::default()
         },
-        &mut |_| {},
-        &mut |r| {
-            assert!(r.series.is_empty());
-            let samples = r
-                .series_samples
-                .expect("a streamed run carries its samples");
-            // One per sample of the run: its whole-revolution window and more.
-            assert!(
-                r.samples > 0 && samples.powers.len() as u64 >= r.samples,
-                "{} samples, window {}",
-                samples.powers.len(),
-                r.samples
-            );
-            let mut series = Vec::new();
-            maker.make(&samples, &mut series);
-            streamed.push((r.condition.index, r.repeat, series));
+        ReplayHooks {
+            on_run: Some(&mut on_run),
+            ..ReplayHooks::default()
         },
     )
-    .unwrap();
+    .unwrap()
+    .report;
     assert_eq!(kept.runs.len(), 18);
     assert_eq!(streamed.len(), kept.runs.len());
     for ((c, rep, series), k) in streamed.iter().zip(&kept.runs) {
@@ -162,9 +168,10 @@ fn streamed_series_equal_the_kept_ones_and_the_report_keeps_none() {
             skip_series: true,
             ..ReplayOptions::default()
         },
-        &mut |_| {},
+        ReplayHooks::default(),
     )
-    .unwrap();
+    .unwrap()
+    .report;
     assert_eq!(skipped, without);
 
     chainrig::report::results::write_dir(&kept, &dir.join("kept")).unwrap();

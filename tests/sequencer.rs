@@ -11,12 +11,10 @@ use chainrig::core::dbc::DecodeTable;
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::Frame;
 use chainrig::core::sequencer::{Command, CommandError, Output, Sequencer};
-use chainrig::io::mcap::attachments::write_attachments;
-use chainrig::io::mcap::{RecordingWriter, WriterOptions};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
-use chainrig::testing::write_output;
 use support::cli::scratch;
+use support::recording::record_outputs;
 use support::rig::{RATE_HZ, SHORT, assert_fit_recovers, bench_points};
 
 /// The virtual rig and the sequencer wired together with no delay; the
@@ -233,28 +231,6 @@ impl Bench {
     }
 }
 
-fn record_to_file(loaded: &LoadedConfig, outputs: &[Output], path: &std::path::Path) {
-    let mut w = RecordingWriter::create(path, WriterOptions::default()).unwrap();
-    let t0 = outputs
-        .iter()
-        .find_map(|o| match o {
-            Output::PlanStarted { t_ns, .. } => Some(*t_ns),
-            _ => None,
-        })
-        .expect("a plan started");
-    write_attachments(&mut w, loaded, t0).unwrap();
-    let mut open = false;
-    for o in outputs {
-        match o {
-            Output::PlanStarted { .. } => open = true,
-            Output::PlanFinished(_) => open = false,
-            o if open => write_output(&mut w, "can0", o).unwrap(),
-            _ => {}
-        }
-    }
-    w.finish().unwrap();
-}
-
 #[test]
 fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
     let loaded = SHORT.loaded();
@@ -332,8 +308,10 @@ fn a_plan_runs_to_the_end_and_its_recording_replays_to_the_same_bytes() {
         .unwrap();
     let dir = scratch("sequencer-replay");
     let path = dir.join("plan.mcap");
-    record_to_file(&loaded, &b.recorded, &path);
-    let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    record_outputs(&loaded, &b.recorded, &path);
+    let replayed = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert_eq!(replayed.to_json(), live);
 }
 
@@ -682,11 +660,11 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
 
     let dir = scratch("sequencer-calibration");
     let path = dir.join("sweep.mcap");
-    record_to_file(&loaded, &b.recorded, &path);
+    record_outputs(&loaded, &b.recorded, &path);
     let out_pts = bench_points(&truth.bearing_out, &[50.0, 165.0, 280.0]);
     let cal = chainrig::io::calibration::from_recording(
         &path,
-        &chainrig::core::calibrate::CalibrateOptions {
+        &chainrig::core::calibration::CalibrateOptions {
             form: chainrig::math::bearing_fit::FitForm::Polynomial,
             order: 1,
             input_csv: None,

@@ -4,7 +4,7 @@
 mod support;
 
 use chainrig::io::mcap::WriterOptions;
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::rig::Truth;
 use chainrig::sim::simulate::simulate_to_mcap;
 use support::cli::{interop, scratch};
@@ -43,7 +43,9 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
     let dir = scratch("truncation");
     let (loaded, full_path) = small_campaign(&dir, 41, 3);
     let bytes = std::fs::read(&full_path).unwrap();
-    let full = replay_file(&full_path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let full = replay_file(&full_path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert_eq!(full.runs.len(), 6);
     assert!(!full.completeness.truncated);
     let full_runs: Vec<String> = full
@@ -73,9 +75,9 @@ fn cut_recordings_replay_to_a_prefix_of_the_runs() {
                 threads: 1 + i % 2,
                 ..ReplayOptions::default()
             },
-            &mut |_| {},
+            ReplayHooks::default(),
         ) {
-            Ok(r) => r,
+            Ok(r) => r.report,
             // Only a cut inside the magic and header may fail outright, and it must say where.
             Err(e) => {
                 assert!(cut < 64, "cut at {cut}: {e}");
@@ -143,8 +145,12 @@ fn recover_rewrites_a_damaged_file_that_the_official_reader_accepts() {
     );
 
     // Replay of the recovered file equals replay of the damaged one.
-    let a = replay_file(&damaged, ReplayOptions::default(), &mut |_| {}).unwrap();
-    let b = replay_file(&fixed, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let a = replay_file(&damaged, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
+    let b = replay_file(&fixed, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert_eq!(
         serde_json::to_string(&a.runs).unwrap(),
         serde_json::to_string(&b.runs).unwrap()

@@ -14,7 +14,7 @@ use std::time::Duration;
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use support::cli::{chainrig_ok, s};
 use support::daemon::{confirm_prompts, daemon, free_port, http, log, signal};
 use support::recording::events_of;
@@ -71,7 +71,9 @@ fn a_short_plan_completes_and_replays_to_the_same_bytes_and_a_wrong_token_change
         let frames = cap.finish();
 
         let path = recording(&r);
-        let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let replayed = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert_eq!(replayed.runs.len(), 4);
         assert!(replayed.runs.iter().all(|r| r.valid), "{:?}", replayed.runs);
         assert!(!replayed.completeness.truncated);
@@ -238,6 +240,47 @@ fn assert_commands_resume(cap: &[Frame], resumed_ns: u64, ids: &[u32], what: &st
     }
 }
 
+/// The recording's plan ended in one abort of `cause`, whose message holds
+/// `message`, then the safe state and an unfinished plan end; the abort's
+/// time. Both rigs' abort cases check this.
+fn assert_aborted_safely(
+    r: &support::rig::RigDir,
+    path: &std::path::Path,
+    name: &str,
+    cause: AbortCause,
+    message: &str,
+) -> u64 {
+    let events = events_of(path);
+    let (c, said, t_ns) = events
+        .iter()
+        .find_map(|e| match &e.event {
+            RigEvent::Abort { cause: c, message } => Some((*c, message.clone(), e.t_ns)),
+            _ => None,
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "{name}: no abort recorded: {events:?}\n--- daemon ---\n{}",
+                log(r, "daemon.log")
+            )
+        });
+    assert_eq!(
+        c,
+        cause,
+        "{name}: {said}\n--- daemon ---\n{}",
+        log(r, "daemon.log")
+    );
+    assert!(
+        said.contains(message),
+        "{name}: the abort says «{said}», not «{message}»"
+    );
+    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
+    assert!(matches!(
+        events.last().unwrap().event,
+        RigEvent::PlanEnd { completed: false }
+    ));
+    t_ns
+}
+
 /// One abort case: rig-sim (with the case's fault) and the daemon started
 /// at once, the trigger pulled in the first run; the abort must have
 /// `cause`, say `message`, leave the rig safe and the recording finished.
@@ -293,31 +336,7 @@ fn abort_attempt(name: &str, trigger: Trigger, cause: AbortCause, message: &str)
     stop_sim(sim);
     let frames = cap.finish();
     let path = recording(&r);
-    let events = events_of(&path);
-    let abort = events
-        .iter()
-        .find_map(|e| match &e.event {
-            RigEvent::Abort { cause: c, message } => Some((*c, message.clone(), e.t_ns)),
-            _ => None,
-        })
-        .unwrap_or_else(|| panic!("{name}: no abort recorded: {events:?}"));
-    assert_eq!(
-        abort.0,
-        cause,
-        "{name}: {}\n--- daemon ---\n{}",
-        abort.1,
-        log(&r, "daemon.log")
-    );
-    assert!(
-        abort.1.contains(message),
-        "{name}: the abort says «{}», not «{message}»",
-        abort.1
-    );
-    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
-    assert!(matches!(
-        events.last().unwrap().event,
-        RigEvent::PlanEnd { completed: false }
-    ));
+    let t_abort_ns = assert_aborted_safely(&r, &path, name, cause, message);
     let d = Decoded { table: &r.table };
     // The fault as the bus shows it, else the trigger's own time.
     let t_fault = match cause {
@@ -361,7 +380,7 @@ fn abort_attempt(name: &str, trigger: Trigger, cause: AbortCause, message: &str)
             // safe_within_ms of the detection.
             let last = frames
                 .iter()
-                .rfind(|f| f.id == 0x111 && f.timestamp_ns < abort.2)
+                .rfind(|f| f.id == 0x111 && f.timestamp_ns < t_abort_ns)
                 .map(|f| f.timestamp_ns);
             last.map(|t| t + (stale_ms() * 1e6) as u64)
         }
@@ -369,7 +388,9 @@ fn abort_attempt(name: &str, trigger: Trigger, cause: AbortCause, message: &str)
     }
     .unwrap_or_else(|| panic!("{name}: the fault is not on the bus"));
     assert_safe_after(&r, &frames, t_fault, name);
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(
         !rep.completeness.truncated,
         "{name}: the recording is finished properly: {:?}",
@@ -477,7 +498,9 @@ fn sigkill_leaves_a_readable_recording_and_the_rig_stops_on_its_watchdog() {
             "the drive coasted to a stop: {speed} rpm"
         );
         let path = recording(&r);
-        let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert!(rep.completeness.truncated, "no footer after SIGKILL");
         assert!(
             rep.completeness.lost_after_s.is_some(),
@@ -515,7 +538,9 @@ fn the_interface_going_down_and_up_flags_the_run_and_the_plan_recovers() {
         stop_sim(sim);
         assert!(status.success(), "{}", log(&r, "daemon.log"));
         let path = recording(&r);
-        let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         let flagged: Vec<_> = rep.runs.iter().filter(|r| !r.valid).collect();
         assert_eq!(flagged.len(), 1, "{:?}", rep.runs);
         assert!(
@@ -566,7 +591,9 @@ fn a_full_disk_stops_the_plan_safely_and_keeps_what_was_written() {
         assert!(status.success(), "{dlog}");
         assert!(dlog.contains("No space left on device"), "{dlog}");
         let path = recording(&r);
-        let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert!(
             rep.summary.frames.frames > 0,
             "what was written is readable"
@@ -625,7 +652,9 @@ fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() 
             .collect();
         files.sort();
         assert_eq!(files.len(), 2, "{files:?}");
-        let rep = replay_file(&files[1], ReplayOptions::default(), &mut |_| {}).unwrap();
+        let rep = replay_file(&files[1], ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
         assert!(rep.summary.frames.frames > 1000);
         let events = events_of(&files[1]);
@@ -870,7 +899,9 @@ fn a_plan_on_the_canopen_rig_completes_and_replays_to_the_same_bytes() {
         stop_sim(sim);
         let frames = cap.finish();
         let path = recording(&r);
-        let replayed = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let replayed = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert_eq!(replayed.runs.len(), 4);
         assert!(replayed.runs.iter().all(|r| r.valid), "{:?}", replayed.runs);
         assert_eq!(
@@ -946,30 +977,7 @@ fn canopen_abort_attempt(name: &str, fault: &str, cause: AbortCause, message: &s
     stop_sim(sim);
     let frames = cap.finish();
     let path = recording(&r);
-    let events = events_of(&path);
-    let abort = events
-        .iter()
-        .find_map(|e| match &e.event {
-            RigEvent::Abort { cause: c, message } => Some((*c, message.clone(), e.t_ns)),
-            _ => None,
-        })
-        .unwrap_or_else(|| {
-            panic!(
-                "{name}: no abort recorded: {events:?}\n{}",
-                log(&r, "daemon.log")
-            )
-        });
-    assert_eq!(abort.0, cause, "{name}: {}", abort.1);
-    assert!(
-        abort.1.contains(message),
-        "{name}: the abort says «{}», not «{message}»",
-        abort.1
-    );
-    assert!(events.iter().any(|e| e.event == RigEvent::SafeState));
-    assert!(matches!(
-        events.last().unwrap().event,
-        RigEvent::PlanEnd { completed: false }
-    ));
+    let t_abort_ns = assert_aborted_safely(&r, &path, name, cause, message);
     let emcy = |node: u32, code: u16| {
         frames
             .iter()
@@ -988,7 +996,7 @@ fn canopen_abort_attempt(name: &str, fault: &str, cause: AbortCause, message: &s
             .find(|f| f.id == 0x703 && f.data[0] == 0 && f.timestamp_ns > started)
             .map(|f| f.timestamp_ns),
         // Detected only once its timeout is over.
-        _ => Some(abort.2),
+        _ => Some(t_abort_ns),
     }
     .unwrap_or_else(|| panic!("{name}: the fault is not on the bus"));
     if fault == "sdo-abort" {
@@ -1012,7 +1020,9 @@ fn canopen_abort_attempt(name: &str, fault: &str, cause: AbortCause, message: &s
     } else {
         assert_safe_402_after(&r, &frames, t_fault, name);
     }
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     assert!(
         !rep.completeness.truncated,
         "{name}: {:?}",
@@ -1181,7 +1191,9 @@ fn stall_case(name: &str, canopen: bool) {
             assert_safe_after(&r, &frames, t, name);
             assert_commands_resume(&frames, t, &[0x201, 0x202], name);
         }
-        let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+        let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+            .unwrap()
+            .report;
         assert!(
             !rep.completeness.truncated,
             "{name}: {:?}",

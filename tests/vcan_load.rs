@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use chainrig::core::frame::{Direction, Frame};
 use chainrig::io::mcap::{Item, RecordError, RecordingReader};
-use chainrig::io::replay::{ReplayOptions, replay_file};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use support::daemon::signal;
 use support::rig::{Plan, SHORT};
 use support::vcan::*;
@@ -105,7 +105,9 @@ fn the_daemon_holds_a_full_bus_for_60_s_without_losing_a_frame() {
     assert_eq!(rx.len(), on_bus.len(), "every frame on the bus is recorded");
     assert!(rx.iter().zip(&on_bus).all(|(x, y)| x == *y));
     assert_eq!(kernel_drops, 0);
-    let rep = replay_file(&path, ReplayOptions::default(), &mut |_| {}).unwrap();
+    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
     let lost: u64 = rep.summary.frames.by_id.values().map(|s| s.lost).sum();
     assert_eq!(lost, 0, "rolling counters show no gap");
     assert_eq!(rep.runs.len(), 3);

@@ -6,7 +6,7 @@ use anyhow::{Result, bail};
 
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::config_files::{load_calibration_file, load_config};
-use chainrig::io::replay::{ReplayOptions, replay_file_streamed};
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, Replayed, replay_file};
 use chainrig::math::units::S_PER_NS;
 use chainrig::report::results::{self, SeriesThread, WriteError};
 
@@ -86,7 +86,27 @@ pub fn run(args: Args) -> Result<()> {
         .map(StreamedSeries::create)
         .transpose()?;
     let mut series_err: Option<WriteError> = None;
-    let (report, why) = replay_file_streamed(
+    let mut progress = |t_ns: u64| {
+        let t0 = *first.get_or_insert(t_ns);
+        bar.set_message(format!(
+            "replaying {}: {:.0} s of recording",
+            file.display(),
+            (t_ns - t0) as f64 * S_PER_NS
+        ));
+        bar.tick();
+    };
+    let mut on_run = |run: chainrig::core::analyse::RunResult| {
+        if let Some(w) = series.as_mut().and_then(|s| s.writer.as_mut())
+            && series_err.is_none()
+            && let Err(e) = w.send(run)
+        {
+            series_err = Some(e);
+        }
+    };
+    let Replayed {
+        report,
+        explanation: why,
+    } = replay_file(
         file,
         ReplayOptions {
             config,
@@ -101,22 +121,9 @@ pub fn run(args: Args) -> Result<()> {
             settle_s: args.settle_s,
             skip_series: args.out.is_none(),
         },
-        &mut |t_ns| {
-            let t0 = *first.get_or_insert(t_ns);
-            bar.set_message(format!(
-                "replaying {}: {:.0} s of recording",
-                file.display(),
-                (t_ns - t0) as f64 * S_PER_NS
-            ));
-            bar.tick();
-        },
-        &mut |run| {
-            if let Some(w) = series.as_mut().and_then(|s| s.writer.as_mut())
-                && series_err.is_none()
-                && let Err(e) = w.send(run)
-            {
-                series_err = Some(e);
-            }
+        ReplayHooks {
+            progress: Some(&mut progress),
+            on_run: Some(&mut on_run),
         },
     )?;
     if let Some(e) = series_err {

@@ -1,14 +1,14 @@
 //! `chainrig calibrate` from a recording: the chain-off sweep replayed
-//! through the core (by its run events), fitted by `core::calibrate`, and
+//! through the core (by its run events), fitted by `core::calibration`, and
 //! traced to the file by its SHA-256.
 
 use std::io::Read;
 use std::path::Path;
 
 use crate::config::BearingCalibration;
-use crate::core::calibrate::{CalibrateError, CalibrateOptions, from_report};
+use crate::core::calibration::{CalibrateError, CalibrateOptions, from_report};
 use crate::core::pipeline::SegmentMode;
-use crate::io::replay::{ReplayError, ReplayOptions, replay_file};
+use crate::io::replay::{ReplayError, ReplayHooks, ReplayOptions, replay_file};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
@@ -32,8 +32,9 @@ pub fn from_recording(
             skip_series: true,
             ..ReplayOptions::default()
         },
-        &mut |_| {},
-    )?;
+        ReplayHooks::default(),
+    )?
+    .report;
     let file = crate::config::file_name(path);
     Ok(from_report(&report, &file, sha256_file(path)?, opts)?)
 }

@@ -50,40 +50,45 @@ pub struct ReplayOptions {
     pub skip_series: bool,
 }
 
-/// Replay one recording into a campaign report. `progress` is told the
-/// log time (ns) of each frame now and then, for a progress display.
+/// What a replay hands back while it reads; both optional.
+#[derive(Default)]
+pub struct ReplayHooks<'a> {
+    /// Told the log time (ns) of a frame now and then, for a progress
+    /// display.
+    pub progress: Option<&'a mut dyn FnMut(u64)>,
+    /// Each run as it finishes, with what its filtered series is made from
+    /// ([`RunResult::series_samples`], unless `skip_series`) instead of the
+    /// series: the caller makes it with
+    /// [`SeriesMaker`](crate::core::analyse::SeriesMaker), on a thread of its
+    /// own if it likes, so the zero-phase filter does not slow the thread
+    /// that reads the recording. The report's runs then carry no series, so
+    /// memory stays flat however many runs the recording holds.
+    pub on_run: Option<&'a mut dyn FnMut(RunResult)>,
+}
+
+/// A replayed recording: its campaign report, and why it found the runs
+/// it did.
+#[derive(Debug)]
+pub struct Replayed {
+    pub report: CampaignReport,
+    pub explanation: Explanation,
+}
+
+/// Replay one recording into a campaign report, through the same session
+/// the daemon runs.
 pub fn replay_file(
     path: &Path,
     opts: ReplayOptions,
-    progress: &mut dyn FnMut(u64),
-) -> Result<CampaignReport, ReplayError> {
-    replay_file_explained(path, opts, progress).map(|(r, _)| r)
-}
-
-/// [`replay_file`], with why it found the runs it did.
-pub fn replay_file_explained(
-    path: &Path,
-    opts: ReplayOptions,
-    progress: &mut dyn FnMut(u64),
-) -> Result<(CampaignReport, Explanation), ReplayError> {
-    replay(path, opts, progress, None)
-}
-
-/// [`replay_file_explained`] that hands each run to `on_run` as it
-/// finishes, with what its filtered series is made from
-/// ([`RunResult::series_samples`], unless `skip_series`) instead of the
-/// series: the caller makes it with
-/// [`SeriesMaker`](crate::core::analyse::SeriesMaker), on a thread of its own
-/// if it likes, so the zero-phase filter does not slow the thread that reads
-/// the recording. The report's runs carry no series, so memory stays flat
-/// however many runs the recording holds.
-pub fn replay_file_streamed(
-    path: &Path,
-    opts: ReplayOptions,
-    progress: &mut dyn FnMut(u64),
-    on_run: &mut dyn FnMut(RunResult),
-) -> Result<(CampaignReport, Explanation), ReplayError> {
-    replay(path, opts, progress, Some(on_run))
+    hooks: ReplayHooks<'_>,
+) -> Result<Replayed, ReplayError> {
+    let ReplayHooks { progress, on_run } = hooks;
+    let mut no_progress = |_: u64| {};
+    let progress = progress.unwrap_or(&mut no_progress);
+    let (report, explanation) = replay(path, opts, progress, on_run)?;
+    Ok(Replayed {
+        report,
+        explanation,
+    })
 }
 
 /// Take what the session completed: the runs go to `on_run`, if any.
@@ -99,7 +104,7 @@ fn drain(s: &mut Session, on_run: &mut Option<&mut dyn FnMut(RunResult)>) {
 /// The replay visitor's state beyond the session, and its work on anything
 /// but a frame for a session that exists: building the session, events,
 /// attachments. Out of line, so that the per-frame path stays small.
-struct Rest<'o> {
+struct ReplayState<'o> {
     opts: &'o ReplayOptions,
     file: &'o str,
     streamed: bool,
@@ -110,7 +115,7 @@ struct Rest<'o> {
     mapped_topic: String,
 }
 
-impl Rest<'_> {
+impl ReplayState<'_> {
     fn build(&mut self) -> Result<Session, ReplayError> {
         let opts = self.opts;
         let mut loaded = match &opts.config {
@@ -212,7 +217,7 @@ fn replay(
     let mut reader = RecordingReader::open(path)?;
     let mut session: Option<Session> = None;
     let mut count: u64 = 0;
-    let mut rest = Rest {
+    let mut rest = ReplayState {
         opts: &opts,
         file: &file,
         streamed,

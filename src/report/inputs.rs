@@ -14,7 +14,7 @@ use crate::config::{BearingCalibration, ConfigError, LoadedConfig, RigConfig, fi
 use crate::core::campaign::{CampaignReport, RESULTS_FORMAT};
 use crate::io::mcap::attachments::Attached;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
-use crate::io::replay::{ReplayError, ReplayOptions, replay_file};
+use crate::io::replay::{ReplayError, ReplayHooks, ReplayOptions, replay_file};
 
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
@@ -134,8 +134,9 @@ pub fn load_campaign(
                     skip_series: true,
                     ..ReplayOptions::default()
                 },
-                &mut |_| {},
-            )?;
+                ReplayHooks::default(),
+            )?
+            .report;
             let loaded = config.or(attached.as_ref().and_then(|a| a.as_ref()));
             Ok(LoadedCampaign::new(path, results, loaded))
         }

@@ -2,9 +2,15 @@
 
 use std::path::Path;
 
+use chainrig::config::LoadedConfig;
 use chainrig::core::events::TimedEvent;
+use chainrig::core::sequencer::Output;
+use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::layout::EVENTS_TOPIC;
-use chainrig::io::mcap::{Item, ReadReport, RecordError, RecordingReader};
+use chainrig::io::mcap::{
+    Item, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
+};
+use chainrig::testing::write_output;
 
 /// `path` read with one thread: how many frames it delivered, and its report.
 pub fn count_frames(path: &Path) -> (u64, ReadReport) {
@@ -36,4 +42,28 @@ pub fn events_of(path: &Path) -> Vec<TimedEvent> {
         })
         .unwrap();
     events
+}
+
+/// The plan's outputs from its start to its end recorded to `path` as
+/// the daemon records them, with the config's attachments.
+pub fn record_outputs(loaded: &LoadedConfig, outputs: &[Output], path: &Path) {
+    let mut w = RecordingWriter::create(path, WriterOptions::default()).unwrap();
+    let t0 = outputs
+        .iter()
+        .find_map(|o| match o {
+            Output::PlanStarted { t_ns, .. } => Some(*t_ns),
+            _ => None,
+        })
+        .expect("a plan started");
+    write_attachments(&mut w, loaded, t0).unwrap();
+    let mut open = false;
+    for o in outputs {
+        match o {
+            Output::PlanStarted { .. } => open = true,
+            Output::PlanFinished(_) => open = false,
+            o if open => write_output(&mut w, "can0", o).unwrap(),
+            _ => {}
+        }
+    }
+    w.finish().unwrap();
 }
