@@ -281,7 +281,20 @@ pub fn fit_points(
     points: &[FitPoint],
     opts: &FitOptions,
 ) -> Result<FitResult, FitError> {
-    let params = &opts.parameters;
+    check_parameters(&opts.parameters, points.len())?;
+    let problem = Problem::new(base, &opts.parameters, points);
+    let initial: Vec<f64> = problem
+        .params
+        .iter()
+        .map(|p| p.get(&base.geometry))
+        .collect();
+    let solution = problem.iterate(&initial, opts.max_iterations)?;
+    problem.result(&initial, &solution)
+}
+
+/// The parameters are some of μ, μ1, μ2, D, each once, `mu` not with the
+/// others it ties, and fewer than the points.
+fn check_parameters(params: &[FitParameter], n: usize) -> Result<(), FitError> {
     if params.is_empty() {
         return Err(FitError::BadParameters(
             "no parameter to fit, expected some of mu, mu1, mu2, damping".into(),
@@ -299,7 +312,6 @@ pub fn fit_points(
         ));
     }
     let k = params.len();
-    let n = points.len();
     if n <= k {
         return Err(FitError::TooFewPoints {
             points: n,
@@ -307,41 +319,84 @@ pub fn fit_points(
             detail: String::new(),
         });
     }
-    let weighted = points
-        .iter()
-        .all(|p| p.u_efficiency.is_finite() && p.u_efficiency > 0.0);
-    let sigma: Vec<f64> = points
-        .iter()
-        .map(|p| if weighted { p.u_efficiency } else { 1.0 })
-        .collect();
-    let initial: Vec<f64> = params.iter().map(|p| p.get(&base.geometry)).collect();
-    let residuals = |values: &[f64]| -> Result<Vec<f64>, ModelError> {
-        let eta = predict_all(&with_params(base, params, values), points)?;
+    Ok(())
+}
+
+/// The least-squares problem: the model's parameters against the points,
+/// each residual weighted by its point's combined uncertainty when every
+/// point has one.
+struct Problem<'a> {
+    base: &'a ZhangTak,
+    params: &'a [FitParameter],
+    points: &'a [FitPoint],
+    weighted: bool,
+    sigma: Vec<f64>,
+}
+
+/// Where the iteration ended: the values, their residuals and cost, the
+/// normal matrix there, and the residuals at the start.
+struct Solution {
+    values: Vec<f64>,
+    residuals: Vec<f64>,
+    cost: f64,
+    normal: Vec<Vec<f64>>,
+    residuals_before: Vec<f64>,
+    iterations: usize,
+    converged: bool,
+}
+
+impl<'a> Problem<'a> {
+    fn new(base: &'a ZhangTak, params: &'a [FitParameter], points: &'a [FitPoint]) -> Self {
+        let weighted = points
+            .iter()
+            .all(|p| p.u_efficiency.is_finite() && p.u_efficiency > 0.0);
+        let sigma = points
+            .iter()
+            .map(|p| if weighted { p.u_efficiency } else { 1.0 })
+            .collect();
+        Problem {
+            base,
+            params,
+            points,
+            weighted,
+            sigma,
+        }
+    }
+
+    fn k(&self) -> usize {
+        self.params.len()
+    }
+
+    fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, ModelError> {
+        let eta = predict_all(&with_params(self.base, self.params, values), self.points)?;
         Ok(eta
             .iter()
-            .zip(points)
-            .zip(&sigma)
+            .zip(self.points)
+            .zip(&self.sigma)
             .map(|((e, p), s)| (p.efficiency - e) / s)
             .collect())
-    };
-    let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
-    // Central differences: the model is smooth and cheap; a step relative to
-    // the parameter's size keeps μ and D equally well resolved.
-    let jacobian = |values: &[f64]| -> Result<Vec<Vec<f64>>, ModelError> {
-        let mut cols = Vec::with_capacity(k);
-        for j in 0..k {
+    }
+
+    /// Central differences: the model is smooth and cheap; a step relative
+    /// to the parameter's size keeps μ and D equally well resolved.
+    fn jacobian(&self, values: &[f64]) -> Result<Vec<Vec<f64>>, ModelError> {
+        let mut cols = Vec::with_capacity(self.k());
+        for j in 0..self.k() {
             let h = 1e-6 * values[j].abs().max(1e-3);
             let mut up = values.to_vec();
             let mut down = values.to_vec();
             up[j] += h;
             down[j] = (down[j] - h).max(0.0);
             let dh = up[j] - down[j];
-            let (ru, rd) = (residuals(&up)?, residuals(&down)?);
+            let (ru, rd) = (self.residuals(&up)?, self.residuals(&down)?);
             cols.push(ru.iter().zip(&rd).map(|(a, b)| (a - b) / dh).collect());
         }
         Ok(cols)
-    };
-    let normal = |cols: &[Vec<f64>], r: &[f64]| {
+    }
+
+    /// JᵀJ and Jᵀr.
+    fn normal(&self, cols: &[Vec<f64>], r: &[f64]) -> (Vec<Vec<f64>>, Vec<f64>) {
+        let k = self.k();
         let a: Vec<Vec<f64>> = (0..k)
             .map(|i| {
                 (0..k)
@@ -353,161 +408,185 @@ pub fn fit_points(
             .map(|i| cols[i].iter().zip(r).map(|(x, y)| x * y).sum())
             .collect();
         (a, g)
-    };
-    let names = || {
-        params
+    }
+
+    fn names(&self) -> String {
+        self.params
             .iter()
             .map(|p| p.as_str())
             .collect::<Vec<_>>()
             .join(" and ")
-    };
+    }
 
-    let mut p = initial.clone();
-    let mut r = residuals(&p)?;
-    let mut c = cost(&r);
-    let r_before = r.clone();
-    let mut cols = jacobian(&p)?;
-    let (mut a, mut g) = normal(&cols, &r);
-    let check_identifiable = |a: &[Vec<f64>]| -> Result<(), FitError> {
+    fn check_identifiable(&self, a: &[Vec<f64>]) -> Result<(), FitError> {
+        let k = self.k();
         // Scale to unit diagonal: the pivot then measures how much of a
         // parameter's effect the others cannot explain.
         let d: Vec<f64> = (0..k).map(|i| a[i][i].sqrt()).collect();
         if d.iter().any(|&x| x.is_nan() || x <= 0.0) {
-            return Err(FitError::NotIdentifiable(names()));
+            return Err(FitError::NotIdentifiable(self.names()));
         }
         let s: Vec<Vec<f64>> = (0..k)
             .map(|i| (0..k).map(|j| a[i][j] / (d[i] * d[j])).collect())
             .collect();
         match invert(&s) {
             Some(inv) if (0..k).all(|i| inv[i][i].is_finite() && inv[i][i] < 1e10) => Ok(()),
-            _ => Err(FitError::NotIdentifiable(names())),
-        }
-    };
-    check_identifiable(&a)?;
-
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    let mut converged = false;
-    while iterations < opts.max_iterations {
-        iterations += 1;
-        // Residual r = y − f, J = ∂r/∂p = −∂f/∂p; the Gauss–Newton step
-        // solves (JᵀJ + λ·diag) δ = −Jᵀr.
-        let damped: Vec<Vec<f64>> = (0..k)
-            .map(|i| {
-                (0..k)
-                    .map(|j| a[i][j] + if i == j { lambda * a[i][i] } else { 0.0 })
-                    .collect()
-            })
-            .collect();
-        let rhs: Vec<f64> = g.iter().map(|x| -x).collect();
-        let Some(step) = solve(&damped, &rhs) else {
-            return Err(FitError::NotIdentifiable(names()));
-        };
-        let trial: Vec<f64> = p.iter().zip(&step).map(|(v, d)| (v + d).max(0.0)).collect();
-        let accepted = match residuals(&trial) {
-            Ok(rt) => {
-                let ct = cost(&rt);
-                if ct <= c {
-                    let small_step = trial
-                        .iter()
-                        .zip(&p)
-                        .all(|(t, v)| (t - v).abs() <= 1e-10 * (v.abs() + 1e-10));
-                    let small_gain = c - ct <= 1e-14 * c.max(1e-300);
-                    p = trial;
-                    r = rt;
-                    c = ct;
-                    if small_step || small_gain {
-                        converged = true;
-                    }
-                    true
-                } else {
-                    false
-                }
-            }
-            // A step into a region the model rejects is just a bad step.
-            Err(_) => false,
-        };
-        if accepted {
-            lambda = (lambda / 3.0).max(1e-12);
-            cols = jacobian(&p)?;
-            (a, g) = normal(&cols, &r);
-            if converged {
-                break;
-            }
-        } else {
-            lambda *= 4.0;
-            if lambda > 1e12 {
-                // No step lowers the cost: we sit at the minimum to working precision.
-                converged = true;
-                break;
-            }
+            _ => Err(FitError::NotIdentifiable(self.names())),
         }
     }
 
-    check_identifiable(&a)?;
-    let dof = n - k;
-    let chi2_per_dof = c / dof as f64;
-    let inv = invert(&a).ok_or_else(|| FitError::NotIdentifiable(names()))?;
-    let cov: Vec<Vec<f64>> = inv
-        .iter()
-        .map(|row| row.iter().map(|v| v * chi2_per_dof).collect())
-        .collect();
-    let se: Vec<f64> = (0..k).map(|i| cov[i][i].max(0.0).sqrt()).collect();
-    let correlation = (0..k)
-        .map(|i| {
-            (0..k)
-                .map(|j| cov[i][j] / (se[i] * se[j]))
-                .collect::<Vec<f64>>()
-        })
-        .collect();
+    /// Levenberg–Marquardt from `initial`, the parameters kept ≥ 0.
+    fn iterate(&self, initial: &[f64], max_iterations: usize) -> Result<Solution, FitError> {
+        let k = self.k();
+        let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
+        let mut p = initial.to_vec();
+        let mut r = self.residuals(&p)?;
+        let mut c = cost(&r);
+        let r_before = r.clone();
+        let mut cols = self.jacobian(&p)?;
+        let (mut a, mut g) = self.normal(&cols, &r);
+        self.check_identifiable(&a)?;
 
-    let fitted = with_params(base, params, &p);
-    let rms = |res: &[f64]| {
-        let s: f64 = res
+        let mut lambda = 1e-3;
+        let mut iterations = 0;
+        let mut converged = false;
+        while iterations < max_iterations {
+            iterations += 1;
+            // Residual r = y − f, J = ∂r/∂p = −∂f/∂p; the Gauss–Newton step
+            // solves (JᵀJ + λ·diag) δ = −Jᵀr.
+            let damped: Vec<Vec<f64>> = (0..k)
+                .map(|i| {
+                    (0..k)
+                        .map(|j| a[i][j] + if i == j { lambda * a[i][i] } else { 0.0 })
+                        .collect()
+                })
+                .collect();
+            let rhs: Vec<f64> = g.iter().map(|x| -x).collect();
+            let Some(step) = solve(&damped, &rhs) else {
+                return Err(FitError::NotIdentifiable(self.names()));
+            };
+            let trial: Vec<f64> = p.iter().zip(&step).map(|(v, d)| (v + d).max(0.0)).collect();
+            let accepted = match self.residuals(&trial) {
+                Ok(rt) => {
+                    let ct = cost(&rt);
+                    if ct <= c {
+                        let small_step = trial
+                            .iter()
+                            .zip(&p)
+                            .all(|(t, v)| (t - v).abs() <= 1e-10 * (v.abs() + 1e-10));
+                        let small_gain = c - ct <= 1e-14 * c.max(1e-300);
+                        p = trial;
+                        r = rt;
+                        c = ct;
+                        if small_step || small_gain {
+                            converged = true;
+                        }
+                        true
+                    } else {
+                        false
+                    }
+                }
+                // A step into a region the model rejects is just a bad step.
+                Err(_) => false,
+            };
+            if accepted {
+                lambda = (lambda / 3.0).max(1e-12);
+                cols = self.jacobian(&p)?;
+                (a, g) = self.normal(&cols, &r);
+                if converged {
+                    break;
+                }
+            } else {
+                lambda *= 4.0;
+                if lambda > 1e12 {
+                    // No step lowers the cost: we sit at the minimum to working precision.
+                    converged = true;
+                    break;
+                }
+            }
+        }
+        self.check_identifiable(&a)?;
+        Ok(Solution {
+            values: p,
+            residuals: r,
+            cost: c,
+            normal: a,
+            residuals_before: r_before,
+            iterations,
+            converged,
+        })
+    }
+
+    /// The fit as reported: values with standard errors scaled by χ²/dof,
+    /// their correlation, and the residuals' RMS before and after.
+    fn result(&self, initial: &[f64], sol: &Solution) -> Result<FitResult, FitError> {
+        let (k, n) = (self.k(), self.points.len());
+        let dof = n - k;
+        let chi2_per_dof = sol.cost / dof as f64;
+        let inv = invert(&sol.normal).ok_or_else(|| FitError::NotIdentifiable(self.names()))?;
+        let cov: Vec<Vec<f64>> = inv
             .iter()
-            .zip(&sigma)
-            .map(|(x, s)| (x * s * 100.0).powi(2))
-            .sum();
-        (s / n as f64).sqrt()
-    };
-    let parameters = params
-        .iter()
-        .zip(&initial)
-        .zip(&p)
-        .zip(&se)
-        .map(
-            |(((&name, &initial), &value), &standard_error)| FittedParameter {
-                name,
-                unit: name.unit(),
-                initial,
-                value,
-                standard_error,
-                at_bound: value == 0.0,
+            .map(|row| row.iter().map(|v| v * chi2_per_dof).collect())
+            .collect();
+        let se: Vec<f64> = (0..k).map(|i| cov[i][i].max(0.0).sqrt()).collect();
+        let correlation = (0..k)
+            .map(|i| {
+                (0..k)
+                    .map(|j| cov[i][j] / (se[i] * se[j]))
+                    .collect::<Vec<f64>>()
+            })
+            .collect();
+
+        let fitted = with_params(self.base, self.params, &sol.values);
+        let rms = |res: &[f64]| {
+            let s: f64 = res
+                .iter()
+                .zip(&self.sigma)
+                .map(|(x, s)| (x * s * 100.0).powi(2))
+                .sum();
+            (s / n as f64).sqrt()
+        };
+        let parameters = self
+            .params
+            .iter()
+            .zip(initial)
+            .zip(&sol.values)
+            .zip(&se)
+            .map(
+                |(((&name, &initial), &value), &standard_error)| FittedParameter {
+                    name,
+                    unit: name.unit(),
+                    initial,
+                    value,
+                    standard_error,
+                    at_bound: value == 0.0,
+                },
+            )
+            .collect();
+        let base = self.base;
+        Ok(FitResult {
+            model: base.name().to_owned(),
+            preset: base.options.preset.as_str().to_owned(),
+            parameters,
+            correlation,
+            points: n,
+            degrees_of_freedom: dof,
+            weighting: if self.weighted {
+                Weighting::CombinedUncertainty
+            } else {
+                Weighting::Unweighted
             },
-        )
-        .collect();
-    Ok(FitResult {
-        model: base.name().to_owned(),
-        preset: base.options.preset.as_str().to_owned(),
-        parameters,
-        correlation,
-        points: n,
-        degrees_of_freedom: dof,
-        weighting: if weighted {
-            Weighting::CombinedUncertainty
-        } else {
-            Weighting::Unweighted
-        },
-        chi2_per_dof,
-        residual_rms_points_before: rms(&r_before),
-        residual_rms_points_after: rms(&r),
-        error_range_before: None,
-        error_range_after: None,
-        iterations,
-        converged,
-        geometry: fitted.geometry,
-        skipped: Vec::new(),
-    })
+            chi2_per_dof,
+            residual_rms_points_before: rms(&sol.residuals_before),
+            residual_rms_points_after: rms(&sol.residuals),
+            error_range_before: None,
+            error_range_after: None,
+            iterations: sol.iterations,
+            converged: sol.converged,
+            geometry: fitted.geometry,
+            skipped: Vec::new(),
+        })
+    }
 }
 
 /// Fit to the pooled conditions of one or more campaigns (one chain), and

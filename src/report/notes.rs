@@ -103,23 +103,49 @@ pub(super) fn median(mut v: Vec<f64>) -> f64 {
 }
 
 pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
-    let mut sections = Vec::new();
-    let multi = campaigns.len() > 1;
-    let who = |c: &Campaign| {
-        if multi {
+    let who = Who(campaigns.len() > 1);
+    Notes {
+        sections: vec![
+            ("Model".to_string(), model_notes(campaigns, &who)),
+            ("Losses in each model".to_string(), loss_notes(campaigns)),
+            (
+                "Offset trend and the paper's ranges".to_string(),
+                trend_notes(campaigns, &who),
+            ),
+            (
+                "Known defects of the source (Zhang & Tak 2020)".to_string(),
+                defect_notes(campaigns, &who),
+            ),
+            (
+                "Bearing calibration".to_string(),
+                calibration_notes(campaigns, &who),
+            ),
+            ("Data".to_string(), data_notes(campaigns, &who)),
+        ],
+    }
+}
+
+/// The campaign a note is about, named only when the report has several.
+struct Who(bool);
+
+impl Who {
+    fn of(&self, c: &Campaign) -> String {
+        if self.0 {
             format!("{}: ", c.input.label)
         } else {
             String::new()
         }
-    };
+    }
+}
 
+fn model_notes(campaigns: &[Campaign], who: &Who) -> Vec<String> {
     let mut model = Vec::new();
     for c in campaigns {
-        model.push(format!("{}{}.", who(c), model_reading(&c.input.model)));
+        model.push(format!("{}{}.", who.of(c), model_reading(&c.input.model)));
     }
     for c in campaigns {
         if let Some(e) = &c.input.fit_error {
-            model.push(format!("{}no fitted model: {e}.", who(c)));
+            model.push(format!("{}no fitted model: {e}.", who.of(c)));
         }
     }
     model.push(
@@ -130,9 +156,11 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
          itself is taken as exact."
             .into(),
     );
-    sections.push(("Model".to_string(), model));
+    model
+}
 
-    // Which losses each predictor carries (MULTIBODY.md §6).
+fn loss_notes(campaigns: &[Campaign]) -> Vec<String> {
+    // Which losses each predictor carries (docs/multibody.md §6).
     let mut losses = vec![
         "Zhang–Tak (analytical) carries pin–bush friction (μ1·R_bi, eq. 4 or 6), bush–roller \
          friction (μ2·R_bo, eq. 10), the span damper D_chain (eq. 11) and the lateral offset γ \
@@ -160,16 +188,18 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
             )),
         }
     }
-    sections.push(("Losses in each model".to_string(), losses));
+    losses
+}
 
+fn trend_notes(campaigns: &[Campaign], who: &Who) -> Vec<String> {
     let mut trend = Vec::new();
     for c in campaigns {
         let (n, t) = reference_point(c);
         if let Some(tr) = offset_trend(&c.input.model, n, t) {
-            trend.push(format!("{}{}", who(c), offset_trend_note(&tr)));
+            trend.push(format!("{}{}", who.of(c), offset_trend_note(&tr)));
         }
         if let Some(m) = measured_offset_effect(c) {
-            trend.push(format!("{}{m}", who(c)));
+            trend.push(format!("{}{m}", who.of(c)));
         }
     }
     trend.push(
@@ -179,8 +209,10 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
          90.39–93.73 %; chainrig does not tune the model to hide this."
             .into(),
     );
-    sections.push(("Offset trend and the paper's ranges".to_string(), trend));
+    trend
+}
 
+fn defect_notes(campaigns: &[Campaign], who: &Who) -> Vec<String> {
     let mut defects = vec![
         "Table 1 lists 9.37 rad/s for 80 rpm (should be 8.38); the other speeds are truncated."
             .to_string(),
@@ -222,7 +254,7 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
                 "{}this rig's torque transducers: {} rated {} N·m at ±{} % of {}; their share of \
                  the budget is a median u_transducer of {:.3} points, against a median |Δ| of \
                  {:.3} points.",
-                who(c),
+                who.of(c),
                 t.torque_out.model,
                 fmt_num(t.torque_out.rated_capacity),
                 fmt_num(t.torque_out.accuracy_percent),
@@ -235,22 +267,21 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
             ));
         }
     }
-    sections.push((
-        "Known defects of the source (Zhang & Tak 2020)".to_string(),
-        defects,
-    ));
+    defects
+}
 
+fn calibration_notes(campaigns: &[Campaign], who: &Who) -> Vec<String> {
     let mut cal = Vec::new();
     for c in campaigns {
         let r = &c.input.results;
         match (&c.input.calibration, &r.summary.bearing_calibration) {
             (None, None) => cal.push(format!(
                 "{}no bearing calibration was applied: bearing drag counts as chain loss.",
-                who(c)
+                who.of(c)
             )),
             (None, Some(n)) => cal.push(format!(
                 "{}results used {n}, which is not available to the report (no plot).",
-                who(c)
+                who.of(c)
             )),
             (Some((name, cal_)), used) => {
                 if let Some(u) = used
@@ -259,12 +290,12 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
                     cal.push(format!(
                         "{}the results were computed with {u}, but the calibration given to the \
                          report is {name}; the plot shows the latter.",
-                        who(c)
+                        who.of(c)
                     ));
                 }
                 cal.push(format!(
                     "{}{name}: input {}–{} rpm, output {}–{} rpm ({}, {}).",
-                    who(c),
+                    who.of(c),
                     fmt_num(cal_.input.speed_min_rpm),
                     fmt_num(cal_.input.speed_max_rpm),
                     fmt_num(cal_.output.speed_min_rpm),
@@ -283,14 +314,16 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
         if !ext.is_empty() {
             cal.push(format!(
                 "{}extrapolated calibration (speed outside its range) in {} condition(s): {}.",
-                who(c),
+                who.of(c),
                 ext.len(),
                 ext.join("; ")
             ));
         }
     }
-    sections.push(("Bearing calibration".to_string(), cal));
+    cal
+}
 
+fn data_notes(campaigns: &[Campaign], who: &Who) -> Vec<String> {
     let mut data = Vec::new();
     for c in campaigns {
         let r = &c.input.results;
@@ -319,7 +352,7 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
             .collect();
         data.push(format!(
             "{}{} of {} runs valid{}",
-            who(c),
+            who.of(c),
             r.runs.iter().filter(|x| x.valid).count(),
             r.runs.len(),
             if invalid.is_empty() {
@@ -334,7 +367,7 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
         for s in &c.cmp.skipped {
             data.push(format!(
                 "{}{} not compared: {}.",
-                who(c),
+                who.of(c),
                 condition_name(&s.condition),
                 s.reason
             ));
@@ -344,13 +377,13 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
             data.push(format!(
                 "{}{assumed} condition(s) compared at an assumed offset (--offset-deg): the \
                  recording does not say.",
-                who(c)
+                who.of(c)
             ));
         }
         if r.completeness.truncated {
             data.push(format!(
                 "{}the recording is truncated{}: {}",
-                who(c),
+                who.of(c),
                 r.completeness
                     .lost_after_s
                     .map_or(String::new(), |t| format!(" after t = {t:.3} s")),
@@ -358,14 +391,13 @@ pub(super) fn notes(campaigns: &[Campaign]) -> Notes {
             ));
         }
         for s in &r.completeness.chunks_skipped {
-            data.push(format!("{}skipped chunk at {s}", who(c)));
+            data.push(format!("{}skipped chunk at {s}", who.of(c)));
         }
         if r.summary.tare.is_none() && !r.runs.is_empty() {
-            data.push(format!("{}no torque tare was taken.", who(c)));
+            data.push(format!("{}no torque tare was taken.", who.of(c)));
         }
     }
-    sections.push(("Data".to_string(), data));
-    Notes { sections }
+    data
 }
 
 /// The point the offset trend is stated at: the middle of the campaign's

@@ -6,7 +6,7 @@ use plotters::prelude::*;
 use crate::config::BearingCalibration;
 use crate::math::bearing_fit::BearingFit;
 use crate::math::units::rpm_to_rad_s;
-use crate::model::compare::{ConditionComparison, SweepKind, fmt_num};
+use crate::model::compare::{ConditionComparison, Sweep, SweepKind, fmt_num};
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
 use crate::report::campaign::Campaign;
 use crate::report::charts::*;
@@ -32,259 +32,385 @@ pub(super) fn slug(x: f64) -> String {
     fmt_num(x).replace('.', "p").replace('-', "m")
 }
 
+/// What a sweep of one kind holds fixed and sweeps, and how its plots name
+/// them.
+#[derive(Clone, Copy)]
+struct Axis {
+    kind: SweepKind,
+}
+
+impl Axis {
+    /// The nominal value the sweep holds fixed (NaN when it says none).
+    fn fixed_of(self, s: &Sweep) -> f64 {
+        match self.kind {
+            SweepKind::Speed => s.fixed_torque_nm.unwrap_or(f64::NAN),
+            SweepKind::Torque => s.fixed_speed_rpm.unwrap_or(f64::NAN),
+        }
+    }
+
+    /// The measured swept value of a condition.
+    fn x_of(self, c: &ConditionComparison) -> f64 {
+        match self.kind {
+            SweepKind::Speed => c.speed_in_rpm,
+            SweepKind::Torque => c.torque_out_nm,
+        }
+    }
+
+    /// The nominal swept value of a condition.
+    fn nominal_of(self, c: &ConditionComparison) -> f64 {
+        match self.kind {
+            SweepKind::Speed => c.condition.speed_rpm,
+            SweepKind::Torque => c.condition.torque_nm,
+        }
+    }
+
+    /// (speed rpm, torque N·m) at swept value `x` and fixed value `f`.
+    fn point(self, x: f64, f: f64) -> (f64, f64) {
+        match self.kind {
+            SweepKind::Speed => (x, f),
+            SweepKind::Torque => (f, x),
+        }
+    }
+
+    /// (swept name, swept unit, fixed unit, x axis).
+    fn names(self) -> (&'static str, &'static str, &'static str, &'static str) {
+        match self.kind {
+            SweepKind::Speed => ("speed", "rpm", "N·m", "input speed [rpm]"),
+            SweepKind::Torque => ("torque", "N·m", "rpm", "output sprocket torque [N·m]"),
+        }
+    }
+
+    /// The sweeps of this kind at fixed value `f`.
+    fn sweeps_at<'c>(self, c: &'c Campaign<'_>, f: f64) -> impl Iterator<Item = &'c Sweep> {
+        c.cmp
+            .sweeps
+            .iter()
+            .filter(move |s| s.kind == self.kind && self.fixed_of(s) == f)
+    }
+
+    /// 61 points of `predict` over `lo..=hi` at fixed value `f`, η in %.
+    fn curve(
+        self,
+        (lo, hi): (f64, f64),
+        f: f64,
+        predict: impl Fn(f64, f64) -> Option<f64>,
+    ) -> Vec<(f64, f64)> {
+        (0..=60)
+            .filter_map(|i| {
+                let x = lo + (hi - lo) * i as f64 / 60.0;
+                let (speed, torque) = self.point(x, f);
+                predict(speed, torque).map(|eta| (x, eta * 100.0))
+            })
+            .collect()
+    }
+}
+
 /// The sweep plots of one kind: for every fixed value, η and Δ against the
 /// swept quantity, one colour per offset, one marker per campaign.
 pub(super) fn sweep_plots(
     campaigns: &[Campaign],
     kind: SweepKind,
 ) -> Result<Vec<Plot>, ReportError> {
+    let axis = Axis { kind };
     let offsets = offsets_of(campaigns);
-    let fixed_of = |s: &crate::model::compare::Sweep| match kind {
-        SweepKind::Speed => s.fixed_torque_nm.unwrap_or(f64::NAN),
-        SweepKind::Torque => s.fixed_speed_rpm.unwrap_or(f64::NAN),
-    };
     let mut fixed: Vec<f64> = campaigns
         .iter()
-        .flat_map(|c| c.cmp.sweeps.iter().filter(|s| s.kind == kind).map(fixed_of))
-        .collect();
-    fixed.sort_by(f64::total_cmp);
-    fixed.dedup();
-    let (sw_name, sw_unit, fx_unit, x_desc) = match kind {
-        SweepKind::Speed => ("speed", "rpm", "N·m", "input speed [rpm]"),
-        SweepKind::Torque => ("torque", "N·m", "rpm", "output sprocket torque [N·m]"),
-    };
-    let x_of = |c: &ConditionComparison| match kind {
-        SweepKind::Speed => c.speed_in_rpm,
-        SweepKind::Torque => c.torque_out_nm,
-    };
-    let nominal_of = |c: &ConditionComparison| match kind {
-        SweepKind::Speed => c.condition.speed_rpm,
-        SweepKind::Torque => c.condition.torque_nm,
-    };
-    let mut plots = Vec::new();
-    for &f in &fixed {
-        let in_plot = |c: &Campaign| {
+        .flat_map(|c| {
             c.cmp
                 .sweeps
                 .iter()
-                .any(|s| s.kind == kind && fixed_of(s) == f)
-        };
-        // Name campaigns only where two of them share the plot.
-        let multi = campaigns.iter().filter(|c| in_plot(c)).count() > 1;
-        // Campaigns with the same model reading share one curve per offset;
-        // each further distinct model is drawn dashed.
-        let mut models: Vec<&ZhangTak> = Vec::new();
-        let mut drawn: Vec<(usize, f64)> = Vec::new();
-        let mut distinct: Vec<&ZhangTak> = Vec::new();
-        for c in campaigns.iter().filter(|c| in_plot(c)) {
-            if !distinct.contains(&&c.input.model) {
-                distinct.push(&c.input.model);
-            }
-        }
-        let mut eta = Chart::new(
-            format!("eta-{sw_name}-{}", slug(f)),
-            format!("η over {sw_name} at {} {fx_unit}", fmt_num(f)),
-            x_desc,
-            "efficiency η [%]",
-            1,
-        );
-        let mut delta = Chart::new(
-            format!("delta-{sw_name}-{}", slug(f)),
-            format!(
-                "Δ = η_meas − η_model over {sw_name} at {} {fx_unit}",
-                fmt_num(f)
-            ),
-            x_desc,
-            "Δ [percentage points]",
-            2,
-        );
-        delta.zero_line = true;
-        eta.dodge = true;
-        delta.dodge = true;
-        for (k, camp) in campaigns.iter().enumerate() {
-            let marker = MARKERS[k % MARKERS.len()];
-            let tag = if multi {
-                format!("{} ", camp.input.label)
-            } else {
-                String::new()
-            };
-            for s in camp
-                .cmp
-                .sweeps
-                .iter()
-                .filter(|s| s.kind == kind && fixed_of(s) == f)
-            {
-                let color = color_of(&offsets, s.offset_deg);
-                let members: Vec<&ConditionComparison> =
-                    s.members.iter().map(|&i| &camp.cmp.conditions[i]).collect();
-                let g = fmt_num(s.offset_deg);
-                eta.points.push(Points {
-                    pts: members
-                        .iter()
-                        .map(|c| {
-                            let r = camp
-                                .input
-                                .results
-                                .conditions
-                                .iter()
-                                .find(|r| r.condition.index == c.condition.index);
-                            let (lo, hi) = r.map_or((f64::NAN, f64::NAN), |r| {
-                                (r.ci95_low * 100.0, r.ci95_high * 100.0)
-                            });
-                            (x_of(c), c.efficiency_measured * 100.0, lo, hi)
-                        })
-                        .collect(),
-                    color,
-                    marker,
-                });
-                eta.legend.push((
-                    Sample::Marker(color, marker),
-                    format!("{tag}measured γ = {g}° (95 % CI)"),
-                ));
-                delta.points.push(Points {
-                    pts: members
-                        .iter()
-                        .map(|c| {
-                            let u = c.expanded_uncertainty_points;
-                            (
-                                x_of(c),
-                                c.delta_points,
-                                c.delta_points - u,
-                                c.delta_points + u,
-                            )
-                        })
-                        .collect(),
-                    color,
-                    marker,
-                });
-                delta.legend.push((
-                    Sample::Marker(color, marker),
-                    format!("{tag}γ = {g}° (± U, k = 2)"),
-                ));
-                if let Some((_, fc)) = &camp.fitted {
-                    let fitted: Vec<(f64, f64, f64, f64)> = members
-                        .iter()
-                        .filter_map(|c| fc.by_index(c.condition.index))
-                        .map(|c| (x_of(c), c.delta_points, f64::NAN, f64::NAN))
-                        .collect();
-                    delta.points.push(Points {
-                        pts: fitted,
-                        color,
-                        marker: Marker::Cross,
-                    });
-                    delta.legend.push((
-                        Sample::Marker(color, Marker::Cross),
-                        format!("{tag}γ = {g}° vs fitted model"),
-                    ));
-                }
+                .filter(|s| s.kind == kind)
+                .map(|s| axis.fixed_of(s))
+        })
+        .collect();
+    fixed.sort_by(f64::total_cmp);
+    fixed.dedup();
+    let mut plots = Vec::new();
+    for &f in &fixed {
+        let (eta, delta) = sweep_charts(campaigns, axis, &offsets, f);
+        plots.extend(sweep_plot_pair(&eta, &delta, axis, f)?);
+    }
+    Ok(plots)
+}
 
-                // Model curves at the nominal fixed value over the sweep's span.
-                let (lo, hi) = span(members.iter().map(|c| nominal_of(c))).unwrap_or((f, f));
-                let curve = |m: &ZhangTak| -> Vec<(f64, f64)> {
-                    (0..=60)
-                        .filter_map(|i| {
-                            let x = lo + (hi - lo) * i as f64 / 60.0;
-                            let (speed, torque) = match kind {
-                                SweepKind::Speed => (x, f),
-                                SweepKind::Torque => (f, x),
-                            };
-                            m.predict(
-                                &OperatingPoint::new(
-                                    speed,
-                                    torque,
-                                    s.offset_deg,
-                                    m.geometry.damping_ns_per_m,
-                                )
-                                .with_torque_in(torque),
-                            )
-                            .ok()
-                            .map(|p| (x, p.efficiency * 100.0))
-                        })
-                        .collect()
-                };
-                let mi = models
-                    .iter()
-                    .position(|m| **m == camp.input.model)
-                    .unwrap_or_else(|| {
-                        models.push(&camp.input.model);
-                        models.len() - 1
-                    });
-                if !drawn.contains(&(mi, s.offset_deg)) {
-                    drawn.push((mi, s.offset_deg));
-                    let dash = if mi == 0 { Dash::Solid } else { Dash::Dashed };
-                    eta.lines.push(Line {
-                        pts: curve(&camp.input.model),
-                        color,
-                        dash,
-                        width: 2,
-                    });
-                    let mtag = if distinct.len() > 1 { tag.as_str() } else { "" };
-                    eta.legend
-                        .push((Sample::Line(color, dash), format!("{mtag}model γ = {g}°")));
-                }
-                if let Some((fm, _)) = &camp.fitted {
-                    eta.lines.push(Line {
-                        pts: curve(fm),
-                        color,
-                        dash: Dash::Dotted,
-                        width: 2,
-                    });
-                    eta.legend.push((
-                        Sample::Line(color, Dash::Dotted),
-                        format!("{tag}fitted model γ = {g}°"),
-                    ));
-                }
-            }
+/// The η and Δ charts at fixed value `f`.
+fn sweep_charts(campaigns: &[Campaign], axis: Axis, offsets: &[f64], f: f64) -> (Chart, Chart) {
+    let (sw_name, _, fx_unit, x_desc) = axis.names();
+    let in_plot = |c: &Campaign| axis.sweeps_at(c, f).next().is_some();
+    // Name campaigns only where two of them share the plot.
+    let multi = campaigns.iter().filter(|c| in_plot(c)).count() > 1;
+    let mut distinct: Vec<&ZhangTak> = Vec::new();
+    for c in campaigns.iter().filter(|c| in_plot(c)) {
+        if !distinct.contains(&&c.input.model) {
+            distinct.push(&c.input.model);
         }
-        // A second predictor (map or multibody), once per plot: planar, so
-        // at γ = 0 only.
-        if let Some((second, span_x)) = campaigns.iter().filter(|c| in_plot(c)).find_map(|c| {
-            let sm = c.input.second_model.as_ref()?;
-            let xs = c
-                .cmp
-                .sweeps
+    }
+    let mut eta = Chart::new(
+        format!("eta-{sw_name}-{}", slug(f)),
+        format!("η over {sw_name} at {} {fx_unit}", fmt_num(f)),
+        x_desc,
+        "efficiency η [%]",
+        1,
+    );
+    let mut delta = Chart::new(
+        format!("delta-{sw_name}-{}", slug(f)),
+        format!(
+            "Δ = η_meas − η_model over {sw_name} at {} {fx_unit}",
+            fmt_num(f)
+        ),
+        x_desc,
+        "Δ [percentage points]",
+        2,
+    );
+    delta.zero_line = true;
+    eta.dodge = true;
+    delta.dodge = true;
+    let mut curves = ModelCurves {
+        models: Vec::new(),
+        drawn: Vec::new(),
+        several: distinct.len() > 1,
+    };
+    for (k, camp) in campaigns.iter().enumerate() {
+        let marker = MARKERS[k % MARKERS.len()];
+        let tag = if multi {
+            format!("{} ", camp.input.label)
+        } else {
+            String::new()
+        };
+        for s in axis.sweeps_at(camp, f) {
+            let color = color_of(offsets, s.offset_deg);
+            let members: Vec<&ConditionComparison> =
+                s.members.iter().map(|&i| &camp.cmp.conditions[i]).collect();
+            let series = Series {
+                camp,
+                members: &members,
+                axis,
+                color,
+                marker,
+                tag: &tag,
+                offset: fmt_num(s.offset_deg),
+            };
+            series.measured(&mut eta, &mut delta);
+            curves.add(&mut eta, &series, s.offset_deg, f);
+        }
+    }
+    second_model_curve(&mut eta, campaigns, axis, f);
+    (eta, delta)
+}
+
+/// One campaign's sweep at one offset, as the charts draw it.
+struct Series<'c, 'm> {
+    camp: &'c Campaign<'c>,
+    members: &'m [&'c ConditionComparison],
+    axis: Axis,
+    color: RGBColor,
+    marker: Marker,
+    /// The campaign's label and a space, where several share the plot.
+    tag: &'m str,
+    offset: String,
+}
+
+impl Series<'_, '_> {
+    /// The measured points: η with its 95 % CI, Δ with its U, and Δ
+    /// against the fitted model when there is one.
+    fn measured(&self, eta: &mut Chart, delta: &mut Chart) {
+        let (camp, axis, color, marker, tag, g) = (
+            self.camp,
+            self.axis,
+            self.color,
+            self.marker,
+            self.tag,
+            &self.offset,
+        );
+        eta.points.push(Markers {
+            pts: self
+                .members
                 .iter()
-                .filter(|s| s.kind == kind && fixed_of(s) == f)
-                .flat_map(|s| s.members.iter().map(|&i| nominal_of(&c.cmp.conditions[i])));
-            Some((sm, span(xs)?))
-        }) {
-            let (lo, hi) = span_x;
-            let pts: Vec<(f64, f64)> = (0..=60)
-                .filter_map(|i| {
-                    let x = lo + (hi - lo) * i as f64 / 60.0;
-                    let (speed, torque) = match kind {
-                        SweepKind::Speed => (x, f),
-                        SweepKind::Torque => (f, x),
-                    };
-                    second
-                        .map
-                        .predict(&OperatingPoint::new(speed, torque, 0.0, 0.0))
-                        .ok()
-                        .map(|p| (x, p.efficiency * 100.0))
+                .map(|c| {
+                    let r = camp
+                        .input
+                        .results
+                        .conditions
+                        .iter()
+                        .find(|r| r.condition.index == c.condition.index);
+                    let (lo, hi) = r.map_or((f64::NAN, f64::NAN), |r| {
+                        (r.ci95_low * 100.0, r.ci95_high * 100.0)
+                    });
+                    (axis.x_of(c), c.efficiency_measured * 100.0, lo, hi)
                 })
+                .collect(),
+            color,
+            marker,
+        });
+        eta.legend.push((
+            Sample::Marker(color, marker),
+            format!("{tag}measured γ = {g}° (95 % CI)"),
+        ));
+        delta.points.push(Markers {
+            pts: self
+                .members
+                .iter()
+                .map(|c| {
+                    let u = c.expanded_uncertainty_points;
+                    (
+                        axis.x_of(c),
+                        c.delta_points,
+                        c.delta_points - u,
+                        c.delta_points + u,
+                    )
+                })
+                .collect(),
+            color,
+            marker,
+        });
+        delta.legend.push((
+            Sample::Marker(color, marker),
+            format!("{tag}γ = {g}° (± U, k = 2)"),
+        ));
+        if let Some((_, fc)) = &camp.fitted {
+            let fitted: Vec<(f64, f64, f64, f64)> = self
+                .members
+                .iter()
+                .filter_map(|c| fc.by_index(c.condition.index))
+                .map(|c| (axis.x_of(c), c.delta_points, f64::NAN, f64::NAN))
                 .collect();
-            let black = RGBColor(40, 40, 40);
+            delta.points.push(Markers {
+                pts: fitted,
+                color,
+                marker: Marker::Cross,
+            });
+            delta.legend.push((
+                Sample::Marker(color, Marker::Cross),
+                format!("{tag}γ = {g}° vs fitted model"),
+            ));
+        }
+    }
+}
+
+/// The model curves of one plot. Campaigns with the same model reading
+/// share one curve per offset; each further distinct model is drawn dashed.
+struct ModelCurves<'a> {
+    models: Vec<&'a ZhangTak>,
+    drawn: Vec<(usize, f64)>,
+    /// Several distinct models: their curves are labelled by campaign.
+    several: bool,
+}
+
+impl<'a> ModelCurves<'a> {
+    /// The configured model's curve at the nominal fixed value over the
+    /// sweep's span (once per model and offset), and the fitted model's.
+    fn add(&mut self, eta: &mut Chart, series: &Series<'a, '_>, offset_deg: f64, f: f64) {
+        let (camp, axis, color, tag, g) = (
+            series.camp,
+            series.axis,
+            series.color,
+            series.tag,
+            &series.offset,
+        );
+        let span_x = span(series.members.iter().map(|c| axis.nominal_of(c))).unwrap_or((f, f));
+        let curve = |m: &ZhangTak| {
+            axis.curve(span_x, f, |speed, torque| {
+                m.predict(
+                    &OperatingPoint::new(speed, torque, offset_deg, m.geometry.damping_ns_per_m)
+                        .with_torque_in(torque),
+                )
+                .ok()
+                .map(|p| p.efficiency)
+            })
+        };
+        let mi = self
+            .models
+            .iter()
+            .position(|m| **m == camp.input.model)
+            .unwrap_or_else(|| {
+                self.models.push(&camp.input.model);
+                self.models.len() - 1
+            });
+        if !self.drawn.contains(&(mi, offset_deg)) {
+            self.drawn.push((mi, offset_deg));
+            let dash = if mi == 0 { Dash::Solid } else { Dash::Dashed };
             eta.lines.push(Line {
-                pts,
-                color: black,
-                dash: Dash::Dashed,
+                pts: curve(&camp.input.model),
+                color,
+                dash,
+                width: 2,
+            });
+            let mtag = if self.several { tag } else { "" };
+            eta.legend
+                .push((Sample::Line(color, dash), format!("{mtag}model γ = {g}°")));
+        }
+        if let Some((fm, _)) = &camp.fitted {
+            eta.lines.push(Line {
+                pts: curve(fm),
+                color,
+                dash: Dash::Dotted,
                 width: 2,
             });
             eta.legend.push((
-                Sample::Line(black, Dash::Dashed),
-                format!("{} model γ = 0° ({})", second.kind.as_str(), second.source),
+                Sample::Line(color, Dash::Dotted),
+                format!("{tag}fitted model γ = {g}°"),
             ));
         }
-        let fig = match kind {
-            SweepKind::Speed => "cf. the paper's Fig. 9",
-            SweepKind::Torque => "cf. the paper's Fig. 11",
-        };
-        let dfig = match kind {
-            SweepKind::Speed => "cf. the paper's Fig. 10",
-            SweepKind::Torque => "cf. the paper's Fig. 12",
-        };
-        plots.push(Plot::of(
-            &eta,
+    }
+}
+
+/// A second predictor (map or multibody), once per plot: planar, so at
+/// γ = 0 only.
+fn second_model_curve(eta: &mut Chart, campaigns: &[Campaign], axis: Axis, f: f64) {
+    let found = campaigns.iter().find_map(|c| {
+        let first = axis.sweeps_at(c, f).next();
+        first?;
+        let sm = c.input.second_model.as_ref()?;
+        let xs = axis.sweeps_at(c, f).flat_map(|s| {
+            s.members
+                .iter()
+                .map(|&i| axis.nominal_of(&c.cmp.conditions[i]))
+        });
+        Some((sm, span(xs)?))
+    });
+    let Some((second, span_x)) = found else {
+        return;
+    };
+    let pts = axis.curve(span_x, f, |speed, torque| {
+        second
+            .map
+            .predict(&OperatingPoint::new(speed, torque, 0.0, 0.0))
+            .ok()
+            .map(|p| p.efficiency)
+    });
+    let black = RGBColor(40, 40, 40);
+    eta.lines.push(Line {
+        pts,
+        color: black,
+        dash: Dash::Dashed,
+        width: 2,
+    });
+    eta.legend.push((
+        Sample::Line(black, Dash::Dashed),
+        format!("{} model γ = 0° ({})", second.kind.as_str(), second.source),
+    ));
+}
+
+/// The η and Δ charts as plots, with their captions.
+fn sweep_plot_pair(
+    eta: &Chart,
+    delta: &Chart,
+    axis: Axis,
+    f: f64,
+) -> Result<[Plot; 2], ReportError> {
+    let (sw_name, sw_unit, fx_unit, _) = axis.names();
+    let kind = axis.kind;
+    let fig = match kind {
+        SweepKind::Speed => "cf. the paper's Fig. 9",
+        SweepKind::Torque => "cf. the paper's Fig. 11",
+    };
+    let dfig = match kind {
+        SweepKind::Speed => "cf. the paper's Fig. 10",
+        SweepKind::Torque => "cf. the paper's Fig. 12",
+    };
+    Ok([
+        Plot::of(
+            eta,
             format!(
                 "Measured mean efficiency at the measured {sw_name} with its 95 % confidence \
                  interval (repeatability), and the model at the nominal {} {fx_unit} ({fig}). \
@@ -293,18 +419,17 @@ pub(super) fn sweep_plots(
                 fmt_num(f)
             ),
             kind.as_str(),
-        )?);
-        plots.push(Plot::of(
-            &delta,
+        )?,
+        Plot::of(
+            delta,
             format!(
                 "Δ per condition with the expanded uncertainty U (k = 2) of the measurement; \
                  a bar that does not reach the zero line is a significant difference ({dfig}). \
                  Swept quantity in {sw_unit}."
             ),
             kind.as_str(),
-        )?);
-    }
-    Ok(plots)
+        )?,
+    ])
 }
 
 /// Shaft speeds the campaigns ran at, from every run (valid or not: each
@@ -390,7 +515,7 @@ pub(super) fn residual_plot(
             .legend
             .push((Sample::Line(GREY, Dash::Dotted), "± 2 residual SD".into()));
     }
-    chart.points.push(Points {
+    chart.points.push(Markers {
         pts: res
             .iter()
             .map(|&(x, y)| (x, y, f64::NAN, f64::NAN))
@@ -539,7 +664,7 @@ pub(super) fn bearing_plot(
         .legend
         .push((Sample::Line(GREY, Dash::Dotted), "fit ± 2u".into()));
     if !fit.points.is_empty() {
-        chart.points.push(Points {
+        chart.points.push(Markers {
             pts: fit
                 .points
                 .iter()

@@ -351,14 +351,8 @@ pub fn run(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimError
                 }
             }
         }
-        if let Some(d) = opts.duration_s
-            && start.elapsed().as_secs_f64() >= d
-        {
-            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
+        if !pacer.next_step(opts.duration_s, tx_full) {
             return Ok(());
-        }
-        if let Some(wait) = pacer.tick(Instant::now()) {
-            std::thread::sleep(wait);
         }
     }
 }
@@ -411,6 +405,22 @@ impl Pacer {
     fn tick(&mut self, now: Instant) -> Option<Duration> {
         self.next += self.dt;
         (self.next > now).then(|| self.next - now)
+    }
+
+    /// After a step: false once `duration_s` is over (said on stderr, with
+    /// how often the send queue was full), else sleeps until the next step
+    /// is due and says true.
+    fn next_step(&mut self, duration_s: Option<f64>, tx_full: u64) -> bool {
+        if let Some(d) = duration_s
+            && self.start.elapsed().as_secs_f64() >= d
+        {
+            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
+            return false;
+        }
+        if let Some(wait) = self.tick(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        true
     }
 
     /// The stamp of a frame read at `now`; never before the rig's own time.
@@ -549,14 +559,8 @@ fn run_canopen(loaded: &LoadedConfig, opts: RigSimOptions) -> Result<(), RigSimE
                 write_waiting(&sock, f, &mut tx_full);
             }
         }
-        if let Some(d) = opts.duration_s
-            && start.elapsed().as_secs_f64() >= d
-        {
-            eprintln!("rig-sim: done ({tx_full} times the send queue was full)");
+        if !pacer.next_step(opts.duration_s, tx_full) {
             return Ok(());
-        }
-        if let Some(wait) = pacer.tick(Instant::now()) {
-            std::thread::sleep(wait);
         }
     }
 }

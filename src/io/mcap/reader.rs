@@ -129,216 +129,290 @@ impl<R: Read + Seek> RecordingReader<R> {
         E: From<RecordError>,
         F: FnMut(Item<'_>) -> Result<(), E>,
     {
-        const READ_BLOCK: usize = 256 * 1024;
-        let path = self.path.clone();
-        let io_err = |offset: u64, source: io::Error| RecordError::Io {
-            path: path.clone(),
-            offset,
-            source,
-        };
-        let file_len = self.src.seek(SeekFrom::End(0)).map_err(|e| io_err(0, e))?;
+        let file_len = self
+            .src
+            .seek(SeekFrom::End(0))
+            .map_err(|e| self.io_err(0, e))?;
         self.src
             .seek(SeekFrom::Start(0))
-            .map_err(|e| io_err(0, e))?;
+            .map_err(|e| self.io_err(0, e))?;
         let record_limit = usize::try_from(self.opts.max_record_bytes).unwrap_or(usize::MAX);
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_emit_chunks(true)
                 .with_record_length_limit(record_limit),
         );
-        // Offset of the next record: the magic, then opcode + length + body per record.
-        let mut pos: u64 = mcap::MAGIC.len() as u64;
-        // Where `src` stands (past skipped blocks, so not `bytes_read`), and
-        // the message-index blocks still ahead of it.
-        let mut file_pos: u64 = 0;
-        let mut blocks = &self.index_blocks[..];
-        let mut in_summary = false;
+        let mut at = Position {
+            pos: mcap::MAGIC.len() as u64,
+            file_pos: 0,
+            next_block: 0,
+            in_summary: false,
+            file_len,
+        };
         loop {
             let Some(event) = reader.next_event() else {
                 return Ok(());
             };
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
-                    if let Some(&(from, to)) = blocks.first()
-                        && file_pos >= from
-                    {
-                        if pos == from {
-                            // Every record before the block is taken and
-                            // none straddles it: the summary told the truth.
-                            self.src
-                                .seek(SeekFrom::Start(to))
-                                .map_err(|e| io_err(file_pos, e))?;
-                            (file_pos, pos) = (to, to);
-                            blocks = &blocks[1..];
-                        } else {
-                            // A record runs over where the summary put the
-                            // block: read the rest of the file as it is.
-                            blocks = &[];
-                        }
-                    }
-                    let mut want = need.max(READ_BLOCK);
-                    if let Some(&(from, _)) = blocks.first() {
-                        // Reads stop at the block, so that it is never read.
-                        want = want.min(usize::try_from(from - file_pos).unwrap_or(usize::MAX));
-                    }
-                    let buf = reader.insert(want);
-                    let n = loop {
-                        match self.src.read(buf) {
-                            Ok(n) => break n,
-                            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                            Err(e) => return Err(io_err(file_pos, e).into()),
-                        }
-                    };
-                    reader.notify_read(n);
-                    file_pos += n as u64;
+                    let n = self.fill(&mut reader, need, &mut at)?;
                     ctx.report.bytes_read += n as u64;
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
-                    let at = pos;
-                    pos += RECORD_PREFIX + data.len() as u64;
-                    match opcode {
-                        op::DATA_END => in_summary = true,
-                        op::FOOTER => {
-                            ctx.report.footer_present = true;
-                            ctx.report.summary_present = data.len() >= 8
-                                && u64::from_le_bytes(data[..8].try_into().expect("8 bytes")) != 0;
-                        }
-                        _ if in_summary => {}
-                        op::CHUNK => {
-                            if let Some(chunk) = parse_chunk(ctx, at, data, &self.opts)? {
-                                engine.submit(ctx, chunk, visit)?;
-                            }
-                        }
-                        op::MESSAGE => {
-                            engine.drain(ctx, visit)?;
-                            ctx.walk(data, opcode, at, visit)?;
-                        }
-                        op::SCHEMA | op::CHANNEL => {
-                            engine.drain(ctx, visit)?;
-                            ctx.definition(opcode, data, at);
-                        }
-                        op::ATTACHMENT => {
-                            engine.drain(ctx, visit)?;
-                            match parse_record_checked(opcode, data) {
-                                Ok(Record::Attachment { header, data, .. }) => {
-                                    ctx.report.attachments += 1;
-                                    visit(Item::Attachment {
-                                        name: &header.name,
-                                        media_type: &header.media_type,
-                                        log_time_ns: header.log_time,
-                                        data: &data,
-                                    })?;
-                                }
-                                Ok(_) => unreachable!("parse_record keeps the opcode"),
-                                Err(e) => ctx.report.skipped.push(Skipped {
-                                    kind: SkippedKind::Attachment,
-                                    at_byte: at,
-                                    reason: match e {
-                                        McapError::BadAttachmentCrc { saved, calculated } => {
-                                            SkipReason::BadCrc { saved, calculated }
-                                        }
-                                        e => SkipReason::Malformed(e.to_string()),
-                                    },
-                                }),
-                            }
-                        }
-                        op::METADATA => {
-                            engine.drain(ctx, visit)?;
-                            match parse_record_checked(opcode, data) {
-                                Ok(Record::Metadata(m)) => {
-                                    ctx.report.metadata += 1;
-                                    visit(Item::Metadata {
-                                        name: &m.name,
-                                        map: &m.metadata,
-                                    })?;
-                                }
-                                Ok(_) => unreachable!("parse_record keeps the opcode"),
-                                Err(e) => ctx.problem(format!("metadata at byte {at}: {e}")),
-                            }
-                        }
-                        // Header, indexes, private records: nothing to replay.
-                        _ => {}
-                    }
+                    let start = at.pos;
+                    at.pos += RECORD_PREFIX + data.len() as u64;
+                    self.record(ctx, engine, visit, opcode, data, start, &mut at.in_summary)?;
                 }
-                Err(McapError::UnexpectedEof) => {
-                    // Chunks still in flight are whole and come before the cut.
-                    engine.drain(ctx, visit)?;
-                    // Short of the magic, nothing at all is readable.
-                    let at = if file_pos < mcap::MAGIC.len() as u64 {
-                        0
-                    } else {
-                        pos
-                    };
-                    ctx.report.truncated = Some(Truncation {
-                        at_byte: at,
-                        last_complete_log_time_ns: ctx.last_log_time,
-                        message: format!(
-                            "{}: file ends at byte {} inside the record starting at byte {at}; \
-                             everything before it was read",
-                            self.path.display(),
-                            file_pos
-                        ),
-                    });
-                    return Ok(());
-                }
-                Err(McapError::BadMagic) => {
-                    return Err(RecordError::Format {
-                        path: self.path.clone(),
-                        offset: if pos == mcap::MAGIC.len() as u64 {
-                            0
-                        } else {
-                            pos
-                        },
-                        message: "not an MCAP file: bad magic bytes".into(),
-                    }
-                    .into());
-                }
-                // A record running past the end of the file is one a crash
-                // cut off; the writer's chunk in progress even declares
-                // u64::MAX until it is closed. Everything before it stands.
-                Err(McapError::RecordTooLarge { opcode, len })
-                    if pos.saturating_add(RECORD_PREFIX).saturating_add(len) > file_len =>
-                {
-                    engine.drain(ctx, visit)?;
-                    ctx.report.truncated = Some(Truncation {
-                        at_byte: pos,
-                        last_complete_log_time_ns: ctx.last_log_time,
-                        message: format!(
-                            "{}: the record at byte {pos} (opcode 0x{opcode:02x}{}) runs past \
-                             the end of the file at byte {file_len}; everything before it was read",
-                            self.path.display(),
-                            if len == u64::MAX {
-                                ", a chunk still being written"
-                            } else {
-                                ""
-                            }
-                        ),
-                    });
-                    return Ok(());
-                }
-                Err(McapError::RecordTooLarge { opcode, len }) => {
-                    return Err(RecordError::Format {
-                        path: self.path.clone(),
-                        offset: pos,
-                        message: format!(
-                            "record with opcode 0x{opcode:02x} is {len} bytes, over the limit of \
-                             {} bytes (ReaderOptions::max_record_bytes)",
-                            self.opts.max_record_bytes
-                        ),
-                    }
-                    .into());
-                }
-                Err(source) => {
-                    return Err(RecordError::Mcap {
-                        path: self.path.clone(),
-                        offset: pos,
-                        source,
-                    }
-                    .into());
-                }
+                Err(e) => return self.stop(e, ctx, engine, visit, &at),
             }
         }
     }
+
+    fn io_err(&self, offset: u64, source: io::Error) -> RecordError {
+        RecordError::Io {
+            path: self.path.clone(),
+            offset,
+            source,
+        }
+    }
+
+    /// Reads what the reader asks for, in large blocks, skipping the
+    /// message-index blocks the summary located; the bytes read.
+    fn fill(
+        &mut self,
+        reader: &mut LinearReader,
+        need: usize,
+        at: &mut Position,
+    ) -> Result<usize, RecordError> {
+        const READ_BLOCK: usize = 256 * 1024;
+        if let Some(&(from, to)) = self.index_blocks.get(at.next_block)
+            && at.file_pos >= from
+        {
+            if at.pos == from {
+                // Every record before the block is taken and none straddles
+                // it: the summary told the truth.
+                self.src
+                    .seek(SeekFrom::Start(to))
+                    .map_err(|e| self.io_err(at.file_pos, e))?;
+                (at.file_pos, at.pos) = (to, to);
+                at.next_block += 1;
+            } else {
+                // A record runs over where the summary put the block: read
+                // the rest of the file as it is.
+                at.next_block = self.index_blocks.len();
+            }
+        }
+        let mut want = need.max(READ_BLOCK);
+        if let Some(&(from, _)) = self.index_blocks.get(at.next_block) {
+            // Reads stop at the block, so that it is never read.
+            want = want.min(usize::try_from(from - at.file_pos).unwrap_or(usize::MAX));
+        }
+        let buf = reader.insert(want);
+        let n = loop {
+            match self.src.read(buf) {
+                Ok(n) => break n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(self.io_err(at.file_pos, e)),
+            }
+        };
+        reader.notify_read(n);
+        at.file_pos += n as u64;
+        Ok(n)
+    }
+
+    /// One whole record of the data section, at byte `at`.
+    #[allow(clippy::too_many_arguments)]
+    fn record<E, F>(
+        &self,
+        ctx: &mut WalkCtx,
+        engine: &mut Engine,
+        visit: &mut F,
+        opcode: u8,
+        data: &[u8],
+        at: u64,
+        in_summary: &mut bool,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        match opcode {
+            op::DATA_END => *in_summary = true,
+            op::FOOTER => {
+                ctx.report.footer_present = true;
+                ctx.report.summary_present = data.len() >= 8
+                    && u64::from_le_bytes(data[..8].try_into().expect("8 bytes")) != 0;
+            }
+            _ if *in_summary => {}
+            op::CHUNK => {
+                if let Some(chunk) = parse_chunk(ctx, at, data, &self.opts)? {
+                    engine.submit(ctx, chunk, visit)?;
+                }
+            }
+            op::MESSAGE => {
+                engine.drain(ctx, visit)?;
+                ctx.walk(data, opcode, at, visit)?;
+            }
+            op::SCHEMA | op::CHANNEL => {
+                engine.drain(ctx, visit)?;
+                ctx.definition(opcode, data, at);
+            }
+            op::ATTACHMENT => {
+                engine.drain(ctx, visit)?;
+                attachment(ctx, visit, data, at)?;
+            }
+            op::METADATA => {
+                engine.drain(ctx, visit)?;
+                match parse_record_checked(opcode, data) {
+                    Ok(Record::Metadata(m)) => {
+                        ctx.report.metadata += 1;
+                        visit(Item::Metadata {
+                            name: &m.name,
+                            map: &m.metadata,
+                        })?;
+                    }
+                    Ok(_) => unreachable!("parse_record keeps the opcode"),
+                    Err(e) => ctx.problem(format!("metadata at byte {at}: {e}")),
+                }
+            }
+            // Header, indexes, private records: nothing to replay.
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The end of reading on an error of the reader: a cut-off file ends
+    /// the read with everything before the cut kept; anything else is an
+    /// error naming the byte.
+    fn stop<E, F>(
+        &self,
+        error: McapError,
+        ctx: &mut WalkCtx,
+        engine: &mut Engine,
+        visit: &mut F,
+        at: &Position,
+    ) -> Result<(), E>
+    where
+        E: From<RecordError>,
+        F: FnMut(Item<'_>) -> Result<(), E>,
+    {
+        let (pos, file_pos, file_len) = (at.pos, at.file_pos, at.file_len);
+        match error {
+            McapError::UnexpectedEof => {
+                // Chunks still in flight are whole and come before the cut.
+                engine.drain(ctx, visit)?;
+                // Short of the magic, nothing at all is readable.
+                let at = if file_pos < mcap::MAGIC.len() as u64 {
+                    0
+                } else {
+                    pos
+                };
+                ctx.report.truncated = Some(Truncation {
+                    at_byte: at,
+                    last_complete_log_time_ns: ctx.last_log_time,
+                    message: format!(
+                        "{}: file ends at byte {} inside the record starting at byte {at}; \
+                         everything before it was read",
+                        self.path.display(),
+                        file_pos
+                    ),
+                });
+                Ok(())
+            }
+            McapError::BadMagic => Err(RecordError::Format {
+                path: self.path.clone(),
+                offset: if pos == mcap::MAGIC.len() as u64 {
+                    0
+                } else {
+                    pos
+                },
+                message: "not an MCAP file: bad magic bytes".into(),
+            }
+            .into()),
+            // A record running past the end of the file is one a crash cut
+            // off; the writer's chunk in progress even declares u64::MAX
+            // until it is closed. Everything before it stands.
+            McapError::RecordTooLarge { opcode, len }
+                if pos.saturating_add(RECORD_PREFIX).saturating_add(len) > file_len =>
+            {
+                engine.drain(ctx, visit)?;
+                ctx.report.truncated = Some(Truncation {
+                    at_byte: pos,
+                    last_complete_log_time_ns: ctx.last_log_time,
+                    message: format!(
+                        "{}: the record at byte {pos} (opcode 0x{opcode:02x}{}) runs past \
+                         the end of the file at byte {file_len}; everything before it was read",
+                        self.path.display(),
+                        if len == u64::MAX {
+                            ", a chunk still being written"
+                        } else {
+                            ""
+                        }
+                    ),
+                });
+                Ok(())
+            }
+            McapError::RecordTooLarge { opcode, len } => Err(RecordError::Format {
+                path: self.path.clone(),
+                offset: pos,
+                message: format!(
+                    "record with opcode 0x{opcode:02x} is {len} bytes, over the limit of \
+                     {} bytes (ReaderOptions::max_record_bytes)",
+                    self.opts.max_record_bytes
+                ),
+            }
+            .into()),
+            source => Err(RecordError::Mcap {
+                path: self.path.clone(),
+                offset: pos,
+                source,
+            }
+            .into()),
+        }
+    }
+}
+
+/// Where the linear read stands in the file.
+struct Position {
+    /// Offset of the next record: the magic, then opcode + length + body
+    /// per record.
+    pos: u64,
+    /// Where `src` stands (past skipped blocks, so not `bytes_read`).
+    file_pos: u64,
+    /// The first of the message-index blocks still ahead of `file_pos`.
+    next_block: usize,
+    in_summary: bool,
+    file_len: u64,
+}
+
+/// An attachment handed on, or skipped with why (a bad CRC, malformed).
+fn attachment<E, F>(ctx: &mut WalkCtx, visit: &mut F, data: &[u8], at: u64) -> Result<(), E>
+where
+    F: FnMut(Item<'_>) -> Result<(), E>,
+{
+    match parse_record_checked(op::ATTACHMENT, data) {
+        Ok(Record::Attachment { header, data, .. }) => {
+            ctx.report.attachments += 1;
+            visit(Item::Attachment {
+                name: &header.name,
+                media_type: &header.media_type,
+                log_time_ns: header.log_time,
+                data: &data,
+            })?;
+        }
+        Ok(_) => unreachable!("parse_record keeps the opcode"),
+        Err(e) => ctx.report.skipped.push(Skipped {
+            kind: SkippedKind::Attachment,
+            at_byte: at,
+            reason: match e {
+                McapError::BadAttachmentCrc { saved, calculated } => {
+                    SkipReason::BadCrc { saved, calculated }
+                }
+                e => SkipReason::Malformed(e.to_string()),
+            },
+        }),
+    }
+    Ok(())
 }
 
 /// What reading takes from the summary section.

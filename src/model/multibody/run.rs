@@ -1,5 +1,5 @@
 //! One operating point: build, settle, detect steady state, average η over
-//! whole periods, close the energy ledger (MULTIBODY.md §3, §5).
+//! whole periods, close the energy ledger (docs/multibody.md §3, §5).
 
 use std::f64::consts::PI;
 
@@ -333,57 +333,14 @@ pub fn run(
     let z = [p.teeth[0], p.teeth[1]];
     let period_angle = 2.0 * PI * geometry::period_links(z[0], z[1]) as f64 / f64::from(z[0]);
     let ratio = f64::from(z[1]) / f64::from(z[0]);
-    // PI state starts at the torque the load will need.
-    let guess_out = match p.load {
-        Load::Quadratic { k_nm_s2 } => {
-            let w2 = sim.sprockets[1].omega_rad_s;
-            k_nm_s2 * w2 * w2
-        }
-        Load::Brake { torque_nm } => torque_nm,
-    };
-    let t_ff = guess_out / ratio;
-    let mut integral = 0.0;
-    // Sample k closes at the first step end at or after k/sample_hz, so the
-    // mean rate is sample_hz exactly whatever Δt is.
-    let mut next_sample: u64 = 1;
-    let (mut s_ein, mut s_eout, mut s_dur) = (0.0, 0.0, 0.0);
-    let mut out_series = series.map(|_| Series::default());
-    let mut filter = match series {
-        Some(s) if !(s.sample_hz.is_finite() && s.sample_hz > 0.0 && s.sample_hz * dt <= 1.0) => {
-            return Err(MultibodyError::Parameter {
-                name: "series.sample_hz",
-                value: s.sample_hz,
-                expected: format!("a rate in (0, 1/Δt = {:.0} Hz]", 1.0 / dt),
-            });
-        }
-        Some(s) => Some(CausalFilter::new(
-            &Butterworth::lowpass(FILTER_ORDER, FILTER_CUTOFF_HZ, s.sample_hz).map_err(|e| {
-                MultibodyError::Parameter {
-                    name: "series.sample_hz",
-                    value: s.sample_hz,
-                    expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
-                }
-            })?,
-        )),
-        None => None,
-    };
-    let mut filter_primed = false;
-    // Per-period and window accumulators.
+    let mut control = Control::new(p, &sim, ratio);
+    let mut sampler = series.map(|o| Sampler::new(o, dt)).transpose()?;
+    // Per-period accumulators: (E_in, E_out, t_end) of each whole period.
     let mut theta_mark = sim.sprockets[0].theta_rad;
     let (mut p_ein, mut p_eout) = (0.0, 0.0);
-    let mut periods: Vec<(f64, f64, f64)> = Vec::new(); // (E_in, E_out, t_end)
-    let mut steady_at: Option<usize> = None;
-    let mut avg_periods_needed = 0usize;
-    let mut window_start: Option<(u64, f64)> = None; // (step, E at start)
-    let mut w_ein = 0.0;
-    let mut w_eout = 0.0;
-    let mut w_loss = Channels::default();
-    let mut w_torque = [0.0, 0.0];
-    let mut w_speed = [0.0, 0.0];
-    let mut w_tension = [0.0, 0.0];
-    let mut w_tension_n = 0u64;
-    let mut w_contacts = 0.0;
-    let mut settle_s = 0.0;
+    let mut periods: Vec<(f64, f64, f64)> = Vec::new();
+    let mut steady: Option<Steady> = None;
+    let mut window: Option<Window> = None;
     let e_start = sim.kinetic_j();
     let max_steps = ((p.steady.max_settle_s + 2.0 * p.steady.average_s) / dt).ceil() as u64 + 10;
     let centre = p.centre_distance_m;
@@ -395,24 +352,9 @@ pub fn run(
         let t = step_no as f64 * dt;
         let w1 = sim.sprockets[0].omega_rad_s;
         let w2 = sim.sprockets[1].omega_rad_s;
-        let t_in = match p.drive {
-            Drive::Torque { torque_nm } => torque_nm,
-            Drive::Speed {
-                rpm,
-                kp_nm_s,
-                ki_nm,
-            } => {
-                let e = rpm * PI / 30.0 - w1;
-                integral += ki_nm * e * dt;
-                t_ff + kp_nm_s * e + integral
-            }
-        };
-        let t_load = match p.load {
-            Load::Quadratic { k_nm_s2 } => k_nm_s2 * w2 * w2.abs(),
-            Load::Brake { torque_nm } => torque_nm,
-        };
+        let (t_in, t_load) = control.torques(p, w1, w2, dt);
         // The energy at this step's start, for the ledger's window ends.
-        let at_mark = steady_at.is_some() && (window_start.is_none() || ledger_due);
+        let at_mark = steady.is_some() && (window.is_none() || ledger_due);
         let snap = if at_mark { Some(sim.snapshot()) } else { None };
         let ch = sim.step(dt, [t_in, -t_load], integrator);
         let e_now = snap
@@ -424,61 +366,30 @@ pub fn run(
         step_no += 1;
         let w1n = sim.sprockets[0].omega_rad_s;
         let w2n = sim.sprockets[1].omega_rad_s;
-        let pin = t_in * 0.5 * (w1 + w1n);
-        let pout = t_load * 0.5 * (w2 + w2n);
+        let flows = Flows {
+            power_in_w: t_in * 0.5 * (w1 + w1n),
+            power_out_w: t_load * 0.5 * (w2 + w2n),
+            torque_nm: [t_in, t_load],
+            speed_rad_s: [w1n, w2n],
+            dt,
+        };
         // A new averaging window opens at the state before this step.
-        if let Some(at) = steady_at
-            && window_start.is_none()
-            && periods.len() == at
+        if let Some(st) = &steady
+            && window.is_none()
+            && periods.len() == st.at
         {
-            window_start = Some((step_no - 1, e_now));
+            window = Some(Window::open(step_no - 1, e_now));
         }
-        if let Some((_, _)) = window_start {
-            w_ein += pin * dt;
-            w_eout += pout * dt;
-            w_loss.add_scaled(&ch, dt);
-            w_torque[0] += t_in * dt;
-            w_torque[1] += t_load * dt;
-            w_speed[0] += w1n * dt;
-            w_speed[1] += w2n * dt;
-            w_contacts += sim.active_contacts as f64 * dt;
+        if let Some(w) = window.as_mut() {
+            w.add(&flows, &ch, &sim);
             if step_no.is_multiple_of(16) {
-                let (a, b) = span_tensions(&sim, centre);
-                w_tension[0] += a;
-                w_tension[1] += b;
-                w_tension_n += 1;
+                w.add_tensions(span_tensions(&sim, centre));
             }
         }
-        p_ein += pin * dt;
-        p_eout += pout * dt;
-        s_ein += pin * dt;
-        s_eout += pout * dt;
-        s_dur += dt;
-        if let (Some(s), Some(f), Some(o)) = (out_series.as_mut(), filter.as_mut(), series)
-            && step_no as f64 * dt >= next_sample as f64 / o.sample_hz
-        {
-            {
-                next_sample += 1;
-                let (a, b) = span_tensions(&sim, centre);
-                let eta = if s_ein != 0.0 { s_eout / s_ein } else { 0.0 };
-                s.power_in_w.push(s_ein / s_dur);
-                s.power_out_w.push(s_eout / s_dur);
-                (s_ein, s_eout, s_dur) = (0.0, 0.0, 0.0);
-                if !filter_primed {
-                    f.reset_to_steady(eta);
-                    filter_primed = true;
-                }
-                s.t_s.push(t + dt);
-                s.tight_tension_n.push(a);
-                s.slack_tension_n.push(b);
-                s.contact_force_n[0].push(sim.contact_force_n[0]);
-                s.contact_force_n[1].push(sim.contact_force_n[1]);
-                s.speed_rpm[0].push(w1n * 30.0 / PI);
-                s.speed_rpm[1].push(w2n * 30.0 / PI);
-                s.torque_in_nm.push(t_in);
-                s.efficiency.push(eta);
-                s.efficiency_filtered.push(f.step(eta));
-            }
+        p_ein += flows.power_in_w * dt;
+        p_eout += flows.power_out_w * dt;
+        if let Some(s) = sampler.as_mut() {
+            s.after_step(&flows, t, step_no, &sim, centre);
         }
         if sim.sprockets[0].theta_rad - theta_mark >= period_angle {
             theta_mark += period_angle;
@@ -495,91 +406,35 @@ pub fn run(
                     parameter: limit.bound_by,
                 });
             }
-            if steady_at.is_none() && tn >= p.steady.min_settle_s {
-                let w = p.steady.window_periods as usize;
-                let k = periods.len();
-                if k >= 2 * w {
-                    let eta_of = |s: &[(f64, f64, f64)]| {
-                        s.iter().map(|q| q.1).sum::<f64>() / s.iter().map(|q| q.0).sum::<f64>()
-                    };
-                    let a = eta_of(&periods[k - 2 * w..k - w]);
-                    let b = eta_of(&periods[k - w..k]);
-                    if ((a - b) * 100.0).abs() < p.steady.tolerance_points {
-                        steady_at = Some(k);
-                        settle_s = tn;
-                        let dur = (periods[k - 1].2 - periods[k - w - 1].2) / w as f64;
-                        avg_periods_needed =
-                            (p.steady.average_s / dur - 1e-9).ceil().max(1.0) as usize;
-                    }
-                }
+            if steady.is_none() && tn >= p.steady.min_settle_s {
+                steady = Steady::reached(p, &periods, tn);
             }
-            if let (Some(at), Some(_)) = (steady_at, window_start)
-                && periods.len() >= at + avg_periods_needed
+            if let (Some(st), Some(_)) = (&steady, &window)
+                && periods.len() >= st.at + st.periods_needed
                 && !ledger_due
             {
-                {
-                    // The window ends here; the next step's start gives E.
-                    ledger_due = true;
-                    window_end_step = step_no;
-                }
+                // The window ends here; the next step's start gives E.
+                ledger_due = true;
+                window_end_step = step_no;
             }
         }
-        if let (Some(e1), Some((s0, e0))) = (ledger_end, window_start) {
-            {
-                {
-                    // This step was the first after the window (its start
-                    // gave E at the window's end): take it out again.
-                    w_ein -= pin * dt;
-                    w_eout -= pout * dt;
-                    w_loss.add_scaled(&ch, -dt);
-                    w_torque[0] -= t_in * dt;
-                    w_torque[1] -= t_load * dt;
-                    w_speed[0] -= w1n * dt;
-                    w_speed[1] -= w2n * dt;
-                    w_contacts -= sim.active_contacts as f64 * dt;
-                    let simulated_s = step_no as f64 * dt;
-                    let step_no = window_end_step;
-                    let span = (step_no - s0) as f64 * dt;
-                    let residual = (w_ein - w_eout - (e1 - e0) - w_loss.total_w()) / w_ein;
-                    if residual.is_nan() || residual.abs() > p.ledger_tolerance {
-                        return Err(MultibodyError::LedgerOpen {
-                            residual,
-                            tolerance: p.ledger_tolerance,
-                            dt_s: dt,
-                        });
-                    }
-                    let mut losses = Channels::default();
-                    losses.add_scaled(&w_loss, 1.0 / span);
-                    let k = w_tension_n.max(1) as f64;
-                    return Ok(PointResult {
-                        link_model: p.link_model,
-                        integrator,
-                        efficiency: w_eout / w_ein,
-                        power_in_w: w_ein / span,
-                        power_out_w: w_eout / span,
-                        losses,
-                        ledger_residual: residual,
-                        mean_tight_tension_n: w_tension[0] / k,
-                        mean_slack_tension_n: w_tension[1] / k,
-                        mean_speed_in_rpm: w_speed[0] / span * 30.0 / PI,
-                        mean_speed_out_rpm: w_speed[1] / span * 30.0 / PI,
-                        mean_torque_in_nm: w_torque[0] / span,
-                        mean_torque_out_nm: w_torque[1] / span,
-                        dt_s: dt,
-                        step_bound_by: limit.bound_by,
-                        steps: step_no,
-                        simulated_s,
-                        settle_s,
-                        average_s: span,
-                        periods_averaged: avg_periods_needed as u32,
-                        period_efficiency: periods.iter().map(|q| q.1 / q.0).collect(),
-                        mean_active_contacts: w_contacts / span,
-                        series: out_series,
-                    });
-                }
-            }
+        if let (Some(e1), Some(w), Some(st)) = (ledger_end, window.as_mut(), &steady) {
+            // This step was the first after the window (its start gave E
+            // at the window's end): take it out again.
+            w.remove(&flows, &ch, &sim);
+            let end = End {
+                p,
+                integrator,
+                limit: &limit,
+                e_end_j: e1,
+                end_step: window_end_step,
+                simulated_s: step_no as f64 * dt,
+                steady: st,
+                periods: &periods,
+            };
+            return w.result(&end, sampler.map(|s| s.out));
         }
-        if steady_at.is_none() && step_no as f64 * dt > p.steady.max_settle_s {
+        if steady.is_none() && step_no as f64 * dt > p.steady.max_settle_s {
             let k = periods.len();
             let last: Vec<f64> = periods[k.saturating_sub(4)..]
                 .iter()
@@ -596,5 +451,297 @@ pub fn run(
                 last_periods_pct: Vec::new(),
             });
         }
+    }
+}
+
+/// The drive's and the load's torques: a fixed torque, or a PI speed
+/// controller started at the torque the load will need; a brake, or a
+/// quadratic load.
+struct Control {
+    t_ff: f64,
+    integral: f64,
+}
+
+impl Control {
+    fn new(p: &MultibodyParams, sim: &Sim, ratio: f64) -> Control {
+        // PI state starts at the torque the load will need.
+        let guess_out = match p.load {
+            Load::Quadratic { k_nm_s2 } => {
+                let w2 = sim.sprockets[1].omega_rad_s;
+                k_nm_s2 * w2 * w2
+            }
+            Load::Brake { torque_nm } => torque_nm,
+        };
+        Control {
+            t_ff: guess_out / ratio,
+            integral: 0.0,
+        }
+    }
+
+    /// (input torque, load torque) for the step starting at speeds w1, w2.
+    fn torques(&mut self, p: &MultibodyParams, w1: f64, w2: f64, dt: f64) -> (f64, f64) {
+        let t_in = match p.drive {
+            Drive::Torque { torque_nm } => torque_nm,
+            Drive::Speed {
+                rpm,
+                kp_nm_s,
+                ki_nm,
+            } => {
+                let e = rpm * PI / 30.0 - w1;
+                self.integral += ki_nm * e * dt;
+                self.t_ff + kp_nm_s * e + self.integral
+            }
+        };
+        let t_load = match p.load {
+            Load::Quadratic { k_nm_s2 } => k_nm_s2 * w2 * w2.abs(),
+            Load::Brake { torque_nm } => torque_nm,
+        };
+        (t_in, t_load)
+    }
+}
+
+/// What one step put in and took out: the mean shaft powers over the step,
+/// the torques, the speeds at its end.
+struct Flows {
+    power_in_w: f64,
+    power_out_w: f64,
+    torque_nm: [f64; 2],
+    speed_rad_s: [f64; 2],
+    dt: f64,
+}
+
+/// Where the periods' efficiency settled: the period the averaging window
+/// opens at, when, and how many whole periods it spans.
+struct Steady {
+    at: usize,
+    settle_s: f64,
+    periods_needed: usize,
+}
+
+impl Steady {
+    /// Steady once the last two windows of `window_periods` periods agree
+    /// to the tolerance.
+    fn reached(p: &MultibodyParams, periods: &[(f64, f64, f64)], tn: f64) -> Option<Steady> {
+        let w = p.steady.window_periods as usize;
+        let k = periods.len();
+        if k < 2 * w {
+            return None;
+        }
+        let eta_of = |s: &[(f64, f64, f64)]| {
+            s.iter().map(|q| q.1).sum::<f64>() / s.iter().map(|q| q.0).sum::<f64>()
+        };
+        let a = eta_of(&periods[k - 2 * w..k - w]);
+        let b = eta_of(&periods[k - w..k]);
+        // A NaN is never steady.
+        let agree = ((a - b) * 100.0).abs() < p.steady.tolerance_points;
+        agree.then(|| {
+            let dur = (periods[k - 1].2 - periods[k - w - 1].2) / w as f64;
+            Steady {
+                at: k,
+                settle_s: tn,
+                periods_needed: (p.steady.average_s / dur - 1e-9).ceil().max(1.0) as usize,
+            }
+        })
+    }
+}
+
+/// The averaging window's sums, from the step it opened at and the energy
+/// then.
+struct Window {
+    start_step: u64,
+    e_start_j: f64,
+    ein: f64,
+    eout: f64,
+    loss: Channels,
+    torque: [f64; 2],
+    speed: [f64; 2],
+    tension: [f64; 2],
+    tension_n: u64,
+    contacts: f64,
+}
+
+/// How the run ended, for the result.
+struct End<'a> {
+    p: &'a MultibodyParams,
+    integrator: Integrator,
+    limit: &'a StepLimit,
+    /// The energy at the window's end.
+    e_end_j: f64,
+    end_step: u64,
+    simulated_s: f64,
+    steady: &'a Steady,
+    periods: &'a [(f64, f64, f64)],
+}
+
+impl Window {
+    fn open(start_step: u64, e_start_j: f64) -> Window {
+        Window {
+            start_step,
+            e_start_j,
+            ein: 0.0,
+            eout: 0.0,
+            loss: Channels::default(),
+            torque: [0.0, 0.0],
+            speed: [0.0, 0.0],
+            tension: [0.0, 0.0],
+            tension_n: 0,
+            contacts: 0.0,
+        }
+    }
+
+    fn add(&mut self, f: &Flows, ch: &Channels, sim: &Sim) {
+        let dt = f.dt;
+        self.ein += f.power_in_w * dt;
+        self.eout += f.power_out_w * dt;
+        self.loss.add_scaled(ch, dt);
+        self.torque[0] += f.torque_nm[0] * dt;
+        self.torque[1] += f.torque_nm[1] * dt;
+        self.speed[0] += f.speed_rad_s[0] * dt;
+        self.speed[1] += f.speed_rad_s[1] * dt;
+        self.contacts += sim.active_contacts as f64 * dt;
+    }
+
+    /// A step added by [`Window::add`] taken out again.
+    fn remove(&mut self, f: &Flows, ch: &Channels, sim: &Sim) {
+        let dt = f.dt;
+        self.ein -= f.power_in_w * dt;
+        self.eout -= f.power_out_w * dt;
+        self.loss.add_scaled(ch, -dt);
+        self.torque[0] -= f.torque_nm[0] * dt;
+        self.torque[1] -= f.torque_nm[1] * dt;
+        self.speed[0] -= f.speed_rad_s[0] * dt;
+        self.speed[1] -= f.speed_rad_s[1] * dt;
+        self.contacts -= sim.active_contacts as f64 * dt;
+    }
+
+    /// The spans' tensions, sampled every 16 steps.
+    fn add_tensions(&mut self, (tight, slack): (f64, f64)) {
+        self.tension[0] += tight;
+        self.tension[1] += slack;
+        self.tension_n += 1;
+    }
+
+    /// The window's means, once its energy ledger closes.
+    fn result(&self, end: &End, series: Option<Series>) -> Result<PointResult, MultibodyError> {
+        let (p, dt) = (end.p, end.limit.dt_s);
+        let span = (end.end_step - self.start_step) as f64 * dt;
+        let residual =
+            (self.ein - self.eout - (end.e_end_j - self.e_start_j) - self.loss.total_w())
+                / self.ein;
+        if residual.is_nan() || residual.abs() > p.ledger_tolerance {
+            return Err(MultibodyError::LedgerOpen {
+                residual,
+                tolerance: p.ledger_tolerance,
+                dt_s: dt,
+            });
+        }
+        let mut losses = Channels::default();
+        losses.add_scaled(&self.loss, 1.0 / span);
+        let k = self.tension_n.max(1) as f64;
+        Ok(PointResult {
+            link_model: p.link_model,
+            integrator: end.integrator,
+            efficiency: self.eout / self.ein,
+            power_in_w: self.ein / span,
+            power_out_w: self.eout / span,
+            losses,
+            ledger_residual: residual,
+            mean_tight_tension_n: self.tension[0] / k,
+            mean_slack_tension_n: self.tension[1] / k,
+            mean_speed_in_rpm: self.speed[0] / span * 30.0 / PI,
+            mean_speed_out_rpm: self.speed[1] / span * 30.0 / PI,
+            mean_torque_in_nm: self.torque[0] / span,
+            mean_torque_out_nm: self.torque[1] / span,
+            dt_s: dt,
+            step_bound_by: end.limit.bound_by,
+            steps: end.end_step,
+            simulated_s: end.simulated_s,
+            settle_s: end.steady.settle_s,
+            average_s: span,
+            periods_averaged: end.steady.periods_needed as u32,
+            period_efficiency: end.periods.iter().map(|q| q.1 / q.0).collect(),
+            mean_active_contacts: self.contacts / span,
+            series,
+        })
+    }
+}
+
+/// The time series: sample k closes at the first step end at or after
+/// k/sample_hz, so the mean rate is sample_hz exactly whatever Δt is; each
+/// sample holds the mean powers over its interval.
+struct Sampler {
+    sample_hz: f64,
+    out: Series,
+    filter: CausalFilter,
+    primed: bool,
+    next_sample: u64,
+    ein: f64,
+    eout: f64,
+    dur: f64,
+}
+
+impl Sampler {
+    fn new(o: SeriesOptions, dt: f64) -> Result<Sampler, MultibodyError> {
+        if !(o.sample_hz.is_finite() && o.sample_hz > 0.0 && o.sample_hz * dt <= 1.0) {
+            return Err(MultibodyError::Parameter {
+                name: "series.sample_hz",
+                value: o.sample_hz,
+                expected: format!("a rate in (0, 1/Δt = {:.0} Hz]", 1.0 / dt),
+            });
+        }
+        let design =
+            Butterworth::lowpass(FILTER_ORDER, FILTER_CUTOFF_HZ, o.sample_hz).map_err(|e| {
+                MultibodyError::Parameter {
+                    name: "series.sample_hz",
+                    value: o.sample_hz,
+                    expected: format!("a rate the 10 Hz Butterworth accepts: {e}"),
+                }
+            })?;
+        Ok(Sampler {
+            sample_hz: o.sample_hz,
+            out: Series::default(),
+            filter: CausalFilter::new(&design),
+            primed: false,
+            next_sample: 1,
+            ein: 0.0,
+            eout: 0.0,
+            dur: 0.0,
+        })
+    }
+
+    /// After step `step_no`, which started at `t`.
+    fn after_step(&mut self, f: &Flows, t: f64, step_no: u64, sim: &Sim, centre: f64) {
+        let dt = f.dt;
+        self.ein += f.power_in_w * dt;
+        self.eout += f.power_out_w * dt;
+        self.dur += dt;
+        if step_no as f64 * dt < self.next_sample as f64 / self.sample_hz {
+            return;
+        }
+        self.next_sample += 1;
+        let s = &mut self.out;
+        let (a, b) = span_tensions(sim, centre);
+        let eta = if self.ein != 0.0 {
+            self.eout / self.ein
+        } else {
+            0.0
+        };
+        s.power_in_w.push(self.ein / self.dur);
+        s.power_out_w.push(self.eout / self.dur);
+        (self.ein, self.eout, self.dur) = (0.0, 0.0, 0.0);
+        if !self.primed {
+            self.filter.reset_to_steady(eta);
+            self.primed = true;
+        }
+        s.t_s.push(t + dt);
+        s.tight_tension_n.push(a);
+        s.slack_tension_n.push(b);
+        s.contact_force_n[0].push(sim.contact_force_n[0]);
+        s.contact_force_n[1].push(sim.contact_force_n[1]);
+        s.speed_rpm[0].push(f.speed_rad_s[0] * 30.0 / PI);
+        s.speed_rpm[1].push(f.speed_rad_s[1] * 30.0 / PI);
+        s.torque_in_nm.push(f.torque_nm[0]);
+        s.efficiency.push(eta);
+        s.efficiency_filtered.push(self.filter.step(eta));
     }
 }
