@@ -8,23 +8,33 @@ use crate::config::{ConfigError, parse_toml};
 use crate::math::bearing_fit::{BearingFit, FitForm};
 use crate::math::dates::days_from_iso_date;
 
+/// The format tag a bearing-calibration file carries in its `format` key.
 pub const FORMAT: &str = "chainrig-bearings/1";
 
+/// A bearing-calibration file: the fitted support-bearing drag T_b(ω) of
+/// the input and the output shaft, with the rig, date and data it came from.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingCalibration {
+    /// The file's format tag; must equal [`FORMAT`].
     pub format: String,
+    /// Name of the rig the sweep was run on; must match the config's `[rig] name`.
     pub rig: String,
+    /// Date of the sweep, `YYYY-MM-DD` (UTC date of the recording's first frame).
     pub date: String,
     /// Where the data came from: a recording's file name, or a CSV.
     pub source: String,
+    /// SHA-256 of the sweep recording, hex; empty when the points came from CSV.
     #[serde(default)]
     pub source_sha256: String,
+    /// Bearing-drag fit of the input (drive) shaft.
     pub input: BearingFit,
+    /// Bearing-drag fit of the output (brake) shaft.
     pub output: BearingFit,
 }
 
 impl BearingCalibration {
+    /// Parses and checks a calibration file's text; an error names `file` and the key.
     pub fn from_toml_str(text: &str, file: &str) -> Result<BearingCalibration, ConfigError> {
         let cal: BearingCalibration = parse_toml(text, file)?;
         let bad = |key: &str, message: String| ConfigError::Invalid {
@@ -95,6 +105,7 @@ impl BearingCalibration {
         Ok(cal)
     }
 
+    /// The calibration as TOML text, as `chainrig calibrate` writes it.
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a calibration always serialises")
     }

@@ -27,6 +27,7 @@ pub struct CanopenSection {
     /// One SDO request without an answer for this long fails the start-up.
     #[serde(default = "default_sdo_timeout")]
     pub sdo_timeout_ms: f64,
+    /// The nodes the master resets, configures by SDO, starts and watches (`[[canopen.nodes]]`).
     pub nodes: Vec<CanopenNode>,
 }
 
@@ -49,6 +50,7 @@ fn default_sdo_timeout() -> f64 {
 pub struct CanopenNode {
     /// What chainrig calls it in messages (and `[actuators]` refers to).
     pub name: String,
+    /// The node's CANopen id (1–127): its NMT, SDO, heartbeat and PDO COB-IDs follow from it.
     pub node_id: u8,
     /// The device's EDS or DCF, relative to the config (for `chainrig
     /// canopen dbc` and the reader; the master does not need it).
@@ -72,9 +74,13 @@ pub struct CanopenNode {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SdoWrite {
+    /// Object dictionary index written to.
     pub index: u16,
+    /// Subindex written to.
     pub sub: u8,
+    /// Size of the value in bytes: 1, 2 or 4.
     pub size: u8,
+    /// The value written, taken as `size` little-endian bytes.
     pub value: i64,
     /// Read back and compare after the writes (off for objects a device
     /// changes by itself, such as a COB-ID's valid bit).
@@ -108,9 +114,13 @@ pub enum ActuatorProtocol {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Cia402Mode {
+    /// Profile velocity mode (3).
     ProfileVelocity,
+    /// Profile torque mode (4).
     ProfileTorque,
+    /// Cyclic synchronous velocity mode (9).
     CyclicSyncVelocity,
+    /// Cyclic synchronous torque mode (10).
     CyclicSyncTorque,
 }
 
@@ -124,6 +134,7 @@ impl Cia402Mode {
             Cia402Mode::CyclicSyncTorque => 10,
         }
     }
+    /// Whether the mode commands a velocity (a drive) rather than a torque (a brake).
     pub fn is_velocity(self) -> bool {
         matches!(
             self,
@@ -132,17 +143,21 @@ impl Cia402Mode {
     }
 }
 
+/// `[actuators]`: how the drive and brake are commanded, and for CiA 402 which nodes and signals.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields)]
 pub struct ActuatorsSection {
+    /// Reference protocol or CiA 402.
     #[serde(default)]
     pub protocol: ActuatorProtocol,
     /// A drive or brake found in Fault at plan start gets a fault reset
     /// (controlword bit 7); without it, the plan refuses to start.
     #[serde(default)]
     pub fault_reset: bool,
+    /// The CiA 402 drive (velocity), when `protocol` is `cia402`.
     #[serde(default)]
     pub drive: Option<Cia402Axis>,
+    /// The CiA 402 brake (torque), when `protocol` is `cia402`.
     #[serde(default)]
     pub brake: Option<Cia402Axis>,
 }
@@ -154,15 +169,19 @@ pub struct ActuatorsSection {
 pub struct Cia402Axis {
     /// A `[[canopen.nodes]]` name.
     pub node: String,
+    /// Mode of operation written to 0x6060.
     pub mode: Cia402Mode,
     /// RPDO: controlword (0x6040) and the target (0x60FF velocity in rpm
     /// through the DBC, or 0x6071 torque in per mille of rated torque).
     pub controlword: String,
+    /// The target signal, `Message.Signal`, in the RPDO with the controlword.
     pub target: String,
     /// TPDO: statusword (0x6041), the actual value, and the error code
     /// (0x603F) if mapped.
     pub statusword: String,
+    /// The actual-value signal (velocity or torque), `Message.Signal`, in the TPDO.
     pub actual: String,
+    /// The error-code (0x603F) signal, `Message.Signal`, when mapped.
     #[serde(default)]
     pub error_code: Option<String>,
     /// Drive: 0x607F max profile velocity, in rpm (a second layer under
@@ -182,6 +201,7 @@ pub struct Cia402Axis {
 }
 
 impl CanopenSection {
+    /// The node named `name` in `[[canopen.nodes]]`, if there is one.
     pub fn node(&self, name: &str) -> Option<&CanopenNode> {
         self.nodes.iter().find(|n| n.name == name)
     }

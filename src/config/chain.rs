@@ -28,11 +28,18 @@ pub struct ChainGeometry {
     pub n_s1: u32,
     /// Teeth on the driven (output) sprocket.
     pub n_s2: u32,
+    /// Radius of the driving (input) sprocket R_s1, m.
     pub r_s1_m: f64,
+    /// Radius of the driven (output) sprocket R_s2, m.
     pub r_s2_m: f64,
+    /// σ1: angle between the line to the first seated tooth and the driving
+    /// sprocket's coordinate line, rad.
     pub sigma1_rad: f64,
+    /// σ2: the same angle on the driven sprocket, rad.
     pub sigma2_rad: f64,
+    /// θ_in,1: angle of the first link in contact with the driving sprocket, rad.
     pub theta_in1_rad: f64,
+    /// θ_in,2: angle of the first link in contact with the driven sprocket, rad.
     pub theta_in2_rad: f64,
     /// D_chain used when an operating point does not say otherwise.
     pub damping_ns_per_m: f64,
@@ -93,12 +100,14 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// Every preset, in the order error messages list them; parsing looks names up here.
     pub const ALL: [Preset; 3] = [
         Preset::ZhangTak2020,
         Preset::LiteralSi,
         Preset::PerRevolution,
     ];
 
+    /// The preset's config spelling (`preset = "..."`).
     pub fn as_str(self) -> &'static str {
         match self {
             Preset::ZhangTak2020 => "zhang-tak-2020",
@@ -135,11 +144,14 @@ impl FromStr for Preset {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ContactFactor {
+    /// cos θN = 1/√(1+μ²), as printed (the default).
     #[default]
     Sqrt,
+    /// cos θN = 1/(1+μ²).
     Square,
 }
 
+/// Where the articulation angle θ comes from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ThetaFrom {
@@ -200,6 +212,7 @@ impl<'de> Deserialize<'de> for Beta {
     }
 }
 
+/// Where the tight-span tension Tc comes from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TensionFrom {
@@ -215,13 +228,17 @@ pub enum TensionFrom {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelKind {
+    /// The Zhang–Tak equations (docs/model.md).
     #[default]
     Analytical,
+    /// An efficiency map read from a table, bilinear in speed × torque.
     Map,
+    /// The multibody chain-drive simulation (docs/multibody.md).
     Multibody,
 }
 
 impl ModelKind {
+    /// The kind's config spelling (`kind = "..."`).
     pub fn as_str(self) -> &'static str {
         match self {
             ModelKind::Analytical => "analytical",
@@ -237,12 +254,15 @@ impl ModelKind {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinkModel {
+    /// Point masses at the pins (the default; §7's expected figures come from it).
     #[default]
     PointMass,
+    /// Rigid links (x, y, φ) with bushings at their pins.
     Rigid,
 }
 
 impl LinkModel {
+    /// The link model's config and command-line spelling.
     pub fn as_str(self) -> &'static str {
         match self {
             LinkModel::PointMass => "point-mass",
@@ -259,10 +279,15 @@ pub struct ModelOptions {
     /// The predictor (`kind = "analytical" | "map" | "multibody"`); the
     /// other keys are the analytical model's reading.
     pub kind: ModelKind,
+    /// The interpretation preset (articulation rate and unit of σ̇).
     pub preset: Preset,
+    /// How the normal force follows from the tension.
     pub contact_factor: ContactFactor,
+    /// Where θ comes from.
     pub theta_from: ThetaFrom,
+    /// Where the pressure angle β comes from.
     pub beta: Beta,
+    /// Whether Tc follows from the output or the input torque.
     pub tension_from: TensionFrom,
     /// The multibody model's links (`multibody_links = "point-mass" |
     /// "rigid"`), when `kind = "multibody"`.

@@ -8,42 +8,70 @@
 
 use std::collections::BTreeMap;
 
+/// Why an EDS or DCF could not be read; each names the file.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EdsError {
+    /// A line that is no section header, `key=value` or comment.
     #[error("{file}:{line}: expected `[section]`, `key=value` or a `;` comment, found \"{found}\"")]
     Syntax {
+        /// The EDS or DCF file's name.
         file: String,
+        /// 1-based line number.
         line: usize,
+        /// The line as written.
         found: String,
     },
+    /// A key whose value is missing or not what CiA 306 allows.
     #[error("{file}: [{section}] {key}: {message}")]
     Value {
+        /// The EDS or DCF file's name.
         file: String,
+        /// The section, lower-cased (`1018sub2`).
         section: String,
+        /// The key, as CiA 306 spells it (`DataType`).
         key: String,
+        /// What was wrong, and what was expected.
         message: String,
     },
+    /// A PDO mapping that maps an undefined object or more than 64 bits.
     #[error("{file}: {message}")]
-    Pdo { file: String, message: String },
+    Pdo {
+        /// The EDS or DCF file's name.
+        file: String,
+        /// Which mapping, and what is wrong with it.
+        message: String,
+    },
 }
 
 /// CiA 301 data types an EDS names by number (DataType=0x0007).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DataType {
+    /// BOOLEAN (0x0001).
     Boolean,
+    /// INTEGER8 (0x0002).
     Integer8,
+    /// INTEGER16 (0x0003).
     Integer16,
+    /// INTEGER32 (0x0004).
     Integer32,
+    /// UNSIGNED8 (0x0005).
     Unsigned8,
+    /// UNSIGNED16 (0x0006).
     Unsigned16,
+    /// UNSIGNED32 (0x0007).
     Unsigned32,
+    /// REAL32 (0x0008).
     Real32,
+    /// VISIBLE_STRING (0x0009).
     VisibleString,
+    /// OCTET_STRING (0x000A).
     OctetString,
+    /// DOMAIN (0x000F).
     Domain,
 }
 
 impl DataType {
+    /// The type of a CiA 301 data type code; None for a type chainrig does not read.
     pub fn from_code(code: u16) -> Option<DataType> {
         Some(match code {
             0x0001 => DataType::Boolean,
@@ -69,6 +97,7 @@ impl DataType {
             _ => return None,
         })
     }
+    /// Whether the type is a signed integer (its PDO signal is signed in the DBC).
     pub fn signed(self) -> bool {
         matches!(
             self,
@@ -77,18 +106,25 @@ impl DataType {
     }
 }
 
+/// An object's `AccessType`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Access {
+    /// `ro`: read only.
     ReadOnly,
+    /// `wo`: write only.
     WriteOnly,
+    /// `rw`, `rww` or `rwr`: read and write.
     ReadWrite,
+    /// `const`: a constant, read only.
     Const,
 }
 
 impl Access {
+    /// Whether an SDO upload may read the object.
     pub fn readable(self) -> bool {
         self != Access::WriteOnly
     }
+    /// Whether an SDO download may write the object.
     pub fn writable(self) -> bool {
         matches!(self, Access::ReadWrite | Access::WriteOnly)
     }
@@ -97,9 +133,13 @@ impl Access {
 /// One object (a VAR, or one sub-index of a RECORD or ARRAY).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EdsObject {
+    /// `ParameterName`.
     pub name: String,
+    /// `DataType`.
     pub data_type: DataType,
+    /// `AccessType` (`rw` when absent).
     pub access: Access,
+    /// `PDOMapping = 1`: the object may be mapped into a PDO.
     pub pdo_mapping: bool,
     /// `ParameterValue` (DCF) or else `DefaultValue`, unresolved.
     pub value: Option<String>,
@@ -108,31 +148,41 @@ pub struct EdsObject {
 /// A parsed EDS or DCF.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Eds {
+    /// The file's name, for error messages and the DBC's comment.
     pub file: String,
     /// `[DeviceInfo] ProductName`.
     pub product_name: String,
     /// `[DeviceComissioning] NodeID` of a DCF.
     pub node_id: Option<u8>,
+    /// The VAR objects and sub-indices, by (index, sub-index); sub-index 0 for a VAR.
     pub objects: BTreeMap<(u16, u8), EdsObject>,
 }
 
 /// One mapped entry of a PDO: the object and its length in bits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PdoEntry {
+    /// Object index the entry maps.
     pub index: u16,
+    /// Object sub-index the entry maps.
     pub sub: u8,
+    /// Length of the entry in the PDO, bits.
     pub bits: u8,
+    /// The mapped object's `ParameterName`.
     pub name: String,
+    /// Whether the mapped object is a signed integer.
     pub signed: bool,
 }
 
+/// One TPDO or RPDO of a device: its COB-ID and mapped entries, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pdo {
     /// TPDO (device → chainrig) or RPDO.
     pub transmit: bool,
     /// 1-based PDO number.
     pub number: u16,
+    /// The PDO's CAN id (COB-ID with the flag bits cleared), `$NODEID` resolved.
     pub cob_id: u32,
+    /// The mapped objects, in order from bit 0.
     pub entries: Vec<PdoEntry>,
 }
 
@@ -164,6 +214,8 @@ fn parse_int(text: &str, node_id: u8) -> Option<i64> {
 }
 
 impl Eds {
+    /// Parses an EDS or DCF text; sub-indices of RECORD and ARRAY objects
+    /// become objects of their own.
     pub fn parse(text: &str, file: &str) -> Result<Eds, EdsError> {
         let mut sections: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
         let mut current: Option<String> = None;

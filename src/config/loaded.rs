@@ -13,18 +13,28 @@ use crate::config::rig::RigConfig;
 /// were read (so they can be attached to a recording byte for byte).
 #[derive(Debug, Clone)]
 pub struct LoadedConfig {
+    /// The parsed and checked config.
     pub config: RigConfig,
+    /// The config's file name (or attachment name), as messages and results cite it.
     pub source: String,
+    /// The config's text as read, attached to recordings byte for byte.
     pub text: String,
+    /// The DBC's file name.
     pub dbc_name: String,
+    /// The DBC's text as read.
     pub dbc_text: String,
+    /// The bearing calibration the config names, if any.
     pub bearings: Option<LoadedCalibration>,
 }
 
+/// A bearing-calibration file as read: its name, its text and what it says.
 #[derive(Debug, Clone)]
 pub struct LoadedCalibration {
+    /// The calibration's file name.
     pub name: String,
+    /// The calibration's text as read, attached to recordings byte for byte.
     pub text: String,
+    /// The parsed and checked calibration.
     pub calibration: BearingCalibration,
 }
 

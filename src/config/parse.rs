@@ -6,26 +6,41 @@ use thiserror::Error;
 
 use crate::config::suggest::closest;
 
+/// A config, DBC or calibration that cannot be used: each names the file,
+/// and where it can the key, the line and what was expected.
 #[derive(Debug, Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("{file}: cannot read: {source}")]
     Read {
+        /// The file, as given.
         file: String,
+        /// The IO error reading it.
         #[source]
         source: std::io::Error,
     },
+    /// The text is not TOML, or a key is unknown or of the wrong type.
     #[error("{file}:{line}:{column}: key `{key}`: {message}")]
     Parse {
+        /// The file, as given.
         file: String,
+        /// 1-based line (0 when the parser gave no position).
         line: usize,
+        /// 1-based column (0 when the parser gave no position).
         column: usize,
+        /// The key as a dotted path, or `(top level)`.
         key: String,
+        /// The parser's message, with a suggestion for a typo.
         message: String,
     },
+    /// A value that parsed but is out of range or inconsistent.
     #[error("{file}: key `{key}`: {message}")]
     Invalid {
+        /// The file, as given.
         file: String,
+        /// The key as a dotted path.
         key: String,
+        /// What was expected, and what was found.
         message: String,
     },
 }

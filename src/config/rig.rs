@@ -10,30 +10,45 @@ use crate::config::chain::{ChainGeometry, ModelOptions};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
+    /// `[rig]`: the rig's name and description.
     pub rig: RigSection,
+    /// `[can]`: interfaces, DBC and the transducers' frame rate.
     pub can: CanSection,
+    /// `[signals]`: which DBC signal is which torque, speed and angle.
     pub signals: SignalRoles,
+    /// `[transducers]`: the torque and speed transducers' data sheets, for the Type-B budget.
     pub transducers: Transducers,
+    /// `[chain]`: the chain and sprockets (Zhang & Tak, Table 1).
     pub chain: ChainGeometry,
+    /// `[model]`: the Zhang–Tak preset and switches the predictions use.
     #[serde(default)]
     pub model: ModelOptions,
+    /// `[steady]`: the bands and times that make an operating point steady.
     #[serde(default)]
     pub steady: SteadyBands,
+    /// `[validity]`: the lost-frame, staleness and speed-ratio limits that flag a run.
     #[serde(default)]
     pub validity: ValidityLimits,
+    /// `[grouping]`: how steady-state runs are rounded into conditions.
     #[serde(default)]
     pub grouping: Grouping,
+    /// `[tare]`: the torque zero taken at standstill before the plan.
     #[serde(default)]
     pub tare: TareConfig,
+    /// `[limits]`: the rig's largest speed and torque; plans and setpoints stay within them.
     pub limits: Limits,
+    /// `[plan]`: the test matrix the sequencer runs.
     pub plan: TestPlan,
     /// The chain-off bearing-calibration plan the sequencer runs on request.
     #[serde(default)]
     pub calibration: CalibrationPlan,
+    /// `[bearings]`: the bearing calibration applied, and how old it may be.
     #[serde(default)]
     pub bearings: BearingsSection,
+    /// `[safety]`: when the live sequencer stops the rig, and its ramps and command rate.
     #[serde(default)]
     pub safety: Safety,
+    /// `[daemon]`: settings of `chainrig daemon`.
     #[serde(default)]
     pub daemon: DaemonSection,
     /// The rig's CANopen nodes (none: the reference protocol's free-running frames).
@@ -57,7 +72,9 @@ pub struct EventsMapping {
     pub topic: String,
     /// The field holding the event's kind, and the kinds that start and end a run.
     pub kind_field: String,
+    /// Kind value that starts a run.
     pub start: String,
+    /// Kind value that ends a run.
     pub end: String,
     /// A kind that discards the run in progress (kept flagged `aborted`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -65,6 +82,7 @@ pub struct EventsMapping {
     /// The event's time; without it, the message's log time.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_field: Option<String>,
+    /// Unit of the values in `time_field`.
     #[serde(default)]
     pub time_unit: TimeUnit,
     /// Integer identifying the condition (runs of one condition share it).
@@ -74,6 +92,7 @@ pub struct EventsMapping {
     pub repeat_field: Option<String>,
     /// The set points the run is held to.
     pub speed_rpm_field: String,
+    /// The field holding the run's torque set point, N·m (`speed_rpm_field`: its speed, rpm).
     pub torque_nm_field: String,
 }
 
@@ -81,14 +100,19 @@ pub struct EventsMapping {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum TimeUnit {
+    /// Nanoseconds.
     #[default]
     Ns,
+    /// Microseconds.
     Us,
+    /// Milliseconds.
     Ms,
+    /// Seconds.
     S,
 }
 
 impl TimeUnit {
+    /// Nanoseconds in one unit: the factor that turns a `time_field` value into ns.
     pub fn ns_per_unit(self) -> f64 {
         match self {
             TimeUnit::Ns => 1.0,
@@ -99,17 +123,23 @@ impl TimeUnit {
     }
 }
 
+/// `[rig]`: which rig this is.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RigSection {
+    /// The rig's name; recordings, results and bearing calibrations carry it.
     pub name: String,
+    /// Free text describing the rig, for people.
     #[serde(default)]
     pub description: String,
 }
 
+/// `[can]`: where the frames come from and how to read them.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct CanSection {
+    /// SocketCAN interface names (at least one). The daemon drives one: the
+    /// only one named here, or the one `--iface` chooses.
     pub interfaces: Vec<String>,
     /// Path of the DBC, relative to the config file.
     pub dbc: String,
@@ -122,23 +152,34 @@ pub struct CanSection {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SignalRoles {
+    /// Input shaft torque transducer, N·m.
     pub torque_in: Channel,
+    /// Output shaft torque transducer, N·m.
     pub torque_out: Channel,
+    /// Input shaft speed, rpm.
     pub speed_in: Channel,
+    /// Output shaft speed, rpm.
     pub speed_out: Channel,
+    /// Input shaft angle, degrees.
     pub angle_in: Channel,
+    /// Output shaft angle, degrees.
     pub angle_out: Channel,
     /// Bit numbers inside a status signal that invalidate data.
     #[serde(default = "default_status_bits")]
     pub status_bits: StatusBits,
 }
 
+/// One role's DBC binding: its value signal, optional rolling counter and
+/// status, scale, sign and how its message is sent.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Channel {
+    /// The value's signal, `Message.Signal`.
     pub signal: String,
+    /// Rolling-counter signal (`Message.Signal`) that counts lost and repeated frames.
     #[serde(default)]
     pub counter: Option<String>,
+    /// Status signal (`Message.Signal`) whose `status_bits` invalidate the data.
     #[serde(default)]
     pub status: Option<String>,
     /// Multiplier from the DBC's physical unit to the role's unit
@@ -158,10 +199,13 @@ pub struct Channel {
     pub stale_timeout_ms: Option<f64>,
 }
 
+/// Bit numbers, inside a role's status signal, that invalidate its data.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct StatusBits {
+    /// Bit set when the transducer is overloaded.
     pub overload: u8,
+    /// Bit set when the transducer reports a fault.
     pub fault: u8,
 }
 
@@ -176,10 +220,13 @@ fn one() -> f64 {
     1.0
 }
 
+/// What a data sheet's accuracy percentage is a percentage of.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum AccuracyOf {
+    /// Of the rated capacity (full scale): one absolute limit at any reading.
     FullScale,
+    /// Of the reading itself.
     Reading,
 }
 
@@ -187,11 +234,13 @@ pub enum AccuracyOf {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DataSheet {
+    /// The transducer's model, as the data sheet names it; reports print it.
     pub model: String,
     /// Rated capacity in the role's unit (N·m for torque, rpm for speed).
     pub rated_capacity: f64,
     /// Accuracy class in percent, a ± limit.
     pub accuracy_percent: f64,
+    /// Whether `accuracy_percent` is of full scale or of the reading.
     pub accuracy_of: AccuracyOf,
 }
 
@@ -207,12 +256,17 @@ impl DataSheet {
     }
 }
 
+/// `[transducers]`: the data sheet of each torque and speed transducer.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Transducers {
+    /// Input torque transducer (rated capacity in N·m).
     pub torque_in: DataSheet,
+    /// Output torque transducer (rated capacity in N·m).
     pub torque_out: DataSheet,
+    /// Input speed encoder (rated capacity in rpm).
     pub speed_in: DataSheet,
+    /// Output speed encoder (rated capacity in rpm).
     pub speed_out: DataSheet,
 }
 
@@ -222,8 +276,11 @@ pub struct Transducers {
 pub struct SteadyBands {
     /// Speed band: the larger of the absolute and the relative band.
     pub speed_band_rpm: f64,
+    /// Relative speed band, percent of the speed.
     pub speed_band_percent: f64,
+    /// Torque band: the larger of this absolute band, N·m, and the relative one.
     pub torque_band_nm: f64,
+    /// Relative torque band, percent of the torque.
     pub torque_band_percent: f64,
     /// Time in band before a steady window may start.
     pub settle_s: f64,
@@ -248,16 +305,20 @@ impl Default for SteadyBands {
 }
 
 impl SteadyBands {
+    /// Half-width of the speed band at a speed, rpm: the larger of the absolute and relative band.
     pub fn speed_band(&self, speed_rpm: f64) -> f64 {
         self.speed_band_rpm
             .max(speed_rpm.abs() * self.speed_band_percent / 100.0)
     }
+    /// Half-width of the torque band at a torque, N·m: the larger of the
+    /// absolute and relative band.
     pub fn torque_band(&self, torque_nm: f64) -> f64 {
         self.torque_band_nm
             .max(torque_nm.abs() * self.torque_band_percent / 100.0)
     }
 }
 
+/// `[validity]`: what flags a run as invalid (it is kept, not dropped).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ValidityLimits {
@@ -283,7 +344,9 @@ impl Default for ValidityLimits {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Grouping {
+    /// Step a steady run's mean speed is rounded to for its condition, rpm.
     pub speed_round_rpm: f64,
+    /// Step a steady run's mean torque is rounded to for its condition, N·m.
     pub torque_round_nm: f64,
 }
 
@@ -296,9 +359,11 @@ impl Default for Grouping {
     }
 }
 
+/// `[tare]`: how the torque zero offsets are taken at standstill.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct TareConfig {
+    /// Take the zero and subtract it; off, torques are used as read.
     pub enabled: bool,
     /// Longest standstill at the start of a recording that is averaged.
     pub duration_s: f64,
@@ -322,10 +387,14 @@ impl Default for TareConfig {
     }
 }
 
+/// `[limits]`: the rig's own limits. Plan speeds and torques must lie within
+/// them, and the sequencer clamps its setpoints to them.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Limits {
+    /// Largest input shaft speed, rpm.
     pub max_speed_rpm: f64,
+    /// Largest brake torque, N·m.
     pub max_torque_nm: f64,
 }
 
@@ -339,11 +408,13 @@ pub struct Safety {
     /// A block mean of ω_out/ω_in this far from the tooth ratio aborts
     /// (chain skip or snap); smaller departures only flag the run.
     pub ratio_abort_percent: f64,
+    /// Length of the blocks whose mean ω_out/ω_in the sequencer checks, ms.
     pub ratio_block_ms: f64,
     /// Below this input speed the ratio says nothing.
     pub ratio_min_speed_rpm: f64,
     /// Setpoint ramps while the plan runs.
     pub speed_ramp_rpm_per_s: f64,
+    /// Torque setpoint ramp while the plan runs, N·m/s.
     pub torque_ramp_nm_per_s: f64,
     /// Drive ramp of a safe stop (the brake goes to zero at once).
     pub stop_speed_ramp_rpm_per_s: f64,
@@ -393,7 +464,9 @@ pub struct DaemonSection {
     /// File holding the bearer token for the control endpoints, relative
     /// to the config file. Without one, the control endpoints refuse everything.
     pub token_file: Option<String>,
+    /// Where recordings and results go, relative to the config file.
     pub data_dir: String,
+    /// HTTP listen address, `host:port`.
     pub listen: String,
     /// Nominal bus bit rate, for the bus-load estimate.
     pub bitrate_bit_s: f64,
@@ -455,14 +528,20 @@ impl Default for DaemonSection {
     }
 }
 
+/// `[plan]`: the test matrix, speeds × torques × lateral offsets × repeats.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TestPlan {
+    /// Input shaft speed set points, rpm.
     pub speeds_rpm: Vec<f64>,
+    /// Brake torque set points, N·m.
     pub torques_nm: Vec<f64>,
+    /// Lateral offsets between the sprockets, degrees; set by hand when the plan prompts.
     pub offsets_deg: Vec<f64>,
+    /// How many runs each condition is repeated.
     #[serde(default = "default_repeats")]
     pub repeats: u32,
+    /// Length of one run's acquisition, s.
     #[serde(default = "default_run_length")]
     pub run_length_s: f64,
     /// Time the sequencer waits after a setpoint change before acquiring.
@@ -485,7 +564,9 @@ fn default_plan_settle() -> f64 {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct CalibrationPlan {
+    /// Input shaft speeds of the sweep, rpm.
     pub speeds_rpm: Vec<f64>,
+    /// How long each speed's drag is recorded once steady, s.
     pub hold_s: f64,
     /// Sweep back down after going up, to catch hysteresis.
     pub up_and_down: bool,
@@ -502,6 +583,7 @@ impl Default for CalibrationPlan {
     }
 }
 
+/// `[bearings]`: the bearing-loss correction.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingsSection {

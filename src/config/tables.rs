@@ -7,8 +7,12 @@
 /// A header and its rows, each with the 1-based line it starts on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CsvTable {
+    /// 1-based line of the header.
     pub header_line: usize,
+    /// Column names, trimmed.
     pub header: Vec<String>,
+    /// Data rows, each with the 1-based line it is on; fields trimmed, comments
+    /// and blank lines left out.
     pub rows: Vec<(usize, Vec<String>)>,
 }
 
@@ -23,7 +27,9 @@ impl CsvTable {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("line {line}: {message}")]
 pub struct CsvTableError {
+    /// 1-based line where reading stopped.
     pub line: usize,
+    /// The `csv` crate's description of the problem.
     pub message: String,
 }
 

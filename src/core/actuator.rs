@@ -15,13 +15,17 @@ use crate::core::protocol::{
     ActuatorSignals, STATE_DISABLED, STATE_ENABLED, STATE_FAULT, STATE_WATCHDOG,
 };
 
+/// Which actuator: the drive (input shaft speed) or the brake (output torque).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
+    /// The drive motor on the input shaft, commanded in speed.
     Drive,
+    /// The brake on the output shaft, commanded in torque.
     Brake,
 }
 
 impl Side {
+    /// The side's lower-case name, as messages and the status page spell it.
     pub fn name(self) -> &'static str {
         match self {
             Side::Drive => "drive",
@@ -34,6 +38,8 @@ impl Side {
 /// `State` codes) whatever protocol carried it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AxisStatus {
+    /// The actuator's state as a reference-protocol `State` code
+    /// (`STATE_DISABLED`, `STATE_ENABLED`, `STATE_WATCHDOG`, `STATE_FAULT`).
     pub state: u8,
     /// 0: none. Reference: its Fault byte; CiA 402: the error code 0x603F.
     pub fault: u16,
@@ -42,31 +48,47 @@ pub struct AxisStatus {
 /// What the sequencer wants of both actuators at one command tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Demand {
+    /// Drive speed setpoint, rpm.
     pub speed_rpm: f64,
+    /// Brake torque setpoint, N·m.
     pub torque_nm: f64,
+    /// Enable the drive.
     pub drive_enable: bool,
+    /// Enable the brake.
     pub brake_enable: bool,
     /// An abort: the drive stops on its own quick-stop ramp where the
     /// protocol has one; the reference protocol ramps the setpoint.
     pub quick_stop: bool,
 }
 
+/// Why the actuators could not be bound to the DBC and the config.
 #[derive(Debug, thiserror::Error)]
 pub enum ActuatorError {
+    /// The DBC lacks a signal of the reference protocol.
     #[error("actuators: the DBC lacks a signal the reference protocol needs: {0}")]
     Dbc(#[from] DbcLoadError),
+    /// An `[actuators]` signal name that is not `Message.Signal`.
     #[error("{file}: key `actuators.{side}.{key}`: expected `Message.Signal`, found \"{found}\"")]
     Name {
+        /// The config's file name.
         file: String,
+        /// `drive` or `brake`.
         side: &'static str,
+        /// The `[actuators.<side>]` key (`controlword`, `target`, …).
         key: &'static str,
+        /// The value as written.
         found: String,
     },
+    /// An `[actuators]` signal the DBC does not have, or cannot carry.
     #[error("{file}: key `actuators.{side}.{key}`: {source}")]
     Signal {
+        /// The config's file name.
         file: String,
+        /// `drive` or `brake`.
         side: &'static str,
+        /// The `[actuators.<side>]` key (`controlword`, `target`, …).
         key: &'static str,
+        /// What the DBC lookup found wrong.
         source: DbcLoadError,
     },
 }
@@ -107,6 +129,9 @@ enum Kind {
     },
 }
 
+/// The drive and the brake behind one neutral face: setpoints and enables
+/// in as command frames, status frames out as [`AxisStatus`], whatever
+/// protocol (reference or CiA 402) the config names.
 #[derive(Debug, Clone)]
 pub struct Actuators {
     table: DecodeTable,
@@ -138,6 +163,8 @@ fn bind(
 }
 
 impl Actuators {
+    /// Binds the actuators' signals in the DBC for the config's protocol;
+    /// `file` names the config in errors.
     pub fn new(
         table: &DecodeTable,
         config: &RigConfig,

@@ -13,18 +13,28 @@ pub const SERIES_PERIOD_NS: u64 = 10_000_000;
 /// One instant after tare and bearing correction: what the analysis integrates.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Corrected {
+    /// Time of the sample: the frames' timestamp, ns since the Unix epoch.
     pub t_ns: u64,
     /// Transducer readings after tare.
     pub torque_in_meas_nm: f64,
+    /// Output torque transducer reading after tare, N·m.
     pub torque_out_meas_nm: f64,
     /// At the sprockets: bearing loss removed.
     pub torque_in_s_nm: f64,
+    /// Output sprocket torque: the tared reading plus the output bearings'
+    /// drag (the brake side reads less than the sprocket gives), N·m.
     pub torque_out_s_nm: f64,
+    /// Input shaft speed, rad/s.
     pub speed_in_rad_s: f64,
+    /// Output shaft speed, rad/s.
     pub speed_out_rad_s: f64,
+    /// Input shaft speed, rpm.
     pub speed_in_rpm: f64,
+    /// Output shaft speed, rpm.
     pub speed_out_rpm: f64,
+    /// Input shaft encoder angle, degrees; whole revolutions are counted from it.
     pub angle_in_deg: f64,
+    /// The sample's status bits (`samples::OVERLOAD`, `FAULT`, `STALE`).
     pub status: u8,
 }
 
@@ -32,13 +42,22 @@ pub struct Corrected {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord, Hash)]
 #[serde(rename_all = "snake_case")]
 pub enum Flag {
+    /// A transducer's status reported a fault during the run.
     SensorFault,
+    /// A transducer's status reported an overload during the run.
     Overload,
+    /// A message lost more than `validity.max_lost_frames_percent` of its
+    /// frames (by its rolling counter).
     LostFrames,
+    /// A role went silent beyond `validity.stale_timeout_ms`, or the data had a hole.
     Stale,
+    /// A block's ω_out/ω_in left the tooth ratio by more than `validity.ratio_tolerance_percent`.
     SpeedRatio,
+    /// A block's mean speed or torque left the steady band around the run's reference.
     OutOfBand,
+    /// Not one whole input revolution: the efficiency is over a partial window.
     TooShort,
+    /// The run was cut short by an abort or a discarding event.
     Aborted,
     /// Kept valid: the bearing calibration does not cover the run's speed.
     Extrapolated,
@@ -53,6 +72,7 @@ pub enum Flag {
 }
 
 impl Flag {
+    /// Whether the flag makes the run invalid (all but the "kept valid" ones and `ZeroDrift`).
     pub fn invalidates(self) -> bool {
         !matches!(
             self,
@@ -63,6 +83,7 @@ impl Flag {
                 | Flag::ZeroDrift
         )
     }
+    /// The flag's snake-case name, as results and reports spell it.
     pub fn as_str(self) -> &'static str {
         match self {
             Flag::SensorFault => "sensor_fault",
@@ -82,6 +103,7 @@ impl Flag {
     }
 }
 
+/// How a run's boundaries were found.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Segmentation {
@@ -94,14 +116,21 @@ pub enum Segmentation {
 /// The result of one run, as written to `runs.csv`, `results.json` and `/rig/results`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct RunResult {
+    /// The condition (set point) the run belongs to.
     pub condition: Condition,
+    /// Repeat number within the condition.
     pub repeat: u32,
+    /// Whether events or steady-state detection delimited the run.
     pub segmentation: Segmentation,
+    /// Start of the run, s since the session's first frame.
     pub t_start_s: f64,
+    /// End of the whole-revolution window, s since the session's first frame.
     pub t_end_s: f64,
     /// Length of the whole-revolution window.
     pub window_s: f64,
+    /// Whole input-shaft revolutions in the window.
     pub revolutions: u32,
+    /// Samples (transducer cycles) in the window.
     pub samples: u64,
     /// Energy ratio ∫T_out,s·ω_out dt / ∫T_in,s·ω_in dt over the window.
     pub efficiency: f64,
@@ -109,23 +138,36 @@ pub struct RunResult {
     pub efficiency_uncorrected: f64,
     /// Diagnostic: the mean of instantaneous power ratios (biased under ripple).
     pub efficiency_mean_of_ratios: f64,
+    /// Time-weighted mean input shaft speed over the window, rpm.
     pub speed_in_rpm: f64,
+    /// Time-weighted mean output shaft speed over the window, rpm.
     pub speed_out_rpm: f64,
+    /// Mean input sprocket torque (tared, bearing-corrected) over the window, N·m.
     pub torque_in_nm: f64,
+    /// Mean output sprocket torque (tared, bearing-corrected) over the window, N·m.
     pub torque_out_nm: f64,
+    /// Mean input torque transducer reading after tare, without bearing correction, N·m.
     pub torque_in_meas_nm: f64,
+    /// Mean output torque transducer reading after tare, without bearing correction, N·m.
     pub torque_out_meas_nm: f64,
+    /// Mean input sprocket power: input energy over the window's length, W.
     pub power_in_w: f64,
+    /// Mean output sprocket power: output energy over the window's length, W.
     pub power_out_w: f64,
     /// Type-B standard uncertainties of η (fraction) from the transducers
     /// and from the bearing-loss fit.
     pub u_transducer: f64,
+    /// Type-B standard uncertainty of η (fraction) from the bearing-loss fit.
     pub u_bearing: f64,
+    /// Frames the rolling counters say were lost during the run, all bound messages together.
     pub lost_frames: u64,
+    /// Frames received during the run, all bound messages together.
     pub frames: u64,
     /// The bearing calibration applied: `name sha256:<hex>`.
     pub bearing_calibration: Option<String>,
+    /// No invalidating flag, and a finite efficiency.
     pub valid: bool,
+    /// Every flag the run carries, sorted, each once.
     pub flags: Vec<Flag>,
     /// The zero-phase 10 Hz Butterworth efficiency series at 100 Hz, for plots.
     #[serde(skip)]
@@ -161,6 +203,7 @@ pub struct SeriesMaker {
 }
 
 impl SeriesMaker {
+    /// A maker with empty buffers.
     pub fn new() -> SeriesMaker {
         SeriesMaker::default()
     }
@@ -265,13 +308,22 @@ pub type BudgetFn<'a> = dyn Fn(&RunResult) -> (f64, f64, Vec<Flag>) + 'a;
 /// Settings a run needs, fixed for a campaign.
 #[derive(Debug, Clone)]
 pub struct RunSettings {
+    /// Length of a band- and ratio-check block, ns (`steady.block_s`).
     pub block_ns: u64,
+    /// A gap between samples longer than this makes the run stale, ns
+    /// (`validity.stale_timeout_ms`).
     pub stale_ns: u64,
+    /// Tooth ratio ω_out/ω_in the chain enforces.
     pub ratio: f64,
+    /// Allowed relative departure of a block's speed ratio from `ratio`, fraction.
     pub ratio_tolerance: f64,
+    /// Share of a message's frames that may be lost before the run is flagged, fraction.
     pub max_lost_fraction: f64,
+    /// Speed band: (absolute rpm, relative fraction); the larger one applies.
     pub speed_band: (f64, f64),
+    /// Torque band: (absolute N·m, relative fraction); the larger one applies.
     pub torque_band: (f64, f64),
+    /// Nominal transducer frame rate, Hz.
     pub sample_rate_hz: f64,
 }
 
@@ -343,14 +395,17 @@ impl Default for RunAccumulator {
 }
 
 impl RunAccumulator {
+    /// Whether a run is being accumulated.
     pub fn is_active(&self) -> bool {
         self.active
     }
 
+    /// The condition of the run in progress (or the last one).
     pub fn condition(&self) -> &Condition {
         &self.condition
     }
 
+    /// The repeat number of the run in progress (or the last one).
     pub fn repeat(&self) -> u32 {
         self.repeat
     }
@@ -402,10 +457,13 @@ impl RunAccumulator {
         }
     }
 
+    /// Time of the run's latest sample, ns; None before its first.
     pub fn last_t_ns(&self) -> Option<u64> {
         self.first.map(|_| self.prev.t_ns)
     }
 
+    /// Adds one corrected sample: energies and means by the trapezoidal rule,
+    /// whole-revolution snapshots, block checks. Ignored while no run is active.
     #[inline]
     pub fn on_sample(&mut self, c: &Corrected, settings: &RunSettings) {
         if !self.active {

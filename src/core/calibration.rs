@@ -9,19 +9,33 @@ use crate::core::campaign::CampaignReport;
 use crate::math::bearing_fit::{BearingFit, FitForm};
 use crate::math::dates::utc_date;
 
+/// Why a bearing calibration could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
+    /// The sweep recording (or `--csv`) does not give what a fit needs.
     #[error("{file}: {message}")]
-    Input { file: String, message: String },
-    #[error("{file}:{line}: {message}; expected `speed_rpm,drag_nm[,sd_nm]`")]
-    Csv {
+    Input {
+        /// The recording's file name, or `--csv`.
         file: String,
-        line: usize,
+        /// What is missing, and how to give it.
         message: String,
     },
+    /// A points CSV that cannot be read.
+    #[error("{file}:{line}: {message}; expected `speed_rpm,drag_nm[,sd_nm]`")]
+    Csv {
+        /// The CSV file's name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The fit failed, or its drag falls with speed.
     #[error("{shaft} shaft: {message}")]
     Fit {
+        /// `input` or `output`.
         shaft: &'static str,
+        /// Why.
         message: String,
     },
 }
@@ -131,11 +145,15 @@ fn fit(
     Ok(f)
 }
 
+/// How `chainrig calibrate` fits the drag, and the points it takes from CSV.
 pub struct CalibrateOptions {
+    /// The drag law's form.
     pub form: FitForm,
+    /// Polynomial order (1 or 2); the Coulomb–viscous form has two terms whatever it says.
     pub order: usize,
     /// Points for a shaft the rig cannot spin, or to replace the recording's.
     pub input_csv: Option<(String, DragPoints)>,
+    /// Points for the output shaft: (CSV file name, points).
     pub output_csv: Option<(String, DragPoints)>,
 }
 

@@ -17,10 +17,14 @@ pub const RESULTS_FORMAT: &str = "chainrig-results/1";
 /// Coverage factor of the expanded uncertainty (docs/design.md: k = 2).
 pub const COVERAGE_K: f64 = 2.0;
 
+/// One condition's repeats summarised: efficiency mean, spread, interval and uncertainty budget.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ConditionResult {
+    /// The condition the runs share.
     pub condition: Condition,
+    /// Runs of the condition, valid or not.
     pub runs_total: u32,
+    /// Valid runs: those the statistics are over.
     pub runs_valid: u32,
     /// Mean of the valid runs' energy-ratio efficiencies (fraction).
     pub efficiency_mean: f64,
@@ -28,45 +32,65 @@ pub struct ConditionResult {
     pub efficiency_sd: f64,
     /// Student-t 95 % interval of the mean (repeatability only).
     pub ci95_low: f64,
+    /// Upper end of the Student-t 95 % interval.
     pub ci95_high: f64,
     /// Standard uncertainties of the mean (fraction): Type A s/√n, and the
     /// Type-B terms, which averaging does not reduce.
     pub u_repeatability: f64,
+    /// Type-B standard uncertainty from the transducers: the mean of the valid runs'.
     pub u_transducer: f64,
+    /// Type-B standard uncertainty from the bearing-loss fit: the mean of the valid runs'.
     pub u_bearing: f64,
+    /// Combined standard uncertainty: √(u_A² + u_transducer² + u_bearing²).
     pub u_combined: f64,
     /// k = 2.
     pub expanded_uncertainty: f64,
     /// Measured mean operating point over the valid runs.
     pub speed_in_rpm: f64,
+    /// Mean input sprocket torque over the valid runs, N·m.
     pub torque_in_nm: f64,
+    /// Mean output sprocket torque over the valid runs, N·m.
     pub torque_out_nm: f64,
+    /// Every flag of any run of the condition, sorted, each once.
     pub flags: Vec<Flag>,
 }
 
 /// How much of a recording could be read.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct Completeness {
+    /// The file ends early: what follows the last whole record is lost.
     pub truncated: bool,
+    /// The reader's sentence about the cut, naming the offsets.
     pub message: Option<String>,
     /// Time (from the first frame) of the last whole chunk's data: what
     /// comes after it is lost.
     pub lost_after_s: Option<f64>,
+    /// Chunks skipped as damaged: `byte <offset>: <reason>` each.
     pub chunks_skipped: Vec<String>,
 }
 
+/// What a whole session produced: its runs, its conditions and what it saw;
+/// results.json is its JSON.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct CampaignReport {
     /// [`RESULTS_FORMAT`]; empty in files written before it was recorded.
     #[serde(default)]
     pub format: String,
+    /// The program and version that wrote it (`chainrig <version>`).
     pub tool: String,
+    /// The recording's file name, when the session read or wrote one.
     pub recording: Option<String>,
+    /// The config's file name, when it had one.
     pub config: Option<String>,
+    /// How much of the recording could be read.
     pub completeness: Completeness,
+    /// What the core saw: tare, segmentation, frame counts, plan flags.
     pub summary: CoreSummary,
+    /// JSON messages on the events topic that did not read as an event.
     pub events_ignored: u64,
+    /// Every run, valid or not, in the order it finished.
     pub runs: Vec<RunResult>,
+    /// The runs summarised per condition, in condition order.
     pub conditions: Vec<ConditionResult>,
 }
 
@@ -82,14 +106,23 @@ impl CampaignReport {
 /// fixture the clone cost four times the serialising).
 #[derive(Serialize)]
 pub struct CampaignReportRef<'a> {
+    /// See [`CampaignReport::format`].
     pub format: &'a str,
+    /// See [`CampaignReport::tool`].
     pub tool: &'a str,
+    /// See [`CampaignReport::recording`].
     pub recording: Option<&'a str>,
+    /// See [`CampaignReport::config`].
     pub config: Option<&'a str>,
+    /// See [`CampaignReport::completeness`].
     pub completeness: &'a Completeness,
+    /// See [`CampaignReport::summary`].
     pub summary: &'a CoreSummary,
+    /// See [`CampaignReport::events_ignored`].
     pub events_ignored: u64,
+    /// See [`CampaignReport::runs`].
     pub runs: &'a [RunResult],
+    /// See [`CampaignReport::conditions`].
     pub conditions: &'a [ConditionResult],
 }
 

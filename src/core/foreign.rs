@@ -86,6 +86,7 @@ pub struct EventMapper {
 }
 
 impl EventMapper {
+    /// A mapper for the config's `[events]` mapping, with no run open.
     pub fn new(map: &EventsMapping) -> EventMapper {
         EventMapper {
             map: map.clone(),
@@ -94,6 +95,7 @@ impl EventMapper {
         }
     }
 
+    /// The JSON topic the mapped events are on.
     pub fn topic(&self) -> &str {
         &self.map.topic
     }

@@ -23,15 +23,18 @@ use crate::math::units::{NS_PER_DAY, NS_PER_MS, NS_PER_S, S_PER_NS, ns_to_s, rpm
 /// The bearing calibration in force, with what identifies it.
 #[derive(Debug, Clone)]
 pub struct AppliedCalibration {
+    /// The calibration's file name.
     pub name: String,
     /// SHA-256 of the calibration file's bytes, hex.
     pub sha256: String,
     /// The calibration's date as days since 1970-01-01, if it parses.
     pub date_days: Option<i64>,
+    /// The calibration as read.
     pub calibration: BearingCalibration,
 }
 
 impl AppliedCalibration {
+    /// The calibration named `name`, with the SHA-256 of its file's text and its date in days.
     pub fn new(name: &str, text: &str, calibration: BearingCalibration) -> AppliedCalibration {
         AppliedCalibration {
             name: name.to_string(),
@@ -55,22 +58,29 @@ pub enum SegmentMode {
     /// steady-state detection.
     #[default]
     Auto,
+    /// Run start/end events only; without them no runs.
     Events,
+    /// Steady-state detection only, ignoring any events.
     SteadyState,
 }
 
 /// The torque zero taken at standstill before motion.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct Tare {
+    /// Input torque zero: mean transducer reading at standstill, N·m.
     pub torque_in_zero_nm: f64,
+    /// Output torque zero: mean transducer reading at standstill, N·m.
     pub torque_out_zero_nm: f64,
+    /// Length of the standstill averaged, s.
     pub duration_s: f64,
+    /// Samples averaged.
     pub samples: u64,
     /// |zero| beyond the configured limit: a sensor problem, flagged.
     pub out_of_limit: bool,
     /// Standard uncertainty of each zero (s/√n): common to everything
     /// measured against it.
     pub u_torque_in_zero_nm: f64,
+    /// Standard uncertainty of the output zero (s/√n), N·m.
     pub u_torque_out_zero_nm: f64,
 }
 
@@ -99,21 +109,32 @@ impl TareSums {
     }
 }
 
+/// How far the torque zeros moved between the plan's start and its last
+/// standstill (end minus start).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct ZeroDrift {
+    /// Change of the input torque zero, N·m.
     pub torque_in_nm: f64,
+    /// Change of the output torque zero, N·m.
     pub torque_out_nm: f64,
 }
 
 /// A live value for display and for `/rig/signals`, about 100 Hz.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct SignalPoint {
+    /// Time of the sample, s since the session's first frame.
     pub t_s: f64,
+    /// Input torque transducer reading after tare, N·m.
     pub torque_in_nm: f64,
+    /// Output torque transducer reading after tare, N·m.
     pub torque_out_nm: f64,
+    /// Input shaft speed, rpm.
     pub speed_in_rpm: f64,
+    /// Output shaft speed, rpm.
     pub speed_out_rpm: f64,
+    /// Input sprocket power (bearing-corrected torque × speed), W.
     pub power_in_w: f64,
+    /// Output sprocket power (bearing-corrected torque × speed), W.
     pub power_out_w: f64,
     /// Causal 10 Hz Butterworth of the sprocket powers, as a ratio.
     pub efficiency: f64,
@@ -121,10 +142,13 @@ pub struct SignalPoint {
 
 // Outputs live in a Vec reused across frames, so the size costs a memcpy at
 // 100 Hz, while boxing the result would allocate for every run.
+/// What the pipeline hands out, oldest first, from [`Pipeline::poll_output`].
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
+    /// A run finished (valid or not).
     Run(RunResult),
+    /// A live signal point (when the pipeline emits signals).
     Signal(SignalPoint),
 }
 
@@ -134,17 +158,25 @@ pub struct CoreSummary {
     /// `rig.name` of the config the recording was analysed with.
     #[serde(default)]
     pub rig: Option<String>,
+    /// How runs are found: fixed by the mode, or under `auto` by the first
+    /// plan event or steady-state boundary; None before either.
     pub segmentation: Option<Segmentation>,
+    /// The torque zero taken at the first standstill, before motion.
     pub tare: Option<Tare>,
     /// The zero re-checked at the last standstill after motion.
     pub tare_end: Option<Tare>,
+    /// Drift of the zeros from `tare` to `tare_end`, when both exist.
     pub zero_drift_nm: Option<ZeroDrift>,
     /// Flags on the whole plan: zero drift beyond its limit, no tare.
     pub plan_flags: Vec<Flag>,
+    /// The bearing calibration applied: `name sha256:<hex>`.
     pub bearing_calibration: Option<String>,
     /// Time of the first frame, ns since the Unix epoch: run times count from here.
     pub origin_ns: Option<u64>,
+    /// Frame counts, overall and per bound id.
     pub frames: FrameStatsOut,
+    /// Runs started but dropped: a plateau that ended early, a run a plan event
+    /// superseded, a run still open when the session ended.
     pub discarded_runs: u32,
     /// Runs the plan announced (conditions × repeats), when it did.
     pub planned_runs: Option<u32>,
@@ -155,20 +187,32 @@ pub struct CoreSummary {
 /// FrameStats as written (IDs as hex strings, so JSON keys read like candump).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct FrameStatsOut {
+    /// Frames received.
     pub frames: u64,
+    /// CAN error frames.
     pub error_frames: u64,
+    /// Remote (RTR) frames.
     pub remote_frames: u64,
+    /// Frames of ids in the DBC that carry no role (commands, drive status).
     pub unbound: u64,
+    /// Frames of ids not in the DBC, by id as hex.
     pub unknown_ids: std::collections::BTreeMap<String, u64>,
+    /// Counts per bound id, by id as hex.
     pub by_id: std::collections::BTreeMap<String, IdStatsOut>,
 }
 
+/// [`IdStats`](crate::core::samples::IdStats) as written.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct IdStatsOut {
+    /// Frames received with this id.
     pub frames: u64,
+    /// Frames missing according to the rolling counter.
     pub lost: u64,
+    /// Frames whose counter repeated the previous one.
     pub duplicated: u64,
+    /// Frames with a DLC other than the DBC's; not decoded.
     pub wrong_dlc: u64,
+    /// Frames timestamped earlier than the previous one of this id.
     pub out_of_order: u64,
 }
 
@@ -211,6 +255,9 @@ impl From<FrameStats> for FrameStatsOut {
     }
 }
 
+/// The measurement core: frames and events in; tare, bearing correction,
+/// segmentation and run analysis; run results and live signal points out.
+/// Sans-IO: time is the frames' timestamps.
 pub struct Pipeline {
     config: RigConfig,
     /// Run results and signal points not yet polled.
@@ -261,6 +308,8 @@ pub const FILTER_CUTOFF_HZ: f64 = 10.0;
 const SIGNAL_PERIOD_NS: u64 = SERIES_PERIOD_NS;
 
 impl Pipeline {
+    /// A pipeline for a config, its decoder and the bearing calibration in force;
+    /// `emit_signals` makes it hand out live signal points too.
     pub fn new(
         config: RigConfig,
         decoder: Decoder,
@@ -324,6 +373,7 @@ impl Pipeline {
         })
     }
 
+    /// The config the pipeline runs with.
     pub fn config(&self) -> &RigConfig {
         &self.config
     }

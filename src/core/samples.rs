@@ -17,14 +17,21 @@ use crate::core::frame::Frame;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
+    /// Input shaft torque (its transducer's reading), N·m.
     TorqueIn,
+    /// Output shaft torque (its transducer's reading), N·m.
     TorqueOut,
+    /// Input shaft speed, rpm.
     SpeedIn,
+    /// Output shaft speed, rpm.
     SpeedOut,
+    /// Input shaft angle, degrees.
     AngleIn,
+    /// Output shaft angle, degrees.
     AngleOut,
 }
 
+/// Every role, in the order of [`Role`]'s discriminants (a value array's index).
 pub const ROLES: [Role; 6] = [
     Role::TorqueIn,
     Role::TorqueOut,
@@ -35,6 +42,7 @@ pub const ROLES: [Role; 6] = [
 ];
 
 impl Role {
+    /// The role's key under `[signals]` in the config (`torque_in`, …).
     pub fn key(self) -> &'static str {
         match self {
             Role::TorqueIn => "torque_in",
@@ -49,6 +57,7 @@ impl Role {
 
 /// Status bits seen on a sample.
 pub const OVERLOAD: u8 = 1;
+/// A transducer's status reported a fault.
 pub const FAULT: u8 = 2;
 /// A send-on-change value held longer than its own stale timeout (or
 /// never received): the sample is not a complete cycle.
@@ -58,25 +67,38 @@ pub const STALE: u8 = 4;
 /// bearing correction.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Sample {
+    /// Timestamp of the frame that completed the cycle, ns since the Unix epoch.
     pub t_ns: u64,
+    /// Input torque transducer reading, N·m (config scale and sign applied).
     pub torque_in_nm: f64,
+    /// Output torque transducer reading, N·m (config scale and sign applied).
     pub torque_out_nm: f64,
+    /// Input shaft speed, rpm.
     pub speed_in_rpm: f64,
+    /// Output shaft speed, rpm.
     pub speed_out_rpm: f64,
+    /// Input shaft angle, degrees.
     pub angle_in_deg: f64,
+    /// Output shaft angle, degrees.
     pub angle_out_deg: f64,
     /// OVERLOAD | FAULT, from any transducer's status in this cycle.
     pub status: u8,
 }
 
+/// Why the config's signal roles cannot be bound to the DBC.
 #[derive(Debug, Error)]
 pub enum BindError {
+    /// A role's signal, counter or status is not in the DBC, or cannot be decoded.
     #[error(transparent)]
     Dbc(#[from] DbcLoadError),
+    /// A role's signal name is not `Message.Signal`.
     #[error("{file}: key `signals.{role}.signal`: expected `Message.Signal`, found \"{found}\"")]
     Name {
+        /// The config's file name.
         file: String,
+        /// The role's key (`torque_in`, …).
         role: &'static str,
+        /// The name as written.
         found: String,
     },
 }
@@ -84,6 +106,7 @@ pub enum BindError {
 /// Per-ID frame counts, for the report and for lost-frame validity.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct IdStats {
+    /// Frames received with this id.
     pub frames: u64,
     /// Frames missing according to the rolling counter.
     pub lost: u64,
@@ -98,8 +121,11 @@ pub struct IdStats {
 /// What did not decode, and why: counted per kind, never decoded into garbage.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct FrameStats {
+    /// Frames received, of every kind.
     pub frames: u64,
+    /// CAN error frames.
     pub error_frames: u64,
+    /// Remote (RTR) frames.
     pub remote_frames: u64,
     /// IDs not in the DBC, by ID.
     pub unknown_ids: BTreeMap<u32, u64>,
@@ -207,6 +233,8 @@ fn split(name: &str) -> Option<(&str, &str)> {
 }
 
 impl Decoder {
+    /// Binds the config's signal roles, counters and status signals in the DBC;
+    /// `file` names the config in errors.
     pub fn new(table: DecodeTable, config: &RigConfig, file: &str) -> Result<Decoder, BindError> {
         let s = &config.signals;
         let channels: [(Role, &Channel); 6] = [
@@ -303,6 +331,7 @@ impl Decoder {
         })
     }
 
+    /// The DBC table the decoder reads with.
     pub fn table(&self) -> &DecodeTable {
         &self.table
     }
@@ -429,6 +458,7 @@ impl Decoder {
         c
     }
 
+    /// Frame counts so far, with each bound message's own.
     pub fn stats(&self) -> FrameStats {
         let mut s = self.stats.clone();
         for b in &self.bindings {

@@ -15,16 +15,23 @@ use crate::core::segment::ShortPlateaus;
 /// Where chainrig's own recorders put their events.
 pub const OWN_EVENTS_TOPIC: &str = "/rig/events";
 
+/// Why a session could not be built from a loaded config.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
+    /// The DBC could not be loaded.
     #[error(transparent)]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
+    /// The config's signal roles cannot be bound to the DBC.
     #[error(transparent)]
     Bind(#[from] crate::core::samples::BindError),
+    /// The efficiency filter cannot be designed for `can.transducer_rate_hz`.
     #[error("filter design for the configured transducer rate: {0}")]
     Filter(#[from] crate::math::filter::FilterError),
 }
 
+/// A [`Pipeline`] built from a loaded config, fed frames and recorded event
+/// JSON (ours, or another tool's through `[events]`), and turned into the
+/// [`CampaignReport`]. Replay, simulate and the daemon each hold one.
 pub struct Session {
     pipeline: Pipeline,
     events_ignored: u64,
@@ -44,15 +51,21 @@ pub struct Session {
 /// runs than the recording holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Explanation {
+    /// Runs found.
     pub runs: usize,
+    /// How runs were to be found.
     pub mode: SegmentMode,
+    /// The JSON topic the events were read from.
     pub events_topic: String,
     /// Whether `[events]` mapped the events.
     pub mapped: bool,
     /// Messages on the events topic, and the run starts read from them.
     pub events_seen: u64,
+    /// Of those, the messages read as a run start.
     pub run_starts: u64,
+    /// Messages on the events topic that did not read as events, and their shape.
     pub unread: UnreadEvents,
+    /// Plateaus steady-state detection saw end before one run.
     pub short: ShortPlateaus,
 }
 
@@ -101,6 +114,8 @@ impl Explanation {
 }
 
 impl Session {
+    /// A session for a loaded config: its DBC bound, its bearing calibration
+    /// applied, runs found by `mode`; `emit_signals` makes live signal points too.
     pub fn new(
         loaded: &LoadedConfig,
         mode: SegmentMode,
@@ -195,6 +210,7 @@ impl Session {
         }
     }
 
+    /// Feed one event, already parsed (from the live sequencer).
     pub fn handle_event(&mut self, t_ns: u64, event: &RigEvent) {
         self.pipeline.handle_event(t_ns, event);
     }
@@ -255,6 +271,7 @@ impl Session {
         self.pipeline.poll_output()
     }
 
+    /// Every run finished so far, in order.
     pub fn runs(&self) -> &[RunResult] {
         self.pipeline.runs()
     }
@@ -297,6 +314,7 @@ impl Session {
         (report, why)
     }
 
+    /// Close what is open and return the report.
     pub fn finish(mut self) -> CampaignReport {
         self.apply_pending(u64::MAX);
         let summary = self.pipeline.finish();

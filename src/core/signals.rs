@@ -33,12 +33,24 @@ pub enum Conversion {
     /// Factor 1 and offset 0: the raw value (an integer rounded to f64 once).
     Identity,
     /// Integer signal, integer factor and offset: exact, then one rounding.
-    Integer { factor: i128, offset: i128 },
+    Integer {
+        /// The DBC factor, exactly.
+        factor: i128,
+        /// The DBC offset, exactly.
+        offset: i128,
+    },
     /// `f64(raw) * factor + offset`.
-    Linear { factor: f64, offset: f64 },
+    Linear {
+        /// The DBC factor.
+        factor: f64,
+        /// The DBC offset.
+        offset: f64,
+    },
 }
 
 impl Conversion {
+    /// The class cantools would choose for a signal's factor and offset
+    /// (`is_float`: an IEEE float signal).
     pub fn new(factor: f64, offset: f64, is_float: bool) -> Conversion {
         let integral = |x: f64| x.fract() == 0.0 && x.abs() < EXACT_INTEGER_LIMIT;
         if factor == 1.0 && offset == 0.0 {
@@ -53,6 +65,7 @@ impl Conversion {
         }
     }
 
+    /// The physical value of a raw value, as cantools computes it.
     #[inline]
     pub fn apply(self, raw: RawValue) -> f64 {
         let raw_f64 = || match raw {
@@ -83,9 +96,13 @@ impl Conversion {
 /// One output column: a decodable signal of the DBC.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Column {
+    /// The message's name in the DBC.
     pub message: String,
+    /// The signal's name in the DBC.
     pub signal: String,
+    /// The signal's unit as the DBC writes it (empty when none).
     pub unit: String,
+    /// The message's CAN id.
     pub id: CanId,
     /// The signal has a value table (`VAL_`).
     pub has_labels: bool,
@@ -103,6 +120,7 @@ impl Column {
 pub struct Cell {
     /// Index into [`SignalDecoder::columns`].
     pub column: u32,
+    /// The physical value: the raw value through the signal's [`Conversion`].
     pub value: f64,
     /// Index into the column's value table when the raw value has a label.
     pub label: Option<u32>,
@@ -121,14 +139,21 @@ struct Planned {
 /// of the table rather than decoded from bytes the frame does not have.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ShortFrames {
+    /// Frames that were too short for at least one chosen signal.
     pub frames: u64,
+    /// Signal values left out because of them.
     pub values: u64,
     /// The first such frame: its index among all frames read (from 0).
     pub first_index: u64,
+    /// The first such frame's id.
     pub first_id: CanId,
+    /// Its message's name.
     pub first_message: String,
+    /// The first signal it was too short for.
     pub first_signal: String,
+    /// Its DLC.
     pub first_dlc: u8,
+    /// Bytes that signal (and its multiplexor switch) needs.
     pub first_needed: u8,
 }
 
@@ -151,23 +176,34 @@ impl fmt::Display for ShortFrames {
     }
 }
 
+/// Why `--signals` cannot choose the columns.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SelectError {
+    /// A `--signals` name matches no signal of the DBC.
     #[error("{file}: --signals: no signal named \"{name}\"; {}", close_list(.close))]
     Unknown {
+        /// The DBC file's name.
         file: String,
+        /// The name as given.
         name: String,
+        /// The closest `Signal` and `Message.Signal` names, at most 8.
         close: Vec<String>,
     },
+    /// A `--signals` name matches a signal that cannot be decoded.
     #[error("--signals {name}: {source}")]
     Unusable {
+        /// The name as given.
         name: String,
+        /// Why it cannot be decoded.
         #[source]
         source: DbcLoadError,
     },
+    /// No signal of the DBC can be decoded at all.
     #[error("{file}: no signal of the DBC can be decoded{}", reasons(.skipped))]
     Nothing {
+        /// The DBC file's name.
         file: String,
+        /// Why each signal was left out.
         skipped: Vec<DbcLoadError>,
     },
 }
@@ -305,6 +341,7 @@ impl SignalDecoder {
         ))
     }
 
+    /// The chosen columns, in DBC file order; a [`Cell`]'s `column` indexes them.
     pub fn columns(&self) -> &[Column] {
         &self.columns
     }

@@ -73,14 +73,23 @@ pub const RECORDER_METADATA: &str = "chainrig.recorder";
 /// about four minutes of a full reference-rig bus, some 100 MB.
 pub const OVERFLOW_MAX: usize = 1 << 20;
 
+/// What the control loop hands the writer thread, in order.
 pub enum RecMsg {
+    /// Start a recording: create the file, attach the config's files, write the
+    /// producer's metadata.
     Open {
+        /// Where the recording goes.
         path: PathBuf,
+        /// The config whose files are attached.
         loaded: Arc<LoadedConfig>,
+        /// The plan's start, ns on the frames' clock: the attachments' log time.
         t_ns: u64,
+        /// The producer's metadata record (program, command line).
         metadata: BTreeMap<String, String>,
     },
+    /// A frame to record on `/can/<iface>/rx` or `/tx`.
     Frame(Direction, Frame),
+    /// A JSON message: (topic, log time ns, bytes).
     Json(&'static str, u64, Vec<u8>),
     /// Finish the file; what had to be dropped goes into its metadata.
     Close(Drops),
@@ -112,12 +121,16 @@ pub struct Drops {
 /// What the writer thread tells the acquisition loop.
 #[derive(Debug)]
 pub enum RecNotice {
+    /// The recording was created.
     Opened(PathBuf),
+    /// The recording was finished, with what was written.
     Closed(PathBuf, WriteStats),
     /// Writing failed (disk full, permissions): the plan must stop. What was
     /// written up to the last whole chunk stays readable.
     Failed(PathBuf, String),
+    /// The plan's results files were written: (directory, runs).
     ResultsWritten(PathBuf, usize),
+    /// The plan's results files could not be written: (directory, error).
     ResultsFailed(PathBuf, String),
     /// From the report thread, through the same channel.
     Report(crate::daemon::reports::ReportNotice),
@@ -150,6 +163,7 @@ pub struct RecorderStats {
     pub overflow: u64,
     /// Since the daemon started.
     pub signals_dropped: u64,
+    /// Frames, events and results dropped since the daemon started (past the overflow bound).
     pub messages_dropped: u64,
     /// How long the writer has been stuck on one message while others wait.
     pub stalled_ms: u64,
@@ -167,6 +181,8 @@ struct Progress {
 /// the recorder starts.
 type Notify = Arc<dyn Fn(RecNotice) + Send + Sync>;
 
+/// The recorder: a writer thread behind a bounded channel that never
+/// blocks the control loop; signals are dropped first when the disk falls behind.
 pub struct Recorder {
     iface: String,
     opts: WriterOptions,
@@ -435,6 +451,7 @@ impl Recorder {
         self.drops
     }
 
+    /// The recorder's state for `/status` and `/metrics`.
     pub fn stats(&self) -> RecorderStats {
         RecorderStats {
             queued: self.waiting(),

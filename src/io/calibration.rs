@@ -10,10 +10,13 @@ use crate::core::calibration::{CalibrateError, CalibrateOptions, from_report};
 use crate::core::pipeline::SegmentMode;
 use crate::io::replay::{ReplayError, ReplayHooks, ReplayOptions, replay_file};
 
+/// Why a calibration could not be made from a sweep recording.
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
+    /// The recording could not be replayed.
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// The replayed sweep could not be fitted, or the file could not be hashed.
     #[error(transparent)]
     Calibrate(#[from] CalibrateError),
 }

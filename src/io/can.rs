@@ -12,11 +12,15 @@ use socketcan::{CanFrame, SocketOptions};
 
 use crate::core::frame::Frame;
 
+/// A CAN interface that could not be opened, with what to do about it.
 #[derive(Debug, thiserror::Error)]
 #[error("CAN interface `{iface}` (from {origin}): {message}")]
 pub struct CanOpenError {
+    /// The interface's name.
     pub iface: String,
+    /// Where the name came from (`--iface`, the config's key).
     pub origin: String,
+    /// What went wrong, and what was expected.
     pub message: String,
 }
 
@@ -91,11 +95,14 @@ pub fn open_blocking(iface: &str, origin: &str) -> Result<socketcan::CanSocket, 
     Ok(s)
 }
 
+/// A system time as ns since the Unix epoch (0 before it).
 pub fn system_time_ns(t: SystemTime) -> u64 {
     t.duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// The wall clock now, ns since the Unix epoch: the time base of the
+/// kernel's receive timestamps.
 pub fn now_ns() -> u64 {
     system_time_ns(SystemTime::now())
 }
@@ -140,6 +147,7 @@ pub fn to_socketcan(f: &Frame) -> CanFrame {
     CanFrame::from(raw)
 }
 
+/// The error means the interface is down or gone (ENETDOWN, ENXIO), not a failed socket.
 pub fn is_link_down(e: &std::io::Error) -> bool {
     matches!(e.raw_os_error(), Some(libc::ENETDOWN) | Some(libc::ENXIO))
 }
@@ -147,13 +155,18 @@ pub fn is_link_down(e: &std::io::Error) -> bool {
 /// The interface's kernel counters of frames it could not deliver.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct KernelDrops {
+    /// `rx_dropped`: frames the kernel dropped on receive.
     pub rx_dropped: u64,
+    /// `rx_over_errors`: receive overruns.
     pub rx_over_errors: u64,
+    /// `rx_fifo_errors`: receive FIFO overruns.
     pub rx_fifo_errors: u64,
+    /// `tx_dropped`: frames the kernel dropped on send.
     pub tx_dropped: u64,
 }
 
 impl KernelDrops {
+    /// Every receive drop counter together.
     pub fn total_rx(&self) -> u64 {
         self.rx_dropped + self.rx_over_errors + self.rx_fifo_errors
     }

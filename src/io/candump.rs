@@ -11,18 +11,24 @@ use std::fmt::Write as _;
 use crate::core::frame::{CAN_ERR_FLAG, Frame};
 use crate::math::units::{NS_PER_S_U64, NS_PER_US_U64};
 
+/// A log line that is not a classic CAN frame as candump writes it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{file}:{line}: {message}; expected `(seconds.micros) iface id#hexdata`")]
 pub struct CandumpError {
+    /// The log's name.
     pub file: String,
+    /// 1-based line number.
     pub line: usize,
+    /// What is wrong with the line.
     pub message: String,
 }
 
 /// One parsed log line.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LogLine<'a> {
+    /// The interface the frame was logged on.
     pub iface: &'a str,
+    /// The frame, timestamped from the line's seconds.micros.
     pub frame: Frame,
 }
 
@@ -257,24 +263,34 @@ pub mod files {
     use crate::io::mcap::{Item, RecordError, RecordingReader, RecordingWriter, WriterOptions};
     use crate::math::units::NS_PER_US_U64;
 
+    /// Why a candump log could not be imported or a recording exported.
     #[derive(Debug, thiserror::Error)]
     pub enum InterchangeError {
+        /// A log line that is not a frame.
         #[error(transparent)]
         Line(#[from] CandumpError),
+        /// The recording could not be read or written.
         #[error(transparent)]
         Record(#[from] RecordError),
+        /// The log could not be read or written.
         #[error("{file}: {source}")]
         Io {
+            /// The log's path.
             file: String,
+            /// The IO error.
             #[source]
             source: std::io::Error,
         },
+        /// The log's timestamps go back in time.
         #[error(
             "{file}:{line}: timestamp goes back by {back_us} µs; candump logs are in time order"
         )]
         Backwards {
+            /// The log's path.
             file: String,
+            /// 1-based line where time went back.
             line: usize,
+            /// By how much, µs.
             back_us: u64,
         },
     }

@@ -52,25 +52,41 @@ const TAIL_LEN: usize = 16;
 /// Stamp and frame_id length: the part before the first variable-length field.
 const FIXED_HEAD_LEN: usize = HEADER_LEN + 12;
 
+/// Why a CDR message is not a `can_msgs/msg/Frame` chainrig reads.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum CdrError {
+    /// The message ends before a field.
     #[error(
         "CDR can_msgs/msg/Frame: expected {what} at byte {offset}, \
          but the message is {len} bytes (needs {need})"
     )]
     Truncated {
+        /// The field expected.
         what: &'static str,
+        /// Its byte offset.
         offset: usize,
+        /// Bytes the message needs to hold it.
         need: usize,
+        /// Bytes the message has.
         len: usize,
     },
+    /// An encapsulation other than plain CDR, little- or big-endian.
     #[error(
         "CDR can_msgs/msg/Frame: encapsulation kind 0x{kind:04x} at byte 0; \
          expected CDR_LE (0x0001) or CDR_BE (0x0000)"
     )]
-    BadEncapsulation { kind: u16 },
+    BadEncapsulation {
+        /// The encapsulation kind as read.
+        kind: u16,
+    },
+    /// A DLC over 8 (CAN FD or garbage).
     #[error("CDR can_msgs/msg/Frame: dlc {dlc} at byte {offset}; expected 0..=8 (classic CAN)")]
-    BadDlc { dlc: u8, offset: usize },
+    BadDlc {
+        /// The DLC as read.
+        dlc: u8,
+        /// Its byte offset.
+        offset: usize,
+    },
 }
 
 #[inline]
@@ -172,6 +188,8 @@ impl RawName {
         Some((head, word))
     }
 
+    /// The spelling of `data`'s `frame_id`; None for a message that is not
+    /// little-endian or whose name is longer than 7 bytes.
     pub fn of(data: &[u8]) -> Option<RawName> {
         let (head, word) = Self::head_and_word(data)?;
         // Little-endian only: the length field is read as such.
@@ -191,6 +209,7 @@ impl RawName {
         })
     }
 
+    /// Whether `data`'s `frame_id` is spelled as this one's (the same name).
     #[inline(always)]
     pub fn spells(&self, data: &[u8]) -> bool {
         Self::head_and_word(data).is_some_and(|(h, w)| h == self.head && w & self.mask == self.word)

@@ -18,55 +18,78 @@ use crate::io::candump::{CandumpError, parse_line};
 use crate::io::mcap::{Item, RecordError, RecordingReader};
 use crate::io::table::{FrameMeta, TableError, TableWriter};
 
+/// Why `chainrig decode` failed.
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {
+    /// The input or the DBC could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file (`:line` for a candump log's line).
         path: String,
+        /// The IO error.
         source: std::io::Error,
     },
+    /// The DBC could not be loaded.
     #[error(transparent)]
     Dbc(#[from] DbcLoadError),
+    /// `--signals` cannot choose the columns.
     #[error(transparent)]
     Select(#[from] SelectError),
+    /// The MCAP recording could not be read.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// A candump line that is not a frame.
     #[error(transparent)]
     Candump(#[from] CandumpError),
+    /// The table could not be written.
     #[error(transparent)]
     Table(#[from] TableError),
+    /// The input is neither MCAP nor a candump log.
     #[error(
         "{path}: not an input chainrig decodes: {found}; expected an MCAP file (it starts \
          with the bytes 89 4D 43 41 50 30 0D 0A) or a candump -l log (lines like \
          `(1767225600.000125) can0 101#C01DFEFF`)"
     )]
-    UnknownInput { path: String, found: String },
+    UnknownInput {
+        /// The input file.
+        path: String,
+        /// What its start looks like instead.
+        found: String,
+    },
 }
 
+/// What `chainrig decode` writes, and from which frames.
 #[derive(Clone, Debug, Default)]
 pub struct DecodeOptions {
     /// Signal names (`Signal` or `Message.Signal`); `None` for all.
     pub signals: Option<Vec<String>>,
+    /// One row per frame with a column per signal, instead of one row per signal value.
     pub wide: bool,
+    /// Write value-table labels (a `label` column, or label text in wide form).
     pub labels: bool,
     /// Only frames of this channel (MCAP: the interface, or the frame_id
     /// of another tool's frames; candump: the interface).
     pub channel: Option<String>,
+    /// Decompression threads for an MCAP input (at least one).
     pub threads: usize,
 }
 
 /// What one decode did, for the command's summary and warnings.
 #[derive(Clone, Debug, Default)]
 pub struct DecodeSummary {
+    /// `MCAP` or `candump log`.
     pub input_kind: &'static str,
     /// Frames read (before `channel`).
     pub frames: u64,
     /// Frames that gave at least one row (long) or their row (wide).
     pub frames_decoded: u64,
+    /// Rows written.
     pub rows: u64,
+    /// Signal columns chosen.
     pub columns: usize,
     /// Signals of the DBC that cannot be decoded (without `--signals`).
     pub skipped_signals: Vec<DbcLoadError>,
+    /// Frames too short for some of their signals, when any were.
     pub short: Option<ShortFrames>,
     /// Problems the MCAP reader worked around (a truncated file, skipped chunks).
     pub read_warnings: Vec<String>,

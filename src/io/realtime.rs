@@ -23,13 +23,17 @@ pub struct RealtimeStatus {
     pub error: Option<String>,
 }
 
+/// `SCHED_FIFO` was refused, with the limit the process has and how to grant it.
 #[derive(Debug, thiserror::Error)]
 #[error(
     "SCHED_FIFO priority {priority} refused: {source}; the process may use real-time priorities up to {limit} (RLIMIT_RTPRIO). Grant it with LimitRTPRIO={priority} in the systemd unit (deploy/chainrig.service does), `ulimit -r {priority}`, or CAP_SYS_NICE; the control loop runs at normal priority meanwhile"
 )]
 pub struct RealtimeError {
+    /// The priority asked for.
     pub priority: u8,
+    /// `RLIMIT_RTPRIO`'s soft limit (`any` when unlimited).
     pub limit: String,
+    /// The error `sched_setscheduler` gave.
     pub source: std::io::Error,
 }
 

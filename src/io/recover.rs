@@ -7,18 +7,25 @@ use crate::io::mcap::{
     Item, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
 };
 
+/// What `chainrig recover` rewrote, and what reading the damaged file found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recovered {
+    /// CAN frames rewritten.
     pub frames: u64,
+    /// JSON messages rewritten.
     pub json_messages: u64,
+    /// Attachments rewritten.
     pub attachments: u64,
+    /// Metadata records rewritten.
     pub metadata: u64,
     /// Messages of channels that are neither CAN frames nor JSON: their
     /// schema is unknown to chainrig, so they cannot be rewritten.
     pub dropped_other: u64,
+    /// What reading the damaged file found (truncation, skipped chunks).
     pub read: ReadReport,
 }
 
+/// Rewrites everything readable of the recording `src` into a new, valid MCAP file `dst`.
 pub fn recover(src: &Path, dst: &Path) -> Result<Recovered, RecordError> {
     let mut w = RecordingWriter::create(dst, WriterOptions::default())?;
     let mut registered: Vec<String> = Vec::new();

@@ -16,34 +16,52 @@ use crate::io::mcap::layout::EVENTS_TOPIC;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
 use crate::math::units::S_PER_NS;
 
+/// Why a recording could not be replayed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
+    /// The recording could not be read.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// The config (given or attached) could not be used.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The session could not be built from the config.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// No `--config`, and no config attachment before the first frame.
     #[error(
         "{file}: the recording carries no rig config attachment (media type \"{CONFIG_MEDIA_TYPE}\") before its first frame; pass --config <rig.toml>"
     )]
-    NoConfig { file: String },
+    NoConfig {
+        /// The recording's file name.
+        file: String,
+    },
+    /// An attachment the replay needs could not be read (not UTF-8, a second config).
     #[error("{file}: attachment {name}: {message}")]
     Attachment {
+        /// The recording's file name.
         file: String,
+        /// The attachment's name.
         name: String,
+        /// What is wrong with it.
         message: String,
     },
 }
 
+/// How a recording is replayed.
 #[derive(Debug, Clone, Default)]
 pub struct ReplayOptions {
+    /// The config to use instead of the attached one (`--config`).
     pub config: Option<LoadedConfig>,
+    /// The bearing calibration to apply instead of the config's (`--bearings`).
     pub bearings: Option<LoadedCalibration>,
+    /// How runs are found.
     pub mode: SegmentMode,
+    /// Decompression threads (at least one).
     pub threads: usize,
     /// Steady-state cutting: overrides `plan.run_length_s` and `steady.settle_s`.
     pub run_length_s: Option<f64>,
+    /// Overrides `steady.settle_s` for steady-state cutting, s.
     pub settle_s: Option<f64>,
     /// Make no filtered series (nothing will write series.csv): saves the
     /// zero-phase filter per run; every other result is the same.
@@ -70,7 +88,9 @@ pub struct ReplayHooks<'a> {
 /// it did.
 #[derive(Debug)]
 pub struct Replayed {
+    /// The campaign report.
     pub report: CampaignReport,
+    /// Why segmentation found the runs it did.
     pub explanation: Explanation,
 }
 

@@ -29,9 +29,12 @@ const WIDE_ROWS_PER_GROUP: usize = 1 << 15;
 /// zstd's own default level: a good ratio at several hundred MB/s.
 const ZSTD_LEVEL: i32 = 3;
 
+/// How `chainrig decode` writes its table, chosen by OUT's extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TableFormat {
+    /// `.csv`, through the `csv` crate.
     Csv,
+    /// `.parquet`, through the `parquet` crate's column writers (ZSTD).
     Parquet,
 }
 
@@ -53,31 +56,58 @@ impl TableFormat {
     }
 }
 
+/// Why the table could not be written; each names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
+    /// OUT's extension is neither `.csv` nor `.parquet`.
     #[error(
         "{}: unknown table format {ext}; expected a .csv or a .parquet file name",
         path.display()
     )]
-    Extension { path: PathBuf, ext: String },
+    Extension {
+        /// OUT as given.
+        path: PathBuf,
+        /// The extension found, or `(none)`.
+        ext: String,
+    },
+    /// Creating, writing or renaming the file failed.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The IO error.
         source: std::io::Error,
     },
+    /// The CSV writer failed.
     #[error("{}: {source}", path.display())]
-    Csv { path: PathBuf, source: csv::Error },
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// The `csv` crate's error.
+        source: csv::Error,
+    },
+    /// The Parquet writer failed.
     #[error("{}: writing Parquet: {source}", path.display())]
-    Parquet { path: PathBuf, source: ParquetError },
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The `parquet` crate's error.
+        source: ParquetError,
+    },
 }
 
 /// What every row says about its frame.
 #[derive(Clone, Copy, Debug)]
 pub struct FrameMeta<'a> {
+    /// Receive time, ns since the Unix epoch.
     pub time_ns: u64,
+    /// The CAN interface (channel) the frame came on.
     pub channel: &'a str,
+    /// `rx` or `tx`.
     pub dir: &'a str,
+    /// The CAN id, without flag bits.
     pub can_id: u32,
+    /// The message's name in the DBC.
     pub message: &'a str,
 }
 
@@ -97,6 +127,8 @@ pub fn format_value(v: f64) -> String {
     }
 }
 
+/// `chainrig decode`'s table, long or wide, as CSV or Parquet: written to
+/// `OUT.partial` and renamed at [`finish`](Self::finish), so a failed decode leaves no half file.
 pub struct TableWriter {
     out: PathBuf,
     temp: TempFile,

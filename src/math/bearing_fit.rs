@@ -22,14 +22,19 @@ pub enum FitForm {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct BearingFit {
+    /// The drag law's form.
     pub form: FitForm,
     /// Coefficients in N·m, N·m/(rad/s), N·m/(rad/s)².
     pub coefficients: Vec<f64>,
     /// Covariance of the coefficients, row-major, same units squared.
     pub covariance: Vec<Vec<f64>>,
+    /// Standard deviation of the measured drag about the fit, N·m (at the points' mean weight).
     pub residual_sd_nm: f64,
+    /// Coefficient of determination of the fit, weighted.
     pub r_squared: f64,
+    /// Lowest |speed| the points cover, rpm.
     pub speed_min_rpm: f64,
+    /// Highest |speed| the points cover, rpm.
     pub speed_max_rpm: f64,
     /// The measured points the fit came from: [speed rpm, drag N·m].
     #[serde(default)]
@@ -84,6 +89,7 @@ impl BearingFit {
         v.max(0.0).sqrt()
     }
 
+    /// Whether a speed (rpm, either sign) lies within the speeds the points cover.
     pub fn covers_rpm(&self, speed_rpm: f64) -> bool {
         let s = speed_rpm.abs();
         s >= self.speed_min_rpm && s <= self.speed_max_rpm

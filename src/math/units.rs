@@ -6,24 +6,34 @@
 
 use std::f64::consts::PI;
 
+/// Nanoseconds in a second.
 pub const NS_PER_S: f64 = 1e9;
+/// Seconds in a nanosecond.
 pub const S_PER_NS: f64 = 1e-9;
+/// Nanoseconds in a millisecond.
 pub const NS_PER_MS: f64 = 1e6;
+/// Milliseconds in a nanosecond.
 pub const MS_PER_NS: f64 = 1e-6;
+/// Nanoseconds in a day.
 pub const NS_PER_DAY: f64 = 86_400e9;
+/// Seconds in a minute.
 pub const S_PER_MIN: f64 = 60.0;
 /// Integer forms, for splitting timestamps into seconds and fractions.
 pub const NS_PER_S_U64: u64 = 1_000_000_000;
+/// Nanoseconds in a microsecond, as an integer.
 pub const NS_PER_US_U64: u64 = 1_000;
 
+/// A speed in rpm as rad/s.
 pub fn rpm_to_rad_s(speed_rpm: f64) -> f64 {
     speed_rpm * (2.0 * PI / S_PER_MIN)
 }
 
+/// A speed in rad/s as rpm.
 pub fn rad_s_to_rpm(speed_rad_s: f64) -> f64 {
     speed_rad_s * (S_PER_MIN / (2.0 * PI))
 }
 
+/// A time in ns (since the epoch, or a span) as seconds.
 pub fn ns_to_s(t_ns: u64) -> f64 {
     t_ns as f64 / NS_PER_S
 }

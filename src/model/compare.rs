@@ -10,6 +10,7 @@ use crate::core::campaign::{CampaignReport, ConditionResult};
 use crate::core::events::Condition;
 use crate::model::{EfficiencyModel, OperatingPoint, ZhangTak};
 
+/// How measured conditions are handed to a model for comparison.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CompareOptions {
     /// D_chain passed to the model with each measured point.
@@ -33,6 +34,7 @@ pub enum Verdict {
 }
 
 impl Verdict {
+    /// The verdict's lower-case name, as outputs spell it.
     pub fn as_str(self) -> &'static str {
         match self {
             Verdict::Consistent => "consistent",
@@ -42,18 +44,22 @@ impl Verdict {
     }
 }
 
+/// One condition, measured against a model at its measured mean operating point.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ConditionComparison {
     /// The nominal condition from the plan.
     pub condition: Condition,
     /// The offset the model was evaluated at (the plan's, or the assumed one).
     pub offset_deg: f64,
+    /// Whether `offset_deg` was assumed (`--offset-deg`) rather than known from the plan.
     pub offset_assumed: bool,
     /// The measured mean operating point the model was evaluated at.
     pub speed_in_rpm: f64,
+    /// The measured mean output sprocket torque the model was evaluated at, N·m.
     pub torque_out_nm: f64,
     /// Fractions.
     pub efficiency_measured: f64,
+    /// The model's efficiency at the measured point, fraction.
     pub efficiency_model: f64,
     /// Δ = η_meas − η_model in percentage points.
     pub delta_points: f64,
@@ -63,8 +69,11 @@ pub struct ConditionComparison {
     pub expanded_uncertainty_points: f64,
     /// |Δ| / U; NaN when U is unknown.
     pub delta_over_u: f64,
+    /// |Δ| against U: consistent, significant, or undetermined.
     pub verdict: Verdict,
+    /// Valid runs of the condition.
     pub runs_valid: u32,
+    /// Runs of the condition, valid or not.
     pub runs_total: u32,
     /// The bearing calibration did not cover this condition's speed.
     pub calibration_extrapolated: bool,
@@ -75,10 +84,13 @@ pub struct ConditionComparison {
 /// A condition that could not be compared, and why.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SkippedCondition {
+    /// The condition.
     pub condition: Condition,
+    /// Why it was not compared (no valid runs, offset unknown, the model refused it).
     pub reason: String,
 }
 
+/// Which quantity a sweep varies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SweepKind {
@@ -89,6 +101,7 @@ pub enum SweepKind {
 }
 
 impl SweepKind {
+    /// The kind's lower-case name, as outputs spell it.
     pub fn as_str(self) -> &'static str {
         match self {
             SweepKind::Speed => "speed",
@@ -100,11 +113,17 @@ impl SweepKind {
 /// min–max |Δ| over a set of comparisons, in both units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ErrorRange {
+    /// Smallest |Δ|, percentage points.
     pub abs_delta_points_min: f64,
+    /// Largest |Δ|, percentage points.
     pub abs_delta_points_max: f64,
+    /// Smallest |Δ / η_model|, percent.
     pub abs_delta_relative_percent_min: f64,
+    /// Largest |Δ / η_model|, percent.
     pub abs_delta_relative_percent_max: f64,
+    /// Conditions in the range.
     pub conditions: usize,
+    /// Of those, conditions whose |Δ| exceeds U.
     pub significant: usize,
 }
 
@@ -161,14 +180,18 @@ impl ErrorRange {
 /// or more values of the swept one.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Sweep {
+    /// Speed sweep or torque sweep.
     pub kind: SweepKind,
     /// The nominal value held fixed: torque (N·m) for a speed sweep, speed
     /// (rpm) for a torque sweep.
     pub fixed_torque_nm: Option<f64>,
+    /// The nominal speed held fixed in a torque sweep, rpm; None for a speed sweep.
     pub fixed_speed_rpm: Option<f64>,
+    /// The lateral offset the sweep is at, degrees.
     pub offset_deg: f64,
     /// Indices into `Comparison::conditions`, ordered by the swept value.
     pub members: Vec<usize>,
+    /// min–max |Δ| over the sweep's conditions.
     pub range: ErrorRange,
 }
 
@@ -200,17 +223,25 @@ pub fn fmt_num(x: f64) -> String {
     if s == "-0" { "0".into() } else { s.into() }
 }
 
+/// A campaign compared with one model: per condition, the sweeps, and what was left out.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
+    /// The model's name.
     pub model: String,
+    /// The Zhang–Tak preset, when the model has one.
     pub preset: Option<Preset>,
+    /// D_chain the model was given, N·s/m.
     pub damping_ns_per_m: f64,
+    /// The compared conditions, in campaign order.
     pub conditions: Vec<ConditionComparison>,
+    /// The conditions that could not be compared, and why.
     pub skipped: Vec<SkippedCondition>,
+    /// The plan's speed and torque sweeps among the compared conditions.
     pub sweeps: Vec<Sweep>,
 }
 
 impl Comparison {
+    /// min–max |Δ| over every condition of the sweeps of one kind, each condition once.
     pub fn range_of_kind(&self, kind: SweepKind) -> Option<ErrorRange> {
         let mut idx: Vec<usize> = self
             .sweeps
@@ -223,6 +254,7 @@ impl Comparison {
         ErrorRange::of(idx.iter().map(|&i| &self.conditions[i]))
     }
 
+    /// min–max |Δ| over every compared condition.
     pub fn overall_range(&self) -> Option<ErrorRange> {
         ErrorRange::of(&self.conditions)
     }
@@ -383,14 +415,20 @@ pub fn find_sweeps(conditions: &[ConditionComparison]) -> Vec<Sweep> {
 /// printed equations say about the offset (docs/model.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct OffsetTrend {
+    /// The Zhang–Tak preset's name.
     pub preset: String,
+    /// Input speed, rpm.
     pub speed_rpm: f64,
+    /// Torque, N·m: the output torque, or the input torque under `tension_from = input`.
     pub torque_nm: f64,
+    /// D_chain, N·s/m: the model's geometry's.
     pub damping_ns_per_m: f64,
     /// (offset °, η fraction).
     pub etas: Vec<(f64, f64)>,
 }
 
+/// η at 0, 1, 2 and 3° of offset at one speed (rpm) and torque (N·m) under
+/// a Zhang–Tak model; None if the model refuses any of them.
 pub fn offset_trend(model: &ZhangTak, speed_rpm: f64, torque_nm: f64) -> Option<OffsetTrend> {
     let d = model.geometry.damping_ns_per_m;
     let etas = [0.0, 1.0, 2.0, 3.0]

@@ -24,13 +24,16 @@ use crate::model::{EfficiencyModel, ModelError, OperatingPoint, ZhangTak};
 pub enum FitParameter {
     /// μ1 = μ2, one value for both contacts.
     Mu,
+    /// μ1, pin–bush friction, alone.
     Mu1,
+    /// μ2, bush–roller friction, alone.
     Mu2,
     /// D_chain, N·s/m.
     Damping,
 }
 
 impl FitParameter {
+    /// Every parameter, in the order error messages list them; parsing looks names up here.
     pub const ALL: [FitParameter; 4] = [
         FitParameter::Mu,
         FitParameter::Mu1,
@@ -38,6 +41,7 @@ impl FitParameter {
         FitParameter::Damping,
     ];
 
+    /// The parameter's command-line and JSON spelling.
     pub fn as_str(self) -> &'static str {
         match self {
             FitParameter::Mu => "mu",
@@ -47,6 +51,7 @@ impl FitParameter {
         }
     }
 
+    /// The parameter's unit, empty for the dimensionless friction coefficients.
     pub fn unit(self) -> &'static str {
         match self {
             FitParameter::Damping => "N·s/m",
@@ -93,26 +98,35 @@ impl FromStr for FitParameter {
     }
 }
 
+/// Why a fit could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FitError {
+    /// A parameter name that is none of mu, mu1, mu2, damping.
     #[error("unknown fit parameter '{0}', expected one of: mu, mu1, mu2, damping")]
     UnknownParameter(String),
+    /// The parameter list is empty, repeats one, or ties `mu` with `mu1`/`mu2`.
     #[error("fit parameters: {0}")]
     BadParameters(String),
+    /// No more usable conditions than parameters.
     #[error(
         "{points} usable conditions for {parameters} parameters: a fit needs more conditions than parameters{detail}"
     )]
     TooFewPoints {
+        /// Usable conditions.
         points: usize,
+        /// Parameters to fit.
         parameters: usize,
+        /// The conditions skipped and why, in parentheses, or empty.
         detail: String,
     },
+    /// Two or more parameters have proportional effects on η at these conditions; their names.
     #[error(
         "the conditions cannot tell {0} apart (their effects on η are proportional here); \
          fit fewer parameters, or add conditions that separate them (D needs a range of n/T, \
          μ1 against μ2 needs coplanar and offset runs)"
     )]
     NotIdentifiable(String),
+    /// The model could not predict at the starting parameters.
     #[error("model at the starting parameters: {0}")]
     Model(#[from] ModelError),
 }
@@ -120,9 +134,13 @@ pub enum FitError {
 /// One measured condition as the fit sees it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FitPoint {
+    /// Mean input shaft speed of the condition's valid runs, rpm.
     pub speed_in_rpm: f64,
+    /// Mean output sprocket torque of the condition's valid runs, N·m.
     pub torque_out_nm: f64,
+    /// Mean input sprocket torque, N·m, when measured (for `tension_from = input`).
     pub torque_in_nm: Option<f64>,
+    /// Lateral offset, degrees: the condition's, or the one assumed for conditions without.
     pub offset_deg: f64,
     /// Fraction.
     pub efficiency: f64,
@@ -130,10 +148,15 @@ pub struct FitPoint {
     pub u_efficiency: f64,
 }
 
+/// What to fit, and how long to try.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitOptions {
+    /// The parameters varied, each at most once.
     pub parameters: Vec<FitParameter>,
+    /// Levenberg–Marquardt iterations before giving up (the result then says not converged).
     pub max_iterations: usize,
+    /// Lateral offset, degrees, for conditions that do not know theirs (recordings without events);
+    /// None skips them.
     pub assume_offset_deg: Option<f64>,
 }
 
@@ -147,17 +170,24 @@ impl Default for FitOptions {
     }
 }
 
+/// One fitted parameter: where it started, where it ended, how sure.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FittedParameter {
+    /// Which parameter.
     pub name: FitParameter,
+    /// Its unit (`N·s/m` for D_chain, empty for μ).
     pub unit: &'static str,
+    /// The value the fit started from: the config's.
     pub initial: f64,
+    /// The fitted value.
     pub value: f64,
+    /// Its standard error, from the covariance scaled by χ²/dof.
     pub standard_error: f64,
     /// The fit ended on the bound value ≥ 0; the standard error then means little.
     pub at_bound: bool,
 }
 
+/// How the conditions were weighted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Weighting {
@@ -167,15 +197,22 @@ pub enum Weighting {
     Unweighted,
 }
 
+/// A fit's outcome, as `chainrig fit` prints and writes it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FitResult {
+    /// The model's name (`zhang-tak`).
     pub model: String,
+    /// The Zhang–Tak preset the fit used.
     pub preset: String,
+    /// The fitted parameters, in the order asked.
     pub parameters: Vec<FittedParameter>,
     /// Correlation matrix of the parameters, in `parameters` order.
     pub correlation: Vec<Vec<f64>>,
+    /// Conditions fitted.
     pub points: usize,
+    /// Conditions minus parameters.
     pub degrees_of_freedom: usize,
+    /// How the conditions were weighted.
     pub weighting: Weighting,
     /// Weighted residual sum of squares per degree of freedom. The
     /// covariance is scaled by it, so the standard errors reflect the
@@ -184,11 +221,15 @@ pub struct FitResult {
     pub chi2_per_dof: f64,
     /// RMS of Δ = η_meas − η_model in points, before and after.
     pub residual_rms_points_before: f64,
+    /// RMS of Δ at the fitted parameters, points.
     pub residual_rms_points_after: f64,
     /// min–max |Δ| over the fitted conditions, before and after.
     pub error_range_before: Option<ErrorRange>,
+    /// min–max |Δ| over the fitted conditions, at the fitted parameters.
     pub error_range_after: Option<ErrorRange>,
+    /// Levenberg–Marquardt iterations run.
     pub iterations: usize,
+    /// Whether the iteration met its convergence test before the limit.
     pub converged: bool,
     /// The geometry with the fitted values in place.
     pub geometry: ChainGeometry,
@@ -197,10 +238,12 @@ pub struct FitResult {
 }
 
 impl FitResult {
+    /// The fitted value of one parameter, if it was fitted.
     pub fn value(&self, p: FitParameter) -> Option<&FittedParameter> {
         self.parameters.iter().find(|f| f.name == p)
     }
 
+    /// The result as pretty JSON with a final newline.
     pub fn to_json(&self) -> String {
         let mut s = serde_json::to_string_pretty(self).expect("fit results serialise");
         s.push('\n');

@@ -8,12 +8,15 @@ use serde::Serialize;
 
 use crate::model::{EfficiencyModel, ModelError, OperatingPoint, Prediction};
 
+/// An axis spec that does not parse, or gives no point.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{option}: '{spec}': {message}")]
 pub struct GridError {
     /// The command-line option (or config key) the spec came from.
     pub option: String,
+    /// The spec as given.
     pub spec: String,
+    /// What is wrong with it.
     pub message: String,
 }
 
@@ -77,10 +80,15 @@ pub fn parse_axis(spec: &str, option: &str) -> Result<Vec<f64>, GridError> {
 /// model takes its tension from the input side.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GridSpec {
+    /// Input sprocket speeds, rpm.
     pub speeds_rpm: Vec<f64>,
+    /// Torques, N·m: output, or input when `torque_is_input`.
     pub torques_nm: Vec<f64>,
+    /// Lateral offsets, degrees.
     pub offsets_deg: Vec<f64>,
+    /// Span damping coefficients D_chain, N·s/m.
     pub dampings_ns_per_m: Vec<f64>,
+    /// The torques are input torques (the model takes its tension from the input side).
     pub torque_is_input: bool,
 }
 
@@ -97,9 +105,12 @@ impl GridSpec {
     }
 }
 
+/// One grid point and the model's prediction there.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GridRow {
+    /// The operating point.
     pub point: OperatingPoint,
+    /// What the model predicts there.
     pub prediction: Prediction,
 }
 
@@ -159,6 +170,7 @@ fn g(x: f64) -> String {
     }
 }
 
+/// The grid as CSV: one row per point, the loss split in columns (empty for models without one).
 pub fn to_csv(rows: &[GridRow]) -> String {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(COLUMNS).expect("writing to memory");
@@ -197,6 +209,7 @@ pub fn to_csv(rows: &[GridRow]) -> String {
     String::from_utf8(w.into_inner().expect("writing to memory")).expect("the cells are UTF-8")
 }
 
+/// The grid and its predictions as pretty JSON with a final newline.
 pub fn to_json(spec: &GridSpec, rows: &[GridRow]) -> String {
     #[derive(Serialize)]
     struct Out<'a> {

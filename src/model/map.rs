@@ -12,11 +12,13 @@ use crate::model::{
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{source_name}, line {line}, {field}: {message}")]
 pub struct MapCsvError {
+    /// The map's file name.
     pub source_name: String,
     /// 1-based line in the file.
     pub line: usize,
     /// The column (or `header`) at fault.
     pub field: String,
+    /// What is wrong, and what was expected.
     pub message: String,
 }
 
@@ -183,14 +185,17 @@ impl EfficiencyMap {
         })
     }
 
+    /// The map's file name.
     pub fn source_name(&self) -> &str {
         &self.source_name
     }
 
+    /// The speed axis, rpm, ascending.
     pub fn speeds_rpm(&self) -> &[f64] {
         &self.speeds_rpm
     }
 
+    /// The output torque axis, N·m, ascending.
     pub fn torques_nm(&self) -> &[f64] {
         &self.torques_nm
     }

@@ -72,7 +72,9 @@ fn validate_geometry(g: &ChainGeometry) -> Result<(), ModelError> {
 /// The Zhang & Tak (2020) model under a chosen reading.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ZhangTak {
+    /// The chain and sprockets (`[chain]`).
     pub geometry: ChainGeometry,
+    /// The reading: preset and switches (`[model]`).
     pub options: ModelOptions,
 }
 
@@ -102,6 +104,7 @@ impl ZhangTak {
         )
     }
 
+    /// The articulation angle θ under the options, rad: α_m from the geometry, or 2π/N_s1.
     pub fn theta_rad(&self) -> Result<f64, ModelError> {
         match self.options.theta_from {
             ThetaFrom::AlphaM => self.geometry.theta_rad.ok_or(ModelError::MissingGeometry {

@@ -13,14 +13,18 @@ use crate::report::{comparison, html, markdown, notes, plots};
 /// events do not say it.
 #[derive(Debug, Clone, Default)]
 pub struct ReportOptions {
+    /// Lateral offset to assume, degrees, for conditions whose recording does not know theirs.
     pub assume_offset_deg: Option<f64>,
 }
 
 /// The three report files.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Report {
+    /// report.html: one self-contained page, plots as inline SVG.
     pub html: String,
+    /// report.md: the same tables and notes in Markdown.
     pub markdown: String,
+    /// comparison.csv: measured against predicted, one row per campaign and condition.
     pub csv: String,
     /// Plot ids in page order, for callers and tests.
     pub plot_ids: Vec<String>,

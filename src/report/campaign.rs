@@ -15,12 +15,15 @@ pub struct CampaignInput {
     pub label: String,
     /// File the campaign came from (name only).
     pub source: String,
+    /// The config's file name, when known.
     pub config_name: Option<String>,
+    /// The campaign: runs, conditions, what the core saw.
     pub results: CampaignReport,
     /// The model with this campaign's geometry and reading.
     pub model: ZhangTak,
     /// Calibration in force, with its file name.
     pub calibration: Option<(String, BearingCalibration)>,
+    /// The transducers' data sheets, for the uncertainty notes, when the config is known.
     pub transducers: Option<Transducers>,
     /// A fit to this campaign, drawn beside the configured model.
     pub fit: Option<FitResult>,
@@ -35,9 +38,11 @@ pub struct CampaignInput {
 /// A predictor other than Zhang–Tak, as a table of its predictions.
 #[derive(Debug, Clone)]
 pub struct SecondModel {
+    /// What kind of predictor it is (map or multibody).
     pub kind: crate::config::ModelKind,
     /// The file it came from (name only).
     pub source: String,
+    /// Its predictions, interpolated in speed × torque.
     pub map: EfficiencyMap,
 }
 

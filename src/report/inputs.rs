@@ -16,37 +16,60 @@ use crate::io::mcap::attachments::Attached;
 use crate::io::mcap::{Item, RecordError, RecordingReader};
 use crate::io::replay::{ReplayError, ReplayHooks, ReplayOptions, replay_file};
 
+/// Why a report or fit input could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
+    /// The file could not be read.
     #[error("{file}: cannot read: {source}")]
     Read {
+        /// The file, as given.
         file: String,
+        /// The IO error.
         #[source]
         source: std::io::Error,
     },
+    /// A results.json that is not JSON.
     #[error("{file}: not JSON: {message} (line {line}, column {column})")]
     Syntax {
+        /// The file, as given.
         file: String,
+        /// 1-based line of the error.
         line: usize,
+        /// 1-based column of the error.
         column: usize,
+        /// The parser's message.
         message: String,
     },
+    /// JSON that is not a chainrig results.json: a field missing or of the
+    /// wrong type, or another format.
     #[error(
         "{file}: not a chainrig results.json (what `chainrig replay --out` writes): \
          at `{path}`: {message}"
     )]
     Shape {
+        /// The file, as given.
         file: String,
+        /// Where in the document, as a path.
         path: String,
+        /// What was expected there.
         message: String,
     },
+    /// Neither `.json` nor `.mcap`.
     #[error("{file}: expected a results.json or an .mcap recording, found extension '{extension}'")]
-    Kind { file: String, extension: String },
+    Kind {
+        /// The file, as given.
+        file: String,
+        /// Its extension.
+        extension: String,
+    },
     // Boxed: the replay and record errors are large and rare.
+    /// The recording could not be replayed.
     #[error(transparent)]
     Replay(Box<ReplayError>),
+    /// The recording could not be read.
     #[error(transparent)]
     Record(Box<RecordError>),
+    /// A recording's attached config could not be used.
     #[error(transparent)]
     Config(Box<ConfigError>),
 }
@@ -75,9 +98,11 @@ pub struct LoadedCampaign {
     /// File name of the input (no directories: reports must not depend on
     /// where the files were).
     pub source: String,
+    /// The campaign: its runs, conditions and what the core saw.
     pub results: CampaignReport,
     /// The rig config the campaign ran with, when known.
     pub config: Option<RigConfig>,
+    /// The config's file name, when known.
     pub config_name: Option<String>,
     /// Bearing calibration in force, with its file name.
     pub calibration: Option<(String, BearingCalibration)>,

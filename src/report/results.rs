@@ -33,17 +33,24 @@ fn flags(f: &[Flag]) -> String {
     f.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(";")
 }
 
+/// Why a results file could not be written; each names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
+    /// Creating or flushing the file failed.
     #[error("{file}: {source}")]
     Io {
+        /// The file.
         file: String,
+        /// The IO error.
         #[source]
         source: std::io::Error,
     },
+    /// The CSV writer failed.
     #[error("{file}: {source}")]
     Csv {
+        /// The file.
         file: String,
+        /// The `csv` crate's error.
         #[source]
         source: csv::Error,
     },
@@ -218,6 +225,7 @@ pub struct SeriesWriter {
 }
 
 impl SeriesWriter {
+    /// Creates series.csv at `path` and writes its header.
     pub fn create(path: &Path) -> Result<SeriesWriter, WriteError> {
         let file = path.display().to_string();
         let w = csv::Writer::from_path(path).map_err(|source| WriteError::Csv {
@@ -288,6 +296,7 @@ impl SeriesWriter {
         Ok(())
     }
 
+    /// Flushes what is buffered; the file is complete after it.
     pub fn finish(mut self) -> Result<(), WriteError> {
         self.w.flush().map_err(|source| WriteError::Io {
             file: self.file.clone(),

@@ -30,9 +30,13 @@ use crate::core::protocol::TransducerSignals;
 use crate::math::units::{NS_PER_MS, S_PER_NS};
 use crate::sim::rig::{SimError, SimItem, Truth, VirtualRig};
 
+/// The virtual torque modules' EDS (TIM40-like), compiled in.
 pub const TIM40_EDS: &str = include_str!("../../rig-configs/canopen/tim40.eds");
+/// The virtual CiA 406 encoders' EDS, compiled in.
 pub const ENCODER_EDS: &str = include_str!("../../rig-configs/canopen/encoder406.eds");
+/// The virtual CiA 402 drive's EDS, compiled in.
 pub const DRIVE_EDS: &str = include_str!("../../rig-configs/canopen/drive402.eds");
+/// The virtual CiA 402 brake's EDS, compiled in.
 pub const BRAKE_EDS: &str = include_str!("../../rig-configs/canopen/brake402.eds");
 const REFERENCE_DBC: &str = include_str!("../../rig-configs/reference-rig.dbc");
 
@@ -64,16 +68,27 @@ pub enum CanopenFault {
     Overspeed,
 }
 
+/// Why the CANopen virtual rig could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum CanopenSimError {
+    /// The rig's physics could not be built.
     #[error("virtual CANopen rig: {0}")]
     Sim(#[from] SimError),
+    /// `[[canopen.nodes]]` lacks a device the virtual rig provides.
     #[error("virtual CANopen rig: {file}: key `canopen.nodes`: expected a node named \"{name}\" (the virtual rig's devices are {})", DEVICE_NAMES.join(", "))]
-    MissingNode { file: String, name: &'static str },
+    MissingNode {
+        /// The config's file name.
+        file: String,
+        /// The node name expected.
+        name: &'static str,
+    },
+    /// The config has no `[canopen]` section.
     #[error("virtual CANopen rig: the config has no [canopen] section")]
     NoCanopen,
+    /// A compiled-in EDS could not be read.
     #[error("virtual CANopen rig: {0}")]
     Eds(#[from] crate::config::eds::EdsError),
+    /// The reference DBC could not be loaded.
     #[error("virtual CANopen rig: {0}")]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
 }
@@ -218,6 +233,8 @@ fn frame(id: u32, data: [u8; 8], dlc: u8, t_ns: u64) -> Frame {
 }
 
 impl CanopenRig {
+    /// The CANopen personality for a config with `[canopen]`, its devices at
+    /// the configured node ids, over `truth`'s physics; `file` names the config in errors.
     pub fn new(
         config: &RigConfig,
         truth: Truth,
@@ -258,14 +275,17 @@ impl CanopenRig {
         })
     }
 
+    /// The rig's clock, ns since the Unix epoch.
     pub fn now_ns(&self) -> u64 {
         self.rig.now_ns()
     }
 
+    /// The physics underneath, for fault injection and the offset.
     pub fn physics(&mut self) -> &mut VirtualRig {
         &mut self.rig
     }
 
+    /// The input shaft's true speed, rpm.
     pub fn speed_in_rpm(&self) -> f64 {
         self.rig.speed_in_rpm()
     }

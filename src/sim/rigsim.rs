@@ -21,6 +21,7 @@ use crate::sim::rig::{Actuator, SimItem, Truth, VirtualRig};
 /// The reference rig's drive and brake watchdog (`safety.actuator_watchdog_ms`).
 pub const WATCHDOG: Duration = Duration::from_millis(200);
 
+/// A fault `rig-sim --fault KIND@SECONDS` injects.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FaultKind {
     /// TorqueIn status: fault bit.
@@ -55,11 +56,13 @@ pub enum FaultKind {
     DriveWatchdog,
 }
 
+/// A `--fault` that is not `KIND@SECONDS` with a known kind and a time ≥ 0.
 #[derive(Debug, thiserror::Error)]
 #[error(
     "--fault {found}: expected KIND@SECONDS with KIND one of sensor, overload, stale, chain-skip, bus-off, drive-fault, brake-fault, drops, drive-watchdog, and with --canopen emcy, heartbeat-loss, reboot, sdo-abort, overspeed (e.g. sensor@6.5)"
 )]
 pub struct FaultSpecError {
+    /// The `--fault` value as given.
     pub found: String,
 }
 
@@ -100,19 +103,27 @@ pub fn parse_fault(spec: &str) -> Result<(FaultKind, f64), FaultSpecError> {
     Ok((kind, t))
 }
 
+/// Why `chainrig rig-sim` stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum RigSimError {
+    /// The CAN interface could not be opened.
     #[error(transparent)]
     Open(#[from] crate::io::can::CanOpenError),
+    /// The virtual rig could not be built or stepped.
     #[error(transparent)]
     Sim(#[from] crate::sim::rig::SimError),
+    /// The DBC could not be loaded, or lacks a reference-protocol signal.
     #[error(transparent)]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
+    /// The CANopen personality could not be built.
     #[error(transparent)]
     Canopen(#[from] crate::sim::canopen::CanopenSimError),
+    /// Reading or writing the CAN socket failed.
     #[error("CAN interface `{iface}`: {source}")]
     Io {
+        /// The interface's name.
         iface: String,
+        /// The IO error.
         source: std::io::Error,
     },
 }
@@ -138,6 +149,7 @@ impl Default for Watchdogs {
 }
 
 impl Watchdogs {
+    /// Watchdogs that trip after `limit` without a command.
     pub fn new(limit: Duration) -> Watchdogs {
         Watchdogs {
             limit,
@@ -154,6 +166,7 @@ impl Watchdogs {
         ))
     }
 
+    /// How long an actuator may go without a command.
     pub fn limit(&self) -> Duration {
         self.limit
     }
@@ -198,11 +211,17 @@ impl Watchdogs {
     }
 }
 
+/// How `chainrig rig-sim` runs.
 pub struct RigSimOptions {
+    /// The CAN interface to run on.
     pub iface: String,
+    /// The rig's physics and imperfections.
     pub truth: Truth,
+    /// Faults to inject: (kind, seconds after the start).
     pub faults: Vec<(FaultKind, f64)>,
+    /// The lateral offset the rig is set to, degrees (set by hand on a real rig).
     pub offset_deg: f64,
+    /// Stop after this long, s; None runs until interrupted.
     pub duration_s: Option<f64>,
     /// The CANopen personality (the config needs `[canopen]`).
     pub canopen: bool,

@@ -21,14 +21,19 @@ use crate::sim::rig::{SimError, SimItem, Truth, TruthReport, VirtualRig};
 /// The metadata record that holds the virtual rig's ground truth.
 pub const TRUTH_METADATA: &str = "chainrig.sim.truth";
 
+/// Why a simulation could not run or be recorded.
 #[derive(Debug, thiserror::Error)]
 pub enum SimulateError {
+    /// The session could not be built from the config.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// The virtual rig could not be built or stepped.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// The recording could not be written.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// The DBC could not be loaded.
     #[error(transparent)]
     Dbc(#[from] crate::core::dbc::DbcLoadError),
 }
@@ -36,17 +41,22 @@ pub enum SimulateError {
 /// Receives every item the virtual rig emits, with what the session made of it.
 type EmitFn<'a> = dyn FnMut(&SimItem, &[Output]) -> Result<(), SimulateError> + 'a;
 
-/// Run the plan on the virtual rig, feeding `sink` with every item and
-/// every output of the live session.
 /// What the virtual rig runs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Schedule {
     /// The config's test plan.
     Plan,
     /// The bearing-calibration sweep with the chain off.
-    CalibrationSweep { speeds_rpm: Vec<f64>, hold_s: f64 },
+    CalibrationSweep {
+        /// Input shaft speeds held, rpm (swept up, then down).
+        speeds_rpm: Vec<f64>,
+        /// How long each speed is recorded once steady, s.
+        hold_s: f64,
+    },
 }
 
+/// Run the plan on the virtual rig, feeding `sink` with every item and
+/// every output of the live session.
 fn run(
     loaded: &LoadedConfig,
     truth: Truth,

@@ -5,13 +5,21 @@
 /// The power state machine's states, from the statusword.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum State402 {
+    /// Not ready to switch on: the device is initialising.
     NotReadyToSwitchOn,
+    /// Switch on disabled: waiting for a shutdown command.
     SwitchOnDisabled,
+    /// Ready to switch on.
     ReadyToSwitchOn,
+    /// Switched on: power stage on, not following the target.
     SwitchedOn,
+    /// Operation enabled: following the target.
     OperationEnabled,
+    /// Quick stop active: decelerating on the drive's own ramp.
     QuickStopActive,
+    /// Fault reaction active: the drive is reacting to a fault.
     FaultReactionActive,
+    /// Fault: stopped, power off, until a fault reset.
     Fault,
 }
 
@@ -61,6 +69,7 @@ impl State402 {
         base | voltage | 0x200
     }
 
+    /// The state's name as CiA 402 writes it, for messages and `/status`.
     pub fn name(self) -> &'static str {
         match self {
             State402::NotReadyToSwitchOn => "not ready to switch on",
@@ -77,10 +86,15 @@ impl State402 {
 
 /// Controlword commands (CiA 402 table 28).
 pub const CW_DISABLE_VOLTAGE: u16 = 0x0000;
+/// Quick stop.
 pub const CW_QUICK_STOP: u16 = 0x0002;
+/// Shutdown: to ready to switch on.
 pub const CW_SHUTDOWN: u16 = 0x0006;
+/// Switch on: to switched on.
 pub const CW_SWITCH_ON: u16 = 0x0007;
+/// Enable operation: to operation enabled.
 pub const CW_ENABLE_OPERATION: u16 = 0x000F;
+/// Fault reset, on the rising edge of bit 7.
 pub const CW_FAULT_RESET: u16 = 0x0080;
 
 /// What chainrig asks of one axis.

@@ -4,12 +4,17 @@
 /// One emergency message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Emergency {
+    /// The node id that sent it (from the COB-ID).
     pub node: u8,
+    /// Error code (CiA 301 table 21, CiA 402).
     pub code: u16,
+    /// Error register (0x1001).
     pub register: u8,
+    /// Manufacturer-specific bytes.
     pub vendor: [u8; 5],
 }
 
+/// Base of EMCY CAN ids: a node's EMCY is on 0x080 + its id.
 pub const EMCY_BASE: u32 = 0x080;
 
 /// The codes of CiA 301 table 21 and CiA 402 that a rig meets, most
@@ -71,6 +76,7 @@ impl Emergency {
         })
     }
 
+    /// The EMCY frame's payload: code, register, vendor bytes.
     pub fn encode(&self) -> [u8; 8] {
         let c = self.code.to_le_bytes();
         let v = self.vendor;

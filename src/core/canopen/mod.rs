@@ -25,23 +25,34 @@ use crate::core::events::AbortCause;
 use crate::core::frame::Frame;
 use crate::math::units::{MS_PER_NS, NS_PER_MS};
 
+/// CAN id of NMT commands.
 pub const NMT_ID: u32 = 0x000;
+/// CAN id of SYNC.
 pub const SYNC_ID: u32 = 0x080;
+/// Base of heartbeat CAN ids: a node's heartbeat is on 0x700 + its id.
 pub const HEARTBEAT_BASE: u32 = 0x700;
 
 /// NMT commands (CiA 301 §7.2.8.3.1).
 pub const NMT_START: u8 = 0x01;
+/// Stop: the node leaves Operational.
 pub const NMT_STOP: u8 = 0x02;
+/// Enter pre-operational.
 pub const NMT_PRE_OPERATIONAL: u8 = 0x80;
+/// Reset the node (application and communication).
 pub const NMT_RESET_NODE: u8 = 0x81;
+/// Reset the node's communication.
 pub const NMT_RESET_COMMUNICATION: u8 = 0x82;
 
 /// Heartbeat states.
 pub const HB_BOOT_UP: u8 = 0x00;
+/// The node is stopped.
 pub const HB_STOPPED: u8 = 0x04;
+/// The node is operational.
 pub const HB_OPERATIONAL: u8 = 0x05;
+/// The node is pre-operational.
 pub const HB_PRE_OPERATIONAL: u8 = 0x7F;
 
+/// A heartbeat state's name, for messages.
 pub fn nmt_state_name(s: u8) -> &'static str {
     match s {
         HB_BOOT_UP => "boot-up",
@@ -81,10 +92,20 @@ pub enum MasterEvent {
     Ready,
     /// The plan must stop: start-up failed, a heartbeat is missing, a node
     /// rebooted or left operational.
-    Abort { cause: AbortCause, message: String },
+    Abort {
+        /// The abort cause (`Startup`, `HeartbeatLost`, `NodeReset`).
+        cause: AbortCause,
+        /// What happened, naming the node.
+        message: String,
+    },
     /// A node sent an emergency (not an error reset): the caller decides
     /// whose fault it is (an actuator's, or a transducer's).
-    Emergency { node: String, emcy: Emergency },
+    Emergency {
+        /// The node's name in `[[canopen.nodes]]`.
+        node: String,
+        /// The emergency as sent.
+        emcy: Emergency,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -115,6 +136,9 @@ enum Phase {
     Operational,
 }
 
+/// The CANopen master, sans-IO: NMT reset and start, the nodes' start-up
+/// SDO writes read back and checked, chainrig's heartbeat, SYNC, heartbeat
+/// consumers and EMCY; timed by the frames' clock.
 pub struct Master {
     master_id: u8,
     heartbeat_ns: u64,
@@ -205,10 +229,12 @@ impl Master {
         }
     }
 
+    /// Every node is configured and started, and being watched.
     pub fn is_operational(&self) -> bool {
         self.phase == Phase::Operational
     }
 
+    /// The master is resetting or configuring the nodes.
     pub fn is_starting(&self) -> bool {
         matches!(
             self.phase,
@@ -225,10 +251,12 @@ impl Master {
         format!("node {} ({})", self.nodes[i].id, self.nodes[i].name)
     }
 
+    /// The next frame to send, oldest first.
     pub fn poll_transmit(&mut self) -> Option<Frame> {
         self.out.pop_front()
     }
 
+    /// The next event for the caller, oldest first.
     pub fn poll_event(&mut self) -> Option<MasterEvent> {
         self.events.pop_front()
     }
@@ -283,6 +311,8 @@ impl Master {
         self.events.push_back(MasterEvent::Abort { cause, message });
     }
 
+    /// Time has come to `now_ns`: send the heartbeat and SYNC when due,
+    /// check boot-up, SDO and heartbeat deadlines.
     pub fn handle_timeout(&mut self, now_ns: u64) {
         if now_ns >= self.next_hb_ns {
             self.out
@@ -413,6 +443,7 @@ impl Master {
         }
     }
 
+    /// A received frame: heartbeats, SDO answers and EMCY of the managed nodes; others are ignored.
     pub fn handle_frame(&mut self, f: &Frame) {
         if f.is_error || f.is_rtr || f.is_extended {
             return;

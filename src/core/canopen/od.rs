@@ -5,13 +5,19 @@ use std::collections::BTreeMap;
 
 use crate::config::eds::{Access, DataType, Eds};
 
+/// One object of a device: its type, its access and the bytes it holds
+/// (little-endian; a string's text).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
+    /// CiA 301 data type.
     pub data_type: DataType,
+    /// Access by SDO.
     pub access: Access,
+    /// The value's bytes.
     pub value: Vec<u8>,
 }
 
+/// A device's objects, by (index, sub-index), as a virtual device holds them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ObjectDictionary {
     entries: BTreeMap<(u16, u8), Entry>,
@@ -64,6 +70,8 @@ impl ObjectDictionary {
         Ok(e.value.clone())
     }
 
+    /// Whether an SDO write to `index:sub` would be accepted; else the abort code
+    /// (no such object or sub-index, read-only, or refused by fault injection).
     pub fn check_writable(&self, index: u16, sub: u8) -> Result<(), u32> {
         let e = self.entry(index, sub)?;
         if !e.access.writable() {
@@ -162,6 +170,7 @@ impl ObjectDictionary {
         }
     }
 
+    /// A string object's text (lossy UTF-8; empty when absent).
     pub fn string(&self, index: u16, sub: u8) -> String {
         self.entries
             .get(&(index, sub))

@@ -6,7 +6,9 @@
 use crate::core::canopen::od::ObjectDictionary;
 use crate::core::frame::Frame;
 
+/// Base of SDO responses, server to client: 0x580 + the server's node id.
 pub const SDO_TX_BASE: u32 = 0x580; // server → client
+/// Base of SDO requests, client to server: 0x600 + the server's node id.
 pub const SDO_RX_BASE: u32 = 0x600; // client → server
 
 /// SDO abort codes chainrig names (CiA 301 table 22).
@@ -62,6 +64,7 @@ pub enum SdoOutcome {
     Done(Vec<u8>),
     /// The server aborted with this code.
     Abort(u32),
+    /// No answer within the client's timeout.
     Timeout,
     /// The server answered something the protocol does not allow here.
     Protocol(String),
@@ -100,6 +103,7 @@ pub struct SdoClient {
 }
 
 impl SdoClient {
+    /// A client towards node `node`, each request timing out after `timeout_ns`.
     pub fn new(node: u8, timeout_ns: u64) -> SdoClient {
         SdoClient {
             node,
@@ -111,10 +115,12 @@ impl SdoClient {
         }
     }
 
+    /// No transfer in progress.
     pub fn is_idle(&self) -> bool {
         self.state == ClientState::Idle
     }
 
+    /// The server's node id.
     pub fn node(&self) -> u8 {
         self.node
     }
@@ -349,6 +355,7 @@ pub struct SdoServer {
 }
 
 impl SdoServer {
+    /// The server of node `node`.
     pub fn new(node: u8) -> SdoServer {
         SdoServer {
             node,

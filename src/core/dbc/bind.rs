@@ -106,6 +106,7 @@ impl DecodeTable {
         self.hot[usize::from(sig.slot)].id
     }
 
+    /// Whether the signal's message has an extended (29-bit) id.
     pub fn is_extended(&self, sig: SignalRef) -> bool {
         self.hot[usize::from(sig.slot)].is_extended
     }
@@ -116,10 +117,12 @@ impl DecodeTable {
         self.hot[usize::from(sig.slot)].dlc
     }
 
+    /// The name of the signal's message.
     pub fn message_name(&self, sig: SignalRef) -> &str {
         &self.messages[usize::from(sig.slot)].name
     }
 
+    /// The signal's name.
     pub fn signal_name(&self, sig: SignalRef) -> &str {
         &self.signal_info(sig).name
     }

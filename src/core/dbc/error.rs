@@ -12,7 +12,9 @@ const MAX_LISTED_NAMES: usize = 40;
 /// A CAN identifier as it appears in error messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct CanId {
+    /// The identifier without flag bits.
     pub id: u32,
+    /// An extended (29-bit) identifier; else standard (11-bit).
     pub is_extended: bool,
 }
 
@@ -32,80 +34,134 @@ impl fmt::Display for CanId {
 /// than one and the operator has to know which one to fix.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DbcLoadError {
+    /// The text is not DBC: can-dbc's parser stopped.
     #[error("{file}{}: DBC syntax error: {message}{}", location(*.line, *.column), quoted_line(.text))]
     Syntax {
+        /// The DBC file's name.
         file: String,
+        /// 1-based line of the error, when the parser gave one.
         line: Option<usize>,
+        /// 1-based column of the error, when the parser gave one.
         column: Option<usize>,
+        /// The parser's message.
         message: String,
         /// The offending line of the file, as the parser saw it.
         text: String,
     },
+    /// can-dbc read the file but refused it, or the table cannot hold it.
     #[error("{file}: invalid DBC: {message}")]
-    Invalid { file: String, message: String },
+    Invalid {
+        /// The DBC file's name.
+        file: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// Two messages share one CAN id.
     #[error("{file}: messages {first} and {second} both use CAN id {id}")]
     DuplicateId {
+        /// The DBC file's name.
         file: String,
+        /// The shared id.
         id: CanId,
+        /// The message defined first.
         first: String,
+        /// The message defined second.
         second: String,
     },
+    /// Two messages share one name.
     #[error("{file}: two messages are named {message} ({first} and {second})")]
     DuplicateMessageName {
+        /// The DBC file's name.
         file: String,
+        /// The shared name.
         message: String,
+        /// The first message's id.
         first: CanId,
+        /// The second message's id.
         second: CanId,
     },
+    /// A message defines one signal name twice.
     #[error("{file}: message {message} ({id}) defines signal {signal} twice")]
     DuplicateSignal {
+        /// The DBC file's name.
         file: String,
+        /// The message's name.
         message: String,
+        /// The message's id.
         id: CanId,
+        /// The repeated signal name.
         signal: String,
     },
+    /// A standard id that does not fit in 11 bits (an extended id lacks bit 31).
     #[error(
         "{file}: message {message}: standard CAN id 0x{id:X} does not fit in 11 bits \
          (an extended id is written with bit 31 set, i.e. id + 2147483648)"
     )]
     StandardIdTooLarge {
+        /// The DBC file's name.
         file: String,
+        /// The message's name.
         message: String,
+        /// The id as written in the DBC.
         id: u32,
     },
+    /// A bound `Message.Signal` names no message of the DBC.
     #[error("{file}: no message named \"{message}\".{} Messages: {}", did_you_mean(.suggestion), name_list(.available))]
     UnknownMessage {
+        /// The DBC file's name.
         file: String,
+        /// The message name asked for.
         message: String,
+        /// The closest message name, for a typo.
         suggestion: Option<String>,
+        /// Every message name of the DBC, in file order.
         available: Box<[String]>,
     },
+    /// A bound `Message.Signal` names no signal of its message.
     #[error("{file}: message {message} ({id}) has no signal \"{signal}\".{} Signals: {}", did_you_mean(.suggestion), name_list(.available))]
     UnknownSignal {
+        /// The DBC file's name.
         file: String,
+        /// The message's name.
         message: String,
+        /// The message's id.
         id: CanId,
+        /// The signal name asked for.
         signal: String,
+        /// The closest signal name of the message, for a typo.
         suggestion: Option<String>,
+        /// Every signal name of the message.
         available: Box<[String]>,
     },
     /// `culprit` is the signal that makes the message multiplexed; it differs
     /// from `signal` when a plain signal of a multiplexed message was asked for.
     #[error("{file}: message {message} ({id}): {}; the message uses extended multiplexing (SG_MUL_VAL_, a second switch, or a switch that is itself multiplexed), which chainrig does not decode: only simple multiplexing (one M switch, m<k> signals)", mux_reason(.signal, .culprit, .indicator))]
     Multiplexed {
+        /// The DBC file's name.
         file: String,
+        /// The message's name.
         message: String,
+        /// The message's id.
         id: CanId,
+        /// The signal asked for.
         signal: String,
+        /// The signal whose multiplexing chainrig cannot decode.
         culprit: String,
+        /// `culprit`'s multiplexing indicator as the DBC gives it.
         indicator: MultiplexIndicator,
     },
+    /// The signal cannot be decoded (its layout, size or multiplexor switch).
     #[error("{file}: message {message} ({id}): signal {signal}: {reason}")]
     SignalUnusable {
+        /// The DBC file's name.
         file: String,
+        /// The message's name.
         message: String,
+        /// The message's id.
         id: CanId,
+        /// The signal's name.
         signal: String,
+        /// Why it cannot be decoded.
         reason: String,
     },
 }

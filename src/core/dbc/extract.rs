@@ -6,7 +6,9 @@
 /// A signal's raw value as carried on the bus, before factor and offset.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RawValue {
+    /// An unsigned integer signal.
     Unsigned(u64),
+    /// A signed (two's complement) integer signal, sign-extended.
     Signed(i64),
     /// An IEEE float (`SIG_VALTYPE_` 1) or double (2) signal.
     Float(f64),
@@ -170,6 +172,7 @@ pub struct Words {
 }
 
 impl Words {
+    /// Both views of a frame's data, loaded once.
     #[inline]
     pub fn of(data: &[u8; 8]) -> Words {
         let le = u64::from_le_bytes(*data);

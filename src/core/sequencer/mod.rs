@@ -123,6 +123,8 @@ pub struct Sequencer {
 }
 
 impl Sequencer {
+    /// A sequencer for a loaded config, idle; `auto_confirm` answers prompts by
+    /// itself (the virtual rig only). Builds one session to surface config errors now.
     pub fn new(loaded: &LoadedConfig, auto_confirm: bool) -> Result<Sequencer, SequencerError> {
         let table = DecodeTable::from_dbc_str(&loaded.dbc_text, &loaded.dbc_name)?;
         let act = Actuators::new(&table, &loaded.config, &loaded.source)?;

@@ -73,9 +73,13 @@ impl State {
 /// Command setpoints, as last sent.
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Setpoints {
+    /// Drive speed setpoint, rpm.
     pub speed_rpm: f64,
+    /// Brake torque setpoint, N·m.
     pub torque_nm: f64,
+    /// Drive enabled.
     pub drive_enable: bool,
+    /// Brake enabled.
     pub brake_enable: bool,
     /// A safe stop after an abort: the drive's own quick stop where its
     /// protocol has one.
@@ -85,28 +89,49 @@ pub struct Setpoints {
 /// The sequencer's view for `/status`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct SequencerStatus {
+    /// The sequencer's state: `idle`, `startup`, `tare`, `prompt`, `settle`,
+    /// `run`, `paused`, `recover` or `stopping`.
     pub state: &'static str,
     /// "test" or "calibration": the plan running, or the last one.
     pub plan: &'static str,
+    /// File name of the plan's recording (the running plan's, or the last one's).
     pub recording: Option<String>,
+    /// The condition being prompted for, settled or run.
     pub condition: Option<Condition>,
+    /// Its position in the plan, from 0.
     pub condition_index: Option<usize>,
+    /// Conditions in the plan.
     pub conditions: usize,
+    /// The repeat being settled or run, from 0.
     pub repeat: Option<u32>,
+    /// Repeats per condition.
     pub repeats: u32,
+    /// Runs finished so far in this plan.
     pub runs_done: usize,
+    /// Runs in the whole plan (conditions × repeats).
     pub runs_total: usize,
+    /// What the operator is asked to do, while a prompt waits.
     pub prompt: Option<String>,
+    /// Why the last plan stopped early, and the message, if it did.
     pub last_abort: Option<(AbortCause, String)>,
+    /// The latest faults, `source: message`, at most 16, oldest first.
     pub faults: Vec<String>,
+    /// The setpoints as last sent.
     pub commanded: Setpoints,
+    /// The drive's last reported State code (`protocol::STATE_*`).
     pub drive_state: Option<u8>,
+    /// The drive's last reported fault code, 0 for none.
     pub drive_fault: Option<u16>,
+    /// The brake's last reported State code (`protocol::STATE_*`).
     pub brake_state: Option<u8>,
+    /// The brake's last reported fault code, 0 for none.
     pub brake_fault: Option<u16>,
     /// CiA 402 states (drive, brake), when the actuators speak CiA 402.
     pub cia402: Option<[&'static str; 2]>,
+    /// The CAN interface is up.
     pub link_up: bool,
+    /// The CAN controller is bus-off.
     pub bus_off: bool,
+    /// The CAN controller is error-passive.
     pub error_passive: bool,
 }

@@ -15,9 +15,11 @@ pub(super) const MAX_FAULTS_SHOWN: usize = 16;
 pub const CHAIN_OFF_PROMPT: &str = "Take the chain off and confirm: bearing calibration sweep";
 
 impl Sequencer {
+    /// No plan is running.
     pub fn is_idle(&self) -> bool {
         self.state == State::Idle
     }
+    /// The state's name, as `/status` shows it.
     pub fn state_name(&self) -> &'static str {
         self.state.name()
     }
@@ -43,9 +45,11 @@ impl Sequencer {
             None => self.last_report.as_ref().map(CampaignReport::to_json),
         }
     }
+    /// The last complete transducer cycle, raw (before tare).
     pub fn last_sample(&self) -> Option<&Sample> {
         self.last_sample.as_ref()
     }
+    /// The last live signal point.
     pub fn last_signal(&self) -> Option<&SignalPoint> {
         self.last_signal.as_ref()
     }
@@ -53,6 +57,7 @@ impl Sequencer {
     pub fn frame_stats(&self) -> crate::core::samples::FrameStats {
         self.monitor.stats()
     }
+    /// The sequencer's view for `/status`.
     pub fn status(&self) -> SequencerStatus {
         let (cond, repeat) = match self.state {
             State::Prompt { cond } => (Some(cond), None),

@@ -13,9 +13,13 @@ pub const RECORDING_METADATA: &str = "chainrig.recording";
 /// Attachment names; replay finds the config, DBC and calibration by these
 /// media types.
 pub const CONFIG_MEDIA_TYPE: &str = "application/toml; chainrig=rig-config";
+/// Media type of the DBC attachment.
 pub const DBC_MEDIA_TYPE: &str = "text/x-dbc";
+/// Media type of the bearing-calibration attachment.
 pub const BEARINGS_MEDIA_TYPE: &str = "application/toml; chainrig=bearings";
 
+/// Attaches the config, its DBC and its bearing calibration (if any), each
+/// under its file name and media type, at log time `t_ns`.
 pub fn write_attachments<W: std::io::Write + std::io::Seek>(
     w: &mut RecordingWriter<W>,
     loaded: &LoadedConfig,

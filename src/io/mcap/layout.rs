@@ -1,17 +1,27 @@
 //! The recording layout: encodings, topics, schema names and JSON Schemas
 //! of a chainrig MCAP file, and the sizes of its record framing.
 
+/// Schema encoding of the CAN frame channels (`can_msgs/msg/Frame` as a ROS 2 message definition).
 pub const FRAME_SCHEMA_ENCODING: &str = "ros2msg";
+/// Message encoding of the CAN frame channels.
 pub const FRAME_MESSAGE_ENCODING: &str = "cdr";
+/// Schema encoding of the JSON channels.
 pub const JSON_SCHEMA_ENCODING: &str = "jsonschema";
+/// Message encoding of the JSON channels.
 pub const JSON_MESSAGE_ENCODING: &str = "json";
 
+/// Topic of the rig's events (`RigEvent`, one JSON message each).
 pub const EVENTS_TOPIC: &str = "/rig/events";
+/// Topic of the run results computed while recording (`RunResult`).
 pub const RESULTS_TOPIC: &str = "/rig/results";
+/// Topic of the live signals (`SignalPoint`, about 100 Hz).
 pub const SIGNALS_TOPIC: &str = "/rig/signals";
 
+/// Schema name of `/rig/events`.
 pub const EVENTS_SCHEMA_NAME: &str = "chainrig.Event";
+/// Schema name of `/rig/results`.
 pub const RESULTS_SCHEMA_NAME: &str = "chainrig.RunResult";
+/// Schema name of `/rig/signals`.
 pub const SIGNALS_SCHEMA_NAME: &str = "chainrig.Signals";
 
 /// Deliberately loose: the event vocabulary grows with the test plan, and a
@@ -30,6 +40,7 @@ pub const EVENTS_JSON_SCHEMA: &str = r#"{
   "additionalProperties": true
 }"#;
 
+/// JSON Schema of `/rig/results`: loose, like the events'.
 pub const RESULTS_JSON_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "chainrig run result",

@@ -39,34 +39,59 @@ pub use items::{
 pub use reader::RecordingReader;
 pub use writer::{Compression, RecordingWriter, WriteStats, WriterOptions};
 
+/// Why a recording could not be read or written; each names the file and,
+/// where there is one, the byte offset.
 #[derive(Debug, Error)]
 pub enum RecordError {
+    /// The file could not be opened or created.
     #[error("{}: {source}", path.display())]
-    Open { path: PathBuf, source: io::Error },
+    Open {
+        /// The recording's path.
+        path: PathBuf,
+        /// The IO error.
+        source: io::Error,
+    },
+    /// Reading failed.
     #[error("{}: at byte {offset}: {source}", path.display())]
     Io {
+        /// The recording's path.
         path: PathBuf,
+        /// Byte offset where reading failed.
         offset: u64,
+        /// The IO error.
         source: io::Error,
     },
+    /// mcap's reader refused the file.
     #[error("{}: at byte {offset}: {}", path.display(), mcap_detail(source))]
     Mcap {
+        /// The recording's path.
         path: PathBuf,
+        /// Byte offset of the record.
         offset: u64,
+        /// mcap's error.
         source: McapError,
     },
+    /// Writing failed (a full disk, a lost device).
     #[error("{}: writing the recording failed at byte {offset}: {source}", path.display())]
     Write {
+        /// The recording's path.
         path: PathBuf,
+        /// Byte offset where writing failed.
         offset: u64,
+        /// The IO error.
         source: io::Error,
     },
+    /// The file is not an MCAP recording, or a record is larger than the reader takes.
     #[error("{}: at byte {offset}: {message}", path.display())]
     Format {
+        /// The recording's path.
         path: PathBuf,
+        /// Byte offset of the record.
         offset: u64,
+        /// What is wrong.
         message: String,
     },
+    /// A chunk declares more uncompressed bytes than the reader allows.
     #[error(
         "{}: at byte {offset}: chunk declares {declared} bytes uncompressed, over the \
          limit of {limit} bytes (ReaderOptions::max_chunk_uncompressed_bytes); refusing to \
@@ -74,32 +99,67 @@ pub enum RecordError {
         path.display()
     )]
     ChunkTooLarge {
+        /// The recording's path.
         path: PathBuf,
+        /// Byte offset of the chunk.
         offset: u64,
+        /// Uncompressed size the chunk declares, bytes.
         declared: u64,
+        /// `ReaderOptions::max_chunk_uncompressed_bytes`.
         limit: u64,
     },
+    /// A frame to write with a DLC over 8.
     #[error(
         "{}: frame id 0x{id:x} has dlc {dlc}; classic CAN frames carry at most 8 bytes",
         path.display()
     )]
-    InvalidFrame { path: PathBuf, id: u32, dlc: u8 },
+    InvalidFrame {
+        /// The recording's path.
+        path: PathBuf,
+        /// The frame's CAN id.
+        id: u32,
+        /// Its DLC.
+        dlc: u8,
+    },
+    /// A JSON message for a topic the writer was not told of.
     #[error(
         "{}: JSON topic {topic} is not registered; call register_json_topic first",
         path.display()
     )]
-    UnregisteredTopic { path: PathBuf, topic: String },
+    UnregisteredTopic {
+        /// The recording's path.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+    },
+    /// A JSON topic registered twice.
     #[error("{}: JSON topic {topic} is already registered", path.display())]
-    DuplicateTopic { path: PathBuf, topic: String },
+    DuplicateTopic {
+        /// The recording's path.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+    },
+    /// A JSON topic registered with a schema that is not JSON.
     #[error("{}: JSON Schema {schema_name} for {topic} is not valid JSON: {source}", path.display())]
     InvalidSchema {
+        /// The recording's path.
         path: PathBuf,
+        /// The topic.
         topic: String,
+        /// The schema's name.
         schema_name: String,
+        /// The JSON parser's error.
         source: serde_json::Error,
     },
+    /// The decompression worker threads could not start, or stopped.
     #[error("{}: decompression worker threads: {reason}", path.display())]
-    Workers { path: PathBuf, reason: String },
+    Workers {
+        /// The recording's path.
+        path: PathBuf,
+        /// What happened to them.
+        reason: String,
+    },
 }
 
 /// `McapError::Io` displays a fixed text; the I/O error under it is what an

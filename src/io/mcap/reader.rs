@@ -26,6 +26,8 @@ use super::layout::RECORD_PREFIX;
 use super::walk::{WalkCtx, parse_chunk, parse_record_checked, split_record};
 use super::workers::{Decoders, Engine, Inline, UnpackPool};
 
+/// The streaming MCAP reader: every item in file order, damaged chunks
+/// skipped and reported, a cut file read up to its last whole record.
 pub struct RecordingReader<R: Read + Seek = File> {
     path: PathBuf,
     src: R,
@@ -40,10 +42,12 @@ pub struct RecordingReader<R: Read + Seek = File> {
 }
 
 impl RecordingReader<File> {
+    /// Opens the recording at `path` with the default limits.
     pub fn open(path: &Path) -> Result<Self, RecordError> {
         Self::open_with(path, ReaderOptions::default())
     }
 
+    /// Opens the recording at `path` with these limits.
     pub fn open_with(path: &Path, opts: ReaderOptions) -> Result<Self, RecordError> {
         let file = File::open(path).map_err(|source| RecordError::Open {
             path: path.to_owned(),
@@ -54,6 +58,7 @@ impl RecordingReader<File> {
 }
 
 impl<R: Read + Seek> RecordingReader<R> {
+    /// A reader over any seekable stream (named `<stream>` in errors).
     pub fn from_reader(src: R, opts: ReaderOptions) -> Self {
         Self::with_name(src, Path::new("<stream>"), opts)
     }

@@ -37,8 +37,11 @@ pub fn topping_radius_m(roller_diameter_m: f64, teeth: u32) -> f64 {
 /// outwards, X along the pitch circle (the profile is mirrored in X).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ToothProfile {
+    /// Teeth on the sprocket.
     pub teeth: u32,
+    /// Pitch-circle radius, m.
     pub pitch_radius_m: f64,
+    /// Outside (tip) circle radius, m.
     pub outside_radius_m: f64,
     /// Seating-curve radius R.
     pub seat_radius_m: f64,
@@ -48,6 +51,7 @@ pub struct ToothProfile {
     pub p_j: [f64; 2],
     /// Flank (working) arc radius RT and centre C.
     pub flank_radius_m: f64,
+    /// Centre of the flank arc (x, y) in the gap-local frame, m.
     pub flank_centre: [f64; 2],
     /// The top point, where the flank meets the outside circle.
     pub top: [f64; 2],

@@ -58,13 +58,17 @@ pub enum Scale {
 /// represent γ (docs/multibody.md §6).
 #[derive(Clone, Debug)]
 pub struct MultibodyModel {
+    /// The parameters each operating point starts from.
     pub base: MultibodyParams,
+    /// Which drive: the seed's (torque-driven) or the reference rig (speed-driven, braked).
     pub scale: Scale,
+    /// The step scheme.
     pub integrator: Integrator,
     offset_term: Option<ZhangTak>,
 }
 
 impl MultibodyModel {
+    /// The seed's drive (docs/multibody.md §4), IMEX.
     pub fn seed() -> MultibodyModel {
         MultibodyModel {
             base: MultibodyParams::seed(),

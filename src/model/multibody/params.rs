@@ -36,9 +36,19 @@ impl KcReading {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Drive {
     /// A constant torque.
-    Torque { torque_nm: f64 },
+    Torque {
+        /// Drive torque on the input sprocket, N·m.
+        torque_nm: f64,
+    },
     /// PI control of ω₁ on a set speed.
-    Speed { rpm: f64, kp_nm_s: f64, ki_nm: f64 },
+    Speed {
+        /// The set speed of the input sprocket, rpm.
+        rpm: f64,
+        /// Proportional gain, N·m per rad/s.
+        kp_nm_s: f64,
+        /// Integral gain, N·m per rad.
+        ki_nm: f64,
+    },
 }
 
 /// What loads the output sprocket.
@@ -46,9 +56,15 @@ pub enum Drive {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Load {
     /// T_L = k·ω₂|ω₂| (the seed's aerodynamic load).
-    Quadratic { k_nm_s2: f64 },
+    Quadratic {
+        /// Load coefficient k, N·m·s².
+        k_nm_s2: f64,
+    },
     /// A constant brake torque.
-    Brake { torque_nm: f64 },
+    Brake {
+        /// The brake torque on the output sprocket, N·m.
+        torque_nm: f64,
+    },
 }
 
 /// Coulomb friction in the articulations, for the rig's scale (§6).
@@ -57,10 +73,12 @@ pub enum Load {
 pub struct CoulombFriction {
     /// Pin–bush μ₁ and inner bush radius r_bi: torque μ₁·r_bi·|F| per pin.
     pub mu_pin: f64,
+    /// Inner bush radius r_bi, m.
     pub r_bi_m: f64,
     /// Roller–bush μ₂ and inner roller radius R_bo: torque μ₂·R_bo·F_N per
     /// engaged roller, between the inner link and the sprocket.
     pub mu_bush: f64,
+    /// Inner roller radius R_bo, m.
     pub r_bo_m: f64,
     /// Relative angular speed over which sgn is regularised (rad/s).
     pub eps_rad_s: f64,
@@ -86,10 +104,13 @@ pub struct SteadyOptions {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MultibodyParams {
+    /// Chain pitch p, m.
     pub pitch_m: f64,
     /// Nominal roller diameter D_r (sets the seat radius and the roller).
     pub roller_diameter_m: f64,
+    /// Mass of one link, kg.
     pub link_mass_kg: f64,
+    /// Links in the closed chain (as many pins).
     pub links: u32,
     /// Rigid links or point masses at the pins.
     #[serde(default)]
@@ -101,23 +122,35 @@ pub struct MultibodyParams {
     pub link_inertia_kg_m2: Option<f64>,
     /// Link (bushing) stiffness K_tx and damping c_tx.
     pub k_tx_n_per_m: f64,
+    /// Link damping c_tx, N·s/m.
     pub c_tx_ns_per_m: f64,
     /// Torsional damper between adjacent links.
     pub c_rz_nms_per_rad: f64,
+    /// Teeth of the driving and the driven sprocket.
     pub teeth: [u32; 2],
+    /// Tooth-side angle α of the driving and the driven sprocket's seat, degrees.
     pub alpha_deg: [f64; 2],
+    /// Inertia of the driving and the driven sprocket about its axis, kg·m².
     pub inertia_kg_m2: [f64; 2],
+    /// Distance between the sprocket centres, m.
     pub centre_distance_m: f64,
     /// Contact: k_c in N/m^h, h, c_c, the damping ramp depth d.
     pub k_c_si: f64,
+    /// Contact force exponent h.
     pub h: f64,
+    /// Contact damping c_c at full ramp depth, N·s/m.
     pub c_c_ns_per_m: f64,
+    /// Penetration d over which the contact damping ramps up, m.
     pub d_m: f64,
+    /// Roller–tooth friction coefficient μ.
     pub mu: f64,
     /// Friction regularisation speed v_s.
     pub v_s_m_s: f64,
+    /// Coulomb friction in the articulations (the rig's scale); None: viscous only.
     pub coulomb: Option<CoulombFriction>,
+    /// How the input sprocket is driven.
     pub drive: Drive,
+    /// What loads the output sprocket.
     pub load: Load,
     /// Speed the run starts at (and the PI's set point if speed-driven).
     pub start_rpm: f64,
@@ -125,6 +158,7 @@ pub struct MultibodyParams {
     pub start_tension_n: f64,
     /// Fixed step; `None` derives it from the parameters (§5).
     pub dt_s: Option<f64>,
+    /// Steady-state detection and the averaging window.
     pub steady: SteadyOptions,
     /// |ledger residual| / E_in above this is an error.
     pub ledger_tolerance: f64,

@@ -48,18 +48,25 @@ fn m2_sub(a: &M2, b: &M2) -> M2 {
 /// The links' state, forces and scratch.
 #[derive(Clone, Debug)]
 pub struct RigidLinks {
+    /// Mass of one link, kg.
     pub mass_kg: f64,
+    /// A link's inertia about its centre, kg·m².
     pub inertia_kg_m2: f64,
     /// p/2: the pins' distance from the link's centre.
     pub half_pitch_m: f64,
+    /// Link centre x positions, m.
     pub x: Vec<f64>,
+    /// Link centre y positions, m.
     pub y: Vec<f64>,
     /// The links' angles. The orientation the forces use is (cos, sin),
     /// advanced by an exact rotation each step; after setting `phi_rad` by
     /// hand, call [`RigidLinks::orient`].
     pub phi_rad: Vec<f64>,
+    /// Link centre x velocities, m/s.
     pub vx: Vec<f64>,
+    /// Link centre y velocities, m/s.
     pub vy: Vec<f64>,
+    /// Link angular velocities, rad/s.
     pub w_rad_s: Vec<f64>,
     /// Links that do not move (tests: an open chain held at its ends).
     pub fixed: Vec<bool>,
@@ -126,6 +133,7 @@ impl RigidLinks {
         r
     }
 
+    /// Links in the chain.
     pub fn links(&self) -> usize {
         self.x.len()
     }
@@ -191,6 +199,7 @@ impl RigidLinks {
         self.sin[l] = s * k;
     }
 
+    /// Kinetic energy of the moving links, translation and rotation, J.
     pub fn kinetic_j(&self) -> f64 {
         let mut e = 0.0;
         for l in 0..self.links() {

@@ -16,7 +16,9 @@ use crate::math::filter::{Butterworth, CausalFilter};
 /// The step limits of §5, each with the parameter that sets it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StepLimit {
+    /// The step the run uses, s.
     pub dt_s: f64,
+    /// The smallest stability limit, s.
     pub limit_s: f64,
     /// The parameter whose limit binds.
     pub bound_by: &'static str,
@@ -161,25 +163,34 @@ pub fn choose_step(
 /// What to keep of the time series.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SeriesOptions {
+    /// Rate of the time series, Hz (at most 1/Δt).
     pub sample_hz: f64,
 }
 
 /// The time series for plots (sampled, not every step).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Series {
+    /// Time at each sample's end, s from the start.
     pub t_s: Vec<f64>,
+    /// Mean link tension in the middle half of the tight (upper) span, N.
     pub tight_tension_n: Vec<f64>,
+    /// Mean link tension in the middle half of the slack (lower) span, N.
     pub slack_tension_n: Vec<f64>,
+    /// Sum of normal contact forces on the driving, driven sprocket, N.
     pub contact_force_n: [Vec<f64>; 2],
+    /// Driving, driven sprocket speed at the sample, rpm.
     pub speed_rpm: [Vec<f64>; 2],
+    /// Drive torque on the driving sprocket at the sample, N·m.
     pub torque_in_nm: Vec<f64>,
     /// Mean input and output power over each sample's interval.
     pub power_in_w: Vec<f64>,
+    /// Mean output (load) power over each sample's interval, W.
     pub power_out_w: Vec<f64>,
     /// P_out/P_in over each sample's interval (fraction: an interval mean,
     /// not a point sample, so the 1.6 kHz mesh ripple cannot alias into
     /// it), and its 10 Hz 3rd-order Butterworth (the seed's signal).
     pub efficiency: Vec<f64>,
+    /// `efficiency` through the causal 10 Hz 3rd-order Butterworth.
     pub efficiency_filtered: Vec<f64>,
 }
 
@@ -189,33 +200,50 @@ pub struct PointResult {
     /// The model variant that made the figures, so a results file says
     /// which (the two give different numbers for the same drive).
     pub link_model: LinkModel,
+    /// The step scheme that made the figures.
     pub integrator: Integrator,
     /// η over the averaging window (fraction).
     pub efficiency: f64,
+    /// Mean input power over the averaging window, W.
     pub power_in_w: f64,
+    /// Mean output power over the averaging window, W.
     pub power_out_w: f64,
     /// Mean loss per channel over the averaging window.
     pub losses: Channels,
     /// (E_in − E_out − ΔE − ΣE_loss) / E_in over the window.
     pub ledger_residual: f64,
+    /// Mean tension of the tight span over the window, N.
     pub mean_tight_tension_n: f64,
+    /// Mean tension of the slack span over the window, N.
     pub mean_slack_tension_n: f64,
+    /// Mean driving sprocket speed over the window, rpm.
     pub mean_speed_in_rpm: f64,
+    /// Mean driven sprocket speed over the window, rpm.
     pub mean_speed_out_rpm: f64,
+    /// Mean drive torque over the window, N·m.
     pub mean_torque_in_nm: f64,
+    /// Mean load torque over the window, N·m.
     pub mean_torque_out_nm: f64,
+    /// The step used, s.
     pub dt_s: f64,
+    /// The parameter whose stability limit set the step.
     pub step_bound_by: &'static str,
+    /// Steps to the window's end.
     pub steps: u64,
     /// Simulated time of the whole run (settling, window and the one step
     /// after it that closes the ledger): what the time series covers.
     pub simulated_s: f64,
+    /// Simulated time before the averaging window opened (the settling), s.
     pub settle_s: f64,
+    /// Length of the averaging window, s.
     pub average_s: f64,
+    /// Whole mesh periods in the averaging window.
     pub periods_averaged: u32,
     /// η per period over the whole run (fraction), for the record.
     pub period_efficiency: Vec<f64>,
+    /// Mean number of active roller–tooth contacts over the window.
     pub mean_active_contacts: f64,
+    /// The time series, when asked for.
     #[serde(skip)]
     pub series: Option<Series>,
 }

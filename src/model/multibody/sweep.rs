@@ -13,19 +13,28 @@ use super::{MultibodyParams, PointResult};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SweepParam {
+    /// Torsional damper c_rz, N·m·s/rad.
     CRz,
+    /// Link damping c_tx, N·s/m.
     CTx,
+    /// Contact damping c_c, N·s/m.
     CC,
+    /// Roller–tooth friction coefficient μ.
     Mu,
+    /// Friction regularisation speed v_s, m/s.
     VS,
+    /// Centre distance, mm.
     CentreDistanceMm,
+    /// Links in the chain (a whole number, 20 to 100 000).
     Links,
+    /// Tooth-side angle α of the driving sprocket, degrees.
     Alpha1Deg,
     /// The IMPACT damping ramp depth d, in mm (not in the seed).
     DMm,
 }
 
 impl SweepParam {
+    /// Every parameter with its command-line and CSV name.
     pub const ALL: [(&'static str, SweepParam); 9] = [
         ("c_rz", SweepParam::CRz),
         ("c_tx", SweepParam::CTx),
@@ -38,6 +47,7 @@ impl SweepParam {
         ("d_mm", SweepParam::DMm),
     ];
 
+    /// The parameter's command-line and CSV name.
     pub fn name(self) -> &'static str {
         Self::ALL
             .iter()
@@ -45,10 +55,13 @@ impl SweepParam {
             .map_or("?", |(n, _)| n)
     }
 
+    /// The parameter a command-line name stands for, if any.
     pub fn parse(s: &str) -> Option<SweepParam> {
         Self::ALL.iter().find(|(n, _)| *n == s).map(|(_, p)| *p)
     }
 
+    /// Sets the parameter to `v` in `p` (millimetres converted to m); refuses a
+    /// link count that is not a whole number in range.
     pub fn apply(self, p: &mut MultibodyParams, v: f64) -> Result<(), MultibodyError> {
         match self {
             SweepParam::CRz => p.c_rz_nms_per_rad = v,
@@ -77,8 +90,11 @@ impl SweepParam {
 /// One grid point, in the grid's fixed order.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GridPoint {
+    /// Position in the unsharded grid, from 0.
     pub index: usize,
+    /// Input sprocket speed, rpm.
     pub speed_rpm: f64,
+    /// Torque, N·m: the drive's under the seed preset, the brake's under the reference-rig preset.
     pub torque_nm: f64,
     /// (parameter, value) per varied parameter.
     pub values: Vec<(SweepParam, f64)>,
@@ -118,11 +134,14 @@ pub fn grid(speeds: &[f64], torques: &[f64], params: &[(SweepParam, Vec<f64>)]) 
 /// shards' costs stay even when cost grows along an axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
+    /// This shard's number K, 1-based.
     pub k: usize,
+    /// Number of shards N.
     pub n: usize,
 }
 
 impl Shard {
+    /// Parses `K/N` (1 ≤ K ≤ N), with a message naming `--shard` when it is not.
     pub fn parse(s: &str) -> Result<Shard, String> {
         let (a, b) = s
             .split_once('/')
@@ -141,6 +160,7 @@ impl Shard {
         Ok(Shard { k, n })
     }
 
+    /// The points of this shard.
     pub fn select(self, points: Vec<GridPoint>) -> Vec<GridPoint> {
         points
             .into_iter()
@@ -152,7 +172,9 @@ impl Shard {
 /// One result row: the point and what the model made of it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Row {
+    /// The grid point.
     pub point: GridPoint,
+    /// What the model made of it.
     pub result: PointResult,
 }
 
@@ -277,8 +299,15 @@ pub fn to_json(rows: &[Row]) -> String {
 /// Why shard files cannot be merged.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum MergeError {
+    /// A shard file that cannot be read as a shard.
     #[error("{file}: {message}")]
-    Bad { file: String, message: String },
+    Bad {
+        /// The shard file's name.
+        file: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// Shards whose headers or indices do not fit together; what disagrees.
     #[error("shards disagree: {0}")]
     Mismatch(String),
 }

@@ -17,6 +17,9 @@ use crate::sim::rig::state::VirtualRig;
 use crate::sim::rig::truth::{ConditionTruth, Truth, TruthReport};
 
 impl VirtualRig {
+    /// The virtual rig running the config's test plan on its fixed schedule,
+    /// speaking the reference protocol through `table`, with `truth`'s physics;
+    /// every condition's true efficiency worked out now.
     pub fn new(
         config: &RigConfig,
         table: DecodeTable,

@@ -1,9 +1,12 @@
 //! The actuators' state when the rig follows commands from outside (the
 //! real-time `rig-sim`), and the faults injected into it.
 
+/// One of the rig's two actuators; the discriminant indexes per-actuator arrays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Actuator {
+    /// The drive motor on the input shaft.
     Drive = 0,
+    /// The brake on the output shaft.
     Brake = 1,
 }
 
@@ -15,14 +18,21 @@ pub const DRIVE_ACCEL_RPM_PER_S: f64 = 600.0;
 /// (the real-time `rig-sim`), and the faults injected into it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowState {
+    /// DriveCommand Enable, as last received.
     pub drive_enable: bool,
+    /// DriveCommand SpeedSetpoint, as last received, rpm.
     pub speed_setpoint_rpm: f64,
+    /// BrakeCommand Enable, as last received.
     pub brake_enable: bool,
+    /// BrakeCommand TorqueSetpoint, as last received, N·m.
     pub torque_setpoint_nm: f64,
     /// DriveStatus/BrakeStatus `State` as sent (see `rig-sim`'s codes).
     pub drive_state: u8,
+    /// BrakeStatus `State` as sent.
     pub brake_state: u8,
+    /// DriveStatus `Fault` code, 0 for none (fault injection).
     pub drive_fault: u8,
+    /// BrakeStatus `Fault` code, 0 for none (fault injection).
     pub brake_fault: u8,
     /// TorqueIn status bit 1 (fault).
     pub sensor_fault: bool,
@@ -32,6 +42,7 @@ pub struct FollowState {
     pub stale_speed_in: bool,
     /// ω_out/(ω_in·ratio): 1 normally; less when the chain skips or snaps.
     pub output_speed_factor: f64,
+    /// The lateral offset the rig is set to, degrees.
     pub offset_deg: f64,
     /// Transducer frames lost on top of the truth's noise.
     pub extra_drop_probability: f64,

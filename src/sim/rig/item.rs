@@ -6,6 +6,8 @@ use crate::core::frame::{Direction, Frame};
 /// One thing the virtual rig emits.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SimItem {
+    /// A frame on the bus: a transducer frame (`Rx`) or, on the fixed schedule, a command (`Tx`).
     Frame(Direction, Frame),
+    /// An event of the plan, at its time in ns since the Unix epoch.
     Event(u64, RigEvent),
 }

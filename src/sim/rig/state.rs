@@ -48,10 +48,12 @@ pub struct VirtualRig {
 }
 
 impl VirtualRig {
+    /// The actuators' state and injected faults, to set them (follower mode).
     pub fn follow_mut(&mut self) -> &mut FollowState {
         &mut self.follow
     }
 
+    /// The actuators' state and injected faults.
     pub fn follow(&self) -> &FollowState {
         &self.follow
     }
@@ -61,14 +63,17 @@ impl VirtualRig {
         rad_s_to_rpm(self.omega_in_rad_s)
     }
 
+    /// The rig's physics and imperfections.
     pub fn truth(&self) -> &Truth {
         &self.truth
     }
 
+    /// The truth of what was simulated so far, per condition and run.
     pub fn report(&self) -> &TruthReport {
         &self.report
     }
 
+    /// The rig's clock: the time of the current transducer period, ns since the Unix epoch.
     pub fn now_ns(&self) -> u64 {
         self.truth.start_ns + self.tick * self.dt_ns
     }

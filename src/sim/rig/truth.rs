@@ -11,11 +11,14 @@ use crate::core::events::Condition;
 /// zero at standstill (no drag without motion).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct DragLaw {
+    /// Constant part c0, N·m.
     pub c0_nm: f64,
+    /// Viscous part c1, N·m per rad/s.
     pub c1_nm_per_rad_s: f64,
 }
 
 impl DragLaw {
+    /// Drag torque at a shaft speed (rad/s), N·m, signed with the speed.
     pub fn torque_nm(&self, speed_rad_s: f64) -> f64 {
         (self.c0_nm + self.c1_nm_per_rad_s * speed_rad_s.abs()) * (speed_rad_s / 0.05).tanh()
     }
@@ -24,10 +27,15 @@ impl DragLaw {
 /// What the transducers add to the truth.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Noise {
+    /// Standard deviation of each torque reading's noise, N·m.
     pub torque_sd_nm: f64,
+    /// Standard deviation of each speed reading's noise, rpm.
     pub speed_sd_rpm: f64,
+    /// Standard deviation of each angle reading's noise, degrees.
     pub angle_sd_deg: f64,
+    /// Zero offset of the input torque transducer, N·m (what the tare takes out).
     pub zero_in_nm: f64,
+    /// Zero offset of the output torque transducer, N·m.
     pub zero_out_nm: f64,
     /// Transducer ADC step; 0 leaves only the CAN signal's resolution.
     pub torque_lsb_nm: f64,
@@ -41,6 +49,7 @@ pub struct Noise {
 }
 
 impl Noise {
+    /// Perfect transducers and bus: no noise, offsets, drops or drift.
     pub fn none() -> Noise {
         Noise {
             torque_sd_nm: 0.0,
@@ -54,6 +63,7 @@ impl Noise {
             zero_drift_nm_per_h: 0.0,
         }
     }
+    /// The virtual rig's default imperfections.
     pub fn realistic() -> Noise {
         Noise {
             torque_sd_nm: 0.005,
@@ -72,10 +82,15 @@ impl Noise {
 /// Tooth-mesh (polygonal) ripple, relative amplitudes at N_s1 per input revolution.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Ripple {
+    /// Relative amplitude on the input torque reading.
     pub torque_in: f64,
+    /// Relative amplitude on the output torque reading.
     pub torque_out: f64,
+    /// Relative amplitude on the output shaft speed.
     pub speed_out: f64,
+    /// Phase of the input torque ripple, rad.
     pub phase_in_rad: f64,
+    /// Phase of the output torque ripple, rad.
     pub phase_out_rad: f64,
 }
 
@@ -94,26 +109,40 @@ impl Default for Ripple {
 /// The simulated rig's physics: what is true, whatever the measurement says.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Truth {
+    /// Seed of the noise, drops, jitter and run-to-run scatter.
     pub seed: u64,
     /// The chain's true friction (μ1 = μ2) and damping, fed to Zhang–Tak.
     pub mu: f64,
+    /// The chain's true span damping D_chain, N·s/m.
     pub damping_ns_per_m: f64,
+    /// The Zhang–Tak reading the true efficiency is computed with.
     pub preset: Preset,
     /// A loss the model does not have (churning, windage): a drag torque on
     /// the input sprocket, so measurement and model differ realistically.
     pub extra_drag_nm: f64,
     /// Run-to-run relative scatter of μ (lubricant, temperature).
     pub repeat_sd: f64,
+    /// True bearing drag of the input shaft.
     pub bearing_in: DragLaw,
+    /// True bearing drag of the output shaft.
     pub bearing_out: DragLaw,
+    /// What the transducers and the bus add.
     pub noise: Noise,
+    /// Tooth-mesh ripple on the readings.
     pub ripple: Ripple,
+    /// Time constant of the drive's first-order lag on speed, s.
     pub drive_tau_s: f64,
+    /// Time constant of the brake's first-order lag on torque, s.
     pub brake_tau_s: f64,
+    /// The virtual rig's speed setpoint ramp on its fixed schedule, rpm/s.
     pub speed_ramp_rpm_per_s: f64,
+    /// The virtual rig's torque setpoint ramp on its fixed schedule, N·m/s.
     pub torque_ramp_nm_per_s: f64,
+    /// Transducer frame rate, Hz.
     pub rate_hz: f64,
+    /// Time of the first frame, ns since the Unix epoch.
     pub start_ns: u64,
+    /// Standstill before the plan (and after it, for the zero re-check), s.
     pub tare_s: f64,
     /// A status fault set in the middle of one run: (condition index, repeat).
     #[serde(default)]
@@ -125,6 +154,8 @@ pub struct Truth {
 }
 
 impl Truth {
+    /// The default virtual rig with `seed`, at the frame rate `rate_hz`: noise,
+    /// ripple, bearing drag and an extra loss the model lacks.
     pub fn realistic(seed: u64, rate_hz: f64) -> Truth {
         Truth {
             seed,
@@ -169,12 +200,16 @@ impl Truth {
 /// Ground truth of what was simulated, per condition and run.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct TruthReport {
+    /// Per condition of the plan.
     pub conditions: Vec<ConditionTruth>,
+    /// Per run, in the order run.
     pub runs: Vec<RunTruth>,
 }
 
+/// The truth of one condition.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ConditionTruth {
+    /// The condition.
     pub condition: Condition,
     /// True η at the nominal point with the nominal μ.
     pub efficiency: f64,
@@ -182,10 +217,15 @@ pub struct ConditionTruth {
     pub efficiency_model_part: f64,
 }
 
+/// The truth of one run.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct RunTruth {
+    /// Its condition's index.
     pub condition_index: u32,
+    /// Its repeat number.
     pub repeat: u32,
+    /// The run's μ (the truth's, with its run-to-run scatter).
     pub mu: f64,
+    /// True η of the run, fraction (NaN with the chain off).
     pub efficiency: f64,
 }

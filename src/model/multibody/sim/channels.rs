@@ -6,9 +6,13 @@ use crate::model::multibody::sim::Sim;
 /// Dissipated power per channel at one step (W).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Channels {
+    /// Torsional damping c_rz between links.
     pub rotation_w: f64,
+    /// Longitudinal link damping c_tx.
     pub longitudinal_w: f64,
+    /// Contact damping of the roller–tooth contacts.
     pub contact_damping_w: f64,
+    /// Roller–tooth sliding friction.
     pub friction_w: f64,
     /// Coulomb pin friction (rig scale).
     pub pin_friction_w: f64,
@@ -17,6 +21,7 @@ pub struct Channels {
 }
 
 impl Channels {
+    /// Every channel together, W.
     pub fn total_w(&self) -> f64 {
         self.rotation_w
             + self.longitudinal_w
@@ -25,6 +30,7 @@ impl Channels {
             + self.pin_friction_w
             + self.bush_friction_w
     }
+    /// Adds `o` times `k` channel by channel (k = Δt turns power into energy).
     pub fn add_scaled(&mut self, o: &Channels, k: f64) {
         self.rotation_w += o.rotation_w * k;
         self.longitudinal_w += o.longitudinal_w * k;

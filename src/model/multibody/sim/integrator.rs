@@ -9,7 +9,10 @@ use crate::model::multibody::sim::{Channels, Sim};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Integrator {
+    /// Symplectic Euler, every force explicit.
     Explicit,
+    /// The links' longitudinal dampers implicit (a cyclic tridiagonal solve),
+    /// friction by a local backward-Euler update; the rest explicit.
     Imex,
 }
 

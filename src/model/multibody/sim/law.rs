@@ -4,15 +4,23 @@
 /// Contact and friction constants.
 #[derive(Clone, Copy, Debug)]
 pub struct ContactLaw {
+    /// Contact stiffness k_c, N/m^h.
     pub k_c: f64,
+    /// Contact force exponent h.
     pub h: f64,
+    /// Contact damping c_c at full ramp depth, N·s/m.
     pub c_c: f64,
+    /// Penetration over which the damping ramps up, m.
     pub d_m: f64,
+    /// Roller–tooth friction coefficient μ.
     pub mu: f64,
+    /// Friction regularisation speed v_s, m/s.
     pub v_s: f64,
+    /// Roller radius, m.
     pub roller_r: f64,
     /// Roller–bush Coulomb torque factor μ₂·R_bo (0 = off), and its ε.
     pub bush_mu_r: f64,
+    /// Relative angular speed over which the Coulomb sign (pin and bush) is regularised, rad/s.
     pub eps_rad_s: f64,
     /// Effective tangential mass for friction by a local implicit update
     /// (IMEX); zero means explicit friction.

@@ -8,10 +8,15 @@ use crate::model::multibody::geometry::ToothProfile;
 /// One sprocket's state and constants.
 #[derive(Clone, Debug)]
 pub struct Sprocket {
+    /// Centre of rotation (x, y), m.
     pub centre: [f64; 2],
+    /// Angle turned, rad.
     pub theta_rad: f64,
+    /// Angular speed, rad/s.
     pub omega_rad_s: f64,
+    /// Inertia about the axis, kg·m².
     pub inertia_kg_m2: f64,
+    /// The tooth profile.
     pub profile: ToothProfile,
     /// cos, sin of 2πj/Z.
     pub(super) gap_dir: Vec<[f64; 2]>,
@@ -26,6 +31,8 @@ pub struct Sprocket {
 }
 
 impl Sprocket {
+    /// A sprocket at `centre` (m) with its inertia (kg·m²) and tooth profile,
+    /// at rest at angle 0; `roller_r` (m) sets the reach of its contact search.
     pub fn new(
         centre: [f64; 2],
         inertia_kg_m2: f64,

@@ -9,18 +9,29 @@ use crate::model::multibody::sim::tridiag::Tridiag;
 /// The whole mechanical state plus scratch arrays.
 #[derive(Clone, Debug)]
 pub struct Sim {
+    /// Pins in the chain.
     pub n: usize,
+    /// A closed loop (the drive) or an open chain (tests).
     pub closed: bool,
+    /// Chain pitch, m.
     pub pitch_m: f64,
+    /// Mass of each pin's point, kg.
     pub pin_mass_kg: f64,
+    /// Link stiffness K_tx, N/m.
     pub k_tx: f64,
+    /// Link longitudinal damping c_tx, N·s/m.
     pub c_tx: f64,
+    /// Torsional damper between neighbouring links c_rz, N·m·s/rad.
     pub c_rz: f64,
     /// μ₁·r_bi (0 = no Coulomb pin friction).
     pub pin_mu_r: f64,
+    /// Pin x positions, m.
     pub x: Vec<f64>,
+    /// Pin y positions, m.
     pub y: Vec<f64>,
+    /// Pin x velocities, m/s.
     pub vx: Vec<f64>,
+    /// Pin y velocities, m/s.
     pub vy: Vec<f64>,
     pub(in crate::model::multibody) fx: Vec<f64>,
     pub(in crate::model::multibody) fy: Vec<f64>,
@@ -29,23 +40,29 @@ pub struct Sim {
     /// Constant forces on the last and the first pin of an open chain
     /// (tests: spans pulled from outside).
     pub end_force: [f64; 2],
+    /// Constant force on the first pin of an open chain, N.
     pub start_force: [f64; 2],
     // per link
     pub(in crate::model::multibody) ex: Vec<f64>,
     pub(in crate::model::multibody) ey: Vec<f64>,
     pub(in crate::model::multibody) len: Vec<f64>,
     pub(in crate::model::multibody) phidot: Vec<f64>,
+    /// Tension of each link at the last force evaluation, N (stiffness and damping).
     pub tension: Vec<f64>,
     pub(super) ldot: Vec<f64>,
     pub(in crate::model::multibody) joint_visc: Vec<f64>,
     pub(in crate::model::multibody) joint_coul: Vec<f64>,
+    /// The driving and the driven sprocket.
     pub sprockets: [Sprocket; 2],
+    /// The roller–tooth contact law.
     pub contact: ContactLaw,
     pub(super) gap_cache: Vec<[u32; 2]>,
     pub(in crate::model::multibody) active: Vec<Active>,
+    /// Elastic energy of the links at the last force evaluation, J.
     pub potential_j: f64,
     /// Sum of normal contact forces per sprocket, last evaluation.
     pub contact_force_n: [f64; 2],
+    /// Active roller–tooth contacts at the last evaluation.
     pub active_contacts: usize,
     pub(super) imex: Option<Tridiag>,
     /// Rigid links instead of point masses: the pins' arrays then hold the
@@ -64,6 +81,8 @@ pub struct Snapshot {
 }
 
 impl Sim {
+    /// A chain of pins at `pos` with velocities `vel` between two sprockets;
+    /// the link, damper and friction constants in SI (see the fields).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         closed: bool,
@@ -143,6 +162,7 @@ impl Sim {
         }
     }
 
+    /// Links: as many as pins in a closed loop, one fewer in an open chain.
     pub fn links(&self) -> usize {
         if self.closed { self.n } else { self.n - 1 }
     }
@@ -155,6 +175,7 @@ impl Sim {
         l.min(nl - 1)
     }
 
+    /// Kinetic energy of pins (or rigid links) and sprockets now, J.
     pub fn kinetic_j(&self) -> f64 {
         let mut e = self.rigid.as_ref().map_or(0.0, RigidLinks::kinetic_j);
         for i in 0..self.n {
