@@ -5,18 +5,26 @@
 
 use crate::math::units::NS_PER_S_U64;
 
+/// How each chunk's records are compressed, as the MCAP chunk's
+/// `compression` field names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Compression {
-    /// `level` 0 means zstd's default (3).
+    /// zstd, what the recorder writes.
     Zstd {
+        /// zstd's level; 0 means zstd's default (3).
         level: u32,
     },
+    /// LZ4 frames, the other compression every MCAP reader knows.
     Lz4,
+    /// Records stored as they are.
     None,
 }
 
+/// How a recording is laid out: compression, when a chunk closes, whether
+/// message indexes are written.
 #[derive(Clone, Debug)]
 pub struct WriterOptions {
+    /// The chunks' compression.
     pub compression: Compression,
     /// A chunk is closed before its uncompressed records would exceed this.
     pub chunk_size_bytes: u64,
@@ -48,13 +56,22 @@ impl Default for WriterOptions {
     }
 }
 
+/// What a finished recording holds, as its summary's statistics record
+/// says.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct WriteStats {
+    /// CAN frames written, both directions, every interface.
     pub frames: u64,
+    /// JSON messages written (the rig's events, results and signals).
     pub json_messages: u64,
+    /// Attachments written (the rig config, its DBC, a calibration).
     pub attachments: u64,
+    /// Metadata records written.
     pub metadata: u64,
+    /// Chunks closed and written.
     pub chunks: u64,
+    /// log_time of the earliest message, ns on the recording's clock.
     pub message_start_ns: u64,
+    /// log_time of the latest message, ns on the recording's clock.
     pub message_end_ns: u64,
 }

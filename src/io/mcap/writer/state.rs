@@ -64,6 +64,9 @@ impl<W: Write> CrcWriter<W> {
     }
 }
 
+/// An MCAP recording being written: frames on their interface's topics,
+/// JSON on its own, attachments and metadata, chunk by chunk, the summary
+/// and footer at [`finish`](Self::finish). A file, or any `Write`.
 pub struct RecordingWriter<W: Write = BufWriter<File>> {
     pub(super) path: PathBuf,
     /// `None` once finished and handed back.
@@ -94,6 +97,7 @@ pub struct RecordingWriter<W: Write = BufWriter<File>> {
 }
 
 impl RecordingWriter<BufWriter<File>> {
+    /// A new recording at `path`, replacing a file already there.
     pub fn create(path: &Path, opts: WriterOptions) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Open {
             path: path.to_owned(),
@@ -118,6 +122,8 @@ impl RecordingWriter<BufWriter<File>> {
 }
 
 impl<W: Write> RecordingWriter<W> {
+    /// A recording written into `w` (a buffer, a pipe); errors name it
+    /// `<stream>`.
     pub fn from_writer(w: W, opts: WriterOptions) -> Result<Self, RecordError> {
         Self::with_name(w, Path::new("<stream>"), opts)
     }

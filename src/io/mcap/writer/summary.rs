@@ -19,6 +19,7 @@ impl<W: Write> RecordingWriter<W> {
         self.finish_into_inner().map(|(_, stats)| stats)
     }
 
+    /// [`finish`](Self::finish), handing back the writer it wrote into.
     pub fn finish_into_inner(mut self) -> Result<(W, WriteStats), RecordError> {
         self.finish_file()?;
         let sink = self.sink.take().expect("finish_file leaves the sink");
