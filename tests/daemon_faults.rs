@@ -21,7 +21,7 @@ use support::cli::{EXE, scratch};
 use support::daemon::{
     Proc, free_port, log, signal, try_http, virtual_daemon_with, wait_listening,
 };
-use support::recording::events_of;
+use support::recording::{events_of, replay_finished};
 use support::rig::{Plan, RigDir, SHORT};
 use support::vcan::{recording, status, wait_status};
 
@@ -215,10 +215,7 @@ fn a_disk_that_takes_3_s_per_write_never_stalls_control_and_the_plan_stops_safel
     signal(&d, libc::SIGTERM);
     assert!(wait_exit(&r, &mut d).success(), "{}", log(&r, "daemon.log"));
     let path = recording(&r);
-    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    replay_finished(&path, "the slow disk's recording");
     let events = events_of(&path);
     assert!(events.iter().any(|e| matches!(
         &e.event,
@@ -589,10 +586,7 @@ fn a_stall_of_the_daemon_itself_on_the_canopen_rig_leaves_it_in_control() {
     for id in [0x205, 0x206] {
         assert_commands_every_period(&path, id, stop);
     }
-    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    replay_finished(&path, "the CANopen stall's recording");
 }
 
 #[test]
@@ -656,13 +650,7 @@ fn signal_case(sig: i32, name: &str) {
         "{dlog}"
     );
     let path = recording(&r);
-    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(
-        !rep.completeness.truncated,
-        "{name}: the recording is finished"
-    );
+    replay_finished(&path, name);
     let events = events_of(&path);
     assert!(events.iter().any(|e| e.event
         == RigEvent::Abort {
@@ -1024,10 +1012,7 @@ fn a_dead_recorder_thread_stops_the_plan_safely_and_a_new_one_records_the_next()
         dead.completeness
     );
     let second = all.iter().find(|p| **p != first[0]).unwrap();
-    let rep = replay_file(second, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+    replay_finished(second, "the new recorder's recording");
     assert!(events_of(second).iter().any(|e| matches!(
         &e.event,
         RigEvent::Abort {

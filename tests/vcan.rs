@@ -17,7 +17,7 @@ use chainrig::io::mcap::{Item, RecordError, RecordingReader};
 use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use support::cli::{chainrig_ok, s};
 use support::daemon::{confirm_prompts, daemon, free_port, http, log, signal};
-use support::recording::events_of;
+use support::recording::{events_of, replay_finished};
 use support::rig::{RATE_HZ, assert_fit_recovers, bench_points};
 use support::vcan::*;
 
@@ -388,14 +388,7 @@ fn abort_attempt(name: &str, trigger: Trigger, cause: AbortCause, message: &str)
     }
     .unwrap_or_else(|| panic!("{name}: the fault is not on the bus"));
     assert_safe_after(&r, &frames, t_fault, name);
-    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(
-        !rep.completeness.truncated,
-        "{name}: the recording is finished properly: {:?}",
-        rep.completeness
-    );
+    let rep = replay_finished(&path, name);
     assert!(
         rep.runs
             .iter()
@@ -652,10 +645,7 @@ fn once_a_full_disk_is_freed_the_next_plan_starts_and_status_said_what_failed() 
             .collect();
         files.sort();
         assert_eq!(files.len(), 2, "{files:?}");
-        let rep = replay_file(&files[1], ReplayOptions::default(), ReplayHooks::default())
-            .unwrap()
-            .report;
-        assert!(!rep.completeness.truncated, "{:?}", rep.completeness);
+        let rep = replay_finished(&files[1], "the second plan's recording");
         assert!(rep.summary.frames.frames > 1000);
         let events = events_of(&files[1]);
         assert!(events.iter().any(|e| matches!(
@@ -1020,14 +1010,7 @@ fn canopen_abort_attempt(name: &str, fault: &str, cause: AbortCause, message: &s
     } else {
         assert_safe_402_after(&r, &frames, t_fault, name);
     }
-    let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-        .unwrap()
-        .report;
-    assert!(
-        !rep.completeness.truncated,
-        "{name}: {:?}",
-        rep.completeness
-    );
+    replay_finished(&path, name);
 }
 
 #[test]
@@ -1191,14 +1174,7 @@ fn stall_case(name: &str, canopen: bool) {
             assert_safe_after(&r, &frames, t, name);
             assert_commands_resume(&frames, t, &[0x201, 0x202], name);
         }
-        let rep = replay_file(&path, ReplayOptions::default(), ReplayHooks::default())
-            .unwrap()
-            .report;
-        assert!(
-            !rep.completeness.truncated,
-            "{name}: {:?}",
-            rep.completeness
-        );
+        replay_finished(&path, name);
     });
 }
 

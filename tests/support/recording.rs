@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use chainrig::config::LoadedConfig;
+use chainrig::core::campaign::CampaignReport;
 use chainrig::core::events::TimedEvent;
 use chainrig::core::sequencer::Output;
 use chainrig::io::mcap::attachments::write_attachments;
@@ -10,6 +11,7 @@ use chainrig::io::mcap::layout::EVENTS_TOPIC;
 use chainrig::io::mcap::{
     Item, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
 };
+use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::testing::write_output;
 
 /// `path` read with one thread: how many frames it delivered, and its report.
@@ -66,4 +68,19 @@ pub fn record_outputs(loaded: &LoadedConfig, outputs: &[Output], path: &Path) {
         }
     }
     w.finish().unwrap();
+}
+
+/// `path` replayed with the config it carries; it must have been finished
+/// properly (its footer and summary written, nothing cut off). `what` names
+/// the case in the failure.
+pub fn replay_finished(path: &Path, what: &str) -> CampaignReport {
+    let rep = replay_file(path, ReplayOptions::default(), ReplayHooks::default())
+        .unwrap()
+        .report;
+    assert!(
+        !rep.completeness.truncated,
+        "{what}: the recording is finished properly: {:?}",
+        rep.completeness
+    );
+    rep
 }
