@@ -146,10 +146,49 @@ fn none(_: &Path) -> Vec<Child> {
 
 fn stop(children: Vec<Child>) {
     for mut c in children {
+        // Looked up before the kill: once their parents die they are
+        // reparented and can no longer be told apart.
+        let kin = descendants(c.id() as i32);
         // SAFETY: kill(2) of the process group this child leads.
         unsafe { libc::kill(-(c.id() as i32), libc::SIGKILL) };
+        for pid in kin {
+            // SAFETY: kill(2) of a process this load started.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+        }
         let _ = c.wait();
     }
+}
+
+/// Every process descended from `root`, by /proc's parent links. A load's
+/// children can leave its process group (`timeout`, which
+/// scripts/vcan-run.sh runs qemu under, starts its command in a group of its
+/// own), so killing the group alone left the qemu load running.
+fn descendants(root: i32) -> Vec<i32> {
+    let mut links: Vec<(i32, i32)> = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        // After the command's closing parenthesis: state, then the parent.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<i32>().ok());
+        if let Some(ppid) = ppid {
+            links.push((pid, ppid));
+        }
+    }
+    let mut found = vec![root];
+    let mut i = 0;
+    while i < found.len() {
+        let parent = found[i];
+        found.extend(links.iter().filter(|l| l.1 == parent).map(|l| l.0));
+        i += 1;
+    }
+    found.split_off(1)
 }
 
 /// A rig directory from `exe`'s `chainrig init`, with a plan of one
