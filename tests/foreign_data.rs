@@ -67,7 +67,17 @@ fn conditions() -> Vec<Cond> {
 
 /// Writes the recording with the Python writer: `plateau_s` per condition.
 fn write_campaign(path: &Path, conds: &[(&Cond, f64)], repeats: u32) {
-    let spec = serde_json::json!({
+    write_campaign_with(path, conds, repeats, serde_json::json!({}));
+}
+
+/// [`write_campaign`] with more of the writer's spec (`extra`'s keys).
+fn write_campaign_with(
+    path: &Path,
+    conds: &[(&Cond, f64)],
+    repeats: u32,
+    extra: serde_json::Value,
+) {
+    let mut spec = serde_json::json!({
         "lead_s": 3.0,
         "gap_s": 1.0,
         "repeats": repeats,
@@ -77,6 +87,9 @@ fn write_campaign(path: &Path, conds: &[(&Cond, f64)], repeats: u32) {
             .map(|(c, p)| serde_json::json!([c.id, c.speed_rpm, c.out_raw, c.in_raw, p]))
             .collect::<Vec<_>>(),
     });
+    for (k, v) in extra.as_object().unwrap() {
+        spec[k] = v.clone();
+    }
     let out = interop(["write-campaign", s(path), "--spec", &spec.to_string()]);
     assert!(
         out.status.success(),
@@ -166,14 +179,14 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
         ),
         "{err}"
     );
-    // The plateaus are 4 s of frames; the detector sees whole 0.5 s blocks
-    // inside them, the first of which sets the level.
-    let plateaus = "70 plateaus lasted 3.5 to 3.5 s, shorter than the 22.5 s one run needs \
+    // The plateaus are 4 s of frames, 8 whole blocks of 0.5 s, the first
+    // of which sets the level.
+    let plateaus = "70 plateaus lasted 4.0 to 4.0 s, shorter than the 22.5 s one run needs \
                     (a 0.5 s block to find the level, steady.settle_s = 2.0 s, run length 20.0 s): \
-                    pass --run-length-s 1.0 (or less)";
+                    pass --run-length-s 1.5 (or less)";
     assert!(err.contains(plateaus), "{err}");
     let fits = number_after(&err, "--run-length-s");
-    assert_eq!(fits, 3.5 - 0.5 - 2.0);
+    assert_eq!(fits, 4.0 - 0.5 - 2.0);
     // --allow-empty accepts it.
     let (ok, _, _) = run(&[
         "replay",
@@ -198,7 +211,7 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     assert!(ok, "{err}");
     assert!(
         err.contains(
-            "warning: 70 run(s) found, the recording suggests more: /rig/events: 140 of 140"
+            "warning: 70 run(s) found without the recording's events: /rig/events: 140 of 140"
         ),
         "{err}"
     );
@@ -294,6 +307,164 @@ fn another_tools_70_run_campaign_replays_with_its_own_events() {
     }
 }
 
+/// A peer's campaign as its recorder writes it: the bus silent for 5 s
+/// between runs, each run's start 1 ms before its first frame, and the
+/// torque set point on the input shaft. Through `[events]` with
+/// `torque_shaft = "input"` every run is valid with the exact η; by
+/// steady state, the hint's run length finds every run, the last included.
+#[test]
+fn a_peer_campaign_with_silence_between_runs_and_input_set_points_replays_valid() {
+    let dir = scratch("peer-campaign");
+    let rec = dir.join("peer.mcap");
+    let conds = conditions();
+    let plan: Vec<(&Cond, f64)> = conds.iter().map(|c| (c, 6.0)).collect();
+    let repeats = 2;
+    let runs = conds.len() * repeats as usize;
+    write_campaign_with(
+        &rec,
+        &plan,
+        repeats,
+        serde_json::json!({"gap_s": 5.0, "silent_gaps": true, "start_offset_s": -0.001, "set_point": "input"}),
+    );
+    let input = config_dir(&dir, &format!("{EVENTS}torque_shaft = \"input\"\n"));
+    let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&input)]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(&format!(
+            "{runs} runs ({runs} valid), 10 conditions, segmentation: events"
+        )),
+        "{err}"
+    );
+    assert!(!err.contains("warning"), "{err}");
+    let opts = |config: &Path, mode, run_length_s| ReplayOptions {
+        config: Some(chainrig::io::config_files::load_config(config).unwrap()),
+        mode,
+        threads: 1,
+        run_length_s,
+        ..ReplayOptions::default()
+    };
+    let Replayed { report, .. } = replay_file(
+        &rec,
+        opts(&input, SegmentMode::Auto, None),
+        ReplayHooks::default(),
+    )
+    .unwrap();
+    assert_eq!(report.runs.len(), runs);
+    for (i, r) in report.runs.iter().enumerate() {
+        let truth = &conds[i / repeats as usize];
+        assert!(r.valid, "run {i}: {:?}", r.flags);
+        assert!(
+            (r.efficiency - truth.efficiency()).abs() < 1e-6,
+            "run {i}: η {} against {}",
+            r.efficiency,
+            truth.efficiency()
+        );
+    }
+    // The same events held to the output torque: the input set point is
+    // η⁻¹ times the output torque, outside the 2 % band wherever η < 0.98.
+    let output = config_dir(&dir, EVENTS);
+    let Replayed { report, .. } = replay_file(
+        &rec,
+        opts(&output, SegmentMode::Auto, None),
+        ReplayHooks::default(),
+    )
+    .unwrap();
+    for (i, r) in report.runs.iter().enumerate() {
+        let truth = &conds[i / repeats as usize];
+        let out_of_band = r.flags.iter().any(|f| f.as_str() == "out_of_band");
+        if truth.efficiency() < 0.975 {
+            assert!(out_of_band, "run {i}: {:?}", r.flags);
+        }
+        if truth.efficiency() > 0.985 {
+            assert!(!out_of_band, "run {i}: {:?}", r.flags);
+        }
+    }
+    // By steady state: the default 20 s runs fit no 6 s plateau, and the
+    // hint counts all of them, the one the file ends in too.
+    let plain = config_dir(&dir, "");
+    let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&plain), "--quiet"]);
+    assert!(!ok, "{err}");
+    let plateaus =
+        format!("{runs} plateaus lasted 6.0 to 6.0 s, shorter than the 22.5 s one run needs");
+    assert!(err.contains(&plateaus), "{err}");
+    let fits = number_after(&err, "--run-length-s");
+    // 12 blocks of 0.5 s: one sets the level, 4 settle, 7 remain.
+    assert_eq!(fits, 3.5);
+    let Replayed {
+        report,
+        explanation,
+    } = replay_file(
+        &rec,
+        opts(&plain, SegmentMode::SteadyState, Some(fits)),
+        ReplayHooks::default(),
+    )
+    .unwrap();
+    assert_eq!((report.runs.len(), explanation.short.count), (runs, 0));
+    for (i, r) in report.runs.iter().enumerate() {
+        let truth = &conds[i / repeats as usize];
+        assert!(r.valid, "run {i}: {:?}", r.flags);
+        assert!((r.efficiency - truth.efficiency()).abs() < 1e-6, "run {i}");
+    }
+    // Without a mapping, the events are not read and said so, but they
+    // are not runs missed: no "suggests more".
+    let (ok, _, err) = run(&[
+        "replay",
+        s(&rec),
+        "--config",
+        s(&plain),
+        "--run-length-s",
+        "3.5",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(&format!(
+            "warning: {runs} run(s) found without the recording's events: /rig/events: {} of {}",
+            2 * runs,
+            2 * runs
+        )),
+        "{err}"
+    );
+    assert!(!err.contains("suggests more"), "{err}");
+
+    // A mapping that does not fit the recording is an error naming why.
+    let wrong = |name: &str, events: String, expect: &str| {
+        let cfg = config_dir(&dir, &events);
+        let named = dir.join(name);
+        std::fs::rename(&cfg, &named).unwrap();
+        let (ok, _, err) = run(&["replay", s(&rec), "--config", s(&named), "--quiet"]);
+        assert!(!ok, "{name}: {err}");
+        assert!(
+            err.contains("peer.mcap: the rig config's [events] mapping does not fit the recording"),
+            "{name}: {err}"
+        );
+        assert!(err.contains(expect), "{name}: {err}");
+    };
+    wrong(
+        "topic.toml",
+        EVENTS.replace("topic = \"/rig/events\"", "topic = \"/peer/events\""),
+        "[events] topic = \"/peer/events\": the recording has no messages on that topic (its JSON topics are /rig/events)",
+    );
+    wrong(
+        "kind.toml",
+        EVENTS.replace("start = \"run_start\"", "start = \"begin\""),
+        &format!(
+            "[events] start = \"begin\": none of the {} messages on /rig/events has event = \"begin\"; \
+             the kinds found are \"run_start\" ({runs}), \"run_end\" ({runs})",
+            2 * runs
+        ),
+    );
+    wrong(
+        "unit.toml",
+        EVENTS.replace("time_unit = \"ns\"", "time_unit = \"ms\""),
+        "[events] time_field = \"t_ns\", time_unit = \"ms\": the run events fall at",
+    );
+    wrong(
+        "unit2.toml",
+        EVENTS.replace("time_unit = \"ns\"", "time_unit = \"ms\""),
+        "with time_unit = \"ns\" they fall inside it",
+    );
+}
+
 #[test]
 fn fewer_runs_than_plateaus_warns_with_their_lengths() {
     let dir = scratch("foreign-short");
@@ -315,9 +486,9 @@ fn fewer_runs_than_plateaus_warns_with_their_lengths() {
     assert!(ok, "{err}");
     assert!(
         err.contains(
-            "warning: 1 run(s) found, the recording suggests more: 1 plateaus lasted 3.5 to 3.5 s, \
+            "warning: 1 run(s) found, the recording suggests more: 1 plateaus lasted 4.0 to 4.0 s, \
              shorter than the 4.5 s one run needs (a 0.5 s block to find the level, steady.settle_s = 1.0 s, \
-             run length 3.0 s): pass --run-length-s 2.0 (or less)"
+             run length 3.0 s): pass --run-length-s 2.5 (or less)"
         ),
         "{err}"
     );

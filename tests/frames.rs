@@ -130,3 +130,83 @@ fn a_role_in_an_extended_id_message_decodes_and_its_standard_twin_is_unknown() {
     assert_eq!(stats.unknown_ids.get(&0x111), Some(&1));
     assert_eq!(stats.by_id[&0x111].frames, 1, "{:?}", stats.by_id);
 }
+
+/// The rig's four transducer frames at `t_ns`: both torques, both speeds
+/// (as the reference DBC lays them out), with the cycle counter `k`.
+fn cycle(s: &mut Session, t_ns: u64, k: u32, rpm: f64, torque_nm: f64) {
+    let c = (k % 256) as u8;
+    let torque = |nm: f64| {
+        let raw = ((nm * 10_000.0).round() as i32).to_le_bytes();
+        [raw[0], raw[1], raw[2], raw[3], c, 0, 0, 0]
+    };
+    let angle = ((f64::from(k) * rpm / 60.0 / 1000.0).fract() * 65536.0) as u16;
+    let speed = {
+        let raw = ((rpm * 1000.0).round() as i32).to_le_bytes();
+        let a = angle.to_le_bytes();
+        [raw[0], raw[1], raw[2], raw[3], a[0], a[1], c, 0]
+    };
+    for (j, (id, data)) in [
+        (0x101, torque(torque_nm)),
+        (0x102, torque(0.95 * torque_nm)),
+        (0x111, speed),
+        (0x112, speed),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        s.handle_frame(Direction::Rx, &frame(t_ns + j as u64 * 5_000, id, 8, data));
+    }
+}
+
+#[test]
+fn silence_before_a_run_is_not_the_runs_but_silence_inside_it_is() {
+    use chainrig::core::events::{Condition, RigEvent};
+    let loaded = support::rig::reference();
+    let mut s = Session::new(&loaded, SegmentMode::Events, false).unwrap();
+    let ms = 1_000_000u64;
+    let t0 = 1_700_000_000_000 * ms;
+    let condition = Condition {
+        index: 0,
+        speed_rpm: 120.0,
+        torque_nm: 4.75, // the brake's: the output shaft's
+        offset_deg: None,
+    };
+    let mut k = 0;
+    let mut run = |s: &mut Session, from_ms: u64, to_ms: u64, rpm: f64| {
+        for t in from_ms..to_ms {
+            cycle(s, t0 + t * ms, k, rpm, if rpm > 0.0 { 5.0 } else { 0.0 });
+            k += 1;
+        }
+    };
+    // Standstill, then 5 s of silence; the run opens 1 ms before its
+    // first frame.
+    run(&mut s, 0, 1_000, 0.0);
+    let start = |repeat| RigEvent::RunStart { condition, repeat };
+    let end = |repeat| RigEvent::RunEnd { condition, repeat };
+    s.handle_event(t0 + 5_999 * ms, &start(0));
+    run(&mut s, 6_000, 9_000, 120.0);
+    s.handle_event(t0 + 9_000 * ms, &end(0));
+    // A second run with 200 ms of silence inside it (the limit is 50 ms).
+    s.handle_event(t0 + 9_001 * ms, &start(1));
+    run(&mut s, 9_001, 10_500, 120.0);
+    run(&mut s, 10_700, 12_000, 120.0);
+    s.handle_event(t0 + 12_000 * ms, &end(1));
+    // A third that opens 200 ms before its first frame: silent from its
+    // start, which is the run's own silence.
+    s.handle_event(t0 + 12_001 * ms, &start(2));
+    run(&mut s, 12_201, 15_000, 120.0);
+    s.handle_event(t0 + 15_000 * ms, &end(2));
+    let r = s.finish();
+    let stale: Vec<bool> = r
+        .runs
+        .iter()
+        .map(|r| r.flags.iter().any(|f| f.as_str() == "stale"))
+        .collect();
+    assert_eq!(
+        stale,
+        [false, true, true],
+        "{:?}",
+        r.runs.iter().map(|r| &r.flags).collect::<Vec<_>>()
+    );
+    assert!(r.runs[0].valid, "{:?}", r.runs[0].flags);
+}

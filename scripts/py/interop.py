@@ -30,6 +30,10 @@
       "conditions": [[id, speed_rpm, torque_out_raw, torque_in_raw,
       plateau_s], ...]}; torques in the DBC's 0.0001 N·m steps, so the test
       knows each run's efficiency exactly (out_raw / in_raw at equal speeds).
+      Optional: "silent_gaps": true leaves the bus silent between runs (a
+      recorder that pauses), "start_offset_s" puts run_start that long after
+      the plateau's first frame (negative: before it; default run_margin_s),
+      "set_point": "input" gives torque_nm as the input shaft's set point.
 """
 
 import argparse
@@ -360,15 +364,20 @@ def write_campaign(path, spec, rate_hz):
         k = 0
         angle_rev = 0.0
         seq = 0
+        silent = spec.get("silent_gaps", False)
         for dur, speed, out_raw, in_raw, ev in segments:
             n = int(round(dur * rate_hz))
             seg_t0 = t
+            if silent and ev is None and seg_t0 != t0:
+                t += n * period
+                continue
             if ev is not None:
                 _, cid, r = ev
-                ts = seg_t0 + int(spec["run_margin_s"] * 1e9)
+                ts = seg_t0 + int(round(spec.get("start_offset_s", spec["run_margin_s"]) * 1e9))
                 te = seg_t0 + n * period - int(spec["run_margin_s"] * 1e9)
+                set_raw = in_raw if spec.get("set_point", "output") == "input" else out_raw
                 start = {"event": "run_start", "t_ns": ts, "run": ev[0], "condition": cid, "repeat": r,
-                         "speed_rpm": speed, "torque_nm": out_raw / 10000.0}
+                         "speed_rpm": speed, "torque_nm": set_raw / 10000.0}
                 end = {"event": "run_end", "t_ns": te, "run": ev[0]}
             pending = [] if ev is None else [(ts, start), (te, end)]
             for i in range(n):

@@ -192,11 +192,8 @@ pub fn run(args: Args) -> Result<()> {
             file.display()
         );
     }
-    for r in &reasons {
-        eprintln!(
-            "warning: {} run(s) found, the recording suggests more: {r}",
-            report.runs.len()
-        );
+    for w in why.warnings() {
+        eprintln!("warning: {w}");
     }
     if let (Some(dir), Some(series)) = (&args.out, series) {
         results::write_dir_without_series(&report, dir)?;

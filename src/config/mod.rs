@@ -29,6 +29,6 @@ pub use parse::{ConfigError, line_col, parse_toml};
 pub use rig::{
     AccuracyOf, BearingsSection, CalibrationPlan, CanSection, Channel, DaemonSection, DataSheet,
     EventsMapping, Grouping, Limits, RigConfig, RigSection, Safety, SignalRoles, StatusBits,
-    SteadyBands, TareConfig, TestPlan, TimeUnit, Transducers, ValidityLimits,
+    SteadyBands, TareConfig, TestPlan, TimeUnit, TorqueShaft, Transducers, ValidityLimits,
 };
 pub use tables::{CsvTable, CsvTableError, read_csv_table};

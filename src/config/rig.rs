@@ -94,6 +94,20 @@ pub struct EventsMapping {
     pub speed_rpm_field: String,
     /// The field holding the run's torque set point, N·m (`speed_rpm_field`: its speed, rpm).
     pub torque_nm_field: String,
+    /// The shaft whose torque `torque_nm_field` sets: a run is held to it.
+    #[serde(default)]
+    pub torque_shaft: TorqueShaft,
+}
+
+/// Which shaft a recorded torque set point belongs to (`[events] torque_shaft`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TorqueShaft {
+    /// The driven (input) shaft: a drive in torque control.
+    Input,
+    /// The braked (output) shaft: chainrig's own plans set the brake.
+    #[default]
+    Output,
 }
 
 /// Unit of `[events] time_field`: nanoseconds to seconds since the Unix epoch.

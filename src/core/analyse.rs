@@ -299,6 +299,7 @@ struct Block {
     n: u64,
     speed_in_rpm: f64,
     speed_out_rpm: f64,
+    torque_in_nm: f64,
     torque_out_nm: f64,
 }
 
@@ -325,6 +326,9 @@ pub struct RunSettings {
     pub torque_band: (f64, f64),
     /// Nominal transducer frame rate, Hz.
     pub sample_rate_hz: f64,
+    /// The shaft a run's torque set point is on when events bound the run
+    /// (`[events] torque_shaft`); steady-state runs hold the output torque.
+    pub event_torque_shaft: crate::config::TorqueShaft,
 }
 
 impl RunSettings {
@@ -416,8 +420,9 @@ impl RunAccumulator {
         self.series = on;
     }
 
-    /// Begin a run. `reference` is (speed rpm, output torque N·m) the band
-    /// checks hold the run to; `lost` is the decoder's (lost, received) now.
+    /// Begin a run. `reference` is (speed rpm, torque N·m) the band checks
+    /// hold the run to, the torque on the shaft
+    /// [`RunSettings::event_torque_shaft`] names for event-bound runs; `lost` is the decoder's (lost, received) now.
     pub fn start(
         &mut self,
         condition: Condition,
@@ -541,12 +546,18 @@ impl RunAccumulator {
         b.n += 1;
         b.speed_in_rpm += c.speed_in_rpm;
         b.speed_out_rpm += c.speed_out_rpm;
+        b.torque_in_nm += c.torque_in_meas_nm;
         b.torque_out_nm += c.torque_out_meas_nm;
         if c.t_ns.saturating_sub(b.start_ns) + 1 < settings.block_ns {
             return;
         }
         let n = b.n as f64;
-        let (si, so, to) = (b.speed_in_rpm / n, b.speed_out_rpm / n, b.torque_out_nm / n);
+        let (si, so) = (b.speed_in_rpm / n, b.speed_out_rpm / n);
+        let held = match (self.segmentation, settings.event_torque_shaft) {
+            (Segmentation::Events, crate::config::TorqueShaft::Input) => b.torque_in_nm,
+            _ => b.torque_out_nm,
+        };
+        let to = held / n;
         *b = Block {
             start_ns: c.t_ns,
             ..Block::default()

@@ -83,7 +83,27 @@ pub struct EventMapper {
     open: Option<(Condition, u32)>,
     /// Repeats counted per condition when the events carry none.
     repeats: Vec<(u32, u32)>,
+    seen: MappedSeen,
 }
+
+/// What the mapped topic held, for the error when the mapping matched none
+/// of it or put its runs outside the recording.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MappedSeen {
+    /// The first values of `kind_field` met, with their counts (a few: the
+    /// message names them).
+    pub kinds: Vec<(String, u64)>,
+    /// Messages whose kind did not fit in `kinds`.
+    pub other_kinds: u64,
+    /// The first run start's `time_field` value as written, before
+    /// `time_unit` scales it.
+    pub first_start_raw: Option<f64>,
+    /// Earliest and latest mapped run event times, ns.
+    pub span_ns: Option<(u64, u64)>,
+}
+
+/// Kinds a [`MappedSeen`] names before it only counts.
+const KINDS_KEPT: usize = 8;
 
 impl EventMapper {
     /// A mapper for the config's `[events]` mapping, with no run open.
@@ -92,7 +112,35 @@ impl EventMapper {
             map: map.clone(),
             open: None,
             repeats: Vec::new(),
+            seen: MappedSeen::default(),
         }
+    }
+
+    /// The mapping in force.
+    pub fn mapping(&self) -> &EventsMapping {
+        &self.map
+    }
+
+    /// What the messages held so far.
+    pub fn seen(&self) -> &MappedSeen {
+        &self.seen
+    }
+
+    fn note_kind(&mut self, kind: &str) {
+        let k = &mut self.seen.kinds;
+        if let Some(e) = k.iter_mut().find(|(n, _)| n == kind) {
+            e.1 += 1;
+        } else if k.len() < KINDS_KEPT {
+            k.push((kind.to_string(), 1));
+        } else {
+            self.seen.other_kinds += 1;
+        }
+    }
+
+    fn note_time(&mut self, t_ns: u64) {
+        let span = self.seen.span_ns.get_or_insert((t_ns, t_ns));
+        span.0 = span.0.min(t_ns);
+        span.1 = span.1.max(t_ns);
     }
 
     /// The JSON topic the mapped events are on.
@@ -123,15 +171,18 @@ impl EventMapper {
         json: &[u8],
     ) -> Result<Option<(u64, RigEvent)>, NotMapped> {
         let v: serde_json::Value = serde_json::from_slice(json).map_err(|_| NotMapped)?;
-        let m = &self.map;
         let kind = v
-            .get(&m.kind_field)
+            .get(&self.map.kind_field)
             .and_then(|k| k.as_str())
             .ok_or(NotMapped)?;
+        self.note_kind(kind);
+        let m = &self.map;
+        let mut raw = None;
         let t_ns = match &m.time_field {
             None => log_time_ns,
             Some(f) => {
                 let t = v.get(f).ok_or(NotMapped)?;
+                raw = t.as_f64();
                 // Integers exactly (a float loses nanoseconds past 2^53).
                 match t.as_u64() {
                     Some(i) if m.time_unit == crate::config::TimeUnit::Ns => i,
@@ -140,11 +191,14 @@ impl EventMapper {
                         if !(x.is_finite() && x >= 0.0) {
                             return Err(NotMapped);
                         }
+                        // Beyond u64 (a unit too large): the latest time
+                        // there is, which the range check then reports.
                         x.round() as u64
                     }
                 }
             }
         };
+        let m = &self.map;
         if kind == m.start {
             let index = v
                 .get(&m.condition_field)
@@ -178,6 +232,10 @@ impl EventMapper {
                 offset_deg: None,
             };
             self.open = Some((condition, repeat));
+            if self.seen.first_start_raw.is_none() {
+                self.seen.first_start_raw = raw;
+            }
+            self.note_time(t_ns);
             return Ok(Some((t_ns, RigEvent::RunStart { condition, repeat })));
         }
         let is_end = kind == m.end;
@@ -189,6 +247,7 @@ impl EventMapper {
         let Some((condition, repeat)) = self.open.take() else {
             return Ok(None);
         };
+        self.note_time(t_ns);
         Ok(Some((
             t_ns,
             if is_end {
@@ -221,6 +280,7 @@ mod tests {
             repeat_field: Some("repeat".into()),
             speed_rpm_field: "speed_rpm".into(),
             torque_nm_field: "torque_nm".into(),
+            torque_shaft: crate::config::TorqueShaft::Output,
         }
     }
 

@@ -291,6 +291,8 @@ pub struct Pipeline {
     sos: Sos,
     series_maker: SeriesMaker,
     last_sample_ns: Option<u64>,
+    /// When the run in progress opened: silence before it is not the run's.
+    run_opened_ns: u64,
     /// Time of the first frame: run times are reported relative to it.
     origin_ns: Option<u64>,
     planned_runs: Option<u32>,
@@ -329,6 +331,10 @@ impl Pipeline {
             speed_band: (s.speed_band_rpm, s.speed_band_percent / 100.0),
             torque_band: (s.torque_band_nm, s.torque_band_percent / 100.0),
             sample_rate_hz: rate,
+            event_torque_shaft: config
+                .events
+                .as_ref()
+                .map_or(Default::default(), |e| e.torque_shaft),
         };
         let expected_samples = (config.plan.run_length_s * rate * 1.25).ceil() as usize + 16;
         Ok(Pipeline {
@@ -336,6 +342,8 @@ impl Pipeline {
                 &config.steady,
                 &config.grouping,
                 config.plan.run_length_s,
+                rate,
+                settings.stale_ns,
             ),
             decoder,
             bearings,
@@ -364,6 +372,7 @@ impl Pipeline {
             series_maker: SeriesMaker::new(),
             sos,
             last_sample_ns: None,
+            run_opened_ns: 0,
             origin_ns: None,
             planned_runs: None,
             last_frame_ns: 0,
@@ -389,8 +398,13 @@ impl Pipeline {
             self.origin_ns = Some(frame.timestamp_ns);
         }
         self.last_frame_ns = self.last_frame_ns.max(frame.timestamp_ns);
+        // Silence counts against a run only from when it opened: a
+        // recorder that pauses between runs leaves a gap before each start.
         if let Some(last) = self.last_sample_ns
-            && frame.timestamp_ns.saturating_sub(last) > self.settings.stale_ns
+            && frame
+                .timestamp_ns
+                .saturating_sub(last.max(self.run_opened_ns))
+                > self.settings.stale_ns
         {
             self.run.mark_stale();
         }
@@ -401,7 +415,7 @@ impl Pipeline {
     }
 
     /// Feed one event from `/rig/events` (or from the live sequencer).
-    pub fn handle_event(&mut self, _t_ns: u64, event: &RigEvent) {
+    pub fn handle_event(&mut self, t_ns: u64, event: &RigEvent) {
         if let RigEvent::PlanStart {
             conditions,
             repeats,
@@ -430,7 +444,7 @@ impl Pipeline {
         if self.active_mode == Some(Segmentation::Events)
             && let Some(b) = from_event(event)
         {
-            self.apply(b);
+            self.apply(b, t_ns);
         }
     }
 
@@ -438,6 +452,11 @@ impl Pipeline {
     #[inline]
     pub fn poll_output(&mut self) -> Option<Output> {
         self.out.pop_front()
+    }
+
+    /// First and last received frame, ns; None before the first.
+    pub fn frames_span_ns(&self) -> Option<(u64, u64)> {
+        self.origin_ns.map(|o| (o, self.last_frame_ns))
     }
 
     /// Plateaus steady-state detection saw end before one run was complete.
@@ -492,7 +511,7 @@ impl Pipeline {
         self.out.push_back(Output::Run(r));
     }
 
-    fn apply(&mut self, b: Boundary) {
+    fn apply(&mut self, b: Boundary, t_ns: u64) {
         match b {
             Boundary::Start {
                 condition,
@@ -503,6 +522,7 @@ impl Pipeline {
                 if self.run.is_active() {
                     self.discarded += 1;
                 }
+                self.run_opened_ns = t_ns;
                 self.run.start(
                     condition,
                     repeat,
@@ -547,7 +567,7 @@ impl Pipeline {
                 if self.active_mode.is_none() {
                     self.active_mode = Some(Segmentation::SteadyState);
                 }
-                self.apply(b);
+                self.apply(b, c.t_ns);
             }
             self.boundaries = bs;
         }
@@ -747,6 +767,16 @@ impl Pipeline {
     /// Close what is still open (a run without its end event is not a run)
     /// and say what the session saw.
     pub fn finish(&mut self) -> CoreSummary {
+        if self.active_mode != Some(Segmentation::Events) {
+            let mut bs = std::mem::take(&mut self.boundaries);
+            bs.clear();
+            self.detector.finish(&mut bs);
+            let end_ns = self.last_frame_ns;
+            for b in bs.drain(..) {
+                self.apply(b, end_ns);
+            }
+            self.boundaries = bs;
+        }
         if self.run.is_active() {
             self.discarded += 1;
             self.run.cancel();

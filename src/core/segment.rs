@@ -45,6 +45,13 @@ pub struct SteadyDetector {
     bands: SteadyBands,
     grouping: Grouping,
     block_ns: u64,
+    /// One sample's share of a block: a block of n samples spans n periods.
+    sample_ns: u64,
+    /// A hole in the samples longer than this ends the plateau
+    /// (`validity.stale_timeout_ms`): a recorder that pauses between runs
+    /// leaves one, and repeats of one condition must not merge across it.
+    gap_ns: u64,
+    last_t_ns: Option<u64>,
     blocks_to_settle: u32,
     blocks_per_run: u32,
     block: BlockSum,
@@ -85,12 +92,27 @@ impl ShortPlateaus {
 }
 
 impl SteadyDetector {
-    pub fn new(bands: &SteadyBands, grouping: &Grouping, run_length_s: f64) -> SteadyDetector {
+    /// A detector for runs of `run_length_s` in samples at `sample_rate_hz`,
+    /// with holes longer than `gap_ns` ending a plateau.
+    pub fn new(
+        bands: &SteadyBands,
+        grouping: &Grouping,
+        run_length_s: f64,
+        sample_rate_hz: f64,
+        gap_ns: u64,
+    ) -> SteadyDetector {
         let blocks_per_run = (run_length_s / bands.block_s).round().max(1.0) as u32;
         SteadyDetector {
             bands: bands.clone(),
             grouping: grouping.clone(),
             block_ns: (bands.block_s * NS_PER_S).round() as u64,
+            sample_ns: if sample_rate_hz > 0.0 {
+                (NS_PER_S / sample_rate_hz).round() as u64
+            } else {
+                0
+            },
+            gap_ns,
+            last_t_ns: None,
             blocks_to_settle: (bands.settle_s / bands.block_s).ceil().max(1.0) as u32,
             blocks_per_run,
             block: BlockSum::default(),
@@ -151,6 +173,13 @@ impl SteadyDetector {
         torque_nm: f64,
         out: &mut Vec<Boundary>,
     ) {
+        if let Some(last) = self.last_t_ns.replace(t_ns)
+            && t_ns.saturating_sub(last) > self.gap_ns
+        {
+            self.end_plateau(out);
+            self.block = BlockSum::default();
+            self.plateau = None;
+        }
         let b = &mut self.block;
         if b.n == 0 {
             b.start_ns = t_ns;
@@ -158,7 +187,9 @@ impl SteadyDetector {
         b.n += 1;
         b.speed_rpm += speed_rpm;
         b.torque_nm += torque_nm;
-        if t_ns.saturating_sub(b.start_ns) + 1 < self.block_ns {
+        // Each sample stands for one period: a block of 0.5 s at 1 kHz is
+        // 500 samples, so a plateau of whole blocks holds them all.
+        if t_ns.saturating_sub(b.start_ns) + self.sample_ns.max(1) < self.block_ns {
             return;
         }
         let n = b.n as f64;
@@ -174,27 +205,8 @@ impl SteadyDetector {
             None => false,
         };
         if !in_band {
-            if self.in_run {
-                out.push(Boundary::Abort {
-                    reason: AbortReason::PlateauEnded,
-                });
-                self.in_run = false;
-                if self.plateau_runs == 0 {
-                    // The block that set the level, then every block in band.
-                    let len_s = f64::from(self.in_band_blocks + 1) * self.bands.block_s;
-                    let sh = &mut self.short;
-                    if sh.count == 0 {
-                        sh.shortest_s = len_s;
-                        sh.longest_s = len_s;
-                    }
-                    sh.count += 1;
-                    sh.shortest_s = sh.shortest_s.min(len_s);
-                    sh.longest_s = sh.longest_s.max(len_s);
-                }
-            }
-            self.plateau_runs = 0;
+            self.end_plateau(out);
             self.plateau = moving.then_some((s, t));
-            self.in_band_blocks = 0;
             return;
         }
         self.in_band_blocks += 1;
@@ -218,6 +230,39 @@ impl SteadyDetector {
             self.in_run = true;
             self.run_blocks = 0;
         }
+    }
+}
+
+impl SteadyDetector {
+    /// The samples have ended (the recording did): a plateau still in its
+    /// first run was too short for it, like one that left its band.
+    pub fn finish(&mut self, out: &mut Vec<Boundary>) {
+        self.end_plateau(out);
+        self.plateau = None;
+    }
+
+    /// The plateau in progress ends: its run, if one is open, is not a run.
+    fn end_plateau(&mut self, out: &mut Vec<Boundary>) {
+        if self.in_run {
+            out.push(Boundary::Abort {
+                reason: AbortReason::PlateauEnded,
+            });
+            self.in_run = false;
+            if self.plateau_runs == 0 {
+                // The block that set the level, then every block in band.
+                let len_s = f64::from(self.in_band_blocks + 1) * self.bands.block_s;
+                let sh = &mut self.short;
+                if sh.count == 0 {
+                    sh.shortest_s = len_s;
+                    sh.longest_s = len_s;
+                }
+                sh.count += 1;
+                sh.shortest_s = sh.shortest_s.min(len_s);
+                sh.longest_s = sh.longest_s.max(len_s);
+            }
+        }
+        self.plateau_runs = 0;
+        self.in_band_blocks = 0;
     }
 }
 

@@ -2,11 +2,12 @@
 //! Replay, the virtual rig's recorder and the daemon each hold one.
 
 use crate::config::LoadedConfig;
+use crate::config::{EventsMapping, TimeUnit};
 use crate::core::analyse::RunResult;
 use crate::core::campaign::{CampaignReport, CampaignReportRef, summarise};
 use crate::core::dbc::DecodeTable;
 use crate::core::events::{RigEvent, TimedEvent};
-use crate::core::foreign::{EventMapper, NotMapped, UnreadEvents, own_shape};
+use crate::core::foreign::{EventMapper, MappedSeen, NotMapped, UnreadEvents, own_shape};
 use crate::core::frame::{Direction, Frame};
 use crate::core::pipeline::{Output, Pipeline, SegmentMode};
 use crate::core::samples::Decoder;
@@ -67,12 +68,125 @@ pub struct Explanation {
     pub unread: UnreadEvents,
     /// Plateaus steady-state detection saw end before one run.
     pub short: ShortPlateaus,
+    /// The `[events]` mapping, and what its topic held.
+    pub mapped_seen: Option<(EventsMapping, MappedSeen)>,
+    /// First and last received frame, ns.
+    pub frames_span_ns: Option<(u64, u64)>,
+    /// The recording's JSON topics (the replay fills them in: the session
+    /// sees only its events topic).
+    pub json_topics: Vec<String>,
 }
 
+/// How far a mapped run event may lie outside the frames' time range
+/// before the mapping is taken to be wrong (a recorder's events may
+/// straddle its last frames; minutes or years off is a wrong `time_unit`).
+pub const EVENTS_TIME_SLACK_NS: u64 = 60 * 1_000_000_000;
+
 impl Explanation {
+    /// What is wrong with the `[events]` mapping itself: its topic is not
+    /// in the recording, no message has its start kind, or its times fall
+    /// outside the recording. Each is an error: the runs it gives (none, or
+    /// runs of nothing) would not be the recording's.
+    pub fn mapping_errors(&self) -> Vec<String> {
+        let Some((map, seen)) = &self.mapped_seen else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        if self.events_seen == 0 {
+            let topics = if self.json_topics.is_empty() {
+                "it has no JSON topics".to_string()
+            } else {
+                format!("its JSON topics are {}", self.json_topics.join(", "))
+            };
+            out.push(format!(
+                "[events] topic = \"{}\": the recording has no messages on that topic ({topics})",
+                map.topic
+            ));
+            return out;
+        }
+        if self.run_starts == 0 && self.unread.count < self.events_seen {
+            let mut kinds: Vec<String> = seen
+                .kinds
+                .iter()
+                .map(|(k, n)| format!("\"{k}\" ({n})"))
+                .collect();
+            if seen.other_kinds > 0 {
+                kinds.push(format!("{} of other kinds", seen.other_kinds));
+            }
+            out.push(format!(
+                "[events] start = \"{}\": none of the {} messages on {} has {} = \"{}\"; the kinds found are {}",
+                map.start,
+                self.events_seen,
+                map.topic,
+                map.kind_field,
+                map.start,
+                if kinds.is_empty() { "none".into() } else { kinds.join(", ") }
+            ));
+        }
+        if let (Some((e0, e1)), Some((f0, f1)), Some(field)) =
+            (seen.span_ns, self.frames_span_ns, &map.time_field)
+            && (e0.saturating_add(EVENTS_TIME_SLACK_NS) < f0
+                || e1 > f1.saturating_add(EVENTS_TIME_SLACK_NS))
+        {
+            let unit = |u: TimeUnit| format!("{u:?}").to_lowercase();
+            let fits = seen.first_start_raw.and_then(|raw| {
+                [TimeUnit::Ns, TimeUnit::Us, TimeUnit::Ms, TimeUnit::S]
+                    .into_iter()
+                    .find(|u| {
+                        let t = raw * u.ns_per_unit();
+                        t >= f0.saturating_sub(EVENTS_TIME_SLACK_NS) as f64
+                            && t <= f1.saturating_add(EVENTS_TIME_SLACK_NS) as f64
+                    })
+            });
+            let hint = match fits {
+                Some(u) if u != map.time_unit => {
+                    format!("; with time_unit = \"{}\" they fall inside it", unit(u))
+                }
+                _ => "; check time_field and time_unit".into(),
+            };
+            let secs = |ns: u64| ns as f64 * crate::math::units::S_PER_NS;
+            out.push(format!(
+                "[events] time_field = \"{field}\", time_unit = \"{}\": the run events fall at {:.6e} to {:.6e} s since the Unix epoch, outside the frames' {:.3} to {:.3} s by more than {} s{hint}",
+                unit(map.time_unit),
+                secs(e0),
+                secs(e1),
+                secs(f0),
+                secs(f1),
+                EVENTS_TIME_SLACK_NS / 1_000_000_000,
+            ));
+        }
+        out
+    }
+
     /// One sentence per reason, with its numbers and what fixes it; empty
     /// when nothing suggests runs were missed.
     pub fn reasons(&self) -> Vec<String> {
+        self.tagged_reasons().into_iter().map(|(_, r)| r).collect()
+    }
+
+    /// The reasons as warnings for a replay that found runs: events it
+    /// could not read are not missed runs, plateaus too short are.
+    pub fn warnings(&self) -> Vec<String> {
+        self.tagged_reasons()
+            .into_iter()
+            .map(|(missed, r)| {
+                if missed {
+                    format!(
+                        "{} run(s) found, the recording suggests more: {r}",
+                        self.runs
+                    )
+                } else {
+                    format!(
+                        "{} run(s) found without the recording's events: {r}",
+                        self.runs
+                    )
+                }
+            })
+            .collect()
+    }
+
+    /// Each reason, and whether it means runs were missed.
+    fn tagged_reasons(&self) -> Vec<(bool, String)> {
         let mut out = Vec::new();
         let u = &self.unread;
         if u.count > 0 {
@@ -81,23 +195,26 @@ impl Explanation {
             } else {
                 "map them with an [events] section in the rig config (topic, kind_field, start, end, time_field, time_unit, condition_field, repeat_field, speed_rpm_field, torque_nm_field)"
             };
-            out.push(format!(
+            out.push((false, format!(
                 "{}: {} of {} event messages are in a shape chainrig does not read: expected the fields {}; found {}; {fix}",
                 self.events_topic,
                 u.count,
                 self.events_seen,
                 u.expected.join(", "),
                 u.found.join(", "),
-            ));
+            )));
         } else if self.mode == SegmentMode::Events && self.events_seen == 0 {
-            out.push(format!(
-                "--segment events: the recording has no messages on {}",
-                self.events_topic
+            out.push((
+                false,
+                format!(
+                    "--segment events: the recording has no messages on {}",
+                    self.events_topic
+                ),
             ));
         }
         let sh = &self.short;
         if sh.count > 0 {
-            out.push(format!(
+            out.push((true, format!(
                 "{} plateaus lasted {:.1} to {:.1} s, shorter than the {:.1} s one run needs (a {:.1} s block to find the level, steady.settle_s = {:.1} s, run length {:.1} s): pass --run-length-s {:.1} (or less), or a shorter --settle-s",
                 sh.count,
                 sh.shortest_s,
@@ -107,7 +224,7 @@ impl Explanation {
                 sh.settle_s,
                 sh.run_length_s,
                 sh.run_length_that_fits_s(),
-            ));
+            )));
         }
         out
     }
@@ -186,6 +303,12 @@ impl Session {
             run_starts: self.run_starts,
             unread: self.unread.clone(),
             short: self.pipeline.short_plateaus(),
+            mapped_seen: self
+                .mapper
+                .as_ref()
+                .map(|m| (m.mapping().clone(), m.seen().clone())),
+            frames_span_ns: self.pipeline.frames_span_ns(),
+            json_topics: Vec::new(),
         }
     }
 
@@ -307,17 +430,27 @@ impl Session {
 
     /// The report and why it holds the runs it does.
     pub fn finish_explained(mut self) -> (CampaignReport, Explanation) {
-        self.apply_pending(u64::MAX);
+        let summary = self.close();
         let mut why = self.explanation();
-        let report = self.finish();
+        let report = self.into_report(summary);
         why.runs = report.runs.len();
         (report, why)
     }
 
     /// Close what is open and return the report.
     pub fn finish(mut self) -> CampaignReport {
+        let summary = self.close();
+        self.into_report(summary)
+    }
+
+    /// Apply what waits and close the pipeline: the plateau the recording
+    /// ended in is then counted too.
+    fn close(&mut self) -> crate::core::pipeline::CoreSummary {
         self.apply_pending(u64::MAX);
-        let summary = self.pipeline.finish();
+        self.pipeline.finish()
+    }
+
+    fn into_report(mut self, summary: crate::core::pipeline::CoreSummary) -> CampaignReport {
         let runs = self.pipeline.take_runs();
         CampaignReport {
             summary,

@@ -46,6 +46,15 @@ pub enum ReplayError {
         /// What is wrong with it.
         message: String,
     },
+    /// The config's `[events]` mapping does not fit the recording: the
+    /// runs it would give are not the recording's.
+    #[error("{file}: the rig config's [events] mapping does not fit the recording:\n  {problems}")]
+    EventsMapping {
+        /// The recording's file name.
+        file: String,
+        /// Each problem, one a line, with what was found.
+        problems: String,
+    },
 }
 
 /// How a recording is replayed.
@@ -133,6 +142,8 @@ struct ReplayState<'o> {
     /// Before the session exists, the topic `--config` maps (attached
     /// configs are read when the session is built).
     mapped_topic: String,
+    /// The JSON topics met, for an `[events]` topic that is not among them.
+    json_topics: Vec<String>,
 }
 
 impl ReplayState<'_> {
@@ -207,6 +218,9 @@ impl ReplayState<'_> {
                     drain(s, on_run);
                 }
             }
+            Item::Json { topic, .. } if !self.json_topics.iter().any(|t| t == topic) => {
+                self.json_topics.push(topic.to_string());
+            }
             Item::Attachment {
                 name,
                 media_type,
@@ -249,6 +263,7 @@ fn replay(
             .and_then(|c| c.config.events.as_ref())
             .map_or(EVENTS_TOPIC, |e| e.topic.as_str())
             .to_string(),
+        json_topics: Vec::new(),
     };
     let read = reader.read(
         opts.threads.max(1),
@@ -278,7 +293,18 @@ fn replay(
         }
         None => rest.build()?,
     };
-    let (mut report, why) = session.finish_explained();
+    let (mut report, mut why) = session.finish_explained();
+    if !rest.json_topics.contains(&why.events_topic) && why.events_seen > 0 {
+        rest.json_topics.push(why.events_topic.clone());
+    }
+    why.json_topics = std::mem::take(&mut rest.json_topics);
+    let wrong = why.mapping_errors();
+    if !wrong.is_empty() {
+        return Err(ReplayError::EventsMapping {
+            file,
+            problems: wrong.join("\n  "),
+        });
+    }
     report.config = rest.config_name;
     report.recording = Some(file);
     report.completeness = Completeness {
