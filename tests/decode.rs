@@ -70,6 +70,9 @@ BO_ 1024 Muxed: 8 Node
  SG_ C m1 : 31|8@0+ (1,0) [0|0] \"\" Node
  SG_ Plain : 56|8@1- (0.5,0) [0|0] \"\" Node
 
+BO_ 1536 Odo: 8 Node
+ SG_ Odometer : 8|55@1+ (1,0) [0|0] \"km\" Node
+
 BO_ 1280 Gear: 4 Node
  SG_ Gear : 0|4@1+ (1,0) [0|15] \"\" Node
  SG_ Mode : 4|4@1+ (1,0) [0|15] \"\" Node
@@ -87,7 +90,7 @@ SIG_VALTYPE_ 769 D64 : 2;
 }
 
 /// (id, extended, DBC length) of every message of [`test_dbc`].
-const MESSAGES: [(u32, bool, u8); 8] = [
+const MESSAGES: [(u32, bool, u8); 9] = [
     (0x100, false, 8),
     (0x200, false, 8),
     (0x201, false, 8),
@@ -96,6 +99,7 @@ const MESSAGES: [(u32, bool, u8); 8] = [
     (EXT_ID, true, 8),
     (0x400, false, 8),
     (0x500, false, 4),
+    (0x600, false, 8),
 ];
 
 struct Generated {
@@ -175,7 +179,18 @@ fn write_candump(frames: &[Generated], path: &Path) {
 
 /// (frame index, message, signal) → (value bits, label).
 type Key = (u64, String, String);
-type Decoded = BTreeMap<Key, (u64, String)>;
+/// A value as cantools' script writes it: `i` and the digits of an exact
+/// integer, or the 16 hex digits of a double's bits.
+type Decoded = BTreeMap<Key, (String, String)>;
+
+/// A CSV (or Parquet-as-text) number in [`Decoded`]'s form: digits alone
+/// are an exact integer, anything else a double.
+fn value_key(v: &str) -> String {
+    match v.parse::<i128>() {
+        Ok(i) => format!("i{i}"),
+        Err(_) => format!("{:016x}", v.parse::<f64>().unwrap().to_bits()),
+    }
+}
 
 /// cantools' decoding of `input`, and the frames it counted short.
 fn cantools(dbc: &Path, input: &Path) -> (Decoded, u64) {
@@ -210,10 +225,9 @@ fn cantools_n(dbc: &Path, input: &Path, frames: usize) -> (Decoded, u64) {
         }
         let p: Vec<&str> = line.split('\t').collect();
         assert_eq!(p.len(), 5, "{line}");
-        let bits = u64::from_str_radix(p[3], 16).unwrap();
         map.insert(
             (p[0].parse().unwrap(), p[1].into(), p[2].into()),
-            (bits, p[4].into()),
+            (p[3].into(), p[4].into()),
         );
     }
     (map, short.expect("the summary line"))
@@ -235,10 +249,9 @@ fn ours_long_csv(path: &Path, frames: &[Generated], candump: bool) -> Decoded {
         let dir = if candump { "rx" } else { g.dir.as_str() };
         assert_eq!(row["dir"], dir);
         assert_eq!(row["can_id"], g.frame.id.to_string());
-        let value: f64 = row["value"].parse().unwrap();
         let old = map.insert(
             (i as u64, row["message"].clone(), row["signal"].clone()),
-            (value.to_bits(), row["label"].clone()),
+            (value_key(&row["value"]), row["label"].clone()),
         );
         assert!(old.is_none(), "one row per (frame, signal)");
     }
@@ -268,12 +281,24 @@ fn assert_agree(ours: &Decoded, truth: &Decoded) {
     for (k, (theirs, label)) in truth {
         let (mine, my_label) = &ours[k];
         assert_eq!(my_label, label, "label of {k:?}");
-        let (a, b) = (f64::from_bits(*mine), f64::from_bits(*theirs));
-        if mine == theirs || (a.is_nan() && b.is_nan()) {
+        if mine == theirs {
+            continue;
+        }
+        // An integer is exact on both sides or it is a difference.
+        assert!(
+            !mine.starts_with('i') && !theirs.starts_with('i'),
+            "{k:?}: ours {mine}, cantools {theirs}"
+        );
+        let (mb, tb) = (
+            u64::from_str_radix(mine, 16).unwrap(),
+            u64::from_str_radix(theirs, 16).unwrap(),
+        );
+        let (a, b) = (f64::from_bits(mb), f64::from_bits(tb));
+        if a.is_nan() && b.is_nan() {
             continue;
         }
         differing += 1;
-        let ulps = (*mine as i64).wrapping_sub(*theirs as i64).unsigned_abs();
+        let ulps = (mb as i64).wrapping_sub(tb as i64).unsigned_abs();
         if worst.is_none_or(|w| ulps > w.0) {
             worst = Some((ulps, k, a, b));
         }
@@ -312,13 +337,25 @@ fn assert_covers(truth: &Decoded) {
         "Gear",
         "Mode",
         "Level",
+        "Odometer",
     ] {
         let n = truth.keys().filter(|k| k.2 == signal).count();
         assert!(n > 100, "{signal}: only {n} values");
     }
+    // Integers past 2^53, where a double would round: compared exactly.
+    let wide_ints = truth
+        .iter()
+        .filter(|(k, v)| {
+            k.2 == "Odometer"
+                && v.0
+                    .strip_prefix('i')
+                    .is_some_and(|i| i.parse::<u64>().unwrap() > 1 << 53)
+        })
+        .count();
+    assert!(wide_ints > 100, "{wide_ints} odometer values past 2^53");
     let labelled = truth.values().filter(|v| !v.1.is_empty()).count();
     assert!(labelled > 500, "{labelled} labels");
-    assert!(truth.len() > 40_000, "{} values", truth.len());
+    assert!(truth.len() > 35_000, "{} values", truth.len());
 }
 
 fn first_short(frames: &[Generated]) -> (usize, &Generated) {
@@ -381,6 +418,7 @@ fn decode_agrees_with_cantools_to_the_bit_on_mcap_and_candump() {
     let ours = ours_long_csv(&long, &frames, false);
     assert_agree(&ours, &truth);
     check_short_warning(&err, short, &frames);
+    check_undecoded_warnings(&err, &frames);
     assert!(
         err.contains(&format!("from {} of {FRAMES} frames (MCAP)", {
             let mut f: Vec<u64> = truth.keys().map(|k| k.0).collect();
@@ -407,32 +445,67 @@ fn decode_agrees_with_cantools_to_the_bit_on_mcap_and_candump() {
     assert_eq!(truth_log, truth, "cantools reads both files alike");
     assert_agree(&ours_long_csv(&long_log, &frames, true), &truth_log);
     check_short_warning(&err, short_log, &frames);
+    check_undecoded_warnings(&err, &frames);
     assert!(err.contains("(candump log)"), "{err}");
 }
 
-/// A Parquet cell as text comparable with the CSV's, and its bits for numbers.
-fn field_text(f: &Field) -> String {
+/// The warnings for frames no row came from, counted from the generated
+/// frames themselves: the unknown id's, and the Muxed frames whose Page
+/// (bits 0–1) reads 2 or 3, which no signal of the DBC has.
+fn check_undecoded_warnings(err: &str, frames: &[Generated]) {
+    let unknown = frames
+        .iter()
+        .filter(|g| g.frame.id == UNKNOWN_ID && !g.frame.is_extended)
+        .count();
+    let line = err
+        .lines()
+        .find(|l| l.starts_with(&format!("warning: {unknown} frame(s) of 1 id(s) that ")))
+        .unwrap_or_else(|| panic!("no unknown-id warning in {err}"));
+    assert!(
+        line.ends_with(&format!(
+            "test.dbc does not define were not decoded: 0x{UNKNOWN_ID:X} ({unknown})"
+        )),
+        "{line}"
+    );
+    let page = |k: u8| {
+        frames
+            .iter()
+            .filter(|g| g.frame.id == 0x400 && g.frame.dlc >= 1 && g.frame.data[0] & 3 == k)
+            .count()
+    };
+    let (p2, p3) = (page(2), page(3));
+    let named = if p2 >= p3 {
+        format!("Muxed.Page = 2 ({p2}), Muxed.Page = 3 ({p3})")
+    } else {
+        format!("Muxed.Page = 3 ({p3}), Muxed.Page = 2 ({p2})")
+    };
+    assert!(
+        err.contains(&format!(
+            "warning: {} frame(s) carry a multiplexer value no signal of their message has; \
+             their multiplexed signals were not decoded: {named}",
+            p2 + p3
+        )),
+        "{err}"
+    );
+}
+
+/// Whether a Parquet cell holds what the CSV's text says: a double to the
+/// bit (the CSV's integers through f64, as a double column must hold
+/// them), an integer exactly, text as it is.
+fn cell_matches(f: &Field, v: &str) -> bool {
     match f {
-        Field::Null => String::new(),
-        Field::Long(v) => v.to_string(),
-        Field::Str(v) => v.clone(),
+        Field::Null => v.is_empty(),
+        Field::Long(i) => v.parse::<i128>() == Ok(i128::from(*i)),
+        Field::Str(t) => t == v,
         // The CSV's text keeps no NaN payload.
-        Field::Double(v) if v.is_nan() => "NaN".into(),
-        Field::Double(v) => format!("{:016x}", v.to_bits()),
+        Field::Double(d) if d.is_nan() => v == "NaN",
+        Field::Double(d) => v.parse::<f64>().is_ok_and(|x| x.to_bits() == d.to_bits()),
         other => panic!("unexpected parquet field {other:?}"),
     }
 }
 
-fn csv_text(column: &str, v: &str, numeric: bool) -> String {
-    if numeric && !v.is_empty() && v != "NaN" && column != "time_ns" && column != "can_id" {
-        format!("{:016x}", v.parse::<f64>().unwrap().to_bits())
-    } else {
-        v.to_string()
-    }
-}
-
-/// The Parquet file's column names, rows (as text) and codecs.
-fn read_parquet(path: &Path) -> (Vec<String>, Vec<Vec<String>>, Vec<Compression>) {
+/// The Parquet file's column names, rows and codecs.
+fn read_parquet(path: &Path) -> (Vec<String>, Vec<Vec<Field>>, Vec<Compression>) {
     let reader = SerializedFileReader::new(std::fs::File::open(path).unwrap()).unwrap();
     let meta = reader.metadata();
     let names = meta
@@ -453,18 +526,26 @@ fn read_parquet(path: &Path) -> (Vec<String>, Vec<Vec<String>>, Vec<Compression>
         .map(|r| {
             r.unwrap()
                 .get_column_iter()
-                .map(|(_, f)| field_text(f))
+                .map(|(_, f)| f.clone())
                 .collect()
         })
         .collect();
     (names, rows, codecs)
 }
 
-/// The parquet rows equal the CSV's, cell for cell (numbers to the bit).
-fn assert_parquet_matches_csv(pq: &Path, csv: &Path, numeric: &dyn Fn(&str) -> bool) {
-    let (names, rows, codecs) = read_parquet(pq);
+/// The parquet rows equal the CSV's, cell for cell (numbers to the bit,
+/// integers exactly). The long form's `value_int`, which the CSV does not
+/// have, holds the exact integer where the CSV has one that fits an i64.
+/// `int_columns`: the wide form's columns that must be INT64.
+fn assert_parquet_matches_csv(pq: &Path, csv: &Path, int_columns: &[&str]) {
+    let (mut names, mut rows, codecs) = read_parquet(pq);
     let mut r = csv::Reader::from_path(csv).unwrap();
     let head: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let mut value_int = None;
+    if let Some(at) = names.iter().position(|n| n == "value_int") {
+        names.remove(at);
+        value_int = Some(rows.iter_mut().map(|r| r.remove(at)).collect::<Vec<_>>());
+    }
     assert_eq!(names, head, "same columns");
     assert!(!codecs.is_empty());
     assert!(
@@ -473,18 +554,39 @@ fn assert_parquet_matches_csv(pq: &Path, csv: &Path, numeric: &dyn Fn(&str) -> b
     );
     let csv_rows: Vec<Vec<String>> = r
         .records()
-        .map(|rec| {
-            rec.unwrap()
-                .iter()
-                .zip(&head)
-                .map(|(v, h)| csv_text(h, v, numeric(h)))
-                .collect()
-        })
+        .map(|rec| rec.unwrap().iter().map(String::from).collect())
         .collect();
     assert_eq!(rows.len(), csv_rows.len(), "row count");
+    let mut ints = 0;
     for (i, (p, c)) in rows.iter().zip(&csv_rows).enumerate() {
-        assert_eq!(p, c, "row {i}");
+        for ((f, v), h) in p.iter().zip(c).zip(&head) {
+            assert!(cell_matches(f, v), "row {i}, {h}: parquet {f:?}, csv {v:?}");
+            if int_columns.contains(&h.as_str()) && !v.is_empty() {
+                assert!(
+                    matches!(f, Field::Long(_)),
+                    "row {i}, {h}: {f:?} is not INT64"
+                );
+            }
+        }
+        if let Some(ints_col) = &value_int {
+            let v = &c[head.iter().position(|h| h == "value").unwrap()];
+            let fits = v.parse::<i128>().is_ok_and(|x| i64::try_from(x).is_ok());
+            assert_eq!(
+                matches!(ints_col[i], Field::Long(_)),
+                fits,
+                "row {i}: value_int {:?} for {v}",
+                ints_col[i]
+            );
+            if fits {
+                ints += 1;
+                assert!(cell_matches(&ints_col[i], v), "row {i}");
+            }
+        }
     }
+    assert!(
+        value_int.is_none() || ints > 0,
+        "integer signals fill value_int"
+    );
 }
 
 #[test]
@@ -509,11 +611,21 @@ fn parquet_and_wide_tables_hold_the_same_values_as_the_long_csv() {
     let wide_csv = run(&["--wide"], "wide.csv");
     let wide_pq = run(&["--wide"], "wide.parquet");
 
-    assert_parquet_matches_csv(&long_pq, &long_csv, &|h| h == "value");
-    // Label columns hold text in wide form.
-    assert_parquet_matches_csv(&wide_pq, &wide_csv, &|h| {
-        h.contains('.') && h != "Gear.Gear" && h != "Gear.Mode"
-    });
+    assert_parquet_matches_csv(&long_pq, &long_csv, &[]);
+    // Label columns hold text in wide form; integer signals that fit an
+    // i64 are INT64 (a 64-bit unsigned one is not).
+    assert_parquet_matches_csv(
+        &wide_pq,
+        &wide_csv,
+        &[
+            "Mixed.Small",
+            "Mixed.Gain",
+            "ExtMsg.OddM",
+            "Muxed.Page",
+            "Muxed.C",
+            "Odo.Odometer",
+        ],
+    );
 
     // Wide = long regrouped: one row per frame, a cell exactly where the
     // long table has a row, holding its label if it has one, else its value.
@@ -531,7 +643,7 @@ fn parquet_and_wide_tables_hold_the_same_values_as_the_long_csv() {
     let wide = read_csv(&wide_csv);
     assert_eq!(wide.len(), by_frame.len());
     let signal_columns = wide[0].keys().filter(|k| k.contains('.')).count();
-    assert_eq!(signal_columns, 20, "one column per signal");
+    assert_eq!(signal_columns, 21, "one column per signal");
     for w in &wide {
         let cells = &by_frame[&w["time_ns"].parse::<u64>().unwrap()];
         for (k, v) in w.iter().filter(|(k, _)| k.contains('.')) {

@@ -63,6 +63,10 @@ def frames_of(path):
 
 
 def bits(value):
+    # cantools keeps integer signals as Python ints, of any width: written
+    # as such ("i" and the digits), they are compared exactly.
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"i{value}"
     return struct.pack(">d", float(value)).hex()
 
 

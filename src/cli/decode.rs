@@ -68,6 +68,9 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(short) = &summary.short {
         eprintln!("warning: {short}");
     }
+    for w in &summary.undecoded {
+        eprintln!("warning: {w}");
+    }
     eprintln!(
         "wrote {}: {} rows, {} signal column(s), from {} of {} frames ({})",
         args.out.display(),

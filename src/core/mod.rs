@@ -22,3 +22,4 @@ pub(crate) mod segment;
 pub mod sequencer;
 pub mod session;
 pub mod signals;
+pub mod undecoded;

@@ -7,9 +7,10 @@
 //! The scaled value is computed **exactly as cantools does** (its
 //! `BaseConversion.factory` and `raw_to_scaled`, cantools 45): scale 1 and
 //! offset 0 give the raw value itself; an integer signal with integer scale
-//! and offset is scaled in exact integer arithmetic and rounded once; every
-//! other signal is `f64(raw) * factor + offset`, two IEEE roundings, no
-//! fused multiply-add. The replay decoder (`DecodeTable::decode`) divides
+//! and offset is scaled in exact integer arithmetic; both stay integers
+//! (Python's, of any width: a 55-bit counter is exact, not rounded to a
+//! double); every other signal is `f64(raw) * factor + offset`, two IEEE
+//! roundings, no fused multiply-add. The replay decoder (`DecodeTable::decode`) divides
 //! by the exact integer for decimal factors instead (see `dbc::Scale`), so
 //! the two can differ in the last bit; replay keeps its arithmetic (its
 //! outputs are fixed by the fixtures) and `decode` matches the tool users
@@ -20,6 +21,7 @@ use std::fmt;
 use crate::config::suggest::close_names;
 use crate::core::dbc::{CanId, DbcLoadError, DecodeTable, RawValue, SignalRef};
 use crate::core::frame::Frame;
+use crate::core::undecoded::UndecodedFrames;
 
 /// How many close names an unknown `--signals` entry lists.
 const MAX_CLOSE_NAMES: usize = 8;
@@ -27,12 +29,32 @@ const MAX_CLOSE_NAMES: usize = 8;
 /// exact product would not fit in i128); no real DBC comes near it.
 const EXACT_INTEGER_LIMIT: f64 = 9.223_372_036_854_776e18;
 
+/// A decoded physical value: an exact integer where cantools gives one
+/// (integer signals with integer factor and offset), a double otherwise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SignalValue {
+    /// An exact integer.
+    Int(i128),
+    /// A double.
+    Float(f64),
+}
+
+impl SignalValue {
+    /// The value as a double (integers past 2^53 round).
+    pub fn as_f64(self) -> f64 {
+        match self {
+            SignalValue::Int(i) => i as f64,
+            SignalValue::Float(f) => f,
+        }
+    }
+}
+
 /// cantools' conversion classes, chosen by the same rule.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Conversion {
-    /// Factor 1 and offset 0: the raw value (an integer rounded to f64 once).
+    /// Factor 1 and offset 0: the raw value itself.
     Identity,
-    /// Integer signal, integer factor and offset: exact, then one rounding.
+    /// Integer signal, integer factor and offset: exact.
     Integer {
         /// The DBC factor, exactly.
         factor: i128,
@@ -67,29 +89,55 @@ impl Conversion {
 
     /// The physical value of a raw value, as cantools computes it.
     #[inline]
-    pub fn apply(self, raw: RawValue) -> f64 {
+    pub fn apply(self, raw: RawValue) -> SignalValue {
         let raw_f64 = || match raw {
             RawValue::Unsigned(u) => u as f64,
             RawValue::Signed(i) => i as f64,
             RawValue::Float(f) => f,
         };
-        match self {
-            Conversion::Identity => raw_f64(),
-            Conversion::Integer { factor, offset } => {
-                let raw = match raw {
-                    RawValue::Unsigned(u) => i128::from(u),
-                    RawValue::Signed(i) => i128::from(i),
-                    // Float signals never get an Integer conversion.
-                    RawValue::Float(f) => return f * factor as f64 + offset as f64,
-                };
-                // |raw| < 2^64 and |factor| < 2^63: the product fits in i128;
-                // only the offset's addition can overflow.
-                (raw * factor)
-                    .checked_add(offset)
-                    .map_or_else(|| raw_f64() * factor as f64 + offset as f64, |x| x as f64)
+        let int = match raw {
+            RawValue::Unsigned(u) => Some(i128::from(u)),
+            RawValue::Signed(i) => Some(i128::from(i)),
+            RawValue::Float(_) => None,
+        };
+        match (self, int) {
+            (Conversion::Identity, Some(i)) => SignalValue::Int(i),
+            (Conversion::Identity, None) => SignalValue::Float(raw_f64()),
+            // |raw| < 2^64 and |factor| < 2^63: the product fits in i128;
+            // only the offset's addition can overflow.
+            (Conversion::Integer { factor, offset }, Some(i)) => {
+                (i * factor).checked_add(offset).map_or_else(
+                    || SignalValue::Float(raw_f64() * factor as f64 + offset as f64),
+                    SignalValue::Int,
+                )
             }
-            Conversion::Linear { factor, offset } => raw_f64() * factor + offset,
+            // Float signals never get an Integer conversion.
+            (Conversion::Integer { factor, offset }, None) => {
+                SignalValue::Float(raw_f64() * factor as f64 + offset as f64)
+            }
+            (Conversion::Linear { factor, offset }, _) => {
+                SignalValue::Float(raw_f64() * factor + offset)
+            }
         }
+    }
+
+    /// Whether every value of a signal with these raw values is an exact
+    /// integer that fits in an i64 (a Parquet INT64 column).
+    pub fn integer_i64(self, raw_range: Option<(i128, i128)>) -> bool {
+        let Some((lo, hi)) = raw_range else {
+            return false;
+        };
+        let (factor, offset) = match self {
+            Conversion::Identity => (1, 0),
+            Conversion::Integer { factor, offset } => (factor, offset),
+            Conversion::Linear { .. } => return false,
+        };
+        let fits = |r: i128| {
+            r.checked_mul(factor)
+                .and_then(|x| x.checked_add(offset))
+                .is_some_and(|x| i64::try_from(x).is_ok())
+        };
+        fits(lo) && fits(hi)
     }
 }
 
@@ -106,6 +154,8 @@ pub struct Column {
     pub id: CanId,
     /// The signal has a value table (`VAL_`).
     pub has_labels: bool,
+    /// Every value is an exact integer within i64 (an INT64 column in Parquet).
+    pub integer: bool,
 }
 
 impl Column {
@@ -121,7 +171,7 @@ pub struct Cell {
     /// Index into [`SignalDecoder::columns`].
     pub column: u32,
     /// The physical value: the raw value through the signal's [`Conversion`].
-    pub value: f64,
+    pub value: SignalValue,
     /// Index into the column's value table when the raw value has a label.
     pub label: Option<u32>,
 }
@@ -228,7 +278,11 @@ pub struct SignalDecoder {
     labels: Vec<Vec<(i64, String)>>,
     /// Per message slot, the chosen signals in file order.
     by_slot: Vec<Vec<Planned>>,
+    /// Per message slot, a multiplexed message's switch and every k its
+    /// `m<k>` signals have in the DBC (chosen or not).
+    switches: Vec<Option<(SignalRef, Vec<u64>)>>,
     short: Option<ShortFrames>,
+    undecoded: UndecodedFrames,
 }
 
 impl SignalDecoder {
@@ -293,6 +347,7 @@ impl SignalDecoder {
                 }
             };
             let (factor, offset) = table.factor_offset(sig);
+            let conversion = Conversion::new(factor, offset, table.is_float(sig));
             let column = columns.len() as u32;
             let value_table = table.labels(sig).to_vec();
             columns.push(Column {
@@ -304,6 +359,7 @@ impl SignalDecoder {
                     is_extended: table.is_extended(sig),
                 },
                 has_labels: !value_table.is_empty(),
+                integer: conversion.integer_i64(table.raw_range(sig)),
             });
             labels.push(value_table);
             planned.push((
@@ -311,7 +367,7 @@ impl SignalDecoder {
                 Planned {
                     sig,
                     column,
-                    conversion: Conversion::new(factor, offset, table.is_float(sig)),
+                    conversion,
                     bytes_needed: table
                         .bytes_needed(sig)
                         .max(table.mux_switch_bytes_needed(sig)),
@@ -329,13 +385,26 @@ impl SignalDecoder {
         for (slot, p) in planned {
             by_slot[usize::from(slot)].push(p);
         }
+        let mut switches: Vec<Option<(SignalRef, Vec<u64>)>> = vec![None; slots];
+        for (m, s) in &pairs {
+            let Some((switch, k)) = table.signal(m, s).ok().and_then(|sig| table.mux_of(sig))
+            else {
+                continue;
+            };
+            let Some(entry) = switches.get_mut(usize::from(switch.slot())) else {
+                continue;
+            };
+            entry.get_or_insert_with(|| (switch, Vec::new())).1.push(k);
+        }
         Ok((
             SignalDecoder {
                 table,
                 columns,
                 labels,
                 by_slot,
+                switches,
                 short: None,
+                undecoded: UndecodedFrames::default(),
             },
             skipped,
         ))
@@ -368,7 +437,29 @@ impl SignalDecoder {
         if frame.is_rtr || frame.is_error {
             return None;
         }
-        let slot = self.table.slot(frame.id, frame.is_extended)?;
+        let Some(slot) = self.table.slot(frame.id, frame.is_extended) else {
+            self.undecoded.unknown_id(CanId {
+                id: frame.id,
+                is_extended: frame.is_extended,
+            });
+            return None;
+        };
+        if let Some(Some((switch, ks))) = self.switches.get(usize::from(slot))
+            && frame.dlc >= self.table.bytes_needed(*switch)
+        {
+            let k = match self.table.decode_raw(*switch, &frame.data) {
+                RawValue::Unsigned(u) => Some(u),
+                RawValue::Signed(i) => u64::try_from(i).ok(),
+                RawValue::Float(_) => None,
+            };
+            if let Some(k) = k.filter(|k| !ks.contains(k)) {
+                self.undecoded.unknown_mux(
+                    self.table.slot_message_name(slot),
+                    self.table.signal_name(*switch),
+                    k,
+                );
+            }
+        }
         let planned = self.by_slot.get(usize::from(slot))?;
         let mut short_here = 0u64;
         for p in planned {
@@ -425,6 +516,11 @@ impl SignalDecoder {
         self.table.slot_message_name(slot)
     }
 
+    /// The frames of unknown ids and unknown multiplexer values.
+    pub fn undecoded(&self) -> &UndecodedFrames {
+        &self.undecoded
+    }
+
     /// The frames too short for some signal, if any.
     pub fn short_frames(&self) -> Option<&ShortFrames> {
         self.short.as_ref()
@@ -454,15 +550,37 @@ mod tests {
             Conversion::new(0.1, 0.0, false),
             Conversion::Linear { .. }
         ));
-        // (2^53 + 1) * 2 + 1 = 2^54 + 3 rounds once to 2^54 + 4 (Python's
-        // int arithmetic); through f64 it would round twice to 2^54.
+        // (2^53 + 1) * 2 + 1 = 2^54 + 3 exactly (Python's int arithmetic);
+        // through f64 it would round to 2^54.
         let c = Conversion::new(2.0, 1.0, false);
         let raw = (1u64 << 53) + 1;
-        assert_eq!(c.apply(RawValue::Unsigned(raw)), ((1u64 << 54) + 4) as f64);
-        assert_ne!(raw as f64 * 2.0 + 1.0, ((1u64 << 54) + 4) as f64);
+        assert_eq!(
+            c.apply(RawValue::Unsigned(raw)),
+            SignalValue::Int((1i128 << 54) + 3)
+        );
+        // The 55-bit odometer, factor 1: the integer itself.
+        let c = Conversion::new(1.0, 0.0, false);
+        assert_eq!(
+            c.apply(RawValue::Unsigned(9_724_581_362_510_537)),
+            SignalValue::Int(9_724_581_362_510_537)
+        );
+        assert_ne!(
+            9_724_581_362_510_537u64 as f64 as u64,
+            9_724_581_362_510_537
+        );
         // −123456 × 0.0001 in f64 is one ulp off −12.3456: cantools' value.
         let c = Conversion::new(0.0001, 0.0, false);
-        assert_eq!(c.apply(RawValue::Signed(-123_456)), -123_456.0 * 0.0001);
-        assert_ne!(c.apply(RawValue::Signed(-123_456)), -12.3456);
+        assert_eq!(
+            c.apply(RawValue::Signed(-123_456)),
+            SignalValue::Float(-123_456.0 * 0.0001)
+        );
+        assert_ne!(c.apply(RawValue::Signed(-123_456)).as_f64(), -12.3456);
+        // A 64-bit unsigned signal does not fit an i64 column; 63 bits do.
+        let id = Conversion::Identity;
+        assert!(!id.integer_i64(Some((0, (1i128 << 64) - 1))));
+        assert!(id.integer_i64(Some((0, (1i128 << 63) - 1))));
+        assert!(!Conversion::new(2.0, 0.0, false).integer_i64(Some((0, (1i128 << 63) - 1))));
+        assert!(!Conversion::new(0.5, 0.0, false).integer_i64(Some((0, 255))));
+        assert!(!id.integer_i64(None));
     }
 }

@@ -93,6 +93,9 @@ pub struct DecodeSummary {
     pub short: Option<ShortFrames>,
     /// Problems the MCAP reader worked around (a truncated file, skipped chunks).
     pub read_warnings: Vec<String>,
+    /// Frames of ids the DBC does not define, and of multiplexer values
+    /// none of its signals has: one warning each, with counts per id or value.
+    pub undecoded: Vec<String>,
 }
 
 /// DBC text from a file; files that are not UTF-8 are read as Windows-1252
@@ -248,6 +251,7 @@ pub fn decode_file(
         }
     }
     summary.short = decoder.short_frames().cloned();
+    summary.undecoded = decoder.undecoded().warnings(decoder.source());
     summary.rows = writer.finish()?;
     Ok(summary)
 }

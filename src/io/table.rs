@@ -20,7 +20,7 @@ use parquet::file::properties::WriterProperties;
 use parquet::file::writer::{SerializedFileWriter, SerializedRowGroupWriter};
 use parquet::schema::types::{Type, TypePtr};
 
-use crate::core::signals::{Cell, Column};
+use crate::core::signals::{Cell, Column, SignalValue};
 
 /// Rows buffered per Parquet row group. Long rows hold six strings, so this
 /// bounds the buffer to some tens of MB.
@@ -116,6 +116,22 @@ pub const FRAME_COLUMNS: [&str; 5] = ["time_ns", "channel", "dir", "can_id", "me
 /// Long form's columns after those (plus `label` with labels on).
 pub const LONG_COLUMNS: [&str; 3] = ["signal", "value", "unit"];
 
+/// A decoded value as CSV text: an integer in all its digits, a double as
+/// [`format_value`] writes it, with a `.0` when it would otherwise read as
+/// an integer (a reader then tells cantools' two kinds apart).
+pub fn format_signal(v: SignalValue) -> String {
+    match v {
+        SignalValue::Int(i) => i.to_string(),
+        SignalValue::Float(f) => {
+            let mut t = format_value(f);
+            if f.is_finite() && !t.contains(['.', 'e']) {
+                t.push_str(".0");
+            }
+            t
+        }
+    }
+}
+
 /// A value as CSV text: the shortest text that reads back to the same f64,
 /// in exponent form only when plain digits would be very long.
 pub fn format_value(v: f64) -> String {
@@ -180,6 +196,9 @@ struct ParquetBuf {
     // Long form.
     signal: Vec<ByteArray>,
     value: Vec<f64>,
+    /// The exact integer, for integer signals (null for the others).
+    value_int: Vec<i64>,
+    value_int_def: Vec<i16>,
     unit: Vec<ByteArray>,
     label: Vec<ByteArray>,
     label_def: Vec<i16>,
@@ -190,6 +209,10 @@ struct ParquetBuf {
 enum WideColumn {
     Number {
         values: Vec<f64>,
+        def: Vec<i16>,
+    },
+    Int {
+        values: Vec<i64>,
         def: Vec<i16>,
     },
     Text {
@@ -263,7 +286,7 @@ impl TableWriter {
                 if wide {
                     buf.wide = columns
                         .iter()
-                        .map(|c| WideColumn::empty(labels && c.has_labels))
+                        .map(|c| WideColumn::for_column(c, labels))
                         .collect();
                 }
                 Serialiser::Parquet {
@@ -316,7 +339,7 @@ impl TableWriter {
                     for c in cells {
                         row[c.column as usize] = match label(c).filter(|_| labels) {
                             Some(text) => text.to_string(),
-                            None => format_value(c.value),
+                            None => format_signal(c.value),
                         };
                     }
                     let head = [&time, meta.channel, meta.dir, &id, meta.message];
@@ -333,7 +356,7 @@ impl TableWriter {
                 } else {
                     for c in cells {
                         let col = &self.columns[c.column as usize];
-                        let value = format_value(c.value);
+                        let value = format_signal(c.value);
                         let mut rec = vec![
                             time.as_str(),
                             meta.channel,
@@ -371,18 +394,29 @@ impl TableWriter {
                         let cell = next.next_if(|c| c.column as usize == i);
                         match (col, cell) {
                             (WideColumn::Number { values, def }, Some(c)) => {
-                                values.push(c.value);
+                                values.push(c.value.as_f64());
+                                def.push(1);
+                            }
+                            (WideColumn::Int { values, def }, Some(c)) => {
+                                values.push(match c.value {
+                                    SignalValue::Int(i) => {
+                                        i64::try_from(i).expect("an integer column's range fits")
+                                    }
+                                    SignalValue::Float(f) => f as i64,
+                                });
                                 def.push(1);
                             }
                             (WideColumn::Text { values, def }, Some(c)) => {
                                 values.push(match label(c) {
                                     Some(t) => strings.get(t),
-                                    None => format_value(c.value).as_str().into(),
+                                    None => format_signal(c.value).as_str().into(),
                                 });
                                 def.push(1);
                             }
                             (
-                                WideColumn::Number { def, .. } | WideColumn::Text { def, .. },
+                                WideColumn::Number { def, .. }
+                                | WideColumn::Int { def, .. }
+                                | WideColumn::Text { def, .. },
                                 None,
                             ) => def.push(0),
                         }
@@ -394,7 +428,14 @@ impl TableWriter {
                         let col = &self.columns[c.column as usize];
                         frame_cols(buf);
                         buf.signal.push(strings.get(&col.signal));
-                        buf.value.push(c.value);
+                        buf.value.push(c.value.as_f64());
+                        match c.value {
+                            SignalValue::Int(i) if let Ok(i) = i64::try_from(i) => {
+                                buf.value_int.push(i);
+                                buf.value_int_def.push(1);
+                            }
+                            _ => buf.value_int_def.push(0),
+                        }
                         buf.unit.push(strings.get(&col.unit));
                         if labels {
                             match label(c) {
@@ -451,6 +492,9 @@ impl TableWriter {
                         WideColumn::Number { values, def } => {
                             put::<DoubleType>(&mut rg, values, Some(def))?
                         }
+                        WideColumn::Int { values, def } => {
+                            put::<Int64Type>(&mut rg, values, Some(def))?
+                        }
                         WideColumn::Text { values, def } => {
                             put::<ByteArrayType>(&mut rg, values, Some(def))?
                         }
@@ -459,6 +503,7 @@ impl TableWriter {
             } else {
                 put::<ByteArrayType>(&mut rg, &buf.signal, None)?;
                 put::<DoubleType>(&mut rg, &buf.value, None)?;
+                put::<Int64Type>(&mut rg, &buf.value_int, Some(&buf.value_int_def))?;
                 put::<ByteArrayType>(&mut rg, &buf.unit, None)?;
                 if labels {
                     put::<ByteArrayType>(&mut rg, &buf.label, Some(&buf.label_def))?;
@@ -468,12 +513,12 @@ impl TableWriter {
         };
         write().map_err(pq)?;
         rg.close().map_err(pq)?;
-        let wide = std::mem::take(&mut buf.wide);
+        let mut wide = std::mem::take(&mut buf.wide);
+        for w in &mut wide {
+            w.clear();
+        }
         *buf = ParquetBuf {
-            wide: wide
-                .into_iter()
-                .map(|w| WideColumn::empty(matches!(w, WideColumn::Text { .. })))
-                .collect(),
+            wide,
             ..ParquetBuf::default()
         };
         Ok(())
@@ -518,9 +563,16 @@ impl Drop for TempFile {
 }
 
 impl WideColumn {
-    fn empty(text: bool) -> WideColumn {
-        if text {
+    /// The buffer for a signal's column: its labels as text when asked,
+    /// exact integers where they fit, doubles otherwise.
+    fn for_column(c: &Column, labels: bool) -> WideColumn {
+        if labels && c.has_labels {
             WideColumn::Text {
+                values: Vec::new(),
+                def: Vec::new(),
+            }
+        } else if c.integer {
+            WideColumn::Int {
                 values: Vec::new(),
                 def: Vec::new(),
             }
@@ -528,6 +580,23 @@ impl WideColumn {
             WideColumn::Number {
                 values: Vec::new(),
                 def: Vec::new(),
+            }
+        }
+    }
+
+    fn clear(&mut self) {
+        match self {
+            WideColumn::Number { values, def } => {
+                values.clear();
+                def.clear();
+            }
+            WideColumn::Int { values, def } => {
+                values.clear();
+                def.clear();
+            }
+            WideColumn::Text { values, def } => {
+                values.clear();
+                def.clear();
             }
         }
     }
@@ -555,6 +624,8 @@ fn schema(columns: &[Column], wide: bool, labels: bool) -> Result<TypePtr, Parqu
             let text = labels && c.has_labels;
             let t = if text {
                 Physical::BYTE_ARRAY
+            } else if c.integer {
+                Physical::INT64
             } else {
                 Physical::DOUBLE
             };
@@ -563,6 +634,7 @@ fn schema(columns: &[Column], wide: bool, labels: bool) -> Result<TypePtr, Parqu
     } else {
         fields.push(prim("signal", Physical::BYTE_ARRAY, REQUIRED, true)?);
         fields.push(prim("value", Physical::DOUBLE, REQUIRED, false)?);
+        fields.push(prim("value_int", Physical::INT64, OPTIONAL, false)?);
         fields.push(prim("unit", Physical::BYTE_ARRAY, REQUIRED, true)?);
         if labels {
             fields.push(prim("label", Physical::BYTE_ARRAY, OPTIONAL, true)?);

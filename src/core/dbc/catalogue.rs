@@ -42,6 +42,18 @@ impl DecodeTable {
         )
     }
 
+    /// The smallest and largest raw value an integer signal can carry
+    /// (None for IEEE signals).
+    pub fn raw_range(&self, sig: SignalRef) -> Option<(i128, i128)> {
+        let x = &self.extractors[sig.signal as usize];
+        let bits = u32::from(x.size);
+        match x.kind {
+            Kind::Unsigned => Some((0, (1i128 << bits) - 1)),
+            Kind::F32 | Kind::F64 => None,
+            _ => Some((-(1i128 << (bits - 1)), (1i128 << (bits - 1)) - 1)),
+        }
+    }
+
     /// How many data bytes a frame needs to carry the whole signal: a frame
     /// with a smaller DLC holds only part of it (or none).
     pub fn bytes_needed(&self, sig: SignalRef) -> u8 {
@@ -53,6 +65,22 @@ impl DecodeTable {
         } else {
             (x.shift + x.size).div_ceil(8)
         }
+    }
+
+    /// The switch of an `m<k>` signal, and its k.
+    pub fn mux_of(&self, sig: SignalRef) -> Option<(SignalRef, u64)> {
+        if sig.mux == NO_MUX {
+            return None;
+        }
+        let (switch, value) = self.mux_conditions[sig.mux as usize];
+        Some((
+            SignalRef {
+                slot: sig.slot,
+                signal: switch,
+                mux: NO_MUX,
+            },
+            value,
+        ))
     }
 
     /// The `m<k>` signal's switch, whose bytes a frame also needs.

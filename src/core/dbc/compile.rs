@@ -393,8 +393,31 @@ mod tests {
         assert_eq!((*line, *column), (Some(11), Some(14)));
         assert_eq!(
             err.to_string(),
-            "bad.dbc:11:14: DBC syntax error: expected big_endian or little_endian \
+            "bad.dbc:11:14: DBC syntax error: expected `0` or `1` \
              in ` SG_ B : 8|8@2+ (1,0) [0|0] \"\" Node`"
+        );
+        // A `)` missing after the offset: the column of what follows the
+        // offset, and the token, not the byte order tried before it.
+        let text = format!(
+            "{}BO_ 291 Probe: 8 Node\n SG_ A : 0|8@1+ (1,0 [0|0] \"\" Node\n",
+            header()
+        );
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "bad.dbc:10:22: DBC syntax error: expected `)` \
+             in ` SG_ A : 0|8@1+ (1,0 [0|0] \"\" Node`"
+        );
+        // A `;` for the comma: a digit, exponent or the comma.
+        let text = format!(
+            "{}BO_ 291 Probe: 8 Node\n SG_ A : 0|8@1+ (1;0) [0|0] \"\" Node\n",
+            header()
+        );
+        let err = DecodeTable::from_dbc_str(&text, "bad.dbc").unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("bad.dbc:10:19: DBC syntax error: expected `,`"),
+            "{err}"
         );
 
         let text = format!("{}BO_ 291 Probe 8 Node\n", header());

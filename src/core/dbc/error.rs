@@ -228,15 +228,7 @@ pub(super) fn parse_error(error: DbcError, file: &str) -> DbcLoadError {
             // cannot be matched without depending on pest ourselves. The
             // rendered error starts with ` --> line:col`; should that format
             // ever change, only the position is lost, not the error.
-            let rendered = pest.to_string();
-            let (line, column) = rendered
-                .lines()
-                .find_map(|l| l.trim_start().strip_prefix("--> "))
-                .and_then(|pos| {
-                    let (rest, col) = pos.rsplit_once(':')?;
-                    let line = rest.rsplit(':').next()?;
-                    Some((line.trim().parse().ok()?, col.trim().parse().ok()?))
-                })
+            let (line, column) = rendered_position(&pest.to_string())
                 .map_or((None, None), |(l, c)| (Some(l), Some(c)));
             let mut message = pest.variant.message().into_owned();
             // At the top level pest lists every statement rule; that list
@@ -246,12 +238,21 @@ pub(super) fn parse_error(error: DbcError, file: &str) -> DbcLoadError {
                            quotes and numbers on this line)"
                     .to_string();
             }
+            let text = pest.line().to_string();
+            // Inside a message, a signal that fails ends the message's list
+            // of signals, and pest reports where it last backtracked to,
+            // not where the line breaks: the line alone, parsed as a
+            // signal, says where.
+            let (column, message) = match signal_line_error(&text) {
+                Some((c, m)) if line.is_some() => (Some(c), m),
+                _ => (column, message),
+            };
             DbcLoadError::Syntax {
                 file: file.to_string(),
                 line,
                 column,
                 message,
-                text: pest.line().to_string(),
+                text,
             }
         }
         other => DbcLoadError::Invalid {
@@ -259,6 +260,60 @@ pub(super) fn parse_error(error: DbcError, file: &str) -> DbcLoadError {
             message: other.to_string(),
         },
     }
+}
+
+/// Where an `SG_` line fails to parse as a signal, and what was expected
+/// there: (1-based column, message). pest's plain error names only rules,
+/// and the last rule that failed here is the byte order tried before a
+/// literal such as `)` went missing; with its error detail on, it tracks
+/// the tokens too, at the furthest position reached.
+fn signal_line_error(line: &str) -> Option<(usize, String)> {
+    use can_dbc_pest::{DbcParser, Parser, Rule};
+    if !line.trim_start().starts_with("SG_") {
+        return None;
+    }
+    let text = format!("\n{line}");
+    pest::set_error_detail(true);
+    let result = DbcParser::parse(Rule::signal, &text);
+    pest::set_error_detail(false);
+    let attempts = result.err()?.parse_attempts()?;
+    let at = attempts.max_position.clamp(1, text.len());
+    let column = text.get(1..at)?.chars().count() + 1;
+    let mut tokens: Vec<String> = attempts
+        .expected_tokens()
+        .iter()
+        .map(|t| t.to_string())
+        // Spaces and comments may come anywhere: naming them helps nobody.
+        .filter(|t| !t.trim().is_empty() && t != "//")
+        .map(|t| format!("`{t}`"))
+        .collect();
+    tokens.sort();
+    tokens.dedup();
+    let rules: Vec<String> = attempts
+        .call_stacks()
+        .iter()
+        .filter_map(|c| c.deepest.get_rule().map(|r| format!("{r:?}")))
+        .collect();
+    let expected = if tokens.is_empty() {
+        rules.join(" or ")
+    } else {
+        tokens.join(" or ")
+    };
+    (!expected.is_empty()).then(|| (column, format!("expected {expected}")))
+}
+
+/// (line, column) of a rendered pest error, which starts with
+/// ` --> line:col`; should that format ever change, only the position is
+/// lost, not the error.
+fn rendered_position(rendered: &str) -> Option<(usize, usize)> {
+    rendered
+        .lines()
+        .find_map(|l| l.trim_start().strip_prefix("--> "))
+        .and_then(|pos| {
+            let (rest, col) = pos.rsplit_once(':')?;
+            let line = rest.rsplit(':').next()?;
+            Some((line.trim().parse().ok()?, col.trim().parse().ok()?))
+        })
 }
 
 fn indicator_text(indicator: MultiplexIndicator) -> Option<String> {
