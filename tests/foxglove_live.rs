@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use chainrig::io::cdr::{FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT, decode_frame};
-use chainrig::io::mcap::layout::{EVENTS_JSON_SCHEMA, RESULTS_JSON_SCHEMA, SIGNALS_JSON_SCHEMA};
+use chainrig::io::mcap::layout::{SIGNALS_TOPIC, json_topic, json_topics};
 use serde_json::{Value, json};
 use support::cli::scratch;
 use support::daemon::{free_port, http, virtual_daemon_with, wait_listening};
@@ -86,17 +86,13 @@ fn foxglove_live_advertises_the_recordings_channels_and_what_it_sends_decodes() 
         assert_eq!(c["schemaEncoding"], "ros2msg", "{c}");
         assert_eq!(c["schema"], FRAME_SCHEMA_TEXT, "{c}");
     }
-    for (topic, schema) in [
-        ("/rig/events", EVENTS_JSON_SCHEMA),
-        ("/rig/results", RESULTS_JSON_SCHEMA),
-        ("/rig/signals", SIGNALS_JSON_SCHEMA),
-    ] {
-        let c = &channels[topic];
+    // The same schemas as a recording's, byte for byte.
+    for t in json_topics() {
+        let c = &channels[t.topic];
         assert_eq!(c["encoding"], "json", "{c}");
         assert_eq!(c["schemaEncoding"], "jsonschema", "{c}");
-        let got: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
-        let want: Value = serde_json::from_str(schema).unwrap();
-        assert_eq!(got, want, "{topic}");
+        assert_eq!(c["schemaName"], t.schema_name, "{c}");
+        assert_eq!(c["schema"], t.schema.as_str(), "{}", t.topic);
     }
 
     // Subscribe to everything; subscription id k+1 for the k-th topic.
@@ -112,13 +108,7 @@ fn foxglove_live_advertises_the_recordings_channels_and_what_it_sends_decodes() 
 
     let table = &r.table;
     let speed = table.signal("SpeedIn", "Speed").unwrap();
-    let signal_fields: Vec<String> =
-        serde_json::from_str::<Value>(SIGNALS_JSON_SCHEMA).unwrap()["properties"]
-            .as_object()
-            .unwrap()
-            .keys()
-            .cloned()
-            .collect();
+    let signal_fields = signal_fields();
     let mut n = [0u64; 5];
     let mut max_speed_rpm = f64::MIN;
     let mut event_kinds: Vec<String> = Vec::new();
@@ -217,6 +207,95 @@ fn foxglove_live_advertises_the_recordings_channels_and_what_it_sends_decodes() 
         );
     }
     assert_eq!(raw, ["/rig/events"]);
+}
+
+/// The fields `/rig/signals`' schema declares.
+fn signal_fields() -> Vec<String> {
+    let schema: Value = serde_json::from_str(&json_topic(SIGNALS_TOPIC).unwrap().schema).unwrap();
+    schema["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect()
+}
+
+/// Between plans the pipeline makes no signals; Foxglove still gets
+/// `/rig/signals` (at the dashboard's 10 Hz) from the live transducer
+/// cycles, so a layout's plots are not empty while the rig waits. Counted,
+/// not timed: enough points arrive while `/status` says idle, each one a
+/// new cycle with every field of the schema.
+#[test]
+fn foxglove_live_carries_signals_between_plans() {
+    let r = SHORT.rig_dir(scratch("foxglove-idle"), TOKEN, |_| {});
+    let port = free_port();
+    let fx = free_port();
+    let fx_addr = format!("127.0.0.1:{fx}");
+    let _d = virtual_daemon_with(&r, port, &["--foxglove", &fx_addr]);
+    wait_listening(&r, port, TIMEOUT);
+    // The older protocol name, as Lichtblick and older Foxglove offer it.
+    let mut req = format!("ws://{fx_addr}/?token={TOKEN}")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut ws, resp) = tungstenite::connect(req).expect("the Foxglove server answers");
+    assert_eq!(
+        resp.headers()["Sec-WebSocket-Protocol"],
+        "foxglove.websocket.v1"
+    );
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    }
+    let signals_id = loop {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                let c = v["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["topic"] == SIGNALS_TOPIC);
+                break c.expect("/rig/signals is advertised")["id"].clone();
+            }
+        }
+    };
+    ws.send(Message::text(
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": signals_id}]})
+            .to_string(),
+    ))
+    .unwrap();
+    let fields = signal_fields();
+    let mut times: Vec<u64> = Vec::new();
+    let end = Instant::now() + TIMEOUT;
+    while times.len() < 20 {
+        assert!(Instant::now() < end, "only {} idle signals", times.len());
+        let Message::Binary(b) = ws.read().unwrap() else {
+            continue;
+        };
+        assert_eq!(b[0], 1, "message data opcode");
+        assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 1);
+        let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+        for k in v.as_object().unwrap().keys() {
+            assert!(fields.contains(k), "{k} is not in the schema: {v}");
+        }
+        for k in &fields {
+            assert!(v[k].is_number(), "{k} missing: {v}");
+        }
+        times.push(u64::from_le_bytes(b[5..13].try_into().unwrap()));
+    }
+    // Each a cycle of its own, in order, on the frames' clock.
+    assert!(times.windows(2).all(|w| w[0] < w[1]), "{times:?}");
+    assert!(
+        times[0] > 1_700_000_000_000_000_000,
+        "log time {}",
+        times[0]
+    );
+    let s: Value = serde_json::from_str(&http(port, "GET", "/status", None).1).unwrap();
+    assert_eq!(s["plan"]["state"], "idle", "no plan was started");
+    assert!(s["recording"].is_null(), "{}", s["recording"]);
 }
 
 /// A raw WebSocket handshake to the Foxglove port: the status line of the

@@ -75,6 +75,10 @@ const PURE_CRATES: &[(&str, &str)] = &[
         "serde_path_to_error",
         "the failing key's path in a deserialisation error",
     ),
+    (
+        "schemars",
+        "JSON Schema derives of the types recordings carry",
+    ),
 ];
 
 /// What a pure layer must not touch inside the allowed crates: a path

@@ -1424,11 +1424,8 @@ fn write_crates(ops: &[Op], compression: Option<mcap::Compression>, indexes: boo
             }
             Op::Json(topic, t, json) => {
                 if !channels.contains_key(*topic) {
-                    let (name, text) = match *topic {
-                        EVENTS_TOPIC => (EVENTS_SCHEMA_NAME, EVENTS_JSON_SCHEMA),
-                        RESULTS_TOPIC => (RESULTS_SCHEMA_NAME, RESULTS_JSON_SCHEMA),
-                        _ => (SIGNALS_SCHEMA_NAME, SIGNALS_JSON_SCHEMA),
-                    };
+                    let known = json_topic(topic).unwrap();
+                    let (name, text) = (known.schema_name, &known.schema);
                     let schema = w
                         .add_schema(name, JSON_SCHEMA_ENCODING, text.as_bytes())
                         .unwrap();

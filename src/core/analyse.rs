@@ -1,6 +1,7 @@
 //! One run: the energy ratio over the steady window, trimmed to whole
 //! input-shaft revolutions, with the run's validity and Type-B budget.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::core::events::Condition;
@@ -39,7 +40,9 @@ pub struct Corrected {
 }
 
 /// Why a run is flagged. Those marked "kept valid" do not exclude it.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(
+    Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord, Hash, JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Flag {
     /// A transducer's status reported a fault during the run.
@@ -104,7 +107,7 @@ impl Flag {
 }
 
 /// How a run's boundaries were found.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Segmentation {
     /// Run start/end events in the recording drove it.
@@ -114,7 +117,7 @@ pub enum Segmentation {
 }
 
 /// The result of one run, as written to `runs.csv`, `results.json` and `/rig/results`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct RunResult {
     /// The condition (set point) the run belongs to.
     pub condition: Condition,

@@ -1,10 +1,11 @@
 //! What happens on the rig, as carried on `/rig/events`: the plan sequencer
 //! writes these, segmentation reads them back in replay.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A test condition: one nominal operating point of the plan.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct Condition {
     /// Position in the plan; conditions found by steady-state detection are
     /// numbered in order of first appearance.
@@ -20,7 +21,7 @@ pub struct Condition {
 
 /// One thing that happened on the rig, as a JSON message on `/rig/events`
 /// (tagged by `type`).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum RigEvent {
     /// A plan began.
@@ -122,7 +123,7 @@ pub enum RigEvent {
 }
 
 /// Every reason the sequencer stops the rig.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum AbortCause {
     /// A transducer's status reports a fault.
@@ -196,7 +197,7 @@ impl AbortCause {
 }
 
 /// An event with the time it happened (nanoseconds, the frames' clock).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct TimedEvent {
     /// When it happened: ns since the Unix epoch, on the frames' clock.
     pub t_ns: u64,

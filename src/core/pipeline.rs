@@ -119,10 +119,18 @@ pub struct ZeroDrift {
     pub torque_out_nm: f64,
 }
 
-/// A live value for display and for `/rig/signals`, about 100 Hz.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+/// A live value for display and for `/rig/signals`, about 100 Hz during a
+/// plan: the transducers' torques after tare but without bearing
+/// correction, the shaft speeds, and the sprocket powers (bearing-corrected)
+/// with their filtered ratio. Between plans the daemon offers Foxglove live
+/// a point from the last raw transducer cycle ten times a second: no tare,
+/// no bearing correction, the powers' unfiltered ratio (0 where the input
+/// power is nil), times since the daemon's first idle point; such points
+/// are never recorded.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct SignalPoint {
-    /// Time of the sample, s since the session's first frame.
+    /// Time of the sample, s since the session's first frame (between
+    /// plans: since the daemon's first idle point).
     pub t_s: f64,
     /// Input torque transducer reading after tare, N·m.
     pub torque_in_nm: f64,
@@ -136,7 +144,8 @@ pub struct SignalPoint {
     pub power_in_w: f64,
     /// Output sprocket power (bearing-corrected torque × speed), W.
     pub power_out_w: f64,
-    /// Causal 10 Hz Butterworth of the sprocket powers, as a ratio.
+    /// P_out / P_in through a causal 10 Hz Butterworth on each power, as
+    /// a ratio; 0 where the filtered input power is nil.
     pub efficiency: f64,
 }
 

@@ -46,6 +46,23 @@ pub fn events_of(path: &Path) -> Vec<TimedEvent> {
     events
 }
 
+/// Every JSON message on `topic` of `path`, in order.
+pub fn json_of(path: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    RecordingReader::open(path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            if let Item::Json { topic: t, data, .. } = item
+                && t == topic
+            {
+                out.push(serde_json::from_slice(data).unwrap());
+            }
+            Ok(())
+        })
+        .unwrap();
+    out
+}
+
 /// The plan's outputs from its start to its end recorded to `path` as
 /// the daemon records them, with the config's attachments.
 pub fn record_outputs(loaded: &LoadedConfig, outputs: &[Output], path: &Path) {

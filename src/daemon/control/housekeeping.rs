@@ -1,5 +1,6 @@
 //! Housekeeping: its 10 Hz timer, and the chores it runs (the recorder
-//! watched, systemd's keep-alive, Foxglove pumped, the snapshot refreshed;
+//! watched, systemd's keep-alive, Foxglove pumped (with `/rig/signals`
+//! between plans), the snapshot refreshed;
 //! once a second the frame rate, bus load, kernel drop counters and the
 //! controller's error state). Apart from the control deadline, which it
 //! must never delay.
@@ -45,6 +46,9 @@ impl Loop {
             n.send("WATCHDOG=1");
         }
         if let Some(fx) = &mut self.foxglove {
+            if self.seq.is_idle() {
+                fx.idle_signal(self.seq.last_sample());
+            }
             fx.pump();
         }
         if n_house.is_multiple_of(10) {

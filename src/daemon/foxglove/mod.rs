@@ -10,11 +10,16 @@
 //! connection cap, timeouts, token or Origin check, so the protocol's few
 //! messages are written here (`protocol`) and served by `server`.
 //!
+//! Between plans, when the pipeline makes no signals, `/rig/signals` carries
+//! the last raw transducer cycle at housekeeping's 10 Hz (`idle`), so a
+//! layout's plots do not stand empty.
+//!
 //! The control loop's side costs it a push per message, and nothing at all
 //! while no client is connected: batches go to the server's thread with a
 //! `try_send`, and what does not fit is dropped and counted.
 
 mod feed;
+mod idle;
 mod protocol;
 mod server;
 
@@ -26,15 +31,16 @@ use serde::Serialize;
 use tokio::sync::mpsc;
 
 use crate::core::frame::{Direction, Frame};
+use crate::core::samples::Sample;
 use crate::daemon::accept::Policy;
 use crate::daemon::auth::Hosts;
 use crate::daemon::error::DaemonError;
 use crate::daemon::foxglove::feed::{Msg, Stats};
+use crate::daemon::foxglove::idle::IdleSignals;
 use crate::io::cdr::{FRAME_SCHEMA_NAME, FRAME_SCHEMA_TEXT};
 use crate::io::mcap::layout::{
-    EVENTS_JSON_SCHEMA, EVENTS_SCHEMA_NAME, EVENTS_TOPIC, FRAME_MESSAGE_ENCODING,
-    FRAME_SCHEMA_ENCODING, JSON_MESSAGE_ENCODING, JSON_SCHEMA_ENCODING, RESULTS_JSON_SCHEMA,
-    RESULTS_SCHEMA_NAME, RESULTS_TOPIC, SIGNALS_JSON_SCHEMA, SIGNALS_SCHEMA_NAME, SIGNALS_TOPIC,
+    FRAME_MESSAGE_ENCODING, FRAME_SCHEMA_ENCODING, JSON_MESSAGE_ENCODING, JSON_SCHEMA_ENCODING,
+    SIGNALS_TOPIC, json_topics,
 };
 
 /// Messages handed to the server's thread at once; the loop's 10 Hz
@@ -60,6 +66,7 @@ pub struct FoxgloveLive {
     tx: mpsc::Sender<Vec<Msg>>,
     batch: Vec<Msg>,
     stats: Arc<Stats>,
+    idle: IdleSignals,
     pub addr: SocketAddr,
 }
 
@@ -73,21 +80,18 @@ fn channels(iface: &str) -> Vec<protocol::Channel> {
         schema: FRAME_SCHEMA_TEXT,
         schema_encoding: FRAME_SCHEMA_ENCODING,
     };
-    let json = |id: u32, topic: &str, name: &'static str, schema: &'static str| protocol::Channel {
+    let json = (3..).zip(json_topics()).map(|(id, t)| protocol::Channel {
         id,
-        topic: topic.into(),
+        topic: t.topic.into(),
         encoding: JSON_MESSAGE_ENCODING,
-        schema_name: name,
-        schema,
+        schema_name: t.schema_name,
+        schema: t.schema.as_str(),
         schema_encoding: JSON_SCHEMA_ENCODING,
-    };
-    vec![
-        frames(1, Direction::Rx),
-        frames(2, Direction::Tx),
-        json(3, EVENTS_TOPIC, EVENTS_SCHEMA_NAME, EVENTS_JSON_SCHEMA),
-        json(4, RESULTS_TOPIC, RESULTS_SCHEMA_NAME, RESULTS_JSON_SCHEMA),
-        json(5, SIGNALS_TOPIC, SIGNALS_SCHEMA_NAME, SIGNALS_JSON_SCHEMA),
-    ]
+    });
+    [frames(1, Direction::Rx), frames(2, Direction::Tx)]
+        .into_iter()
+        .chain(json)
+        .collect()
 }
 
 impl FoxgloveLive {
@@ -144,6 +148,7 @@ impl FoxgloveLive {
             tx,
             batch: Vec::with_capacity(BATCH),
             stats,
+            idle: IdleSignals::default(),
             addr: bound,
         })
     }
@@ -169,6 +174,20 @@ impl FoxgloveLive {
     pub fn json(&mut self, topic: &'static str, t_ns: u64, data: Vec<u8>) {
         if self.wanted() {
             self.offer(Msg::Json(topic, t_ns, data));
+        }
+    }
+
+    /// Between plans, the last transducer cycle on `/rig/signals` (the
+    /// loop's housekeeping calls this while no plan runs).
+    pub fn idle_signal(&mut self, last: Option<&Sample>) {
+        if !self.wanted() {
+            return;
+        }
+        if let Some(s) = last
+            && let Some(p) = self.idle.point(s)
+        {
+            let data = serde_json::to_vec(&p).expect("signals serialise");
+            self.offer(Msg::Json(SIGNALS_TOPIC, s.t_ns, data));
         }
     }
 

@@ -29,6 +29,7 @@ pub mod attachments;
 mod items;
 pub mod layout;
 mod reader;
+pub mod schemas;
 mod walk;
 mod workers;
 mod writer;

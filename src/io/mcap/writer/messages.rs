@@ -219,13 +219,13 @@ impl<W: Write> RecordingWriter<W> {
                 i
             }
             None => {
-                let Some(&(_, name, schema)) = KNOWN_JSON_TOPICS.iter().find(|k| k.0 == topic)
-                else {
+                let Some(known) = json_topic(topic) else {
                     return Err(RecordError::UnregisteredTopic {
                         path: self.path.clone(),
                         topic: topic.to_owned(),
                     });
                 };
+                let (name, schema) = (known.schema_name, known.schema.as_str());
                 let defs = schema_record_len(name, JSON_SCHEMA_ENCODING, schema.as_bytes())
                     + channel_record_len(topic.len(), JSON_MESSAGE_ENCODING);
                 // Close first if need be, so the definitions travel with the message.
