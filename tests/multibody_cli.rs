@@ -499,6 +499,25 @@ fn the_time_series_mcap_reads_back_for_foxglove_and_agrees_with_the_result() {
     );
     let py: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(py["problems"], 0);
+    // And with a full JSON Schema validator, against the generated schema.
+    let (ok, summary) = support::cli::validate_schemas(std::slice::from_ref(&mcap_out));
+    assert!(ok, "{summary:#}");
+    for c in series.values() {
+        assert_eq!(
+            c.schema_name,
+            chainrig::model::multibody::SAMPLE_SCHEMA_NAME
+        );
+    }
+    let validated: u64 = summary["topics"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|t| t["messages"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        validated,
+        series.values().map(|c| c.rows.len() as u64).sum::<u64>()
+    );
     let py_topics = py["topics"].as_array().unwrap();
     assert_eq!(py_topics.len(), series.len());
     for t in py_topics {

@@ -8,17 +8,18 @@ mod support;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use chainrig::core::events::{RigEvent, TimedEvent};
 use chainrig::core::sequencer::Command as SeqCommand;
 use chainrig::io::mcap::layout::{
     EVENTS_TOPIC, RESULTS_TOPIC, SIGNALS_TOPIC, json_topic, json_topics,
 };
+use chainrig::io::mcap::schemas::json_schema_text;
 use chainrig::io::mcap::{RecordingWriter, WriterOptions};
+use chainrig::model::multibody::{SAMPLE_SCHEMA_NAME, SAMPLE_SCHEMA_TITLE, SeriesSample};
 use chainrig::sim::rig::Truth;
 use serde_json::Value;
-use support::cli::{python, scratch};
+use support::cli::{scratch, validate_schemas as validate};
 use support::recording::record_outputs;
 use support::rig::{RATE_HZ, SHORT, record};
 use support::stand::Stand;
@@ -30,8 +31,8 @@ fn published_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/schemas")
 }
 
-/// docs/schemas/ holds each channel's schema as recordings carry it,
-/// and nothing else; `CHAINRIG_WRITE_SCHEMAS=1` brings it up to date.
+/// docs/schemas/ holds each channel's schema as recordings carry it
+/// (the rig's, and `chainrig multibody --mcap`'s), and nothing else; `CHAINRIG_WRITE_SCHEMAS=1` brings it up to date.
 #[test]
 fn the_published_schemas_are_the_generated_ones() {
     let dir = published_dir();
@@ -41,9 +42,17 @@ fn the_published_schemas_are_the_generated_ones() {
     }
     let mut want = BTreeSet::new();
     let mut stale = Vec::new();
-    for t in json_topics() {
-        let name = format!("{}.json", t.schema_name);
-        let text = format!("{}\n", t.schema);
+    let multibody = (
+        SAMPLE_SCHEMA_NAME,
+        json_schema_text::<SeriesSample>(SAMPLE_SCHEMA_TITLE),
+    );
+    let schemas = json_topics()
+        .iter()
+        .map(|t| (t.schema_name, t.schema.clone()))
+        .chain([multibody]);
+    for (schema_name, schema) in schemas {
+        let name = format!("{schema_name}.json");
+        let text = format!("{schema}\n");
         let path = dir.join(&name);
         if write {
             std::fs::write(&path, &text).unwrap();
@@ -63,23 +72,6 @@ fn the_published_schemas_are_the_generated_ones() {
         "docs/schemas/ is stale ({stale:?} differ, {extra:?} are not generated): \
          run `{WRITE_ENV}=1 cargo test --release --test schemas`"
     );
-}
-
-/// `scripts/py/validate_schemas.py` on `paths`: its exit status and summary.
-fn validate(paths: &[PathBuf]) -> (bool, Value) {
-    let out = Command::new(python())
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/validate_schemas.py"))
-        .args(paths)
-        .output()
-        .expect("cannot run the validator");
-    let summary = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "the validator printed no summary ({e}):\n{}\n{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        )
-    });
-    (out.status.success(), summary)
 }
 
 /// The `type` of every variant the events' schema declares.

@@ -9,11 +9,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
+use chainrig::io::mcap::schemas::json_schema_text;
 use chainrig::io::mcap::{RecordingWriter, WriterOptions};
 use chainrig::model::grid::parse_axis;
 use chainrig::model::multibody::sweep::{self, GridPoint, Row, Shard, SweepParam};
 use chainrig::model::multibody::{
-    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, Series, SeriesOptions, run,
+    Integrator, KcReading, LinkModel, MultibodyParams, PointResult, SAMPLE_SCHEMA_NAME,
+    SAMPLE_SCHEMA_TITLE, Series, SeriesOptions, SeriesSample, run,
 };
 
 #[derive(clap::Args)]
@@ -345,26 +347,15 @@ fn print_table(names: &[SweepParam], rows: &[Row]) {
     }
 }
 
-const SERIES_SCHEMA: &str = r#"{"type":"object","properties":{
-"point":{"type":"integer"},"t_s":{"type":"number"},
-"tight_tension_n":{"type":"number"},"slack_tension_n":{"type":"number"},
-"contact_force_in_n":{"type":"number"},"contact_force_out_n":{"type":"number"},
-"speed_in_rpm":{"type":"number"},"speed_out_rpm":{"type":"number"},
-"torque_in_nm":{"type":"number"},
-"power_in_w":{"type":"number"},"power_out_w":{"type":"number"},
-"efficiency_pct":{"type":"number"},"efficiency_filtered_pct":{"type":"number"}},
-"required":["point","t_s","tight_tension_n","slack_tension_n","contact_force_in_n",
-"contact_force_out_n","speed_in_rpm","speed_out_rpm","torque_in_nm","power_in_w",
-"power_out_w","efficiency_pct","efficiency_filtered_pct"]}"#;
-
 /// One topic per point, `/multibody/point_<index>`, log time = simulated
 /// time. deploy/foxglove-multibody.json plots these fields (tests/multibody_cli.rs
 /// checks its paths against this schema).
 fn write_mcap(path: &Path, rows: &[Row]) -> Result<()> {
     let mut w = RecordingWriter::create(path, WriterOptions::default())?;
+    let schema = json_schema_text::<SeriesSample>(SAMPLE_SCHEMA_TITLE);
     for r in rows {
         let topic = format!("/multibody/point_{}", r.point.index);
-        w.register_json_topic(&topic, "chainrig.MultibodySample", SERIES_SCHEMA)?;
+        w.register_json_topic(&topic, SAMPLE_SCHEMA_NAME, &schema)?;
         let Some(s) = &r.result.series else { continue };
         write_series(&mut w, &topic, r.point.index, s)?;
     }
@@ -379,23 +370,9 @@ fn write_series<W: std::io::Write + std::io::Seek>(
     s: &Series,
 ) -> Result<()> {
     for i in 0..s.t_s.len() {
-        let doc = serde_json::json!({
-            "point": point,
-            "t_s": s.t_s[i],
-            "tight_tension_n": s.tight_tension_n[i],
-            "slack_tension_n": s.slack_tension_n[i],
-            "contact_force_in_n": s.contact_force_n[0][i],
-            "contact_force_out_n": s.contact_force_n[1][i],
-            "speed_in_rpm": s.speed_rpm[0][i],
-            "speed_out_rpm": s.speed_rpm[1][i],
-            "torque_in_nm": s.torque_in_nm[i],
-            "power_in_w": s.power_in_w[i],
-            "power_out_w": s.power_out_w[i],
-            "efficiency_pct": s.efficiency[i] * 100.0,
-            "efficiency_filtered_pct": s.efficiency_filtered[i] * 100.0,
-        });
+        let doc = serde_json::to_vec(&s.sample(point, i))?;
         let ns = (s.t_s[i] * 1e9).round() as u64;
-        w.write_json(topic, ns, doc.to_string().as_bytes())?;
+        w.write_json(topic, ns, &doc)?;
     }
     Ok(())
 }

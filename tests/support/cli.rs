@@ -143,3 +143,22 @@ pub fn interop<A: AsRef<OsStr>>(args: impl IntoIterator<Item = A>) -> Output {
         .output()
         .expect("cannot run the interop script")
 }
+
+/// `scripts/py/validate_schemas.py` (Python's `jsonschema` through the
+/// official `mcap` reader) on `paths`: whether every JSON message fits the
+/// schema its recording carries, and the script's summary.
+pub fn validate_schemas(paths: &[PathBuf]) -> (bool, serde_json::Value) {
+    let out = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/validate_schemas.py"))
+        .args(paths)
+        .output()
+        .expect("cannot run the schema validator");
+    let summary = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "the validator printed no summary ({e}):\n{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    (out.status.success(), summary)
+}

@@ -6,7 +6,9 @@ use std::sync::LazyLock;
 use crate::core::analyse::RunResult;
 use crate::core::events::TimedEvent;
 use crate::core::pipeline::SignalPoint;
-use crate::io::mcap::schemas::{json_schema_for, numbers_may_be_null};
+use crate::io::mcap::schemas::{
+    json_schema_for, json_schema_text, numbers_may_be_null, schema_text,
+};
 
 /// Schema encoding of the CAN frame channels (`can_msgs/msg/Frame` as a ROS 2 message definition).
 pub const FRAME_SCHEMA_ENCODING: &str = "ros2msg";
@@ -44,24 +46,23 @@ pub struct JsonTopic {
 }
 
 static JSON_TOPICS: LazyLock<[JsonTopic; 3]> = LazyLock::new(|| {
-    let text = |v: serde_json::Value| serde_json::to_string_pretty(&v).expect("a schema prints");
     let mut results = json_schema_for::<RunResult>("chainrig run result");
     numbers_may_be_null(&mut results);
     [
         JsonTopic {
             topic: EVENTS_TOPIC,
             schema_name: EVENTS_SCHEMA_NAME,
-            schema: text(json_schema_for::<TimedEvent>("chainrig rig event")),
+            schema: json_schema_text::<TimedEvent>("chainrig rig event"),
         },
         JsonTopic {
             topic: RESULTS_TOPIC,
             schema_name: RESULTS_SCHEMA_NAME,
-            schema: text(results),
+            schema: schema_text(&results),
         },
         JsonTopic {
             topic: SIGNALS_TOPIC,
             schema_name: SIGNALS_SCHEMA_NAME,
-            schema: text(json_schema_for::<SignalPoint>("chainrig signals")),
+            schema: json_schema_text::<SignalPoint>("chainrig signals"),
         },
     ]
 });

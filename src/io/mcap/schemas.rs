@@ -34,6 +34,17 @@ pub fn json_schema_for<T: JsonSchema>(title: &str) -> Value {
     schema
 }
 
+/// [`json_schema_for`] as the text recordings carry and `docs/schemas/`
+/// publishes.
+pub fn json_schema_text<T: JsonSchema>(title: &str) -> String {
+    schema_text(&json_schema_for::<T>(title))
+}
+
+/// A schema as the text recordings carry.
+pub fn schema_text(schema: &Value) -> String {
+    serde_json::to_string_pretty(schema).expect("a schema prints")
+}
+
 /// Also `null` wherever a number may stand: serde_json writes a float that
 /// is not finite (a degenerate run's ratio) as `null`, JSON having no NaN.
 pub fn numbers_may_be_null(schema: &mut Value) {

@@ -24,6 +24,7 @@ pub mod params;
 pub mod rigid;
 mod rigid_step;
 pub mod run;
+pub mod sample;
 pub mod sim;
 mod start;
 pub mod sweep;
@@ -34,6 +35,7 @@ pub use params::{
     SEED_C_RZ_RIGID, SteadyOptions,
 };
 pub use run::{PointResult, Series, SeriesOptions, StepLimit, choose_step};
+pub use sample::{SAMPLE_SCHEMA_NAME, SAMPLE_SCHEMA_TITLE, SeriesSample};
 pub use sim::{Channels, Integrator};
 
 impl From<MultibodyError> for ModelError {
