@@ -40,7 +40,9 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
         input_csv: None,
         output_csv,
     };
-    let e = from_recording(&rec, &opts(None)).unwrap_err().to_string();
+    let e = from_recording(&rec, None, &opts(None))
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("the output shaft turned in only 0 of the sweep's 19 holds")
             && e.contains("at least 3")
@@ -49,7 +51,7 @@ fn sweep_calibrate_apply_recovers_the_drag_law_and_the_efficiency() {
     );
     // Its points come from a bench measurement instead (here: the truth law).
     let out_pts = bench_points(&truth.bearing_out, &speeds);
-    let cal = from_recording(&rec, &opts(Some(("bench.csv".into(), out_pts)))).unwrap();
+    let cal = from_recording(&rec, None, &opts(Some(("bench.csv".into(), out_pts)))).unwrap();
     assert_eq!(cal.rig, "reference-rig");
     assert_eq!(cal.date, "2026-01-01");
     assert_eq!(cal.source_sha256.len(), 64);
@@ -150,4 +152,68 @@ fn extrapolated_tolerates_a_mean_within_the_steady_band_of_the_bound() {
         .map(|x| x.speed_in_rpm)
         .collect();
     assert!(at_50.iter().all(|s| (s - 50.0).abs() < 0.5), "{at_50:?}");
+}
+
+/// `calibrate` on what is not a chain-off sweep says what it was given:
+/// a test plan (runs that hold a brake torque), an imported log (no runs),
+/// another tool's recording without a config (and `--config` for it), an
+/// empty file. `replay` says the same of the empty file.
+#[test]
+fn calibrate_names_what_a_recording_that_is_not_a_sweep_holds() {
+    use support::cli::{chainrig_err, chainrig_ok, fixture, s};
+    let dir = scratch("calibrate-not-a-sweep");
+    let out = dir.join("cal.toml");
+    let plan = fixture("speed-sweep.mcap");
+    let e = chainrig_err(&["calibrate", s(&plan), "--out", s(&out)]);
+    assert!(
+        e.contains("speed-sweep.mcap: this recording has no calibration holds: its 70 runs hold a brake torque (")
+            && e.contains("so it is a test plan, not the chain-off sweep"),
+        "{e}"
+    );
+
+    // The fixture's frames as a candump log, imported: no run events.
+    let log = dir.join("plan.log");
+    chainrig_ok(&["export", s(&plan), "--candump", s(&log)]);
+    let imported = dir.join("imported.mcap");
+    chainrig_ok(&["import", s(&log), "--out", s(&imported)]);
+    let e = chainrig_err(&["calibrate", s(&imported), "--out", s(&out)]);
+    assert!(
+        e.contains("imported.mcap: this recording has no runs")
+            && e.contains("--input-csv and --output-csv"),
+        "{e}"
+    );
+
+    // Another tool's recording carries no config: the message names
+    // --config, and calibrate has it.
+    let foreign = fixture("foreign-ros2.mcap");
+    let e = chainrig_err(&["calibrate", s(&foreign), "--out", s(&out)]);
+    assert!(e.contains("pass --config <rig.toml>"), "{e}");
+    let config = support::cli::fixture("../rig-configs/reference-rig.toml");
+    let e = chainrig_err(&[
+        "calibrate",
+        s(&foreign),
+        "--config",
+        s(&config),
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        e.contains("foreign-ros2.mcap: this recording has no runs"),
+        "{e}"
+    );
+
+    let empty = dir.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    for args in [
+        vec!["calibrate", s(&empty), "--out", s(&out)],
+        vec!["replay", s(&empty)],
+    ] {
+        let e = chainrig_err(&args);
+        assert!(
+            e.contains("empty.mcap: the file is empty (0 bytes)"),
+            "{args:?}: {e}"
+        );
+        assert!(!e.contains("truncated"), "{e}");
+    }
+    assert!(!out.exists(), "nothing written");
 }

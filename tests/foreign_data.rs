@@ -728,15 +728,17 @@ fn daemon_virtual_rig_runs_from_an_empty_folder_without_config() {
     let dir = scratch("empty-folder-daemon");
     let port = free_port();
     let log = std::fs::File::create(dir.join("daemon.log")).unwrap();
+    // No --data-dir: the demo records in the user's state directory, never
+    // in the compiled-in config's /var/lib/chainrig.
+    let state = dir.join("state");
     let mut child: Proc = Command::new(EXE)
         .args([
             "daemon",
             "--virtual-rig",
-            "--data-dir",
-            "data",
             "--listen",
             &format!("127.0.0.1:{port}"),
         ])
+        .env("XDG_STATE_HOME", &state)
         .current_dir(&dir)
         .stdin(std::process::Stdio::null())
         .stdout(log.try_clone().unwrap())
@@ -760,9 +762,48 @@ fn daemon_virtual_rig_runs_from_an_empty_folder_without_config() {
         body.contains("\"rig\":\"reference-rig\"") && body.contains("\"runs_total\":70"),
         "{body}"
     );
+    // No token file: one made for the run, printed with the dashboard's
+    // address; control takes it and refuses anything else.
+    let text = std::fs::read_to_string(dir.join("daemon.log")).unwrap();
+    let data = state.join("chainrig/virtual-rig");
+    assert!(
+        text.contains(&format!("data in {}", data.display())),
+        "{text}"
+    );
+    let prefix = format!("open the dashboard at http://127.0.0.1:{port}/#token=");
+    let token: String = text
+        .split(&prefix)
+        .nth(1)
+        .unwrap_or_else(|| panic!("no dashboard address in {text}"))
+        .chars()
+        .take_while(char::is_ascii_hexdigit)
+        .collect();
+    assert_eq!(token.len(), 64, "{text}");
+    assert_eq!(http(port, "POST", "/plan/pause", None).0, 401);
+    assert_eq!(
+        http(port, "POST", "/plan/pause", Some("0".repeat(64).as_str())).0,
+        401
+    );
+    let (status, body) = http(port, "POST", "/plan/pause", Some(&token));
+    assert_ne!(status, 401, "{body}");
+    // The page at that address takes the token from the fragment and
+    // drops it from the address bar.
+    let mut browser =
+        support::browser::Browser::launch(&dir.join("profile"), std::time::Duration::from_secs(60));
+    let mut page = browser.open(&format!("http://127.0.0.1:{port}/#token={token}"));
+    let got = page.wait_for(
+        "the token in its box",
+        &format!(
+            "document.getElementById('token').value === '{token}' && location.hash === '' \
+             && localStorage.getItem('chainrig-token') === '{token}'"
+        ),
+    );
+    assert_eq!(got, serde_json::Value::Bool(true));
+    drop(page);
+    browser.close();
     signal(&child, libc::SIGTERM);
     assert!(child.wait().unwrap().success());
-    assert!(dir.join("data").is_dir());
+    assert!(data.is_dir());
     // Without --virtual-rig the config is still required.
     let (ok, _, err) = run(&["daemon", "--data-dir", s(&dir.join("data"))]);
     assert!(!ok && err.contains("--config"), "{err}");

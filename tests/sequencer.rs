@@ -664,6 +664,7 @@ fn the_calibration_plan_sweeps_the_input_shaft_and_calibrate_recovers_its_drag_l
     let out_pts = bench_points(&truth.bearing_out, &[50.0, 165.0, 280.0]);
     let cal = chainrig::io::calibration::from_recording(
         &path,
+        None,
         &chainrig::core::calibration::CalibrateOptions {
             form: chainrig::math::bearing_fit::FitForm::Polynomial,
             order: 1,

@@ -14,6 +14,10 @@ use chainrig::math::bearing_fit::FitForm;
 pub struct Args {
     /// The sweep recording (`chainrig simulate --calibration-sweep`, or the daemon's).
     recording: Option<PathBuf>,
+    /// The rig config to replay the recording with, instead of the one it
+    /// carries as an attachment (a recording without one needs it).
+    #[arg(long)]
+    config: Option<PathBuf>,
     #[arg(long)]
     out: PathBuf,
     /// DragPoints for the input shaft instead of the recording's.
@@ -56,7 +60,14 @@ pub fn run(args: Args) -> Result<()> {
         output_csv: csv(args.output_csv)?,
     };
     let cal = match &args.recording {
-        Some(r) => from_recording(r, &opts)?,
+        Some(r) => {
+            let config = args
+                .config
+                .as_deref()
+                .map(chainrig::io::config_files::load_config)
+                .transpose()?;
+            from_recording(r, config, &opts)?
+        }
         None => {
             let rig = args
                 .rig

@@ -171,13 +171,52 @@ pub fn from_report(
     // config may be called anything.
     let rig = report.summary.rig.clone().unwrap_or_default();
     let still = 1.0;
+    // The sweep's holds command no brake torque; a test plan's runs do.
+    let holds: Vec<RunResult> = report
+        .runs
+        .iter()
+        .filter(|r| r.condition.torque_nm == 0.0)
+        .cloned()
+        .collect();
+    let needs_recording = opts.input_csv.is_none() || opts.output_csv.is_none();
+    if needs_recording && report.runs.is_empty() {
+        return Err(CalibrateError::Input {
+            file,
+            message: "this recording has no runs: a calibration needs the chain-off sweep's \
+                      holds, bounded by run events as `chainrig daemon` (the calibration plan) \
+                      and `chainrig simulate --calibration-sweep` record them; a log imported \
+                      from another tool has none. Give the drag points with --input-csv and \
+                      --output-csv instead"
+                .into(),
+        });
+    }
+    if needs_recording && holds.is_empty() {
+        let torques: Vec<String> = {
+            let mut t: Vec<f64> = report.runs.iter().map(|r| r.condition.torque_nm).collect();
+            t.sort_by(f64::total_cmp);
+            t.dedup();
+            t.iter().take(4).map(|t| format!("{t} N·m")).collect()
+        };
+        return Err(CalibrateError::Input {
+            file,
+            message: format!(
+                "this recording has no calibration holds: its {} runs hold a brake torque ({}{}), \
+                 so it is a test plan, not the chain-off sweep (whose holds command 0 N·m); \
+                 record the sweep with the daemon's calibration plan or \
+                 `chainrig simulate --calibration-sweep`",
+                report.runs.len(),
+                torques.join(", "),
+                if torques.len() == 4 { ", …" } else { "" }
+            ),
+        });
+    }
     let pick = |output: bool,
                 csv: &Option<(String, DragPoints)>|
      -> Result<(DragPoints, String), CalibrateError> {
         if let Some((name, pts)) = csv {
             return Ok((pts.clone(), name.clone()));
         }
-        let (pts, _) = points_from_runs(&report.runs, output);
+        let (pts, _) = points_from_runs(&holds, output);
         let turned = pts.iter().filter(|p| p.0.abs() > still).count();
         if turned < 3 {
             return Err(CalibrateError::Input {

@@ -68,6 +68,8 @@ pub struct Settings {
     pub iface: String,
     pub iface_origin: String,
     pub token: Option<String>,
+    /// The token was made at start-up (the virtual rig without a token file).
+    pub token_made: bool,
     pub data_dir: PathBuf,
     pub listen: SocketAddr,
     pub listen_origin: String,
@@ -109,22 +111,49 @@ impl Settings {
         } else {
             format!("{file}: can.interfaces[0]")
         };
+        let mut token_made = false;
         let token = match (&opts.token_file, &loaded.config.daemon.token_file) {
             (Some(p), _) => Some(load_token(p, "--token-file")?),
             (None, Some(rel)) => Some(load_token(
                 &config_dir.join(rel),
                 &format!("{file}: daemon.token_file"),
             )?),
+            // The demo is driven from its own dashboard: a token made now
+            // and printed with the address, as Jupyter does.
+            (None, None) if opts.virtual_rig => {
+                token_made = true;
+                Some(new_token()?)
+            }
             (None, None) => None,
         };
         let (data_dir, dir_origin) = match &opts.data_dir {
             Some(d) => (d.clone(), "--data-dir".to_string()),
+            // The virtual rig on the compiled-in config records where the
+            // user stands, never into the real rig's system folder.
+            None if opts.virtual_rig && opts.config.is_none() => (
+                user_state_dir().join("virtual-rig"),
+                "--virtual-rig: the user's state directory".to_string(),
+            ),
             None => (
                 config_dir.join(&loaded.config.daemon.data_dir),
                 format!("{file}: daemon.data_dir"),
             ),
         };
-        prepare_data_dir(&data_dir, &dir_origin)?;
+        let data_dir = match prepare_data_dir(&data_dir, &dir_origin) {
+            Ok(()) => data_dir,
+            // A demo with a config whose folder is the system's: the user's
+            // own, said so; a real rig's recordings never move silently.
+            Err(e) if opts.virtual_rig && opts.data_dir.is_none() => {
+                let own = user_state_dir().join("virtual-rig");
+                prepare_data_dir(&own, "--virtual-rig: the user's state directory")?;
+                crate::daemon::log::line(format!(
+                    "chainrig: {e}; the virtual rig records in {} instead",
+                    own.display()
+                ));
+                own
+            }
+            Err(e) => return Err(e),
+        };
         let (listen, listen_origin) = match opts.listen {
             Some(a) => (a, "--listen".to_string()),
             None => (
@@ -147,9 +176,38 @@ impl Settings {
             iface,
             iface_origin,
             token,
+            token_made,
             data_dir,
             listen,
             listen_origin,
         })
     }
+}
+
+/// `$XDG_STATE_HOME/chainrig`, else `~/.local/state/chainrig`, else
+/// `./chainrig-state` (no home at all).
+fn user_state_dir() -> PathBuf {
+    let env = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    env("XDG_STATE_HOME")
+        .filter(|p| p.is_absolute())
+        .or_else(|| env("HOME").map(|h| h.join(".local/state")))
+        .map_or_else(|| PathBuf::from("chainrig-state"), |d| d.join("chainrig"))
+}
+
+/// 32 bytes from the kernel's random source, as hex.
+fn new_token() -> Result<String, DaemonError> {
+    use std::io::Read;
+    let mut bytes = [0u8; 32];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut bytes))
+        .map_err(|e| DaemonError::Token {
+            file: "/dev/urandom".into(),
+            origin: "--virtual-rig without a token file".into(),
+            message: format!("cannot make a token: {e}"),
+        })?;
+    Ok(crate::core::digest::hex(&bytes))
 }

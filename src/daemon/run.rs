@@ -99,6 +99,14 @@ pub fn run(opts: DaemonOptions, virtual_rig: Option<VirtualRigFactory>) -> Resul
             settings.iface,
             settings.data_dir.display()
         );
+        if let (true, Some(t)) = (settings.token_made, &settings.token) {
+            // The fragment never leaves the browser: the page reads the
+            // token from it and forgets the address.
+            log!(
+                "chainrig: no token file: made one for this run; open the dashboard at \
+                 http://{bound}/#token={t}"
+            );
+        }
         let (note_tx, note_rx) = mpsc::unbounded_channel::<RecNotice>();
         let report_tx = note_tx.clone();
         let recorder = Recorder::spawn(

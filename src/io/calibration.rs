@@ -22,14 +22,17 @@ pub enum SweepError {
 }
 
 /// A calibration from a chain-off sweep recording (its own config from the
-/// attachments), with CSV points for the shafts it did not spin.
+/// attachments unless `config` is given), with CSV points for the shafts it
+/// did not spin.
 pub fn from_recording(
     path: &Path,
+    config: Option<crate::config::LoadedConfig>,
     opts: &CalibrateOptions,
 ) -> Result<BearingCalibration, SweepError> {
     let report = replay_file(
         path,
         ReplayOptions {
+            config,
             mode: SegmentMode::Events,
             threads: 2,
             skip_series: true,

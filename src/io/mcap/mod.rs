@@ -82,6 +82,15 @@ pub enum RecordError {
         /// The IO error.
         source: io::Error,
     },
+    /// The file holds no bytes at all: nothing was ever recorded in it.
+    #[error(
+        "{}: the file is empty (0 bytes): no recording was ever written to it",
+        path.display()
+    )]
+    Empty {
+        /// The recording's path.
+        path: PathBuf,
+    },
     /// The file is not an MCAP recording, or a record is larger than the reader takes.
     #[error("{}: at byte {offset}: {message}", path.display())]
     Format {

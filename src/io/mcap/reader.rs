@@ -53,6 +53,13 @@ impl RecordingReader<File> {
             path: path.to_owned(),
             source,
         })?;
+        // An empty file is no truncated recording: there is nothing to
+        // recover, and "truncated at byte 0" would send the user looking.
+        if file.metadata().is_ok_and(|m| m.is_file() && m.len() == 0) {
+            return Err(RecordError::Empty {
+                path: path.to_owned(),
+            });
+        }
         Ok(Self::with_name(file, path, opts))
     }
 }
