@@ -79,6 +79,14 @@ const PURE_CRATES: &[(&str, &str)] = &[
         "schemars",
         "JSON Schema derives of the types recordings carry",
     ),
+    (
+        "can_dbc_pest",
+        "the DBC grammar can_dbc parses with: one signal line re-parsed for its error",
+    ),
+    (
+        "pest",
+        "that grammar's token tracking (a process-wide switch, on only for that re-parse)",
+    ),
 ];
 
 /// What a pure layer must not touch inside the allowed crates: a path

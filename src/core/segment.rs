@@ -188,8 +188,12 @@ impl SteadyDetector {
         b.speed_rpm += speed_rpm;
         b.torque_nm += torque_nm;
         // Each sample stands for one period: a block of 0.5 s at 1 kHz is
-        // 500 samples, so a plateau of whole blocks holds them all.
-        if t_ns.saturating_sub(b.start_ns) + self.sample_ns.max(1) < self.block_ns {
+        // 500 samples, so a plateau of whole blocks holds them all. The
+        // block's last sample is due one period before its end; half a
+        // period more of slack absorbs timestamp jitter (candump keeps
+        // microseconds), so the same frames cut alike at any resolution.
+        let early_ns = (self.sample_ns * 3 / 2).max(1);
+        if t_ns.saturating_sub(b.start_ns) + early_ns < self.block_ns {
             return;
         }
         let n = b.n as f64;

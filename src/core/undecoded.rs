@@ -2,7 +2,7 @@
 //! so that the command can say which and how many: ids the DBC does not
 //! define, and multiplexer values none of a message's signals carry.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::fmt;
 
 use crate::core::dbc::CanId;
@@ -17,12 +17,12 @@ const NAMED: usize = 10;
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct UndecodedFrames {
     /// Frames by id the DBC has no message for.
-    pub unknown_ids: HashMap<CanId, u64>,
+    pub unknown_ids: BTreeMap<CanId, u64>,
     /// Frames of ids past [`MAX_KEYS`] distinct ones.
     pub unknown_ids_other: u64,
     /// Frames by (message, switch signal, switch value) that no `m<k>`
     /// signal of the message carries.
-    pub unknown_mux: HashMap<(String, String, u64), u64>,
+    pub unknown_mux: BTreeMap<(String, String, u64), u64>,
     /// Frames of mux keys past [`MAX_KEYS`] distinct ones.
     pub unknown_mux_other: u64,
 }
@@ -66,8 +66,8 @@ impl UndecodedFrames {
     }
 }
 
-/// The most frequent entries first, then by key for a stable order.
-fn ranked<K: Clone + Ord>(m: &HashMap<K, u64>) -> Vec<(K, u64)> {
+/// The most frequent entries first, then by key.
+fn ranked<K: Clone + Ord>(m: &BTreeMap<K, u64>) -> Vec<(K, u64)> {
     let mut v: Vec<(K, u64)> = m.iter().map(|(k, n)| (k.clone(), *n)).collect();
     v.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
     v
@@ -89,21 +89,12 @@ struct UnknownIds<'a> {
 
 impl fmt::Display for UnknownIds<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let m = &self.frames.unknown_ids;
-        let keyed: HashMap<(bool, u32), u64> =
-            m.iter().map(|(k, n)| ((k.is_extended, k.id), *n)).collect();
-        let all = ranked(&keyed);
+        let all = ranked(&self.frames.unknown_ids);
         let total: u64 = all.iter().map(|(_, n)| n).sum::<u64>() + self.frames.unknown_ids_other;
         let named: Vec<String> = all
             .iter()
             .take(NAMED)
-            .map(|((ext, id), n)| {
-                let id = CanId {
-                    id: *id,
-                    is_extended: *ext,
-                };
-                format!("{id} ({n})")
-            })
+            .map(|(id, n)| format!("{id} ({n})"))
             .collect();
         write!(
             f,

@@ -10,7 +10,7 @@ use can_dbc::{DbcError, MultiplexIndicator};
 const MAX_LISTED_NAMES: usize = 40;
 
 /// A CAN identifier as it appears in error messages.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct CanId {
     /// The identifier without flag bits.
     pub id: u32,
