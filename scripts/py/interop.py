@@ -76,7 +76,7 @@ uint32 nanosec
 """
 
 # Keys each JSON topic must carry (the schemas' "required").
-JSON_REQUIRED = {"/rig/events": ("type",), "/rig/signals": ("t_s",), "/rig/results": ()}
+JSON_REQUIRED = {"/rig/events": ("type",), "/rig/signals": ("t_session_s",), "/rig/results": ()}
 
 
 def check(path, expect_frames, expect_json, expect_attachments):

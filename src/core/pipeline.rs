@@ -123,7 +123,7 @@ pub struct ZeroDrift {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct SignalPoint {
     /// Time of the sample, s since the session's first frame.
-    pub t_s: f64,
+    pub t_session_s: f64,
     /// Input torque transducer reading after tare, N·m.
     pub torque_in_nm: f64,
     /// Output torque transducer reading after tare, N·m.
@@ -563,7 +563,7 @@ impl Pipeline {
                 // also keeps it from dominating the recording's size.
                 let r = |v: f64, step: f64| (v / step).round() * step;
                 self.out.push_back(Output::Signal(SignalPoint {
-                    t_s: r(ns_to_s(c.t_ns - self.origin_ns.unwrap_or(0)), 1e-4),
+                    t_session_s: r(ns_to_s(c.t_ns - self.origin_ns.unwrap_or(0)), 1e-4),
                     torque_in_nm: r(c.torque_in_meas_nm, 1e-4),
                     torque_out_nm: r(c.torque_out_meas_nm, 1e-4),
                     speed_in_rpm: r(c.speed_in_rpm, 1e-3),

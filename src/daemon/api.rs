@@ -43,7 +43,8 @@ pub enum ApiCommand {
 
 #[derive(Serialize)]
 pub struct Live {
-    pub t_s: Option<f64>,
+    /// The last live signal's time, s since the plan's first frame.
+    pub t_session_s: Option<f64>,
     pub torque_in_nm: f64,
     pub torque_out_nm: f64,
     pub speed_in_rpm: f64,

@@ -31,11 +31,15 @@ pub struct StreamMsg {
 pub struct LivePoint {
     /// Seconds on the daemon's clock (UNIX time), so that points of two
     /// plans and a reconnecting page line up.
-    pub t_s: f64,
+    pub t_unix_s: f64,
     pub speed_in_rpm: f64,
     pub speed_out_rpm: f64,
     pub torque_in_nm: f64,
     pub torque_out_nm: f64,
+    /// Shaft powers of the same readings (torque × speed, as the Live
+    /// table shows them), W.
+    pub power_in_w: f64,
+    pub power_out_w: f64,
     /// The 10 Hz efficiency signal, during a plan.
     pub efficiency: Option<f64>,
     /// The set-points, and the steady-state bands around them
@@ -182,6 +186,9 @@ mod tests {
             repeats: 0,
             runs_done: 0,
             runs_total: 0,
+            run_left_s: None,
+            plan_left_s: None,
+            prompts_left: 0,
             prompt: None,
             last_abort: abort.map(|(c, m)| (c, m.to_string())),
             faults: faults.iter().map(|s| s.to_string()).collect(),

@@ -186,10 +186,7 @@ impl Browser {
         for domain in ["Page", "Runtime", "Log", "Network"] {
             page.call(&format!("{domain}.enable"), json!({}));
         }
-        page.call(
-            "Emulation.setDeviceMetricsOverride",
-            json!({"width": 1280, "height": 900, "deviceScaleFactor": 1, "mobile": false}),
-        );
+        page.set_viewport(1280, 900);
         page.call("Page.navigate", json!({"url": url}));
         page.b.wait_event(&page.session, "Page.loadEventFired");
         page.b.settle(Duration::from_millis(500));
@@ -244,10 +241,22 @@ impl Page<'_> {
         r["result"]["value"].clone()
     }
 
-    /// A real mouse click in the middle of the element.
+    /// The viewport's size in CSS pixels (one device pixel each), as a
+    /// window or phone of that size would lay the page out.
+    pub fn set_viewport(&mut self, width: u32, height: u32) {
+        self.call(
+            "Emulation.setDeviceMetricsOverride",
+            json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}),
+        );
+    }
+
+    /// A real mouse click in the middle of the element, scrolled into view
+    /// first (a click outside the viewport reaches nothing).
     pub fn click(&mut self, id: &str) {
         let rect = self.eval(&format!(
-            "(() => {{ const r = document.getElementById('{id}').getBoundingClientRect(); \
+            "(() => {{ const e = document.getElementById('{id}'); \
+             e.scrollIntoView({{block: 'center', inline: 'center'}}); \
+             const r = e.getBoundingClientRect(); \
              return [r.x + r.width / 2, r.y + r.height / 2, r.width, r.height]; }})()"
         ));
         let (x, y) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());

@@ -1,6 +1,7 @@
-//! The test-plan sequencer: tare → for each condition (an operator prompt
-//! when the offset must be moved by hand) → ramp to the setpoint → wait for
-//! steady state → acquire the repeats → next → safe stop.
+//! The test-plan sequencer: tare → "fit the chain" prompt (with the first
+//! offset) → for each condition (an operator prompt when the offset must be
+//! moved by hand) → ramp to the setpoint → wait for steady state → acquire
+//! the repeats → next → safe stop.
 //!
 //! The bearing-calibration plan runs in the same states: tare → "take the
 //! chain off" prompt → the input shaft held at each speed of
@@ -19,8 +20,9 @@
 //!
 //! One concern a file, as quinn-proto splits its connection: `api` (what
 //! goes in and out), `state`, `operator` (commands), `monitor` (frames and
-//! the safety checks), `progress` (the plan's course), `faults`, `canopen`,
-//! `tick` (time), `commands` (the command frames), `status`. This file
+//! the safety checks), `progress` (the plan's course), `prompts` (their
+//! words), `remaining` (the time left), `faults`, `canopen`, `tick`
+//! (time), `commands` (the command frames), `status`. This file
 //! holds the machine itself and its queue.
 
 mod api;
@@ -31,13 +33,15 @@ mod faults;
 mod monitor;
 mod operator;
 mod progress;
+mod prompts;
+mod remaining;
 mod state;
 mod status;
 mod tick;
 
 pub use api::{Command, CommandError, Output, SequencerError};
 pub use state::{SequencerStatus, Setpoints};
-pub use status::CHAIN_OFF_PROMPT;
+pub use prompts::{CHAIN_OFF_PROMPT, chain_on_prompt, offset_prompt};
 
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -110,6 +110,14 @@ pub struct SequencerStatus {
     pub runs_done: usize,
     /// Runs in the whole plan (conditions × repeats).
     pub runs_total: usize,
+    /// Seconds left in the run being recorded.
+    pub run_left_s: Option<f64>,
+    /// Seconds the plan under way has left, worked out from the plan (the
+    /// tare, each condition's ramps and settling, its runs, the stop),
+    /// without the operator's time at the prompts ahead.
+    pub plan_left_s: Option<f64>,
+    /// Prompts the plan has still to pass, the one waiting included.
+    pub prompts_left: usize,
     /// What the operator is asked to do, while a prompt waits.
     pub prompt: Option<String>,
     /// Why the last plan stopped early, and the message, if it did.

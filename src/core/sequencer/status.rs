@@ -5,14 +5,12 @@ use crate::core::campaign::CampaignReport;
 use crate::core::pipeline::SignalPoint;
 use crate::core::samples::Sample;
 use crate::core::sequencer::Sequencer;
+use crate::core::sequencer::prompts::{CHAIN_OFF_PROMPT, chain_on_prompt, offset_prompt};
 use crate::core::sequencer::state::{SequencerStatus, State};
 
 /// Faults kept for the status page; older ones are counted by the
 /// daemon's fault history.
 pub(super) const MAX_FAULTS_SHOWN: usize = 16;
-
-/// The calibration plan's prompt (the virtual rig's sweep says the same).
-pub const CHAIN_OFF_PROMPT: &str = "Take the chain off and confirm: bearing calibration sweep";
 
 impl Sequencer {
     /// No plan is running.
@@ -67,6 +65,7 @@ impl Sequencer {
             | State::Recover { cond, repeat, .. } => (Some(cond), Some(repeat)),
             _ => (None, None),
         };
+        let left = self.plan_left();
         SequencerStatus {
             state: self.state.name(),
             plan: if self.calibration {
@@ -82,6 +81,9 @@ impl Sequencer {
             repeats: self.repeats,
             runs_done: self.runs_done,
             runs_total: self.conditions.len() * self.repeats as usize,
+            run_left_s: self.run_left_s(),
+            plan_left_s: left.map(|l| l.plan_s),
+            prompts_left: left.map_or(0, |l| l.prompts),
             prompt: match self.state {
                 State::Prompt { cond } => Some(self.prompt_message(cond)),
                 _ => None,
@@ -100,12 +102,13 @@ impl Sequencer {
         }
     }
     pub(super) fn prompt_message(&self, cond: usize) -> String {
+        let offset_deg = self.conditions[cond].offset_deg.unwrap_or(0.0);
         if self.calibration {
-            return CHAIN_OFF_PROMPT.to_string();
+            CHAIN_OFF_PROMPT.to_string()
+        } else if cond == 0 {
+            chain_on_prompt(offset_deg)
+        } else {
+            offset_prompt(offset_deg)
         }
-        format!(
-            "Set the lateral offset to {}° and confirm",
-            self.conditions[cond].offset_deg.unwrap_or(0.0)
-        )
     }
 }

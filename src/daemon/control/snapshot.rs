@@ -96,7 +96,7 @@ impl Loop {
             let w_in = crate::math::units::rpm_to_rad_s(s.speed_in_rpm);
             let w_out = crate::math::units::rpm_to_rad_s(s.speed_out_rpm);
             Live {
-                t_s: self.seq.last_signal().map(|p| p.t_s),
+                t_session_s: self.seq.last_signal().map(|p| p.t_session_s),
                 torque_in_nm: s.torque_in_nm,
                 torque_out_nm: s.torque_out_nm,
                 speed_in_rpm: s.speed_in_rpm,
@@ -116,11 +116,13 @@ impl Loop {
         let steady = &self.loaded.config.steady;
         let set = plan.commanded;
         LivePoint {
-            t_s: can::now_ns() as f64 * S_PER_NS,
+            t_unix_s: can::now_ns() as f64 * S_PER_NS,
             speed_in_rpm: l.speed_in_rpm,
             speed_out_rpm: l.speed_out_rpm,
             torque_in_nm: l.torque_in_nm,
             torque_out_nm: l.torque_out_nm,
+            power_in_w: l.power_in_w,
+            power_out_w: l.power_out_w,
             efficiency: l.efficiency,
             set_speed_rpm: holding.then_some(set.speed_rpm),
             set_torque_nm: holding.then_some(set.torque_nm),

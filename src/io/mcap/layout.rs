@@ -64,7 +64,7 @@ pub const SIGNALS_JSON_SCHEMA: &str = r#"{
   "description": "Tared, bearing-corrected sprocket values, decimated to about 100 Hz.",
   "type": "object",
   "properties": {
-    "t_s": { "type": "number", "description": "seconds since the session's first frame (the message's log time is absolute)" },
+    "t_session_s": { "type": "number", "description": "seconds since the session's first frame (the message's log time is absolute)" },
     "torque_in_nm": { "type": "number" },
     "torque_out_nm": { "type": "number" },
     "speed_in_rpm": { "type": "number" },
@@ -73,7 +73,7 @@ pub const SIGNALS_JSON_SCHEMA: &str = r#"{
     "power_out_w": { "type": "number" },
     "efficiency": { "type": "number", "description": "causal 10 Hz Butterworth of P_out / P_in, as a ratio" }
   },
-  "required": ["t_s", "torque_in_nm", "torque_out_nm", "speed_in_rpm", "speed_out_rpm", "power_in_w", "power_out_w", "efficiency"],
+  "required": ["t_session_s", "torque_in_nm", "torque_out_nm", "speed_in_rpm", "speed_out_rpm", "power_in_w", "power_out_w", "efficiency"],
   "additionalProperties": false
 }"#;
 

@@ -3,6 +3,7 @@
 //! truth recorded for each run.
 
 use crate::core::events::RigEvent;
+use crate::core::sequencer::{CHAIN_OFF_PROMPT, chain_on_prompt, offset_prompt};
 use crate::math::units::{NS_PER_S, S_PER_NS};
 use crate::sim::rig::error::SimError;
 use crate::sim::rig::item::SimItem;
@@ -19,26 +20,17 @@ impl VirtualRig {
             Phase::Settle { cond } => {
                 let c = self.conditions[cond];
                 let prev = self.target;
-                if self.truth.chain_off && cond == 0 {
-                    out.push(SimItem::Event(
-                        now,
-                        RigEvent::Prompt {
-                            message: "Take the chain off and confirm: bearing calibration sweep"
-                                .into(),
-                        },
-                    ));
-                } else if !self.truth.chain_off
-                    && (cond == 0 || self.conditions[cond - 1].offset_deg != c.offset_deg)
-                {
-                    out.push(SimItem::Event(
-                        now,
-                        RigEvent::Prompt {
-                            message: format!(
-                                "Set the lateral offset to {}° and confirm",
-                                c.offset_deg.unwrap_or(0.0)
-                            ),
-                        },
-                    ));
+                let offset_deg = c.offset_deg.unwrap_or(0.0);
+                let prompt = if self.truth.chain_off {
+                    (cond == 0).then(|| CHAIN_OFF_PROMPT.to_string())
+                } else if cond == 0 {
+                    Some(chain_on_prompt(offset_deg))
+                } else {
+                    (self.conditions[cond - 1].offset_deg != c.offset_deg)
+                        .then(|| offset_prompt(offset_deg))
+                };
+                if let Some(message) = prompt {
+                    out.push(SimItem::Event(now, RigEvent::Prompt { message }));
                 }
                 out.push(SimItem::Event(
                     now,
