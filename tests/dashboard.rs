@@ -58,6 +58,13 @@ fn screenshots() -> PathBuf {
     d
 }
 
+/// The whole page from its top (a click may have scrolled it, and the
+/// sticky banner would then sit mid-page), into `target/screenshots/`.
+fn shot(page: &mut Page, name: &str) {
+    page.eval("window.scrollTo(0, 0)");
+    std::fs::write(screenshots().join(name), page.screenshot(None)).unwrap();
+}
+
 fn get(port: u16, path: &str) -> (u16, String, String) {
     try_http(port, "GET", path, "").unwrap()
 }
@@ -250,11 +257,7 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
             .contains("lateral offset"),
         "the tab's title carries the prompt"
     );
-    std::fs::write(
-        screenshots().join("dashboard-prompt.png"),
-        page.screenshot(None),
-    )
-    .unwrap();
+    shot(&mut page, "dashboard-prompt.png");
     page.click("confirm");
     page.wait_for(
         "the prompt to go",
@@ -311,7 +314,10 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
     // time_ns), the status's live values on the plan's own clock.
     let t_unix = t.last().copied().unwrap();
     let status_unix = s["time_ns"].as_f64().unwrap() * 1e-9;
-    assert!((t_unix - status_unix).abs() < 60.0, "{t_unix} vs {status_unix}");
+    assert!(
+        (t_unix - status_unix).abs() < 60.0,
+        "{t_unix} vs {status_unix}"
+    );
     let t_session = s["live"]["t_session_s"].as_f64().unwrap();
     assert!(t_session > 0.0 && t_session < 600.0, "{s}");
 
@@ -324,7 +330,10 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
     assert!(run_left > 0.0 && run_left <= 5.0, "{p}");
     let repeat = p["repeat"].as_f64().unwrap();
     let want = run_left + (1.0 - repeat) * 5.0 + 1.0;
-    assert!((plan_left - want).abs() < 1e-6, "{plan_left} s, want {want}: {p}");
+    assert!(
+        (plan_left - want).abs() < 1e-6,
+        "{plan_left} s, want {want}: {p}"
+    );
     assert_eq!(p["prompts_left"], 0, "{p}");
     let page_run_left = seconds(&page.eval("document.getElementById('run-left').textContent"));
     assert!(
@@ -365,14 +374,13 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
         mean(2),
         mean(5)
     );
-    assert!(pixels(&mut page, "c-power", SPEED_IN) > 0, "no input power trace");
+    assert!(
+        pixels(&mut page, "c-power", SPEED_IN) > 0,
+        "no input power trace"
+    );
     assert_eq!(page.eval("window.chainrig.axes['c-power'].unit"), "W");
     assert_axes_readable(&mut page, "1280 px, in the run");
-    std::fs::write(
-        screenshots().join("dashboard-run.png"),
-        page.screenshot(None),
-    )
-    .unwrap();
+    shot(&mut page, "dashboard-run.png");
 
     // The results table gains its row when the first run ends.
     page.wait_for(
@@ -405,14 +413,11 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
          const cells = Array.from(document.querySelectorAll('#results tbody tr')[0].cells).map(c => c.textContent); \
          return [r.runs_valid, r.expanded_uncertainty, r.ci95_low, cells]; })()",
     );
-    if shown[0] == 1 {
-        assert!(shown[1].is_null() && shown[2].is_null(), "{shown}");
-        assert_eq!(shown[3][6], "–", "{shown}");
-        assert_eq!(shown[3][7], "–", "{shown}");
-    } else {
-        // The second run ended meanwhile: both are numbers.
-        assert!(shown[1].is_number(), "{shown}");
-    }
+    // (The second run takes another 5 s: the row is read long before.)
+    assert_eq!(shown[0], 1, "{shown}");
+    assert!(shown[1].is_null() && shown[2].is_null(), "{shown}");
+    assert_eq!(shown[3][6], "–", "{shown}");
+    assert_eq!(shown[3][7], "–", "{shown}");
     assert!(
         !page
             .eval("document.getElementById('results').textContent")
@@ -429,7 +434,10 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
     let a = page.eval("window.chainrig.axes['c-eta']");
     let (lo, hi) = (a["lo"].as_f64().unwrap(), a["hi"].as_f64().unwrap());
     assert!(lo < run_eta && run_eta < hi, "η {run_eta} % on {a}");
-    assert!(hi - lo <= 5.0, "η scale {lo}..{hi} %: the run would be a flat line");
+    assert!(
+        hi - lo <= 5.0,
+        "η scale {lo}..{hi} %: the run would be a flat line"
+    );
     let held = page.eval(
         "window.chainrig.buffer.filter(p => p.eta_percent !== null).map(p => [p.in_run, p.eta_percent])",
     );
@@ -452,7 +460,10 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
             e < lo || e > hi
         })
         .count();
-    assert!(beyond > 0, "no settling transient beyond the scale: {held:?}");
+    assert!(
+        beyond > 0,
+        "no settling transient beyond the scale: {held:?}"
+    );
     assert!(
         a["clipped"].as_u64().unwrap() > 0 && pixels(&mut page, "c-eta", CLIPPED) > 0,
         "{beyond} values beyond the scale, not marked: {a}"
@@ -475,11 +486,7 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
     assert_eq!(rows, 1, "one condition");
     let valid = page.eval("document.querySelectorAll('#results tbody tr')[0].cells[4].textContent");
     assert_eq!(valid, "2 / 2");
-    std::fs::write(
-        screenshots().join("dashboard-done.png"),
-        page.screenshot(None),
-    )
-    .unwrap();
+    shot(&mut page, "dashboard-done.png");
     assert_axes_readable(&mut page, "1280 px, done");
 
     // A phone's width: the page is no wider than the screen, every column
@@ -490,7 +497,10 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
         "window.innerWidth === 400 && window.chainrig.axes['c-eta'].width <= 400",
     );
     let width = page.eval("document.documentElement.scrollWidth");
-    assert!(width.as_f64().unwrap() <= 400.0, "the page is {width} px wide at 400");
+    assert!(
+        width.as_f64().unwrap() <= 400.0,
+        "the page is {width} px wide at 400"
+    );
     let off = page.eval(
         "(() => { const out = []; \
          for (const el of document.querySelectorAll('#results td, #files-links a, #faults li, canvas, section')) { \
@@ -511,13 +521,13 @@ fn an_operator_runs_a_plan_from_the_dashboard_alone_and_opens_its_report() {
          const card = li.closest('section').getBoundingClientRect(), r = li.getBoundingClientRect(); \
          return [r.right <= card.right, r.height > 30]; })()",
     );
-    assert_eq!(fault, json!([true, true]), "the fault wraps inside its card");
+    assert_eq!(
+        fault,
+        json!([true, true]),
+        "the fault wraps inside its card"
+    );
     assert_axes_readable(&mut page, "400 px");
-    std::fs::write(
-        screenshots().join("dashboard-narrow.png"),
-        page.screenshot(None),
-    )
-    .unwrap();
+    shot(&mut page, "dashboard-narrow.png");
     page.set_viewport(1280, 900);
     for u in page.requests() {
         assert!(

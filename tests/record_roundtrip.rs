@@ -111,7 +111,7 @@ fn mixed_recording(n_frames: u64, opts: WriterOptions) -> (Vec<u8>, Vec<OwnedIte
         let t = frame.timestamp_ns;
         if i % 40 == 0 {
             let json = format!(
-                r#"{{"t_s":{},"input":{{"torque_nm":25.0}}}}"#,
+                r#"{{"t_session_s":{},"input":{{"torque_nm":25.0}}}}"#,
                 t as f64 / 1e9
             );
             w.write_json(SIGNALS_TOPIC, t, json.as_bytes()).unwrap();
@@ -1322,7 +1322,11 @@ fn script() -> Vec<Op> {
         ops.push(Op::Frame(iface, dir, frame));
         let t = frame.timestamp_ns;
         if i % 40 == 0 {
-            ops.push(Op::Json(SIGNALS_TOPIC, t, format!(r#"{{"t_s":{i}}}"#)));
+            ops.push(Op::Json(
+                SIGNALS_TOPIC,
+                t,
+                format!(r#"{{"t_session_s":{i}}}"#),
+            ));
         }
         if i % 1_000 == 500 {
             ops.push(Op::Json(EVENTS_TOPIC, t, format!(r#"{{"type":"e{i}"}}"#)));

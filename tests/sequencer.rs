@@ -10,12 +10,14 @@ use chainrig::core::analyse::Flag;
 use chainrig::core::dbc::DecodeTable;
 use chainrig::core::events::{AbortCause, RigEvent};
 use chainrig::core::frame::Frame;
-use chainrig::core::sequencer::{Command, CommandError, Output, Sequencer};
+use chainrig::core::sequencer::{
+    Command, CommandError, Output, Sequencer, chain_on_prompt, offset_prompt,
+};
 use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::sim::rig::{SimItem, Truth, VirtualRig};
 use support::cli::scratch;
 use support::recording::record_outputs;
-use support::rig::{RATE_HZ, SHORT, assert_fit_recovers, bench_points};
+use support::rig::{Plan, RATE_HZ, SHORT, assert_fit_recovers, bench_points};
 
 /// The virtual rig and the sequencer wired together with no delay; the
 /// rig's own watchdog is the bench's (commands lost while the link is down).
@@ -559,6 +561,101 @@ fn pause_and_resume_redo_the_interrupted_repeat() {
     assert_eq!(runs.len(), 5);
     assert!(runs[0].flags.contains(&Flag::Aborted));
     assert!(runs[1..].iter().all(|r| r.valid));
+}
+
+/// The time left that `/status` shows, against the plan as the virtual rig
+/// then ran it: in a run, its count-down is the run's own end (its start
+/// event plus the run length, as of the last input); at every state, the plan's is the time the
+/// rig then took to the plan's end, less only the settling the rig needed
+/// beyond what the config asks (the estimate is a floor: never above the
+/// truth, and below it by the rig's lags only). Prompts are counted: the
+/// chain-on prompt first, the second offset's later, each once.
+#[test]
+fn the_time_left_is_a_floor_of_the_time_the_plan_then_took() {
+    let loaded = Plan {
+        offsets: &[0.0, 2.0],
+        ..SHORT
+    }
+    .loaded();
+    let mut b = Bench::new(&loaded, 27);
+    b.run_until(1.0, |b| b.now() > b.rig.truth().start_ns + 300_000_000);
+    assert_eq!(b.seq.status().plan_left_s, None, "no plan, no time left");
+    b.start();
+    let mut seen = Vec::new();
+    b.run_until(120.0, |b| {
+        let s = b.seq.status();
+        seen.push((
+            b.now(),
+            s.state,
+            s.run_left_s,
+            s.plan_left_s,
+            s.prompts_left,
+        ));
+        b.finished
+    });
+    let events = b.events();
+    let t_end = events
+        .iter()
+        .find_map(|(t, e)| matches!(e, RigEvent::PlanEnd { completed: true }).then_some(*t))
+        .expect("the plan ends");
+    let prompts: Vec<&str> = events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            RigEvent::Prompt { message } => Some(message.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(prompts, [chain_on_prompt(0.0), offset_prompt(2.0)]);
+    let run_starts: Vec<u64> = events
+        .iter()
+        .filter_map(|(t, e)| matches!(e, RigEvent::RunStart { .. }).then_some(*t))
+        .collect();
+    assert_eq!(run_starts.len(), 8);
+
+    let mut worst_over = f64::NEG_INFINITY;
+    let mut worst_under = f64::NEG_INFINITY;
+    let mut runs_checked = 0;
+    for &(t, state, run_left, plan_left, _) in &seen {
+        if state == "idle" {
+            assert_eq!(plan_left, None);
+            continue;
+        }
+        let truth = (t_end - t) as f64 * 1e-9;
+        let plan_left = plan_left.unwrap_or_else(|| panic!("no time left in {state}"));
+        worst_over = worst_over.max(plan_left - truth);
+        worst_under = worst_under.max(truth - plan_left);
+        if state == "run" {
+            let start = run_starts.iter().rev().find(|&&s| s <= t).unwrap();
+            let want = ((start + 2_000_000_000) as f64 - t as f64) * 1e-9;
+            // The status is as of the last input, up to a transducer
+            // period before the rig's clock.
+            let late = run_left.unwrap() - want;
+            assert!(
+                (0.0..=1.0 / RATE_HZ + 1e-9).contains(&late),
+                "{run_left:?} vs {want}"
+            );
+            runs_checked += 1;
+        } else {
+            assert_eq!(run_left, None, "{state}");
+        }
+    }
+    assert!(runs_checked > 100, "{runs_checked}");
+    eprintln!("time left: at most {worst_over:.3} s over, {worst_under:.3} s under the truth");
+    // Never over (the status may lag the rig's clock by a sample).
+    assert!(worst_over <= 1.0 / RATE_HZ, "{worst_over} s over the truth");
+    // Under by the rig's own lags, which the plan cannot know: coming to
+    // a standstill (at the prompt and the stop) and into band.
+    let total = (t_end - seen[0].0) as f64 * 1e-9;
+    assert!(
+        worst_under <= 0.1 * total,
+        "{worst_under} s under the truth, of {total} s"
+    );
+    // The prompts ahead: two from the start, one once the first is passed,
+    // none after the second.
+    let counts: Vec<usize> = seen.iter().filter(|s| s.1 != "idle").map(|s| s.4).collect();
+    let mut changes = counts.clone();
+    changes.dedup();
+    assert_eq!(changes, [2, 1, 0], "{counts:?}");
 }
 
 #[test]

@@ -40,8 +40,8 @@ mod status;
 mod tick;
 
 pub use api::{Command, CommandError, Output, SequencerError};
-pub use state::{SequencerStatus, Setpoints};
 pub use prompts::{CHAIN_OFF_PROMPT, chain_on_prompt, offset_prompt};
+pub use state::{SequencerStatus, Setpoints};
 
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -61,10 +61,13 @@ impl Sequencer {
                 let settle = match ramp_done_ns {
                     None => self.ramp_s(at, (c.speed_rpm, c.torque_nm)) + self.settle_s(),
                     Some(done) => {
-                        let in_band = in_band_since_ns.map_or(0.0, since);
-                        (cfg.plan.settle_s - since(done))
-                            .max(cfg.steady.settle_s - in_band)
-                            .max(0.0)
+                        let band = match in_band_since_ns {
+                            Some(t) => cfg.steady.settle_s - since(t),
+                            None => {
+                                cfg.steady.settle_s + (cfg.steady.block_s - since(done)).max(0.0)
+                            }
+                        };
+                        (cfg.plan.settle_s - since(done)).max(band).max(0.0)
                     }
                 };
                 settle + runs(self.repeats - repeat) + self.after(cond)
@@ -119,14 +122,15 @@ impl Sequencer {
     fn conditions_from(&self, first: usize, mut at: (f64, f64)) -> f64 {
         let mut total = 0.0;
         for (j, c) in self.conditions.iter().enumerate().skip(first) {
-            if j > first && self.prompts_before(j) {
+            if self.prompts_before(j) {
                 // At a prompt the rig comes to rest for the operator.
                 total += self.ramp_s(at, (0.0, 0.0));
                 at = (0.0, 0.0);
             }
             let set = (c.speed_rpm, c.torque_nm);
-            total +=
-                self.ramp_s(at, set) + self.settle_s() + f64::from(self.repeats) * self.run_length_s;
+            total += self.ramp_s(at, set)
+                + self.settle_s()
+                + f64::from(self.repeats) * self.run_length_s;
             at = set;
         }
         total + self.ramp_s(at, (0.0, 0.0))
@@ -135,19 +139,24 @@ impl Sequencer {
     /// Condition `j` waits for the operator first (as `progress` decides).
     fn prompts_before(&self, j: usize) -> bool {
         j == 0
-            || (!self.calibration && self.conditions[j].offset_deg != self.conditions[j - 1].offset_deg)
+            || (!self.calibration
+                && self.conditions[j].offset_deg != self.conditions[j - 1].offset_deg)
     }
 
     /// The setpoint ramps from `a` to `b` at the plan's rates.
     fn ramp_s(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
         let sf = &self.cfg.safety;
-        ((b.0 - a.0).abs() / sf.speed_ramp_rpm_per_s).max((b.1 - a.1).abs() / sf.torque_ramp_nm_per_s)
+        ((b.0 - a.0).abs() / sf.speed_ramp_rpm_per_s)
+            .max((b.1 - a.1).abs() / sf.torque_ramp_nm_per_s)
     }
 
     /// Settling once the ramp is done: the plan's wait and the time in band
-    /// run together, so the longer of the two.
+    /// run together, so the longer of the two. The band is judged on whole
+    /// blocks, and the block the ramp ends in holds ramp samples, so the
+    /// time in band starts a block after the ramp at the earliest.
     fn settle_s(&self) -> f64 {
-        self.cfg.plan.settle_s.max(self.cfg.steady.settle_s)
+        let st = &self.cfg.steady;
+        self.cfg.plan.settle_s.max(st.settle_s + st.block_s)
     }
 }
 
@@ -198,7 +207,10 @@ mod tests {
         let want_run = |_| 3.0 * 20.0;
         // Tare 2; 0 → (120, 5): 2 s; (120, 5) → (60, 10): 1 s;
         // prompt: (60, 10) → 0: 2 s; 0 → (60, 10): 2 s; stop 2 s.
-        let want = 2.0 + (2.0 + 4.0 + want_run(0)) + (1.0 + 4.0 + want_run(1)) + 2.0
+        let want = 2.0
+            + (2.0 + 4.0 + want_run(0))
+            + (1.0 + 4.0 + want_run(1))
+            + 2.0
             + (2.0 + 4.0 + want_run(2))
             + 2.0;
         let left = seq.plan_left().unwrap();
