@@ -1,7 +1,7 @@
 //! How long the plan has left, worked out from the plan itself: the tare,
 //! each condition's ramp at the configured rates and its settling
-//! (`plan.settle_s`, `steady.settle_s`), its repeats at the run length,
-//! and the ramp down at the end. The time the operator takes at a prompt
+//! (`plan.settle_s`, `steady.settle_s` judged on `steady.block_s` blocks),
+//! its repeats at the run length, and the ramp down at the end. The time the operator takes at a prompt
 //! cannot be known; it is left out and the prompts ahead are counted
 //! instead. Settling takes at least what the config asks; a rig that is
 //! slow to come into band takes longer, so the estimate is a floor that
