@@ -192,7 +192,7 @@ fn a_message_that_drifts_from_its_type_fails_validation() {
     })
     .unwrap();
     let signal = serde_json::to_value(chainrig::core::pipeline::SignalPoint {
-        t_s: 1.0,
+        t_session_s: 1.0,
         torque_in_nm: 5.0,
         torque_out_nm: 9.5,
         speed_in_rpm: 60.0,

@@ -29,7 +29,7 @@ impl IdleSignals {
         let power_in_w = s.torque_in_nm * rpm_to_rad_s(s.speed_in_rpm);
         let power_out_w = s.torque_out_nm * rpm_to_rad_s(s.speed_out_rpm);
         Some(SignalPoint {
-            t_s: s.t_ns.saturating_sub(origin) as f64 * S_PER_NS,
+            t_session_s: s.t_ns.saturating_sub(origin) as f64 * S_PER_NS,
             torque_in_nm: s.torque_in_nm,
             torque_out_nm: s.torque_out_nm,
             speed_in_rpm: s.speed_in_rpm,
@@ -66,14 +66,14 @@ mod tests {
     fn each_cycle_once_with_its_powers() {
         let mut idle = IdleSignals::default();
         let p = idle.point(&sample(5_000_000_000, 60.0)).unwrap();
-        assert_eq!(p.t_s, 0.0);
+        assert_eq!(p.t_session_s, 0.0);
         // 60 rpm is 2π rad/s; the output turns at half that.
         assert!((p.power_in_w - 2.0 * 2.0 * std::f64::consts::PI).abs() < 1e-12);
         assert!((p.power_out_w - 3.5 * std::f64::consts::PI).abs() < 1e-12);
         assert!((p.efficiency - 3.5 / 4.0).abs() < 1e-12);
         assert!(idle.point(&sample(5_000_000_000, 60.0)).is_none());
         let p = idle.point(&sample(5_250_000_000, 0.0)).unwrap();
-        assert!((p.t_s - 0.25).abs() < 1e-12);
+        assert!((p.t_session_s - 0.25).abs() < 1e-12);
         assert_eq!((p.power_in_w, p.efficiency), (0.0, 0.0));
     }
 }
