@@ -7,13 +7,13 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod campaigns;
-mod candump;
 mod canopen;
 mod common;
 mod daemon;
 mod decode;
 mod fit;
 mod init;
+mod interchange;
 mod model;
 mod multibody;
 mod recover;
@@ -45,10 +45,12 @@ enum Command {
     /// Decode every frame of a recording or candump log through any DBC into
     /// a CSV or Parquet table of signal values.
     Decode(decode::Args),
-    /// Turn a can-utils `candump -l` log into a chainrig recording.
-    Import(candump::ImportArgs),
-    /// Write a recording's frames as a can-utils `candump -l` log.
-    Export(candump::ExportArgs),
+    /// Turn a can-utils `candump -l` log or an ASAM MDF 4 CAN bus-logging
+    /// file into a chainrig recording.
+    Import(interchange::ImportArgs),
+    /// Write a recording as a can-utils `candump -l` log or an ASAM MDF 4
+    /// file (raw bus, DBC signals, events, attachments).
+    Export(interchange::ExportArgs),
     /// Run the test plan on the virtual rig and record it to MCAP.
     Simulate(simulate::Args),
     /// The rig PC's service: live acquisition over SocketCAN, the test-plan
@@ -81,8 +83,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Recover(a) => recover::run(a),
         Command::Decode(a) => decode::run(a),
-        Command::Import(a) => candump::import(a),
-        Command::Export(a) => candump::export(a),
+        Command::Import(a) => interchange::import(a),
+        Command::Export(a) => interchange::export(a),
         Command::Simulate(a) => simulate::run(a),
         Command::Daemon(a) => daemon::run(a),
         Command::RigSim(a) => rigsim::run(a),

@@ -1,5 +1,6 @@
 //! `chainrig decode`'s edge: a recording (MCAP, ours or any ROS 2
-//! `can_msgs/msg/Frame` producer's, or a can-utils `candump -l` log) and a
+//! `can_msgs/msg/Frame` producer's, an ASAM MDF 4 CAN bus-logging file, or
+//! a can-utils `candump -l` log) and a
 //! DBC file in, a CSV or Parquet table out, through
 //! [`SignalDecoder`](crate::core::signals::SignalDecoder).
 //!
@@ -16,6 +17,7 @@ use crate::core::frame::{Direction, Frame};
 use crate::core::signals::{Cell, SelectError, ShortFrames, SignalDecoder};
 use crate::io::candump::{CandumpError, parse_line};
 use crate::io::mcap::{Item, RecordError, RecordingReader};
+use crate::io::mdf4::{Mdf4Error, Mdf4Reader};
 use crate::io::table::{FrameMeta, TableError, TableWriter};
 
 /// Why `chainrig decode` failed.
@@ -41,13 +43,16 @@ pub enum DecodeError {
     /// A candump line that is not a frame.
     #[error(transparent)]
     Candump(#[from] CandumpError),
+    /// The MDF 4 file could not be read.
+    #[error(transparent)]
+    Mdf4(#[from] Mdf4Error),
     /// The table could not be written.
     #[error(transparent)]
     Table(#[from] TableError),
     /// The input is neither MCAP nor a candump log.
     #[error(
         "{path}: not an input chainrig decodes: {found}; expected an MCAP file (it starts \
-         with the bytes 89 4D 43 41 50 30 0D 0A) or a candump -l log (lines like \
+         with the bytes 89 4D 43 41 50 30 0D 0A), an MDF 4 file (`MDF     `) or a candump -l log (lines like \
          `(1767225600.000125) can0 101#C01DFEFF`)"
     )]
     UnknownInput {
@@ -113,6 +118,7 @@ pub fn read_dbc(path: &Path) -> Result<DecodeTable, DecodeError> {
 enum InputKind {
     Mcap,
     Candump,
+    Mdf4,
 }
 
 fn sniff(path: &Path) -> Result<InputKind, DecodeError> {
@@ -129,6 +135,9 @@ fn sniff(path: &Path) -> Result<InputKind, DecodeError> {
         .map_err(io)?;
     if head.starts_with(mcap::MAGIC) {
         return Ok(InputKind::Mcap);
+    }
+    if head.starts_with(b"MDF     ") || head.starts_with(b"UnFinMF ") {
+        return Ok(InputKind::Mdf4);
     }
     let text = String::from_utf8_lossy(&head);
     let first = text
@@ -228,6 +237,12 @@ pub fn decode_file(
                     report.malformed_messages + report.unknown_channel_messages
                 ));
             }
+        }
+        InputKind::Mdf4 => {
+            summary.input_kind = "MDF 4";
+            let counts = Mdf4Reader::open(input)?
+                .frames(|iface, dir, frame| on_frame(iface, dir, frame, &mut summary))?;
+            summary.read_warnings.extend(counts.warnings);
         }
         InputKind::Candump => {
             summary.input_kind = "candump log";

@@ -1,7 +1,8 @@
 //! The edges where bytes meet the core: MCAP recordings, `can_msgs/msg/Frame`
 //! CDR, SocketCAN, can-utils candump logs, recovery of damaged files,
 //! replay (a recording through the core) with what is built on it,
-//! `decode` (any DBC's signals into CSV or Parquet tables), and locking the
+//! `decode` (any DBC's signals into CSV or Parquet tables), ASAM MDF 4
+//! files in and out, and locking the
 //! bus-timed processes' pages in RAM.
 
 pub mod bus;
@@ -12,6 +13,7 @@ pub mod cdr;
 pub mod config_files;
 pub mod decode;
 pub mod mcap;
+pub mod mdf4;
 pub mod memlock;
 pub mod realtime;
 pub mod recover;
