@@ -134,6 +134,20 @@ pub fn python() -> PathBuf {
     venv_python
 }
 
+/// `scripts/py/mdf4_check.py` (asammdf) with `args`; it must succeed.
+pub fn mdf4_check<A: AsRef<OsStr>>(args: impl IntoIterator<Item = A>) {
+    let out = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/py/mdf4_check.py"))
+        .args(args)
+        .output()
+        .expect("cannot run the asammdf script");
+    assert!(
+        out.status.success(),
+        "mdf4_check.py failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// `scripts/py/interop.py` (the official MCAP and ROS 2 libraries) with
 /// `args`; the caller judges the outcome.
 pub fn interop<A: AsRef<OsStr>>(args: impl IntoIterator<Item = A>) -> Output {

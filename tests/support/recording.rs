@@ -9,7 +9,7 @@ use chainrig::core::sequencer::Output;
 use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::layout::EVENTS_TOPIC;
 use chainrig::io::mcap::{
-    Item, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
+    Item, OwnedItem, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
 };
 use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::testing::write_output;
@@ -27,6 +27,19 @@ pub fn count_frames(path: &Path) -> (u64, ReadReport) {
         })
         .unwrap();
     (frames, report)
+}
+
+/// Every item of `path`, owned, in file order.
+pub fn items_of(path: &Path) -> Vec<OwnedItem> {
+    let mut items = Vec::new();
+    RecordingReader::open(path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            items.push(item.to_owned_item());
+            Ok(())
+        })
+        .unwrap();
+    items
 }
 
 /// The plan's events on `/rig/events`, in order.

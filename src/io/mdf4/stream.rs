@@ -139,7 +139,7 @@ fn collect<R: Read + Seek>(
     if !seen.insert(at) || depth > 8 {
         return Err(Mdf4Error::block(
             &br.path,
-            "data list",
+            "data",
             at,
             "the data blocks' links come back to this block (a loop)".into(),
         ));
@@ -147,7 +147,7 @@ fn collect<R: Read + Seek>(
     let h = br.head(
         at,
         &[id::DT, id::DZ, id::DL, id::HL],
-        "data block (##DT, ##DZ, ##DL or ##HL)",
+        "data (##DT, ##DZ, ##DL or ##HL)",
     )?;
     match h.id {
         id::DT => out.push(DataRef::Dt {

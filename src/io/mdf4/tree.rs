@@ -264,7 +264,7 @@ pub fn read_tree<R: Read + Seek>(br: &mut BlockReader<R>) -> Result<FileInfo, Md
     if br.file_len < blocks::ID_BLOCK_LEN {
         return Err(Mdf4Error::block(
             &path,
-            "identification block",
+            "identification",
             0,
             format!(
                 "the file is {} bytes, shorter than the 64-byte identification block",
@@ -280,7 +280,7 @@ pub fn read_tree<R: Read + Seek>(br: &mut BlockReader<R>) -> Result<FileInfo, Md
         other => {
             return Err(Mdf4Error::block(
                 &path,
-                "identification block",
+                "identification",
                 0,
                 format!(
                     "starts with {:?}; expected \"MDF     \" (or \"UnFinMF \")",
@@ -293,7 +293,7 @@ pub fn read_tree<R: Read + Seek>(br: &mut BlockReader<R>) -> Result<FileInfo, Md
     if !(400..500).contains(&version) {
         return Err(Mdf4Error::block(
             &path,
-            "identification block",
+            "identification",
             0,
             format!("version {version}; chainrig reads MDF 4.x"),
         ));
