@@ -235,7 +235,7 @@ impl<R: Read + Seek> Mdf4Reader<R> {
                         "{path}: the channel group at {} declares {} records; its data holds {} \
                          (read as many as there are)",
                         cg.at,
-                        c.records + left,
+                        c.records.saturating_add(left),
                         c.records
                     ));
                 }

@@ -306,7 +306,8 @@ pub fn read_tree<R: Read + Seek>(br: &mut BlockReader<R>) -> Result<FileInfo, Md
     if time_flags & 1 != 0 && time_flags & 2 != 0 {
         // Local time with its offsets: back to UTC.
         let shift = (tz_min + dst_min) * 60_000_000_000;
-        start_time_ns = (start_time_ns as i64 - shift).max(0) as u64;
+        start_time_ns =
+            (i128::from(start_time_ns) - i128::from(shift)).clamp(0, i128::from(u64::MAX)) as u64;
     }
     let comment = br.text(hd.link(5), "##HD comment")?;
     let properties = xml::properties(&comment);
