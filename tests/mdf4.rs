@@ -164,6 +164,84 @@ fn asammdf_reads_every_export_with_the_frames_and_the_decoded_signals() {
             assert_eq!(g, w, "{name}: frame {k} as asammdf reads it");
         }
 
+        // The attachments as recorded (the messages one inflated to JSON
+        // lines, one per message), and a marker event per run event.
+        let contents = dir.join(format!("{name}-contents.json"));
+        mdf4_check(["contents", s(&mf4), s(&contents)]);
+        let c: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&contents).unwrap()).unwrap();
+        let hex = |d: &[u8]| d.iter().map(|b| format!("{b:02x}")).collect::<String>();
+        let attached: Vec<(String, String, String)> = items
+            .iter()
+            .filter_map(|i| match i {
+                OwnedItem::Attachment {
+                    name,
+                    media_type,
+                    data,
+                    ..
+                } => Some((name.clone(), media_type.clone(), hex(data))),
+                _ => None,
+            })
+            .collect();
+        let got: Vec<(String, String, String)> = c["attachments"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| {
+                let f = |k: &str| a[k].as_str().unwrap().to_string();
+                (f("name"), f("mime"), f("hex"))
+            })
+            .collect();
+        assert_eq!(got[..attached.len()], attached[..], "{name}: attachments");
+        let (m_name, m_mime, m_hex) = &got[attached.len()];
+        assert_eq!(
+            (m_name.as_str(), m_mime.as_str()),
+            (
+                mdf4::export::MESSAGES_NAME,
+                mdf4::export::MESSAGES_MEDIA_TYPE
+            )
+        );
+        let lines = (0..m_hex.len())
+            .step_by(2)
+            .filter(|&i| &m_hex[i..i + 2] == "0a")
+            .count() as u64;
+        assert_eq!(lines, summary.messages, "{name}: one line per message");
+        let events: Vec<(String, u64)> = items
+            .iter()
+            .filter_map(|i| match i {
+                OwnedItem::Json {
+                    topic,
+                    log_time_ns,
+                    data,
+                } if topic == "/rig/events" => {
+                    let v: serde_json::Value = serde_json::from_slice(data).unwrap();
+                    Some((v["type"].as_str().unwrap().to_string(), *log_time_ns))
+                }
+                _ => None,
+            })
+            .collect();
+        // The header's start: the first frame or message in file order.
+        let first = items
+            .iter()
+            .find_map(|i| match i {
+                OwnedItem::Frame { frame, .. } => Some(frame.timestamp_ns),
+                OwnedItem::Json { log_time_ns, .. } => Some(*log_time_ns),
+                _ => None,
+            })
+            .unwrap();
+        let got_events: Vec<(String, u64)> = c["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                (
+                    e["name"].as_str().unwrap().to_string(),
+                    first + e["t_ns"].as_u64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(got_events, events, "{name}: events");
+
         let signals = dir.join(format!("{name}-signals.csv"));
         mdf4_check(["signals", s(&mf4), s(&dbc), s(&signals)]);
         for source in ["extract", "group"] {

@@ -14,6 +14,11 @@
       values (invalidation bit set) are left out; value-to-text signals
       give their raw number.
 
+  mdf4_check.py contents MF4 OUT.json
+      The attachments (name, MIME type, bytes as hex, inflated where
+      compressed) and events (name, time in ns after the start, rounded
+      from asammdf's seconds) as asammdf gives them.
+
   mdf4_check.py write MCAP OUT.mf4 --layout plain|deflate|transposed|two-buses
       Write the recording's CAN frames as ASAM CAN bus logging with
       asammdf's own writer (MDF.append of a CAN_DataFrame structure, then
@@ -26,6 +31,7 @@
 
 import argparse
 import csv
+import json
 import sys
 from datetime import datetime, timezone
 
@@ -113,6 +119,17 @@ def cmd_signals(args):
     print(f"{len(rows)} values", file=sys.stderr)
 
 
+def cmd_contents(args):
+    mdf = MDF(args.mf4)
+    attachments = []
+    for i, a in enumerate(mdf.attachments):
+        data, _path, _md5 = mdf.extract_attachment(i)
+        attachments.append({"name": a.file_name, "mime": a.mime, "hex": bytes(data).hex()})
+    events = [{"name": e.name, "t_ns": int(round(float(e.value) * 1e9))} for e in mdf.events]
+    with open(args.out, "w") as f:
+        json.dump({"attachments": attachments, "events": events}, f)
+
+
 def read_frames(path):
     out = []
     with open(path, "rb") as f:
@@ -176,12 +193,15 @@ def main():
     s.add_argument("mf4")
     s.add_argument("dbc")
     s.add_argument("out")
+    c = sub.add_parser("contents")
+    c.add_argument("mf4")
+    c.add_argument("out")
     w = sub.add_parser("write")
     w.add_argument("mcap")
     w.add_argument("out")
     w.add_argument("--layout", choices=["plain", "deflate", "transposed", "two-buses"], required=True)
     args = p.parse_args()
-    {"frames": cmd_frames, "signals": cmd_signals, "write": cmd_write}[args.cmd](args)
+    {"frames": cmd_frames, "signals": cmd_signals, "contents": cmd_contents, "write": cmd_write}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,8 @@
 //! into a channel group of its signals (raw values with the DBC's linear
 //! conversion, invalid where a multiplexed or short frame does not carry
 //! them), `/rig/events` as MDF marker events, the recording's attachments
-//! embedded, and its JSON messages and metadata embedded as one JSON-lines
-//! attachment that `import` reads back in place.
+//! embedded, and its JSON messages and metadata embedded as one compressed
+//! JSON-lines attachment that `import` reads back in place.
 //!
 //! Times are integers: each master value is ns after the header's start
 //! time (the first frame's), converted to seconds by a factor of 1e-9, so
@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use super::Mdf4Error;
 use super::blocks::{self, dt};
+use super::dz::DeflateWriter;
 use super::reader::BUS_PROPERTY;
 use super::writer::{
     ChannelSpec, ConversionSpec, GroupId, GroupSpec, Mdf4Writer, SourceSpec, WriteOptions,
@@ -311,7 +312,7 @@ struct Exporter<'a> {
     data_group: GroupId,
     remote_group: Option<GroupId>,
     error_group: Option<GroupId>,
-    messages: BufWriter<File>,
+    messages: DeflateWriter<BufWriter<File>>,
     summary: ExportSummary,
     rec: [u8; BUS_RECORD as usize],
 }
@@ -452,7 +453,7 @@ pub fn export(
             data_group,
             remote_group: None,
             error_group: None,
-            messages: BufWriter::new(create(&tmp_messages)?),
+            messages: DeflateWriter::new(BufWriter::new(create(&tmp_messages)?)),
             summary: ExportSummary::default(),
             rec: [0; BUS_RECORD as usize],
         };
@@ -494,16 +495,25 @@ pub fn export(
             },
         )?;
         x.decide_signals()?;
+        let tmp_name = tmp_messages.display().to_string();
+        let inflated = x.messages.raw_len;
         let mut messages = x
             .messages
-            .into_inner()
-            .map_err(|e| Mdf4Error::io(&tmp_messages.display().to_string(), e.into_error()))?;
+            .finish()
+            .and_then(|b| b.into_inner().map_err(|e| e.into_error()))
+            .map_err(|e| Mdf4Error::io(&tmp_name, e))?;
         let len = messages
             .seek(SeekFrom::End(0))
             .and_then(|l| messages.seek(SeekFrom::Start(0)).map(|_| l))
-            .map_err(|e| Mdf4Error::io(&tmp_messages.display().to_string(), e))?;
-        if len > 0 {
-            x.w.attach_from(MESSAGES_NAME, MESSAGES_MEDIA_TYPE, len, &mut messages)?;
+            .map_err(|e| Mdf4Error::io(&tmp_name, e))?;
+        if inflated > 0 {
+            x.w.attach_from(
+                MESSAGES_NAME,
+                MESSAGES_MEDIA_TYPE,
+                len,
+                Some(inflated),
+                &mut messages,
+            )?;
         }
         let props: Vec<(String, String)> = x
             .buses

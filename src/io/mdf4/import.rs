@@ -11,6 +11,7 @@ use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
 use super::Mdf4Error;
+use super::dz::InflateReader;
 use super::export::{MESSAGES_MEDIA_TYPE, MESSAGES_NAME};
 use super::reader::Mdf4Reader;
 use crate::config::LoadedConfig;
@@ -64,7 +65,7 @@ struct Line {
 }
 
 struct Messages {
-    lines: Option<std::io::Lines<BufReader<std::io::Take<File>>>>,
+    lines: Option<std::io::Lines<Box<dyn BufRead>>>,
     next: Option<Line>,
     line_no: usize,
     path: String,
@@ -143,8 +144,8 @@ pub fn import(
     let mut files = Vec::new();
     let mut messages_at = None;
     for a in r.info().attachments.clone() {
-        if a.name == MESSAGES_NAME && a.media_type == MESSAGES_MEDIA_TYPE && !a.compressed {
-            messages_at = Some((a.data_at, a.len));
+        if a.name == MESSAGES_NAME && a.media_type == MESSAGES_MEDIA_TYPE && a.embedded {
+            messages_at = Some((a.data_at, a.len, a.compressed));
             continue;
         }
         match r.attachment(&a) {
@@ -187,11 +188,18 @@ pub fn import(
         path: name.clone(),
         written: 0,
     };
-    if let Some((at, len)) = messages_at {
+    if let Some((at, len, compressed)) = messages_at {
+        // A second handle: the lines are read beside the frames.
         let mut f = File::open(mf4).map_err(|e| Mdf4Error::io(&name, e))?;
         f.seek(SeekFrom::Start(at))
             .map_err(|e| Mdf4Error::io(&name, e))?;
-        msgs.lines = Some(BufReader::new(f.take(len)).lines());
+        let data = BufReader::new(f.take(len));
+        let text: Box<dyn BufRead> = if compressed {
+            Box::new(BufReader::new(InflateReader::new(data)))
+        } else {
+            Box::new(data)
+        };
+        msgs.lines = Some(text.lines());
         msgs.pull()?;
     }
     let mut frames = 0u64;

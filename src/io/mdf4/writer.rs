@@ -316,18 +316,27 @@ impl<W: Write + Seek> Mdf4Writer<W> {
         Ok(())
     }
 
-    /// Embeds an attachment of `len` bytes read from `data`.
+    /// Embeds an attachment of `len` bytes read from `data`; with
+    /// `inflated_len`, `data` is a zlib stream of that many bytes.
     pub fn attach_from(
         &mut self,
         name: &str,
         media_type: &str,
         len: u64,
+        inflated_len: Option<u64>,
         data: &mut impl Read,
     ) -> Result<(), Mdf4Error> {
         let tx_name = self.put(&blocks::text(id::TX, name))?;
         let tx_mime = self.put(&blocks::text(id::TX, media_type))?;
         let mut d = Fields::default();
-        d.u16(1).u16(0).zeros(4).zeros(16).u64(len).u64(len);
+        // Flags: embedded (1), compressed (2).
+        let flags = if inflated_len.is_some() { 3 } else { 1 };
+        d.u16(flags)
+            .u16(0)
+            .zeros(4)
+            .zeros(16)
+            .u64(inflated_len.unwrap_or(len))
+            .u64(len);
         let unpadded = blocks::HEAD_LEN + 4 * 8 + d.0.len() as u64 + len;
         let total = unpadded.next_multiple_of(8);
         let mut head = Vec::with_capacity(blocks::HEAD_LEN as usize + 32 + d.0.len());
@@ -359,7 +368,7 @@ impl<W: Write + Seek> Mdf4Writer<W> {
 
     /// Embeds an attachment.
     pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<(), Mdf4Error> {
-        self.attach_from(name, media_type, data.len() as u64, &mut &data[..])
+        self.attach_from(name, media_type, data.len() as u64, None, &mut &data[..])
     }
 
     /// A marker event at `t_ns` (ns since the Unix epoch) named `name`,
