@@ -427,6 +427,9 @@ pub fn export(
     opts: &ExportOptions,
 ) -> Result<ExportSummary, Mdf4Error> {
     let name = out.display().to_string();
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Mdf4Error::io(&name, e))?;
+    }
     let tmp = partial(out, "mf4");
     let tmp_messages = partial(out, "messages");
     let create = |p: &Path| {
