@@ -102,6 +102,8 @@ fn campaign(base: &Path, frames: u64) -> PathBuf {
 /// Runs chainrig with `args`; (wall seconds, peak RSS in MB).
 fn run(args: &[&str]) -> (f64, f64) {
     let t = Instant::now();
+    // Reaped by wait4 below, which also gives its rusage; Child::wait cannot.
+    #[allow(clippy::zombie_processes)]
     let mut child = Command::new(exe())
         .args(args)
         .stdout(Stdio::null())

@@ -61,13 +61,13 @@ pub enum Mdf4Error {
     },
     /// The recording could not be read or written.
     #[error(transparent)]
-    Record(#[from] crate::io::mcap::RecordError),
+    Record(Box<crate::io::mcap::RecordError>),
     /// The DBC for the signal groups could not be loaded.
     #[error(transparent)]
-    Dbc(#[from] crate::core::dbc::DbcLoadError),
+    Dbc(Box<crate::core::dbc::DbcLoadError>),
     /// The recording's attachments do not make a config.
     #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
+    Config(Box<crate::config::ConfigError>),
     /// A line of chainrig's messages attachment that does not parse.
     #[error("{path}: messages attachment line {line}: {message}")]
     Messages {
@@ -78,6 +78,26 @@ pub enum Mdf4Error {
         /// What is wrong.
         message: String,
     },
+}
+
+// Boxed: the error travels through every record's read, and those three
+// are large.
+impl From<crate::io::mcap::RecordError> for Mdf4Error {
+    fn from(e: crate::io::mcap::RecordError) -> Self {
+        Mdf4Error::Record(Box::new(e))
+    }
+}
+
+impl From<crate::core::dbc::DbcLoadError> for Mdf4Error {
+    fn from(e: crate::core::dbc::DbcLoadError) -> Self {
+        Mdf4Error::Dbc(Box::new(e))
+    }
+}
+
+impl From<crate::config::ConfigError> for Mdf4Error {
+    fn from(e: crate::config::ConfigError) -> Self {
+        Mdf4Error::Config(Box::new(e))
+    }
 }
 
 impl Mdf4Error {
