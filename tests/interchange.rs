@@ -5,27 +5,15 @@ mod support;
 
 use chainrig::core::pipeline::SegmentMode;
 use chainrig::io::candump::files::{export, import};
-use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
-use chainrig::sim::rig::Truth;
 use support::cli::scratch;
-use support::rig::{Plan, SMALL, record, reference};
+use support::recording::replay_segmented;
+use support::rig::{reference, two_condition_recording};
 
 #[test]
 fn candump_round_trip_keeps_frames_and_results() {
     let dir = scratch("candump-roundtrip");
-    let truth = Truth::realistic(21, 200.0);
-    let loaded = Plan {
-        speeds: &[40.0, 70.0],
-        torques: &[6.0],
-        offsets: &[0.0],
-        repeats: 3,
-        run_length_s: 4.0,
-        rate_hz: 200.0,
-        ..SMALL
-    }
-    .calibrated(&truth);
     let rec = dir.join("rec.mcap");
-    record(&loaded, truth, &rec);
+    let loaded = two_condition_recording(21, 3, 4.0, &rec);
     let log = dir.join("rec.log");
     let n = export(&rec, &log).unwrap();
     let text = std::fs::read_to_string(&log).unwrap();
@@ -46,17 +34,8 @@ fn candump_round_trip_keeps_frames_and_results() {
     );
 
     // The log has no run events: both sides are cut by steady-state detection.
-    let opts = |mode| ReplayOptions {
-        mode,
-        threads: 1,
-        ..ReplayOptions::default()
-    };
-    let a = replay_file(&rec, opts(SegmentMode::SteadyState), ReplayHooks::default())
-        .unwrap()
-        .report;
-    let b = replay_file(&back, opts(SegmentMode::Auto), ReplayHooks::default())
-        .unwrap()
-        .report;
+    let a = replay_segmented(&rec, SegmentMode::SteadyState);
+    let b = replay_segmented(&back, SegmentMode::Auto);
     // candump has no direction: our commands come back as received frames
     // of IDs that carry no role, and are counted as such.
     assert_eq!(b.summary.frames.frames, n);

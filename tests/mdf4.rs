@@ -16,25 +16,13 @@ use chainrig::io::decode::{DecodeOptions, decode_file, read_dbc};
 use chainrig::io::mcap::OwnedItem;
 use chainrig::io::mdf4::{self, ExportOptions, Layout, Mdf4Error, WriteOptions};
 use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
-use chainrig::sim::rig::Truth;
 use support::cli::{chainrig, chainrig_err, mdf4_check, read_csv, s, scratch};
-use support::recording::items_of;
-use support::rig::{Plan, SMALL, record};
+use support::recording::{items_of, replay_segmented};
+use support::rig::two_condition_recording;
 
 fn recording(dir: &Path) -> (PathBuf, LoadedConfig) {
-    let truth = Truth::realistic(31, 200.0);
-    let loaded = Plan {
-        speeds: &[40.0, 70.0],
-        torques: &[6.0],
-        offsets: &[0.0],
-        repeats: 2,
-        run_length_s: 3.0,
-        rate_hz: 200.0,
-        ..SMALL
-    }
-    .calibrated(&truth);
     let rec = dir.join("rec.mcap");
-    record(&loaded, truth, &rec);
+    let loaded = two_condition_recording(31, 2, 3.0, &rec);
     (rec, loaded)
 }
 
@@ -321,16 +309,9 @@ fn an_export_imports_back_to_the_same_recording() {
 fn bus_logging_written_by_asammdf_imports_and_replays_as_the_original() {
     let dir = scratch("mdf4-from-asammdf");
     let (rec, loaded) = recording(&dir);
-    let opts = |mode| ReplayOptions {
-        mode,
-        threads: 1,
-        ..ReplayOptions::default()
-    };
     // asammdf's files carry no run events: both sides are cut by
     // steady-state detection.
-    let a = replay_file(&rec, opts(SegmentMode::SteadyState), ReplayHooks::default())
-        .unwrap()
-        .report;
+    let a = replay_segmented(&rec, SegmentMode::SteadyState);
     assert!(a.runs.len() >= 4, "{} runs", a.runs.len());
     let n = frame_rows(&items_of(&rec)).len() as u64;
     for layout in ["plain", "deflate", "transposed", "two-buses"] {
@@ -340,9 +321,7 @@ fn bus_logging_written_by_asammdf_imports_and_replays_as_the_original() {
         let s = mdf4::import(&mf4, Some(&loaded), &back).unwrap();
         assert_eq!(s.frames, n, "{layout}");
         assert_eq!(s.bus_groups, if layout == "two-buses" { 2 } else { 1 });
-        let b = replay_file(&back, opts(SegmentMode::Auto), ReplayHooks::default())
-            .unwrap()
-            .report;
+        let b = replay_segmented(&back, SegmentMode::Auto);
         assert_eq!(b.summary.frames, a.summary.frames, "{layout}: frames");
         assert_eq!(b.runs, a.runs, "{layout}: runs");
         assert_eq!(b.conditions, a.conditions, "{layout}: conditions");

@@ -5,6 +5,7 @@ use std::path::Path;
 use chainrig::config::LoadedConfig;
 use chainrig::core::campaign::CampaignReport;
 use chainrig::core::events::TimedEvent;
+use chainrig::core::pipeline::SegmentMode;
 use chainrig::core::sequencer::Output;
 use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::layout::EVENTS_TOPIC;
@@ -81,6 +82,18 @@ pub fn record_outputs(loaded: &LoadedConfig, outputs: &[Output], path: &Path) {
         }
     }
     w.finish().unwrap();
+}
+
+/// `path` replayed on one thread with segmentation `mode`.
+pub fn replay_segmented(path: &Path, mode: SegmentMode) -> CampaignReport {
+    let opts = ReplayOptions {
+        mode,
+        threads: 1,
+        ..ReplayOptions::default()
+    };
+    replay_file(path, opts, ReplayHooks::default())
+        .unwrap()
+        .report
 }
 
 /// `path` replayed with the config it carries; it must have been finished

@@ -211,6 +211,30 @@ pub fn record(loaded: &LoadedConfig, truth: Truth, path: &Path) -> TruthReport {
     t
 }
 
+/// A small calibrated campaign recorded to `path`: 40 and 70 rpm at
+/// 6 N·m, `repeats` runs of `run_length_s` each at 200 Hz, seeded `seed`;
+/// the config it ran.
+pub fn two_condition_recording(
+    seed: u64,
+    repeats: u32,
+    run_length_s: f64,
+    path: &Path,
+) -> LoadedConfig {
+    let truth = Truth::realistic(seed, 200.0);
+    let loaded = Plan {
+        speeds: &[40.0, 70.0],
+        torques: &[6.0],
+        offsets: &[0.0],
+        repeats,
+        run_length_s,
+        rate_hz: 200.0,
+        ..SMALL
+    }
+    .calibrated(&truth);
+    record(&loaded, truth, path);
+    loaded
+}
+
 /// A bench measurement of a shaft the rig cannot spin with the chain off:
 /// `law` at `speeds`, each of weight 1.
 pub fn bench_points(law: &DragLaw, speeds: &[f64]) -> DragPoints {
