@@ -5,11 +5,12 @@ use std::path::Path;
 use chainrig::config::LoadedConfig;
 use chainrig::core::campaign::CampaignReport;
 use chainrig::core::events::TimedEvent;
+use chainrig::core::pipeline::SegmentMode;
 use chainrig::core::sequencer::Output;
 use chainrig::io::mcap::attachments::write_attachments;
 use chainrig::io::mcap::layout::EVENTS_TOPIC;
 use chainrig::io::mcap::{
-    Item, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
+    Item, OwnedItem, ReadReport, RecordError, RecordingReader, RecordingWriter, WriterOptions,
 };
 use chainrig::io::replay::{ReplayHooks, ReplayOptions, replay_file};
 use chainrig::testing::write_output;
@@ -27,6 +28,19 @@ pub fn count_frames(path: &Path) -> (u64, ReadReport) {
         })
         .unwrap();
     (frames, report)
+}
+
+/// Every item of `path`, owned, in file order.
+pub fn items_of(path: &Path) -> Vec<OwnedItem> {
+    let mut items = Vec::new();
+    RecordingReader::open(path)
+        .unwrap()
+        .read(1, |item| -> Result<(), RecordError> {
+            items.push(item.to_owned_item());
+            Ok(())
+        })
+        .unwrap();
+    items
 }
 
 /// The plan's events on `/rig/events`, in order.
@@ -85,6 +99,18 @@ pub fn record_outputs(loaded: &LoadedConfig, outputs: &[Output], path: &Path) {
         }
     }
     w.finish().unwrap();
+}
+
+/// `path` replayed on one thread with segmentation `mode`.
+pub fn replay_segmented(path: &Path, mode: SegmentMode) -> CampaignReport {
+    let opts = ReplayOptions {
+        mode,
+        threads: 1,
+        ..ReplayOptions::default()
+    };
+    replay_file(path, opts, ReplayHooks::default())
+        .unwrap()
+        .report
 }
 
 /// `path` replayed with the config it carries; it must have been finished
