@@ -749,11 +749,45 @@ fn the_daemon_runs_the_calibration_plan_and_calibrate_fits_its_recording() {
         )
         .unwrap();
         assert_eq!(cal.rig, "reference-rig");
-        assert_eq!(cal.input.points.len(), 7, "4 speeds up, 3 down");
+        // 4 speeds up, 3 down. A hold the guest starved of frames (its
+        // counters or timestamps say so) is flagged and left out of the
+        // fit, never fitted: the points are exactly the clean holds.
+        let holds = replay_file(
+            &path,
+            ReplayOptions {
+                mode: chainrig::core::pipeline::SegmentMode::Events,
+                threads: 1,
+                ..ReplayOptions::default()
+            },
+            ReplayHooks::default(),
+        )
+        .unwrap()
+        .report
+        .runs;
+        assert_eq!(holds.len(), 7, "4 speeds up, 3 down");
+        let (clean, left_out) = chainrig::core::calibration::points_from_runs(&holds, false);
+        let starved: Vec<_> = holds
+            .iter()
+            .filter(|h| {
+                h.flags
+                    .iter()
+                    .any(|f| matches!(f.as_str(), "lost_frames" | "stale"))
+            })
+            .collect();
+        for h in &starved {
+            eprintln!(
+                "calibration: hold at {:.1} rpm left out, flagged {:?}",
+                h.condition.speed_rpm, h.flags
+            );
+        }
+        let starved = starved.len();
+        assert_eq!(left_out, starved, "only starved holds are left out");
+        assert!(left_out <= 2, "{left_out} of 7 holds starved of frames");
+        assert_eq!(cal.input.points.len(), clean.len());
         assert!(cal.source.contains(&name), "{}", cal.source);
-        // The standard errors are scaled by the residuals of 7 points (5
-        // degrees of freedom), and the guest's timing is not reproducible:
-        // |t| > 5 has a chance of 0.4 %.
+        // The standard errors are scaled by the residuals of 5 to 7 points
+        // (3 to 5 degrees of freedom), and the guest's timing is not
+        // reproducible: |t| > 5 has a chance of 0.4 % to 1.5 %.
         assert_fit_recovers(&cal.input, &truth.bearing_in, 5.0, "daemon on vcan, input");
     });
 }
