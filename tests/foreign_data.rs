@@ -427,7 +427,7 @@ fn a_peer_campaign_with_silence_between_runs_and_input_set_points_replays_valid(
     assert!(!err.contains("suggests more"), "{err}");
 
     // A mapping that does not fit the recording is an error naming why.
-    let wrong = |name: &str, events: String, expect: &str| {
+    let wrong = |name: &str, events: String, expect: &[&str]| {
         let cfg = config_dir(&dir, &events);
         let named = dir.join(name);
         std::fs::rename(&cfg, &named).unwrap();
@@ -437,31 +437,33 @@ fn a_peer_campaign_with_silence_between_runs_and_input_set_points_replays_valid(
             err.contains("peer.mcap: the rig config's [events] mapping does not fit the recording"),
             "{name}: {err}"
         );
-        assert!(err.contains(expect), "{name}: {err}");
+        for e in expect {
+            assert!(err.contains(e), "{name}: {err}");
+        }
     };
     wrong(
         "topic.toml",
         EVENTS.replace("topic = \"/rig/events\"", "topic = \"/peer/events\""),
-        "[events] topic = \"/peer/events\": the recording has no messages on that topic (its JSON topics are /rig/events)",
+        &[
+            "[events] topic = \"/peer/events\": the recording has no messages on that topic (its JSON topics are /rig/events)",
+        ],
     );
     wrong(
         "kind.toml",
         EVENTS.replace("start = \"run_start\"", "start = \"begin\""),
-        &format!(
+        &[&format!(
             "[events] start = \"begin\": none of the {} messages on /rig/events has event = \"begin\"; \
              the kinds found are \"run_start\" ({runs}), \"run_end\" ({runs})",
             2 * runs
-        ),
+        )],
     );
     wrong(
         "unit.toml",
         EVENTS.replace("time_unit = \"ns\"", "time_unit = \"ms\""),
-        "[events] time_field = \"t_ns\", time_unit = \"ms\": the run events fall at",
-    );
-    wrong(
-        "unit2.toml",
-        EVENTS.replace("time_unit = \"ns\"", "time_unit = \"ms\""),
-        "with time_unit = \"ns\" they fall inside it",
+        &[
+            "[events] time_field = \"t_ns\", time_unit = \"ms\": the run events fall at",
+            "with time_unit = \"ns\" they fall inside it",
+        ],
     );
 }
 
